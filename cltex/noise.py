@@ -1,0 +1,399 @@
+"""Procedural noise on the OpenCL device: Improved Perlin noise, fractal sums, marble and wood.
+
+Conventions
+-----------
+A point x of the domain maps to noise space as q = frequency * x + offset. Octave i
+evaluates noise(lacunarity^i q) with amplitude gain^i (see kernels/noise.cl for every
+formula). 2D noise is Perlin's 3D noise at z = 0. Gradients are d value / d x, in the
+domain's units. ``noise_image`` samples pixel (i, j) (row 0 on top) at the centre of the
+pixel, with x to the right and y up.
+
+Measured output ranges (normalize=True, 8 octaves, 4M points; see README):
+fbm within (-1, 1), turbulence and ridged within [0, 1], marble [0, 1], wood [0, 1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from .errors import InputError
+from .permutation import permutation
+from .runtime import Runtime, resolve
+
+FRACTALS = ("fbm", "turbulence", "ridged")
+PATTERNS = FRACTALS + ("marble", "wood")
+MAX_OCTAVES = 32
+MAX_IMAGE_SIDE = 16384
+_KERNEL_FILE = "noise.cl"
+
+
+def _finite(name: str, value, lo=None, hi=None, lo_open=False) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise InputError(f"{name}: expected a finite number, got {value!r}")
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise InputError(f"{name}: expected {'>' if lo_open else '>='} {lo}, got {value!r}")
+    if hi is not None and v > hi:
+        raise InputError(f"{name}: expected <= {hi}, got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class Noise:
+    """Settings of a noise pattern; every evaluation call takes one.
+
+    pattern : str
+        "fbm", "turbulence", "ridged", "marble" or "wood".
+    octaves : float in [0, 32]
+        Number of octaves; a fraction blends the last octave in by that weight.
+    lacunarity : float > 0
+        Frequency ratio between octaves (integer values take the exact-lattice path).
+    gain : float >= 0
+        Amplitude ratio between octaves.
+    frequency : float > 0
+        Noise-space cells per domain unit.
+    offset : (3,) float
+        Added in noise space after the frequency (q = frequency x + offset).
+    seed : int
+        0 is Perlin's published permutation; others shuffle it deterministically.
+    period : int or (D,) ints or None
+        Lattice cells per axis after which the noise repeats (needs integer lacunarity).
+    normalize : bool
+        Divide by the sum of octave amplitudes (FastNoiseLite's "fractal bounding").
+    ridge_offset : float
+        The ridged sum's offset: octave term (ridge_offset - |n|)^2.
+    pattern_frequency : float
+        Marble: stripes per noise-space unit along x; wood: rings per unit of radius.
+    distortion : float
+        Marble and wood: amplitude of the turbulence added to the stripe phase.
+    """
+
+    pattern: str = "fbm"
+    octaves: float = 8.0
+    lacunarity: float = 2.0
+    gain: float = 0.5
+    frequency: float = 1.0
+    offset: tuple = (0.0, 0.0, 0.0)
+    seed: int = 0
+    period: object = None
+    normalize: bool = True
+    ridge_offset: float = 1.0
+    pattern_frequency: float = 0.5
+    distortion: float = 4.0
+
+    def __post_init__(self):
+        if self.pattern not in PATTERNS:
+            raise InputError(f"pattern: expected one of {', '.join(PATTERNS)}, got {self.pattern!r}")
+        _finite("octaves", self.octaves, 0, MAX_OCTAVES)
+        _finite("lacunarity", self.lacunarity, 0, 1e6, lo_open=True)
+        _finite("gain", self.gain, 0, 1e6)
+        _finite("frequency", self.frequency, 0, 1e12, lo_open=True)
+        _finite("ridge_offset", self.ridge_offset, -1e6, 1e6)
+        _finite("pattern_frequency", self.pattern_frequency, -1e12, 1e12)
+        _finite("distortion", self.distortion, -1e6, 1e6)
+        off = np.asarray(self.offset, dtype=np.float64).reshape(-1)
+        if off.size not in (2, 3) or not np.all(np.isfinite(off)):
+            raise InputError(f"offset: expected 2 or 3 finite numbers, got {self.offset!r}")
+        object.__setattr__(self, "offset", tuple(float(v) for v in np.pad(off, (0, 3 - off.size))))
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
+            raise InputError(f"seed: expected an integer, got {self.seed!r}")
+        if not 0 <= int(self.seed) < 2 ** 63:
+            raise InputError(f"seed: expected 0 <= seed < 2**63, got {self.seed!r}")
+        if self.period is not None:
+            per = np.atleast_1d(np.asarray(self.period, dtype=np.float64))
+            if per.size not in (1, 2, 3) or np.any(per < 1) or np.any(per != np.round(per)) \
+                    or np.any(per > 2 ** 20):
+                raise InputError(f"period: expected whole numbers of lattice cells in [1, 2**20], "
+                                 f"got {self.period!r}")
+            if not self.integer_lacunarity:
+                raise InputError(f"period: needs an integer lacunarity (got lacunarity "
+                                 f"{self.lacunarity!r}): only then does every octave repeat")
+            per = np.broadcast_to(per, (3,)) if per.size == 1 else np.pad(per, (0, 3 - per.size),
+                                                                          constant_values=256)
+            object.__setattr__(self, "period", tuple(int(v) for v in per))
+            _period_table(self)  # validates that the per-octave moduli fit in int32
+
+    @property
+    def integer_lacunarity(self) -> bool:
+        return float(self.lacunarity).is_integer()
+
+    def replace(self, **changes) -> "Noise":
+        """A copy with some fields changed (validated again)."""
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        values.update(changes)
+        return Noise(**values)
+
+
+def defaults() -> dict:
+    """Field name to default value of ``Noise``: the one place the CLI reads them from."""
+    return {f.name: f.default for f in fields(Noise)}
+
+
+def _period_table(noise: Noise) -> np.ndarray:
+    """Per octave i: the period P L^i per axis (256 once it is a multiple of 256) and the
+    mask the lattice cell is carried with (255 from then on, else -1: no reduction);
+    int32 rows of 8, with two rows more than octaves (the kernel reads the next row)."""
+    count = int(math.ceil(noise.octaves)) + 2
+    L = int(noise.lacunarity)
+    rows = np.zeros((count, 8), dtype=np.int64)
+    per = noise.period if noise.period is not None else (256, 256, 256)
+    for i in range(count):
+        p_i = [int(p) * L ** i for p in per]
+        periods = [256 if p % 256 == 0 else p for p in p_i]
+        rows[i, 0:3] = periods
+        rows[i, 4:7] = [255 if p == 256 else -1 for p in periods]
+        if i < count - 1 and max(periods) * max(L, 1) >= 2 ** 31:
+            raise InputError(f"period: {noise.period} with lacunarity {L} over {noise.octaves} "
+                             "octaves needs lattice periods beyond int32; use fewer octaves, "
+                             "an even lacunarity or a period that divides 256")
+    return rows.astype(np.int32)
+
+
+def _two_float(value: float, dtype) -> tuple:
+    hi = dtype(value)
+    lo = dtype(value - float(hi))
+    return hi, lo
+
+
+def _octave_multipliers(noise: Noise, dtype) -> np.ndarray:
+    count = int(math.ceil(noise.octaves)) + 1
+    out = np.zeros(2 * count, dtype=dtype)
+    for i in range(count):
+        out[2 * i: 2 * i + 2] = _two_float(float(noise.lacunarity) ** i, dtype)
+    return out
+
+
+def _norm(noise: Noise) -> float:
+    if not noise.normalize:
+        return 1.0
+    full = math.floor(noise.octaves)
+    total = sum(noise.gain ** i for i in range(full))
+    if noise.octaves > full:
+        total += (noise.octaves - full) * noise.gain ** full
+    if noise.pattern == "ridged":
+        total *= noise.ridge_offset ** 2
+    return 1.0 / total if total > 0 else 1.0
+
+
+class _Program:
+    """The built kernels and uploaded tables for one (runtime, Noise, dim, gradient, dtype)."""
+
+    _perm_cache: dict = {}
+
+    def __init__(self, rt: Runtime, noise: Noise, dim: int, gradient: bool, dtype):
+        import pyopencl as cl
+
+        self.rt, self.noise, self.dim, self.gradient = rt, noise, dim, gradient
+        self.real = np.dtype(dtype).type
+        fp64 = self.real is np.float64
+        if fp64:
+            rt.require_fp64("dtype=float64")
+        fractal = noise.pattern if noise.pattern in FRACTALS else "turbulence"
+        opts = [f"-DCLTEX_DIM={dim}", f"-DCLTEX_FRACTAL={FRACTALS.index(fractal)}",
+                f"-DCLTEX_PATTERN={max(PATTERNS.index(noise.pattern) - 2, 0)}"]
+        opts.append(f"-DCLTEX_OCTAVE_COUNT={int(math.ceil(noise.octaves))}")
+        if noise.period is not None:
+            opts.append("-DCLTEX_PERIODIC")
+        if not noise.integer_lacunarity:
+            opts.append("-DCLTEX_FRACTIONAL_LACUNARITY")
+        if gradient:
+            opts.append("-DCLTEX_GRADIENT")
+        if fp64:
+            opts.append("-DCLTEX_FP64")
+        elif noise.pattern == "wood" and rt.fp64:
+            opts.append("-DCLTEX_WOOD_FP64")
+        self.options = tuple(opts)
+        key = (id(rt), noise.seed)
+        perm = self._perm_cache.get(key)
+        if perm is None:
+            perm = self._perm_cache[key] = rt.to_device(permutation(noise.seed))
+        self.perm = perm
+        self.itab = rt.to_device(_period_table(noise))
+        self.rtab = rt.to_device(_octave_multipliers(noise, self.real))
+        R = self.real
+        pat_hi, pat_lo = _two_float(noise.pattern_frequency, R)
+        count = int(math.ceil(noise.octaves))
+        full = int(math.floor(noise.octaves))
+        self.tail = [np.int32(count), np.int32(full), R(noise.octaves - full), R(noise.gain),
+                     np.int32(int(noise.lacunarity) if noise.integer_lacunarity else 0),
+                     R(noise.lacunarity), R(noise.ridge_offset), R(_norm(noise)), pat_hi, pat_lo,
+                     R(noise.distortion), R(noise.frequency)]
+        self.cl = cl
+
+    def params(self, out, grad):
+        return [self.perm, self.itab, self.rtab, *self.tail, out, grad]
+
+    def kernel(self, name):
+        return self.rt.kernel(_KERNEL_FILE, name, self.options)
+
+    def run(self, name, global_size, args, count):
+        """Run kernel ``name`` over ``global_size``; return (values (count,), gradients
+        (count, dim) or None). The kernels have no bounds checks (an early exit stops
+        PoCL's vectoriser), so axis 0 runs as a multiple of 16 plus an exact tail launch."""
+        rt = self.rt
+        itemsize = np.dtype(self.real).itemsize
+        out = rt.empty(count * itemsize)
+        grad = rt.empty(count * self.dim * itemsize if self.gradient else 1)
+        kern = self.kernel(name)
+        kern.set_args(*args, *self.params(out, grad))
+        n0 = global_size[0]
+        main = n0 // 16 * 16
+        rest = tuple(global_size[1:])
+        if main:
+            self.cl.enqueue_nd_range_kernel(rt.queue, kern, (main, *rest), (16, *(1 for _ in rest)))
+        if n0 > main:
+            self.cl.enqueue_nd_range_kernel(rt.queue, kern, (n0 - main, *rest), None,
+                                            global_work_offset=(main, *(0 for _ in rest)))
+        values = rt.from_device(out, (count,), self.real)
+        grads = rt.from_device(grad, (count, self.dim), self.real) if self.gradient else None
+        return values, grads
+
+
+def _scalars(values, dtype, count):
+    """``count`` numpy scalars of ``dtype`` (zero-padded): kernels take per-axis scalars."""
+    v = list(values) + [0] * (count - len(values))
+    return [dtype(x) for x in v[:count]]
+
+
+def _split64(q: np.ndarray):
+    """float64 noise-space coordinates to (int32 lattice cell, fraction in [0, 1))."""
+    cell = np.floor(q)
+    frac = q - cell
+    if np.any(np.abs(cell) >= 2 ** 31):
+        raise InputError("points: noise-space coordinates beyond 2**31 cells are not supported")
+    return cell.astype(np.int32), frac
+
+
+def _check_points(points) -> np.ndarray:
+    arr = np.asarray(points)
+    if arr.dtype.kind not in "fiu":
+        raise InputError(f"points: expected a numeric array of shape (N, 2) or (N, 3), got dtype {arr.dtype}")
+    if arr.ndim != 2 or arr.shape[1] not in (2, 3):
+        raise InputError(f"points: expected shape (N, 2) or (N, 3), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError("points: expected finite values, found NaN or infinity")
+    return arr
+
+
+def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np.float32,
+             runtime: Runtime | str | None = None):
+    """Evaluate ``noise`` at points.
+
+    Parameters
+    ----------
+    points : (N, 2) or (N, 3) array
+        Domain coordinates. float32 points are transformed on the device with exact
+        products (fma); float64 points are split into lattice cell and fraction on the
+        host, so the result is as precise for |q| ~ 1e6 as near the origin.
+    gradient : bool
+        Also return d value / d x, shape (N, D).
+    dtype : float32 or float64
+        The device precision (float64 needs cl_khr_fp64).
+
+    Returns
+    -------
+    values : (N,) dtype, or (values, gradients) when ``gradient``.
+    """
+    arr = _check_points(points)
+    real = _real(dtype)
+    rt = resolve(runtime)
+    n, dim = arr.shape
+    prog = _Program(rt, noise, dim, gradient, real)
+    if n == 0:
+        vals, grads = np.zeros(0, real), np.zeros((0, dim), real)
+        return (vals, grads) if gradient else vals
+    offset = np.asarray(noise.offset[:dim], np.float64)
+    if real is np.float64 or arr.dtype != np.float64:
+        pts = np.ascontiguousarray(arr, dtype=real)
+        o_cell, o_frac = _split64(offset)
+        f_hi, f_lo = _two_float(noise.frequency, real)
+        args = [rt.to_device(pts), np.int32(n), f_hi, f_lo,
+                *_scalars(o_cell, np.int32, 3), *_scalars(o_frac, real, 3)]
+        vals, grads = prog.run("noise_points", (n,), args, n)
+    else:
+        cell, frac = _split64(noise.frequency * arr + offset)
+        args = [rt.to_device(cell), rt.to_device(frac.astype(real)), np.int32(n)]
+        vals, grads = prog.run("noise_points_split", (n,), args, n)
+    return (vals, grads) if gradient else vals
+
+
+def _real(dtype):
+    real = np.dtype(dtype).type
+    if real not in (np.float32, np.float64):
+        raise InputError(f"dtype: expected float32 or float64, got {np.dtype(dtype).name}")
+    return real
+
+
+def band_limited_octaves(noise: Noise, cells_per_pixel: float) -> float:
+    """Octave count after dropping octaves finer than about two pixels.
+
+    Octave i has a wavelength of 1 / L^i noise cells, i.e. 1 / (L^i c) pixels for c cells
+    per pixel; it is kept while that is >= 2 pixels, so the count is 1 + log_L(1 / (2 c)),
+    fractional so that octaves fade in and out smoothly as the zoom changes; never below 1.
+    """
+    if cells_per_pixel <= 0 or noise.lacunarity <= 1:
+        return noise.octaves
+    limit = 1.0 + math.log(1.0 / (2.0 * cells_per_pixel)) / math.log(noise.lacunarity)
+    return float(min(noise.octaves, max(limit, min(1.0, noise.octaves))))
+
+
+def noise_image(noise: Noise = Noise(), width: int = 512, height: int | None = None, *,
+                extent: float = 8.0, center=None, zoom: float = 1.0, rotation: float = 0.0,
+                z: float | None = None, band_limit: bool = True, gradient: bool = False,
+                dtype=np.float32, runtime: Runtime | str | None = None):
+    """An image of ``noise``: (height, width) values, row 0 on top.
+
+    The image spans ``extent / zoom`` domain units across (square pixels), centred at
+    ``center`` (default: extent/2 on each axis, so at zoom 1 the image covers
+    [0, extent] x [0, extent * height / width]), rotated by ``rotation`` degrees
+    counter-clockwise; x grows to the right, y upwards. ``z=None`` evaluates 2D noise,
+    a number evaluates the 3D noise on the plane z = that value.
+
+    band_limit : bool
+        Drop octaves whose wavelength is under two pixels (``band_limited_octaves``):
+        zooming in brings new octaves in, zooming out costs fewer.
+    gradient : bool
+        Also return d value / d (x, y[, z]) as (height, width, D).
+    """
+    width = int(_finite("width", width, 1, MAX_IMAGE_SIDE))
+    height = width if height is None else int(_finite("height", height, 1, MAX_IMAGE_SIDE))
+    extent = _finite("extent", extent, 0, 1e12, lo_open=True)
+    zoom = _finite("zoom", zoom, 0, 1e12, lo_open=True)
+    rotation = _finite("rotation", rotation)
+    if center is None:
+        center = (extent / 2, extent * height / width / 2)
+    center = np.asarray(center, np.float64).reshape(-1)
+    if center.size != 2 or not np.all(np.isfinite(center)):
+        raise InputError(f"center: expected 2 finite numbers, got {center!r}")
+    dim = 2 if z is None else 3
+    zval = 0.0 if z is None else _finite("z", z)
+    real = _real(dtype)
+    rt = resolve(runtime)
+
+    pixel = extent / (zoom * width)   # domain units per pixel
+    a = math.radians(rotation)
+    ex = np.array([math.cos(a), math.sin(a), 0.0]) * pixel      # one column to the right
+    ey = np.array([math.sin(a), -math.cos(a), 0.0]) * pixel     # one row down
+    corner = np.array([center[0], center[1], zval]) \
+        - ex * (width - 1) / 2 - ey * (height - 1) / 2          # centre of pixel (0, 0)
+    f = noise.frequency
+    q0 = f * corner + np.asarray(noise.offset)
+    if dim == 2:
+        q0[2] = 0.0
+    if band_limit:
+        noise = noise.replace(octaves=band_limited_octaves(noise, f * pixel))
+    prog = _Program(rt, noise, dim, gradient, real)
+    o_cell, o_frac = _split64(q0)
+    args = [np.int32(width), np.int32(height), *_scalars(o_cell, np.int32, 3),
+            *_scalars(o_frac, real, 3), *_scalars(f * ex, real, 3), *_scalars(f * ey, real, 3)]
+    vals, grads = prog.run("noise_grid", (width, height), args, width * height)
+    vals = vals.reshape(height, width)
+    if gradient:
+        return vals, grads.reshape(height, width, dim)
+    return vals

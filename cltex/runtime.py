@@ -1,0 +1,269 @@
+"""The OpenCL runtime: one object owns the context, the queue and the built programs.
+
+Device choice, first match wins:
+  1. the ``device`` argument (``"pocl"``, ``"0:1"`` platform:device, or a name substring),
+  2. the ``CLTEX_DEVICE`` environment variable (same forms),
+  3. ``PYOPENCL_CTX`` (pyopencl's own variable, same forms as pyopencl takes),
+  4. the first CPU device of any platform, then any device at all.
+
+Programs are built once per (context, source, options) and cached on the runtime;
+kernel objects are fetched once per program. ``#include "x.h"`` lines naming our own
+headers are expanded before the build, so editing a header changes the source text
+that every cache (ours and PoCL's binary cache) keys on.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import threading
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DeviceError, KernelBuildError
+
+INSTALL_POCL_HINT = (
+    "no OpenCL platform found: install a CPU driver with "
+    "`pip install pocl-binary-distribution` (or `pip install 'cltex[pocl]'`, "
+    "or Debian's `apt-get install pocl-opencl-icd`)"
+)
+
+_INCLUDE = re.compile(r'^\s*#\s*include\s+"([A-Za-z0-9_.]+)"\s*$', re.MULTILINE)
+
+
+def kernel_dir() -> Path:
+    """The folder holding the .cl and .h files: the installed ``cltex.kernels`` package,
+    or ``kernels/`` beside the package in a source checkout."""
+    try:
+        path = Path(str(resources.files("cltex.kernels")))
+        if (path / "noise.cl").is_file():
+            return path
+    except (ModuleNotFoundError, TypeError):
+        pass
+    return Path(__file__).resolve().parent.parent / "kernels"
+
+
+def load_source(name: str, _seen: frozenset[str] = frozenset()) -> str:
+    """Return kernel file ``name`` with our ``#include "..."`` lines expanded in place.
+
+    Each header is included at most once (headers also carry ``#pragma once``-style guards).
+    """
+    path = kernel_dir() / name
+    if not path.is_file():
+        raise KernelBuildError(f"{path}: kernel file not found")
+    text = path.read_text()
+    seen = set(_seen) | {name}
+
+    def expand(match: re.Match) -> str:
+        header = match.group(1)
+        if header in seen:
+            return f"/* {header} already included */"
+        seen.add(header)
+        body = load_source(header, frozenset(seen))
+        return f"/* begin {header} */\n{body}\n/* end {header} */"
+
+    return _INCLUDE.sub(expand, text)
+
+
+@dataclass(frozen=True)
+class DeviceInfo:
+    platform_index: int
+    device_index: int
+    platform: str
+    name: str
+    kind: str
+    version: str
+    compute_units: int
+    fp64: bool
+
+    def __str__(self) -> str:
+        fp64 = "fp64" if self.fp64 else "no fp64"
+        return (f"{self.platform_index}:{self.device_index}  [{self.kind}] {self.name} "
+                f"({self.platform}; {self.version}; {self.compute_units} compute units; {fp64})")
+
+
+def _platforms():
+    import pyopencl as cl
+
+    try:
+        platforms = cl.get_platforms()
+    except cl.Error as exc:  # PLATFORM_NOT_FOUND_KHR when no ICD is installed
+        raise DeviceError(INSTALL_POCL_HINT) from exc
+    if not platforms:
+        raise DeviceError(INSTALL_POCL_HINT)
+    return platforms
+
+
+def list_devices() -> list[DeviceInfo]:
+    """Every OpenCL device of every platform, as ``DeviceInfo`` records."""
+    import pyopencl as cl
+
+    infos = []
+    for pi, platform in enumerate(_platforms()):
+        try:
+            devices = platform.get_devices()
+        except cl.Error:
+            continue
+        for di, dev in enumerate(devices):
+            infos.append(DeviceInfo(
+                pi, di, platform.name.strip(), dev.name.strip(),
+                cl.device_type.to_string(dev.type).lower(), dev.version.strip(),
+                dev.max_compute_units, "cl_khr_fp64" in dev.extensions))
+    return infos
+
+
+def _pick_device(spec: str | None):
+    """Resolve a device spec (see module docstring) to a pyopencl Device."""
+    import pyopencl as cl
+
+    platforms = _platforms()
+    pairs = [(pi, di, dev) for pi, p in enumerate(platforms)
+             for di, dev in enumerate(_safe_devices(p))]
+    if not pairs:
+        raise DeviceError(INSTALL_POCL_HINT)
+    if spec:
+        spec = spec.strip()
+        m = re.fullmatch(r"(\d+)(?::(\d+))?", spec)
+        if m:
+            pi, di = int(m.group(1)), int(m.group(2) or 0)
+            for p, d, dev in pairs:
+                if (p, d) == (pi, di):
+                    return dev
+            raise DeviceError(f"device {spec!r}: no such platform:device; `cltex devices` lists them")
+        low = spec.lower()
+        for _, _, dev in pairs:
+            if low in dev.name.lower() or low in dev.platform.name.lower():
+                return dev
+        raise DeviceError(f"device {spec!r}: no device or platform name contains it; "
+                          "`cltex devices` lists them")
+    for _, _, dev in pairs:
+        if dev.type & cl.device_type.CPU:
+            return dev
+    return pairs[0][2]
+
+
+def _safe_devices(platform):
+    import pyopencl as cl
+
+    try:
+        return platform.get_devices()
+    except cl.Error:
+        return []
+
+
+class Runtime:
+    """Owns one OpenCL context and in-order queue, and caches built programs and kernels.
+
+    Parameters
+    ----------
+    device : str, optional
+        Device spec (see the module docstring). ``None`` falls back to ``CLTEX_DEVICE``,
+        then ``PYOPENCL_CTX``, then the first CPU device.
+    """
+
+    def __init__(self, device: str | None = None):
+        import pyopencl as cl
+
+        spec = device or os.environ.get("CLTEX_DEVICE") or os.environ.get("PYOPENCL_CTX")
+        self.device = _pick_device(spec)
+        self.context = cl.Context([self.device])
+        self.queue = cl.CommandQueue(self.context)
+        self.fp64 = "cl_khr_fp64" in self.device.extensions
+        self._programs: dict[tuple[str, tuple[str, ...]], object] = {}
+        self._kernels: dict[tuple[str, tuple[str, ...], str], object] = {}
+        self._lock = threading.Lock()
+
+    def __repr__(self) -> str:
+        return f"Runtime(device={self.device.name.strip()!r}, platform={self.device.platform.name.strip()!r})"
+
+    def program(self, filename: str, options: tuple[str, ...] = ()):
+        """The built program for ``kernels/filename`` with build ``options``, built once."""
+        import pyopencl as cl
+
+        key = (filename, tuple(options))
+        with self._lock:
+            prg = self._programs.get(key)
+            if prg is not None:
+                return prg
+            source = load_source(filename)
+            try:
+                prg = cl.Program(self.context, source).build(options=list(options) + ["-cl-std=CL1.2"])
+            except cl.RuntimeError as exc:
+                log = str(exc)
+                first = next((ln for ln in log.splitlines() if "error" in ln.lower()), "")
+                raise KernelBuildError(
+                    f"kernels/{filename}: build failed on {self.device.name.strip()} "
+                    f"with options {' '.join(options) or '(none)'}: {first.strip()}", log) from exc
+            self._programs[key] = prg
+            return prg
+
+    def kernel(self, filename: str, name: str, options: tuple[str, ...] = ()):
+        """Kernel ``name`` of ``program(filename, options)``, fetched once and reused."""
+        key = (filename, tuple(options), name)
+        kern = self._kernels.get(key)
+        if kern is None:
+            kern = getattr(self.program(filename, options), name)
+            self._kernels[key] = kern
+        return kern
+
+    def require_fp64(self, what: str) -> None:
+        if not self.fp64:
+            raise DeviceError(f"{what}: device {self.device.name.strip()!r} lacks cl_khr_fp64; "
+                              "use dtype=float32 or another device")
+
+    # Buffers -----------------------------------------------------------------
+    def to_device(self, array: np.ndarray):
+        import pyopencl as cl
+
+        array = np.ascontiguousarray(array)
+        mf = cl.mem_flags
+        return cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=array)
+
+    def empty(self, nbytes: int):
+        import pyopencl as cl
+
+        return cl.Buffer(self.context, cl.mem_flags.READ_WRITE, size=max(int(nbytes), 1))
+
+    def from_device(self, buffer, shape, dtype) -> np.ndarray:
+        import pyopencl as cl
+
+        out = np.empty(shape, dtype=dtype)
+        if out.size:
+            cl.enqueue_copy(self.queue, out, buffer)
+        return out
+
+
+_default: Runtime | None = None
+_default_lock = threading.Lock()
+
+
+def default_runtime() -> Runtime:
+    """The process-wide runtime, created on first use from the environment."""
+    global _default
+    with _default_lock:
+        if _default is None:
+            _default = Runtime()
+        return _default
+
+
+def resolve(runtime: "Runtime | str | None") -> Runtime:
+    """Accept a Runtime, a device spec string, or None (the default runtime)."""
+    if isinstance(runtime, Runtime):
+        return runtime
+    if runtime is None:
+        return default_runtime()
+    return _runtime_for_spec(runtime)
+
+
+_by_spec: dict[str, Runtime] = {}
+
+
+def _runtime_for_spec(spec: str) -> Runtime:
+    with _default_lock:
+        rt = _by_spec.get(spec)
+        if rt is None:
+            rt = _by_spec[spec] = Runtime(spec)
+        return rt

@@ -1,0 +1,130 @@
+/* perlin.h: Ken Perlin's Improved Noise (2002), value and analytic gradient.
+ *
+ * Lattice cell (X, Y, Z) in [0, 255], fraction (x, y, z) in [0, 1).
+ *   fade(t)  = t^3 (t (6 t - 15) + 10),   fade'(t) = 30 t^2 (t - 1)^2
+ *   hash(X, Y, Z) = p[p[p[X] + Y] + Z]     (p: 512 entries, a permutation twice)
+ *   grad(h, x, y, z): h &= 15; u = h < 8 ? x : y;
+ *                     v = h < 4 ? y : (h == 12 || h == 14 ? x : z);
+ *                     (h & 1 ? -u : u) + (h & 2 ? -v : v)
+ *   noise = trilinear blend of the 8 corner grads with weights fade(x), fade(y), fade(z).
+ * The "+1" neighbour of each axis is passed in (X1, Y1, Z1) so that periodic noise can
+ * wrap it; for plain noise X1 = (X0 + 1) & 255, which reproduces Perlin's A, AA, AB, ...
+ * hashing exactly because p[i + 256] = p[i].
+ * 2D noise is the 3D noise at z = 0 (Z0 = 0, fraction 0): fade(0) = 0 leaves only the
+ * four z = 0 corners, so cltex_perlin2 evaluates those four and nothing else.
+ */
+#ifndef CLTEX_PERLIN_H
+#define CLTEX_PERLIN_H
+
+#include "common.h"
+
+CLTEX_INLINE real cltex_fade(real t)
+{
+    return t * t * t * (t * (t * REAL_C(6.0) - REAL_C(15.0)) + REAL_C(10.0));
+}
+
+CLTEX_INLINE real cltex_dfade(real t)
+{
+    real s = t * (t - REAL_C(1.0));
+    return REAL_C(30.0) * s * s;
+}
+
+#define CLTEX_LINK(a) (REAL_C(0.0) * (a))
+
+/* Perlin's grad(), written with selects so that it vectorises. */
+CLTEX_INLINE real cltex_grad(int h, real x, real y, real z)
+{
+    h &= 15;
+    real u = h < 8 ? x : y;
+    real v = h < 4 ? y : ((h == 12 || h == 14) ? x : z);
+    return ((h & 1) ? -u : u) + ((h & 2) ? -v : v);
+}
+
+/* The gradient vector G_h with grad(h, d) = dot(G_h, d), as scalars. */
+CLTEX_INLINE void cltex_grad_vec(int h, real *gx, real *gy, real *gz)
+{
+    h &= 15;
+    real su = (h & 1) ? REAL_C(-1.0) : REAL_C(1.0);
+    real sv = (h & 2) ? REAL_C(-1.0) : REAL_C(1.0);
+    int vx = (h == 12 || h == 14);
+    int vy = h < 4;
+    *gx = (h < 8 ? su : REAL_C(0.0)) + (vx ? sv : REAL_C(0.0));
+    *gy = (h < 8 ? REAL_C(0.0) : su) + (vy ? sv : REAL_C(0.0));
+    *gz = (vx || vy) ? REAL_C(0.0) : sv;
+}
+
+#define CLTEX_LERP(t, a, b) ((a) + (t) * ((b) - (a)))
+
+/* Each corner's grad() takes the previous corner's value through CLTEX_LINK (0 * a, not
+ * foldable without fast-math), so that PoCL's SLP pass cannot pair two corners into
+ * <2 x float> code, which its work-item loop vectoriser then refuses to widen. */
+
+CLTEX_INLINE real cltex_perlin3(__constant const int *p, int X0, int X1, int Y0, int Y1,
+                                int Z0, int Z1, real x, real y, real z)
+{
+    real u = cltex_fade(x), v = cltex_fade(y), w = cltex_fade(z);
+    int AA = p[p[X0] + Y0], AB = p[p[X0] + Y1], BA = p[p[X1] + Y0], BB = p[p[X1] + Y1];
+    real x1 = x - REAL_C(1.0), y1 = y - REAL_C(1.0), z1 = z - REAL_C(1.0);
+    real n000 = cltex_grad(p[AA + Z0], x, y, z);
+    real n100 = cltex_grad(p[BA + Z0], x1 + CLTEX_LINK(n000), y, z);
+    real n010 = cltex_grad(p[AB + Z0], x + CLTEX_LINK(n100), y1, z);
+    real n110 = cltex_grad(p[BB + Z0], x1 + CLTEX_LINK(n010), y1, z);
+    real n001 = cltex_grad(p[AA + Z1], x + CLTEX_LINK(n110), y, z1);
+    real n101 = cltex_grad(p[BA + Z1], x1 + CLTEX_LINK(n001), y, z1);
+    real n011 = cltex_grad(p[AB + Z1], x + CLTEX_LINK(n101), y1, z1);
+    real n111 = cltex_grad(p[BB + Z1], x1 + CLTEX_LINK(n011), y1, z1);
+    return CLTEX_LERP(w, CLTEX_LERP(v, CLTEX_LERP(u, n000, n100), CLTEX_LERP(u, n010, n110)),
+                         CLTEX_LERP(v, CLTEX_LERP(u, n001, n101), CLTEX_LERP(u, n011, n111)));
+}
+
+CLTEX_INLINE real cltex_perlin2(__constant const int *p, int X0, int X1, int Y0, int Y1,
+                                real x, real y)
+{
+    real u = cltex_fade(x), v = cltex_fade(y);
+    int AA = p[p[X0] + Y0], AB = p[p[X0] + Y1], BA = p[p[X1] + Y0], BB = p[p[X1] + Y1];
+    real x1 = x - REAL_C(1.0), y1 = y - REAL_C(1.0), z = REAL_C(0.0);
+    real n00 = cltex_grad(p[AA], x, y, z);
+    real n10 = cltex_grad(p[BA], x1 + CLTEX_LINK(n00), y, z);
+    real n01 = cltex_grad(p[AB], x + CLTEX_LINK(n10), y1, z);
+    real n11 = cltex_grad(p[BB], x1 + CLTEX_LINK(n01), y1, z);
+    return CLTEX_LERP(v, CLTEX_LERP(u, n00, n10), CLTEX_LERP(u, n01, n11));
+}
+
+/* Value and gradient d/d(x, y, z) (through *dx, *dy, *dz) of the 3D noise.
+ * With T the trilinear blend of corner values n_ijk = G_ijk . d_ijk:
+ *   dn/dx = T(G.x) + fade'(x) dT/du, and likewise for y (v) and z (w). */
+CLTEX_INLINE real cltex_perlin3_grad(__constant const int *p, int X0, int X1, int Y0, int Y1,
+                                     int Z0, int Z1, real x, real y, real z,
+                                     real *dx, real *dy, real *dz)
+{
+    real u = cltex_fade(x), v = cltex_fade(y), w = cltex_fade(z);
+    int AA = p[p[X0] + Y0], AB = p[p[X0] + Y1], BA = p[p[X1] + Y0], BB = p[p[X1] + Y1];
+    real x1 = x - REAL_C(1.0), y1 = y - REAL_C(1.0), z1 = z - REAL_C(1.0);
+    real gx[8], gy[8], gz[8], n[8];
+    /* corner k = i + 2 j + 4 l for the corner (X_i, Y_j, Z_l) */
+    cltex_grad_vec(p[AA + Z0], &gx[0], &gy[0], &gz[0]);
+    cltex_grad_vec(p[BA + Z0], &gx[1], &gy[1], &gz[1]);
+    cltex_grad_vec(p[AB + Z0], &gx[2], &gy[2], &gz[2]);
+    cltex_grad_vec(p[BB + Z0], &gx[3], &gy[3], &gz[3]);
+    cltex_grad_vec(p[AA + Z1], &gx[4], &gy[4], &gz[4]);
+    cltex_grad_vec(p[BA + Z1], &gx[5], &gy[5], &gz[5]);
+    cltex_grad_vec(p[AB + Z1], &gx[6], &gy[6], &gz[6]);
+    cltex_grad_vec(p[BB + Z1], &gx[7], &gy[7], &gz[7]);
+#pragma unroll
+    for (int k = 0; k < 8; ++k)
+        n[k] = gx[k] * ((k & 1) ? x1 : x) + gy[k] * ((k & 2) ? y1 : y) + gz[k] * ((k & 4) ? z1 : z);
+    real a0 = CLTEX_LERP(u, n[0], n[1]), a1 = CLTEX_LERP(u, n[2], n[3]);
+    real a2 = CLTEX_LERP(u, n[4], n[5]), a3 = CLTEX_LERP(u, n[6], n[7]);
+    real b0 = CLTEX_LERP(v, a0, a1), b1 = CLTEX_LERP(v, a2, a3);
+#define CLTEX_TRI(g) CLTEX_LERP(w, CLTEX_LERP(v, CLTEX_LERP(u, g[0], g[1]), CLTEX_LERP(u, g[2], g[3])), \
+                                   CLTEX_LERP(v, CLTEX_LERP(u, g[4], g[5]), CLTEX_LERP(u, g[6], g[7])))
+    real dTdu = CLTEX_LERP(w, CLTEX_LERP(v, n[1] - n[0], n[3] - n[2]),
+                              CLTEX_LERP(v, n[5] - n[4], n[7] - n[6]));
+    *dx = CLTEX_TRI(gx) + cltex_dfade(x) * dTdu;
+    *dy = CLTEX_TRI(gy) + cltex_dfade(y) * CLTEX_LERP(w, a1 - a0, a3 - a2);
+    *dz = CLTEX_TRI(gz) + cltex_dfade(z) * (b1 - b0);
+#undef CLTEX_TRI
+    return CLTEX_LERP(w, b0, b1);
+}
+
+#endif /* CLTEX_PERLIN_H */
