@@ -25,6 +25,11 @@ from .runtime import Runtime, resolve
 
 FRACTALS = ("fbm", "turbulence", "ridged")
 PATTERNS = FRACTALS + ("marble", "wood")
+# Per-pattern defaults of the fields left as None: one place, read by Noise and the CLI.
+PATTERN_DEFAULTS = {
+    "marble": {"pattern_frequency": 0.5, "distortion": 4.0},
+    "wood": {"pattern_frequency": 1.5, "distortion": 0.8},
+}
 MAX_OCTAVES = 32
 MAX_IMAGE_SIDE = 16384
 _KERNEL_FILE = "noise.cl"
@@ -68,9 +73,10 @@ class Noise:
         Divide by the sum of octave amplitudes (FastNoiseLite's "fractal bounding").
     ridge_offset : float
         The ridged sum's offset: octave term (ridge_offset - |n|)^2.
-    pattern_frequency : float
-        Marble: stripes per noise-space unit along x; wood: rings per unit of radius.
-    distortion : float
+    pattern_frequency : float or None
+        Marble: stripes per noise-space unit along x; wood: rings per unit of radius
+        around the z axis. None takes ``PATTERN_DEFAULTS`` of the pattern.
+    distortion : float or None
         Marble and wood: amplitude of the turbulence added to the stripe phase.
     """
 
@@ -84,12 +90,15 @@ class Noise:
     period: object = None
     normalize: bool = True
     ridge_offset: float = 1.0
-    pattern_frequency: float = 0.5
-    distortion: float = 4.0
+    pattern_frequency: float | None = None
+    distortion: float | None = None
 
     def __post_init__(self):
         if self.pattern not in PATTERNS:
             raise InputError(f"pattern: expected one of {', '.join(PATTERNS)}, got {self.pattern!r}")
+        for name, value in PATTERN_DEFAULTS.get(self.pattern, PATTERN_DEFAULTS["marble"]).items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
         _finite("octaves", self.octaves, 0, MAX_OCTAVES)
         _finite("lacunarity", self.lacunarity, 0, 1e6, lo_open=True)
         _finite("gain", self.gain, 0, 1e6)

@@ -97,6 +97,16 @@ def _platforms():
     return platforms
 
 
+def _kind(device_type: int) -> str:
+    import pyopencl as cl
+
+    for bit, name in ((cl.device_type.GPU, "gpu"), (cl.device_type.CPU, "cpu"),
+                      (cl.device_type.ACCELERATOR, "accelerator")):
+        if device_type & bit:
+            return name
+    return "other"
+
+
 def list_devices() -> list[DeviceInfo]:
     """Every OpenCL device of every platform, as ``DeviceInfo`` records."""
     import pyopencl as cl
@@ -110,7 +120,7 @@ def list_devices() -> list[DeviceInfo]:
         for di, dev in enumerate(devices):
             infos.append(DeviceInfo(
                 pi, di, platform.name.strip(), dev.name.strip(),
-                cl.device_type.to_string(dev.type).lower(), dev.version.strip(),
+                _kind(dev.type), dev.version.strip(),
                 dev.max_compute_units, "cl_khr_fp64" in dev.extensions))
     return infos
 

@@ -206,6 +206,7 @@ CLTEX_INLINE real cltex_pattern(__constant const int *perm, __constant const int
     *dy = half_cos * distortion * *dy;
     *dz = half_cos * distortion * *dz;
     value = REAL_C(0.5) + REAL_C(0.5) * cltex_sin_turns(turns);
+    value = value < REAL_C(0.0) ? REAL_C(0.0) : (value > REAL_C(1.0) ? REAL_C(1.0) : value);
 #elif CLTEX_PATTERN == 2
     real rings = pattern_hi + pattern_lo;
 #ifdef CLTEX_WOOD_FP64

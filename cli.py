@@ -1,0 +1,161 @@
+"""The ``cltex`` command line: one subcommand per job, each a thin call into the library.
+
+    cltex devices                      list OpenCL platforms and devices
+    cltex noise -o noise.png           bake a noise pattern to an image
+
+Flags are the API's parameter names with dashes; their defaults are read from the API
+(``cltex.noise.defaults()`` and the signature of ``noise_image``), never typed here.
+Expected errors print one line, ``cltex: error: ...``, and exit with status 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import sys
+import time
+
+import numpy as np
+
+PALETTES = {
+    # value in [0, 1] -> RGB, piecewise linear between the stops (linear-light values)
+    "gray": None,
+    "marble": [(0.0, (0.22, 0.24, 0.30)), (0.35, (0.62, 0.62, 0.64)), (0.7, (0.90, 0.89, 0.86)),
+               (1.0, (0.98, 0.97, 0.95))],
+    "wood": [(0.0, (0.33, 0.17, 0.07)), (0.55, (0.58, 0.35, 0.16)), (1.0, (0.76, 0.55, 0.30))],
+    "terrain": [(0.0, (0.05, 0.15, 0.45)), (0.45, (0.15, 0.45, 0.75)), (0.5, (0.85, 0.80, 0.55)),
+                (0.6, (0.20, 0.50, 0.18)), (0.8, (0.40, 0.33, 0.25)), (1.0, (0.97, 0.97, 0.97))],
+}
+
+
+def _apply_palette(values: np.ndarray, name: str) -> np.ndarray:
+    stops = PALETTES[name]
+    if stops is None:
+        return values
+    xs = np.array([s[0] for s in stops])
+    cols = np.array([s[1] for s in stops])
+    return np.stack([np.interp(values, xs, cols[:, c]) for c in range(3)], axis=-1)
+
+
+def _pattern_defaults(field: str) -> str:
+    from cltex.noise import PATTERN_DEFAULTS
+
+    return ", ".join(f"{k} {v[field]:g}" for k, v in PATTERN_DEFAULTS.items())
+
+
+def _noise_parser(sub) -> None:
+    from cltex.noise import PATTERNS, defaults, noise_image
+
+    d = defaults()
+    img = {k: v.default for k, v in inspect.signature(noise_image).parameters.items()}
+    p = sub.add_parser("noise", help="bake a noise pattern (fbm, turbulence, ridged, marble, wood) to an image",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("-o", "--output", default="noise.png",
+                   help="output file: .png (8/16-bit), .tif (float32) or .npy (float32)")
+    p.add_argument("--size", type=int, default=img["width"], help="image width and height in pixels")
+    p.add_argument("--height", type=int, default=None, help="image height, if not square")
+    p.add_argument("--pattern", choices=PATTERNS, default=d["pattern"])
+    p.add_argument("--octaves", type=float, default=d["octaves"], help="0 to 32; fractions blend the last octave")
+    p.add_argument("--lacunarity", type=float, default=d["lacunarity"])
+    p.add_argument("--gain", type=float, default=d["gain"])
+    p.add_argument("--frequency", type=float, default=d["frequency"], help="noise cells per domain unit")
+    p.add_argument("--offset", type=float, nargs=3, default=d["offset"], metavar=("X", "Y", "Z"))
+    p.add_argument("--seed", type=int, default=d["seed"], help="0 is Perlin's permutation")
+    p.add_argument("--period", type=int, default=d["period"], help="lattice cells after which the noise repeats")
+    p.add_argument("--tileable", action="store_true",
+                   help="set the period to the image's extent in cells, so the image tiles")
+    p.add_argument("--normalize", action=argparse.BooleanOptionalAction, default=d["normalize"])
+    p.add_argument("--ridge-offset", type=float, default=d["ridge_offset"])
+    p.add_argument("--pattern-frequency", type=float, default=d["pattern_frequency"],
+                   help=f"marble stripes / wood rings per noise unit (default: {_pattern_defaults('pattern_frequency')})")
+    p.add_argument("--distortion", type=float, default=d["distortion"],
+                   help=f"marble/wood turbulence amplitude (default: {_pattern_defaults('distortion')})")
+    p.add_argument("--extent", type=float, default=img["extent"], help="domain units across the image at zoom 1")
+    p.add_argument("--center", type=float, nargs=2, default=img["center"], metavar=("X", "Y"),
+                   help="domain point at the image centre (default: extent/2, extent/2)")
+    p.add_argument("--zoom", type=float, default=img["zoom"])
+    p.add_argument("--rotation", type=float, default=img["rotation"], help="degrees, counter-clockwise")
+    p.add_argument("--z", type=float, default=img["z"], help="evaluate 3D noise on the plane z (default: 2D noise)")
+    p.add_argument("--band-limit", action=argparse.BooleanOptionalAction, default=img["band_limit"],
+                   help="drop octaves finer than two pixels")
+    p.add_argument("--bits", type=int, choices=(8, 16), default=8, help="PNG bit depth")
+    p.add_argument("--range", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="values mapped to black and white in PNG output "
+                        "(default: -1 1 for normalised fbm, 0 1 otherwise)")
+    p.add_argument("--palette", choices=sorted(PALETTES), default="gray", help="colour ramp for PNG output")
+    p.add_argument("--dtype", choices=("float32", "float64"), default="float32", help="device precision")
+    p.set_defaults(func=cmd_noise)
+
+
+def cmd_noise(args) -> int:
+    from cltex.errors import InputError
+    from cltex.imageio import write_image
+    from cltex.noise import Noise, noise_image
+
+    period = args.period
+    if args.tileable:
+        cells = args.extent * args.frequency / args.zoom
+        if abs(cells - round(cells)) > 1e-9 or round(cells) < 1:
+            raise InputError(f"--tileable: the image spans {cells:g} noise cells "
+                             "(extent * frequency / zoom); it must be a whole number")
+        period = int(round(cells))
+    noise = Noise(pattern=args.pattern, octaves=args.octaves, lacunarity=args.lacunarity,
+                  gain=args.gain, frequency=args.frequency, offset=tuple(args.offset), seed=args.seed,
+                  period=period, normalize=args.normalize, ridge_offset=args.ridge_offset,
+                  pattern_frequency=args.pattern_frequency, distortion=args.distortion)
+    start = time.perf_counter()
+    values = noise_image(noise, args.size, args.height, extent=args.extent, center=args.center,
+                         zoom=args.zoom, rotation=args.rotation, z=args.z, band_limit=args.band_limit,
+                         dtype=np.dtype(args.dtype), runtime=args.device)
+    if args.output.lower().endswith(".png"):
+        lo, hi = args.range or ((-1.0, 1.0) if noise.pattern == "fbm" else (0.0, 1.0))
+        if not hi > lo:
+            raise InputError(f"--range: expected LO < HI, got {lo} {hi}")
+        values = _apply_palette(np.clip((values - lo) / (hi - lo), 0.0, 1.0), args.palette)
+    path = write_image(args.output, values, bits=args.bits)
+    h, w = values.shape[:2]
+    print(f"wrote {path} ({w}x{h}, {noise.pattern}, {noise.octaves:g} octaves) "
+          f"in {time.perf_counter() - start:.2f} s")
+    return 0
+
+
+def cmd_devices(args) -> int:
+    from cltex.runtime import Runtime, list_devices
+
+    chosen = Runtime(args.device).device
+    for info in list_devices():
+        mark = "*" if info.name == chosen.name.strip() and info.platform == chosen.platform.name.strip() else " "
+        print(f"{mark} {info}")
+    print("(* = the device cltex uses; choose with --device or CLTEX_DEVICE)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="cltex", description="OpenCL texturing engine: noise, bump and environment mapping")
+    parser.add_argument("--device", default=None,
+                        help="OpenCL device: 'platform:device' index, or part of a device or platform name "
+                             "(default: $CLTEX_DEVICE, $PYOPENCL_CTX, then the first CPU device)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    dev = sub.add_parser("devices", help="list OpenCL platforms and devices")
+    dev.set_defaults(func=cmd_devices)
+    _noise_parser(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    from cltex.errors import CltexError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except CltexError as exc:
+        print(f"cltex: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("cltex: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,151 @@
+"""Reading and writing images and arrays, atomically, through Pillow and NumPy.
+
+Formats by extension:
+  .png        8- or 16-bit, gray (H, W) or RGB(A) (H, W, 3|4); values in [0, 1] are scaled
+  .tif/.tiff  float32, one channel (Pillow's mode "F"), values as they are
+  .npy        float32 (or the array's float dtype), values as they are
+  .jpg/.jpeg  8-bit, read only for inputs (lossy: not offered as an output)
+
+Writes go to a temporary file in the target's folder and are renamed into place, so an
+interrupted or failed write never leaves a half-written file or destroys an older one.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+WRITE_FORMATS = (".png", ".tif", ".tiff", ".npy")
+READ_FORMATS = WRITE_FORMATS + (".jpg", ".jpeg")
+
+
+def _suffix(path: Path, allowed) -> str:
+    ext = path.suffix.lower()
+    if ext not in allowed:
+        raise InputError(f"{path}: unsupported file type {ext or '(none)'!r}; "
+                         f"expected one of {', '.join(allowed)}")
+    return ext
+
+
+def atomic_write(path, write) -> Path:
+    """Call ``write(tmp_path)`` then rename the temporary file onto ``path``."""
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise InputError(f"{path}: output folder {folder} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=folder)
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def to_unorm(values: np.ndarray, bits: int) -> np.ndarray:
+    """[0, 1] floats to unsigned integers of ``bits`` bits, rounded to nearest, clipped."""
+    top = (1 << bits) - 1
+    dtype = np.uint8 if bits == 8 else np.uint16
+    return np.clip(np.rint(np.asarray(values, np.float64) * top), 0, top).astype(dtype)
+
+
+def write_image(path, values, *, bits: int = 8) -> Path:
+    """Write (H, W) or (H, W, C) ``values`` to ``path`` (format from the extension).
+
+    PNG takes values in [0, 1] (clipped) and ``bits`` 8 or 16; TIFF and NPY keep floats.
+    """
+    from PIL import Image
+
+    path = Path(path)
+    ext = _suffix(path, WRITE_FORMATS)
+    arr = np.asarray(values)
+    if arr.ndim not in (2, 3) or (arr.ndim == 3 and arr.shape[2] not in (1, 3, 4)):
+        raise InputError(f"{path}: expected an (H, W) or (H, W, 1|3|4) image, got shape {arr.shape}")
+    if arr.ndim == 3 and arr.shape[2] == 1:
+        arr = arr[:, :, 0]
+    if ext == ".npy":
+        return atomic_write(path, lambda tmp: np.save(tmp, np.asarray(arr, np.float32)))
+    if ext in (".tif", ".tiff"):
+        if arr.ndim != 2:
+            raise InputError(f"{path}: float TIFF output takes one channel, got shape {arr.shape}")
+        img = Image.fromarray(np.ascontiguousarray(arr, np.float32), mode="F")
+        return atomic_write(path, lambda tmp: img.save(tmp, format="TIFF"))
+    if bits not in (8, 16):
+        raise InputError(f"bits: expected 8 or 16, got {bits!r}")
+    q = to_unorm(arr, bits)
+    if bits == 16 and q.ndim == 3:
+        # Pillow writes 16-bit PNGs in gray only; colour goes through _write_png16_rgb.
+        return atomic_write(path, lambda tmp: _write_png16_rgb(tmp, q))
+    img = Image.fromarray(q)  # uint8 -> L/RGB/RGBA, uint16 (H, W) -> I;16
+    return atomic_write(path, lambda tmp: img.save(tmp, format="PNG"))
+
+
+def _write_png16_rgb(path: Path, q: np.ndarray) -> None:
+    """16-bit RGB(A) PNG with zlib: Pillow cannot write 16 bits per channel in colour."""
+    import struct
+    import zlib
+
+    h, w, c = q.shape
+    color_type = {3: 2, 4: 6}[c]
+    raw = np.empty((h, 1 + w * c * 2), np.uint8)
+    raw[:, 0] = 0
+    raw[:, 1:] = q.astype(">u2").reshape(h, -1).view(np.uint8)
+
+    def chunk(tag: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
+
+    png = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, color_type, 0, 0, 0)) \
+        + chunk(b"IDAT", zlib.compress(raw.tobytes(), 6)) + chunk(b"IEND", b"")
+    path.write_bytes(png)
+
+
+def read_image(path, *, gray: bool = False) -> np.ndarray:
+    """Read an image or array as float32: PNG/JPEG scaled to [0, 1] by their bit depth,
+    TIFF and NPY as stored. ``gray=True`` returns (H, W), averaging colour channels
+    (Rec. 709 luma weights on the stored values)."""
+    from PIL import Image, UnidentifiedImageError
+
+    path = Path(path)
+    ext = _suffix(path, READ_FORMATS)
+    if not path.is_file():
+        raise InputError(f"{path}: file not found")
+    if ext == ".npy":
+        try:
+            arr = np.load(path, allow_pickle=False)
+        except ValueError as exc:
+            raise InputError(f"{path}: not a NumPy array file ({exc})") from None
+        if arr.dtype.kind not in "fiu":
+            raise InputError(f"{path}: expected a numeric array, got dtype {arr.dtype}")
+        arr = arr.astype(np.float32)
+    else:
+        try:
+            with Image.open(path) as img:
+                img.load()
+                mode = img.mode
+                arr = np.asarray(img)
+        except (UnidentifiedImageError, OSError) as exc:
+            raise InputError(f"{path}: not a readable image ({exc})") from None
+        if mode in ("I;16", "I;16B", "I;16L", "I"):
+            arr = arr.astype(np.float32) / (65535.0 if arr.max(initial=0) > 255 or mode.startswith("I;16") else 255.0)
+        elif mode == "F":
+            arr = arr.astype(np.float32)
+        else:
+            if mode not in ("L", "LA", "RGB", "RGBA"):
+                with Image.open(path) as img:
+                    arr = np.asarray(img.convert("RGBA" if "A" in mode else "RGB"))
+            arr = arr.astype(np.float32) / 255.0
+    if gray and arr.ndim == 3:
+        rgb = arr[:, :, :3] if arr.shape[2] >= 3 else arr[:, :, :1]
+        arr = rgb @ np.array([0.2126, 0.7152, 0.0722], np.float32) if rgb.shape[2] == 3 else rgb[:, :, 0]
+    if arr.ndim not in (2, 3):
+        raise InputError(f"{path}: expected a 2D image, got an array of shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{path}: contains NaN or infinite values")
+    return np.ascontiguousarray(arr, np.float32)

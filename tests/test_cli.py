@@ -1,0 +1,101 @@
+"""The command line, run in-process through cli.main(argv)."""
+
+import numpy as np
+import pytest
+from PIL import Image
+
+import cli
+from cltex import imageio
+
+
+def run(capsys, *argv):
+    code = cli.main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_noise_png_8_and_16_bit(tmp_path, capsys):
+    p8, p16 = tmp_path / "a.png", tmp_path / "b.png"
+    assert run(capsys, "noise", "-o", str(p8), "--size", "64")[0] == 0
+    assert run(capsys, "noise", "-o", str(p16), "--size", "64", "--bits", "16")[0] == 0
+    a8 = np.asarray(Image.open(p8))
+    a16 = np.asarray(Image.open(p16))
+    assert a8.shape == (64, 64) and a8.dtype == np.uint8
+    assert a16.max() > 255, "16-bit PNG should use the full range"
+    # the two encodings of the same values agree within half an 8-bit step
+    assert np.abs(a8 / 255.0 - a16 / 65535.0).max() <= 0.5 / 255 + 1e-6
+
+
+def test_noise_npy_matches_api(tmp_path, capsys):
+    import cltex
+
+    out = tmp_path / "n.npy"
+    assert run(capsys, "noise", "-o", str(out), "--size", "48", "--octaves", "3", "--seed", "7")[0] == 0
+    expected = cltex.noise_image(cltex.Noise(octaves=3, seed=7), 48)
+    np.testing.assert_array_equal(np.load(out), expected)
+
+
+def test_noise_float_tiff(tmp_path, capsys):
+    out = tmp_path / "n.tif"
+    assert run(capsys, "noise", "-o", str(out), "--size", "32", "--pattern", "ridged")[0] == 0
+    arr = imageio.read_image(out)
+    assert arr.dtype == np.float32 and arr.shape == (32, 32)
+    assert 0.0 <= arr.min() and arr.max() <= 1.0
+
+
+def test_tileable_image_wraps(tmp_path, capsys):
+    out = tmp_path / "t.npy"
+    assert run(capsys, "noise", "-o", str(out), "--size", "128", "--tileable", "--octaves", "5")[0] == 0
+    img = np.load(out)
+    inner = np.abs(np.diff(img, axis=1)).max()
+    wrap = np.abs(img[:, 0] - img[:, -1]).max()
+    assert wrap <= inner * 1.05, f"seam step {wrap} exceeds the largest inner step {inner}"
+    inner_rows = np.abs(np.diff(img, axis=0)).max()
+    assert np.abs(img[0] - img[-1]).max() <= inner_rows * 1.05
+
+
+def test_palette_gives_rgb(tmp_path, capsys):
+    out = tmp_path / "m.png"
+    assert run(capsys, "noise", "-o", str(out), "--size", "32", "--pattern", "marble", "--palette", "marble")[0] == 0
+    assert np.asarray(Image.open(out)).shape == (32, 32, 3)
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["noise", "--octaves", "40"], "octaves"),
+    (["noise", "--lacunarity", "0"], "lacunarity"),
+    (["noise", "--size", "0"], "width"),
+    (["noise", "--lacunarity", "1.5", "--period", "4"], "period"),
+    (["noise", "--tileable", "--frequency", "0.3"], "--tileable"),
+    (["noise", "-o", "out.bmp"], "unsupported file type"),
+    (["noise", "-o", "/no/such/folder/x.png"], "does not exist"),
+    (["noise", "--range", "1", "0"], "--range"),
+    (["--device", "no-such-device", "devices"], "no-such-device"),
+])
+def test_bad_input_is_one_line_error(tmp_path, capsys, monkeypatch, argv, needle):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = run(capsys, *argv)
+    assert code == 1
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("cltex: error:"), err
+    assert needle in lines[0]
+    assert "Traceback" not in err
+
+
+def test_failed_write_keeps_old_file(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "keep.png"
+    out.write_bytes(b"old contents")
+
+    def broken_save(self, fp, *a, **k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(Image.Image, "save", broken_save)
+    with pytest.raises(OSError):
+        cli.main(["noise", "-o", str(out), "--size", "16"])
+    assert out.read_bytes() == b"old contents"
+    assert [p.name for p in tmp_path.iterdir()] == ["keep.png"], "temporary file left behind"
+
+
+def test_devices_lists_the_chosen_device(capsys):
+    code, out, _ = run(capsys, "devices")
+    assert code == 0
+    assert any(line.startswith("*") for line in out.splitlines())

@@ -1,0 +1,49 @@
+"""Image I/O round trips and errors."""
+
+import numpy as np
+import pytest
+
+from cltex import imageio
+from cltex.errors import InputError
+
+
+@pytest.mark.parametrize("bits", [8, 16])
+def test_png_gray_round_trip(tmp_path, bits):
+    ramp = np.linspace(0, 1, 256, dtype=np.float32)[None, :].repeat(4, axis=0)
+    path = imageio.write_image(tmp_path / "r.png", ramp, bits=bits)
+    back = imageio.read_image(path)
+    step = 1.0 / ((1 << bits) - 1)
+    assert np.abs(back - ramp).max() <= 0.5 * step + 1e-7
+
+
+def test_png16_rgb_written_by_our_encoder_decodes(tmp_path):
+    import zlib
+
+    rgb = np.random.default_rng(0).random((5, 7, 3)).astype(np.float32)
+    path = imageio.write_image(tmp_path / "c.png", rgb, bits=16)
+    data = path.read_bytes()
+    idat = data[data.index(b"IDAT") + 4: data.index(b"IEND") - 8]
+    raw = np.frombuffer(zlib.decompress(idat), np.uint8).reshape(5, -1)[:, 1:]
+    decoded = raw.copy().view(">u2").reshape(5, 7, 3) / 65535.0
+    assert np.abs(decoded - rgb).max() <= 0.5 / 65535 + 1e-7
+
+
+def test_npy_and_tiff_keep_floats(tmp_path):
+    a = np.random.default_rng(1).normal(size=(9, 11)).astype(np.float32)
+    for name in ("a.npy", "a.tif"):
+        np.testing.assert_array_equal(imageio.read_image(imageio.write_image(tmp_path / name, a)), a)
+
+
+def test_errors_name_the_file(tmp_path):
+    with pytest.raises(InputError, match="missing.png"):
+        imageio.read_image(tmp_path / "missing.png")
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(b"not a png")
+    with pytest.raises(InputError, match="bad.png"):
+        imageio.read_image(bad)
+    nan = tmp_path / "nan.npy"
+    np.save(nan, np.array([[np.nan]], np.float32))
+    with pytest.raises(InputError, match="NaN"):
+        imageio.read_image(nan)
+    with pytest.raises(InputError, match="shape"):
+        imageio.write_image(tmp_path / "x.png", np.zeros((2, 2, 2)))
