@@ -270,12 +270,12 @@ def _scalars(values, dtype, count):
     return [dtype(x) for x in v[:count]]
 
 
-def _split64(q: np.ndarray):
+def _split64(q: np.ndarray, name: str = "points"):
     """float64 noise-space coordinates to (int32 lattice cell, fraction in [0, 1))."""
     cell = np.floor(q)
     frac = q - cell
     if np.any(np.abs(cell) >= 2 ** 31):
-        raise InputError("points: noise-space coordinates beyond 2**31 cells are not supported")
+        raise InputError(f"{name}: noise-space coordinates beyond 2**31 cells are not supported")
     return cell.astype(np.int32), frac
 
 
@@ -318,6 +318,11 @@ def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np
         vals, grads = np.zeros(0, real), np.zeros((0, dim), real)
         return (vals, grads) if gradient else vals
     offset = np.asarray(noise.offset[:dim], np.float64)
+    reach = float(np.abs(arr).max()) * noise.frequency + float(np.abs(offset).max())
+    limit = 2 ** 24 if noise.period is not None else 2 ** 31
+    if reach >= limit:
+        raise InputError(f"points: noise-space coordinates reach {reach:.3g} cells; "
+                         f"{'periodic ' if noise.period is not None else ''}noise supports < {limit:.3g}")
     if real is np.float64 or arr.dtype != np.float64:
         pts = np.ascontiguousarray(arr, dtype=real)
         o_cell, o_frac = _split64(offset)
@@ -398,7 +403,9 @@ def noise_image(noise: Noise = Noise(), width: int = 512, height: int | None = N
     if band_limit:
         noise = noise.replace(octaves=band_limited_octaves(noise, f * pixel))
     prog = _Program(rt, noise, dim, gradient, real)
-    o_cell, o_frac = _split64(q0)
+    o_cell, o_frac = _split64(q0, "center")
+    if noise.period is not None:   # exact: the noise repeats; keeps the kernel's cells < 2^24
+        o_cell = np.mod(o_cell, np.asarray(noise.period[:3])).astype(np.int32)
     args = [np.int32(width), np.int32(height), *_scalars(o_cell, np.int32, 3),
             *_scalars(o_frac, real, 3), *_scalars(f * ex, real, 3), *_scalars(f * ey, real, 3)]
     vals, grads = prog.run("noise_grid", (width, height), args, width * height)
