@@ -59,12 +59,15 @@ CLTEX_INLINE real cltex_bilinear(__global const float *tex, int w, int h, real u
     real w3 = (t) * (t) * (REAL_C(0.5) * (t) - REAL_C(0.5));
 
 CLTEX_INLINE real cltex_cr_row(__global const float *row, int c0, int c1, int c2, int c3,
-                               real w0, real w1, real w2, real w3)
+                               real w0, real w1, real w2, real w3, real ref)
 {
-    return w0 * (real)row[c0] + w1 * (real)row[c1] + w2 * (real)row[c2] + w3 * (real)row[c3];
+    return w0 * ((real)row[c0] - ref) + w1 * ((real)row[c1] - ref)
+         + w2 * ((real)row[c2] - ref) + w3 * ((real)row[c3] - ref);
 }
 
-/* Bicubic (Catmull-Rom) fetch at uv: 4 x 4 texels. */
+/* Bicubic (Catmull-Rom) fetch at uv: 4 x 4 texels, summed as offsets from the nearest
+ * lower-left texel so that a constant texture comes back exactly (the rounded weights
+ * do not sum to 1 exactly). */
 CLTEX_INLINE real cltex_bicubic(__global const float *tex, int w, int h, real u, real v)
 {
     real x = u * (real)w - REAL_C(0.5);
@@ -76,11 +79,29 @@ CLTEX_INLINE real cltex_bicubic(__global const float *tex, int w, int h, real u,
     int c2 = cltex_wrap(ix + 1, w), c3 = cltex_wrap(ix + 2, w);
     CLTEX_CR_WEIGHTS(fx, a0, a1, a2, a3)
     CLTEX_CR_WEIGHTS(fy, b0, b1, b2, b3)
-    real s = b0 * cltex_cr_row(tex + cltex_wrap(iy - 1, h) * w, c0, c1, c2, c3, a0, a1, a2, a3);
-    s += b1 * cltex_cr_row(tex + cltex_wrap(iy, h) * w, c0, c1, c2, c3, a0, a1, a2, a3);
-    s += b2 * cltex_cr_row(tex + cltex_wrap(iy + 1, h) * w, c0, c1, c2, c3, a0, a1, a2, a3);
-    s += b3 * cltex_cr_row(tex + cltex_wrap(iy + 2, h) * w, c0, c1, c2, c3, a0, a1, a2, a3);
-    return s;
+    int r1 = cltex_wrap(iy, h) * w;
+    real ref = (real)tex[r1 + c1];
+    real s = b0 * cltex_cr_row(tex + cltex_wrap(iy - 1, h) * w, c0, c1, c2, c3, a0, a1, a2, a3, ref);
+    s += b1 * cltex_cr_row(tex + r1, c0, c1, c2, c3, a0, a1, a2, a3, ref);
+    s += b2 * cltex_cr_row(tex + cltex_wrap(iy + 1, h) * w, c0, c1, c2, c3, a0, a1, a2, a3, ref);
+    s += b3 * cltex_cr_row(tex + cltex_wrap(iy + 2, h) * w, c0, c1, c2, c3, a0, a1, a2, a3, ref);
+    return ref + s;
+}
+
+/* 1 / sqrt(x), x > 0 and normal: rsqrt, native_rsqrt and 1 / sqrt are all out-of-line
+ * calls in PoCL (they stop the vectoriser), so: the bit-level guess 0x5f375a86 - (bits >> 1)
+ * (error < 3.5%) and three Newton steps (relative error ~1e-7), as envmap.cl does. */
+CLTEX_INLINE real cltex_rsqrt(real x)
+{
+#ifdef CLTEX_FP64
+    return 1.0 / sqrt(x);
+#else
+    float y = as_float(0x5f375a86 - (as_int(x) >> 1));
+    float hx = 0.5f * x;
+    y = y * (1.5f - hx * y * y);
+    y = y * (1.5f - hx * y * y);
+    return y * (1.5f - hx * y * y);
+#endif
 }
 
 /* log2 and exp2 without calls (PoCL's are out of line): exponent from the bits, and

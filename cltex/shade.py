@@ -1,0 +1,267 @@
+"""Per-pixel shading with bumped normals: Lambert + Blinn-Phong, linear light, sRGB out.
+
+    c = albedo * ambient + sum_l E_l (albedo max(n . L, 0) + ks [n . L > 0] max(n . H, 0)^shininess)
+
+L the unit direction towards light l, H = normalize(L + V), V the G-buffer's view_dir,
+E_l the light's colour (directional) or colour / distance^2 (point). Colours are linear
+(scene-referred) inside; the output is sRGB-encoded (IEC 61966-2-1) after clipping to
+[0, 1], unless ``srgb=False``. Albedo: a constant linear RGB, an (H, W, 3) linear
+per-pixel array, an sRGB texture image sampled at uv (bilinear, repeat), or a noise
+pattern (``NoiseAlbedo``) mixed between two linear colours.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .bump import (DEFAULT_STRENGTH, FILTERS, NoiseHeight, SCHEMES, WRAPS, _choice, _number,
+                   launch, pack_gbuffer, perturb_on_device)
+from .errors import InputError
+from .gbuffer import Camera, GBuffer, sphere_gbuffer
+from .noise import Noise, noise_at
+from .runtime import Runtime, resolve
+
+_FILE = "shade.cl"
+
+
+@dataclass(frozen=True)
+class Light:
+    """kind "directional": ``vector`` is the direction towards the light (normalised here);
+    kind "point": ``vector`` is its position. ``color`` is linear RGB radiance."""
+
+    kind: str = "directional"
+    vector: tuple = (-0.6, -0.9, 0.8)
+    color: tuple = (3.0, 3.0, 3.0)
+
+    def __post_init__(self):
+        _choice("light kind", self.kind, ("directional", "point"))
+        vec = np.asarray(self.vector, np.float64).reshape(-1)
+        col = np.asarray(self.color, np.float64).reshape(-1)
+        if vec.size != 3 or not np.all(np.isfinite(vec)):
+            raise InputError(f"light vector: expected 3 finite numbers, got {self.vector!r}")
+        if col.size != 3 or not np.all(np.isfinite(col)) or np.any(col < 0):
+            raise InputError(f"light color: expected 3 finite numbers >= 0, got {self.color!r}")
+        if self.kind == "directional":
+            if np.linalg.norm(vec) == 0:
+                raise InputError("light vector: a directional light needs a non-zero direction")
+            vec = vec / np.linalg.norm(vec)
+        object.__setattr__(self, "vector", tuple(vec.tolist()))
+        object.__setattr__(self, "color", tuple(col.tolist()))
+
+    def packed(self):
+        return [1.0 if self.kind == "point" else 0.0, *self.vector, *self.color, 0.0]
+
+
+@dataclass(frozen=True)
+class NoiseAlbedo:
+    """Albedo mix(color_a, color_b, t), t = clip((noise(scale x) + 1) / 2, 0, 1), x the world
+    position; colours linear RGB."""
+
+    noise: Noise = Noise(octaves=5, frequency=3.0)
+    color_a: tuple = (0.55, 0.12, 0.01)
+    color_b: tuple = (0.9, 0.32, 0.03)
+    scale: float = 1.0
+
+    def evaluate(self, gbuffer: GBuffer, runtime=None) -> np.ndarray:
+        hit = gbuffer.mask > 0.5
+        out = np.zeros(gbuffer.shape + (3,), np.float32)
+        if hit.any():
+            t = noise_at(gbuffer.position[hit] * np.float32(self.scale), self.noise, runtime=runtime)
+            t = np.clip((t.astype(np.float64) + 1) / 2, 0, 1)[:, None]
+            a, b = np.asarray(self.color_a), np.asarray(self.color_b)
+            out[hit] = a + t * (b - a)
+        return out
+
+
+def srgb_encode(c):
+    """Linear [0, 1] to sRGB (IEC 61966-2-1), float64; input clipped to [0, 1]."""
+    c = np.clip(np.asarray(c, np.float64), 0, 1)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1 / 2.4) - 0.055)
+
+
+def srgb_decode(c):
+    """sRGB [0, 1] to linear, float64; input clipped to [0, 1]."""
+    c = np.clip(np.asarray(c, np.float64), 0, 1)
+    return np.where(c <= 0.04045, c / 12.92, np.power((c + 0.055) / 1.055, 2.4))
+
+
+def _lights(lights):
+    lights = (lights,) if isinstance(lights, Light) else tuple(lights)
+    if not lights or not all(isinstance(l, Light) for l in lights):
+        raise InputError("lights: expected one or more Light objects")
+    if len(lights) > 16:
+        raise InputError(f"lights: at most 16, got {len(lights)}")
+    return lights
+
+
+def _rgb(name, value, lo=0.0):
+    arr = np.asarray(value, np.float64).reshape(-1)
+    if arr.size != 3 or not np.all(np.isfinite(arr)) or np.any(arr < lo):
+        raise InputError(f"{name}: expected 3 finite numbers >= {lo}, got {value!r}")
+    return arr
+
+
+def _albedo_mode(albedo, gbuffer, rt):
+    """(mode, planes (C, H, W) float32 or None, constant rgb, texture width, height)."""
+    H, W = gbuffer.shape
+    if isinstance(albedo, NoiseAlbedo):
+        albedo = albedo.evaluate(gbuffer, runtime=rt)
+    arr = np.asarray(albedo)
+    if arr.ndim == 1 or arr.ndim == 0:
+        return 0, None, _rgb("albedo", arr), 1, 1
+    if arr.ndim != 3 or arr.shape[2] != 3 or arr.dtype.kind not in "fiu":
+        raise InputError(f"albedo: expected 3 numbers, an (H, W, 3) array or a NoiseAlbedo, "
+                         f"got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError("albedo: expected finite values, found NaN or infinity")
+    planes = np.ascontiguousarray(np.moveaxis(arr, -1, 0), np.float32)
+    if arr.shape[:2] == (H, W):
+        return 1, planes, np.zeros(3), 1, 1
+    return 2, planes, np.zeros(3), arr.shape[1], arr.shape[0]
+
+
+def shade_on_device(rt, gbuffer: GBuffer, g, nrm, *, lights, albedo, ambient, ks, shininess,
+                    background, srgb):
+    """Run the shading kernel on device buffers (packed G-buffer ``g``, normals ``nrm``);
+    returns the device buffer of (3, H, W) float32 colours. Validates its own arguments."""
+    lights = _lights(lights)
+    ambient = _rgb("ambient", ambient)
+    background = _rgb("background", background)
+    ks = _number("ks", ks, 0.0)
+    shininess = _number("shininess", shininess, 0.0)
+    mode, planes, const, tw, th = _albedo_mode(albedo, gbuffer, rt)
+    H, W = gbuffer.shape
+    opts = [f"-DCLTEX_LIGHTS={len(lights)}", f"-DCLTEX_ALBEDO={mode}"]
+    if not srgb:
+        opts.append("-DCLTEX_LINEAR_OUT")
+    kern = rt.kernel(_FILE, "shade", tuple(opts))
+    alb = rt.to_device(planes if planes is not None else np.zeros(1, np.float32))
+    uv = rt.to_device(np.ascontiguousarray(np.moveaxis(gbuffer.uv, -1, 0)) if mode == 2
+                      else np.zeros(1, np.float32))
+    lb = rt.to_device(np.asarray([v for l in lights for v in l.packed()], np.float32))
+    out = rt.empty(3 * H * W * 4)
+    f = np.float32
+    kern.set_args(g, nrm, alb, uv, np.int32(tw), np.int32(th), lb, np.int32(W), np.int32(H),
+                  *map(f, const), *map(f, ambient), f(ks), f(shininess), *map(f, background), out)
+    launch(rt, kern, W, H)
+    rt.queue.finish()
+    return out
+
+
+def shade(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8),
+          ambient=(0.03, 0.03, 0.03), ks: float = 0.3, shininess: float = 40.0,
+          background=(0.0, 0.0, 0.0), srgb: bool = True,
+          runtime: Runtime | str | None = None) -> np.ndarray:
+    """Shade ``gbuffer`` with (H, W, 3) unit ``normals`` (e.g. from ``perturb_normals``):
+    (H, W, 3) float32, sRGB-encoded in [0, 1] (linear if ``srgb=False``); misses get
+    ``background`` (taken as already encoded)."""
+    if not isinstance(gbuffer, GBuffer):
+        raise InputError(f"gbuffer: expected a GBuffer, got {type(gbuffer).__name__}")
+    n = np.asarray(normals)
+    if n.shape != gbuffer.shape + (3,) or not np.all(np.isfinite(n)):
+        raise InputError(f"normals: expected finite values of shape {gbuffer.shape + (3,)}, "
+                         f"got {n.shape}")
+    rt = resolve(runtime)
+    H, W = gbuffer.shape
+    g = rt.to_device(pack_gbuffer(gbuffer))
+    nrm = rt.to_device(np.ascontiguousarray(np.moveaxis(n, -1, 0), np.float32))
+    out = shade_on_device(rt, gbuffer, g, nrm, lights=lights, albedo=albedo, ambient=ambient,
+                          ks=ks, shininess=shininess, background=background, srgb=srgb)
+    return np.moveaxis(rt.from_device(out, (3, H, W), np.float32), 0, -1)
+
+
+def shade_reference(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8),
+                    ambient=(0.03, 0.03, 0.03), ks: float = 0.3, shininess: float = 40.0,
+                    background=(0.0, 0.0, 0.0), srgb: bool = True, dtype=np.float64):
+    """The same shading in vectorised NumPy (constant or per-pixel albedo)."""
+    lights = _lights(lights)
+    f = lambda a: np.asarray(a, dtype)
+    P, V, n = f(gbuffer.position), f(gbuffer.view_dir), f(normals)
+    alb = np.broadcast_to(f(albedo), P.shape)
+    c = alb * f(ambient)
+    for l in lights:
+        vec, col = f(l.vector), f(l.color)
+        if l.kind == "point":
+            L = vec - P
+            d2 = np.sum(L * L, -1, keepdims=True)
+            L = L / np.sqrt(d2)
+            E = col / d2
+        else:
+            L, E = np.broadcast_to(vec, P.shape), col
+        Hh = L + V
+        Hh = Hh / np.linalg.norm(Hh, axis=-1, keepdims=True)
+        ndl = np.maximum(np.sum(n * L, -1, keepdims=True), 0)
+        ndh = np.maximum(np.sum(n * Hh, -1, keepdims=True), 0)
+        spec = np.where(ndl > 0, ks * ndh ** dtype(shininess), 0)
+        c = c + E * (alb * ndl + spec)
+    if srgb:
+        c = srgb_encode(c).astype(dtype)
+    return np.where(gbuffer.mask[..., None] > 0.5, c, f(background))
+
+
+def render(gbuffer: GBuffer, height, *, strength: float = DEFAULT_STRENGTH, scheme: str = "central",
+           filter: str = "bilinear", wrap: str = "repeat", face_viewer: bool = True,
+           lights=(Light(),), albedo=(0.8, 0.8, 0.8), ambient=(0.03, 0.03, 0.03),
+           ks: float = 0.3, shininess: float = 40.0, background=(0.0, 0.0, 0.0),
+           srgb: bool = True, runtime: Runtime | str | None = None) -> np.ndarray:
+    """Bump-map and shade ``gbuffer`` in one go, buffers staying on the device:
+    (H, W, 3) float32 sRGB (see ``perturb_normals`` and ``shade`` for the arguments)."""
+    if not isinstance(gbuffer, GBuffer):
+        raise InputError(f"gbuffer: expected a GBuffer, got {type(gbuffer).__name__}")
+    _choice("scheme", scheme, SCHEMES)
+    _choice("filter", filter, FILTERS)
+    _choice("wrap", wrap, WRAPS)
+    strength = _number("strength", strength)
+    rt = resolve(runtime)
+    H, W = gbuffer.shape
+    g = rt.to_device(pack_gbuffer(gbuffer))
+    nrm = perturb_on_device(rt, gbuffer, g, height, strength=strength, scheme=scheme,
+                            filter=filter, wrap=wrap, face_viewer=face_viewer)
+    out = shade_on_device(rt, gbuffer, g, nrm, lights=lights, albedo=albedo, ambient=ambient,
+                          ks=ks, shininess=shininess, background=background, srgb=srgb)
+    return np.moveaxis(rt.from_device(out, (3, H, W), np.float32), 0, -1)
+
+
+ORANGE = (0.80, 0.20, 0.012)   # linear RGB of orange peel (sRGB about (0.91, 0.48, 0.10))
+
+
+def render_bump_sphere(width: int = 512, height: int | None = None, *,
+                       amplitude: float = 0.005, frequency: float = 28.0, octaves: float = 3.0,
+                       seed: int = 0, bump: bool = True, camera: Camera | None = None,
+                       light=(-0.6, -0.9, 0.8), ks: float = 0.35, shininess: float = 60.0,
+                       runtime: Runtime | str | None = None) -> np.ndarray:
+    """The lecture's orange-peel sphere: (height, width, 3) float32 sRGB in [0, 1].
+
+    The unit sphere (``sphere_gbuffer``) bumped by a solid fBm height at the world position
+    (amplitude ``amplitude`` world units, ``frequency`` noise cells per unit, analytic
+    derivatives, no uv seam), turned into dimples by |noise|; orange albedo; one
+    directional light from ``light`` (towards the light); ``bump=False`` gives the smooth
+    sphere for comparison.
+    """
+    amplitude = _number("amplitude", amplitude)
+    cam = camera if camera is not None else Camera(eye=(0.0, -3.4, 0.9), fov=38.0)
+    gb = sphere_gbuffer(width, height, cam)
+    noise = Noise(pattern="fbm", octaves=octaves, frequency=_number("frequency", frequency, 0.0),
+                  seed=seed, gain=0.45)
+    src = _Dimples(NoiseHeight(noise, space="position"))
+    return render(gb, src, strength=amplitude if bump else 0.0, scheme="analytic", face_viewer=True,
+                  lights=(Light("directional", light, (1.7, 1.6, 1.5)),
+                          Light("directional", (0.8, 0.3, -0.2), (0.25, 0.3, 0.4))),
+                  albedo=ORANGE, ambient=(0.05, 0.05, 0.06), ks=ks, shininess=shininess,
+                  background=(0.08, 0.08, 0.09), runtime=runtime)
+
+
+class _Dimples:
+    """d = -|n|^(1/2)-like pits from fBm n: here -sqrt(n^2 + eps) (smooth |n|), whose
+    derivative -n n' / sqrt(n^2 + eps) follows from the analytic gradient."""
+
+    def __init__(self, source: NoiseHeight, eps: float = 0.01):
+        self.source, self.eps = source, eps
+
+    def evaluate(self, gbuffer, runtime=None):
+        d, du, dv = self.source.evaluate(gbuffer, runtime=runtime)
+        r = np.sqrt(d * d + self.eps)
+        return -r, -d * du / r, -d * dv / r

@@ -1,0 +1,409 @@
+"""Bump mapping: perturbed normals, height sampling and normal-map baking.
+
+Expected values come from conventions.md section 3 (Blinn 1978; the minus sign; the plane
+and sphere checks) and from closed forms computed here in float64. Tolerances are stated
+per test: float32 kernels are held to a few float32 ulps of the angle (1e-3 degrees is
+about 2e-5 rad, i.e. ~100 ulps of a unit vector's components after the texel-size
+division), float64 kernels to 1e-9 degrees.
+"""
+
+import numpy as np
+import pytest
+
+from cltex import bump as B
+from cltex import gbuffer as G
+from cltex.errors import InputError
+from cltex.imageio import read_image, write_image
+
+DIFF = B.SCHEMES[:-1]
+
+
+def texel_grid(W, H):
+    """(u, v) of every texel centre of a (H, W) image, v up."""
+    u = (np.arange(W) + 0.5) / W
+    v = 1 - (np.arange(H) + 0.5) / H
+    return np.broadcast_to(u[None, :], (H, W)), np.broadcast_to(v[:, None], (H, W))
+
+
+# G-buffers ------------------------------------------------------------------------------
+def test_sphere_gbuffer_frame():
+    gb = G.sphere_gbuffer(48, 40)
+    hit = gb.mask > 0.5
+    assert 0.3 < hit.mean() < 0.9
+    n = gb.normal[hit].astype(np.float64)
+    assert np.allclose(np.linalg.norm(n, axis=-1), 1, atol=1e-6)
+    assert np.allclose(n, gb.position[hit], atol=1e-6)          # unit sphere: n = p
+    cr = np.cross(gb.p_u[hit], gb.p_v[hit]).astype(np.float64)
+    assert np.all(np.sum(cr * n, -1) > 0)                       # n along p_u x p_v, outwards
+    assert np.allclose(np.linalg.norm(gb.view_dir[hit], axis=-1), 1, atol=1e-6)
+    assert np.all(np.sum(gb.view_dir[hit] * n, -1) > -1e-6)    # front faces only
+    p, _, _ = G.sphere_frame(gb.uv[hit][:, 0], gb.uv[hit][:, 1])
+    assert np.allclose(p, gb.position[hit], atol=1e-5)          # uv round trip
+    for name in ("position", "normal", "p_u", "uv", "depth", "view_dir"):
+        assert not np.any(getattr(gb, name)[~hit])             # a miss holds zeros
+
+
+def test_plane_gbuffer_frame():
+    gb = G.plane_gbuffer(32, 24)
+    hit = gb.mask > 0.5
+    assert hit.any() and not hit.all()
+    assert np.array_equal(gb.uv[hit], gb.position[hit][:, :2])
+    assert np.all(gb.normal[hit] == (0, 0, 1)) and np.all(gb.p_u[hit] == (1, 0, 0))
+    assert np.all(gb.depth[hit] > 0)
+
+
+# Sampling ---------------------------------------------------------------------------------
+def test_sample_texel_centres_and_wraps():
+    rng = np.random.default_rng(1)
+    tex = rng.random((5, 7))
+    u, v = texel_grid(7, 5)
+    for f in B.FILTERS:
+        assert np.allclose(B.sample(tex, u, v, filter=f), tex, atol=1e-12)   # interpolating
+    # u = 0: half a texel left of column 0, at row 2 centre
+    u0, v0 = np.array([0.0]), np.array([1 - 2.5 / 5])
+    rep = B.sample(tex, u0, v0, wrap="repeat")
+    assert np.isclose(rep[0], 0.5 * (tex[2, 6] + tex[2, 0]))
+    cla = B.sample(tex, u0, v0, wrap="clamp")
+    assert np.isclose(cla[0], tex[2, 0])
+    mir = B.sample(tex, u0, v0, wrap="mirror")
+    assert np.isclose(mir[0], tex[2, 0])                     # mirrored: texel -1 is texel 0
+    assert np.array_equal(B.wrap_index(np.array([-2, -1, 7, 8]), 7, "mirror"), [1, 0, 6, 5])
+
+
+def test_bicubic_reproduces_quadratics():
+    W = H = 16
+    u, v = texel_grid(W, H)
+    tex = (u - 0.3) ** 2 + 2 * v
+    uq = np.linspace(0.2, 0.8, 50)
+    vq = np.linspace(0.7, 0.25, 50)
+    got = B.sample(tex, uq, vq, filter="bicubic", wrap="clamp")
+    assert np.allclose(got, (uq - 0.3) ** 2 + 2 * vq, atol=1e-12)
+
+
+# The plane with a linear height: exact for every scheme --------------------------------
+A_, B_ = 0.25, -0.125     # dyadic: the texels are exact in float32
+
+
+def _plane_case(size=48, tex=64):
+    gb = G.plane_gbuffer(size, size)
+    u, v = texel_grid(tex, tex)
+    hgt = A_ * u + B_ * v
+    inner = (gb.mask > 0.5) & np.all((gb.uv > 4 / tex) & (gb.uv < 1 - 4 / tex), axis=-1)
+    expect = np.array([-A_, -B_, 1.0])
+    return gb, hgt, inner, expect / np.linalg.norm(expect)
+
+
+@pytest.mark.parametrize("scheme", DIFF)
+@pytest.mark.parametrize("filt", B.FILTERS)
+def test_plane_linear_height_exact(scheme, filt):
+    gb, hgt, inner, expect = _plane_case()
+    n = B.perturb_normals(gb, hgt, strength=1.0, scheme=scheme, filter=filt, wrap="clamp")
+    assert B.angle_deg(n[inner], expect).max() < 1e-3
+    n64 = B.perturb_normals(gb, hgt, strength=1.0, scheme=scheme, filter=filt, wrap="clamp",
+                            dtype=np.float64)
+    assert B.angle_deg(n64[inner], expect).max() < 1e-9
+
+
+def test_plane_strength_scales_slope():
+    gb, hgt, inner, _ = _plane_case()
+    n = B.perturb_normals(gb, hgt, strength=3.0, scheme="central", wrap="clamp", dtype=np.float64)
+    e = np.array([-3 * A_, -3 * B_, 1.0])
+    assert B.angle_deg(n[inner], e).max() < 1e-9
+
+
+def test_plane_degenerate_frame_uses_surface_gradient():
+    """p_v = p_u (zero-area uv): no tangent frame; the screen-space surface gradient still
+    gives the exact normal of the linear height (interior pixels, 0.01 degrees in float32)."""
+    gb, hgt, inner, expect = _plane_case()
+    broken = G.GBuffer(position=gb.position, normal=gb.normal, p_u=gb.p_u, p_v=gb.p_u, uv=gb.uv,
+                       depth=gb.depth, mask=gb.mask, view_dir=gb.view_dir)
+    n = B.perturb_normals(broken, hgt, strength=1.0, scheme="central", wrap="clamp")
+    hit = gb.mask > 0.5
+    assert np.all(np.isfinite(n)) and np.allclose(np.linalg.norm(n[hit], axis=-1), 1, atol=1e-5)
+    assert B.angle_deg(n[inner], expect).max() < 1e-2
+    n64 = B.perturb_normals(broken, hgt, strength=1.0, scheme="central", wrap="clamp", dtype=np.float64)
+    assert B.angle_deg(n64[inner], expect).max() < 1e-6
+
+
+def test_constant_height_leaves_normals_unchanged_exactly():
+    gb = G.sphere_gbuffer(40, 40)
+    for scheme in DIFF:
+        for filt in B.FILTERS:
+            n = B.perturb_normals(gb, np.full((16, 32), 0.37), strength=5.0, scheme=scheme, filter=filt)
+            assert np.array_equal(n, gb.normal)
+    n = B.perturb_normals(gb, np.random.default_rng(0).random((16, 32)), strength=0.0)
+    assert np.array_equal(n, gb.normal)
+
+
+# The sphere: error against the exact displaced surface ---------------------------------
+def sphere_height(A, k=3):
+    """d = A cos(2 pi k u) sin^2(pi v) and its exact derivatives."""
+    def f(u, v):
+        c, s = np.cos(2 * np.pi * k * u), np.sin(2 * np.pi * k * u)
+        sv, cv = np.sin(np.pi * v), np.cos(np.pi * v)
+        return A * c * sv ** 2, -A * 2 * np.pi * k * s * sv ** 2, A * c * 2 * np.pi * sv * cv
+    return f
+
+
+def exact_displaced_normal(uv, f):
+    """Unit normal of q = p + d n/|n| = (1 + d) p: q_u x q_v with q_u = (1 + d) p_u + d_u p."""
+    u, v = uv[..., 0].astype(np.float64), uv[..., 1].astype(np.float64)
+    p, pu, pv = G.sphere_frame(u, v)
+    d, du, dv = (a[..., None] for a in f(u, v))
+    n = np.cross((1 + d) * pu + du * p, (1 + d) * pv + dv * p)
+    with np.errstate(invalid="ignore", divide="ignore"):    # exact poles: 0 / 0, never hit
+        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+def lecture_sign_normal(uv, f):
+    """The lecture's printed formula n + d_u n x p_v + d_v n x p_u (wrong sign), float64."""
+    u, v = uv[..., 0].astype(np.float64), uv[..., 1].astype(np.float64)
+    _, pu, pv = G.sphere_frame(u, v)
+    _, du, dv = (a[..., None] for a in f(u, v))
+    n = np.cross(pu, pv)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return n + (du * np.cross(n, pv) + dv * np.cross(n, pu)) / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+def test_sphere_error_grows_as_amplitude_squared():
+    """Measured (analytic derivatives, 96^2 pixels): 0.0086 deg at A = 0.01, 0.88 deg at 0.1
+    (conventions.md quotes 0.02 and 1.6 for its height); the lecture's + sign: 1.1 deg at 0.01."""
+    gb = G.sphere_gbuffer(96, 96)
+    hit = gb.mask > 0.5
+    err = {}
+    for A in (0.01, 0.1):
+        f = sphere_height(A)
+        ex = exact_displaced_normal(gb.uv, f)
+        n = B.perturb_normals(gb, B.UVHeight(f), strength=1.0, scheme="analytic")
+        err[A] = B.angle_deg(n[hit], ex[hit]).max()
+        n64 = B.perturb_normals(gb, B.UVHeight(f), strength=1.0, scheme="analytic", dtype=np.float64)
+        assert abs(B.angle_deg(n64[hit], ex[hit]).max() - err[A]) < 1e-3 * max(err[A], 1e-2)
+    assert err[0.01] < 0.02
+    assert err[0.1] < 1.6
+    assert 70 < err[0.1] / err[0.01] < 130            # amplitude^2
+    wrong = B.angle_deg(lecture_sign_normal(gb.uv, sphere_height(0.01))[hit],
+                        exact_displaced_normal(gb.uv, sphere_height(0.01))[hit]).max()
+    assert wrong > 0.5                                 # degrees already at 0.01
+
+
+@pytest.mark.parametrize("scheme,bound", [("backward", 0.05), ("forward", 0.05), ("central", 0.012),
+                                          ("sobel", 0.012), ("scharr", 0.012)])
+def test_sphere_texture_schemes(scheme, bound):
+    """The height sampled into a 512 x 256 texture, bicubic: the difference schemes add
+    their truncation error to the formula's 0.0086 degrees at A = 0.01 (first-order
+    schemes measured 0.036, second-order 0.0087)."""
+    f = sphere_height(0.01)
+    gb = G.sphere_gbuffer(96, 96)
+    hit = gb.mask > 0.5
+    u, v = texel_grid(512, 256)
+    tex = f(u, v)[0]
+    n = B.perturb_normals(gb, tex, strength=1.0, scheme=scheme, filter="bicubic", wrap="repeat")
+    ex = exact_displaced_normal(gb.uv, f)
+    assert B.angle_deg(n[hit], ex[hit]).max() < bound
+
+
+def _pole_gbuffer(size=33):
+    """The sphere seen from below, the pole v = 0 at the centre pixel."""
+    return G.sphere_gbuffer(size, size, G.Camera(eye=(0, 0, -3), target=(0, 0, 0), up=(0, 1, 0)))
+
+
+@pytest.mark.parametrize("scheme", DIFF)
+def test_pole_finite_and_unit(scheme):
+    gb = _pole_gbuffer()
+    hit = gb.mask > 0.5
+    c = gb.shape[0] // 2
+    assert gb.uv[c, c, 1] < 1e-3 and np.abs(gb.p_u[c, c]).max() < 1e-2   # the frame degenerates
+    tex = np.random.default_rng(3).random((64, 128))
+    n = B.perturb_normals(gb, tex, strength=0.01, scheme=scheme)
+    assert np.all(np.isfinite(n))
+    assert np.allclose(np.linalg.norm(n[hit], axis=-1), 1, atol=1e-5)
+    assert B.angle_deg(n[c, c], gb.normal[c, c]) < 60        # sensible: tilted, not flipped
+
+
+def test_pole_analytic_noise():
+    gb = _pole_gbuffer()
+    hit = gb.mask > 0.5
+    n = B.perturb_normals(gb, B.NoiseHeight(), strength=0.005, scheme="analytic")
+    assert np.all(np.isfinite(n)) and np.allclose(np.linalg.norm(n[hit], axis=-1), 1, atol=1e-5)
+    assert B.angle_deg(n[hit], gb.normal[hit]).max() < 45
+
+
+# Kernel against the float64 reference ---------------------------------------------------
+REF_CASES = [(s, "bilinear", "repeat") for s in DIFF] + [
+    ("central", "bicubic", "clamp"), ("central", "bilinear", "mirror"), ("scharr", "bicubic", "mirror")]
+
+
+@pytest.mark.parametrize("scheme,filt,wrap", REF_CASES)
+def test_kernel_matches_reference(scheme, filt, wrap):
+    gb = G.sphere_gbuffer(40, 40)
+    tex = np.random.default_rng(7).random((24, 48)).astype(np.float32)
+    d, du, dv = B.derivatives_reference(tex, gb.uv[..., 0], gb.uv[..., 1], scheme=scheme,
+                                        filter=filt, wrap=wrap)
+    ref = B.perturb_reference(gb, d, du, dv, strength=0.002)
+    n64 = B.perturb_normals(gb, tex, strength=0.002, scheme=scheme, filter=filt, wrap=wrap,
+                            dtype=np.float64)
+    # 2e-7, not 1e-9: the kernel leans on the G-buffer's float32 unit normal N, the
+    # reference on p_u x p_v, and the two agree to float32 rounding only
+    assert np.abs(n64 - ref).max() < 2e-7
+    n32 = B.perturb_normals(gb, tex, strength=0.002, scheme=scheme, filter=filt, wrap=wrap)
+    assert np.abs(n32 - ref).max() < 2e-6
+
+
+def test_kernel_matches_reference_mirrored_uv():
+    """Mirrored uv (p_u negated, so p_u x p_v points inwards): still displaced along N."""
+    gb = G.sphere_gbuffer(32, 32)
+    hit = gb.mask > 0.5
+    flip = G.GBuffer(position=gb.position, normal=gb.normal, p_u=-gb.p_u, p_v=gb.p_v,
+                     uv=gb.uv, depth=gb.depth, mask=gb.mask, view_dir=gb.view_dir)
+    f = sphere_height(0.01)
+    src = B.UVHeight(lambda u, v: (lambda d, du, dv: (d, -du, dv))(*f(u, v)))   # d_u flips with p_u
+    n = B.perturb_normals(flip, src, strength=1.0, scheme="analytic", dtype=np.float64)
+    n0 = B.perturb_normals(gb, B.UVHeight(f), strength=1.0, scheme="analytic", dtype=np.float64)
+    assert np.abs(n - n0)[hit].max() < 1e-9
+    d, du, dv = src.evaluate(flip)
+    assert np.abs(B.perturb_reference(flip, d, du, dv, strength=1.0) - n).max() < 2e-7
+
+
+def test_face_viewer_bends_back():
+    gb = G.sphere_gbuffer(48, 48)
+    hit = gb.mask > 0.5
+    tex = np.random.default_rng(5).random((64, 128))
+    raw = B.perturb_normals(gb, tex, strength=0.05)
+    nv = np.sum(raw * gb.view_dir, -1)
+    assert (nv[hit] < 0).any()                         # grazing pixels do face away
+    bent = B.perturb_normals(gb, tex, strength=0.05, face_viewer=True)
+    nvb = np.sum(bent * gb.view_dir, -1)
+    assert nvb[hit].min() > 0
+    assert np.array_equal(bent[hit & (nv >= 0)], raw[hit & (nv >= 0)])   # others untouched
+    assert np.allclose(np.linalg.norm(bent[hit], axis=-1), 1, atol=1e-5)
+
+
+# Bad input ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_heights_raise(bad):
+    tex = np.zeros((8, 8))
+    tex[3, 4] = bad
+    with pytest.raises(InputError, match="height"):
+        B.perturb_normals(G.plane_gbuffer(8, 8), tex)
+    with pytest.raises(InputError, match="height"):
+        B.normal_map(tex)
+
+
+def test_bad_arguments_raise():
+    gb = G.plane_gbuffer(8, 8)
+    for kwargs, word in [({"scheme": "prewitt"}, "scheme"), ({"filter": "nearest"}, "filter"),
+                         ({"wrap": "border"}, "wrap"), ({"strength": np.nan}, "strength"),
+                         ({"scheme": "analytic"}, "analytic")]:
+        with pytest.raises(InputError, match=word):
+            B.perturb_normals(gb, np.zeros((4, 4)), **kwargs)
+    with pytest.raises(InputError, match="height"):
+        B.normal_map(np.zeros((4, 4, 3)))
+    with pytest.raises(InputError, match="green"):
+        B.normal_map(np.zeros((4, 4)), green="metal")
+
+
+# Normal maps -------------------------------------------------------------------------------
+def test_normal_map_flat():
+    rgb = B.normal_map(np.full((9, 21), 0.5))
+    assert np.array_equal(rgb, np.broadcast_to(np.float32([0.5, 0.5, 1.0]), rgb.shape))
+
+
+@pytest.mark.parametrize("scheme", DIFF)
+def test_normal_map_linear_ramp_exact(scheme):
+    """h = a u + b v: n = normalize(-s a, -s b, 1) in every interior texel (+Y up = +v)."""
+    W, H, a, b, s = 40, 24, 0.5, 0.25, 0.75
+    u, v = texel_grid(W, H)
+    rgb = B.normal_map(a * u + b * v, scheme=scheme, strength=s, wrap="clamp")
+    n = 2 * rgb[1:-1, 1:-1].astype(np.float64) - 1
+    assert B.angle_deg(n, [-s * a, -s * b, 1]).max() < 1e-3
+    dx = B.normal_map(a * u + b * v, scheme=scheme, strength=s, wrap="clamp", green="directx")
+    assert np.allclose(dx[..., 1], 1 - rgb[..., 1], atol=1e-6) and np.array_equal(dx[..., 0], rgb[..., 0])
+    ix = B.normal_map(a * u + b * v, scheme=scheme, strength=s, wrap="clamp", invert_x=True)
+    assert np.allclose(ix[..., 0], 1 - rgb[..., 0], atol=1e-6)
+
+
+@pytest.mark.parametrize("scheme,wrap,pix", [(s, w, 16) for s in DIFF for w in B.WRAPS]
+                         + [("sobel", "repeat", 1)])
+def test_normal_map_kernel_matches_numpy(scheme, wrap, pix):
+    """37 columns: 2 groups of 16 pixels per work item plus a tail launch of 5."""
+    tex = np.random.default_rng(11).random((23, 37)).astype(np.float32)
+    got = B.normal_map(tex, scheme=scheme, wrap=wrap, strength=0.02, pixels_per_item=pix)
+    ref = B.normal_map_reference(tex, scheme=scheme, wrap=wrap, strength=0.02)
+    assert np.abs(got - ref).max() < 1e-6
+
+
+def test_seam_column_repeat_vs_clamp():
+    """A tiling height sin(2 pi u): with wrap=repeat the edge columns are as good as the
+    rest; clamp (a non-wrapped filter) breaks the seam columns by degrees."""
+    W, H, s = 64, 8, 0.02
+    u, _ = texel_grid(W, H)
+    hgt = np.sin(2 * np.pi * u)
+    slope = -s * 2 * np.pi * np.cos(2 * np.pi * u) * np.sinc(2 / W)   # central difference of sin
+    exact = np.stack([slope, np.zeros_like(u), np.ones_like(u)], -1)
+    for wrap, seam_bound in (("repeat", 1e-3), ("clamp", None)):
+        n = 2 * B.normal_map(hgt, scheme="central", strength=s, wrap=wrap).astype(np.float64) - 1
+        err = B.angle_deg(n, exact)
+        assert err[:, 1:-1].max() < 1e-3
+        if seam_bound:
+            assert err[:, [0, -1]].max() < seam_bound
+        else:
+            assert err[:, [0, -1]].min() > 2.0
+
+
+def test_quantised_ramp_8bit():
+    """An 8-bit ramp over 1024 texels (4 texels per level, true slope 1): backward
+    differences see 0 or one level (0.0 or 4x the true slope); central halves the steps
+    (0 or 2x); Sobel and Scharr smooth across the ramp, not along it, so do not help.
+    Bicubic resampling of the same heights on a G-buffer does not remove it either:
+    the stair-steps are in the data. Pinned: the per-texel x-slopes take the stated values."""
+    W = 1024
+    u, _ = texel_grid(W, 4)
+    q = np.round(u * 255) / 255
+    level = W / 255                                     # one 8-bit step, as a slope
+    for scheme, allowed in (("backward", (0.0, 1.0)), ("central", (0.0, 0.5)),
+                            ("sobel", (0.0, 0.5)), ("scharr", (0.0, 0.5))):
+        n = 2 * B.normal_map_reference(q, scheme=scheme, strength=1.0, wrap="clamp")[:, 2:-2] - 1
+        steps = -n[..., 0] / n[..., 2] / level
+        assert np.all(np.isin(np.round(steps, 6), allowed)), scheme
+    n = 2 * B.normal_map(q, scheme="central", strength=1.0, wrap="clamp")[:, 2:-2].astype(np.float64) - 1
+    assert B.angle_deg(n, [-1.0, 0, 1]).max() > 15     # true tilt 45 deg: seen as 0 or 63.5 deg
+
+
+def _read_png16_rgb(path):
+    """16-bit RGB PNG as written by cltex.imageio (one IDAT, filter 0): Pillow reads 16-bit
+    colour PNGs as 8-bit, so read_image cannot check the 16-bit precision."""
+    import struct
+    import zlib
+
+    data = path.read_bytes()[8:]
+    chunks = {}
+    while data:
+        n = struct.unpack(">I", data[:4])[0]
+        chunks.setdefault(data[4:8], b"")
+        chunks[data[4:8]] += data[8:8 + n]
+        data = data[12 + n:]
+    w, h, depth, ctype = struct.unpack(">IIBB", chunks[b"IHDR"][:10])
+    assert (depth, ctype) == (16, 2)
+    raw = np.frombuffer(zlib.decompress(chunks[b"IDAT"]), np.uint8).reshape(h, 1 + 6 * w)
+    assert not raw[:, 0].any()
+    return raw[:, 1:].copy().view(">u2").reshape(h, w, 3).astype(np.float64) / 65535
+
+
+@pytest.mark.parametrize("bits", [8, 16])
+def test_normal_map_file_round_trip(tmp_path, bits):
+    W, H = 32, 16
+    u, v = texel_grid(W, H)
+    src = tmp_path / "h.png"
+    write_image(src, 0.25 + 0.5 * u, bits=16)
+    out = B.normal_map_file(src, tmp_path / "n.png", bits=bits, strength=0.5, wrap="clamp")
+    rgb = read_image(out) if bits == 8 else _read_png16_rgb(out)
+    assert rgb.shape == (H, W, 3)
+    n = 2 * rgb[:, 1:-1].astype(np.float64) - 1
+    tol = 1.5 if bits == 8 else 0.01                    # degrees: one 8-bit step is ~0.45 deg
+    assert B.angle_deg(n, [-0.25, 0, 1]).max() < tol
+    flat = tmp_path / "f.npy"
+    np.save(flat, np.zeros((4, 4), np.float32))
+    got = read_image(B.normal_map_file(flat, tmp_path / "f.png", bits=8))
+    assert np.array_equal(np.rint(got * 255), np.broadcast_to([128, 128, 255], got.shape))
+    with pytest.raises(InputError, match="bits"):
+        B.normal_map_file(flat, tmp_path / "g.png", bits=12)

@@ -1,0 +1,101 @@
+"""Shading: Lambert + Blinn-Phong in linear light, the sRGB transfer function, albedo
+sources, and the orange-peel sphere. sRGB values from IEC 61966-2-1; the kernel's
+call-free pow is held to 2e-6 relative, shaded colours to 1e-5 against float64 NumPy."""
+
+import numpy as np
+import pytest
+
+from cltex import bump as B
+from cltex import gbuffer as G
+from cltex import shade as S
+from cltex.errors import InputError
+from cltex.noise import Noise
+
+
+def test_srgb_reference_values():
+    assert np.isclose(S.srgb_encode(0.5), 0.7353569830524495)
+    assert np.isclose(S.srgb_encode(0.0031308), 0.04045, atol=1e-6)    # the two pieces meet
+    x = np.linspace(0, 1, 101)
+    assert np.allclose(S.srgb_decode(S.srgb_encode(x)), x, atol=1e-12)
+
+
+def _shade_both(gb, n, **kw):
+    got = S.shade(gb, n, **kw)
+    ref = S.shade_reference(gb, n, **kw)
+    return got, ref
+
+
+@pytest.mark.parametrize("srgb", [True, False])
+def test_shade_matches_reference(srgb):
+    gb = G.sphere_gbuffer(48, 40)
+    n = B.perturb_normals(gb, np.random.default_rng(2).random((32, 64)), strength=0.01)
+    lights = (S.Light("directional", (-0.5, -1, 0.7), (1.5, 1.4, 1.2)),
+              S.Light("point", (2.0, -2.0, 1.0), (4.0, 4.0, 5.0)))
+    got, ref = _shade_both(gb, n, lights=lights, albedo=(0.7, 0.3, 0.1), ks=0.4, shininess=33.0,
+                           background=(0.1, 0.2, 0.3), srgb=srgb)
+    assert np.abs(got - ref).max() < 1e-5
+    assert np.allclose(got[0, 0], (0.1, 0.2, 0.3))                     # a miss: background
+
+
+def test_lambert_cosine_law_and_srgb_out():
+    """n . L = 1/2, no specular, no ambient: linear = albedo E / 2; sRGB-encoded on output."""
+    gb = G.plane_gbuffer(8, 8)
+    hit = gb.mask > 0.5
+    L = S.Light("directional", (np.sqrt(3) / 2, 0, 0.5), (1.0, 1.0, 1.0))
+    lin = S.shade(gb, gb.normal, lights=(L,), albedo=(0.6, 0.4, 0.2), ks=0, ambient=(0, 0, 0), srgb=False)
+    assert np.allclose(lin[hit], (0.3, 0.2, 0.1), atol=1e-6)
+    enc = S.shade(gb, gb.normal, lights=(L,), albedo=(0.6, 0.4, 0.2), ks=0, ambient=(0, 0, 0))
+    assert np.allclose(enc[hit], S.srgb_encode([0.3, 0.2, 0.1]), rtol=2e-6, atol=1e-7)
+
+
+def test_specular_peak_blinn_phong():
+    """Light along the mirror direction: n . H = 1, so the highlight adds exactly ks E."""
+    gb = G.plane_gbuffer(16, 16)
+    hit = gb.mask > 0.5
+    i, j = np.argwhere(hit)[len(np.argwhere(hit)) // 2]
+    V = gb.view_dir[i, j].astype(np.float64)
+    Lvec = 2 * V[2] * np.array([0, 0, 1.0]) - V                         # reflect V about n
+    L = S.Light("directional", Lvec, (1, 1, 1))
+    a = S.shade(gb, gb.normal, lights=(L,), albedo=(0, 0, 0), ks=0.25, shininess=100,
+                ambient=(0, 0, 0), srgb=False)
+    assert np.isclose(a[i, j, 0], 0.25, rtol=1e-4)
+
+
+def test_albedo_sources():
+    gb = G.sphere_gbuffer(32, 32)
+    hit = gb.mask > 0.5
+    kw = dict(ks=0.0, ambient=(1, 1, 1), lights=(S.Light(color=(0, 0, 0)),), srgb=False)
+    per_pixel = np.broadcast_to(np.float32([0.2, 0.5, 0.7]), gb.shape + (3,))
+    assert np.allclose(S.shade(gb, gb.normal, albedo=per_pixel, **kw)[hit], (0.2, 0.5, 0.7))
+    tex = np.broadcast_to(S.srgb_encode([0.2, 0.5, 0.7]).astype(np.float32), (5, 9, 3))  # sRGB image
+    assert np.allclose(S.shade(gb, gb.normal, albedo=tex, **kw)[hit], (0.2, 0.5, 0.7), rtol=1e-5)
+    pat = S.shade(gb, gb.normal, albedo=S.NoiseAlbedo(Noise(octaves=3, frequency=4)), **kw)[hit]
+    lo, hi = np.minimum(S.NoiseAlbedo.color_a, S.NoiseAlbedo.color_b), np.maximum(
+        S.NoiseAlbedo.color_a, S.NoiseAlbedo.color_b)
+    assert np.all(pat >= lo - 1e-6) and np.all(pat <= hi + 1e-6) and pat[:, 0].std() > 0.01
+
+
+def test_shade_bad_input():
+    gb = G.plane_gbuffer(8, 8)
+    with pytest.raises(InputError, match="normals"):
+        S.shade(gb, np.zeros((4, 4, 3)))
+    with pytest.raises(InputError, match="albedo"):
+        S.shade(gb, gb.normal, albedo=np.zeros((8, 8, 2)))
+    with pytest.raises(InputError, match="light"):
+        S.Light("spot")
+    with pytest.raises(InputError, match="light vector"):
+        S.Light("directional", (0, 0, 0))
+    with pytest.raises(InputError, match="lights"):
+        S.shade(gb, gb.normal, lights=())
+
+
+def test_render_bump_sphere():
+    img = S.render_bump_sphere(96)
+    smooth = S.render_bump_sphere(96, bump=False)
+    assert img.shape == (96, 96, 3) and img.dtype == np.float32
+    assert np.all(np.isfinite(img)) and img.min() >= 0 and img.max() <= 1
+    assert np.allclose(img[0, 0], (0.08, 0.08, 0.09), atol=1e-6)      # background, as given
+    centre = img[30:66, 30:66]
+    assert centre[..., 0].mean() > centre[..., 2].mean() + 0.3                # orange
+    diff = np.abs(img - smooth).max(-1)[30:66, 30:66]
+    assert diff.mean() > 0.01                                                 # the bumps show
