@@ -2,6 +2,8 @@
 
     cltex devices                      list OpenCL platforms and devices
     cltex noise -o noise.png           bake a noise pattern to an image
+    cltex bump -o sphere.png           shade the lecture's orange-peel sphere
+    cltex normalmap height.png -o n.png   bake a tangent-space normal map
 
 Flags are the API's parameter names with dashes; their defaults are read from the API
 (``cltex.noise.defaults()`` and the signature of ``noise_image``), never typed here.
@@ -119,6 +121,78 @@ def cmd_noise(args) -> int:
     return 0
 
 
+def _defaults(func) -> dict:
+    return {k: v.default for k, v in inspect.signature(func).parameters.items()}
+
+
+def _bump_parser(sub) -> None:
+    from cltex.shade import render_bump_sphere
+
+    d = _defaults(render_bump_sphere)
+    p = sub.add_parser("bump", help="shade the orange-peel sphere: bump mapping from a noise height",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("-o", "--output", default="bump.png", help="output image (.png)")
+    p.add_argument("--size", type=int, default=d["width"], help="image width and height")
+    p.add_argument("--amplitude", type=float, default=d["amplitude"], help="bump height, world units")
+    p.add_argument("--frequency", type=float, default=d["frequency"], help="noise cells per unit")
+    p.add_argument("--octaves", type=float, default=d["octaves"])
+    p.add_argument("--seed", type=int, default=d["seed"])
+    p.add_argument("--bump", action=argparse.BooleanOptionalAction, default=d["bump"],
+                   help="--no-bump renders the smooth sphere, for comparison")
+    p.add_argument("--light", type=float, nargs=3, default=d["light"], metavar=("X", "Y", "Z"),
+                   help="direction towards the light")
+    p.add_argument("--ks", type=float, default=d["ks"], help="specular weight")
+    p.add_argument("--shininess", type=float, default=d["shininess"])
+    p.add_argument("--bits", type=int, choices=(8, 16), default=8)
+    p.set_defaults(func=cmd_bump)
+
+
+def cmd_bump(args) -> int:
+    from cltex.imageio import write_image
+    from cltex.shade import render_bump_sphere
+
+    start = time.perf_counter()
+    rgb = render_bump_sphere(args.size, amplitude=args.amplitude, frequency=args.frequency,
+                             octaves=args.octaves, seed=args.seed, bump=args.bump,
+                             light=tuple(args.light), ks=args.ks, shininess=args.shininess,
+                             runtime=args.device)
+    path = write_image(args.output, rgb, bits=args.bits)
+    print(f"wrote {path} ({args.size}x{args.size}) in {time.perf_counter() - start:.2f} s")
+    return 0
+
+
+def _normalmap_parser(sub) -> None:
+    from cltex.bump import GREENS, SCHEMES, WRAPS, normal_map
+
+    d = _defaults(normal_map)
+    p = sub.add_parser("normalmap", help="bake a tangent-space normal map from a height image",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("input", help="height image: grayscale PNG (8/16-bit), .tif or .npy")
+    p.add_argument("-o", "--output", default="normal.png", help=".png (8/16-bit), .npy or .tif")
+    p.add_argument("--scheme", choices=[s for s in SCHEMES if s != "analytic"], default=d["scheme"],
+                   help="derivative filter")
+    p.add_argument("--strength", type=float, default=d["strength"],
+                   help="height scale: world units per unit of height over a texture 1 unit across "
+                        "(GIMP's per-texel scale k is k / width)")
+    p.add_argument("--wrap", choices=WRAPS, default=d["wrap"], help="edge handling")
+    p.add_argument("--green", choices=GREENS, default=d["green"], help="+Y up (OpenGL) or down (DirectX)")
+    p.add_argument("--invert-x", action="store_true", default=d["invert_x"])
+    p.add_argument("--invert-y", action="store_true", default=d["invert_y"])
+    p.add_argument("--bits", type=int, choices=(8, 16), default=8)
+    p.set_defaults(func=cmd_normalmap)
+
+
+def cmd_normalmap(args) -> int:
+    from cltex.bump import normal_map_file
+
+    start = time.perf_counter()
+    path = normal_map_file(args.input, args.output, bits=args.bits, scheme=args.scheme,
+                           strength=args.strength, wrap=args.wrap, green=args.green,
+                           invert_x=args.invert_x, invert_y=args.invert_y, runtime=args.device)
+    print(f"wrote {path} in {time.perf_counter() - start:.2f} s")
+    return 0
+
+
 def cmd_devices(args) -> int:
     from cltex.runtime import Runtime, list_devices
 
@@ -139,6 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
     dev = sub.add_parser("devices", help="list OpenCL platforms and devices")
     dev.set_defaults(func=cmd_devices)
     _noise_parser(sub)
+    _bump_parser(sub)
+    _normalmap_parser(sub)
     return parser
 
 

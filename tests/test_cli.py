@@ -99,3 +99,36 @@ def test_devices_lists_the_chosen_device(capsys):
     code, out, _ = run(capsys, "devices")
     assert code == 0
     assert any(line.startswith("*") for line in out.splitlines())
+
+
+def test_bump_renders_a_lit_sphere(tmp_path, capsys):
+    out = tmp_path / "b.png"
+    assert run(capsys, "bump", "-o", str(out), "--size", "64")[0] == 0
+    rgb = np.asarray(Image.open(out)).astype(float)
+    assert rgb.shape == (64, 64, 3)
+    centre, corner = rgb[32, 32], rgb[2, 2]
+    assert centre.sum() > corner.sum() + 100, "the sphere should be brighter than the background"
+    assert centre[0] > centre[2], "orange: more red than blue"
+
+
+def test_normalmap_flat_height_is_flat_blue(tmp_path, capsys):
+    src, out = tmp_path / "h.npy", tmp_path / "n.png"
+    np.save(src, np.full((16, 16), 0.5, np.float32))
+    assert run(capsys, "normalmap", str(src), "-o", str(out))[0] == 0
+    rgb = np.asarray(Image.open(out)).astype(int)
+    # flat = (0, 0, 1) -> (128, 128, 255) in 8 bits (conventions.md section 3), within 1 step
+    assert np.abs(rgb - [128, 128, 255]).max() <= 1
+
+
+def test_normalmap_green_flip(tmp_path, capsys):
+    src = tmp_path / "ramp.npy"
+    np.save(src, np.tile(np.linspace(0, 1, 32, dtype=np.float32)[:, None], (1, 32)))
+    outs = []
+    for green in ("opengl", "directx"):
+        out = tmp_path / f"{green}.npy"
+        assert run(capsys, "normalmap", str(src), "-o", str(out), "--green", green,
+                   "--wrap", "clamp", "--strength", "0.05")[0] == 0
+        outs.append(np.load(out))
+    inner = (slice(2, -2), slice(2, -2))
+    np.testing.assert_allclose(outs[0][inner][..., 1], 1 - outs[1][inner][..., 1], atol=1e-6)
+    np.testing.assert_allclose(outs[0][inner][..., 0], outs[1][inner][..., 0], atol=1e-6)

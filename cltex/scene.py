@@ -1,0 +1,279 @@
+"""Scene files: TOML (the standard library's tomllib) read into frozen dataclasses.
+
+Every field has a default, so a scene file says only what differs from the built-in
+default scene. An unknown key, a wrong type or a bad value is an ``InputError`` that names
+the file, the key's path and what was expected, e.g.
+``scene.toml: objects[1].scale: expected a number or 3 numbers, got 'big'``.
+
+    [camera]            eye, target, up, fov (degrees), width, height
+    [environment]       kind = "sky" | "room" | "file"; file, layout, size, background
+    [[lights]]          kind = "directional" | "point"; vector, color
+    [materials.NAME]    albedo, albedo_noise, albedo_colors, bump_noise, bump_image,
+                        bump_strength, specular, shininess, reflectivity, ior
+    [[objects]]         mesh (primitive name or file), material, translate, rotate, scale
+    [output]            path, supersample
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+import typing
+from dataclasses import MISSING, dataclass, field, fields, replace
+from pathlib import Path
+
+from .errors import InputError
+
+Vec3 = typing.Tuple[float, float, float]
+PRIMITIVES = ("sphere", "icosphere", "torus", "plane", "box", "cylinder")
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    eye: Vec3 = (0.0, -5.2, 1.9)
+    target: Vec3 = (0.0, 0.0, 0.55)
+    up: Vec3 = (0.0, 0.0, 1.0)
+    fov: float = 38.0
+    width: int = 1024
+    height: int = 0          # 0: same as width
+
+
+@dataclass(frozen=True)
+class EnvironmentSpec:
+    kind: str = "sky"        # sky | room | file
+    file: str = ""           # for kind = "file": an image (cross, strip, lat-long, ...)
+    layout: str = ""         # "" guesses from the image's aspect
+    size: int = 256          # cube face size the environment is resampled to
+    background: bool = True  # show the environment where no object is hit (skybox)
+
+
+@dataclass(frozen=True)
+class LightSpec:
+    kind: str = "directional"
+    vector: Vec3 = (-0.5, -0.8, 0.9)
+    color: Vec3 = (2.8, 2.7, 2.5)
+
+
+@dataclass(frozen=True)
+class NoiseSpec:
+    pattern: str = "fbm"
+    octaves: float = 5.0
+    frequency: float = 4.0
+    lacunarity: float = 2.0
+    gain: float = 0.5
+    seed: int = 0
+    pattern_frequency: float = -1.0   # < 0: the pattern's default
+    distortion: float = -1.0          # < 0: the pattern's default
+
+
+@dataclass(frozen=True)
+class MaterialSpec:
+    albedo: Vec3 = (0.8, 0.8, 0.8)           # linear RGB
+    albedo_noise: typing.Optional[NoiseSpec] = None
+    albedo_colors: typing.Tuple[Vec3, Vec3] = ((0.2, 0.2, 0.2), (0.9, 0.9, 0.9))
+    albedo_image: str = ""                   # an sRGB image sampled at uv
+    bump_noise: typing.Optional[NoiseSpec] = None
+    bump_image: str = ""                     # a height image sampled at uv
+    bump_strength: float = 0.02              # world units per unit of height
+    specular: float = 0.25
+    shininess: float = 60.0
+    reflectivity: float = 0.0                # 1 = mirror (environment along the reflected ray)
+    ior: float = 0.0                         # > 0: refractive (glass), Schlick Fresnel mix
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    mesh: str = "sphere"
+    material: str = "default"
+    translate: Vec3 = (0.0, 0.0, 0.0)
+    rotate: Vec3 = (0.0, 0.0, 0.0)           # degrees about x, then y, then z
+    scale: typing.Union[float, Vec3] = 1.0
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    path: str = "render.png"
+    supersample: int = 1
+
+
+@dataclass(frozen=True)
+class Scene:
+    camera: CameraSpec = CameraSpec()
+    environment: EnvironmentSpec = EnvironmentSpec()
+    lights: typing.Tuple[LightSpec, ...] = (LightSpec(),)
+    materials: typing.Dict[str, MaterialSpec] = field(default_factory=dict)
+    objects: typing.Tuple[ObjectSpec, ...] = ()
+    output: OutputSpec = OutputSpec()
+    source: str = "<default scene>"
+
+
+def default_scene() -> Scene:
+    """The built-in scene that shows the three techniques together: an orange-peel
+    bump-mapped sphere with a noise albedo, a chrome sphere reflecting the environment,
+    a marble floor, and the environment as the background."""
+    return Scene(
+        materials={
+            "orange": MaterialSpec(albedo_noise=NoiseSpec(octaves=4, frequency=3.0),
+                                   albedo_colors=((0.50, 0.10, 0.005), (0.85, 0.28, 0.02)),
+                                   bump_noise=NoiseSpec(octaves=4, frequency=22.0),
+                                   bump_strength=0.012, specular=0.35, shininess=40.0),
+            "chrome": MaterialSpec(albedo=(0.95, 0.95, 0.95), specular=0.0, reflectivity=0.92),
+            "marble": MaterialSpec(albedo_noise=NoiseSpec(pattern="marble", octaves=6, frequency=0.9),
+                                   albedo_colors=((0.18, 0.19, 0.24), (0.92, 0.91, 0.88)),
+                                   specular=0.5, shininess=120.0, reflectivity=0.08),
+        },
+        objects=(
+            ObjectSpec(mesh="sphere", material="orange", translate=(-1.05, 0.0, 0.75), scale=0.75),
+            ObjectSpec(mesh="sphere", material="chrome", translate=(1.05, 0.2, 0.75), scale=0.75),
+            ObjectSpec(mesh="plane", material="marble", translate=(0.0, 1.0, 0.0), scale=(9.0, 9.0, 1.0)),
+        ),
+    )
+
+
+# --- validation ------------------------------------------------------------------
+
+def _fail(source: str, path: str, msg: str):
+    raise InputError(f"{source}: {path}: {msg}")
+
+
+def _number(src, path, value, integer=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        _fail(src, path, f"expected {'an integer' if integer else 'a number'}, got {value!r}")
+    if integer and not float(value).is_integer():
+        _fail(src, path, f"expected an integer, got {value!r}")
+    if not math.isfinite(value):
+        _fail(src, path, f"expected a finite number, got {value!r}")
+    return int(value) if integer else float(value)
+
+
+def _convert(src: str, path: str, tp, value):
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if tp is float:
+        return _number(src, path, value)
+    if tp is int:
+        return _number(src, path, value, integer=True)
+    if tp is bool:
+        if not isinstance(value, bool):
+            _fail(src, path, f"expected true or false, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            _fail(src, path, f"expected a string, got {value!r}")
+        return value
+    if origin is typing.Union:
+        if type(None) in args:
+            inner = [a for a in args if a is not type(None)][0]
+            return _convert(src, path, inner, value)
+        errors = []
+        for a in args:
+            try:
+                return _convert(src, path, a, value)
+            except InputError as exc:
+                errors.append(exc)
+        _fail(src, path, f"expected a number or 3 numbers, got {value!r}")
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            _fail(src, path, f"expected an array, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(src, f"{path}[{i}]", args[0], v) for i, v in enumerate(value))
+        if len(value) != len(args):
+            _fail(src, path, f"expected {len(args)} values, got {len(value)}")
+        return tuple(_convert(src, f"{path}[{i}]", a, v) for i, (a, v) in enumerate(zip(args, value)))
+    if origin is dict:
+        if not isinstance(value, dict):
+            _fail(src, path, f"expected a table, got {value!r}")
+        return {k: _convert(src, f"{path}.{k}", args[1], v) for k, v in value.items()}
+    if isinstance(tp, type) and hasattr(tp, "__dataclass_fields__"):
+        if not isinstance(value, dict):
+            _fail(src, path, f"expected a table, got {value!r}")
+        return _table(src, path, tp, value)
+    raise TypeError(tp)  # a schema bug, not a user error
+
+
+def _table(src: str, path: str, cls, data: dict):
+    hints = typing.get_type_hints(cls)
+    known = {f.name for f in fields(cls) if f.name != "source"}
+    kwargs = {}
+    for key, value in data.items():
+        where = f"{path}.{key}" if path else key
+        if key not in known:
+            _fail(src, where, f"unknown key; expected one of {', '.join(sorted(known))}")
+        kwargs[key] = _convert(src, where, hints[key], value)
+    return cls(**kwargs)
+
+
+def _check(scene: Scene) -> Scene:
+    src = scene.source
+    cam = scene.camera
+    if not 1 <= cam.width <= 16384 or not 0 <= cam.height <= 16384:
+        _fail(src, "camera.width", f"expected 1..16384 pixels, got {cam.width} x {cam.height}")
+    if not 0 < cam.fov < 180:
+        _fail(src, "camera.fov", f"expected degrees in (0, 180), got {cam.fov}")
+    env = scene.environment
+    if env.kind not in ("sky", "room", "file"):
+        _fail(src, "environment.kind", f"expected sky, room or file, got {env.kind!r}")
+    if env.kind == "file" and not env.file:
+        _fail(src, "environment.file", "expected an image path for kind = \"file\"")
+    if not 4 <= env.size <= 4096:
+        _fail(src, "environment.size", f"expected 4..4096, got {env.size}")
+    for i, light in enumerate(scene.lights):
+        if light.kind not in ("directional", "point"):
+            _fail(src, f"lights[{i}].kind", f"expected directional or point, got {light.kind!r}")
+    for name, mat in scene.materials.items():
+        for key in ("bump_strength", "specular", "shininess", "ior"):
+            if getattr(mat, key) < 0:
+                _fail(src, f"materials.{name}.{key}", f"expected >= 0, got {getattr(mat, key)}")
+        if not 0 <= mat.reflectivity <= 1:
+            _fail(src, f"materials.{name}.reflectivity", f"expected 0..1, got {mat.reflectivity}")
+    for i, obj in enumerate(scene.objects):
+        if obj.material != "default" and obj.material not in scene.materials:
+            _fail(src, f"objects[{i}].material",
+                  f"no material {obj.material!r}; defined: {', '.join(sorted(scene.materials)) or 'none'}")
+        if obj.mesh not in PRIMITIVES and not obj.mesh.lower().endswith(
+                (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")):
+            _fail(src, f"objects[{i}].mesh",
+                  f"expected a primitive ({', '.join(PRIMITIVES)}) or a mesh file, got {obj.mesh!r}")
+    if not 1 <= scene.output.supersample <= 8:
+        _fail(src, "output.supersample", f"expected 1..8, got {scene.output.supersample}")
+    return scene
+
+
+def load_scene(path) -> Scene:
+    """Read a scene file over the default scene: tables given replace the default's
+    (a file with [[objects]] replaces all default objects; [materials.x] adds or replaces
+    material x). Relative file paths inside are taken relative to the scene file."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: scene file not found")
+    try:
+        data = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: not valid TOML ({exc})") from None
+    src = str(path)
+    base = default_scene()
+    parsed = _table(src, "", Scene, data)
+    given = set(data)
+    scene = replace(
+        base,
+        camera=parsed.camera if "camera" in given else base.camera,
+        environment=parsed.environment if "environment" in given else base.environment,
+        lights=parsed.lights if "lights" in given else base.lights,
+        materials={**base.materials, **parsed.materials},
+        objects=parsed.objects if "objects" in given else base.objects,
+        output=parsed.output if "output" in given else base.output,
+        source=src,
+    )
+    scene = _resolve_paths(scene, path.parent)
+    return _check(scene)
+
+
+def _resolve_paths(scene: Scene, folder: Path) -> Scene:
+    def fix(p: str) -> str:
+        return str(folder / p) if p and not Path(p).is_absolute() else p
+
+    env = replace(scene.environment, file=fix(scene.environment.file))
+    mats = {k: replace(m, albedo_image=fix(m.albedo_image), bump_image=fix(m.bump_image))
+            for k, m in scene.materials.items()}
+    objs = tuple(o if o.mesh in PRIMITIVES else replace(o, mesh=fix(o.mesh)) for o in scene.objects)
+    return replace(scene, environment=env, materials=mats, objects=objs)
