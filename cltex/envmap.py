@@ -1,0 +1,537 @@
+"""Environment maps on the OpenCL device: cube maps (OpenGL conventions exactly), lat-long
+panoramas, GL sphere maps and Debevec angular maps; lookups by direction and conversions.
+
+Conventions (formulas in cltex/envmap_reference.py, the float64 reference)
+--------------------------------------------------------------------------
+* Cube: faces +X, -X, +Y, -Y, +Z, -Z; the OpenGL 4.6 face-selection table; face images
+  stored top row first and used unflipped (row = floor(t N), column = floor(s N)); ties
+  X > Y > Z. Filters: "nearest", "bilinear" (GL LINEAR, each face clamped: seams show),
+  "seamless" (ARB_seamless_cube_map; at a corner the missing texel is the mean of three).
+* Lat-long "y_up" (default): +Y up, +Z at the centre, +X at u = 3/4, seam at -Z (as
+  py360convert; the +Z cube face appears unmirrored in the middle). ``latlong_axes``:
+  "y_up_mirrored" (+X at u = 1/4) and "z_up" (Blender: +Z up, +X centre, -Y at u = 3/4).
+* Sphere map (GL SPHERE_MAP) and angular map (Debevec): +z at the centre, -z the rim,
+  pictures with +y up (row 0 at the top is +y).
+* Storage: ``EnvMap.data`` is planar float32 linear radiance, (C, 6, N, N) for a cube and
+  (C, H, W) for the 2D maps, C in 1..4. Directions are (..., 3), any non-zero length.
+
+Files: LDR images (.png, .jpg) are decoded from sRGB to linear on load and encoded to sRGB
+on save (values clipped to [0, 1]); .npy and .tif are linear as stored. HDR formats
+(.hdr, .exr) are not read yet.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import envmap_reference as ref
+from . import imageio
+from .errors import InputError
+from .runtime import Runtime, resolve
+
+PROJECTIONS = ref.PROJECTIONS            # cube, latlong, sphere, angular
+FILTERS = ref.FILTERS                    # nearest, bilinear, seamless
+LATLONG_AXES = tuple(ref.LATLONG_AXES)   # y_up, y_up_mirrored, z_up
+CUBE_LAYOUTS = ("hcross", "vcross", "strip", "vstrip", "faces")
+LAYOUTS = CUBE_LAYOUTS + ("latlong", "sphere", "angular")
+FACE_NAMES = ("posx", "negx", "posy", "negy", "posz", "negz")   # "{face}" in file templates
+LDR_SUFFIXES = (".png", ".jpg", ".jpeg")
+MAX_SUPERSAMPLE = 16
+_KERNEL_FILE = "envmap.cl"
+
+# (row, column) of each face in the crosses, in face-size units
+_HCROSS = {0: (1, 2), 1: (1, 0), 2: (0, 1), 3: (2, 1), 4: (1, 1), 5: (1, 3)}
+_VCROSS = {0: (1, 2), 1: (1, 0), 2: (0, 1), 3: (2, 1), 4: (1, 1), 5: (3, 1)}  # -Z rotated 180
+
+
+@dataclass(frozen=True)
+class EnvMap:
+    """An environment: ``projection`` in PROJECTIONS and planar float32 ``data``,
+    (C, 6, N, N) for "cube", (C, H, W) for "latlong", "sphere" and "angular".
+    ``latlong_axes`` says how a lat-long's pixels map to directions."""
+
+    projection: str
+    data: np.ndarray
+    latlong_axes: str = "y_up"
+
+    def __post_init__(self):
+        if self.projection not in PROJECTIONS:
+            raise InputError(f"projection: expected one of {', '.join(PROJECTIONS)}, "
+                             f"got {self.projection!r}")
+        if self.latlong_axes not in LATLONG_AXES:
+            raise InputError(f"latlong_axes: expected one of {', '.join(LATLONG_AXES)}, "
+                             f"got {self.latlong_axes!r}")
+        d = np.ascontiguousarray(self.data, dtype=np.float32)
+        want = 4 if self.projection == "cube" else 3
+        if d.ndim != want or not 1 <= d.shape[0] <= 4:
+            raise InputError(f"data: expected planar {'(C, 6, N, N)' if want == 4 else '(C, H, W)'} "
+                             f"with C in 1..4 for a {self.projection} map, got shape {d.shape}")
+        if self.projection == "cube" and (d.shape[1] != 6 or d.shape[2] != d.shape[3]):
+            raise InputError(f"data: a cube needs shape (C, 6, N, N), got {d.shape}")
+        if self.projection in ("sphere", "angular") and d.shape[1] != d.shape[2]:
+            raise InputError(f"data: a {self.projection} map must be square, got {d.shape[1:]}")
+        if min(d.shape[1:]) < 1 or not np.all(np.isfinite(d)):
+            raise InputError("data: expected a non-empty array of finite values")
+        object.__setattr__(self, "data", d)
+
+    @property
+    def channels(self) -> int:
+        return self.data.shape[0]
+
+    @property
+    def size(self) -> int:
+        """Face size N for a cube, height for the 2D maps."""
+        return self.data.shape[-1] if self.projection == "cube" else self.data.shape[1]
+
+    def faces(self) -> np.ndarray:
+        """A cube's faces as (6, N, N, C) (+X..-Z, top row first)."""
+        if self.projection != "cube":
+            raise InputError(f"env: faces() needs a cube map, got a {self.projection} map")
+        return np.moveaxis(self.data, 0, -1)
+
+    def image(self) -> np.ndarray:
+        """A 2D map as (H, W, C)."""
+        if self.projection == "cube":
+            raise InputError("env: image() needs a 2D map; use faces() or to_layout() for a cube")
+        return np.moveaxis(self.data, 0, -1)
+
+
+# Construction from arrays ------------------------------------------------------------
+def _hwc(arr, name: str) -> np.ndarray:
+    a = np.asarray(arr)
+    if a.dtype.kind not in "fiu":
+        raise InputError(f"{name}: expected a numeric image, got dtype {a.dtype}")
+    if a.ndim == 2:
+        a = a[:, :, None]
+    if a.ndim != 3 or not 1 <= a.shape[2] <= 4:
+        raise InputError(f"{name}: expected an (H, W) or (H, W, 1..4) image, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"{name}: contains NaN or infinite values")
+    return a.astype(np.float32)
+
+
+def from_faces(faces) -> EnvMap:
+    """A cube from six face images, +X, -X, +Y, -Y, +Z, -Z, each (N, N) or (N, N, C)
+    (a list, or one (6, N, N[, C]) array), top row first, as OpenGL takes them."""
+    if isinstance(faces, np.ndarray) and faces.ndim in (3, 4) and faces.shape[0] == 6:
+        faces = list(faces)
+    if not isinstance(faces, (list, tuple)) or len(faces) != 6:
+        raise InputError(f"faces: expected six face images (+X, -X, +Y, -Y, +Z, -Z), "
+                         f"got {len(faces) if isinstance(faces, (list, tuple)) else type(faces).__name__}")
+    imgs = [_hwc(f, f"faces[{ref.FACES[i]}]") for i, f in enumerate(faces)]
+    for i, im in enumerate(imgs):
+        if im.shape[0] != im.shape[1]:
+            raise InputError(f"faces[{ref.FACES[i]}]: a cube face must be square, got "
+                             f"{im.shape[1]}x{im.shape[0]} (width x height)")
+    first = imgs[0].shape
+    for i, im in enumerate(imgs):
+        if im.shape != first:
+            raise InputError(f"faces[{ref.FACES[i]}]: all faces must have the same size and "
+                             f"channels; +X is {first}, {ref.FACES[i]} is {im.shape}")
+    return EnvMap("cube", np.moveaxis(np.stack(imgs), -1, 0))
+
+
+def _layout_grid(layout: str, h: int, w: int, name: str):
+    cols, rows = {"hcross": (4, 3), "vcross": (3, 4), "strip": (6, 1), "vstrip": (1, 6)}[layout]
+    if w * rows != h * cols or w % cols:
+        raise InputError(f"{name}: a {layout} image needs width:height = {cols}:{rows} with "
+                         f"whole square faces, got {w}x{h}")
+    return w // cols
+
+
+def from_layout(image, layout: str, name: str = "image") -> EnvMap:
+    """A cube from one (H, W[, C]) image in ``layout``: "hcross" (4x3, -X +Z +X -Z across
+    the middle, +Y above and -Y below +Z), "vcross" (3x4, -Z below -Y rotated 180 degrees),
+    "strip" (6x1, +X..-Z left to right) or "vstrip" (1x6, OpenEXR's N x 6N, top to bottom)."""
+    if layout not in CUBE_LAYOUTS[:4]:
+        raise InputError(f"layout: expected one of {', '.join(CUBE_LAYOUTS[:4])}, got {layout!r}")
+    img = _hwc(image, name)
+    n = _layout_grid(layout, img.shape[0], img.shape[1], name)
+    faces = []
+    for f in range(6):
+        if layout in ("hcross", "vcross"):
+            r, c = (_HCROSS if layout == "hcross" else _VCROSS)[f]
+        else:
+            r, c = (0, f) if layout == "strip" else (f, 0)
+        face = img[r * n:(r + 1) * n, c * n:(c + 1) * n]
+        if layout == "vcross" and f == 5:
+            face = face[::-1, ::-1]
+        faces.append(face)
+    return from_faces(faces)
+
+
+def to_layout(env: EnvMap, layout: str) -> np.ndarray:
+    """A cube's (H, W, C) image in ``layout`` (see ``from_layout``); unused cross cells are 0."""
+    faces = _cube(env, "env").faces()
+    if layout not in CUBE_LAYOUTS[:4]:
+        raise InputError(f"layout: expected one of {', '.join(CUBE_LAYOUTS[:4])}, got {layout!r}")
+    n, c = faces.shape[1], faces.shape[3]
+    cols, rows = {"hcross": (4, 3), "vcross": (3, 4), "strip": (6, 1), "vstrip": (1, 6)}[layout]
+    out = np.zeros((rows * n, cols * n, c), np.float32)
+    for f in range(6):
+        if layout in ("hcross", "vcross"):
+            r, cc = (_HCROSS if layout == "hcross" else _VCROSS)[f]
+        else:
+            r, cc = (0, f) if layout == "strip" else (f, 0)
+        face = faces[f][::-1, ::-1] if layout == "vcross" and f == 5 else faces[f]
+        out[r * n:(r + 1) * n, cc * n:(cc + 1) * n] = face
+    return out
+
+
+def from_image(image, projection: str, latlong_axes: str = "y_up", name: str = "image") -> EnvMap:
+    """A 2D map ("latlong" 2:1, "sphere" or "angular" square) from an (H, W[, C]) image."""
+    img = _hwc(image, name)
+    h, w = img.shape[:2]
+    if projection == "latlong" and w != 2 * h:
+        raise InputError(f"{name}: a lat-long image needs width = 2 x height, got {w}x{h}")
+    if projection in ("sphere", "angular") and w != h:
+        raise InputError(f"{name}: a {projection} map must be square, got {w}x{h}")
+    if projection not in PROJECTIONS[1:]:
+        raise InputError(f"projection: expected latlong, sphere or angular, got {projection!r}")
+    return EnvMap(projection, np.moveaxis(img, -1, 0), latlong_axes)
+
+
+def _cube(env, name):
+    if not isinstance(env, EnvMap):
+        raise InputError(f"{name}: expected an EnvMap, got {type(env).__name__}")
+    if env.projection != "cube":
+        raise InputError(f"{name}: expected a cube map, got a {env.projection} map")
+    return env
+
+
+# Files -------------------------------------------------------------------------------
+def srgb_to_linear(c):
+    """IEC 61966-2-1 decode."""
+    c = np.asarray(c, np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def linear_to_srgb(c):
+    """IEC 61966-2-1 encode, input clipped to [0, 1]."""
+    c = np.clip(np.asarray(c, np.float64), 0, 1)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
+
+
+def _read(path, srgb) -> np.ndarray:
+    path = Path(path)
+    img = imageio.read_image(path)
+    if srgb if srgb is not None else path.suffix.lower() in LDR_SUFFIXES:
+        img = srgb_to_linear(img).astype(np.float32)
+    return img
+
+
+def load(path, layout: str | None = None, *, srgb: bool | None = None,
+         latlong_axes: str = "y_up") -> EnvMap:
+    """Read an environment map.
+
+    path : a file, six files (+X, -X, +Y, -Y, +Z, -Z), or a template containing "{face}"
+        (filled with posx, negx, posy, negy, posz, negz).
+    layout : one of LAYOUTS, or None to guess from the aspect (4:3 hcross, 3:4 vcross,
+        6:1 strip, 1:6 vstrip, 2:1 latlong; a square image needs "sphere" or "angular").
+    srgb : decode sRGB to linear; None: for .png/.jpg only.
+    """
+    if isinstance(path, (list, tuple)) or "{face}" in str(path):
+        paths = list(path) if isinstance(path, (list, tuple)) else \
+            [str(path).replace("{face}", f) for f in FACE_NAMES]
+        if len(paths) != 6:
+            raise InputError(f"path: expected six face files, got {len(paths)}")
+        return from_faces([_read(p, srgb) for p in paths])
+    img = _read(path, srgb)
+    h, w = img.shape[:2]
+    if layout is None:
+        guesses = {(4, 3): "hcross", (3, 4): "vcross", (6, 1): "strip", (1, 6): "vstrip",
+                   (2, 1): "latlong"}
+        g = math.gcd(w, h)
+        layout = guesses.get((w // g, h // g))
+        if layout is None:
+            raise InputError(f"{path}: cannot tell the layout of a {w}x{h} image; pass layout= "
+                             f"one of {', '.join(LAYOUTS)}")
+    if layout in CUBE_LAYOUTS[:4]:
+        return from_layout(img, layout, name=str(path))
+    if layout in ("latlong", "sphere", "angular"):
+        return from_image(img, layout, latlong_axes, name=str(path))
+    raise InputError(f"layout: expected one of {', '.join(LAYOUTS)}, got {layout!r}")
+
+
+def save(env: EnvMap, path, layout: str | None = None, *, srgb: bool | None = None,
+         bits: int = 8) -> list[Path]:
+    """Write ``env``; a cube as ``layout`` (default "hcross"; "faces" needs a "{face}"
+    template). PNG output is sRGB-encoded (srgb=None), .npy/.tif linear. Returns the paths."""
+    path = str(path)
+    suffix = Path(path).suffix.lower()
+    encode = srgb if srgb is not None else suffix in LDR_SUFFIXES
+
+    def write(p, img):
+        img = linear_to_srgb(img) if encode else img
+        return imageio.write_image(p, img, bits=bits)
+
+    if env.projection == "cube":
+        layout = layout or "hcross"
+        if layout == "faces":
+            if "{face}" not in path:
+                raise InputError(f"path: layout 'faces' needs a template with {{face}}, got {path!r}")
+            return [write(path.replace("{face}", n), f) for n, f in zip(FACE_NAMES, env.faces())]
+        return [write(path, to_layout(env, layout))]
+    if layout not in (None, env.projection):
+        raise InputError(f"layout: a {env.projection} map is written as itself; convert() first")
+    return [write(path, env.image())]
+
+
+# Device execution ----------------------------------------------------------------------
+def _options(src: EnvMap, filter: str, real, dst: str | None = None, k: int = 1):
+    if filter not in FILTERS:
+        raise InputError(f"filter: expected one of {', '.join(FILTERS)}, got {filter!r}")
+    opts = [f"-DCLTEX_SRC={PROJECTIONS.index(src.projection)}",
+            f"-DCLTEX_FILTER={FILTERS.index(filter)}", f"-DCLTEX_CHANNELS={src.channels}"]
+    if dst is not None:
+        opts += [f"-DCLTEX_DST={PROJECTIONS.index(dst)}", f"-DCLTEX_SUPER={k}"]
+    if real is np.float64:
+        opts.append("-DCLTEX_FP64")
+    return tuple(opts)
+
+
+def _src_args(rt, env: EnvMap, real):
+    buf = _upload(rt, env)
+    n0 = env.data.shape[-1]
+    n1 = env.data.shape[-2]
+    m = ref.LATLONG_AXES[env.latlong_axes]
+    return [buf, np.int32(n0), np.int32(n1), *[real(v) for v in m.reshape(-1)]]
+
+
+_uploads: dict = {}
+
+
+def _upload(rt, env: EnvMap):
+    """Device copy of env.data, kept while the same array object is alive and used."""
+    key = (id(rt), id(env.data))
+    hit = _uploads.get(key)
+    if hit is not None and hit[0] is env.data:
+        return hit[1]
+    buf = rt.to_device(pad_cube(env.data) if env.projection == "cube" else env.data)
+    _uploads.clear()  # one environment at a time is enough to skip repeat uploads
+    _uploads[key] = (env.data, buf)
+    return buf
+
+
+def pad_cube(data: np.ndarray) -> np.ndarray:
+    """(C, 6, N, N) -> (C, 6, N + 2, N + 2) with a one-texel border ring per face holding
+    the ARB_seamless_cube_map neighbours (``envmap_reference.seamless_texel``); each ring
+    corner is the mean of the three texels that meet at that cube corner. The kernels
+    read the seamless 2x2 footprint from it directly."""
+    c, _, n, _ = data.shape
+    out = np.zeros((c, 6, n + 2, n + 2), np.float32)
+    out[:, :, 1:-1, 1:-1] = data
+    flat = data.reshape(c, -1)
+    k = np.arange(-1, n + 1)
+    f, j, i = np.meshgrid(np.arange(6), k, k, indexing="ij")
+    ring = (i < 0) | (i >= n) | (j < 0) | (j >= n)
+    f, j, i = f[ring], j[ring], i[ring]
+    f2, i2, j2, corner = ref.seamless_texel(f, i, j, n)
+    vals = flat[:, (f2 * n + j2) * n + i2]
+    ci, cj = np.clip(i, 0, n - 1), np.clip(j, 0, n - 1)
+    three = []
+    for ii, jj in ((ci, cj), (i, cj), (ci, j)):
+        g, a, b, _ = ref.seamless_texel(f, ii, jj, n)
+        three.append(flat[:, (g * n + b) * n + a])
+    vals = np.where(corner, sum(three) / 3, vals)
+    out[:, f, j + 1, i + 1] = vals
+    return out
+
+
+def _launch(rt, kern, size):
+    """Exact launches (no bounds checks in the kernels): axis 0 as a multiple of 16 plus a tail."""
+    import pyopencl as cl
+
+    n0, rest = size[0], tuple(size[1:])
+    main = n0 // 16 * 16
+    if main:
+        cl.enqueue_nd_range_kernel(rt.queue, kern, (main, *rest), (16, *(1 for _ in rest)))
+    if n0 > main:
+        cl.enqueue_nd_range_kernel(rt.queue, kern, (n0 - main, *rest), None,
+                                   global_work_offset=(main, *(0 for _ in rest)))
+
+
+def _real(dtype):
+    real = np.dtype(dtype).type
+    if real not in (np.float32, np.float64):
+        raise InputError(f"dtype: expected float32 or float64, got {np.dtype(dtype)}")
+    return real
+
+
+def sample(env: EnvMap, directions, filter: str = "seamless", *, dtype=np.float32,
+           runtime: Runtime | str | None = None) -> np.ndarray:
+    """Look ``env`` up along ``directions``.
+
+    Parameters
+    ----------
+    env : EnvMap
+    directions : (..., 3) float, finite and non-zero (need not be unit length)
+    filter : "nearest", "bilinear" or "seamless" (2D maps: "seamless" is bilinear)
+    dtype : float32, or float64 (the device's fp64 variant, for accuracy checks)
+
+    Returns
+    -------
+    (..., C) array of ``dtype``: linear radiance.
+    """
+    if not isinstance(env, EnvMap):
+        raise InputError(f"env: expected an EnvMap, got {type(env).__name__}")
+    real = _real(dtype)
+    shape = np.shape(directions)[:-1]
+    d = ref.check_directions(directions)
+    m = len(d)
+    if m == 0:
+        return np.zeros(shape + (env.channels,), real)
+    rt = resolve(runtime)
+    if real is np.float64:
+        rt.require_fp64("dtype=float64")
+    kern = rt.kernel(_KERNEL_FILE, "envmap_sample", _options(env, filter, real))
+    dirs = rt.to_device(np.ascontiguousarray(d.T, dtype=real))
+    out = rt.empty(m * env.channels * np.dtype(real).itemsize)
+    kern.set_args(*_src_args(rt, env, real), dirs, np.int32(m), out)
+    _launch(rt, kern, (m,))
+    res = rt.from_device(out, (env.channels, m), real)
+    return res.T.reshape(shape + (env.channels,))
+
+
+def _density(projection: str, size: int) -> float:
+    """Texels per radian at the centre of the map (texel spacing there)."""
+    return {"cube": size / 2, "latlong": size / math.pi, "sphere": size / 4,
+            "angular": size / (2 * math.pi)}[projection]
+
+
+def supersample_factor(src: EnvMap, to: str, size: int) -> int:
+    """k of the k x k subsamples per output texel: the source's texel density over the
+    output's (at the maps' centres), rounded up, in [1, MAX_SUPERSAMPLE]."""
+    ratio = _density(src.projection, src.size) / _density(to, size)
+    return int(min(max(math.ceil(ratio - 1e-9), 1), MAX_SUPERSAMPLE))
+
+
+def convert(env: EnvMap, to: str, size: int, *, filter: str = "seamless",
+            supersample: int | None = None, latlong_axes: str = "y_up",
+            runtime: Runtime | str | None = None) -> EnvMap:
+    """Resample ``env`` into projection ``to`` on the device.
+
+    size : face size N for "cube", height H for "latlong" (width 2H), diameter for the discs.
+    supersample : k x k subsamples per output texel, each weighted by its solid angle, so
+        a map shrunk is averaged over each output texel's solid angle; None chooses k from
+        the size change (``supersample_factor``). Each subsample is a ``filter`` lookup.
+    Disc-map texels outside the disc are 0.
+    """
+    if not isinstance(env, EnvMap):
+        raise InputError(f"env: expected an EnvMap, got {type(env).__name__}")
+    if to not in PROJECTIONS:
+        raise InputError(f"to: expected one of {', '.join(PROJECTIONS)}, got {to!r}")
+    if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or not 1 <= size <= 16384:
+        raise InputError(f"size: expected an integer in [1, 16384], got {size!r}")
+    k = supersample_factor(env, to, size) if supersample is None else supersample
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= 64:
+        raise InputError(f"supersample: expected an integer in [1, 64], got {supersample!r}")
+    if latlong_axes not in LATLONG_AXES:
+        raise InputError(f"latlong_axes: expected one of {', '.join(LATLONG_AXES)}, got {latlong_axes!r}")
+    rt = resolve(runtime)
+    real = np.float32
+    kern = rt.kernel(_KERNEL_FILE, "envmap_resample", _options(env, filter, real, to, int(k)))
+    w, h, planes = {"cube": (size, size, 6), "latlong": (2 * size, size, 1)}.get(to, (size, size, 1))
+    out = rt.empty(w * h * planes * env.channels * 4)
+    world_from_map = ref.LATLONG_AXES[latlong_axes].T
+    kern.set_args(*_src_args(rt, env, real), np.int32(w), np.int32(h),
+                  *[real(v) for v in world_from_map.reshape(-1)], out)
+    _launch(rt, kern, (w, h, planes))
+    shape = (env.channels, 6, h, w) if to == "cube" else (env.channels, h, w)
+    return EnvMap(to, rt.from_device(out, shape, np.float32), latlong_axes)
+
+
+def to_latlong(env: EnvMap, height: int, **kw) -> EnvMap:
+    """``convert(env, "latlong", height, ...)``: a (C, H, 2H) panorama."""
+    return convert(env, "latlong", height, **kw)
+
+
+def to_cube(env: EnvMap, size: int, **kw) -> EnvMap:
+    """``convert(env, "cube", size, ...)``: a (C, 6, N, N) cube."""
+    return convert(env, "cube", size, **kw)
+
+
+# The CLI's `cltex envmap convert IN OUT --to ... --size N`: one call.
+CONVERT_TARGETS = ("cube", "cross", "vcross", "strip", "vstrip", "latlong", "sphere", "angular")
+
+
+def convert_file(src, dst, to: str, size: int, *, layout: str | None = None,
+                 latlong_axes: str = "y_up", out_latlong_axes: str | None = None,
+                 filter: str = "seamless", supersample: int | None = None,
+                 runtime: Runtime | str | None = None) -> list[Path]:
+    """Read ``src`` (``load``; ``layout`` None guesses), convert to ``to`` (a projection, or a
+    cube layout: "cube" writes six files from a "{face}" template if ``dst`` has one, else a
+    horizontal cross; "cross" = hcross), write ``dst``. Returns the written paths."""
+    if to not in CONVERT_TARGETS:
+        raise InputError(f"to: expected one of {', '.join(CONVERT_TARGETS)}, got {to!r}")
+    env = load(src, layout, latlong_axes=latlong_axes)
+    proj = to if to in PROJECTIONS else "cube"
+    out = convert(env, proj, size, filter=filter, supersample=supersample,
+                  latlong_axes=out_latlong_axes or latlong_axes, runtime=runtime)
+    if proj != "cube":
+        return save(out, dst)
+    lay = {"cross": "hcross", "cube": "faces" if "{face}" in str(dst) else "hcross"}.get(to, to)
+    return save(out, dst, lay)
+
+
+# Procedural environments (float64 functions of direction, so tests have exact values) ----
+SUN_DIRECTION = (0.35, 0.45, 0.82)
+
+
+def sky_radiance(directions, sun=SUN_DIRECTION, sun_radius_deg: float = 3.0,
+                 sun_intensity: float = 50.0) -> np.ndarray:
+    """(M, 3) linear RGB of a sky: a zenith-to-horizon blue gradient above, a brown ground
+    below (+Y up), and a sun disc with a smooth one-degree edge of ``sun_intensity``."""
+    d = ref.check_directions(directions)
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    y = d[:, 1:2]
+    zenith, horizon = np.array([0.10, 0.25, 0.65]), np.array([0.70, 0.80, 0.95])
+    ground = np.array([0.20, 0.15, 0.10])
+    up = np.clip(y, 0, 1) ** 0.5
+    sky = horizon + (zenith - horizon) * up
+    blend = np.clip(y * 20 + 0.5, 0, 1)           # soft horizon line
+    rgb = ground * (1 - blend) + sky * blend
+    s = np.asarray(sun, np.float64) / np.linalg.norm(sun)
+    ang = np.degrees(np.arccos(np.clip(d @ s, -1, 1)))
+    disc = np.clip(sun_radius_deg + 0.5 - ang, 0, 1)[:, None]
+    return rgb + disc * sun_intensity * np.array([1.0, 0.95, 0.85])
+
+
+def room_radiance(directions, squares: int = 4) -> np.ndarray:
+    """(M, 3) linear RGB of a checkered room seen from its centre: the unit box |p|_inf = 1,
+    each wall ``squares`` x ``squares`` checks in a wall-specific tint."""
+    d = ref.check_directions(directions)
+    p = d / np.max(np.abs(d), axis=1, keepdims=True)
+    face, _, _ = ref.cube_face_st(d)
+    q = np.floor((p + 1) * squares / 2).clip(0, squares - 1).astype(np.int64)
+    parity = (q.sum(axis=1) % 2)[:, None]
+    tints = np.array([[0.9, 0.3, 0.3], [0.3, 0.9, 0.3], [0.9, 0.9, 0.9],
+                      [0.4, 0.3, 0.2], [0.3, 0.3, 0.9], [0.9, 0.8, 0.3]])
+    return np.where(parity == 1, tints[face], 0.08)
+
+
+def procedural(name: str, size: int, projection: str = "cube", **kw) -> EnvMap:
+    """"sky" or "room" evaluated at the texel centres of a ``projection`` map of ``size``."""
+    funcs = {"sky": sky_radiance, "room": room_radiance}
+    if name not in funcs:
+        raise InputError(f"name: expected one of {', '.join(funcs)}, got {name!r}")
+    dirs = texel_directions(projection, size)
+    vals = funcs[name](dirs.reshape(-1, 3), **kw)
+    return EnvMap(projection, np.moveaxis(vals.reshape(dirs.shape[:-1] + (3,)), -1, 0))
+
+
+def texel_directions(projection: str, size: int, latlong_axes: str = "y_up") -> np.ndarray:
+    """Unit directions through the texel centres: (6, N, N, 3) for a cube, (H, W, 3) else
+    (outside a disc map's disc: the rim direction -z)."""
+    if projection == "cube":
+        c = (np.arange(size) + 0.5) / size
+        s, t = np.meshgrid(c, c)
+        out = [ref.cube_direction(np.full(s.size, f), s.ravel(), t.ravel()) for f in range(6)]
+        return np.stack(out).reshape(6, size, size, 3)
+    w = 2 * size if projection == "latlong" else size
+    u, v = np.meshgrid((np.arange(w) + 0.5) / w, (np.arange(size) + 0.5) / size)
+    return ref.image_direction(projection, u.ravel(), v.ravel(), latlong_axes).reshape(size, w, 3)

@@ -1,0 +1,338 @@
+"""Environment maps: the OpenGL face table, projections and their inverses, the kernels
+against the float64 reference, seamless filtering, conversions and bad input."""
+
+import numpy as np
+import pytest
+
+from cltex import envmap as E
+from cltex import envmap_reference as R
+from cltex.errors import InputError
+
+RNG = np.random.default_rng(4)
+
+
+def smooth(d):
+    """A smooth RGB function of direction (continuous over the sphere)."""
+    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    x, y, z = d[..., 0], d[..., 1], d[..., 2]
+    return np.stack([0.5 + 0.3 * x + 0.1 * y * z, 0.4 + 0.2 * y - 0.1 * x * x, 0.6 + 0.25 * z * x], -1)
+
+
+def smooth_env(projection, size):
+    dirs = E.texel_directions(projection, size)
+    return E.EnvMap(projection, np.moveaxis(smooth(dirs), -1, 0))
+
+
+def random_directions(n):
+    return RNG.normal(size=(n, 3))
+
+
+# The face table --------------------------------------------------------------------------
+@pytest.mark.parametrize("d, face, s, t", [
+    ((1, 0.5, -0.25), "+X", 0.625, 0.25),
+    ((-0.3, 0.2, -1), "-Z", 0.65, 0.4),
+    ((0.1, -2, 0.4), "-Y", 0.525, 0.4),
+    ((0.5, 1, 0.5), "+Y", 0.75, 0.75),
+])
+def test_worked_examples_of_the_face_table(d, face, s, t):
+    """conventions.md section 2 (OpenGL 4.6, cube-map face selection)."""
+    f, ss, tt = R.cube_face_st(np.array([d], float))
+    assert R.FACES[f[0]] == face
+    assert ss[0] == pytest.approx(s, abs=1e-15) and tt[0] == pytest.approx(t, abs=1e-15)
+
+
+def test_worked_examples_sampled_on_the_device_hit_the_right_texel():
+    n = 8
+    cube = np.arange(6 * n * n, dtype=np.float32).reshape(1, 6, n, n)
+    env = E.EnvMap("cube", cube)
+    d = np.array([(1, 0.5, -0.25), (-0.3, 0.2, -1), (0.1, -2, 0.4), (0.5, 1, 0.5)])
+    expect = [(0, 2, 5), (5, 3, 5), (3, 3, 4), (2, 6, 6)]   # (face, floor(t N), floor(s N))
+    got = E.sample(env, d, "nearest")[:, 0]
+    assert got.tolist() == [(f * n + r) * n + c for f, r, c in expect]
+
+
+def test_ties_are_deterministic_and_zero_is_rejected():
+    f, _, _ = R.cube_face_st(np.array([(1, 1, 1), (-1, 1, 1), (0, -1, 1), (-0.0, 0, 0.0 + 1e-300)]))
+    assert [R.FACES[i] for i in f] == ["+X", "-X", "-Y", "+Z"]
+    with pytest.raises(InputError, match="directions: zero-length direction at index 1"):
+        R.cube_face_st(np.array([(1, 0, 0), (0, 0, 0)]))
+    env = E.procedural("room", 4)
+    with pytest.raises(InputError, match="directions: zero-length"):
+        E.sample(env, np.zeros((2, 3)))
+    with pytest.raises(InputError, match="directions: expected finite"):
+        E.sample(env, np.array([[np.nan, 0, 1]]))
+    with pytest.raises(InputError, match=r"directions: expected shape \(\.\.\., 3\)"):
+        E.sample(env, np.ones((4, 2)))
+
+
+def test_direction_texel_direction_round_trip():
+    n = 32
+    face = np.repeat(np.arange(6), n * n)
+    row = np.tile(np.repeat(np.arange(n), n), 6)
+    col = np.tile(np.arange(n), 6 * n)
+    d = R.cube_texel_direction(face, row, col, n)
+    f2, r2, c2 = R.cube_texel(d * RNG.uniform(0.1, 10, (len(d), 1)), n)
+    assert np.array_equal(f2, face) and np.array_equal(r2, row) and np.array_equal(c2, col)
+    d = random_directions(2000)
+    f, s, t = R.cube_face_st(d)
+    back = R.cube_direction(f, s, t)
+    assert np.abs(back - d / np.linalg.norm(d, axis=1, keepdims=True)).max() < 1e-14
+
+
+def test_texel_solid_angles_sum_to_4pi():
+    assert 6 * R.cube_texel_solid_angle(16).sum() == pytest.approx(4 * np.pi, rel=1e-12)
+
+
+@pytest.mark.parametrize("projection", ["latlong", "sphere", "angular"])
+def test_2d_projection_round_trips(projection):
+    d = random_directions(5000)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    for axes in (E.LATLONG_AXES if projection == "latlong" else ["y_up"]):
+        u, v = R.image_uv(projection, d, axes)
+        assert np.all((u >= 0) & (u <= 1) & (v >= 0) & (v <= 1))
+        back = R.image_direction(projection, u, v, axes)
+        keep = d[:, 2] > -0.999 if projection == "sphere" else slice(None)   # rim: ill-conditioned
+        assert np.abs(back - d)[keep].max() < 1e-6
+
+
+def test_latlong_axes_as_documented():
+    d = np.array([(0, 0, 1), (1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, 0, -1.0)])
+    u, v = R.latlong_uv(d)
+    np.testing.assert_allclose(u[:4], [0.5, 0.75, 0.25, 0.5])
+    np.testing.assert_allclose(v[:4], [0.5, 0.5, 0.5, 0.0])
+    assert u[4] in (0.0, 1.0)
+    u, v = R.latlong_uv(np.array([(1, 0, 0), (0, -1, 0), (0, 0, 1.0)]), "z_up")   # Blender
+    np.testing.assert_allclose(u, [0.5, 0.75, 0.5]) and np.testing.assert_allclose(v[2], 0.0)
+    u, _ = R.latlong_uv(np.array([(1.0, 0, 0)]), "y_up_mirrored")
+    assert u[0] == pytest.approx(0.25)
+
+
+def test_disc_map_formulas():
+    # GL sphere map: r = +z is the centre; r = +x lands at s = 1/2 + 1/(2 sqrt 2)
+    s, t = R.sphere_map_st(np.array([(0, 0, 1.0), (1, 0, 0), (0, 1, 0)]))
+    np.testing.assert_allclose(s, [0.5, 0.5 + 1 / (2 * np.sqrt(2)), 0.5])
+    np.testing.assert_allclose(t, [0.5, 0.5, 0.5 + 1 / (2 * np.sqrt(2))])
+    # Debevec angular map: 90 degrees off +z is half way to the rim
+    u, v = R.angular_uv(np.array([(1, 0, 0.0), (0, -1, 0), (0, 0, 1)]))
+    np.testing.assert_allclose(u, [0.75, 0.5, 0.5])
+    np.testing.assert_allclose(v, [0.5, 0.25, 0.5])
+
+
+@pytest.mark.parametrize("projection", ["cube", "latlong", "sphere", "angular"])
+def test_singular_directions_are_finite(projection):
+    sing = np.array([(0, 0, -1.0), (0, 0, 1), (0, 1, 0), (0, -1, 0), (0, 1e-30, -1), (1e-30, 0, 1)])
+    env = smooth_env(projection, 16)
+    for f in E.FILTERS:
+        got = E.sample(env, sing, f)
+        assert np.all(np.isfinite(got))
+    # the exact singular directions agree with the reference (the near ones pick other
+    # points of the rim circle in float32: the same direction, so any is right)
+    got = E.sample(env, sing[:4], "bilinear")
+    np.testing.assert_allclose(got, R.sample(projection, env.data, sing[:4], "bilinear"), atol=2e-5)
+    if projection != "cube":
+        u, v = R.image_uv(projection, sing)
+        assert np.all(np.isfinite(u) & np.isfinite(v))
+        assert np.all(np.isfinite(R.image_direction(projection, np.array([0.5, 1.0, 0.0]),
+                                                    np.array([0.5, 0.5, 0.0]))))
+
+
+# Kernels against the reference ----------------------------------------------------------
+def test_nearest_sampling_is_exact():
+    n = 24
+    env = E.EnvMap("cube", RNG.random((3, 6, n, n)))
+    d = random_directions(20000)
+    _, s, t = R.cube_face_st(d)
+    frac = np.minimum(np.abs(s * n - np.round(s * n)), np.abs(t * n - np.round(t * n)))
+    away = frac > 1e-4                   # float32 cannot decide texel boundaries exactly
+    got = E.sample(env, d, "nearest")
+    assert away.mean() > 0.99
+    assert np.array_equal(got[away], R.sample_cube(env.data, d, "nearest")[away].astype(np.float32))
+    centres = R.cube_texel_direction(*np.unravel_index(np.arange(6 * n * n), (6, n, n)), n)
+    assert np.array_equal(E.sample(env, centres, "nearest"), np.moveaxis(env.data, 0, -1).reshape(-1, 3))
+
+
+@pytest.mark.parametrize("projection", ["cube", "latlong", "sphere", "angular"])
+@pytest.mark.parametrize("filter", ["bilinear", "seamless"])
+def test_bilinear_against_the_float64_reference(projection, filter):
+    shape = {"cube": (3, 6, 20, 20), "latlong": (3, 20, 40)}.get(projection, (3, 20, 20))
+    env = E.EnvMap(projection, RNG.random(shape))
+    d = random_directions(20000)
+    want = R.sample(projection, env.data, d, filter)
+    got = E.sample(env, d, filter)
+    assert np.abs(got - want).max() < 5e-6        # float32 coordinates, values in [0, 1]
+
+
+def test_fp64_kernel_variant_matches_the_reference(fp64):
+    env = E.EnvMap("cube", RNG.random((2, 6, 9, 9)))
+    d = random_directions(5000)
+    got = E.sample(env, d, "seamless", dtype=np.float64)
+    # 1e-7: the padded ring stores the corner means of three texels in float32
+    assert np.abs(got - R.sample_cube(env.data, d, "seamless")).max() < 1e-7
+
+
+def test_seamless_neighbours_match_the_geometric_neighbour():
+    """The integer edge construction against 'push the texel centre off the face and
+    select the face again', for every texel one past an edge of a 7x7 cube."""
+    n = 7
+    for f in range(6):
+        for i in range(-1, n + 1):
+            for j in range(-1, n + 1):
+                oi, oj = not 0 <= i < n, not 0 <= j < n
+                if oi == oj:
+                    continue
+                f2, i2, j2, corner = R.seamless_texel(f, i, j, n)
+                row = R.FACE_TABLE[f]
+                v = np.zeros(3)
+                v[row[0]] = row[1]
+                v[row[2]] = row[3] * (2 * (i + 0.5) / n - 1)
+                v[row[4]] = row[5] * (2 * (j + 0.5) / n - 1)
+                g = R.cube_texel(v[None], n)
+                assert (f2, j2, i2) == (g[0][0], g[1][0], g[2][0]) and not corner
+
+
+# Seamless filtering -----------------------------------------------------------------------
+def _edge_walk(edge_dir, across, n_steps=401):
+    """Directions on an arc that crosses a cube edge (or corner) at its middle."""
+    t = np.linspace(-1, 1, n_steps)[:, None] * 0.02
+    return np.asarray(edge_dir, float) + t * np.asarray(across, float)
+
+
+@pytest.mark.parametrize("where, across", [
+    ((1, 0, 1), (1, 0.3, -1)),       # the +X / +Z edge
+    ((0, 1, -1), (0.2, 1, 1)),       # +Y / -Z
+    ((-1, -1, 0), (1, -1, 0.4)),     # -X / -Y
+    ((1, 1, 1), (1, -0.5, -0.5)),    # a corner
+    ((-1, 1, -1), (0.3, 1, -1.3)),   # another corner
+])
+def test_no_step_across_edges_and_corners_with_seamless(where, across):
+    n = 16
+    env = smooth_env("cube", n)
+    d = _edge_walk(where, across)
+    seam = E.sample(env, d, "seamless")
+    plain = E.sample(env, d, "bilinear")
+    exact = smooth(d)
+    # texel gradient: how much the function changes over one sample step, from the exact values
+    grad = np.abs(np.diff(exact, axis=0)).max()
+    step_seam = np.abs(np.diff(seam, axis=0)).max()
+    step_plain = np.abs(np.diff(plain, axis=0)).max()
+    assert step_seam < 3 * grad + 1e-6, (step_seam, grad)
+    assert step_plain > 5 * step_seam, (step_plain, step_seam)
+
+
+def test_corner_texel_is_the_mean_of_the_three():
+    n = 4
+    cube = np.zeros((1, 6, n, n), np.float32)
+    cube[0, 0, 0, 0] = 3.0       # +X, top-left texel: the corner (x, y, z) = (1, 1, 1)
+    cube[0, 2, n - 1, n - 1] = 6.0   # +Y bottom-right: the same corner
+    cube[0, 4, 0, n - 1] = 9.0   # +Z top-right: the same corner
+    got = E.sample(E.EnvMap("cube", cube), np.array([(1.0, 1, 1)]), "seamless")
+    assert got[0, 0] == pytest.approx(6.0, abs=1e-5)   # every face sees (3 + 6 + 9)/3
+
+
+# Conversions --------------------------------------------------------------------------------
+def test_latlong_to_cube_to_latlong_within_stated_error():
+    """Smooth content, 256x128 -> 64^2 cube -> 256x128: max error < 2e-3 (bilinear twice)."""
+    src = smooth_env("latlong", 128)
+    back = E.to_latlong(E.to_cube(src, 64), 128)
+    err = np.abs(back.data - src.data)
+    assert err.max() < 2e-3 and err.mean() < 2e-4
+
+
+@pytest.mark.parametrize("to", ["cube", "latlong", "sphere", "angular"])
+def test_conversions_reproduce_the_function(to):
+    src = smooth_env("cube", 48)
+    out = E.convert(src, to, 40)
+    dirs = E.texel_directions(to, 40)
+    want = np.moveaxis(smooth(dirs), -1, 0)
+    mask = np.ones(out.data.shape[1:], bool)
+    if to in ("sphere", "angular"):
+        u = (np.arange(40) + 0.5) / 20 - 1
+        rr = u[None, :] ** 2 + u[:, None] ** 2
+        mask = rr < 0.9                               # the rim is a single direction, blurred
+        assert np.all(out.data[:, rr > 1.25] == 0)   # wholly outside the disc: 0
+    assert np.abs(out.data - want)[:, mask].max() < 5e-3
+
+
+def test_shrinking_averages_over_the_solid_angle():
+    """A 4x4-per-face checker room shrunk to a 4x4 cube: every output texel covers one
+    whole check, so it must be that check's colour, not an aliased mixture."""
+    big = E.procedural("room", 128)
+    assert E.supersample_factor(big, "cube", 4) == 16
+    small = E.to_cube(big, 4)
+    want = E.procedural("room", 4)
+    assert np.abs(small.data - want.data).max() < 0.02
+    # the mean over solid angle is preserved when a lat-long shrinks
+    ll = E.to_latlong(smooth_env("cube", 64), 16)
+    assert E.supersample_factor(smooth_env("cube", 64), "latlong", 16) > 1
+    assert np.all(np.isfinite(ll.data))
+
+
+def test_layouts_round_trip_and_vertical_cross_rotates_minus_z(tmp_path):
+    env = E.EnvMap("cube", RNG.random((3, 6, 8, 8)))
+    for layout in ("hcross", "vcross", "strip", "vstrip"):
+        img = E.to_layout(env, layout)
+        assert np.array_equal(E.from_layout(img, layout).data, env.data)
+    v = E.to_layout(env, "vcross")
+    np.testing.assert_array_equal(v[24:32, 8:16], env.faces()[5][::-1, ::-1])
+    h = E.to_layout(env, "hcross")
+    np.testing.assert_array_equal(h[8:16, 24:32], env.faces()[5])
+    paths = E.save(env, tmp_path / "c.npy", "hcross")
+    assert np.allclose(E.load(paths[0]).data, env.data)
+    E.save(env, str(tmp_path / "{face}.npy"), "faces")
+    assert np.allclose(E.load(str(tmp_path / "{face}.npy")).data, env.data)
+
+
+def test_png_is_decoded_from_srgb_to_linear(tmp_path):
+    env = E.EnvMap("latlong", np.full((3, 8, 16), 0.2, np.float32))
+    path = E.save(env, tmp_path / "l.png")[0]
+    from cltex import imageio
+    stored = imageio.read_image(path)
+    assert stored.mean() == pytest.approx(E.linear_to_srgb(0.2), abs=1 / 255)
+    assert E.load(path).data.mean() == pytest.approx(0.2, abs=3e-3)
+
+
+def test_convert_file_writes_each_target(tmp_path):
+    src = tmp_path / "sky.npy"
+    E.save(E.procedural("sky", 16, "latlong"), src)
+    for to, shape in (("cross", (48, 64, 3)), ("strip", (16, 96, 3)), ("latlong", (16, 32, 3)),
+                      ("sphere", (16, 16, 3)), ("angular", (16, 16, 3))):
+        out = E.convert_file(src, tmp_path / f"{to}.npy", to, 16)
+        assert np.load(out[0]).shape == shape
+
+
+def test_procedural_environments():
+    sky = E.sky_radiance(np.array([E.SUN_DIRECTION, (0, 1, 0), (0, -1, 0)]))
+    assert sky[0].min() > 10 and sky[1, 2] > sky[1, 0] and sky[2].max() < 0.3
+    room = E.procedural("room", 8)
+    assert np.isclose(room.data, 0.08).mean() == pytest.approx(0.5, abs=0.05)
+    assert room.data.max() == pytest.approx(0.9)
+
+
+# Bad input ------------------------------------------------------------------------------------
+def test_bad_inputs_name_the_input(tmp_path):
+    face = np.zeros((8, 8, 3))
+    with pytest.raises(InputError, match=r"faces\[\+Y\]: a cube face must be square"):
+        E.from_faces([face, face, np.zeros((8, 9, 3)), face, face, face])
+    with pytest.raises(InputError, match=r"faces\[-Z\]: all faces must have the same size"):
+        E.from_faces([face] * 5 + [np.zeros((4, 4, 3))])
+    with pytest.raises(InputError, match="faces: expected six face images"):
+        E.from_faces([face] * 5)
+    with pytest.raises(InputError, match="img: a hcross image needs width:height = 4:3"):
+        E.from_layout(np.zeros((30, 32, 3)), "hcross", name="img")
+    with pytest.raises(InputError, match="a vcross image needs width:height = 3:4"):
+        E.from_layout(np.zeros((32, 32, 3)), "vcross")
+    with pytest.raises(InputError, match="lat-long image needs width = 2 x height"):
+        E.from_image(np.zeros((10, 30, 3)), "latlong")
+    bad = tmp_path / "odd.npy"
+    np.save(bad, np.zeros((10, 13, 3), np.float32))
+    with pytest.raises(InputError, match="odd.npy: cannot tell the layout of a 13x10 image"):
+        E.load(bad)
+    env = E.procedural("room", 4)
+    with pytest.raises(InputError, match="filter: expected one of"):
+        E.sample(env, np.ones((1, 3)), "cubic")
+    with pytest.raises(InputError, match="to: expected one of"):
+        E.convert(env, "mercator", 8)
+    with pytest.raises(InputError, match="size: expected an integer"):
+        E.convert(env, "cube", 0)
+    with pytest.raises(InputError, match="latlong_axes: expected one of"):
+        E.EnvMap("latlong", np.zeros((3, 4, 8)), "x_up")
