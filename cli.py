@@ -4,6 +4,7 @@
     cltex noise -o noise.png           bake a noise pattern to an image
     cltex bump -o sphere.png           shade the lecture's orange-peel sphere
     cltex normalmap height.png -o n.png   bake a tangent-space normal map
+    cltex envmap convert IN OUT --to latlong --size 512   resample an environment map
 
 Flags are the API's parameter names with dashes; their defaults are read from the API
 (``cltex.noise.defaults()`` and the signature of ``noise_image``), never typed here.
@@ -193,6 +194,44 @@ def cmd_normalmap(args) -> int:
     return 0
 
 
+def _envmap_parser(sub) -> None:
+    from cltex.envmap import CONVERT_TARGETS, FILTERS, LATLONG_AXES, LAYOUTS, convert_file
+
+    d = _defaults(convert_file)
+    env = sub.add_parser("envmap", help="environment maps: convert between cube, cross, strip, "
+                                        "lat-long, sphere-map and angular-map layouts")
+    esub = env.add_subparsers(dest="envmap_command", required=True, metavar="ACTION")
+    p = esub.add_parser("convert", help="resample an environment map into another layout",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("input", help="image (.png/.jpg sRGB, .npy/.tif linear), or a '{face}' template "
+                                 "naming six face files (px, nx, py, ny, pz, nz)")
+    p.add_argument("output", help="output image; with --to cube a '{face}' template writes six files")
+    p.add_argument("--to", required=True, choices=CONVERT_TARGETS)
+    p.add_argument("--size", type=int, required=True,
+                   help="face size (cube layouts), height (lat-long) or diameter (sphere, angular)")
+    p.add_argument("--layout", choices=LAYOUTS, default=d["layout"], help="input layout (default: guessed)")
+    p.add_argument("--latlong-axes", choices=LATLONG_AXES, default=d["latlong_axes"],
+                   help="lat-long convention of the input (y_up: +Y up, +Z at the centre)")
+    p.add_argument("--out-latlong-axes", choices=LATLONG_AXES, default=d["out_latlong_axes"],
+                   help="lat-long convention of the output (default: as the input)")
+    p.add_argument("--filter", choices=FILTERS, default=d["filter"])
+    p.add_argument("--supersample", type=int, default=d["supersample"],
+                   help="k x k samples per output texel (default: from the size change)")
+    p.set_defaults(func=cmd_envmap_convert)
+
+
+def cmd_envmap_convert(args) -> int:
+    from cltex.envmap import convert_file
+
+    start = time.perf_counter()
+    paths = convert_file(args.input, args.output, args.to, args.size, layout=args.layout,
+                         latlong_axes=args.latlong_axes, out_latlong_axes=args.out_latlong_axes,
+                         filter=args.filter, supersample=args.supersample, runtime=args.device)
+    names = ", ".join(str(p) for p in paths[:2]) + (f" (+{len(paths) - 2} more)" if len(paths) > 2 else "")
+    print(f"wrote {names} in {time.perf_counter() - start:.2f} s")
+    return 0
+
+
 def cmd_devices(args) -> int:
     from cltex.runtime import Runtime, list_devices
 
@@ -215,6 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
     _noise_parser(sub)
     _bump_parser(sub)
     _normalmap_parser(sub)
+    _envmap_parser(sub)
     return parser
 
 

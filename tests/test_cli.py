@@ -132,3 +132,27 @@ def test_normalmap_green_flip(tmp_path, capsys):
     inner = (slice(2, -2), slice(2, -2))
     np.testing.assert_allclose(outs[0][inner][..., 1], 1 - outs[1][inner][..., 1], atol=1e-6)
     np.testing.assert_allclose(outs[0][inner][..., 0], outs[1][inner][..., 0], atol=1e-6)
+
+
+def test_envmap_convert_round_trip(tmp_path, capsys):
+    import cltex.envmap as envmap
+
+    src = tmp_path / "sky.npy"
+    np.save(src, envmap.to_layout(envmap.procedural("sky", 32), "hcross"))
+    ll = tmp_path / "sky_ll.npy"
+    back = tmp_path / "sky_cross.npy"
+    assert run(capsys, "envmap", "convert", str(src), str(ll), "--to", "latlong", "--size", "64")[0] == 0
+    assert np.load(ll).shape[:2] == (64, 128)
+    assert run(capsys, "envmap", "convert", str(ll), str(back), "--to", "cross", "--size", "32")[0] == 0
+    a, b = np.load(src), np.load(back)
+    assert a.shape == b.shape
+    # smooth sky: the round trip through a 64-row lat-long keeps colours within 0.05 on average
+    assert np.abs(a - b).mean() < 0.05
+
+
+def test_envmap_convert_bad_input(tmp_path, capsys):
+    src = tmp_path / "odd.npy"
+    np.save(src, np.zeros((10, 17, 3), np.float32))
+    code, _, err = run(capsys, "envmap", "convert", str(src), str(tmp_path / "o.npy"),
+                       "--to", "latlong", "--size", "8", "--layout", "hcross")
+    assert code == 1 and err.startswith("cltex: error:") and len(err.strip().splitlines()) == 1
