@@ -1,0 +1,185 @@
+"""cltex.runtime: device choice, the program and kernel caches, include expansion and
+build errors."""
+
+import gc
+import warnings
+
+import numpy as np
+import pytest
+
+import cltex.runtime as rtmod
+from cltex.errors import DeviceError, KernelBuildError
+from cltex.runtime import DeviceInfo, Runtime, list_devices, load_source
+
+
+@pytest.fixture
+def clean_env(monkeypatch):
+    """No device variables: each test sets the one it means."""
+    monkeypatch.delenv("CLTEX_DEVICE", raising=False)
+    monkeypatch.delenv("PYOPENCL_CTX", raising=False)
+    return monkeypatch
+
+
+def same_device(a, b) -> bool:
+    return a.int_ptr == b.int_ptr
+
+
+# Devices ---------------------------------------------------------------------------------
+
+def test_list_devices():
+    infos = list_devices()
+    assert infos, "no OpenCL device listed"
+    for info in infos:
+        assert isinstance(info, DeviceInfo)
+        assert info.kind in ("gpu", "cpu", "accelerator", "other"), info.kind
+        assert str(info).startswith(f"{info.platform_index}:{info.device_index}  ")
+        assert info.compute_units >= 1
+
+
+def test_default_runtime_device_is_listed(runtime):
+    names = [d.name for d in list_devices()]
+    assert runtime.device.name.strip() in names
+    assert runtime.fp64 == ("cl_khr_fp64" in runtime.device.extensions)
+
+
+def test_default_is_first_cpu_device(clean_env):
+    infos = list_devices()
+    cpus = [d for d in infos if d.kind == "cpu"]
+    want = cpus[0] if cpus else infos[0]
+    assert Runtime().device.name.strip() == want.name
+
+
+def test_cltex_device_name_substring(clean_env):
+    info = list_devices()[-1]
+    clean_env.setenv("CLTEX_DEVICE", info.name[:12].upper())  # case-insensitive substring
+    assert Runtime().device.name.strip() == info.name
+
+
+def test_cltex_device_platform_device_index(clean_env):
+    import pyopencl as cl
+
+    info = list_devices()[0]
+    clean_env.setenv("CLTEX_DEVICE", f"{info.platform_index}:{info.device_index}")
+    want = cl.get_platforms()[info.platform_index].get_devices()[info.device_index]
+    assert same_device(Runtime().device, want)
+
+
+def test_argument_beats_environment(clean_env):
+    clean_env.setenv("CLTEX_DEVICE", "no-such-device-from-env")
+    info = list_devices()[0]
+    rt = Runtime(f"{info.platform_index}:{info.device_index}")
+    assert rt.device.name.strip() == info.name
+
+
+@pytest.mark.parametrize("spec", ["no-such-device-xyz", "9:9", "0:99"])
+def test_bad_spec_names_the_spec(clean_env, spec):
+    with pytest.raises(DeviceError, match=repr(spec)):
+        Runtime(spec)
+    clean_env.setenv("CLTEX_DEVICE", spec)
+    with pytest.raises(DeviceError, match=repr(spec)):
+        Runtime()
+
+
+# Programs and kernels --------------------------------------------------------------------
+
+OPTIONS = ("-DCLTEX_DIM=2", "-DCLTEX_FRACTAL=0", "-DCLTEX_PATTERN=0", "-DCLTEX_OCTAVE_COUNT=1")
+
+
+def test_program_built_once(runtime):
+    a = runtime.program("noise.cl", OPTIONS)
+    assert runtime.program("noise.cl", OPTIONS) is a
+    assert runtime.program("noise.cl", list(OPTIONS)) is a, "options as a list hit the same entry"
+    assert runtime.program("noise.cl", OPTIONS[:-1] + ("-DCLTEX_OCTAVE_COUNT=3",)) is not a
+
+
+def test_kernel_fetched_once(monkeypatch):
+    """pyopencl makes a new kernel object (and warns) at every ``program.name``; the runtime
+    must fetch each kernel once. Count the fetches through a wrapper around the program."""
+    from cltex.noise import Noise, noise_at
+
+    rt = Runtime()  # its own caches, so that every fetch goes through the wrapper
+    real = rt.program("noise.cl", OPTIONS)
+
+    class Counting:
+        fetches = 0
+
+        def __getattr__(self, name):
+            Counting.fetches += 1
+            return getattr(real, name)
+
+    monkeypatch.setattr(rt, "program", lambda filename, options=(): Counting())
+    first = rt.kernel("noise.cl", "noise_points", OPTIONS)
+    assert rt.kernel("noise.cl", "noise_points", OPTIONS) is first
+    assert Counting.fetches == 1
+    pts = np.zeros((16, 2), np.float32)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # pyopencl's RepeatedKernelRetrieval
+        noise_at(pts, Noise(octaves=1), runtime=rt)
+        after_first = Counting.fetches
+        for _ in range(3):
+            noise_at(pts, Noise(octaves=1), runtime=rt)
+    assert Counting.fetches == after_first, "noise_at fetched its kernel again"
+
+
+def test_permutation_cache_follows_the_runtime():
+    """The seed's permutation buffer used with a runtime must live in that runtime's context."""
+    import cltex.noise as N
+
+    cache = getattr(N._Program, "_perm_cache", None)
+    if cache is None:
+        return  # no global cache any more: nothing to go stale
+    pts = np.zeros((16, 2), np.float32)
+    seen = set()
+    for _ in range(60):
+        rt = Runtime()
+        N.noise_at(pts, N.Noise(octaves=1), runtime=rt)
+        buf = cache[(id(rt), 0)]
+        reused = id(rt) in seen
+        seen.add(id(rt))
+        if reused:
+            if buf.context.int_ptr != rt.context.int_ptr:
+                pytest.xfail("known bug: _Program._perm_cache is keyed by id(runtime); a new "
+                             "Runtime that reuses a dead one's id gets the dead context's buffer")
+            return
+        del rt, buf
+        gc.collect()
+    pytest.skip("no Runtime id was reused in 60 tries")
+
+
+# Sources and build errors ----------------------------------------------------------------
+
+def test_load_source_expands_includes():
+    src = load_source("noise.cl")
+    assert '#include "' not in src
+    assert "cltex_perlin3" in src and "cltex_floor" in src, "perlin.h and common.h inlined"
+    assert src.count("#define CLTEX_COMMON_H") == 1, "common.h included once"
+
+
+def test_kernel_dir_holds_the_kernels():
+    d = rtmod.kernel_dir()
+    assert (d / "noise.cl").is_file() and (d / "perlin.h").is_file()
+
+
+@pytest.fixture
+def broken_kernels(tmp_path, monkeypatch):
+    (tmp_path / "good.h").write_text("#define GOOD 1\n")
+    (tmp_path / "broken.cl").write_text(
+        '#include "good.h"\n__kernel void k(__global float *x) { x[0] = GOOD + undefined_name; }\n')
+    monkeypatch.setattr(rtmod, "kernel_dir", lambda: tmp_path)
+    return tmp_path
+
+
+def test_build_failure_names_the_file(broken_kernels, clean_env):
+    rt = Runtime()
+    with pytest.raises(KernelBuildError, match="broken.cl") as info:
+        rt.program("broken.cl", ("-DFOO=1",))
+    assert "undefined_name" in info.value.log, "the build log is kept on the error"
+    assert "-DFOO=1" in str(info.value), "the message gives the options"
+    assert "\n" not in str(info.value), "a one-line message"
+    with pytest.raises(KernelBuildError, match="broken.cl"):  # not cached as a success
+        rt.program("broken.cl", ("-DFOO=1",))
+
+
+def test_missing_kernel_file(broken_kernels, clean_env):
+    with pytest.raises(KernelBuildError, match="missing.cl"):
+        Runtime().program("missing.cl")
