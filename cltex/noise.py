@@ -170,30 +170,42 @@ def _two_float(value: float, dtype) -> tuple:
     return hi, lo
 
 
-def _octave_multipliers(noise: Noise, dtype) -> np.ndarray:
-    count = int(math.ceil(noise.octaves)) + 1
-    out = np.zeros(2 * count, dtype=dtype)
+def _octave_table(noise: Noise, dtype) -> np.ndarray:
+    """Per octave i, four reals: L^i as hi + lo (exact products for fractional lacunarity),
+    the amplitude norm g^i w_i and L^i; all formed in float64, two spare rows."""
+    count = int(math.ceil(noise.octaves)) + 2
+    full = math.floor(noise.octaves)
+    norm = _norm(noise)
+    out = np.zeros((count, 4), dtype=np.float64)
     for i in range(count):
-        out[2 * i: 2 * i + 2] = _two_float(float(noise.lacunarity) ** i, dtype)
-    return out
+        scale = float(noise.lacunarity) ** i
+        weight = 1.0 if i < full else (noise.octaves - full if i == full else 0.0)
+        hi, lo = _two_float(scale, dtype)
+        out[i] = (hi, lo, norm * noise.gain ** i * weight if weight else 0.0, scale)
+    with np.errstate(over="ignore"):
+        finite = np.all(np.isfinite(out[:, 2:].astype(dtype)))
+    if not finite:
+        raise InputError(f"gain: {noise.gain} over {noise.octaves} octaves (lacunarity "
+                         f"{noise.lacunarity}) overflows {np.dtype(dtype).name}; "
+                         "normalize, or use fewer octaves or dtype=float64")
+    return out.astype(dtype).reshape(-1)
 
 
 def _norm(noise: Noise) -> float:
+    """1, or 1 / the sum of the octave amplitudes (ridged: times ridge_offset^2)."""
     if not noise.normalize:
         return 1.0
     full = math.floor(noise.octaves)
-    total = sum(noise.gain ** i for i in range(full))
+    total = math.fsum(float(noise.gain) ** i for i in range(full))
     if noise.octaves > full:
-        total += (noise.octaves - full) * noise.gain ** full
+        total += (noise.octaves - full) * float(noise.gain) ** full
     if noise.pattern == "ridged":
         total *= noise.ridge_offset ** 2
-    return 1.0 / total if total > 0 else 1.0
+    return 1.0 / total if 0 < total < math.inf else 1.0
 
 
 class _Program:
     """The built kernels and uploaded tables for one (runtime, Noise, dim, gradient, dtype)."""
-
-    _perm_cache: dict = {}
 
     def __init__(self, rt: Runtime, noise: Noise, dim: int, gradient: bool, dtype):
         import pyopencl as cl
@@ -206,7 +218,10 @@ class _Program:
         fractal = noise.pattern if noise.pattern in FRACTALS else "turbulence"
         opts = [f"-DCLTEX_DIM={dim}", f"-DCLTEX_FRACTAL={FRACTALS.index(fractal)}",
                 f"-DCLTEX_PATTERN={max(PATTERNS.index(noise.pattern) - 2, 0)}"]
-        opts.append(f"-DCLTEX_OCTAVE_COUNT={int(math.ceil(noise.octaves))}")
+        count = int(math.ceil(noise.octaves))
+        opts.append(f"-DCLTEX_OCTAVE_COUNT={count}")
+        if count <= (3 if dim == 2 else 1):   # measured: see CLTEX_SERIAL_CORNERS in perlin.h
+            opts.append("-DCLTEX_SERIAL_CORNERS")
         if noise.period is not None:
             opts.append("-DCLTEX_PERIODIC")
         if not noise.integer_lacunarity:
@@ -218,25 +233,20 @@ class _Program:
         elif noise.pattern == "wood" and rt.fp64:
             opts.append("-DCLTEX_WOOD_FP64")
         self.options = tuple(opts)
-        key = (id(rt), noise.seed)
-        perm = self._perm_cache.get(key)
-        if perm is None:
-            perm = self._perm_cache[key] = rt.to_device(permutation(noise.seed))
-        self.perm = perm
+        self.perm = rt.cached(("permutation", noise.seed),
+                              lambda: rt.to_device(permutation(noise.seed)))
         self.itab = rt.to_device(_period_table(noise))
-        self.rtab = rt.to_device(_octave_multipliers(noise, self.real))
+        self.otab = rt.to_device(_octave_table(noise, self.real))
         R = self.real
         pat_hi, pat_lo = _two_float(noise.pattern_frequency, R)
-        count = int(math.ceil(noise.octaves))
-        full = int(math.floor(noise.octaves))
-        self.tail = [np.int32(count), np.int32(full), R(noise.octaves - full), R(noise.gain),
+        self.tail = [np.int32(int(math.ceil(noise.octaves))),
                      np.int32(int(noise.lacunarity) if noise.integer_lacunarity else 0),
-                     R(noise.lacunarity), R(noise.ridge_offset), R(_norm(noise)), pat_hi, pat_lo,
+                     R(noise.lacunarity), R(noise.ridge_offset), pat_hi, pat_lo,
                      R(noise.distortion), R(noise.frequency)]
         self.cl = cl
 
     def params(self, out, grad):
-        return [self.perm, self.itab, self.rtab, *self.tail, out, grad]
+        return [self.perm, self.itab, self.otab, *self.tail, out, grad]
 
     def kernel(self, name):
         return self.rt.kernel(_KERNEL_FILE, name, self.options)
@@ -279,6 +289,24 @@ def _split64(q: np.ndarray, name: str = "points"):
     return cell.astype(np.int32), frac
 
 
+def _cell_limit(noise: Noise) -> tuple[float, str]:
+    """The largest |noise-space coordinate| the kernels carry exactly, and why."""
+    if noise.period is not None:
+        return 2.0 ** 24, "periodic noise"
+    if not noise.integer_lacunarity:
+        return 2.0 ** 24, "fractional lacunarity"
+    if noise.pattern == "marble":
+        return 2.0 ** 24, "marble"
+    return 2.0 ** 31, "noise"
+
+
+def _check_reach(name: str, reach: float, noise: Noise) -> None:
+    limit, what = _cell_limit(noise)
+    if reach >= limit:
+        raise InputError(f"{name}: noise-space coordinates reach {reach:.3g} cells; "
+                         f"{what} supports |q| < {limit:.3g} (2^{int(math.log2(limit))})")
+
+
 def _check_points(points) -> np.ndarray:
     arr = np.asarray(points)
     if arr.dtype.kind not in "fiu":
@@ -319,10 +347,7 @@ def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np
         return (vals, grads) if gradient else vals
     offset = np.asarray(noise.offset[:dim], np.float64)
     reach = float(np.abs(arr).max()) * noise.frequency + float(np.abs(offset).max())
-    limit = 2 ** 24 if noise.period is not None else 2 ** 31
-    if reach >= limit:
-        raise InputError(f"points: noise-space coordinates reach {reach:.3g} cells; "
-                         f"{'periodic ' if noise.period is not None else ''}noise supports < {limit:.3g}")
+    _check_reach("points", reach, noise)
     if real is np.float64 or arr.dtype != np.float64:
         pts = np.ascontiguousarray(arr, dtype=real)
         o_cell, o_frac = _split64(offset)
@@ -342,6 +367,13 @@ def _real(dtype):
     if real not in (np.float32, np.float64):
         raise InputError(f"dtype: expected float32 or float64, got {np.dtype(dtype).name}")
     return real
+
+
+def _whole(name: str, value) -> int:
+    v = _finite(name, value, 1, MAX_IMAGE_SIDE)
+    if not float(v).is_integer():
+        raise InputError(f"{name}: expected a whole number of pixels, got {value!r}")
+    return int(v)
 
 
 def band_limited_octaves(noise: Noise, cells_per_pixel: float) -> float:
@@ -375,8 +407,8 @@ def noise_image(noise: Noise = Noise(), width: int = 512, height: int | None = N
     gradient : bool
         Also return d value / d (x, y[, z]) as (height, width, D).
     """
-    width = int(_finite("width", width, 1, MAX_IMAGE_SIDE))
-    height = width if height is None else int(_finite("height", height, 1, MAX_IMAGE_SIDE))
+    width = _whole("width", width)
+    height = width if height is None else _whole("height", height)
     extent = _finite("extent", extent, 0, 1e12, lo_open=True)
     zoom = _finite("zoom", zoom, 0, 1e12, lo_open=True)
     rotation = _finite("rotation", rotation)
@@ -403,6 +435,9 @@ def noise_image(noise: Noise = Noise(), width: int = 512, height: int | None = N
     if band_limit:
         noise = noise.replace(octaves=band_limited_octaves(noise, f * pixel))
     prog = _Program(rt, noise, dim, gradient, real)
+    reach = float(np.abs(q0).max()) + f * pixel * (width + height)
+    if noise.period is None:
+        _check_reach("center", reach, noise)
     o_cell, o_frac = _split64(q0, "center")
     if noise.period is not None:   # exact: the noise repeats; keeps the kernel's cells < 2^24
         o_cell = np.mod(o_cell, np.asarray(noise.period[:3])).astype(np.int32)

@@ -184,6 +184,7 @@ class Runtime:
         self.fp64 = "cl_khr_fp64" in self.device.extensions
         self._programs: dict[tuple[str, tuple[str, ...]], object] = {}
         self._kernels: dict[tuple[str, tuple[str, ...], str], object] = {}
+        self._cache: dict = {}
         self._lock = threading.Lock()
 
     def __repr__(self) -> str:
@@ -218,6 +219,14 @@ class Runtime:
             kern = getattr(self.program(filename, options), name)
             self._kernels[key] = kern
         return kern
+
+    def cached(self, key, make):
+        """A value (typically a device buffer) kept for the life of this runtime's context:
+        ``make()`` on first use of ``key``, the same object afterwards."""
+        with self._lock:
+            if key not in self._cache:
+                self._cache[key] = make()
+            return self._cache[key]
 
     def require_fp64(self, what: str) -> None:
         if not self.fp64:

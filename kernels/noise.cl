@@ -9,8 +9,8 @@
  *   marble      (1 + sin(2 pi s q.x + a T(q))) / 2,  T the turbulence sum
  *   wood        fract(s |q.xy| + a T(q))
  * g the gain, L the lacunarity, w_i = 1 except for the last octave of a fractional
- * octave count, whose weight is the fraction (as Blender's Detail does); the sum is
- * multiplied by `norm` (1, or 1 / sum of amplitudes when normalising).
+ * octave count, whose weight is the fraction (as Blender's Detail does); the amplitudes
+ * come from the host's octave table, multiplied by 1 / sum of amplitudes when normalising.
  *
  * Build-time options (one cached program per combination):
  *   CLTEX_DIM=2|3, CLTEX_FRACTAL=0 fbm|1 turbulence|2 ridged, CLTEX_PATTERN=0|1 marble|2 wood,
@@ -23,6 +23,13 @@
  * product formed exactly by fma; exact while |c_0| < 2^24.
  */
 #include "perlin.h"
+
+/* CLTEX_CHAIN(a) adds 0 * a (not foldable without fast-math) to make one axis depend on
+ * the previous one. PoCL's SLP pass otherwise pairs the x and y computations into
+ * <2 x float> code, which its work-item loop vectoriser cannot widen: measured 2.5x
+ * slower (see POCL_VECTORIZER_REMARKS=1). */
+#define CLTEX_CHAIN(a) (REAL_C(0.0) * (a))
+
 
 #ifndef CLTEX_DIM
 #define CLTEX_DIM 3
@@ -109,15 +116,15 @@ CLTEX_INLINE real cltex_octave_noise(__constant const int *perm, int cx, int cy,
 /* The fractal sum at q = c + r; returns the value, writes d/dq through d*.
  * itab: per octave i, ints 8i..8i+2 = period_i per axis, 8i+4..8i+6 = mask_i (255 once
  *       period_i is a multiple of 256, else -1).
- * rtab: per octave (hi_i, lo_i) of L^i, for fractional lacunarity. */
+ * otab: per octave i, reals 4i..4i+3 = (hi_i, lo_i) of L^i (for fractional lacunarity),
+ *       the amplitude a_i = norm g^i w_i (formed in float64 on the host, so no float32
+ *       overflow of g^i), and L^i (the chain-rule factor of the gradient). */
 CLTEX_INLINE real cltex_fractal(__constant const int *perm, __constant const int *itab,
-                                __constant const real *rtab, int cx, int cy, int cz,
-                                real rx, real ry, real rz,
-                                int count, int full, real last_weight, real gain, int ilac,
-                                real lac, real ridge_offset, real norm,
-                                real *dx, real *dy, real *dz)
+                                __constant const real *otab, int cx, int cy, int cz,
+                                real rx, real ry, real rz, int count, int ilac, real lac,
+                                real ridge_offset, real *dx, real *dy, real *dz)
 {
-    real sum = REAL_C(0.0), amp = REAL_C(1.0), scale = REAL_C(1.0);
+    real sum = REAL_C(0.0);
     real sx = REAL_C(0.0), sy = REAL_C(0.0), sz = REAL_C(0.0);
     int px = 256, py = 256, pz = 256;
 #ifndef CLTEX_FRACTIONAL_LACUNARITY
@@ -146,7 +153,7 @@ CLTEX_INLINE real cltex_fractal(__constant const int *perm, __constant const int
         pz = itab[8 * i + 2];
 #endif
 #ifdef CLTEX_FRACTIONAL_LACUNARITY
-        real hi = rtab[2 * i], lo = rtab[2 * i + 1];
+        real hi = otab[4 * i], lo = otab[4 * i + 1];
         ix = cltex_scaled_cell(cx, rx, hi, lo, &fx);
         iy = cltex_scaled_cell(cy, ry, hi, lo, &fy);
 #if CLTEX_DIM == 3
@@ -155,7 +162,8 @@ CLTEX_INLINE real cltex_fractal(__constant const int *perm, __constant const int
 #endif
         real gx, gy, gz;
         real n = cltex_octave_noise(perm, ix, iy, iz, fx, fy, fz, px, py, pz, &gx, &gy, &gz);
-        real weight = amp * (i < full ? REAL_C(1.0) : last_weight);
+        real weight = otab[4 * i + 2];
+        real scale = otab[4 * i + 3];
 #if CLTEX_FRACTAL == 0
         sum += weight * n;
         real dw = weight * scale;
@@ -171,32 +179,31 @@ CLTEX_INLINE real cltex_fractal(__constant const int *perm, __constant const int
         sx += dw * gx;
         sy += dw * gy;
         sz += dw * gz;
-        amp *= gain;
-        scale *= lac;
 #ifndef CLTEX_FRACTIONAL_LACUNARITY
         CLTEX_ADVANCE(ix, fx, itab[8 * i + 12])
+        fy += CLTEX_CHAIN(fx);
         CLTEX_ADVANCE(iy, fy, itab[8 * i + 13])
 #if CLTEX_DIM == 3
+        fz += CLTEX_CHAIN(fy);
         CLTEX_ADVANCE(iz, fz, itab[8 * i + 14])
 #endif
 #endif
     }
-    *dx = sx * norm;
-    *dy = sy * norm;
-    *dz = sz * norm;
-    return sum * norm;
+    *dx = sx;
+    *dy = sy;
+    *dz = sz;
+    return sum;
 }
 
 /* The value (and gradient d/dq) of the configured pattern at q = c + r (c unreduced). */
 CLTEX_INLINE real cltex_pattern(__constant const int *perm, __constant const int *itab,
-                                __constant const real *rtab, int cx, int cy, int cz,
-                                real rx, real ry, real rz,
-                                int count, int full, real last_weight, real gain, int ilac,
-                                real lac, real ridge_offset, real norm, real pattern_hi,
-                                real pattern_lo, real distortion, real *dx, real *dy, real *dz)
+                                __constant const real *otab, int cx, int cy, int cz,
+                                real rx, real ry, real rz, int count, int ilac, real lac,
+                                real ridge_offset, real pattern_hi, real pattern_lo,
+                                real distortion, real *dx, real *dy, real *dz)
 {
-    real value = cltex_fractal(perm, itab, rtab, cx, cy, cz, rx, ry, rz, count, full,
-                               last_weight, gain, ilac, lac, ridge_offset, norm, dx, dy, dz);
+    real value = cltex_fractal(perm, itab, otab, cx, cy, cz, rx, ry, rz, count, ilac, lac,
+                               ridge_offset, dx, dy, dz);
 #if CLTEX_PATTERN == 1
     real phase;
     (void)cltex_scaled_cell(cx, rx, pattern_hi, pattern_lo, &phase);
@@ -230,28 +237,20 @@ CLTEX_INLINE real cltex_pattern(__constant const int *perm, __constant const int
     return value;
 }
 
-/* CLTEX_CHAIN(a) adds 0 * a (not foldable without fast-math) to make one axis depend on
- * the previous one. PoCL's SLP pass otherwise pairs the x and y computations into
- * <2 x float> code, which its work-item loop vectoriser cannot widen: measured 2.5x
- * slower (see POCL_VECTORIZER_REMARKS=1). */
-#define CLTEX_CHAIN(a) (REAL_C(0.0) * (a))
-
 #define CLTEX_NOISE_PARAMS                                                              \
-    __constant const int *perm, __constant const int *itab, __constant const real *rtab, \
-    int count, int full, real last_weight, real gain, int ilac, real lac,             \
-    real ridge_offset, real norm, real pattern_hi, real pattern_lo, real distortion,   \
-    real grad_scale, __global real *out, __global real *grad
+    __constant const int *perm, __constant const int *itab, __constant const real *otab, \
+    int count, int ilac, real lac, real ridge_offset, real pattern_hi, real pattern_lo, \
+    real distortion, real grad_scale, __global real *out, __global real *grad
 
-#define CLTEX_NOISE_ARGS perm, itab, rtab, count, full, last_weight, gain, ilac, lac,  \
-    ridge_offset, norm, pattern_hi, pattern_lo, distortion, grad_scale, out, grad
+#define CLTEX_NOISE_ARGS perm, itab, otab, count, ilac, lac, ridge_offset, pattern_hi,  \
+    pattern_lo, distortion, grad_scale, out, grad
 
 CLTEX_INLINE void cltex_emit(int gid, int cx, int cy, int cz, real rx, real ry, real rz,
                              CLTEX_NOISE_PARAMS)
 {
     real dx, dy, dz;
-    real value = cltex_pattern(perm, itab, rtab, cx, cy, cz, rx, ry, rz, count, full,
-                               last_weight, gain, ilac, lac, ridge_offset, norm, pattern_hi,
-                               pattern_lo, distortion, &dx, &dy, &dz);
+    real value = cltex_pattern(perm, itab, otab, cx, cy, cz, rx, ry, rz, count, ilac, lac,
+                               ridge_offset, pattern_hi, pattern_lo, distortion, &dx, &dy, &dz);
     out[gid] = value;
 #ifdef CLTEX_GRADIENT
     grad[CLTEX_DIM * gid] = dx * grad_scale;

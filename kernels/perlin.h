@@ -29,15 +29,35 @@ CLTEX_INLINE real cltex_dfade(real t)
     return REAL_C(30.0) * s * s;
 }
 
+
+/* CLTEX_LINK(a) = 0 * a: zero, but not foldable without fast-math (a could be inf or NaN).
+ * Threading one corner's value into the next corner's input keeps PoCL's SLP pass, which
+ * runs at clBuildProgram time on the single work-item, from pairing independent corners
+ * into <2 x float> code: the work-item loop vectoriser, which runs later and is worth 3-5x
+ * here, cannot widen instructions that already return vectors ("instruction return type
+ * cannot be vectorized"; check with bench/vectorization.py).
+ * With CLTEX_SERIAL_CORNERS (the host sets it for the octave counts where PoCL 3.0 /
+ * LLVM 14 was measured to pair them anyway: 2D with 1-3 octaves, 3D with 1) the corner
+ * hashes (CLTEX_HLINK) and grad's two selects (CLTEX_SERIAL) are chained too; that costs
+ * about 25% at 8 octaves, so it is not the default. */
 #define CLTEX_LINK(a) (REAL_C(0.0) * (a))
+#ifdef CLTEX_SERIAL_CORNERS
+#define CLTEX_HLINK(a) ((int)(REAL_C(0.0) * (a)))
+#define CLTEX_SERIAL(expr, prev) ((expr) + REAL_C(0.0) * (prev))
+#else
+#define CLTEX_HLINK(a) 0
+#define CLTEX_SERIAL(expr, prev) (expr)
+#endif
 
 /* Perlin's grad(), written with selects so that it vectorises. */
 CLTEX_INLINE real cltex_grad(int h, real x, real y, real z)
 {
     h &= 15;
     real u = h < 8 ? x : y;
-    real v = h < 4 ? y : ((h == 12 || h == 14) ? x : z);
-    return ((h & 1) ? -u : u) + ((h & 2) ? -v : v);
+    real v = CLTEX_SERIAL(h < 4 ? y : ((h == 12 || h == 14) ? x : z), u);
+    /* the two signs are applied in different forms (select, multiply), so that LLVM's SLP
+     * pass does not pair u and v into a <2 x float> (see CLTEX_LINK) */
+    return ((h & 1) ? -u : u) + v * (real)(1 - (h & 2));
 }
 
 /* The gradient vector G_h with grad(h, d) = dot(G_h, d), as scalars. */
@@ -55,9 +75,6 @@ CLTEX_INLINE void cltex_grad_vec(int h, real *gx, real *gy, real *gz)
 
 #define CLTEX_LERP(t, a, b) ((a) + (t) * ((b) - (a)))
 
-/* Each corner's grad() takes the previous corner's value through CLTEX_LINK (0 * a, not
- * foldable without fast-math), so that PoCL's SLP pass cannot pair two corners into
- * <2 x float> code, which its work-item loop vectoriser then refuses to widen. */
 
 CLTEX_INLINE real cltex_perlin3(__constant const int *p, int X0, int X1, int Y0, int Y1,
                                 int Z0, int Z1, real x, real y, real z)
@@ -66,13 +83,13 @@ CLTEX_INLINE real cltex_perlin3(__constant const int *p, int X0, int X1, int Y0,
     int AA = p[p[X0] + Y0], AB = p[p[X0] + Y1], BA = p[p[X1] + Y0], BB = p[p[X1] + Y1];
     real x1 = x - REAL_C(1.0), y1 = y - REAL_C(1.0), z1 = z - REAL_C(1.0);
     real n000 = cltex_grad(p[AA + Z0], x, y, z);
-    real n100 = cltex_grad(p[BA + Z0], x1 + CLTEX_LINK(n000), y, z);
-    real n010 = cltex_grad(p[AB + Z0], x + CLTEX_LINK(n100), y1, z);
-    real n110 = cltex_grad(p[BB + Z0], x1 + CLTEX_LINK(n010), y1, z);
-    real n001 = cltex_grad(p[AA + Z1], x + CLTEX_LINK(n110), y, z1);
-    real n101 = cltex_grad(p[BA + Z1], x1 + CLTEX_LINK(n001), y, z1);
-    real n011 = cltex_grad(p[AB + Z1], x + CLTEX_LINK(n101), y1, z1);
-    real n111 = cltex_grad(p[BB + Z1], x1 + CLTEX_LINK(n011), y1, z1);
+    real n100 = cltex_grad(p[BA + Z0] | CLTEX_HLINK(n000), x1 + CLTEX_LINK(n000), y, z);
+    real n010 = cltex_grad(p[AB + Z0] | CLTEX_HLINK(n100), x + CLTEX_LINK(n100), y1, z);
+    real n110 = cltex_grad(p[BB + Z0] | CLTEX_HLINK(n010), x1 + CLTEX_LINK(n010), y1, z);
+    real n001 = cltex_grad(p[AA + Z1] | CLTEX_HLINK(n110), x + CLTEX_LINK(n110), y, z1);
+    real n101 = cltex_grad(p[BA + Z1] | CLTEX_HLINK(n001), x1 + CLTEX_LINK(n001), y, z1);
+    real n011 = cltex_grad(p[AB + Z1] | CLTEX_HLINK(n101), x + CLTEX_LINK(n101), y1, z1);
+    real n111 = cltex_grad(p[BB + Z1] | CLTEX_HLINK(n011), x1 + CLTEX_LINK(n011), y1, z1);
     return CLTEX_LERP(w, CLTEX_LERP(v, CLTEX_LERP(u, n000, n100), CLTEX_LERP(u, n010, n110)),
                          CLTEX_LERP(v, CLTEX_LERP(u, n001, n101), CLTEX_LERP(u, n011, n111)));
 }
@@ -84,9 +101,9 @@ CLTEX_INLINE real cltex_perlin2(__constant const int *p, int X0, int X1, int Y0,
     int AA = p[p[X0] + Y0], AB = p[p[X0] + Y1], BA = p[p[X1] + Y0], BB = p[p[X1] + Y1];
     real x1 = x - REAL_C(1.0), y1 = y - REAL_C(1.0), z = REAL_C(0.0);
     real n00 = cltex_grad(p[AA], x, y, z);
-    real n10 = cltex_grad(p[BA], x1 + CLTEX_LINK(n00), y, z);
-    real n01 = cltex_grad(p[AB], x + CLTEX_LINK(n10), y1, z);
-    real n11 = cltex_grad(p[BB], x1 + CLTEX_LINK(n01), y1, z);
+    real n10 = cltex_grad(p[BA] | CLTEX_HLINK(n00), x1 + CLTEX_LINK(n00), y, z);
+    real n01 = cltex_grad(p[AB] | CLTEX_HLINK(n10), x + CLTEX_LINK(n10), y1, z);
+    real n11 = cltex_grad(p[BB] | CLTEX_HLINK(n01), x1 + CLTEX_LINK(n01), y1, z);
     return CLTEX_LERP(v, CLTEX_LERP(u, n00, n10), CLTEX_LERP(u, n01, n11));
 }
 

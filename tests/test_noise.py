@@ -227,14 +227,6 @@ def test_image_matches_reference_at_pixel_centres(runtime, center, z, tol):
     assert err.max() <= tol, f"center {center}, z {z}: max error {err.max():.3g} (tol {tol})"
 
 
-BEYOND_2_24 = pytest.mark.xfail(strict=True, reason=(
-    "library bug: cltex_scaled_cell (kernels/noise.cl) converts the unreduced lattice cell "
-    "to float, exact only below 2^24 cells, and serves fractional lacunarity and marble's "
-    "stripe phase; noise_at and noise_image accept up to 2^31 cells, so odd cells above "
-    "2^24 give wrong values (errors up to 1.5) instead of an InputError"))
-
-
-@BEYOND_2_24
 @pytest.mark.parametrize("pattern, setting", [("fbm", "knobs"), ("marble", "plain")],
                          ids=["lacunarity1.9", "marble"])
 @pytest.mark.parametrize("how", ["points", "image"])
@@ -509,10 +501,6 @@ def test_fractional_octaves_blend(runtime, rng):
     assert err <= F32_TOL, f"fractional octave blend off by {err:.3g} (tol 1e-5)"
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "library bug: the float32 kernel forms gain^i before normalising, so legal settings "
-    "with gain^(octaves-1) past 3.4e38 (gain 18 at 32 octaves, gain 1e6 at 8) give NaN or "
-    "-inf instead of the finite reference value (or an InputError naming gain)"))
 @pytest.mark.parametrize("gain, octaves", [(18.0, 32), (1e6, 8)])
 def test_large_gain_stays_finite(runtime, gain, octaves):
     nz = Noise(gain=gain, octaves=octaves)

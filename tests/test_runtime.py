@@ -82,7 +82,15 @@ def test_bad_spec_names_the_spec(clean_env, spec):
 
 # Programs and kernels --------------------------------------------------------------------
 
-OPTIONS = ("-DCLTEX_DIM=2", "-DCLTEX_FRACTAL=0", "-DCLTEX_PATTERN=0", "-DCLTEX_OCTAVE_COUNT=1")
+def _options():
+    """The build options noise_at uses for 1-octave 2D fBm, read from the library."""
+    from cltex.noise import Noise, _Program
+    from cltex.runtime import default_runtime
+
+    return _Program(default_runtime(), Noise(octaves=1), 2, False, np.float32).options
+
+
+OPTIONS = _options()
 
 
 def test_program_built_once(runtime):
@@ -122,28 +130,18 @@ def test_kernel_fetched_once(monkeypatch):
 
 
 def test_permutation_cache_follows_the_runtime():
-    """The seed's permutation buffer used with a runtime must live in that runtime's context."""
+    """The seed's permutation buffer lives in the runtime that uses it (Runtime.cached),
+    so a new Runtime never sees a dead one's buffer, whatever ids Python reuses."""
     import cltex.noise as N
 
-    cache = getattr(N._Program, "_perm_cache", None)
-    if cache is None:
-        return  # no global cache any more: nothing to go stale
     pts = np.zeros((16, 2), np.float32)
-    seen = set()
-    for _ in range(60):
+    for _ in range(20):
         rt = Runtime()
         N.noise_at(pts, N.Noise(octaves=1), runtime=rt)
-        buf = cache[(id(rt), 0)]
-        reused = id(rt) in seen
-        seen.add(id(rt))
-        if reused:
-            if buf.context.int_ptr != rt.context.int_ptr:
-                pytest.xfail("known bug: _Program._perm_cache is keyed by id(runtime); a new "
-                             "Runtime that reuses a dead one's id gets the dead context's buffer")
-            return
+        buf = rt.cached(("permutation", 0), lambda: None)
+        assert buf is not None and buf.context.int_ptr == rt.context.int_ptr
         del rt, buf
         gc.collect()
-    pytest.skip("no Runtime id was reused in 60 tries")
 
 
 # Sources and build errors ----------------------------------------------------------------
