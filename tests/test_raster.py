@@ -1,0 +1,297 @@
+"""The NumPy rasteriser against independent paths: trimesh's ray casting through the same
+pixel centres, the analytic sphere and plane G-buffers, finite differences for the
+footprint; degenerate input; the uv-space G-buffer, its margin and overlap report."""
+
+import math
+
+import numpy as np
+import pytest
+
+from cltex import mesh as M
+from cltex.errors import InputError
+from cltex.gbuffer import Camera, plane_gbuffer, sphere_gbuffer
+from cltex.raster import OrthoCamera, downsample, pixel_rays, rasterize, uv_gbuffer
+
+trimesh = pytest.importorskip("trimesh")
+from trimesh.ray.ray_triangle import ray_triangle_id  # noqa: E402
+
+
+class _BoxTree:
+    """The two members of an rtree index that trimesh's ray_triangle uses, brute force
+    over triangle AABBs (rtree is not installed; trimesh's intersection code is unchanged)."""
+
+    def __init__(self, triangles):
+        self.lo, self.hi = triangles.min(1), triangles.max(1)
+        self.bounds = np.concatenate([self.lo.min(0), self.hi.max(0)])
+
+    def intersection(self, b):
+        ok = np.all(self.lo <= b[3:], 1) & np.all(self.hi >= b[:3], 1)
+        return np.flatnonzero(ok)
+
+
+def trimesh_cast(mesh, camera, w, h):
+    """First hits of trimesh.ray.ray_triangle (pure NumPy, no embree) through the pixel
+    centres: (hit (H, W) bool, position (H, W, 3), triangle (H, W))."""
+    o, d = pixel_rays(camera, w, h)
+    tri = mesh.vertices[mesh.faces]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
+    it, ir, loc = ray_triangle_id(tri, o.reshape(-1, 3), d.reshape(-1, 3), tree=_BoxTree(tri),
+                                  multiple_hits=False, triangles_normal=fn)
+    hit = np.zeros(w * h, bool)
+    pos = np.zeros((w * h, 3))
+    tid = np.full(w * h, -1)
+    hit[ir], pos[ir], tid[ir] = True, loc, it
+    return hit.reshape(h, w), pos.reshape(h, w, 3), tid.reshape(h, w)
+
+
+def _band(mask):
+    """Pixels whose 3 x 3 neighbourhood holds both hits and misses (straddle a silhouette)."""
+    p = np.pad(mask, 1, mode="edge")
+    h, w = mask.shape
+    nb = np.stack([p[i:i + h, j:j + w] for i in range(3) for j in range(3)])
+    return nb.any(0) & ~nb.all(0)
+
+
+def _write_obj(path, mesh):
+    lines = [f"v {x:.17g} {y:.17g} {z:.17g}" for x, y, z in mesh.vertices]
+    lines += [f"vt {u:.17g} {v:.17g}" for u, v in mesh.uv]
+    lines += [f"vn {x:.17g} {y:.17g} {z:.17g}" for x, y, z in mesh.normals]
+    lines += ["f " + " ".join(f"{i + 1}/{i + 1}/{i + 1}" for i in f) for f in mesh.faces]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _rot(ax, ay, az):
+    cx, sx, cy, sy, cz, sz = (math.cos(ax), math.sin(ax), math.cos(ay), math.sin(ay),
+                              math.cos(az), math.sin(az))
+    r = (np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+         @ np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+         @ np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]]))
+    m = np.eye(4)
+    m[:3, :3] = r
+    return m
+
+
+CAM = Camera(eye=(0.7, -3.1, 1.4), target=(0.05, 0.02, -0.03), fov=45.0)
+SCENES = {
+    "uv_sphere": lambda tmp: (M.uv_sphere(segments=24, rings=12), CAM),
+    "torus": lambda tmp: (M.torus(major_segments=32, minor_segments=12).transformed(_rot(0.9, 0.2, 0.3)), CAM),
+    "box": lambda tmp: (M.box((1.2, 0.8, 1.0)).transformed(_rot(0.4, 0.7, 0.2)), CAM),
+    "box_ortho": lambda tmp: (M.box((1.2, 0.8, 1.0)).transformed(_rot(0.4, 0.7, 0.2)),
+                              OrthoCamera(eye=(2.0, -2.5, 1.5), target=(0, 0, 0), height=2.2)),
+    "obj_file": lambda tmp: (_obj_mesh(tmp), CAM),
+}
+
+
+def _obj_mesh(tmp):
+    path = tmp / "ico.obj"
+    _write_obj(path, M.ico_sphere(subdivisions=2).transformed(_rot(0.3, 0.1, 0.5)))
+    return M.load_mesh(path)
+
+
+@pytest.mark.parametrize("scene", sorted(SCENES))
+def test_matches_trimesh_ray_casting(scene, tmp_path):
+    mesh, cam = SCENES[scene](tmp_path)
+    w, h = 72, 56
+    gb, hits = rasterize(mesh, cam, w, h)
+    ref_hit, ref_pos, ref_tri = trimesh_cast(mesh, cam, w, h)
+    mask = gb.mask > 0
+    assert 0.1 < mask.mean() < 0.9
+    # same hit or miss, except at pixels that straddle a silhouette edge
+    band = _band(mask) | _band(ref_hit)
+    assert np.array_equal(mask[~band], ref_hit[~band])
+    assert np.sum(mask != ref_hit) <= 0.02 * w * h
+    # positions within 1e-4 of the scene size wherever both hit (away from silhouettes)
+    both = mask & ref_hit & ~band
+    err = np.linalg.norm(gb.position - ref_pos, axis=-1)[both]
+    assert err.max() < 1e-4 * mesh.scale
+    # same triangle away from edges: a mismatch must sit on an edge (a barycentric ~ 0)
+    diff = both & (hits.triangle != ref_tri)
+    assert np.all(hits.bary[diff].min(-1) < 1e-4)
+    assert diff.sum() <= 0.01 * both.sum()
+    # depth is eye-space z, view_dir unit towards the eye, misses hold zeros
+    eye, fwd, _, _ = cam.basis()
+    np.testing.assert_allclose(gb.depth[mask], ((gb.position - eye) @ fwd)[mask], atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(gb.view_dir[mask], axis=-1), 1, atol=1e-5)
+    assert np.all(gb.position[~mask] == 0) and np.all(hits.triangle[~mask] == -1)
+
+
+def test_sphere_normals_match_analytic():
+    """Rasterised 256 x 128 uv sphere vs the ray-sphere G-buffer: normals within 0.75
+    degree everywhere both hit (the worst is a grazing silhouette pixel), median < 0.02."""
+    gb, _ = rasterize(M.uv_sphere(segments=256, rings=128), Camera(), 160)
+    ref = sphere_gbuffer(160)
+    both = (gb.mask > 0) & (ref.mask > 0)
+    assert np.sum(gb.mask != ref.mask) <= 8
+    cos = np.clip(np.sum(gb.normal * ref.normal, -1), -1, 1)
+    ang = np.degrees(np.arccos(cos))[both]
+    assert ang.max() < 0.75 and np.median(ang) < 0.02
+    # tangents follow the same parametrisation (relative error away from the poles)
+    far = both & (np.abs(ref.position[..., 2]) < 0.9)
+    rel = np.linalg.norm(gb.p_u - ref.p_u, axis=-1)[far] / np.linalg.norm(ref.p_u, axis=-1)[far]
+    assert np.median(rel) < 1e-3 and rel.max() < 2e-2
+
+
+def test_perspective_correct_uv_at_grazing_angle():
+    """Two triangles seen at ~8 degrees: uv equals the analytic plane within 2e-6
+    (affine screen-space interpolation would be off by ~0.1)."""
+    cam = Camera(eye=(0.5, -0.8, 0.15), target=(0.5, 0.5, 0.0), fov=50.0)
+    gb, hits = rasterize(M.plane(center=(0.5, 0.5, 0.0)), cam, 96, 64)
+    ref = plane_gbuffer(96, 64, cam)
+    inner = (ref.mask > 0) & ~_band(ref.mask > 0)
+    assert np.array_equal(gb.mask[inner], ref.mask[inner])
+    assert np.abs(gb.uv - ref.uv)[inner].max() < 2e-6
+    np.testing.assert_allclose(gb.depth[inner], ref.depth[inner], rtol=1e-6)
+    np.testing.assert_allclose(gb.p_u[inner], ref.p_u[inner], atol=1e-6)
+    # footprint: the derivative matches a central difference (+-1e-3 pixel) of the
+    # analytic ray-plane uv at each pixel centre
+    eye, fwd, right, up = cam.basis()
+    t = math.tan(math.radians(cam.fov) / 2)
+
+    def uv_at(x, y):
+        d = (fwd + ((x / 96) * 2 - 1)[..., None] * t * 96 / 64 * right
+             + (1 - (y / 64) * 2)[..., None] * t * up)
+        return (eye + (-eye[2] / d[..., 2])[..., None] * d)[..., :2]
+
+    y, x = np.mgrid[0:64, 0:96] + 0.5
+    e = 1e-3
+    dx = (uv_at(x + e, y) - uv_at(x - e, y)) / (2 * e)
+    dy = (uv_at(x, y + e) - uv_at(x, y - e)) / (2 * e)
+    assert np.abs(hits.duv_dx - dx)[inner].max() < 1e-5 * np.abs(dx[inner]).max()
+    assert np.abs(hits.duv_dy - dy)[inner].max() < 1e-5 * np.abs(dy[inner]).max()
+    # dp/dx of the plane p = (u, v, 0) is (du/dx, dv/dx, 0)
+    np.testing.assert_allclose(hits.dp_dx[inner][:, :2], hits.duv_dx[inner], atol=1e-7)
+
+
+def test_near_plane_clipping():
+    """A 40 x 40 floor passing under and behind the eye: clipped, and every pixel below
+    the horizon hits the analytic ray-plane point."""
+    cam = Camera(eye=(0.3, -0.2, 0.5), target=(0.3, 3.0, 0.2), fov=70.0)
+    gb, _ = rasterize(M.plane(size=40.0, segments=3), cam, 64, 48)
+    o, d = pixel_rays(cam, 64, 48)
+    t = -o[..., 2] / d[..., 2]
+    p = o + t[..., None] * d
+    ref = (t > 0) & (np.abs(p[..., 0]) < 20) & (np.abs(p[..., 1]) < 20)
+    band = _band(ref)
+    assert np.array_equal(gb.mask[~band] > 0, ref[~band])
+    ok = ref & ~band
+    assert np.abs(gb.position - p)[ok].max() < 1e-4 * 40
+    assert gb.mask[-1].all()  # the bottom row sees the floor right under the camera
+
+
+def test_watertight_shared_edges():
+    """Pixel centres exactly on the diagonals of a grid of quads: every pixel is covered
+    exactly once (the tie rule), in camera view and in uv space."""
+    plane = M.plane(segments=(8, 8), center=(0.5, 0.5, 0.0))
+    cam = OrthoCamera(eye=(0.5, 0.5, 2.0), target=(0.5, 0.5, 0.0), up=(0, 1, 0), height=1.0)
+    gb, hits = rasterize(plane, cam, 64)
+    assert gb.mask.all()
+    c = (np.arange(64) + 0.5) / 64
+    np.testing.assert_allclose(gb.uv[..., 0], np.broadcast_to(c[None], (64, 64)), atol=1e-6)
+    np.testing.assert_allclose(gb.uv[..., 1], np.broadcast_to(1 - c[:, None], (64, 64)), atol=1e-6)
+    ugb, uh = uv_gbuffer(plane, 64, margin=0)
+    assert uh.inside.all() and uh.overlap_texels == 0
+    np.testing.assert_array_equal(uh.triangle, hits.triangle)
+
+
+def test_camera_inside_closed_mesh():
+    """Documented result: the inside of the sphere fills the view, normals point away."""
+    cam = Camera(eye=(0.1, 0.0, 0.05), target=(0.0, 1.0, 0.0), fov=90.0)
+    gb, _ = rasterize(M.uv_sphere(segments=48, rings=24), cam, 48)
+    assert gb.mask.all()
+    r = np.linalg.norm(gb.position, axis=-1)
+    assert np.all(np.abs(r - 1) < 0.01) and np.all(gb.depth > 0)
+    assert np.all(np.sum(gb.normal * gb.view_dir, -1) < 0)
+
+
+def test_zero_area_triangles_and_misses():
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0.5, 0.5, 0], [2, 2, 0]], float)
+    f = np.array([[0, 1, 2], [0, 3, 4], [1, 1, 2]])  # the last two have zero area
+    mesh = M.Mesh(v, f, v[:, :2].copy(), None, "flat")
+    cam = Camera(eye=(0.3, 0.3, 2.0), target=(0.3, 0.3, 0.0), up=(0, 1, 0))
+    gb, hits = rasterize(mesh, cam, 40)
+    assert gb.mask.any() and set(np.unique(hits.triangle)) <= {-1, 0}
+    assert mesh.tangents.degenerate.tolist() == [False, True, True]
+    # a mesh entirely behind the camera renders empty (mask 0 everywhere), not an error
+    gb, _ = rasterize(mesh, Camera(eye=(0.3, 0.3, 2.0), target=(0.3, 0.3, 4.0), up=(0, 1, 0)), 16)
+    assert not gb.mask.any()
+
+
+def test_bad_arguments():
+    mesh = M.box()
+    with pytest.raises(InputError, match="supersample"):
+        rasterize(mesh, Camera(), 16, supersample=0)
+    with pytest.raises(InputError, match="camera"):
+        rasterize(mesh, "camera", 16)
+    with pytest.raises(InputError, match="near"):
+        rasterize(mesh, Camera(), 16, near=-1.0)
+    with pytest.raises(InputError, match="mesh"):
+        rasterize(np.zeros((3, 3)), Camera(), 16)
+    with pytest.raises(InputError, match="camera.height"):
+        rasterize(mesh, OrthoCamera(height=0.0), 16)
+
+
+def test_supersample_and_downsample():
+    gb, _ = rasterize(M.uv_sphere(), Camera(), 32, 24, supersample=3)
+    assert gb.shape == (72, 96)
+    cov = downsample(gb.mask, 3)
+    assert cov.shape == (24, 32) and cov.min() == 0 and cov.max() == 1
+    ref = sphere_gbuffer(32, 24).mask
+    assert np.abs(cov - ref).max() <= 1  # fractional coverage only at the rim
+    assert np.all((cov == ref) | _band(ref > 0))
+
+
+# ---------------------------------------------------------------------------- uv space
+
+def test_uv_gbuffer_islands_and_margin():
+    mesh = M.cylinder(segments=32)
+    g0, h0 = uv_gbuffer(mesh, 128, margin=0)
+    g, h = uv_gbuffer(mesh, 128, margin=6)
+    inside = h0.inside
+    # texel centres: the uv channel is the texel's own uv inside islands
+    j, i = np.meshgrid(np.arange(128), np.arange(128))
+    np.testing.assert_allclose(g.uv[inside, 0], ((j + 0.5) / 128)[inside], atol=1e-6)
+    np.testing.assert_allclose(g.uv[inside, 1], (1 - (i + 0.5) / 128)[inside], atol=1e-6)
+    # the side island (v in [0, 1/2]) is covered, the gap between the cap discs is not
+    assert inside[70:127].all() and not inside[2, 64]
+    # the margin does not change texels inside islands
+    for name in ("position", "normal", "p_u", "p_v", "uv"):
+        np.testing.assert_array_equal(getattr(g, name)[inside], getattr(g0, name)[inside])
+    np.testing.assert_array_equal(h.inside, inside)
+    # the margin covers exactly the texels within Chebyshev distance 6 of an island
+    near = inside.copy()
+    for _ in range(6):
+        p = np.pad(near, 1)
+        near = np.any([p[a:a + 128, b:b + 128] for a in range(3) for b in range(3)], 0)
+    np.testing.assert_array_equal(g.mask > 0, near)
+    assert not near.all()
+    # margin texels copy an island texel: every margin position is one of the island's
+    def rows(a):
+        return {tuple(r) for r in a.reshape(-1, a.shape[-1]).tolist()}
+    for name in ("position", "normal", "uv"):
+        arr = getattr(g, name)
+        assert rows(arr[near & ~inside]) <= rows(arr[inside])
+    # plane p = (u, v, 0): dp/dx is one texel of p_u, dp/dy minus one texel of p_v
+    pg, ph = uv_gbuffer(M.plane(center=(0.5, 0.5, 0.0)), 32, margin=0)
+    np.testing.assert_allclose(ph.dp_dx, np.broadcast_to([1 / 32, 0, 0], (32, 32, 3)), atol=1e-7)
+    np.testing.assert_allclose(ph.duv_dy, np.broadcast_to([0, -1 / 32], (32, 32, 2)), atol=1e-7)
+
+
+def test_uv_overlap_detected():
+    assert uv_gbuffer(M.box(), 64)[1].overlap_texels == 0
+    assert uv_gbuffer(M.with_uv(M.box(), "box"), 64)[1].overlap_texels == 0
+    # a cylindrical projection folds the torus's inner half onto its outer half
+    _, h = uv_gbuffer(M.with_uv(M.torus(), "cylindrical"), 64)
+    assert h.overlap_texels > 0.9 * 64 * 64 and h.overlap.sum() == h.overlap_texels
+    # two overlapping planes: the common quarter is reported
+    a = M.plane(size=0.5, center=(0.25, 0.25, 0.0))
+    b = M.Mesh(a.vertices + [0, 0, 1], a.faces, a.uv * 0.5 + 0.25, a.normals, "b")
+    _, h = uv_gbuffer(M.concatenate([M.Mesh(a.vertices, a.faces, a.uv * 0.5, a.normals), b]), 64)
+    assert h.overlap_texels == 16 * 16
+
+
+def test_uv_gbuffer_errors():
+    with pytest.raises(InputError, match="margin"):
+        uv_gbuffer(M.box(), 16, margin=-1)
+    with pytest.raises(InputError, match="needs uvs"):
+        uv_gbuffer(M.Mesh(M.box().vertices, M.box().faces, None, None, "nouv"), 16)
