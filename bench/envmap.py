@@ -9,7 +9,8 @@
 2. Cube to a 2048x1024 lat-long (bilinear, k = 1): ``envmap.to_latlong`` (upload of the
    cube, kernel, download) against py360convert.c2e (bilinear; cv2.remap when OpenCV is
    installed, its fastest backend; its remap tables are cached after the first call, so
-   its best-of-3 is remap only) and NumPy (texel directions, then the reference).
+   its best-of-3 is remap only) and NumPy (texel directions, then the reference); then
+   the same conversion of the same EnvMap again, its padded cube cached on the device.
 
 Bytes per sample: sampling streams 12 B of directions in and 12 B of RGB out (float32);
 the four taps x 3 channels (48 B) come from cache for coherent directions. The
@@ -109,7 +110,9 @@ def main() -> int:
     t_ours = min(ours() for _ in range(3))
     kern = rt.kernel("envmap.cl", "envmap_resample", E._options(cube, "seamless", np.float32, "latlong", 1))
     obuf = rt.empty(h * w * 3 * 4)
-    kern.set_args(*src, np.int32(w), np.int32(h), *[np.float32(v) for v in np.eye(3).reshape(-1)], obuf)
+    lon, lat = E._trig_tables(rt, w, h, 1)
+    kern.set_args(*src, np.int32(w), np.int32(h), *[np.float32(v) for v in np.eye(3).reshape(-1)],
+                  lon, lat, obuf)
 
     def run_k():
         E._launch(rt, kern, (w, h, 1))
@@ -122,6 +125,9 @@ def main() -> int:
     t_np = best(lambda: R.sample_cube(cube.data, E.texel_directions("latlong", h // 4).reshape(-1, 3),
                                       "seamless"), 1) * 16
     rows.append(("cube 6x512^2 -> lat-long 2048x1024", h * w, t_k, t_ours, t_py, t_np, 12 + 9))
+    E.to_latlong(cube, h)                          # the padded cube stays on the device
+    t_cached = best(lambda: E.to_latlong(cube, h))
+    rows.append(("the same, cube cached on the device (2nd call)", h * w, t_k, t_cached, t_py, t_np, 12 + 9))
 
     try:
         import cv2

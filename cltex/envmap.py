@@ -15,6 +15,10 @@ Conventions (formulas in cltex/envmap_reference.py, the float64 reference)
 * Storage: ``EnvMap.data`` is planar float32 linear radiance, (C, 6, N, N) for a cube and
   (C, H, W) for the 2D maps, C in 1..4. Directions are (..., 3), any non-zero length.
 
+* Mipmaps: ``mip_pyramid`` (solid-angle-weighted 2x2 box per face), ``glossy_pyramid``
+  (Phong lobes), ``sample_lod`` (trilinear; lambda = log2 rho, rho the footprint in
+  level-0 texels after face selection, ``lod``). Shading of G-buffers: cltex/reflect.py.
+
 Files: LDR images (.png, .jpg) are decoded from sRGB to linear on load and encoded to sRGB
 on save (values clipped to [0, 1]); .npy and .tif are linear as stored. HDR formats
 (.hdr, .exr) are not read yet.
@@ -77,6 +81,16 @@ class EnvMap:
         if min(d.shape[1:]) < 1 or not np.all(np.isfinite(d)):
             raise InputError("data: expected a non-empty array of finite values")
         object.__setattr__(self, "data", d)
+
+    @classmethod
+    def _trusted(cls, projection: str, data: np.ndarray, latlong_axes: str = "y_up") -> "EnvMap":
+        """An EnvMap of a kernel's output, without the O(size) checks of __init__ (the
+        shape is right by construction; finite input gives finite output)."""
+        env = object.__new__(cls)
+        object.__setattr__(env, "projection", projection)
+        object.__setattr__(env, "data", data)
+        object.__setattr__(env, "latlong_axes", latlong_axes)
+        return env
 
     @property
     def channels(self) -> int:
@@ -302,19 +316,65 @@ def _src_args(rt, env: EnvMap, real):
     return [buf, np.int32(n0), np.int32(n1), *[real(v) for v in m.reshape(-1)]]
 
 
-_uploads: dict = {}
+_CACHE_ENTRIES = 8
+_device_cache: "OrderedDict" = None
+
+
+def _cached(rt, key_obj, kind: str, make):
+    """Device data derived from ``key_obj`` (an array, by identity), made once by
+    ``make()`` and kept per runtime while ``key_obj`` is alive and among the last
+    _CACHE_ENTRIES used (the entry holds a reference, so an id is never reused while
+    cached). Padded cubes and padded mip pyramids live here."""
+    from collections import OrderedDict
+
+    global _device_cache
+    if _device_cache is None:
+        _device_cache = OrderedDict()
+    key = (id(rt), kind, id(key_obj))
+    hit = _device_cache.get(key)
+    if hit is not None and hit[0] is key_obj:
+        _device_cache.move_to_end(key)
+        return hit[1]
+    value = make()
+    _device_cache[key] = (key_obj, value)
+    while len(_device_cache) > _CACHE_ENTRIES:
+        _device_cache.popitem(last=False)
+    return value
 
 
 def _upload(rt, env: EnvMap):
-    """Device copy of env.data, kept while the same array object is alive and used."""
-    key = (id(rt), id(env.data))
-    hit = _uploads.get(key)
-    if hit is not None and hit[0] is env.data:
-        return hit[1]
-    buf = rt.to_device(pad_cube(env.data) if env.projection == "cube" else env.data)
-    _uploads.clear()  # one environment at a time is enough to skip repeat uploads
-    _uploads[key] = (env.data, buf)
-    return buf
+    """Device copy of env.data (a cube padded by ``pad_cube``), cached per runtime."""
+    return _cached(rt, env.data, "data", lambda: rt.to_device(
+        pad_cube(env.data) if env.projection == "cube" else env.data))
+
+
+def _ring_index(n: int):
+    """Cached gather tables of ``pad_cube`` for face size n: (destination flat indices
+    into a (6, N + 2, N + 2) face stack, source flat indices into (6, N, N) for the edge
+    texels, and for the 24 corner texels the three source indices each)."""
+    hit = _ring_cache.get(n)
+    if hit is not None:
+        return hit
+    k = np.arange(-1, n + 1)
+    f, j, i = np.meshgrid(np.arange(6), k, k, indexing="ij")
+    ring = (i < 0) | (i >= n) | (j < 0) | (j >= n)
+    f, j, i = f[ring], j[ring], i[ring]
+    f2, i2, j2, corner = ref.seamless_texel(f, i, j, n)
+    dst = (f * (n + 2) + j + 1) * (n + 2) + i + 1
+    src = (f2 * n + j2) * n + i2
+    ci, cj = np.clip(i, 0, n - 1), np.clip(j, 0, n - 1)
+    three = []
+    for ii, jj in ((ci, cj), (i, cj), (ci, j)):
+        g, a, b, _ = ref.seamless_texel(f[corner], ii[corner], jj[corner], n)
+        three.append((g * n + b) * n + a)
+    hit = (dst[~corner], src[~corner], dst[corner], np.stack(three))
+    if len(_ring_cache) > 16:
+        _ring_cache.clear()
+    _ring_cache[n] = hit
+    return hit
+
+
+_ring_cache: dict = {}
 
 
 def pad_cube(data: np.ndarray) -> np.ndarray:
@@ -323,22 +383,13 @@ def pad_cube(data: np.ndarray) -> np.ndarray:
     corner is the mean of the three texels that meet at that cube corner. The kernels
     read the seamless 2x2 footprint from it directly."""
     c, _, n, _ = data.shape
-    out = np.zeros((c, 6, n + 2, n + 2), np.float32)
+    out = np.empty((c, 6, n + 2, n + 2), np.float32)
     out[:, :, 1:-1, 1:-1] = data
+    dst, src, cdst, three = _ring_index(n)
     flat = data.reshape(c, -1)
-    k = np.arange(-1, n + 1)
-    f, j, i = np.meshgrid(np.arange(6), k, k, indexing="ij")
-    ring = (i < 0) | (i >= n) | (j < 0) | (j >= n)
-    f, j, i = f[ring], j[ring], i[ring]
-    f2, i2, j2, corner = ref.seamless_texel(f, i, j, n)
-    vals = flat[:, (f2 * n + j2) * n + i2]
-    ci, cj = np.clip(i, 0, n - 1), np.clip(j, 0, n - 1)
-    three = []
-    for ii, jj in ((ci, cj), (i, cj), (ci, j)):
-        g, a, b, _ = ref.seamless_texel(f, ii, jj, n)
-        three.append(flat[:, (g * n + b) * n + a])
-    vals = np.where(corner, sum(three) / 3, vals)
-    out[:, f, j + 1, i + 1] = vals
+    o = out.reshape(c, -1)
+    o[:, dst] = flat[:, src]
+    o[:, cdst] = (flat[:, three[0]] + flat[:, three[1]] + flat[:, three[2]]) / np.float32(3)
     return out
 
 
@@ -362,6 +413,48 @@ def _real(dtype):
     return real
 
 
+def check_directions(directions, dtype=np.float32, name: str = "directions") -> np.ndarray:
+    """(M, 3) finite, non-zero directions of ``dtype`` (``envmap_reference.check_directions``'s
+    checks, same messages) without a float64 copy; see ``planar_directions``."""
+    return planar_directions(directions, dtype, name).T
+
+
+def planar_directions(directions, dtype=np.float32, name: str = "directions") -> np.ndarray:
+    """Validate (..., 3) directions and return them as one contiguous planar (3, M) array of
+    ``dtype`` (the kernels' layout): one copy, checks on the contiguous rows (a NaN or
+    infinity anywhere makes the sum non-finite; zero rows are found without reducing over
+    the short axis). Other input types are checked in their own type before the cast
+    (tiny float64 values are rescaled per direction first, so none flushes to zero)."""
+    d = np.asarray(directions)
+    if d.dtype.kind not in "fiu":
+        raise InputError(f"{name}: expected a numeric (M, 3) array, got dtype {d.dtype}")
+    if d.ndim < 1 or d.shape[-1] != 3:
+        raise InputError(f"{name}: expected shape (..., 3), got {d.shape}")
+    d = d.reshape(-1, 3)
+    if d.dtype != dtype and d.dtype.kind == "f" and np.dtype(dtype).itemsize < d.dtype.itemsize:
+        big = np.abs(d).max(axis=1) if len(d) else np.ones(0)
+        if len(d) and 0 < big.min() < 1e-30:
+            d = d / np.where(big > 0, big, 1)[:, None]
+    out = np.empty((3, len(d)), dtype)
+    with np.errstate(over="ignore", invalid="ignore"):
+        out[...] = d.T
+    if not np.isfinite(np.add.reduce(out, axis=None, dtype=np.float64)):
+        if not np.isfinite(d).all() or not np.isfinite(out).all():
+            raise InputError(f"{name}: expected finite values, found NaN or infinity")
+    zero = (out[0] == 0) & (out[1] == 0) & (out[2] == 0)
+    if zero.any():
+        raise InputError(f"{name}: zero-length direction at index {int(np.argmax(zero))}; "
+                         "a direction must be non-zero")
+    return out
+
+
+def _planar(d: np.ndarray, real) -> np.ndarray:
+    """(M, 3) -> contiguous (3, M) of ``real`` (one copy)."""
+    out = np.empty((3, len(d)), real)
+    out[...] = d.T
+    return out
+
+
 def sample(env: EnvMap, directions, filter: str = "seamless", *, dtype=np.float32,
            runtime: Runtime | str | None = None) -> np.ndarray:
     """Look ``env`` up along ``directions``.
@@ -381,20 +474,140 @@ def sample(env: EnvMap, directions, filter: str = "seamless", *, dtype=np.float3
         raise InputError(f"env: expected an EnvMap, got {type(env).__name__}")
     real = _real(dtype)
     shape = np.shape(directions)[:-1]
-    d = ref.check_directions(directions)
-    m = len(d)
+    planar = planar_directions(directions, real)
+    m = planar.shape[1]
     if m == 0:
         return np.zeros(shape + (env.channels,), real)
     rt = resolve(runtime)
     if real is np.float64:
         rt.require_fp64("dtype=float64")
     kern = rt.kernel(_KERNEL_FILE, "envmap_sample", _options(env, filter, real))
-    dirs = rt.to_device(np.ascontiguousarray(d.T, dtype=real))
+    dirs = rt.to_device(planar)
     out = rt.empty(m * env.channels * np.dtype(real).itemsize)
     kern.set_args(*_src_args(rt, env, real), dirs, np.int32(m), out)
     _launch(rt, kern, (m,))
     res = rt.from_device(out, (env.channels, m), real)
     return res.T.reshape(shape + (env.channels,))
+
+
+# Mipmaps: pyramid, level of detail, trilinear lookups ------------------------------------
+def mip_pyramid(env: EnvMap) -> list[EnvMap]:
+    """The cube's mip levels, level 0 (``env`` itself) first: 2x2 box filtering per face,
+    each texel weighted by its solid angle (``envmap_reference.cube_mipmaps``), down to a
+    face size of 1 or the first odd size. Blocks never straddle a face edge; the seams are
+    handled when a level is sampled (each level is padded with its seamless ring)."""
+    cube = _cube(env, "env")
+    return [cube] + [EnvMap("cube", lev.astype(np.float32)) for lev in ref.cube_mipmaps(cube.data)[1:]]
+
+
+def _device_pyramid(rt, levels: list[EnvMap], key_obj):
+    """(buffer of the concatenated padded levels, buffer of int32 level offsets), cached."""
+    def make():
+        padded = [pad_cube(l.data).reshape(-1) for l in levels]
+        offs = np.cumsum([0] + [p.size for p in padded[:-1]]).astype(np.int32)
+        return rt.to_device(np.concatenate(padded)), rt.to_device(offs)
+    return _cached(rt, key_obj, "pyramid", make)
+
+
+def _pyramid_of(rt, env, levels):
+    """Levels and device pyramid for ``env``: ``levels`` given (a list of cube EnvMaps,
+    level 0 first, each half the size of the one before), else ``mip_pyramid(env)``."""
+    if levels is None:
+        levels = _cached(rt, env.data, "levels", lambda: mip_pyramid(env))
+    else:
+        levels = list(levels)
+        for l, lev in enumerate(levels):
+            _cube(lev, f"levels[{l}]")
+            if lev.size != env.size >> l or lev.size << l != env.size or lev.channels != env.channels:
+                raise InputError(f"levels[{l}]: expected a {env.size >> l}^2 face with "
+                                 f"{env.channels} channels, got {lev.size}^2 x {lev.channels}")
+    key = levels[0].data if len(levels) == 1 else levels[-1].data
+    return levels, _device_pyramid(rt, levels, key)
+
+
+def lod(env: EnvMap, directions, footprint, *, bias: float = 0.0, levels: int | None = None) -> np.ndarray:
+    """The level of detail lambda (...,) that ``sample_lod`` uses (float64 formula of
+    ``envmap_reference.cube_lambda``): rho = footprint (N / 2) (1 + a^2 + b^2) texels of
+    level 0 after face selection, lambda = log2(rho) + bias in [0, levels - 1]."""
+    cube = _cube(env, "env")
+    shape = np.shape(directions)[:-1]
+    d = ref.check_directions(directions)
+    foot = np.broadcast_to(np.asarray(footprint, np.float64), shape).reshape(-1)
+    nlev = len(ref.cube_mipmaps(np.zeros((1, 6, cube.size, cube.size)))) if levels is None else levels
+    return ref.cube_lambda(d, foot, cube.size, nlev, bias).reshape(shape)
+
+
+def sample_lod(env: EnvMap, directions, footprint, *, filter: str = "seamless",
+               bias: float = 0.0, levels: list[EnvMap] | None = None, return_lod: bool = False,
+               runtime: Runtime | str | None = None):
+    """Trilinear (mipmapped) cube lookups: ``filter`` within mip levels floor(lambda) and
+    floor(lambda) + 1, mixed linearly, lambda = log2(rho) + bias from the footprint.
+
+    footprint : angular width (radians) of each lookup's cone of directions, a scalar or
+        an array broadcast to directions.shape[:-1] (for pixels: the angle between
+        neighbouring pixels' directions; ``reflect.reflect_shade(mip=True)`` takes it from
+        the G-buffer neighbours). rho = footprint (N / 2) (1 + a^2 + b^2) level-0 texels
+        after face selection (a, b the face coordinates in [-1, 1]), which is the same on
+        both sides of a face edge, so the level is continuous across faces.
+    levels : a prefiltered pyramid (``mip_pyramid``, ``glossy_pyramid``), else the box one.
+    Returns (..., C) float32; with ``return_lod`` also lambda (...,).
+    """
+    cube = _cube(env, "env")
+    if filter not in FILTERS:
+        raise InputError(f"filter: expected one of {', '.join(FILTERS)}, got {filter!r}")
+    shape = np.shape(directions)[:-1]
+    planar = planar_directions(directions)
+    foot = np.asarray(footprint, np.float32)
+    if not np.all(np.isfinite(foot)) or np.any(foot < 0):
+        raise InputError("footprint: expected finite angles >= 0 (radians)")
+    try:
+        foot = np.ascontiguousarray(np.broadcast_to(foot, shape).reshape(-1))
+    except ValueError:
+        raise InputError(f"footprint: shape {foot.shape} does not broadcast to {shape}") from None
+    m = planar.shape[1]
+    rt = resolve(runtime)
+    levs, (buf, offs) = _pyramid_of(rt, cube, levels)
+    if m == 0:
+        out = np.zeros(shape + (cube.channels,), np.float32)
+        return (out, np.zeros(shape, np.float32)) if return_lod else out
+    kern = rt.kernel(_KERNEL_FILE, "envmap_sample_lod", _options(cube, filter, np.float32))
+    res = rt.empty(m * cube.channels * 4)
+    lam = rt.empty(m * 4)
+    # the argument buffers are kept referenced until the launch (set_args does not)
+    dbuf, fbuf = rt.to_device(planar), rt.to_device(foot)
+    kern.set_args(buf, offs, np.int32(cube.size), np.int32(len(levs)), np.float32(bias),
+                  dbuf, fbuf, np.int32(m), res, lam)
+    _launch(rt, kern, (m,))
+    out = rt.from_device(res, (cube.channels, m), np.float32).T.reshape(shape + (cube.channels,))
+    if return_lod:
+        return out, rt.from_device(lam, (m,), np.float32).reshape(shape)
+    return out
+
+
+def glossy_pyramid(env: EnvMap, exponents=None, *, max_size: int = 32) -> list[EnvMap]:
+    """Prefiltered glossy levels for rough reflections: level l (face size N_l = N >> l)
+    is the Phong lobe convolution max(d.w, 0)^e_l of the environment, each source texel
+    weighted by its solid angle (``envmap_reference.phong_prefilter``, brute force, float64
+    on the host), from the finest box level of at most 4 N_l and 64 texels a side. Default
+    e_l = N_l^2 / 4: the lobe width 1/sqrt(e) is about one texel of level l (2 / N_l rad).
+    Levels larger than ``max_size`` (lobes no wider than a texel) are the box levels, and
+    level 0 is ``env`` itself. Use with ``sample_lod(levels=...)``."""
+    cube = _cube(env, "env")
+    box = mip_pyramid(cube)
+    if exponents is None:
+        exponents = [None] + [max(1.0, b.size ** 2 / 4) for b in box[1:]]
+    exponents = list(exponents)
+    if len(exponents) != len(box):
+        raise InputError(f"exponents: expected {len(box)} values (one per level), got {len(exponents)}")
+    out = [cube]
+    for l in range(1, len(box)):
+        if box[l].size > max_size:
+            out.append(box[l])
+            continue
+        src = next(b for b in box if b.size <= min(4 * box[l].size, 64))
+        out.append(EnvMap("cube", ref.phong_prefilter(src.data, float(exponents[l]),
+                                                      box[l].size).astype(np.float32)))
+    return out
 
 
 def _density(projection: str, size: int) -> float:
@@ -438,11 +651,34 @@ def convert(env: EnvMap, to: str, size: int, *, filter: str = "seamless",
     w, h, planes = {"cube": (size, size, 6), "latlong": (2 * size, size, 1)}.get(to, (size, size, 1))
     out = rt.empty(w * h * planes * env.channels * 4)
     world_from_map = ref.LATLONG_AXES[latlong_axes].T
+    lon, lat = _trig_tables(rt, w, h, int(k)) if to == "latlong" else (_dummy(rt), _dummy(rt))
     kern.set_args(*_src_args(rt, env, real), np.int32(w), np.int32(h),
-                  *[real(v) for v in world_from_map.reshape(-1)], out)
+                  *[real(v) for v in world_from_map.reshape(-1)], lon, lat, out)
     _launch(rt, kern, (w, h, planes))
     shape = (env.channels, 6, h, w) if to == "cube" else (env.channels, h, w)
-    return EnvMap(to, rt.from_device(out, shape, np.float32), latlong_axes)
+    return EnvMap._trusted(to, rt.from_device(out, shape, np.float32), latlong_axes)
+
+
+def _dummy(rt):
+    return _cached(rt, rt, "dummy", lambda: rt.to_device(np.zeros(4, np.float32)))
+
+
+def _trig_tables(rt, w: int, h: int, k: int):
+    """Device tables of the lat-long destination: sin and cos of the longitude 2 pi (u - 1/2)
+    of each of the w k subsample columns, and of the latitude pi (1/2 - v) of the h k rows
+    (float64 on the host, then float32), cached per size."""
+    def make():
+        u = (np.arange(w * k) + 0.5) / (w * k)
+        v = (np.arange(h * k) + 0.5) / (h * k)
+        lon = 2 * np.pi * (u - 0.5)
+        lat = np.pi * (0.5 - v)
+        return (rt.to_device(np.concatenate([np.sin(lon), np.cos(lon)]).astype(np.float32)),
+                rt.to_device(np.concatenate([np.sin(lat), np.cos(lat)]).astype(np.float32)))
+    key = _trig_keys.setdefault((w, h, k), np.empty(0))
+    return _cached(rt, key, "trig", make)
+
+
+_trig_keys: dict = {}
 
 
 def to_latlong(env: EnvMap, height: int, **kw) -> EnvMap:

@@ -223,6 +223,121 @@ def sample_cube(cube, directions, filter: str = "seamless") -> np.ndarray:
     return sum(flat[:, addr[k]] * W[k] for k in range(4)).T
 
 
+# Mipmaps -------------------------------------------------------------------------------
+def cube_mipmaps(cube) -> list:
+    """The mip pyramid of a planar (C, 6, N, N) cube as float64 arrays, level 0 first:
+    each level averages 2x2 blocks of the one above per face, each texel weighted by its
+    solid angle (``cube_texel_solid_angle``), so every level keeps the integral over each
+    block's solid angle. Blocks never straddle a face edge (N even), so the faces stay
+    separate and seamless sampling of each level reads its neighbours from the padded ring.
+    The pyramid stops at a face size of 1 or at the first odd size."""
+    lev = [np.asarray(cube, np.float64)]
+    while lev[-1].shape[-1] > 1 and lev[-1].shape[-1] % 2 == 0:
+        a = lev[-1]
+        n = a.shape[-1]
+        w = cube_texel_solid_angle(n)
+        c = a.shape[0]
+        num = (a * w).reshape(c, 6, n // 2, 2, n // 2, 2).sum(axis=(3, 5))
+        den = w.reshape(n // 2, 2, n // 2, 2).sum(axis=(1, 3))
+        lev.append(num / den)
+    return lev
+
+
+def cube_lambda(directions, footprint, size: int, levels: int, bias: float = 0.0):
+    """Level of detail lambda (M,) of lookups along ``directions`` with angular footprints
+    ``footprint`` (radians): after face selection, with face coordinates a = 2s - 1,
+    b = 2t - 1, rho = footprint (N / 2) (1 + a^2 + b^2) level-0 texels (the radial axis of
+    the footprint's image on the face plane, the larger one), lambda = log2(rho) + bias
+    clamped to [0, levels - 1]. Equal on both sides of a face edge."""
+    _, s, t = cube_face_st(directions)
+    a, b = 2 * s - 1, 2 * t - 1
+    rho = np.asarray(footprint, np.float64).reshape(-1) * size / 2 * (1 + a * a + b * b)
+    lam = np.log2(np.maximum(rho, 1e-30)) + bias
+    return np.clip(lam, 0, levels - 1)
+
+
+def sample_cube_trilinear(levels, directions, footprint, filter: str = "seamless",
+                          bias: float = 0.0) -> np.ndarray:
+    """Trilinear lookup (M, C) in a pyramid (``cube_mipmaps``): ``filter`` within levels
+    floor(lambda) and floor(lambda) + 1, mixed linearly (lambda = ``cube_lambda``)."""
+    n = levels[0].shape[-1]
+    d = check_directions(directions)
+    lam = cube_lambda(d, footprint, n, len(levels), bias)
+    l0 = np.floor(lam).astype(np.int64)
+    l1 = np.minimum(l0 + 1, len(levels) - 1)
+    f = (lam - l0)[:, None]
+    out = np.zeros((len(d), levels[0].shape[0]))
+    for l in np.unique(np.concatenate([l0, l1])):
+        v = sample_cube(levels[l], d, filter)
+        out += v * (np.where(l0 == l, 1 - f[:, 0], 0) + np.where(l1 == l, f[:, 0], 0))[:, None]
+    return out
+
+
+def phong_prefilter(cube, exponent: float, size: int) -> np.ndarray:
+    """A (C, 6, size, size) cube of the Phong lobe convolution of a planar (C, 6, N, N)
+    cube: out(d) = sum_w L(w) max(d.w, 0)^e dw / sum_w max(d.w, 0)^e dw over every texel w
+    of the source (dw its solid angle), d the output texel centre. Brute force, float64."""
+    cube = np.asarray(cube, np.float64)
+    c, _, n, _ = cube.shape
+    src = cube_texel_direction(*np.unravel_index(np.arange(6 * n * n), (6, n, n)), n)
+    dw = np.tile(cube_texel_solid_angle(n).reshape(-1), 6)
+    vals = cube.reshape(c, -1).T * dw[:, None]
+    dst = cube_texel_direction(*np.unravel_index(np.arange(6 * size * size), (6, size, size)), size)
+    out = np.empty((len(dst), c))
+    for k in range(0, len(dst), 256):
+        w = np.maximum(dst[k:k + 256] @ src.T, 0.0) ** exponent
+        out[k:k + 256] = (w @ vals) / (w @ dw)[:, None]
+    return np.moveaxis(out.reshape(6, size, size, c), -1, 0)
+
+
+# Reflection and refraction ---------------------------------------------------------------
+def reflect(normals, view):
+    """r = 2 (n.v) n - v for unit normals n and unit view directions v (towards the eye),
+    both (M, 3); n is normalised here."""
+    n = np.asarray(normals, np.float64)
+    n = n / np.linalg.norm(n, axis=-1, keepdims=True)
+    v = np.asarray(view, np.float64)
+    return 2 * np.sum(n * v, axis=-1, keepdims=True) * n - v
+
+
+def refract(normals, view, ior: float):
+    """Snell refraction of the view ray at one interface with relative index ``ior``
+    (inside over outside). Returns (t (M, 3), F (M,), tir (M,) bool): the transmitted unit
+    direction (the reflection where ``tir``), Schlick's Fresnel reflectance
+    F = F0 + (1 - F0) (1 - cos)^5, F0 = ((ior - 1)/(ior + 1))^2, cos on the less dense
+    side, and F = 1 under total internal reflection. Rays arriving from inside (n.v < 0)
+    see the flipped normal and eta = ior."""
+    n = np.asarray(normals, np.float64)
+    n = n / np.linalg.norm(n, axis=-1, keepdims=True)
+    v = np.asarray(view, np.float64)
+    c = np.sum(n * v, axis=-1)
+    inside = c < 0
+    eta = np.where(inside, ior, 1.0 / ior)
+    n = np.where(inside[:, None], -n, n)
+    c = np.abs(c)
+    k = 1 - eta ** 2 * (1 - c ** 2)
+    tir = k < 0
+    ct = np.sqrt(np.maximum(k, 0))
+    t = (eta * c - ct)[:, None] * n - eta[:, None] * v
+    r = 2 * c[:, None] * n - v
+    f0 = ((ior - 1) / (ior + 1)) ** 2
+    cf = np.where(eta > 1, ct, c)
+    F = np.where(tir, 1.0, f0 + (1 - f0) * (1 - cf) ** 5)
+    return np.where(tir[:, None], r, t), F, tir
+
+
+def box_project(points, directions, lo, hi, capture):
+    """Parallax-corrected lookup direction: q - capture, with q = p + t d where the ray
+    from ``points`` along ``directions`` leaves the box [lo, hi] (points inside it)."""
+    p = np.asarray(points, np.float64)
+    d = np.asarray(directions, np.float64)
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(d >= 0, hi - p, lo - p) / d
+    t = np.where(np.abs(d) > 1e-20, t, np.inf).min(axis=-1)
+    return p + np.maximum(t, 0)[:, None] * d - np.asarray(capture, np.float64)
+
+
 # Lat-long ------------------------------------------------------------------------------
 def _axes(axes: str) -> np.ndarray:
     if axes not in LATLONG_AXES:

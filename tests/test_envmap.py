@@ -336,3 +336,65 @@ def test_bad_inputs_name_the_input(tmp_path):
         E.convert(env, "cube", 0)
     with pytest.raises(InputError, match="latlong_axes: expected one of"):
         E.EnvMap("latlong", np.zeros((3, 4, 8)), "x_up")
+
+
+# Mipmaps ---------------------------------------------------------------------------------------
+def test_mip_pyramid_keeps_the_solid_angle_integral():
+    env = E.EnvMap("cube", RNG.random((2, 6, 16, 16)))
+    levels = E.mip_pyramid(env)
+    assert [l.size for l in levels] == [16, 8, 4, 2, 1]
+    assert levels[0] is env
+    for l in levels:
+        w = R.cube_texel_solid_angle(l.size)
+        np.testing.assert_allclose((l.data * w).sum(axis=(1, 2, 3)), (env.data * R.cube_texel_solid_angle(16)).sum(axis=(1, 2, 3)), rtol=1e-5)
+    assert [l.size for l in E.mip_pyramid(E.EnvMap("cube", np.zeros((1, 6, 12, 12))))] == [12, 6, 3]
+
+
+def test_mip_level_is_monotonic_in_footprint_and_continuous_across_faces():
+    env = E.procedural("room", 64)
+    d = random_directions(500)
+    feet = np.geomspace(1e-4, 3.0, 60)
+    lams = np.stack([E.sample_lod(env, d, f, return_lod=True)[1] for f in feet])
+    assert np.all(np.diff(lams, axis=0) >= -1e-6)                   # monotonic per direction
+    assert lams.min() == 0 and lams.max() == pytest.approx(6)       # clamped to [0, levels - 1]
+    np.testing.assert_allclose(lams, np.stack([E.lod(env, d, f) for f in feet]), atol=2e-5)
+    # lambda = log2(footprint N / 2 (1 + a^2 + b^2)): at a face centre 1 texel is lambda 0
+    _, lam = E.sample_lod(env, np.array([[0, 0, 1.0], [1, 0, 0]]), 2 / 64 * 8, return_lod=True)
+    np.testing.assert_allclose(lam, 3, atol=1e-5)
+    # across an edge and a corner the level changes no more than the walk allows
+    for where, across in (((1, 0, 1), (1, 0.3, -1)), ((1, 1, 1), (1, -0.5, -0.5))):
+        walk = _edge_walk(where, across)
+        _, lam = E.sample_lod(env, walk, 0.05, return_lod=True)
+        assert np.abs(np.diff(lam)).max() < 2e-3
+
+
+def test_trilinear_equals_bilinear_at_lambda_0_and_matches_the_reference():
+    env = E.EnvMap("cube", RNG.random((3, 6, 32, 32)))
+    d = random_directions(5000)
+    got, lam = E.sample_lod(env, d, 1e-6, return_lod=True)
+    assert np.all(lam == 0)
+    assert np.array_equal(got, E.sample(env, d, "seamless"))
+    foot = RNG.uniform(0, 0.5, len(d))
+    got = E.sample_lod(env, d, foot)
+    want = R.sample_cube_trilinear(R.cube_mipmaps(env.data), d, foot)
+    assert np.abs(got - want).max() < 2e-5
+    # a coarser level blurs: the variance over random directions drops with the footprint
+    assert E.sample_lod(env, d, 0.3).std() < 0.5 * got.std()
+    with pytest.raises(InputError, match="footprint: expected finite angles"):
+        E.sample_lod(env, d, -1.0)
+
+
+def test_glossy_levels_are_phong_lobes():
+    env = E.procedural("sky", 16, sun_intensity=5.0)
+    lev = E.glossy_pyramid(env)
+    assert [l.size for l in lev] == [16, 8, 4, 2, 1]
+    const = R.phong_prefilter(np.ones((1, 6, 4, 4)), 8.0, 4)
+    np.testing.assert_allclose(const, 1.0, rtol=1e-12)       # normalised by the lobe's weight
+    # the sun spreads: its peak falls and the energy (solid-angle integral) is about kept
+    sun = np.array([E.SUN_DIRECTION])
+    peaks = [E.sample(l, sun)[0, 0] for l in lev]
+    assert peaks[1] < peaks[0] and peaks[3] < peaks[1]
+    integral = lambda l: (l.data * R.cube_texel_solid_angle(l.size)).sum()
+    assert integral(lev[2]) == pytest.approx(integral(env), rel=0.05)
+    got = E.sample_lod(env, sun, 0.5, levels=lev)
+    assert np.all(np.isfinite(got))
