@@ -5,6 +5,7 @@
     cltex bump -o sphere.png           shade the lecture's orange-peel sphere
     cltex normalmap height.png -o n.png   bake a tangent-space normal map
     cltex envmap convert IN OUT --to latlong --size 512   resample an environment map
+    cltex render [scene.toml] -o render.png   render a scene (default: the built-in one)
 
 Flags are the API's parameter names with dashes; their defaults are read from the API
 (``cltex.noise.defaults()`` and the signature of ``noise_image``), never typed here.
@@ -232,6 +233,54 @@ def cmd_envmap_convert(args) -> int:
     return 0
 
 
+def _render_parser(sub) -> None:
+    p = sub.add_parser("render", help="render a scene file, or the built-in default scene "
+                                      "(bumped orange, chrome sphere, marble floor, sky)")
+    p.add_argument("scene", nargs="?", default=None, help="scene .toml (default: the built-in scene)")
+    p.add_argument("-o", "--output", default=None, help="output image (default: the scene's output.path)")
+    p.add_argument("--size", type=int, default=None, help="override camera.width (height scales along)")
+    p.add_argument("--supersample", type=int, default=None, help="override output.supersample")
+    p.add_argument("--gbuffer", default=None, metavar="DIR",
+                   help="also write the G-buffer channels and the bumped normals as PNGs into DIR")
+    p.add_argument("--timings", action="store_true", help="print where the time went")
+    p.set_defaults(func=cmd_render)
+
+
+def cmd_render(args) -> int:
+    from dataclasses import replace
+    from pathlib import Path
+
+    from cltex.errors import InputError
+    from cltex.imageio import write_image
+    from cltex.render import gbuffer_images, render_scene
+    from cltex.scene import check_scene, default_scene, load_scene
+
+    start = time.perf_counter()
+    scene = load_scene(args.scene) if args.scene else default_scene()
+    if args.size is not None:
+        cam = scene.camera
+        height = round(cam.height * args.size / cam.width) if cam.height else 0
+        scene = replace(scene, camera=replace(cam, width=args.size, height=height))
+    if args.supersample is not None:
+        scene = replace(scene, output=replace(scene.output, supersample=args.supersample))
+    if args.gbuffer and not Path(args.gbuffer).is_dir():
+        raise InputError(f"--gbuffer: {args.gbuffer} is not a folder")
+    timings, aux = {}, ({} if args.gbuffer else None)
+    check_scene(scene)
+    rgb = render_scene(scene, runtime=args.device, timings=timings, aux=aux)
+    t_encode = time.perf_counter()
+    path = write_image(args.output or scene.output.path, rgb)
+    timings["encode"] = time.perf_counter() - t_encode
+    if aux is not None:
+        for name, img in gbuffer_images(aux).items():
+            write_image(Path(args.gbuffer) / f"{name}.png", img)
+    h, w = rgb.shape[:2]
+    print(f"wrote {path} ({w}x{h}) in {time.perf_counter() - start:.2f} s")
+    if args.timings:
+        print("  " + ", ".join(f"{k} {v:.3f} s" for k, v in timings.items()))
+    return 0
+
+
 def cmd_devices(args) -> int:
     from cltex.runtime import Runtime, list_devices
 
@@ -255,6 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
     _bump_parser(sub)
     _normalmap_parser(sub)
     _envmap_parser(sub)
+    _render_parser(sub)
     return parser
 
 

@@ -51,7 +51,7 @@ class EnvironmentSpec:
 class LightSpec:
     kind: str = "directional"
     vector: Vec3 = (-0.5, -0.8, 0.9)
-    color: Vec3 = (2.8, 2.7, 2.5)
+    color: Vec3 = (1.35, 1.3, 1.2)
 
 
 @dataclass(frozen=True)
@@ -118,14 +118,14 @@ def default_scene() -> Scene:
                                    bump_noise=NoiseSpec(octaves=4, frequency=22.0),
                                    bump_strength=0.012, specular=0.35, shininess=40.0),
             "chrome": MaterialSpec(albedo=(0.95, 0.95, 0.95), specular=0.0, reflectivity=0.92),
-            "marble": MaterialSpec(albedo_noise=NoiseSpec(pattern="marble", octaves=6, frequency=0.9),
-                                   albedo_colors=((0.18, 0.19, 0.24), (0.92, 0.91, 0.88)),
-                                   specular=0.5, shininess=120.0, reflectivity=0.08),
+            "marble": MaterialSpec(albedo_noise=NoiseSpec(pattern="marble", octaves=6, frequency=0.7),
+                                   albedo_colors=((0.10, 0.11, 0.15), (0.75, 0.74, 0.70)),
+                                   specular=0.3, shininess=120.0, reflectivity=0.04),
         },
         objects=(
             ObjectSpec(mesh="sphere", material="orange", translate=(-1.05, 0.0, 0.75), scale=0.75),
             ObjectSpec(mesh="sphere", material="chrome", translate=(1.05, 0.2, 0.75), scale=0.75),
-            ObjectSpec(mesh="plane", material="marble", translate=(0.0, 1.0, 0.0), scale=(9.0, 9.0, 1.0)),
+            ObjectSpec(mesh="plane", material="marble", translate=(0.0, 40.0, 0.0), scale=(120.0, 120.0, 1.0)),
         ),
     )
 
@@ -203,7 +203,7 @@ def _table(src: str, path: str, cls, data: dict):
     return cls(**kwargs)
 
 
-def _check(scene: Scene) -> Scene:
+def check_scene(scene: Scene) -> Scene:
     src = scene.source
     cam = scene.camera
     if not 1 <= cam.width <= 16384 or not 0 <= cam.height <= 16384:
@@ -265,7 +265,7 @@ def load_scene(path) -> Scene:
         source=src,
     )
     scene = _resolve_paths(scene, path.parent)
-    return _check(scene)
+    return check_scene(scene)
 
 
 def _resolve_paths(scene: Scene, folder: Path) -> Scene:

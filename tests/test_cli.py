@@ -156,3 +156,20 @@ def test_envmap_convert_bad_input(tmp_path, capsys):
     code, _, err = run(capsys, "envmap", "convert", str(src), str(tmp_path / "o.npy"),
                        "--to", "latlong", "--size", "8", "--layout", "hcross")
     assert code == 1 and err.startswith("cltex: error:") and len(err.strip().splitlines()) == 1
+
+
+def test_render_default_scene_with_gbuffer(tmp_path, capsys):
+    out, gbdir = tmp_path / "r.png", tmp_path / "gb"
+    gbdir.mkdir()
+    code, text, _ = run(capsys, "render", "-o", str(out), "--size", "48", "--gbuffer", str(gbdir), "--timings")
+    assert code == 0 and "gbuffer" in text
+    assert np.asarray(Image.open(out)).shape == (48, 48, 3)
+    names = sorted(p.stem for p in gbdir.iterdir())
+    assert {"normal", "bumped_normal", "depth", "uv", "mask"} <= set(names)
+
+
+def test_render_scene_file_error_is_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[[objects]]\nmesh = 'sphere'\nsize = 3\n")
+    code, _, err = run(capsys, "render", str(bad), "-o", str(tmp_path / "x.png"))
+    assert code == 1 and "objects[0].size: unknown key" in err and len(err.strip().splitlines()) == 1

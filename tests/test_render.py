@@ -1,0 +1,77 @@
+"""The scene renderer: two-pass cube capture, skybox, and the default scene end to end."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from cltex import envmap, raster
+from cltex.gbuffer import Camera
+from cltex.render import ENV_FROM_WORLD, _FACE_AXES, capture_cube, prepare, render_scene
+from cltex.scene import CameraSpec, MaterialSpec, ObjectSpec, Scene, default_scene
+
+
+def small(scene, width=64):
+    return replace(scene, camera=replace(scene.camera, width=width))
+
+
+def test_cube_face_cameras_match_opengl_texel_directions():
+    """Each face camera, as capture_cube builds it (up negated, image flipped), must look
+    along exactly the OpenGL texel directions of that face (conventions.md section 2)."""
+    n = 8
+    want = envmap.texel_directions("cube", n)  # (6, n, n, 3) in environment space
+    world_from_env = ENV_FROM_WORLD.T
+    for face, (fwd, up) in enumerate(_FACE_AXES):
+        cam = Camera(eye=(0, 0, 0), target=tuple(world_from_env @ np.array(fwd, float)),
+                     up=tuple(world_from_env @ -np.array(up, float)), fov=90.0)
+        _, dirs = raster.pixel_rays(cam, n, n)
+        got = dirs[::-1] @ ENV_FROM_WORLD.T
+        np.testing.assert_allclose(got, want[face], atol=1e-9, err_msg=f"face {face}")
+
+
+def test_two_pass_cube_sees_the_other_objects():
+    """Captured from the chrome sphere's centre, the cube map shows the orange sphere in
+    its direction, the sky straight up and the floor straight down."""
+    scene = default_scene()
+    prep = prepare(scene)
+    chrome = next(i for i, o in enumerate(scene.objects) if o.material == "chrome")
+    orange = next(i for i, o in enumerate(scene.objects) if o.material == "orange")
+    c = np.array(scene.objects[chrome].translate)
+    cube = capture_cube(prep, c, 32, exclude=(chrome,))
+    towards = np.array(scene.objects[orange].translate) - c
+    look = lambda d: envmap.sample(cube, (np.asarray(d, float) @ ENV_FROM_WORLD.T)[None])[0]
+    r, g, b = look(towards)
+    assert r > 2 * b and r > g, f"orange sphere expected towards it, got {r, g, b}"
+    up = look((0, 0, 1))
+    assert up[2] > up[0], f"blue sky expected straight up, got {up}"
+    down = look((0, 0, -1))
+    assert abs(down[0] - down[2]) < 0.5 * max(down.max(), 1e-6), f"grey marble floor below, got {down}"
+
+
+def test_default_scene_renders(runtime):
+    img = render_scene(small(default_scene(), 96), runtime=runtime)
+    assert img.shape == (96, 96, 3) and img.dtype == np.float32
+    assert np.all(np.isfinite(img)) and img.min() >= 0 and img.max() <= 1
+    top = img[:8].mean(axis=(0, 1))
+    assert top[2] > top[0], "sky (bluish) at the top: the skybox"
+    assert img.std() > 0.05, "not a flat image"
+
+
+def test_mirror_reflects_the_environment_exactly():
+    """A perfect mirror (reflectivity 1, no diffuse) sphere alone: each pixel equals the
+    environment along the reflected view ray (sampled here in float64 on the host)."""
+    scene = Scene(camera=CameraSpec(eye=(0, -4, 0), target=(0, 0, 0), up=(0, 0, 1), fov=30, width=48),
+                  materials={"m": MaterialSpec(albedo=(0, 0, 0), specular=0.0, reflectivity=1.0)},
+                  objects=(ObjectSpec(mesh="sphere", material="m"),))
+    # reflectivity >= 0.5 triggers a capture, which with nothing else is the environment itself
+    aux = {}
+    img = render_scene(scene, aux=aux)
+    gb = aux["gbuffer"]
+    hit = gb.mask > 0.5
+    n, v = gb.normal[hit].astype(float), gb.view_dir[hit].astype(float)
+    r = 2 * np.einsum("ij,ij->i", n, v)[:, None] * n - v
+    expected = envmap.sky_radiance(r @ ENV_FROM_WORLD.T)
+    from cltex.shade import srgb_encode
+    err = np.abs(img[hit] - srgb_encode(expected))
+    # capture at size/2 = 128 texels per face, bilinear: within 0.06 in sRGB at the median
+    assert np.median(err) < 0.02 and np.percentile(err, 95) < 0.1, (np.median(err), np.percentile(err, 95))
