@@ -31,6 +31,10 @@ PATTERN_DEFAULTS = {
     "wood": {"pattern_frequency": 1.5, "distortion": 0.8},
 }
 MAX_OCTAVES = 32
+# Moments of one octave of Improved Noise, measured on 4M random points per dimension
+# (E n = 0 by symmetry): used for the mean of octaves faded out by a band limit.
+ABS_MEAN = {2: 0.2074, 3: 0.2204}      # E|n|
+SQUARE_MEAN = {2: 0.0653, 3: 0.0731}   # E n^2
 MAX_IMAGE_SIDE = 16384
 _KERNEL_FILE = "noise.cl"
 
@@ -207,7 +211,8 @@ def _norm(noise: Noise) -> float:
 class _Program:
     """The built kernels and uploaded tables for one (runtime, Noise, dim, gradient, dtype)."""
 
-    def __init__(self, rt: Runtime, noise: Noise, dim: int, gradient: bool, dtype):
+    def __init__(self, rt: Runtime, noise: Noise, dim: int, gradient: bool, dtype,
+                 band_limit: bool = False, count: int | None = None):
         import pyopencl as cl
 
         self.rt, self.noise, self.dim, self.gradient = rt, noise, dim, gradient
@@ -218,7 +223,7 @@ class _Program:
         fractal = noise.pattern if noise.pattern in FRACTALS else "turbulence"
         opts = [f"-DCLTEX_DIM={dim}", f"-DCLTEX_FRACTAL={FRACTALS.index(fractal)}",
                 f"-DCLTEX_PATTERN={max(PATTERNS.index(noise.pattern) - 2, 0)}"]
-        count = int(math.ceil(noise.octaves))
+        count = int(math.ceil(noise.octaves)) if count is None else min(count, int(math.ceil(noise.octaves)))
         opts.append(f"-DCLTEX_OCTAVE_COUNT={count}")
         if count <= (3 if dim == 2 else 1):   # measured: see CLTEX_SERIAL_CORNERS in perlin.h
             opts.append("-DCLTEX_SERIAL_CORNERS")
@@ -228,6 +233,8 @@ class _Program:
             opts.append("-DCLTEX_FRACTIONAL_LACUNARITY")
         if gradient:
             opts.append("-DCLTEX_GRADIENT")
+        if band_limit:
+            opts.append("-DCLTEX_BAND_LIMIT")
         if fp64:
             opts.append("-DCLTEX_FP64")
         elif noise.pattern == "wood" and rt.fp64:
@@ -239,19 +246,20 @@ class _Program:
         self.otab = rt.to_device(_octave_table(noise, self.real))
         R = self.real
         pat_hi, pat_lo = _two_float(noise.pattern_frequency, R)
-        self.tail = [np.int32(int(math.ceil(noise.octaves))),
+        self.tail = [np.int32(count),
                      np.int32(int(noise.lacunarity) if noise.integer_lacunarity else 0),
-                     R(noise.lacunarity), R(noise.ridge_offset), pat_hi, pat_lo,
+                     R(noise.lacunarity), R(noise.ridge_offset), R(_octave_mean(noise, dim)),
+                     pat_hi, pat_lo,
                      R(noise.distortion), R(noise.frequency)]
         self.cl = cl
 
-    def params(self, out, grad):
-        return [self.perm, self.itab, self.otab, *self.tail, out, grad]
+    def params(self, out, grad, band):
+        return [self.perm, self.itab, self.otab, *self.tail, band, out, grad]
 
     def kernel(self, name):
         return self.rt.kernel(_KERNEL_FILE, name, self.options)
 
-    def run(self, name, global_size, args, count):
+    def run(self, name, global_size, args, count, band=None):
         """Run kernel ``name`` over ``global_size``; return (values (count,), gradients
         (count, dim) or None). The kernels have no bounds checks (an early exit stops
         PoCL's vectoriser), so axis 0 runs as a multiple of 16 plus an exact tail launch."""
@@ -260,7 +268,8 @@ class _Program:
         out = rt.empty(count * itemsize)
         grad = rt.empty(count * self.dim * itemsize if self.gradient else 1)
         kern = self.kernel(name)
-        kern.set_args(*args, *self.params(out, grad))
+        band_buf = rt.to_device(band) if band is not None else rt.empty(4)
+        kern.set_args(*args, *self.params(out, grad, band_buf))
         n0 = global_size[0]
         main = n0 // 16 * 16
         rest = tuple(global_size[1:])
@@ -319,7 +328,7 @@ def _check_points(points) -> np.ndarray:
 
 
 def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np.float32,
-             runtime: Runtime | str | None = None):
+             footprint=None, runtime: Runtime | str | None = None):
     """Evaluate ``noise`` at points.
 
     Parameters
@@ -332,6 +341,12 @@ def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np
         Also return d value / d x, shape (N, D).
     dtype : float32 or float64
         The device precision (float64 needs cl_khr_fp64).
+    footprint : (N,) float or None
+        The size of each point's pixel in domain units (e.g. |dp/dx| of a G-buffer). Octaves
+        whose wavelength is under two pixels are faded out per point (limit 1 + log_L(1/(2c)),
+        c cells per pixel, fractionally, down to no octave at all), the faded part replaced by
+        the octave's mean (``_octave_mean``), and no octave finer than the finest pixel needs
+        is computed at all.
 
     Returns
     -------
@@ -341,7 +356,10 @@ def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np
     real = _real(dtype)
     rt = resolve(runtime)
     n, dim = arr.shape
-    prog = _Program(rt, noise, dim, gradient, real)
+    band, count = None, None
+    if footprint is not None:
+        band, count = _band(footprint, n, noise)
+    prog = _Program(rt, noise, dim, gradient, real, band_limit=band is not None, count=count)
     if n == 0:
         vals, grads = np.zeros(0, real), np.zeros((0, dim), real)
         return (vals, grads) if gradient else vals
@@ -354,12 +372,45 @@ def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np
         f_hi, f_lo = _two_float(noise.frequency, real)
         args = [rt.to_device(pts), np.int32(n), f_hi, f_lo,
                 *_scalars(o_cell, np.int32, 3), *_scalars(o_frac, real, 3)]
-        vals, grads = prog.run("noise_points", (n,), args, n)
+        vals, grads = prog.run("noise_points", (n,), args, n, band)
     else:
         cell, frac = _split64(noise.frequency * arr + offset)
         args = [rt.to_device(cell), rt.to_device(frac.astype(real)), np.int32(n)]
-        vals, grads = prog.run("noise_points_split", (n,), args, n)
+        vals, grads = prog.run("noise_points_split", (n,), args, n, band)
+    if band is not None and count < math.ceil(noise.octaves):
+        # octaves past the finest pixel's limit were not computed: all of them faded to
+        # their mean at every point, so add that mean once
+        amps = _octave_table(noise, np.float64).reshape(-1, 4)[count:math.ceil(noise.octaves), 2]
+        vals += real(_octave_mean(noise, dim) * amps.sum())
     return (vals, grads) if gradient else vals
+
+
+def _octave_mean(noise: Noise, dim: int) -> float:
+    """The mean of one octave's term f(n): 0 (fbm), E|n| (turbulence, marble, wood) or
+    E (ridge_offset - |n|)^2 (ridged)."""
+    if noise.pattern == "fbm":
+        return 0.0
+    if noise.pattern == "ridged":
+        ro = noise.ridge_offset
+        return ro * ro - 2 * ro * ABS_MEAN[dim] + SQUARE_MEAN[dim]
+    return ABS_MEAN[dim]
+
+
+def _band(footprint, n: int, noise: Noise):
+    """Per-point octave limits 1 + log_L(1 / (2 c)), c = footprint x frequency cells per
+    pixel, and the number of octaves the largest limit needs (the normalisation stays that
+    of all ``noise.octaves``: a band-limited value is the same sum, less its fine octaves)."""
+    fp = np.asarray(footprint, np.float64).reshape(-1)
+    if fp.shape != (n,) or not np.all(np.isfinite(fp)) or np.any(fp < 0):
+        raise InputError(f"footprint: expected {n} finite values >= 0 (one per point), "
+                         f"got shape {np.shape(footprint)}")
+    if noise.lacunarity <= 1:
+        return None, None
+    with np.errstate(divide="ignore"):
+        limit = 1.0 + np.log(1.0 / (2.0 * fp * noise.frequency)) / math.log(noise.lacunarity)
+    limit = np.clip(limit, 0.0, noise.octaves)
+    needed = float(limit.max()) if n else noise.octaves
+    return limit.astype(np.float32), max(int(math.ceil(needed)), 1)
 
 
 def _real(dtype):

@@ -15,7 +15,8 @@
  * Build-time options (one cached program per combination):
  *   CLTEX_DIM=2|3, CLTEX_FRACTAL=0 fbm|1 turbulence|2 ridged, CLTEX_PATTERN=0|1 marble|2 wood,
  *   CLTEX_PERIODIC (wrap lattice cells per octave), CLTEX_FRACTIONAL_LACUNARITY,
- *   CLTEX_GRADIENT (also write d value / d x), CLTEX_FP64 (double precision).
+ *   CLTEX_GRADIENT (also write d value / d x), CLTEX_FP64 (double precision),
+ *   CLTEX_BAND_LIMIT (per-point octave limit from band[], see noise_at's footprint).
  *
  * Integer lacunarity: c_{i+1} = (L c_i + floor(L r_i)) mod M_{i+1}, r_{i+1} = fract(L r_i),
  * exact for any |q| (the lattice repeats every 256 cells, and every period P L^i).
@@ -122,7 +123,8 @@ CLTEX_INLINE real cltex_octave_noise(__constant const int *perm, int cx, int cy,
 CLTEX_INLINE real cltex_fractal(__constant const int *perm, __constant const int *itab,
                                 __constant const real *otab, int cx, int cy, int cz,
                                 real rx, real ry, real rz, int count, int ilac, real lac,
-                                real ridge_offset, real *dx, real *dy, real *dz)
+                                real ridge_offset, real limit, real octave_mean,
+                                real *dx, real *dy, real *dz)
 {
     real sum = REAL_C(0.0);
     real sx = REAL_C(0.0), sy = REAL_C(0.0), sz = REAL_C(0.0);
@@ -164,6 +166,15 @@ CLTEX_INLINE real cltex_fractal(__constant const int *perm, __constant const int
         real n = cltex_octave_noise(perm, ix, iy, iz, fx, fy, fz, px, py, pz, &gx, &gy, &gz);
         real weight = otab[4 * i + 2];
         real scale = otab[4 * i + 3];
+#ifdef CLTEX_BAND_LIMIT
+        /* per-point band limit: octave i fades out as limit - i goes from 1 to 0, and the
+         * faded part contributes the octave's mean instead (0 for fbm), so the pixel keeps
+         * its average value rather than aliasing or darkening */
+        real keep = limit - (real)i;
+        keep = keep < REAL_C(0.0) ? REAL_C(0.0) : (keep > REAL_C(1.0) ? REAL_C(1.0) : keep);
+        sum += (weight - weight * keep) * octave_mean;
+        weight *= keep;
+#endif
 #if CLTEX_FRACTAL == 0
         sum += weight * n;
         real dw = weight * scale;
@@ -199,11 +210,12 @@ CLTEX_INLINE real cltex_fractal(__constant const int *perm, __constant const int
 CLTEX_INLINE real cltex_pattern(__constant const int *perm, __constant const int *itab,
                                 __constant const real *otab, int cx, int cy, int cz,
                                 real rx, real ry, real rz, int count, int ilac, real lac,
-                                real ridge_offset, real pattern_hi, real pattern_lo,
-                                real distortion, real *dx, real *dy, real *dz)
+                                real ridge_offset, real limit, real octave_mean,
+                                real pattern_hi, real pattern_lo, real distortion,
+                                real *dx, real *dy, real *dz)
 {
     real value = cltex_fractal(perm, itab, otab, cx, cy, cz, rx, ry, rz, count, ilac, lac,
-                               ridge_offset, dx, dy, dz);
+                               ridge_offset, limit, octave_mean, dx, dy, dz);
 #if CLTEX_PATTERN == 1
     real phase;
     (void)cltex_scaled_cell(cx, rx, pattern_hi, pattern_lo, &phase);
@@ -239,18 +251,25 @@ CLTEX_INLINE real cltex_pattern(__constant const int *perm, __constant const int
 
 #define CLTEX_NOISE_PARAMS                                                              \
     __constant const int *perm, __constant const int *itab, __constant const real *otab, \
-    int count, int ilac, real lac, real ridge_offset, real pattern_hi, real pattern_lo, \
-    real distortion, real grad_scale, __global real *out, __global real *grad
+    int count, int ilac, real lac, real ridge_offset, real octave_mean, real pattern_hi, \
+    real pattern_lo, real distortion, real grad_scale, __global const real *band,      \
+    __global real *out, __global real *grad
 
-#define CLTEX_NOISE_ARGS perm, itab, otab, count, ilac, lac, ridge_offset, pattern_hi,  \
-    pattern_lo, distortion, grad_scale, out, grad
+#define CLTEX_NOISE_ARGS perm, itab, otab, count, ilac, lac, ridge_offset, octave_mean, \
+    pattern_hi, pattern_lo, distortion, grad_scale, band, out, grad
 
 CLTEX_INLINE void cltex_emit(int gid, int cx, int cy, int cz, real rx, real ry, real rz,
                              CLTEX_NOISE_PARAMS)
 {
     real dx, dy, dz;
+#ifdef CLTEX_BAND_LIMIT
+    real limit = band[gid];   /* octaves this point's pixel footprint can show */
+#else
+    real limit = REAL_C(64.0);
+#endif
     real value = cltex_pattern(perm, itab, otab, cx, cy, cz, rx, ry, rz, count, ilac, lac,
-                               ridge_offset, pattern_hi, pattern_lo, distortion, &dx, &dy, &dz);
+                               ridge_offset, limit, octave_mean, pattern_hi, pattern_lo,
+                               distortion, &dx, &dy, &dz);
     out[gid] = value;
 #ifdef CLTEX_GRADIENT
     grad[CLTEX_DIM * gid] = dx * grad_scale;

@@ -572,3 +572,49 @@ def test_bad_input_names_the_argument(runtime, name, call):
 def test_replace_validates():
     with pytest.raises(InputError, match="^octaves"):
         Noise().replace(octaves=40)
+
+
+# Per-point band limit (footprint) -----------------------------------------------------------
+
+def test_footprint_zero_changes_nothing(runtime, rng):
+    pts = rng.uniform(0, 30, (3000, 3)).astype(np.float32)
+    nz = Noise(octaves=8)
+    np.testing.assert_array_equal(noise_at(pts, nz, footprint=np.zeros(len(pts)), runtime=runtime),
+                                  noise_at(pts, nz, runtime=runtime))
+
+
+def test_footprint_fades_octaves_per_point(runtime, rng):
+    """Octave i gets weight clamp(1 + log2(1 / (2 c)) - i, 0, 1), c the cells per pixel;
+    the normalisation stays that of all 8 octaves (float64 reference, tol 1e-5)."""
+    pts = rng.uniform(0, 30, (4000, 3)).astype(np.float32)
+    fp = rng.uniform(0, 0.2, len(pts))
+    got = noise_at(pts, Noise(octaves=8), footprint=fp, runtime=runtime)
+    limit = np.clip(1 + np.log2(1 / (2 * fp)), 0, 8)
+    want = sum(np.clip(limit - i, 0, 1) * 0.5 ** i * ref.noise(pts.astype(np.float64) * 2.0 ** i)
+               for i in range(8)) / sum(0.5 ** i for i in range(8))
+    assert np.abs(got - want).max() <= 1e-5
+
+
+def test_footprint_is_validated(runtime):
+    pts = np.zeros((4, 3), np.float32)
+    for bad in (np.zeros(3), np.full(4, -1.0), np.full(4, np.nan)):
+        with pytest.raises(InputError, match="footprint"):
+            noise_at(pts, Noise(), footprint=bad, runtime=runtime)
+
+
+@pytest.mark.parametrize("pattern", ["fbm", "turbulence", "ridged"])
+def test_footprint_beyond_every_octave_gives_the_mean(runtime, rng, pattern):
+    """A pixel wider than the first octave's cell sees the noise's average, not an aliased
+    sample: every octave faded, the value is the octave mean (0, E|n|, E(1 - |n|)^2)."""
+    from cltex.noise import ABS_MEAN, SQUARE_MEAN
+
+    pts = rng.uniform(0, 30, (500, 3)).astype(np.float32)
+    got = noise_at(pts, Noise(pattern=pattern, octaves=6), footprint=np.full(len(pts), 10.0),
+                   runtime=runtime)
+    mean = {"fbm": 0.0, "turbulence": ABS_MEAN[3],
+            "ridged": 1 - 2 * ABS_MEAN[3] + SQUARE_MEAN[3]}[pattern]
+    assert np.abs(got - mean).max() < 1e-6
+    # and the measured moments are right: the sample mean of one octave within 0.005
+    one = noise_at(rng.uniform(-100, 100, (200000, 3)).astype(np.float32),
+                   Noise(pattern=pattern, octaves=1), runtime=runtime)
+    assert abs(one.mean() - mean) < 0.005
