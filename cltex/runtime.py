@@ -17,6 +17,7 @@ from __future__ import annotations
 import os
 import re
 import threading
+import warnings
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -100,7 +101,7 @@ def _platforms():
 def _kind(device_type: int) -> str:
     import pyopencl as cl
 
-    for bit, name in ((cl.device_type.GPU, "gpu"), (cl.device_type.CPU, "cpu"),
+    for bit, name in ((cl.device_type.CPU, "cpu"), (cl.device_type.GPU, "gpu"),
                       (cl.device_type.ACCELERATOR, "accelerator")):
         if device_type & bit:
             return name
@@ -149,9 +150,12 @@ def _pick_device(spec: str | None):
                 return dev
         raise DeviceError(f"device {spec!r}: no device or platform name contains it; "
                           "`cltex devices` lists them")
-    for _, _, dev in pairs:
-        if dev.type & cl.device_type.CPU:
-            return dev
+    kinds = cl.device_type.CPU | cl.device_type.GPU | cl.device_type.ACCELERATOR
+    # a plain CPU device first: a simulator such as Oclgrind claims every type at once
+    for want in (lambda t: t & kinds == cl.device_type.CPU, lambda t: t & cl.device_type.CPU):
+        for _, _, dev in pairs:
+            if want(dev.type):
+                return dev
     return pairs[0][2]
 
 
@@ -185,6 +189,7 @@ class Runtime:
         self._programs: dict[tuple[str, tuple[str, ...]], object] = {}
         self._kernels: dict[tuple[str, tuple[str, ...], str], object] = {}
         self._cache: dict = {}
+        self.build_logs: dict[tuple[str, tuple[str, ...]], str] = {}
         self._lock = threading.Lock()
 
     def __repr__(self) -> str:
@@ -201,10 +206,17 @@ class Runtime:
                 return prg
             source = load_source(filename)
             try:
-                prg = cl.Program(self.context, source).build(options=list(options) + ["-cl-std=CL1.2"])
+                with warnings.catch_warnings(record=True) as notes:
+                    # a successful build's log (some drivers print vectoriser remarks) is
+                    # kept in build_logs rather than shown as a warning per program
+                    warnings.simplefilter("always", cl.CompilerWarning)
+                    prg = cl.Program(self.context, source).build(options=list(options) + ["-cl-std=CL1.2"])
+                self.build_logs[key] = "\n".join(str(n.message) for n in notes)
             except cl.RuntimeError as exc:
                 log = str(exc)
-                first = next((ln for ln in log.splitlines() if "error" in ln.lower()), "")
+                lines = [ln.strip() for ln in log.splitlines() if ln.strip()]
+                first = next((ln for ln in lines if "error" in ln.lower() and ":" in ln
+                              and not ln.startswith(("clBuildProgram", "Build on"))), lines[-1] if lines else "")
                 raise KernelBuildError(
                     f"kernels/{filename}: build failed on {self.device.name.strip()} "
                     f"with options {' '.join(options) or '(none)'}: {first.strip()}", log) from exc

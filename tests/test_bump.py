@@ -95,7 +95,7 @@ def _plane_case(size=48, tex=64):
 
 @pytest.mark.parametrize("scheme", DIFF)
 @pytest.mark.parametrize("filt", B.FILTERS)
-def test_plane_linear_height_exact(scheme, filt):
+def test_plane_linear_height_exact(scheme, filt, fp64):
     gb, hgt, inner, expect = _plane_case()
     n = B.perturb_normals(gb, hgt, strength=1.0, scheme=scheme, filter=filt, wrap="clamp")
     assert B.angle_deg(n[inner], expect).max() < 1e-3
@@ -104,14 +104,14 @@ def test_plane_linear_height_exact(scheme, filt):
     assert B.angle_deg(n64[inner], expect).max() < 1e-9
 
 
-def test_plane_strength_scales_slope():
+def test_plane_strength_scales_slope(fp64):
     gb, hgt, inner, _ = _plane_case()
     n = B.perturb_normals(gb, hgt, strength=3.0, scheme="central", wrap="clamp", dtype=np.float64)
     e = np.array([-3 * A_, -3 * B_, 1.0])
     assert B.angle_deg(n[inner], e).max() < 1e-9
 
 
-def test_plane_degenerate_frame_uses_surface_gradient():
+def test_plane_degenerate_frame_uses_surface_gradient(fp64):
     """p_v = p_u (zero-area uv): no tangent frame; the screen-space surface gradient still
     gives the exact normal of the linear height (interior pixels, 0.01 degrees in float32)."""
     gb, hgt, inner, expect = _plane_case()
@@ -165,7 +165,7 @@ def lecture_sign_normal(uv, f):
         return n + (du * np.cross(n, pv) + dv * np.cross(n, pu)) / np.linalg.norm(n, axis=-1, keepdims=True)
 
 
-def test_sphere_error_grows_as_amplitude_squared():
+def test_sphere_error_grows_as_amplitude_squared(fp64):
     """Measured (analytic derivatives, 96^2 pixels): 0.0086 deg at A = 0.01, 0.88 deg at 0.1
     (conventions.md quotes 0.02 and 1.6 for its height); the lecture's + sign: 1.1 deg at 0.01."""
     gb = G.sphere_gbuffer(96, 96)
@@ -234,7 +234,7 @@ REF_CASES = [(s, "bilinear", "repeat") for s in DIFF] + [
 
 
 @pytest.mark.parametrize("scheme,filt,wrap", REF_CASES)
-def test_kernel_matches_reference(scheme, filt, wrap):
+def test_kernel_matches_reference(scheme, filt, wrap, fp64):
     gb = G.sphere_gbuffer(40, 40)
     tex = np.random.default_rng(7).random((24, 48)).astype(np.float32)
     d, du, dv = B.derivatives_reference(tex, gb.uv[..., 0], gb.uv[..., 1], scheme=scheme,
@@ -249,7 +249,7 @@ def test_kernel_matches_reference(scheme, filt, wrap):
     assert np.abs(n32 - ref).max() < 2e-6
 
 
-def test_kernel_matches_reference_mirrored_uv():
+def test_kernel_matches_reference_mirrored_uv(fp64):
     """Mirrored uv (p_u negated, so p_u x p_v points inwards): still displaced along N."""
     gb = G.sphere_gbuffer(32, 32)
     hit = gb.mask > 0.5
