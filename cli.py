@@ -6,6 +6,7 @@
     cltex normalmap height.png -o n.png   bake a tangent-space normal map
     cltex envmap convert IN OUT --to latlong --size 512   resample an environment map
     cltex render [scene.toml] -o render.png   render a scene (default: the built-in one)
+    cltex bake batch.toml              bake textures for many meshes and sizes
 
 Flags are the API's parameter names with dashes; their defaults are read from the API
 (``cltex.noise.defaults()`` and the signature of ``noise_image``), never typed here.
@@ -281,6 +282,26 @@ def cmd_render(args) -> int:
     return 0
 
 
+def _bake_parser(sub) -> None:
+    p = sub.add_parser("bake", help="run a batch of texture bakes (albedo, height, normal, noise, "
+                                    "envmap jobs) from a TOML file; see examples/bake.toml")
+    p.add_argument("batch", help="batch .toml file")
+    p.add_argument("--skip-existing", action="store_true", help="skip jobs whose outputs all exist (resume)")
+    p.add_argument("--dry-run", action="store_true", help="list the jobs, write nothing")
+    p.add_argument("-j", "--jobs", type=int, default=None, help="worker threads (default: 2 or the core count)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar / per-job lines")
+    p.set_defaults(func=cmd_bake)
+
+
+def cmd_bake(args) -> int:
+    from cltex.bake import run_batch
+
+    report = run_batch(args.batch, skip_existing=args.skip_existing, dry_run=args.dry_run,
+                       jobs=args.jobs, progress=not args.no_progress, runtime=args.device)
+    print(report.format())
+    return report.exit_code
+
+
 def cmd_devices(args) -> int:
     from cltex.runtime import Runtime, list_devices
 
@@ -305,6 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
     _normalmap_parser(sub)
     _envmap_parser(sub)
     _render_parser(sub)
+    _bake_parser(sub)
     return parser
 
 

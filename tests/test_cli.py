@@ -173,3 +173,23 @@ def test_render_scene_file_error_is_one_line(tmp_path, capsys):
     bad.write_text("[[objects]]\nmesh = 'sphere'\nsize = 3\n")
     code, _, err = run(capsys, "render", str(bad), "-o", str(tmp_path / "x.png"))
     assert code == 1 and "objects[0].size: unknown key" in err and len(err.strip().splitlines()) == 1
+
+
+def test_bake_batch_reports_failures_and_exit_code(tmp_path, capsys):
+    batch = tmp_path / "batch.toml"
+    batch.write_text(
+        '[[jobs]]\nkind = "noise"\nsize = 32\noutput = "n.png"\n'
+        '[[jobs]]\nkind = "albedo"\nmesh = "missing.obj"\nsize = 32\noutput = "a.png"\n')
+    code, out, err = run(capsys, "bake", str(batch), "--no-progress")
+    assert code == 1, out + err
+    assert (tmp_path / "n.png").is_file() and not (tmp_path / "a.png").exists()
+    assert "missing.obj" in out
+    code, out, _ = run(capsys, "bake", str(batch), "--dry-run", "--no-progress")
+    assert code == 0 and "n.png" in out
+
+
+def test_bake_bad_batch_is_one_line(tmp_path, capsys):
+    batch = tmp_path / "batch.toml"
+    batch.write_text('[[jobs]]\nkind = "noise"\nsize = "big"\n')
+    code, _, err = run(capsys, "bake", str(batch))
+    assert code == 1 and "jobs[0].size" in err and len(err.strip().splitlines()) == 1
