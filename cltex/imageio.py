@@ -4,6 +4,8 @@ Formats by extension:
   .png        8- or 16-bit, gray (H, W) or RGB(A) (H, W, 3|4); values in [0, 1] are scaled
   .tif/.tiff  float32, one channel (Pillow's mode "F"), values as they are
   .npy        float32 (or the array's float dtype), values as they are
+  .exr        OpenEXR, float32 gray/RGB(A), linear (the ``openexr`` package, extra ``hdr``)
+  .hdr        Radiance RGBE, float32 RGB, linear (OpenCV, extra ``hdr``)
   .jpg/.jpeg  8-bit, read only for inputs (lossy: not offered as an output)
 
 Writes go to a temporary file in the target's folder and are renamed into place, so an
@@ -20,7 +22,8 @@ import numpy as np
 
 from .errors import InputError
 
-WRITE_FORMATS = (".png", ".tif", ".tiff", ".npy")
+WRITE_FORMATS = (".png", ".tif", ".tiff", ".npy", ".exr", ".hdr")
+HDR_EXTRA = "pip install 'cltex[hdr]'"
 READ_FORMATS = WRITE_FORMATS + (".jpg", ".jpeg")
 
 
@@ -72,6 +75,10 @@ def write_image(path, values, *, bits: int = 8) -> Path:
         arr = arr[:, :, 0]
     if ext == ".npy":
         return atomic_write(path, lambda tmp: np.save(tmp, np.asarray(arr, np.float32)))
+    if ext == ".exr":
+        return atomic_write(path, lambda tmp: _write_exr(tmp, np.asarray(arr, np.float32)))
+    if ext == ".hdr":
+        return atomic_write(path, lambda tmp: _write_hdr(tmp, np.asarray(arr, np.float32), path))
     if ext in (".tif", ".tiff"):
         if arr.ndim != 2:
             raise InputError(f"{path}: float TIFF output takes one channel, got shape {arr.shape}")
@@ -106,9 +113,63 @@ def _write_png16_rgb(path: Path, q: np.ndarray) -> None:
     path.write_bytes(png)
 
 
+def _openexr(path):
+    try:
+        import OpenEXR
+    except ImportError:
+        raise InputError(f"{path}: OpenEXR files need the openexr package: {HDR_EXTRA}") from None
+    return OpenEXR
+
+
+def _cv2(path):
+    try:
+        import cv2
+    except ImportError:
+        raise InputError(f"{path}: Radiance .hdr files need OpenCV: {HDR_EXTRA}") from None
+    return cv2
+
+
+def _write_exr(tmp: Path, arr: np.ndarray) -> None:
+    OpenEXR = _openexr(tmp)
+    name = "Y" if arr.ndim == 2 else {3: "RGB", 4: "RGBA"}[arr.shape[2]]
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    with OpenEXR.File(header, {name: np.ascontiguousarray(arr)}) as f:
+        f.write(str(tmp))
+
+
+def _write_hdr(tmp: Path, arr: np.ndarray, path: Path) -> None:
+    cv2 = _cv2(path)
+    rgb = np.repeat(arr[..., None], 3, -1) if arr.ndim == 2 else arr[..., :3]
+    if not cv2.imwrite(str(tmp), np.ascontiguousarray(rgb[..., ::-1])):
+        raise InputError(f"{path}: OpenCV could not write a Radiance .hdr file")
+
+
+def _read_exr(path: Path) -> np.ndarray:
+    OpenEXR = _openexr(path)
+    try:
+        with OpenEXR.File(str(path)) as f:
+            ch = {k: v.pixels for k, v in f.channels().items()}
+    except Exception as exc:  # the binding raises plain RuntimeError/Exception on bad files
+        raise InputError(f"{path}: not a readable OpenEXR file ({exc})") from None
+    for name in ("RGBA", "RGB", "Y"):
+        if name in ch:
+            return np.asarray(ch[name], np.float32)
+    if all(c in ch for c in "RGB"):
+        return np.stack([ch[c] for c in "RGB"], -1).astype(np.float32)
+    raise InputError(f"{path}: expected RGB, RGBA or Y channels, found {', '.join(sorted(ch))}")
+
+
+def _read_hdr(path: Path) -> np.ndarray:
+    cv2 = _cv2(path)
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InputError(f"{path}: not a readable Radiance .hdr file")
+    return np.ascontiguousarray(img[..., ::-1], np.float32)
+
+
 def read_image(path, *, gray: bool = False) -> np.ndarray:
     """Read an image or array as float32: PNG/JPEG scaled to [0, 1] by their bit depth,
-    TIFF and NPY as stored. ``gray=True`` returns (H, W), averaging colour channels
+    TIFF, NPY, EXR and HDR as stored (linear). ``gray=True`` returns (H, W), averaging colour channels
     (Rec. 709 luma weights on the stored values)."""
     from PIL import Image, UnidentifiedImageError
 
@@ -116,7 +177,11 @@ def read_image(path, *, gray: bool = False) -> np.ndarray:
     ext = _suffix(path, READ_FORMATS)
     if not path.is_file():
         raise InputError(f"{path}: file not found")
-    if ext == ".npy":
+    if ext == ".exr":
+        arr = _read_exr(path)
+    elif ext == ".hdr":
+        arr = _read_hdr(path)
+    elif ext == ".npy":
         try:
             arr = np.load(path, allow_pickle=False)
         except ValueError as exc:

@@ -47,3 +47,33 @@ def test_errors_name_the_file(tmp_path):
         imageio.read_image(nan)
     with pytest.raises(InputError, match="shape"):
         imageio.write_image(tmp_path / "x.png", np.zeros((2, 2, 2)))
+
+
+@pytest.mark.parametrize("ext, rel_tol", [(".exr", 0.0), (".hdr", 1 / 128)])
+def test_hdr_round_trip(tmp_path, ext, rel_tol):
+    """Linear float RGB beyond 1 survives: EXR exactly (float32 channels), Radiance RGBE to
+    its 8-bit shared-exponent mantissa (relative 1/128 of the largest channel)."""
+    pytest.importorskip("OpenEXR" if ext == ".exr" else "cv2")
+    rgb = (np.random.default_rng(2).random((6, 10, 3)) * 40).astype(np.float32)
+    back = imageio.read_image(imageio.write_image(tmp_path / f"sky{ext}", rgb))
+    assert back.shape == rgb.shape
+    assert np.all(np.abs(back - rgb) <= rel_tol * rgb.max(axis=-1, keepdims=True) + 1e-6)
+
+
+def test_hdr_environment_loads_linear(tmp_path):
+    """An .exr lat-long environment is read as linear radiance (no sRGB decode)."""
+    pytest.importorskip("OpenEXR")
+    import cltex.envmap as envmap
+
+    ll = np.full((16, 32, 3), 7.5, np.float32)
+    imageio.write_image(tmp_path / "env.exr", ll)
+    env = envmap.load(tmp_path / "env.exr", "latlong")
+    assert np.allclose(envmap.sample(env, np.array([[0.0, 1.0, 0.0]])), 7.5)
+
+
+def test_bad_exr_names_the_file(tmp_path):
+    pytest.importorskip("OpenEXR")
+    bad = tmp_path / "bad.exr"
+    bad.write_bytes(b"not an exr")
+    with pytest.raises(InputError, match="bad.exr"):
+        imageio.read_image(bad)
