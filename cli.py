@@ -7,6 +7,7 @@
     cltex envmap convert IN OUT --to latlong --size 512   resample an environment map
     cltex render [scene.toml] -o render.png   render a scene (default: the built-in one)
     cltex bake batch.toml              bake textures for many meshes and sizes
+    cltex study -o study/ [--quick]    speed against accuracy of every method variant
 
 Flags are the API's parameter names with dashes; their defaults are read from the API
 (``cltex.noise.defaults()`` and the signature of ``noise_image``), never typed here.
@@ -302,6 +303,28 @@ def cmd_bake(args) -> int:
     return report.exit_code
 
 
+def _study_parser(sub) -> None:
+    p = sub.add_parser("study", help="time every variant of each technique, measure its error against "
+                                     "a float64 reference, write CSVs and error-against-time charts")
+    p.add_argument("-o", "--output", default="study", help="output folder (created if needed)")
+    p.add_argument("--quick", action="store_true", help="smaller work: the whole study in under a minute")
+    p.add_argument("--only", nargs="+", default=None, metavar="NAME",
+                   help="techniques and stability maps to run (noise, bump, envmap, gbuffer, "
+                        "noise_coordinate, bump_amplitude, bump_latitude, envmap_parallax)")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_study)
+
+
+def cmd_study(args) -> int:
+    from cltex.study import run_study
+
+    start = time.perf_counter()
+    paths = run_study(args.output, quick=args.quick, techniques=args.only,
+                      progress=not args.no_progress, runtime=args.device)
+    print(f"wrote {len(paths)} files to {args.output}/ in {time.perf_counter() - start:.1f} s")
+    return 0
+
+
 def cmd_devices(args) -> int:
     from cltex.runtime import Runtime, list_devices
 
@@ -327,6 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
     _envmap_parser(sub)
     _render_parser(sub)
     _bake_parser(sub)
+    _study_parser(sub)
     return parser
 
 

@@ -359,6 +359,7 @@ def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np
     band, count = None, None
     if footprint is not None:
         band, count = _band(footprint, n, noise)
+        band = None if band is None else band.astype(real)   # the kernel reads real[]
     prog = _Program(rt, noise, dim, gradient, real, band_limit=band is not None, count=count)
     if n == 0:
         vals, grads = np.zeros(0, real), np.zeros((0, dim), real)
@@ -410,7 +411,7 @@ def _band(footprint, n: int, noise: Noise):
         limit = 1.0 + np.log(1.0 / (2.0 * fp * noise.frequency)) / math.log(noise.lacunarity)
     limit = np.clip(limit, 0.0, noise.octaves)
     needed = float(limit.max()) if n else noise.octaves
-    return limit.astype(np.float32), max(int(math.ceil(needed)), 1)
+    return limit, max(int(math.ceil(needed)), 1)
 
 
 def _real(dtype):

@@ -618,3 +618,13 @@ def test_footprint_beyond_every_octave_gives_the_mean(runtime, rng, pattern):
     one = noise_at(rng.uniform(-100, 100, (200000, 3)).astype(np.float32),
                    Noise(pattern=pattern, octaves=1), runtime=runtime)
     assert abs(one.mean() - mean) < 0.005
+
+
+def test_footprint_in_float64_matches_float32(runtime, fp64, rng):
+    """The per-point limits reach the float64 kernel as doubles (once a float32 array read as
+    double: garbage and an out-of-bounds read)."""
+    pts = rng.uniform(0, 30, (1000, 3))
+    fp = rng.uniform(0, 0.2, len(pts))
+    a = noise_at(pts.astype(np.float32), Noise(octaves=8), footprint=fp, runtime=runtime)
+    b = noise_at(pts, Noise(octaves=8), footprint=fp, dtype=np.float64, runtime=runtime)
+    assert np.abs(a - b).max() < 1e-5
