@@ -10,20 +10,31 @@ the same rays as ``gbuffer.camera_rays``; orthographic (``OrthoCamera``) drops t
 and uses the half extents (height/2) W/H and height/2. UV space: x = u W, y = (1 - v) H,
 so row 0 is v = 1 (OpenGL textures, top row first).
 
-Algorithm, all NumPy over arrays (chunks of candidates bound the memory):
+Algorithm, in two phases (Mitsuba's split of visibility from attributes):
+
+Visibility, NumPy over arrays (chunks of candidates bound the memory):
 1. transform to camera space; clip triangles crossing the near plane z_c = near (a clipped
    vertex keeps its barycentric coordinates in the original face); optional back-face cull;
-2. per triangle pixel bounding box -> candidate (triangle, pixel) pairs (np.repeat);
-3. edge functions E_k(p) = (b - a) x (p - a) for edge a -> b opposite vertex k, evaluated
+2. edge functions E_k(p) = (b - a) x (p - a) for edge a -> b opposite vertex k, evaluated
    from the lexicographically smaller endpoint so the two triangles of a shared edge get
    exactly opposite values; inside when every E_k > 0, or E_k == 0 on a "top-left" edge
-   (an antisymmetric tie rule: a pixel centre on a shared edge belongs to exactly one side);
-4. z-test: per pixel the smallest depth 1 / sum(l_k / z_k) (np.minimum.at), ties to the
-   lowest triangle index;
-5. attributes for the winners only: perspective-correct barycentrics b_k = (l_k / z_k) / S,
-   S = sum_j l_j / z_j, mapped to the original face; footprint from their derivatives
+   (an antisymmetric tie rule: a pixel centre on a shared edge belongs to exactly one side).
+   Narrow triangles test every pixel of their bounding box, column offset by column
+   offset over all their rows at once; wide ones (``SPAN_WIDTH`` pixels or more) solve
+   each row for its inside span [L, R] and test only its ends: the rounded E_k is
+   monotone along a row, so the span holds exactly the pixels that pass the test;
+3. z-test: per pixel the smallest depth 1 / sum(l_k / z_k) (np.minimum.at), ties to the
+   lowest triangle index.
+
+Attributes, one OpenCL kernel per G-buffer (kernels/gbuffer.cl) for the winners:
+4. perspective-correct barycentrics b_k = (l_k / z_k) / S, S = sum_j l_j / z_j, mapped to
+   the original face (affine coefficients per raster triangle, relative to an origin pixel
+   of the triangle so float32 keeps their precision); footprint from their derivatives
 
     db_k/dx = (a_k / z_k - b_k sum_j a_j / z_j) / S,   a_k = dl_k/dx (constant per triangle).
+
+``_attributes`` is the same phase in float64 NumPy: the reference the kernel is tested
+against.
 """
 
 from __future__ import annotations
@@ -35,10 +46,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .runtime import resolve
 from .gbuffer import GBuffer, Camera, _size
 from .mesh import Mesh
 
 CHUNK = 1 << 21  # candidate (triangle, pixel) pairs per pass: ~0.4 GB of temporaries
+SPAN_WIDTH = 8   # triangles whose bounding box is this many pixels wide are scanned by spans
+_KERNEL_FILE = "gbuffer.cl"
 
 
 @dataclass(frozen=True)
@@ -60,7 +74,8 @@ class OrthoCamera:
 
 @dataclass(frozen=True, eq=False)
 class MeshHits:
-    """Per-pixel channels the ``GBuffer`` lacks (same (H, W) layout; 0 on a miss).
+    """Per-pixel channels the ``GBuffer`` lacks (same (H, W) layout; 0 on a miss). The
+    footprint channels (all but ``triangle``) are None when not asked for (``footprint``).
 
     triangle     : (H, W) int32     face index into ``mesh.faces``, -1 on a miss
     bary         : (H, W, 3) float32  barycentric coordinates of the hit in that face
@@ -115,15 +130,14 @@ def pixel_rays(camera, width: int, height: int | None = None):
 
 def _clip_near(zc, near):
     """Clip triangles against z >= near. zc: (F, 3) camera depths of the corners.
-    Returns (face (T,), weights (T, 3, 3)): raster triangle t has corner r at
-    sum_j weights[t, r, j] * corner j of face[t]."""
-    F = len(zc)
+    Returns (face (T,), weights (T - K, 3, 3), K): the first K raster triangles are the
+    unclipped faces themselves; raster triangle t >= K has corner r at
+    sum_j weights[t - K, r, j] * corner j of face[t]."""
     behind = zc < near
-    nb = behind.sum(1)
-    eye3 = np.eye(3)
+    nb = behind[:, 0] + behind[:, 1].astype(np.int64) + behind[:, 2]
     keep = np.flatnonzero(nb == 0)
     faces = [keep]
-    weights = [np.broadcast_to(eye3, (len(keep), 3, 3))]
+    weights = [np.zeros((0, 3, 3))]
     for count in (1, 2):
         sel = np.flatnonzero(nb == count)
         if not len(sel):
@@ -149,7 +163,7 @@ def _clip_near(zc, near):
         for t in tris:
             faces.append(sel)
             weights.append(np.take_along_axis(t, inv[:, None, :], 2))
-    return np.concatenate(faces), np.concatenate(weights).astype(np.float64)
+    return np.concatenate(faces), np.concatenate(weights).astype(np.float64), len(keep)
 
 
 # ---------------------------------------------------------------------------- rasterise
@@ -162,6 +176,94 @@ def _lambda_coeffs(sx, sy):
     with np.errstate(divide="ignore", invalid="ignore"):
         A = (ex[:, 0] * (sy[:, 0] - sy[:, 1]) - ey[:, 0] * (sx[:, 0] - sx[:, 1]))[:, None]
         return np.stack([-ey / A, ex / A, (ey * sx[:, a] - ex * sy[:, a]) / A], 1)
+
+
+def _min3(a):
+    """Row minima of a (T, 3) array (np.minimum over columns: a reduction over an axis of
+    3 costs several times more in NumPy); NaN propagates as in a.min(1)."""
+    return np.minimum(np.minimum(a[:, 0], a[:, 1]), a[:, 2])
+
+
+def _max3(a):
+    return np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
+
+
+# E >= 0 is E > -5e-324 (the negative number nearest 0; -0.0 == 0): a tie edge is one
+# comparison against this threshold, any other edge against 0
+_TIE = -np.nextafter(0.0, 1.0)
+
+
+def _inside(A, BC, thr, j):
+    """The coverage test of one edge at columns j of a row: E = A (j + 1/2) + BC > 0, or
+    >= 0 on a tie edge (``thr`` 0 or _TIE), BC = B (i + 1/2) + C the row's constant. One
+    formula on every path, so that the bounding-box and span scans agree bit for bit; the
+    two triangles of a shared edge have exactly negated A, B, C, so their rounded E are
+    negated too."""
+    return A * (j + 0.5) + BC > thr
+
+
+def _first(test, lo, hi):
+    """Per row the first column j in [lo, hi] where ``test(j, rows)`` holds (monotone:
+    false then true), hi if none before it: a vectorised bisection."""
+    lo, hi = lo.copy(), hi.copy()
+    while True:
+        act = np.flatnonzero(lo < hi)
+        if not len(act):
+            return lo
+        mid = (lo[act] + hi[act]) // 2
+        m = test(mid, act)
+        hi[act[m]] = mid[m]
+        lo[act[~m]] = mid[~m] + 1
+
+
+def _spans(A3, BC3, tie3, x0, x1):
+    """Inside columns [L, R] (L > R: none) of rows with edge coefficients (3, R) each,
+    within their bounding boxes [x0, x1]. Rounded E is monotone along a row (each rounded
+    operation is), so per edge the root of E gives a guess of the first column on its
+    inside (A > 0) or outside (A < 0), checked exactly there and one column before; a
+    wrong guess (rounding in nearly horizontal edges) is found again by bisection.
+    Edges with A = 0 (and NaN coefficients: never inside) are constant along the row."""
+    L, R = x0.copy(), x1.copy()
+    for A, BC, tf in zip(A3, BC3, tie3):
+        pos, neg = A > 0, A < 0
+        flat = np.flatnonzero(~(pos | neg))
+        if len(flat):
+            out = ~_inside(A[flat], BC[flat], tf[flat], x0[flat])
+            L[flat[out]] = x1[flat[out]] + 1
+        for rows, flip in ((np.flatnonzero(pos), False), (np.flatnonzero(neg), True)):
+            if not len(rows):
+                continue
+            a, bc, t = A[rows], BC[rows], tf[rows]
+            lo, hi = x0[rows], x1[rows] + 1
+            with np.errstate(all="ignore"):
+                js = -bc / a - 0.5
+            js = np.where(np.isnan(js), lo, js)
+            # g(j): inside (A > 0) or outside (A < 0), false then true along the row;
+            # b = its first column in [lo, hi] (hi: never in the box)
+            b = np.floor(np.clip(js, lo - 1, hi - 1)).astype(np.int64) + 1
+            g = lambda j, s: _inside(a[s], bc[s], t[s], j) != flip
+            every = slice(None)
+            ok = ((b >= hi) | g(b, every)) & ((b <= lo) | ~g(b - 1, every))
+            bad = np.flatnonzero(~ok)
+            if len(bad):
+                b[bad] = _first(lambda j, s: g(j, bad[s]), lo[bad], hi[bad])
+            if flip:
+                R[rows] = np.minimum(R[rows], b - 1)
+            else:
+                L[rows] = np.maximum(L[rows], b)
+    return L, R
+
+
+def _rows(tri, nrow, r0, r1):
+    """Rows r0..r1 - 1 of the row list of triangles ``tri`` (nrow[k] rows each, in order):
+    (triangle per row, row index within its triangle)."""
+    end = np.cumsum(nrow)
+    start = end - nrow
+    t0 = int(np.searchsorted(end, r0, "right"))
+    t1 = int(np.searchsorted(start, r1, "left"))
+    cnt = np.minimum(end[t0:t1], r1) - np.maximum(start[t0:t1], r0)
+    k = np.repeat(np.arange(t0, t1), cnt)
+    return tri[k], np.arange(r0, r1) - start[k]
 
 
 def _raster(sx, sy, width, height, *, depth=None, chunk=CHUNK, count=False, stats=None):
@@ -177,10 +279,10 @@ def _raster(sx, sy, width, height, *, depth=None, chunk=CHUNK, count=False, stat
         return winner, cover
     area = (sx[:, 1] - sx[:, 0]) * (sy[:, 2] - sy[:, 0]) - (sx[:, 2] - sx[:, 0]) * (sy[:, 1] - sy[:, 0])
     with np.errstate(invalid="ignore"):
-        x0 = np.ceil(np.clip(sx.min(1) - 0.5, -1, width)).astype(np.int64)
-        x1 = np.floor(np.clip(sx.max(1) - 0.5, -1, width)).astype(np.int64)
-        y0 = np.ceil(np.clip(sy.min(1) - 0.5, -1, height)).astype(np.int64)
-        y1 = np.floor(np.clip(sy.max(1) - 0.5, -1, height)).astype(np.int64)
+        x0 = np.ceil(np.clip(_min3(sx) - 0.5, -1, width)).astype(np.int64)
+        x1 = np.floor(np.clip(_max3(sx) - 0.5, -1, width)).astype(np.int64)
+        y0 = np.ceil(np.clip(_min3(sy) - 0.5, -1, height)).astype(np.int64)
+        y1 = np.floor(np.clip(_max3(sy) - 0.5, -1, height)).astype(np.int64)
     x0, y0 = np.maximum(x0, 0), np.maximum(y0, 0)
     x1, y1 = np.minimum(x1, width - 1), np.minimum(y1, height - 1)
     ok = (area != 0) & np.isfinite(area) & (x1 >= x0) & (y1 >= y0)
@@ -202,50 +304,41 @@ def _raster(sx, sy, width, height, *, depth=None, chunk=CHUNK, count=False, stat
     s = np.where(fwd, 1.0, -1.0) * orient  # orient: inside is E > 0 for either winding
     odx, ody = (bx - ax) * orient, (by - ay) * orient
     tie = (ody < 0) | ((ody == 0) & (odx > 0))  # antisymmetric: exactly one side wins
-    # per triangle: 3 edges x (A, B, C), the tie flags, the depth coefficients
-    coef = np.concatenate([-s * ddy, s * ddx, s * (ddy * cx - ddx * cy),
-                           tie.astype(np.float64),
-                           np.zeros((len(tid), 3)) if depth is None else depth[tid]], 1)
-    coefT = np.ascontiguousarray(coef.T)  # (15, T)
+    tie = np.where(tie, _TIE, 0.0)  # the threshold of _inside
+    # (3 edges, T') each: E = EA x + EB y + EC; the z-test key K0 x + K1 y + K2
+    EA, EB, EC = (np.ascontiguousarray(a.T) for a in (-s * ddy, s * ddx, s * (ddy * cx - ddx * cy)))
+    tie = np.ascontiguousarray(tie.T)
+    K = np.zeros((3, len(tid))) if depth is None else np.ascontiguousarray(depth[tid].T)
 
-    bw = x1 - x0 + 1
-    n = bw * (y1 - y0 + 1)
-    end = np.cumsum(n)
-    start = end - n
-    total = int(end[-1])
-    if stats is not None:
-        stats["candidates"] = stats.get("candidates", 0) + total
     zbuf = np.full(HW, np.inf)
     big = np.iinfo(np.int64).max
     tbuf = np.full(HW, big, np.int64)
     clock = time.perf_counter
     tick = {"candidates_s": 0.0, "edge_test_s": 0.0, "z_resolve_s": 0.0}
-    for k0 in range(0, total, chunk):
-        c0 = clock()
-        k1 = min(k0 + chunk, total)
-        t0 = int(np.searchsorted(end, k0, "right"))
-        t1 = int(np.searchsorted(start, k1, "left"))
-        cnt = np.minimum(end[t0:t1], k1) - np.maximum(start[t0:t1], k0)
-        t = np.repeat(np.arange(t0, t1), cnt)
-        local = np.arange(k0, k1) - start[t]
-        di, dj = np.divmod(local, bw[t])
-        i, j = y0[t] + di, x0[t] + dj
-        px, py = j + 0.5, i + 0.5
-        c1 = clock()
-        # per-triangle coefficients expanded to the candidates (contiguous runs: np.repeat)
-        col = lambda k: np.repeat(coefT[k, t0:t1], cnt)
-        inside = None
-        for e in range(3):
-            v = col(e) * px + col(3 + e) * py + col(6 + e)
-            m = v > 0
-            m |= (v == 0) & (col(9 + e) > 0)
-            inside = m if inside is None else inside & m
-        sel = np.flatnonzero(inside)
-        t, pix = t[sel], (i * width + j)[sel]
-        key = col(12)[sel] * px[sel] + col(13)[sel] * py[sel] + col(14)[sel]
-        c2 = clock()
+    ncand = 0
+
+    pending = []       # candidates (t indexing tid, pixel, key) not yet z-tested
+    first = [True]
+
+    def z_resolve(t=None, pix=None, key=None, flush=False):
+        # batches of about ``chunk`` candidates; state carried in zbuf/tbuf, so batches
+        # may come in any order
+        if t is not None:
+            pending.append((t, pix, key))
+        if not pending or (sum(len(p[0]) for p in pending) < chunk and not flush):
+            return
+        t, pix, key = (np.concatenate([p[k] for p in pending]) for k in range(3))
+        pending.clear()
         if count:
-            cover += np.bincount(pix, minlength=HW)
+            cover[:] += np.bincount(pix, minlength=HW)
+        if first[0]:  # empty z-buffer: no earlier winner to beat or reset
+            first[0] = False
+            np.minimum.at(zbuf, pix, key)
+            keep = np.flatnonzero(key == zbuf[pix])
+            kp = pix[keep]
+            np.minimum.at(tbuf, kp, tid[t[keep]])  # ties: the lowest triangle index
+            winner[kp] = tbuf[kp]
+            return
         before = zbuf[pix]
         np.minimum.at(zbuf, pix, key)
         keep = key == zbuf[pix]
@@ -253,11 +346,85 @@ def _raster(sx, sy, width, height, *, depth=None, chunk=CHUNK, count=False, stat
         np.minimum.at(tbuf, pix[keep], tid[t[keep]])
         win = keep & (tbuf[pix] == tid[t])
         winner[pix[win]] = tid[t[win]]
-        c3 = clock()
+
+    def row_setup(tt, r):
+        i = y0[tt] + r
+        py = i + 0.5
+        BC = EB[:, tt] * py + EC[:, tt]
+        return i, BC, K[0, tt], K[1, tt] * py + K[2, tt]
+
+    bw = x1 - x0 + 1
+    nrow = y1 - y0 + 1
+    # narrow triangles, widest first: per column offset dj of their bounding boxes, the
+    # rows wider than dj are a prefix of the row list, tested as whole arrays
+    small = np.flatnonzero(bw < SPAN_WIDTH)
+    small = small[np.argsort(-bw[small], kind="stable")]
+    total = int(nrow[small].sum())
+    step = max(chunk // SPAN_WIDTH, 1)
+    for r0 in range(0, total, step):
+        c0 = clock()
+        tt, r = _rows(small, nrow[small], r0, min(r0 + step, total))
+        i, BC, K0, KB = row_setup(tt, r)
+        A, tf, xs, wv = EA[:, tt], tie[:, tt], x0[tt], bw[tt]
+        base = i * width
+        c1 = clock()
+        parts = []
+        for dj in range(int(wv[0])):
+            n = int(np.searchsorted(-wv, -dj, "left"))  # rows with width > dj
+            j = xs[:n] + dj
+            px = j + 0.5
+            m = A[0, :n] * px + BC[0, :n] > tf[0, :n]  # _inside, edge by edge
+            m &= A[1, :n] * px + BC[1, :n] > tf[1, :n]
+            m &= A[2, :n] * px + BC[2, :n] > tf[2, :n]
+            sel = np.flatnonzero(m)
+            parts.append((sel, base[sel] + j[sel], K0[sel] * px[sel] + KB[sel]))
+            ncand += n
+        sel = np.concatenate([p[0] for p in parts])
+        pix = np.concatenate([p[1] for p in parts])
+        key = np.concatenate([p[2] for p in parts])
+        c2 = clock()
+        z_resolve(tt[sel], pix, key)
         tick["candidates_s"] += c1 - c0
         tick["edge_test_s"] += c2 - c1
-        tick["z_resolve_s"] += c3 - c2
+        tick["z_resolve_s"] += clock() - c2
+
+    # wide triangles: per row the inside span; chunks of rows whose bounding-box widths
+    # add up to ``chunk`` pixels at most (or one row)
+    wide = np.flatnonzero(bw >= SPAN_WIDTH)
+    bww, nrw = bw[wide], nrow[wide]
+    end = np.cumsum(bww * nrw)
+    start = end - bww * nrw
+    total = int(end[-1]) if len(end) else 0
+    for k0 in range(0, total, chunk):
+        c0 = clock()
+        k1 = min(k0 + chunk, total)
+        t0 = int(np.searchsorted(end, k0, "right"))
+        t1 = int(np.searchsorted(start, k1, "left"))
+        st, wv = start[t0:t1], bww[t0:t1]
+        r_lo = np.maximum(-((st - k0) // wv), 0)       # rows whose first pixel is in [k0, k1)
+        r_hi = np.minimum(-((st - k1) // wv), nrw[t0:t1])
+        cnt = np.maximum(r_hi - r_lo, 0)
+        rep = np.repeat(np.arange(t0, t1), cnt)
+        tt = wide[rep]
+        r = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt - r_lo, cnt)
+        i, BC, K0, KB = row_setup(tt, r)
+        L, R = _spans(EA[:, tt], BC, tie[:, tt], x0[tt], x1[tt])
+        c1 = clock()
+        m = np.maximum(R - L + 1, 0)
+        rows = np.repeat(np.arange(len(m)), m)
+        j = L[rows] + np.arange(int(m.sum())) - np.repeat(np.cumsum(m) - m, m)
+        key = K0[rows] * (j + 0.5) + KB[rows]
+        c2 = clock()
+        z_resolve(tt[rows], i[rows] * width + j, key)
+        tick["edge_test_s"] += c1 - c0
+        tick["candidates_s"] += c2 - c1
+        tick["z_resolve_s"] += clock() - c2
+        ncand += len(j)
+    c2 = clock()
+    z_resolve(flush=True)
+    tick["z_resolve_s"] += clock() - c2
     if stats is not None:
+        stats["candidates"] = stats.get("candidates", 0) + ncand
         for k, val in tick.items():
             stats[k] = stats.get(k, 0.0) + val
     return winner, cover
@@ -277,16 +444,36 @@ def _corner_attributes(mesh):
     return got
 
 
-# per-pixel channel layout of the packed output (channel-first)
+def _corner_buffer(rt, mesh):
+    """The kernel's (45, F) float32 corner table of ``mesh`` on ``rt``'s device (planes
+    14 j + c: channel c of corner j, then the face normal), uploaded once per mesh."""
+    got = mesh.__dict__.get("_cltex_corner_buf")
+    if got is not None and got[0] is rt:
+        return got[1]
+    table = np.empty((45, len(mesh.faces)), np.float32)
+    table[:42] = _corner_attributes(mesh).reshape(42, -1)
+    table[42:] = mesh.face_normals.T
+    buf = rt.to_device(table)
+    mesh.__dict__["_cltex_corner_buf"] = (rt, buf)
+    return buf
+
+
+# per-pixel channel layout of the packed NumPy reference output (channel-first)
 _LAYOUT = {"position": (0, 3), "normal": (3, 6), "uv": (6, 8), "p_u": (8, 11),
            "p_v": (11, 14), "bary": (14, 17), "face_normal": (17, 20), "duv_dx": (20, 22),
            "duv_dy": (22, 24), "dp_dx": (24, 27), "dp_dy": (27, 30)}
 _WIDTH = 30
+# channels the kernel writes, with their widths: the G-buffer's, then the footprint's
+_GB_CHANNELS = (("position", 3), ("normal", 3), ("p_u", 3), ("p_v", 3), ("uv", 2),
+                ("depth", 1), ("view_dir", 3), ("mask", 1))
+_FOOTPRINT = (("bary", 3), ("face_normal", 3), ("duv_dx", 2), ("duv_dy", 2), ("dp_dx", 3),
+              ("dp_dy", 3))
 
 
 def _attributes(mesh, face, Q, pix, width):
-    """Packed (30, N) float32 channels at winning pixels. face: (N,) original face;
-    Q: (3 coef, 3 corners, N) affine coefficients (x, y, 1) of Q_j, beta_j = Q_j / sum Q."""
+    """Packed (30, N) float32 channels at winning pixels, in float64 NumPy (the reference
+    for kernels/gbuffer.cl). face: (N,) original face; Q: (3 coef, 3 corners, N) affine
+    coefficients (x, y, 1) of Q_j, beta_j = Q_j / sum Q."""
     i, j = np.divmod(pix, width)
     x, y = j + 0.5, i + 0.5
     q = Q[0] * x + Q[1] * y + Q[2]  # (3, N)
@@ -314,16 +501,6 @@ def _attributes(mesh, face, Q, pix, width):
     return out
 
 
-def _attributes_chunked(mesh, face, Q, qi, pix, width, step=1 << 16):
-    """``_attributes`` over slices of pixels (``Q[..., qi]`` per pixel): keeps the
-    temporaries small enough to stay in cache and out of the page-fault path."""
-    out = np.empty((_WIDTH, len(face)), np.float32)
-    for a in range(0, len(face), step):
-        b = min(a + step, len(face))
-        out[:, a:b] = _attributes(mesh, face[a:b], np.take(Q, qi[a:b], axis=2), pix[a:b], width)
-    return out
-
-
 def _camera_space(mesh, camera):
     eye, fwd, right, up = camera.basis()
     d = mesh.vertices - eye
@@ -345,61 +522,62 @@ def _factor(supersample):
     return k
 
 
-def _unpack(rows, pix, w, h):
-    """Scatter packed (30, N) channels into (H, W[, C]) images, by name."""
-    full = np.zeros((rows.shape[0], w * h), np.float32)
-    full[:, pix] = rows
-    full = full.reshape(-1, h, w)
-    return {k: np.moveaxis(full[a:b], 0, -1) for k, (a, b) in _LAYOUT.items()}
+# ------------------------------------------------------------------ the two phases, inside
+
+_PERSPECTIVE, _ORTHOGRAPHIC, _UV = 0, 1, 2
 
 
-def rasterize(mesh: Mesh, camera=Camera(), width: int = 512, height: int | None = None, *,
-              supersample: int = 1, near: float | None = None, cull_backfaces: bool = False,
-              chunk: int = CHUNK, timings: dict | None = None) -> tuple[GBuffer, MeshHits]:
-    """Camera-view G-buffer of ``mesh`` (see the module docstring for the method).
+@dataclass(frozen=True, eq=False)
+class _View:
+    """The visibility phase of one view: per pixel the winning raster triangle, and per
+    raster triangle what the attribute phase needs.
 
-    camera     : ``gbuffer.Camera`` (pinhole) or ``OrthoCamera``
-    width, height : output size in pixels (height defaults to width), times ``supersample``
-                  (render at k x resolution; average after shading with ``downsample``)
-    near       : near clipping distance along the forward axis; default 1e-4 x the mesh's
-                 bounding-box diagonal. Geometry nearer than that is clipped away, so a
-                 camera inside a closed mesh sees its inside (normals point away from it).
-    cull_backfaces : drop faces whose geometric normal points away from the eye (exact
-                 for closed meshes and faster; open meshes lose their back side)
-    timings    : if a dict, filled with seconds per stage and the candidate count
-
-    Returns (GBuffer, MeshHits). ``GBuffer.normal`` is the interpolated smooth normal
-    (unit; ``MeshHits.face_normal`` is the geometric one); p_u, p_v are the interpolated
-    per-corner tangents projected onto the normal's plane; depth is eye-space z; misses
-    hold 0 (triangle -1). Normals are not flipped towards the viewer.
+    winner : (h w,) int64 raster triangle or -1     face : (T,) int64 original face
+    Q      : (T, 3, 3) float64, q_j(x, y) = Q[t, 0, j] x + Q[t, 1, j] y + Q[t, 2, j]
+    ox, oy : (T,) int64 origin pixel of each raster triangle (inside the image)
+    mode   : _PERSPECTIVE, _ORTHOGRAPHIC or _UV;  eye, fwd : (3,) camera position, axis
     """
+
+    winner: np.ndarray
+    face: np.ndarray
+    Q: np.ndarray
+    ox: np.ndarray
+    oy: np.ndarray
+    width: int
+    height: int
+    mode: int
+    eye: np.ndarray
+    fwd: np.ndarray
+
+
+def _origins(sx, sy, w, h):
+    with np.errstate(invalid="ignore"):
+        ox = np.floor(np.clip(np.nan_to_num(_min3(sx)), 0, w - 1)).astype(np.int64)
+        oy = np.floor(np.clip(np.nan_to_num(_min3(sy)), 0, h - 1)).astype(np.int64)
+    return ox, oy
+
+
+def _view(mesh, camera, w, h, *, near=None, cull_backfaces=False, faces=None, chunk=CHUNK,
+          timings=None):
+    """The visibility phase of ``rasterize`` (arguments checked by the caller), over the
+    faces ``faces`` (indices, default all)."""
     clock = time.perf_counter
     t_start = clock()
-    _check_mesh(mesh)
-    k = _factor(supersample)
-    w, h = _size(width, height)
-    w, h = w * k, h * k
-    if w * h > 1 << 26:
-        raise InputError(f"width, height: {w} x {h} pixels after supersampling exceed 2^26")
     ortho = isinstance(camera, OrthoCamera)
-    if not (ortho or isinstance(camera, Camera)):
-        raise InputError(f"camera: expected Camera or OrthoCamera, got {type(camera).__name__}")
     eye, fwd, cam = _camera_space(mesh, camera)
-    if near is None:
-        near = 1e-4 * max(mesh.scale, 1e-300)
-    near = float(near)
-    if not (math.isfinite(near) and near > 0):
-        raise InputError(f"near: expected a positive distance, got {near!r}")
-
+    cand = np.arange(len(mesh.faces)) if faces is None else np.asarray(faces, np.int64)
     fc = cam[mesh.faces]  # (F, 3, 3) camera space corners
-    cand = np.arange(len(mesh.faces))
     if cull_backfaces:
         view = -fwd if ortho else eye - mesh.vertices[mesh.faces[:, 0]]
-        facing = np.einsum("ij,ij->i", mesh._face_cross, np.broadcast_to(view, (len(cand), 3)))
+        if not ortho:
+            view = view[cand]
+        facing = np.einsum("ij,ij->i", mesh._face_cross[cand], np.broadcast_to(view, (len(cand), 3)))
         cand = cand[facing > 0]
-    face, Wc = _clip_near(fc[cand, :, 2], near)
+    face, Wc, nk = _clip_near(fc[cand, :, 2], near)
     face = cand[face]
-    rc = np.einsum("trj,tjc->trc", Wc, fc[face])  # raster corners in camera space
+    rc = fc[face]  # raster corners in camera space
+    if len(Wc):
+        rc[nk:] = np.einsum("trj,tjc->trc", Wc, rc[nk:])
     if ortho:
         hh = 0.5 * float(camera.height)
         sx = 0.5 * w * (1 + rc[..., 0] / (hh * w / h))
@@ -415,45 +593,236 @@ def rasterize(mesh: Mesh, camera=Camera(), width: int = 512, height: int | None 
         L = _lambda_coeffs(sx, sy)  # (T, 3 coef, 3 corners)
         Lq = L * wq[:, None, :]
         # z-test key: perspective -1 / depth = -sum l_k / z_k; orthographic sum l_k z_k
-        key = -Lq.sum(2) if not ortho else np.einsum("tck,tk->tc", L, rc[..., 2])
+        key = -(Lq[..., 0] + Lq[..., 1] + Lq[..., 2]) if not ortho else np.einsum("tck,tk->tc", L, rc[..., 2])
+        # affine Q_j of the original corners, (T, 3 coef, 3 corners): Lq unless clipped
+        Q = Lq
+        if len(Wc):
+            Q[nk:] = np.einsum("tck,tkj->tcj", Lq[nk:], Wc)
     t_clip = clock()
     stats = {}
     winner, _ = _raster(sx, sy, w, h, depth=key, chunk=chunk, stats=stats)
-    t_raster = clock()
-    pix = np.flatnonzero(winner >= 0)
-    r = winner[pix]
-    # affine Q_j of the original corners, (3 coef, 3 corners, T), for the winners only
-    used, inv = np.unique(r, return_inverse=True)
-    Q = np.einsum("tck,tkj->cjt", Lq[used], Wc[used])
-    rows = _attributes_chunked(mesh, face[r], Q, inv, pix, w)
-    p = rows[0:3].T.astype(np.float64)
-    if ortho:
-        view = np.broadcast_to(-fwd, p.shape)
-    else:
-        view = eye - p
-        view = view / np.maximum(np.linalg.norm(view, axis=1, keepdims=True), 1e-300)
-    ch = _unpack(rows, pix, w, h)
-    mask = np.zeros(w * h, np.float32)
-    mask[pix] = 1
-    img = lambda vals, c: _scatter(vals, pix, w, h, c)
-    tri = np.full(w * h, -1, np.int32)
-    tri[pix] = face[r]
-    gb = GBuffer(position=ch["position"], normal=ch["normal"], p_u=ch["p_u"], p_v=ch["p_v"],
-                 uv=ch["uv"], depth=img((p - eye) @ fwd, 0), mask=mask.reshape(h, w),
-                 view_dir=img(view, 3))
-    hits = MeshHits(triangle=tri.reshape(h, w), **{key_: ch[key_] for key_ in
-                    ("bary", "face_normal", "duv_dx", "duv_dy", "dp_dx", "dp_dy")})
+    ox, oy = _origins(sx, sy, w, h)
     if timings is not None:
-        t_end = clock()
-        timings.update(transform_clip_s=t_clip - t_start, raster_s=t_raster - t_clip,
-                       interpolate_s=t_end - t_raster, triangles=len(face), **stats)
+        timings.update(transform_clip_s=t_clip - t_start, raster_s=clock() - t_clip,
+                       triangles=len(face), **stats)
+    return _View(winner, face, Q, ox, oy, w, h, _ORTHOGRAPHIC if ortho else _PERSPECTIVE,
+                 eye, fwd)
+
+
+@dataclass(frozen=True, eq=False)
+class _Frame:
+    """Views stacked top to bottom into one canvas (``gap`` empty rows between them, so
+    that no pixel has a neighbour in another view): what one kernel launch resolves.
+
+    winner : (H W,) int32 canvas raster triangle or -1; tri_i (3, T) int32 origin column,
+    canvas origin row, face; tri_q (9, T) float32 a_j, b_j, c_j relative to the origin;
+    rows : (V,) first canvas row of each view; face (T,) int64; base (V,) first triangle.
+    """
+
+    winner: np.ndarray
+    tri_i: np.ndarray
+    tri_q: np.ndarray
+    face: np.ndarray
+    width: int
+    height: int
+    rows: np.ndarray
+    base: np.ndarray
+    views: tuple
+
+
+def _stack(views, gap: int = 1) -> _Frame:
+    w = views[0].width
+    if any(v.width != w or v.mode != views[0].mode or not np.array_equal(v.eye, views[0].eye)
+           for v in views):
+        raise ValueError("stacked views need the same width, projection and eye")
+    heights = np.array([v.height for v in views])
+    rows = np.concatenate([[0], np.cumsum(heights + gap)[:-1]]).astype(np.int64)
+    H = int(rows[-1] + heights[-1])
+    counts = np.array([len(v.face) for v in views])
+    base = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    winner = np.full(H * w, -1, np.int32)
+    for v, r, b in zip(views, rows, base):
+        seg = winner[r * w:(r + v.height) * w]
+        np.add(v.winner, b, out=seg, where=v.winner >= 0, casting="unsafe")
+    Q = np.concatenate([v.Q for v in views])
+    ox = np.concatenate([v.ox for v in views])
+    oy = np.concatenate([v.oy for v in views])
+    oyc = oy + np.repeat(rows, counts)
+    tri_i = np.stack([ox, oyc, np.concatenate([v.face for v in views])]).astype(np.int32)
+    tri_q = np.empty((9, len(Q)), np.float32)
+    with np.errstate(invalid="ignore", over="ignore"):
+        for j in range(3):  # c_j at the origin pixel's centre: small offsets in the kernel
+            tri_q[3 * j] = Q[:, 0, j]
+            tri_q[3 * j + 1] = Q[:, 1, j]
+            tri_q[3 * j + 2] = Q[:, 0, j] * (ox + 0.5) + Q[:, 1, j] * (oy + 0.5) + Q[:, 2, j]
+    return _Frame(winner, tri_i, tri_q, tri_i[2].astype(np.int64), w, H, rows, base, tuple(views))
+
+
+def _items(frame: _Frame) -> np.ndarray:
+    """Every canvas pixel as an item: its index where a triangle won, else -1."""
+    return np.where(frame.winner >= 0, np.arange(frame.winner.size, dtype=np.int32),
+                    np.int32(-1))
+
+
+def _channels(footprint):
+    return _GB_CHANNELS + (_FOOTPRINT if footprint else ())
+
+
+def _empty_channels(n, footprint):
+    return {k: np.zeros((n, c) if c > 1 else n, np.float32) for k, c in _channels(footprint)}
+
+
+def _resolve(mesh, frame: _Frame, pix, *, footprint=False, runtime=None):
+    """The attribute phase (kernels/gbuffer.cl): channels at items ``pix`` ((N,) canvas
+    pixel indices, -1 for a miss) as name -> (N, C) float32 (N for depth and mask)."""
+    import pyopencl as cl
+
+    pix = np.ascontiguousarray(pix, np.int32)
+    n = len(pix)
+    T = frame.tri_q.shape[1]
+    if n == 0 or T == 0:
+        return _empty_channels(n, footprint)
+    rt = resolve(runtime)
+    view = frame.views[0]
+    kern = rt.kernel(_KERNEL_FILE, "gbuffer_resolve", ("-DGB_FOOTPRINT",) if footprint else ())
+    out = _empty_like_channels(n, footprint)
+    mf = cl.mem_flags
+    bufs = [cl.Buffer(rt.context, mf.WRITE_ONLY | mf.USE_HOST_PTR, hostbuf=a) for a in out.values()]
+    f32 = np.float32
+    # every buffer stays referenced until the queue drains (set_args keeps no reference)
+    ins = [rt.to_device(a) for a in (pix, frame.winner, frame.tri_i, frame.tri_q)]
+    kern.set_args(ins[0], ins[1], np.int32(frame.width), ins[2], ins[3], np.int32(T),
+                  _corner_buffer(rt, mesh), np.int32(len(mesh.faces)), np.int32(view.mode),
+                  *map(f32, view.eye), *map(f32, view.fwd), *bufs)
+    main = n // 16 * 16
+    if main:
+        cl.enqueue_nd_range_kernel(rt.queue, kern, (main,), (16,))
+    if n > main:
+        cl.enqueue_nd_range_kernel(rt.queue, kern, (n - main,), None, global_work_offset=(main,))
+    for buf, a in zip(bufs, out.values()):  # sync the host copies (no copy on a CPU device)
+        arr, _ = cl.enqueue_map_buffer(rt.queue, buf, cl.map_flags.READ, 0, a.shape, a.dtype)
+        arr.base.release(rt.queue)
+    rt.queue.finish()
+    return out
+
+
+def _empty_like_channels(n, footprint):
+    return {k: np.empty((n, c) if c > 1 else n, np.float32) for k, c in _channels(footprint)}
+
+
+def _resolve_reference(mesh, frame: _Frame, pix):
+    """``_resolve`` in float64 NumPy through ``_attributes`` (footprint included)."""
+    out = _empty_channels(len(pix), True)
+    hit = np.flatnonzero(pix >= 0)
+    if not len(hit) or frame.tri_q.shape[1] == 0:
+        return out
+    p = pix[hit].astype(np.int64)
+    t = frame.winner[p].astype(np.int64)
+    view = frame.views[0]
+    # per-pixel Q in canvas coordinates: shift each view's rows by its canvas row
+    Q = np.concatenate([v.Q for v in frame.views])[t].copy()  # (N, 3 coef, 3 corners)
+    vrow = np.repeat(frame.rows, [len(v.face) for v in frame.views])[t]
+    Q[:, 2] -= Q[:, 1] * vrow[:, None]
+    rows = _attributes(mesh, frame.face[t], np.ascontiguousarray(Q.transpose(1, 2, 0)), p,
+                       frame.width)
+    for k, (a, b) in _LAYOUT.items():
+        out[k][hit] = rows[a:b].T if b - a > 1 else rows[a]
+    pos = rows[0:3].T.astype(np.float64)
+    if view.mode == _PERSPECTIVE:
+        d = view.eye - pos
+        out["view_dir"][hit] = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+        i = p // frame.width
+        x, y = p % frame.width + 0.5, i + 0.5
+        S = sum(Q[:, 0, j] * x + Q[:, 1, j] * y + Q[:, 2, j] for j in range(3))
+        out["depth"][hit] = 1.0 / S
+    elif view.mode == _ORTHOGRAPHIC:
+        out["view_dir"][hit] = -view.fwd
+        out["depth"][hit] = (pos - view.eye) @ view.fwd
+    else:
+        out["view_dir"][hit] = out["normal"][hit]
+    out["mask"][hit] = 1
+    return out
+
+
+def _gbuffer(ch, w, h) -> GBuffer:
+    img = lambda k: ch[k].reshape((h, w) + ch[k].shape[1:])
+    return GBuffer(position=img("position"), normal=img("normal"), p_u=img("p_u"),
+                   p_v=img("p_v"), uv=img("uv"), depth=img("depth"), mask=img("mask"),
+                   view_dir=img("view_dir"))
+
+
+def _hits(ch, tri, w, h, cls=None, **extra):
+    img = lambda k: ch[k].reshape((h, w) + ch[k].shape[1:]) if k in ch else None
+    return (cls or MeshHits)(triangle=tri.reshape(h, w),
+                             **{k: img(k) for k, _ in _FOOTPRINT}, **extra)
+
+
+def rasterize(mesh: Mesh, camera=Camera(), width: int = 512, height: int | None = None, *,
+              supersample: int = 1, near: float | None = None, cull_backfaces: bool = False,
+              chunk: int = CHUNK, footprint: bool = True, runtime=None,
+              timings: dict | None = None) -> tuple[GBuffer, MeshHits]:
+    """Camera-view G-buffer of ``mesh`` (see the module docstring for the method).
+
+    camera     : ``gbuffer.Camera`` (pinhole) or ``OrthoCamera``
+    width, height : output size in pixels (height defaults to width), times ``supersample``
+                  (render at k x resolution; average after shading with ``downsample``)
+    near       : near clipping distance along the forward axis; default 1e-4 x the mesh's
+                 bounding-box diagonal. Geometry nearer than that is clipped away, so a
+                 camera inside a closed mesh sees its inside (normals point away from it).
+    cull_backfaces : drop faces whose geometric normal points away from the eye (exact
+                 for closed meshes and faster; open meshes lose their back side)
+    footprint  : also compute the ``MeshHits`` channels bary, face_normal, duv_dx, duv_dy,
+                 dp_dx, dp_dy (None otherwise)
+    runtime    : the OpenCL runtime (or device spec) of the attribute kernel
+    timings    : if a dict, filled with seconds per stage and the candidate count
+
+    Returns (GBuffer, MeshHits). ``GBuffer.normal`` is the interpolated smooth normal
+    (unit; ``MeshHits.face_normal`` is the geometric one); p_u, p_v are the interpolated
+    per-corner tangents projected onto the normal's plane; depth is eye-space z; misses
+    hold 0 (triangle -1). Normals are not flipped towards the viewer.
+    """
+    clock = time.perf_counter
+    _check_mesh(mesh)
+    k = _factor(supersample)
+    w, h = _size(width, height)
+    w, h = w * k, h * k
+    if w * h > 1 << 26:
+        raise InputError(f"width, height: {w} x {h} pixels after supersampling exceed 2^26")
+    ortho = isinstance(camera, OrthoCamera)
+    if not (ortho or isinstance(camera, Camera)):
+        raise InputError(f"camera: expected Camera or OrthoCamera, got {type(camera).__name__}")
+    camera.basis()  # validates the camera
+    near = _near(mesh, near)
+    view = _view(mesh, camera, w, h, near=near, cull_backfaces=cull_backfaces, chunk=chunk,
+                 timings=timings)
+    t_raster = clock()
+    frame = _stack([view])
+    ch = _resolve(mesh, frame, _items(frame), footprint=footprint, runtime=runtime)
+    tri = _face_ids(view.winner, view.face)
+    gb, hits = _gbuffer(ch, w, h), _hits(ch, tri, w, h)
+    if timings is not None:
+        timings["interpolate_s"] = clock() - t_raster
     return gb, hits
 
 
-def _scatter(vals, pix, w, h, c):
-    out = np.zeros((w * h, c) if c else w * h, np.float32)
-    out[pix] = vals
-    return out.reshape((h, w, c) if c else (h, w))
+def _face_ids(winner, face):
+    """(N,) int32 original face per pixel from raster triangles ``winner`` (-1 kept)."""
+    out = np.full(winner.shape, -1, np.int32)
+    hit = winner >= 0
+    out[hit] = face[winner[hit]]
+    return out
+
+
+def _near(mesh, near):
+    if near is None:
+        scale = mesh.__dict__.get("_cltex_scale")
+        if scale is None:  # Mesh.scale is a property over np.unique(faces): keep it
+            scale = mesh.__dict__["_cltex_scale"] = mesh.scale
+        near = 1e-4 * max(scale, 1e-300)
+    near = float(near)
+    if not (math.isfinite(near) and near > 0):
+        raise InputError(f"near: expected a positive distance, got {near!r}")
+    return near
 
 
 def downsample(image, factor: int) -> np.ndarray:
@@ -470,7 +839,7 @@ def downsample(image, factor: int) -> np.ndarray:
 # ---------------------------------------------------------------------------- uv space
 
 def uv_gbuffer(mesh: Mesh, width: int = 1024, height: int | None = None, *,
-               margin: int = 16, chunk: int = CHUNK) -> tuple[GBuffer, UVHits]:
+               margin: int = 16, chunk: int = CHUNK, runtime=None) -> tuple[GBuffer, UVHits]:
     """The G-buffer of ``mesh`` laid out in its uvs, for baking a (H, W) texture.
 
     Texel (i, j) is the uv point ((j + 1/2) / W, 1 - (i + 1/2) / H): row 0 is v = 1.
@@ -498,29 +867,17 @@ def uv_gbuffer(mesh: Mesh, width: int = 1024, height: int | None = None, *,
     sy = (1 - uvc[..., 1]) * h
     winner, cover = _raster(sx, sy, w, h, chunk=chunk, count=True)
     inside = winner >= 0
-    pix = np.flatnonzero(inside)
-    face = winner[pix]
-    Q = np.ascontiguousarray(_lambda_coeffs(sx, sy).transpose(1, 2, 0))  # (3, 3, F)
-    rows = _attributes_chunked(mesh, face, Q, face, pix, w)
-
-    src = np.full(w * h, -1, np.int64)
-    src[pix] = np.arange(len(pix))
-    src = _dilate(src.reshape(h, w), margin).ravel()
-    filled = np.flatnonzero(src >= 0)
-    s = src[filled]
-    ch = _unpack(rows[:, s], filled, w, h)
-    mask = np.zeros(w * h, np.float32)
-    mask[filled] = 1
-    gb = GBuffer(position=ch["position"], normal=ch["normal"], p_u=ch["p_u"], p_v=ch["p_v"],
-                 uv=ch["uv"], depth=np.zeros((h, w), np.float32), mask=mask.reshape(h, w),
-                 view_dir=ch["normal"])
-    tri = np.full(w * h, -1, np.int32)
-    tri[filled] = face[s]
+    ox, oy = _origins(sx, sy, w, h)
+    view = _View(winner, np.arange(len(mesh.faces)), _lambda_coeffs(sx, sy), ox, oy, w, h,
+                 _UV, np.zeros(3), np.zeros(3))
+    frame = _stack([view])
+    src = np.where(inside, np.arange(w * h), -1)
+    src = _dilate(src.reshape(h, w), margin).ravel()  # the texel each one copies, or -1
+    ch = _resolve(mesh, frame, src, footprint=True, runtime=runtime)
+    tri = _face_ids(np.where(src >= 0, winner[np.maximum(src, 0)], -1), view.face)
     over = (cover >= 2).reshape(h, w)
-    hits = UVHits(triangle=tri.reshape(h, w), **{k: ch[k] for k in
-                  ("bary", "face_normal", "duv_dx", "duv_dy", "dp_dx", "dp_dy")},
-                  inside=inside.reshape(h, w), overlap=over, overlap_texels=int(over.sum()))
-    return gb, hits
+    return _gbuffer(ch, w, h), _hits(ch, tri, w, h, UVHits, inside=inside.reshape(h, w),
+                                     overlap=over, overlap_texels=int(over.sum()))
 
 
 def _dilate(src, steps):

@@ -295,3 +295,119 @@ def test_uv_gbuffer_errors():
         uv_gbuffer(M.box(), 16, margin=-1)
     with pytest.raises(InputError, match="needs uvs"):
         uv_gbuffer(M.Mesh(M.box().vertices, M.box().faces, None, None, "nouv"), 16)
+
+
+# ------------------------------------------------------- the two phases, kernel vs NumPy
+
+def _frame(mesh, cam, w, h, **kw):
+    from cltex import raster
+    view = raster._view(mesh, cam, w, h, near=raster._near(mesh, None), **kw)
+    return raster._stack([view])
+
+
+@pytest.mark.parametrize("scene", sorted(SCENES))
+def test_attribute_kernel_matches_float64_reference(scene, tmp_path, runtime):
+    """kernels/gbuffer.cl (float32) against the float64 NumPy attribute phase at every
+    pixel: measured errors ~1e-6 relative; tolerances 10-50x that."""
+    from cltex import raster
+    mesh, cam = SCENES[scene](tmp_path)
+    frame = _frame(mesh, cam, 72, 56)
+    items = raster._items(frame)
+    got = raster._resolve(mesh, frame, items, footprint=True, runtime=runtime)
+    ref = raster._resolve_reference(mesh, frame, items)
+    s = mesh.scale
+    tol = {"position": 1e-5 * s, "normal": 1e-5, "p_u": 2e-5 * s, "p_v": 2e-5 * s, "uv": 1e-5,
+           "view_dir": 1e-5, "mask": 0, "bary": 5e-5, "face_normal": 1e-6,
+           "duv_dx": 2e-5, "duv_dy": 2e-5, "dp_dx": 2e-5 * s, "dp_dy": 2e-5 * s}
+    for name, t in tol.items():
+        err = np.abs(got[name] - ref[name]).max()
+        assert err <= t, (name, err)
+    np.testing.assert_allclose(got["depth"], ref["depth"], rtol=1e-5, atol=1e-7)
+
+
+def test_uv_space_kernel_matches_reference(runtime):
+    from cltex import raster
+    mesh = M.torus(major_segments=24, minor_segments=12)
+    uvc = mesh.uv[mesh.faces]
+    sx, sy = uvc[..., 0] * 64, (1 - uvc[..., 1]) * 64
+    winner, _ = raster._raster(sx, sy, 64, 64)
+    ox, oy = raster._origins(sx, sy, 64, 64)
+    view = raster._View(winner, np.arange(len(mesh.faces)), raster._lambda_coeffs(sx, sy), ox,
+                        oy, 64, 64, raster._UV, np.zeros(3), np.zeros(3))
+    frame = raster._stack([view])
+    items = raster._items(frame)
+    got = raster._resolve(mesh, frame, items, footprint=True, runtime=runtime)
+    ref = raster._resolve_reference(mesh, frame, items)
+    for name in ("position", "normal", "uv", "bary", "duv_dx", "dp_dy"):
+        assert np.abs(got[name] - ref[name]).max() < 2e-5, name
+    np.testing.assert_array_equal(got["view_dir"], got["normal"])
+    assert not got["depth"].any()
+
+
+def test_span_scan_equals_bounding_box_scan():
+    """Wide triangles are scanned by row spans: the same pixels as testing every pixel of
+    the bounding box, bit for bit, including nearly horizontal and vertical edges (whose
+    first guess is wrong and found again by bisection) and pixel centres on edges."""
+    from cltex import raster
+    rng = np.random.default_rng(7)
+    w = h = 48
+    tris = [rng.uniform(-10, 58, (40, 3, 2)),                         # big, overlapping
+            np.array([[[0, 0.5], [48, 0.5 + 1e-9], [0, 40]],           # nearly horizontal
+                      [[3.5, 0], [3.5 + 1e-12, 48], [40, 20]],         # nearly vertical
+                      [[0.5, 0.5], [40.5, 0.5], [0.5, 40.5]],          # edges through centres
+                      [[40.5, 0.5], [40.5, 40.5], [0.5, 40.5]]])]      # ... and its neighbour
+    sx = np.concatenate([t[..., 0] for t in tris])
+    sy = np.concatenate([t[..., 1] for t in tris])
+    depth = rng.uniform(-1, 1, (len(sx), 3)) * [0.01, 0.01, 1]
+    old = raster.SPAN_WIDTH
+    try:
+        raster.SPAN_WIDTH = 10 ** 9  # every triangle through the bounding-box test
+        box, cov_box = raster._raster(sx, sy, w, h, depth=depth, count=True)
+        raster.SPAN_WIDTH = 1        # every triangle through row spans
+        span, cov_span = raster._raster(sx, sy, w, h, depth=depth, count=True)
+    finally:
+        raster.SPAN_WIDTH = old
+    np.testing.assert_array_equal(box, span)
+    np.testing.assert_array_equal(cov_box, cov_span)
+    # the two right triangles of the square share their diagonal: covered exactly once
+    sq = slice(len(sx) - 2, len(sx))
+    _, cover = raster._raster(sx[sq], sy[sq], w, h, count=True)
+    assert cover.reshape(h, w)[:40, :40].max() == 1 and cover.reshape(h, w)[:40, :40].min() == 1
+
+
+def test_chunks_do_not_change_the_result():
+    """Small chunks split the candidates into many z-test batches and rows into pieces."""
+    mesh, cam = M.torus(major_segments=40, minor_segments=16), CAM
+    floor = M.plane(size=6.0, center=(0.0, 0.0, -0.4))
+    scene = M.concatenate([mesh, floor])
+    g0, h0 = rasterize(scene, cam, 80, 60)
+    g1, h1 = rasterize(scene, cam, 80, 60, chunk=97)
+    np.testing.assert_array_equal(h0.triangle, h1.triangle)
+    np.testing.assert_array_equal(g0.position, g1.position)
+
+
+def test_stacked_views_equal_separate_views(runtime):
+    """Views stacked into one canvas (one attribute launch) give each view's G-buffer."""
+    from cltex import raster
+    mesh = M.uv_sphere(segments=32, rings=16)
+    cams = [Camera(eye=(0.0, -3.0, 0.5)), Camera(eye=(0.0, -3.0, 0.5), target=(0.8, 0.0, 0.2))]
+    near = raster._near(mesh, None)
+    views = [raster._view(mesh, c, 40, 30, near=near) for c in cams]
+    frame = raster._stack(views)
+    assert frame.height == 2 * 30 + 1 and not (frame.winner[30 * 40:31 * 40] >= 0).any()
+    ch = raster._resolve(mesh, frame, raster._items(frame), runtime=runtime)
+    for c, r in zip(cams, frame.rows):
+        gb, _ = rasterize(mesh, c, 40, 30, runtime=runtime)
+        for name in ("position", "normal", "uv", "p_u", "view_dir", "depth", "mask"):
+            part = ch[name][r * 40:(r + 30) * 40].reshape(getattr(gb, name).shape)
+            np.testing.assert_array_equal(part, getattr(gb, name), err_msg=name)
+
+
+def test_footprint_channels_only_when_asked():
+    mesh = M.uv_sphere(segments=24, rings=12)
+    g0, h0 = rasterize(mesh, CAM, 48, 40)
+    g1, h1 = rasterize(mesh, CAM, 48, 40, footprint=False)
+    assert h1.bary is None and h1.duv_dx is None and h1.dp_dy is None
+    np.testing.assert_array_equal(h0.triangle, h1.triangle)
+    for name in ("position", "normal", "p_u", "p_v", "uv", "depth", "mask", "view_dir"):
+        np.testing.assert_array_equal(getattr(g0, name), getattr(g1, name))

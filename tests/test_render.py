@@ -7,7 +7,7 @@ import pytest
 
 from cltex import envmap, raster
 from cltex.gbuffer import Camera
-from cltex.render import ENV_FROM_WORLD, _FACE_AXES, capture_cube, prepare, render_scene
+from cltex.render import ENV_FROM_WORLD, _FACE_AXES, capture_cube, prepare, render_scene, shade_view
 from cltex.scene import CameraSpec, MaterialSpec, ObjectSpec, Scene, default_scene
 
 
@@ -75,3 +75,76 @@ def test_mirror_reflects_the_environment_exactly():
     err = np.abs(img[hit] - srgb_encode(expected))
     # capture at size/2 = 128 texels per face, bilinear: within 0.06 in sRGB at the median
     assert np.median(err) < 0.02 and np.percentile(err, 95) < 0.1, (np.median(err), np.percentile(err, 95))
+
+
+def test_capture_canvas_matches_face_by_face(runtime):
+    """The six faces shaded as one canvas equal each face rendered on its own."""
+    from cltex.render import _cube_cameras
+    scene = default_scene()
+    prep = prepare(scene)
+    chrome = next(i for i, o in enumerate(scene.objects) if o.material == "chrome")
+    c = np.array(scene.objects[chrome].translate)
+    cube = capture_cube(prep, c, 24, exclude=(chrome,), runtime=runtime)
+    for face, cam in enumerate(_cube_cameras(c)):
+        img = shade_view(prep, cam, 24, 24, exclude=(chrome,), runtime=runtime)[::-1]
+        np.testing.assert_allclose(np.moveaxis(cube.data[:, face], 0, -1), img, atol=1e-5,
+                                   err_msg=f"face {face}")
+
+
+def test_capture_is_cached_for_a_static_scene(runtime):
+    scene = small(default_scene(), 32)
+    prep = prepare(scene)
+    render_scene(scene, prepared=prep, runtime=runtime)
+    cubes = [v for k, v in prep.cache.items() if k[0] == "cube"]
+    assert len(cubes) == 1
+    moved = replace(scene, camera=replace(scene.camera, eye=(0.5, -5.0, 2.0)))
+    render_scene(moved, prepared=prep, runtime=runtime)  # another view, same scene
+    assert [v for k, v in prep.cache.items() if k[0] == "cube"] == cubes
+    prep.objects[0] = replace(prep.objects[0], translate=(-1.0, 0.0, 0.75))
+    render_scene(scene, prepared=prep, runtime=runtime)  # a changed object: captured again
+    assert len([k for k in prep.cache if k[0] == "cube"]) == 2
+
+
+def test_backface_culling_of_closed_objects_is_exact():
+    """Seen from outside, a closed object's back faces never win the z-test: culling them
+    leaves every pixel's triangle as it was."""
+    from cltex.render import _scene_mesh, _visible_faces
+    scene = default_scene()
+    prep = prepare(scene)
+    sm = _scene_mesh(prep)
+    cam = Camera(eye=scene.camera.eye, target=scene.camera.target, up=scene.camera.up,
+                 fov=scene.camera.fov)
+    near = raster._near(sm.mesh, None)
+    faces = _visible_faces(sm, [0, 1, 2], np.asarray(cam.eye, float), near)
+    assert len(faces) < 0.6 * len(sm.mesh.faces)  # the spheres' back halves are gone
+    culled = raster._view(sm.mesh, cam, 160, 160, near=near, faces=faces)
+    full = raster._view(sm.mesh, cam, 160, 160, near=near)
+    ids = lambda v: np.where(v.winner >= 0, v.face[np.maximum(v.winner, 0)], -1)
+    np.testing.assert_array_equal(ids(culled), ids(full))
+    # an eye inside an object's bounding box culls nothing of it
+    inside = _visible_faces(sm, [0, 1, 2], np.asarray(scene.objects[0].translate, float), near)
+    assert np.all(np.isin(np.flatnonzero(sm.face_object == 0), inside))
+
+
+def test_bump_on_the_object_box_equals_the_whole_frame(runtime):
+    """The bump pass runs on the bounding box of the object's pixels: the same normals as
+    on the whole frame with the object's mask (the screen-space fallback at the poles
+    reads neighbours, which outside the box are never the object's)."""
+    from cltex.bump import NoiseHeight, perturb_normals
+    from cltex.render import _bumped_normals, _noise, _scene_mesh, _visibility
+    scene = default_scene()
+    prep = prepare(scene)
+    orange = next(i for i, o in enumerate(scene.objects) if o.material == "orange")
+    # look at the orange's pole, where the uv frame degenerates
+    cam = Camera(eye=(-1.05, -0.6, 3.2), target=(-1.05, 0.0, 0.75), fov=30.0)
+    canvas = _visibility(prep, [cam], 96, 80)
+    pix = dict(canvas.lists)[orange]
+    mat = prep.materials[orange]
+    mesh = _scene_mesh(prep).mesh
+    got = _bumped_normals(mat, mesh, canvas.frame, canvas.obj, orange, pix, runtime)
+    gb, _ = raster.rasterize(mesh, cam, 96, 80, runtime=runtime)
+    sel = (canvas.obj == orange).reshape(80, 96)
+    full = perturb_normals(replace(gb, mask=sel.astype(np.float32)),
+                           NoiseHeight(_noise(mat.bump_noise)), scheme="analytic",
+                           strength=mat.bump_strength, face_viewer=True, runtime=runtime)
+    np.testing.assert_allclose(got, full[sel], atol=1e-6)
