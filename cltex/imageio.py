@@ -23,6 +23,9 @@ import numpy as np
 from .errors import InputError
 
 WRITE_FORMATS = (".png", ".tif", ".tiff", ".npy", ".exr", ".hdr")
+# zlib level for PNG output: 1 encodes a 1024x1024 RGB image in 60 ms against 180 ms at
+# Pillow's default 6, for files about 15% larger (measured on the default render)
+PNG_COMPRESS_LEVEL = 1
 HDR_EXTRA = "pip install 'cltex[hdr]'"
 READ_FORMATS = WRITE_FORMATS + (".jpg", ".jpeg")
 
@@ -91,7 +94,7 @@ def write_image(path, values, *, bits: int = 8) -> Path:
         # Pillow writes 16-bit PNGs in gray only; colour goes through _write_png16_rgb.
         return atomic_write(path, lambda tmp: _write_png16_rgb(tmp, q))
     img = Image.fromarray(q)  # uint8 -> L/RGB/RGBA, uint16 (H, W) -> I;16
-    return atomic_write(path, lambda tmp: img.save(tmp, format="PNG"))
+    return atomic_write(path, lambda tmp: img.save(tmp, format="PNG", compress_level=PNG_COMPRESS_LEVEL))
 
 
 def _write_png16_rgb(path: Path, q: np.ndarray) -> None:
@@ -109,7 +112,7 @@ def _write_png16_rgb(path: Path, q: np.ndarray) -> None:
         return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
 
     png = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, color_type, 0, 0, 0)) \
-        + chunk(b"IDAT", zlib.compress(raw.tobytes(), 6)) + chunk(b"IEND", b"")
+        + chunk(b"IDAT", zlib.compress(raw.tobytes(), PNG_COMPRESS_LEVEL)) + chunk(b"IEND", b"")
     path.write_bytes(png)
 
 

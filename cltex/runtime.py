@@ -14,6 +14,7 @@ that every cache (ours and PoCL's binary cache) keys on.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import re
 import threading
@@ -205,13 +206,20 @@ class Runtime:
             if prg is not None:
                 return prg
             source = load_source(filename)
+            build_options = list(options) + ["-cl-std=CL1.2"]
+            cached = self._binary_path(source, build_options)
+            prg = self._from_binary(cached, build_options)
+            if prg is not None:
+                self._programs[key] = prg
+                return prg
             try:
                 with warnings.catch_warnings(record=True) as notes:
                     # a successful build's log (some drivers print vectoriser remarks) is
                     # kept in build_logs rather than shown as a warning per program
                     warnings.simplefilter("always", cl.CompilerWarning)
-                    prg = cl.Program(self.context, source).build(options=list(options) + ["-cl-std=CL1.2"])
+                    prg = cl.Program(self.context, source).build(options=build_options)
                 self.build_logs[key] = "\n".join(str(n.message) for n in notes)
+                self._save_binary(cached, prg)
             except cl.RuntimeError as exc:
                 log = str(exc)
                 lines = [ln.strip() for ln in log.splitlines() if ln.strip()]
@@ -222,6 +230,46 @@ class Runtime:
                     f"with options {' '.join(options) or '(none)'}: {first.strip()}", log) from exc
             self._programs[key] = prg
             return prg
+
+    # Program binaries: a warm PoCL still spends ~25 ms per clBuildProgram from source,
+    # against ~4 ms from a binary, and a render builds a dozen programs. The key hashes the
+    # expanded source, the options and the device and driver versions, so an edit to any
+    # kernel or header, or another driver, builds from source again.
+    def _binary_path(self, source: str, options) -> Path | None:
+        folder = os.environ.get("CLTEX_CACHE_DIR") or os.path.join(
+            os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "cltex")
+        if folder in ("", "0", "off"):
+            return None
+        d = self.device
+        ident = "\0".join([source, " ".join(options), d.name, d.version, d.driver_version,
+                           d.platform.name, d.platform.version])
+        return Path(folder) / (hashlib.sha256(ident.encode()).hexdigest() + ".bin")
+
+    def _from_binary(self, path: Path | None, options):
+        import pyopencl as cl
+
+        if path is None or not path.is_file():
+            return None
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", cl.CompilerWarning)
+                return cl.Program(self.context, [self.device], [path.read_bytes()]).build(options=options)
+        except (cl.Error, OSError, ValueError):
+            return None   # stale or foreign binary: build from source instead
+
+    def _save_binary(self, path: Path | None, prg) -> None:
+        if path is None:
+            return
+        try:
+            binary = prg.binaries[0]
+            if not binary:
+                return
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_bytes(binary)
+            os.replace(tmp, path)
+        except OSError:
+            pass   # a read-only or full cache folder only costs build time
 
     def kernel(self, filename: str, name: str, options: tuple[str, ...] = ()):
         """Kernel ``name`` of ``program(filename, options)``, fetched once and reused."""

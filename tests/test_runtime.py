@@ -181,3 +181,18 @@ def test_build_failure_names_the_file(broken_kernels, clean_env):
 def test_missing_kernel_file(broken_kernels, clean_env):
     with pytest.raises(KernelBuildError, match="missing.cl"):
         Runtime().program("missing.cl")
+
+
+def test_binary_cache_is_used_and_survives_a_corrupt_file(tmp_path, monkeypatch):
+    """Built programs are stored as device binaries keyed by source, options and driver;
+    a second runtime loads them, and a damaged binary falls back to a source build."""
+    monkeypatch.setenv("CLTEX_CACHE_DIR", str(tmp_path))
+    Runtime().program("noise.cl", OPTIONS)
+    bins = list(tmp_path.glob("*.bin"))
+    assert len(bins) == 1 and bins[0].stat().st_size > 0
+    rt = Runtime()
+    assert rt._from_binary(bins[0], list(OPTIONS) + ["-cl-std=CL1.2"]) is not None
+    bins[0].write_bytes(b"garbage")
+    prg = Runtime().program("noise.cl", OPTIONS)   # rebuilt from source, binary rewritten
+    assert prg.get_info(__import__("pyopencl").program_info.NUM_KERNELS) > 0
+    assert bins[0].read_bytes() != b"garbage"
