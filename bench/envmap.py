@@ -31,13 +31,20 @@ from cltex import envmap_reference as R
 from cltex.runtime import default_runtime
 
 
-def best(fn, reps=3):
-    times = []
+CPU = {}   # id(fn) -> median CPU seconds (time.process_time: all threads of this process)
+
+
+def best(fn, reps=5):
+    """Median wall time of ``reps`` runs (another worker shares the 2 cores, so the median,
+    not the minimum); the median CPU time goes to CPU[id(fn)]."""
+    times, cpu = [], []
     for _ in range(reps):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
+        cpu.append(time.process_time() - c)
         times.append(time.perf_counter() - t)
-    return min(times)
+    CPU[id(fn)] = float(np.median(cpu))
+    return float(np.median(times))
 
 
 def copy_bandwidth(rt, nbytes=256 << 20):
@@ -81,7 +88,7 @@ def main() -> int:
         kern.set_args(*src, dbuf, np.int32(m), out)
 
         def run():
-            E._launch(rt, kern, (m,))
+            E._launch(rt, kern, (m,), E._SAMPLE_GROUP)
             rt.queue.finish()
 
         run()
@@ -107,7 +114,7 @@ def main() -> int:
         return time.perf_counter() - t
 
     ours()
-    t_ours = min(ours() for _ in range(3))
+    t_ours = float(np.median([ours() for _ in range(5)]))
     kern = rt.kernel("envmap.cl", "envmap_resample", E._options(cube, "seamless", np.float32, "latlong", 1))
     obuf = rt.empty(h * w * 3 * 4)
     lon, lat = E._trig_tables(rt, w, h, 1)
@@ -115,7 +122,7 @@ def main() -> int:
                   lon, lat, obuf)
 
     def run_k():
-        E._launch(rt, kern, (w, h, 1))
+        E._launch(rt, kern, (w, h, 1), E._CONVERT_GROUP)
         rt.queue.finish()
 
     run_k()
@@ -126,7 +133,10 @@ def main() -> int:
                                       "seamless"), 1) * 16
     rows.append(("cube 6x512^2 -> lat-long 2048x1024", h * w, t_k, t_ours, t_py, t_np, 12 + 9))
     E.to_latlong(cube, h)                          # the padded cube stays on the device
-    t_cached = best(lambda: E.to_latlong(cube, h))
+    f_cached = lambda: E.to_latlong(cube, h)
+    t_cached = best(f_cached)
+    print(f"cached conversion: {t_cached * 1e3:.1f} ms wall, {CPU[id(f_cached)] * 1e3:.1f} ms CPU; "
+          f"py360convert {t_py * 1e3:.1f} ms wall")
     rows.append(("the same, cube cached on the device (2nd call)", h * w, t_k, t_cached, t_py, t_np, 12 + 9))
 
     try:

@@ -343,9 +343,52 @@ def _cached(rt, key_obj, kind: str, make):
 
 
 def _upload(rt, env: EnvMap):
-    """Device copy of env.data (a cube padded by ``pad_cube``), cached per runtime."""
-    return _cached(rt, env.data, "data", lambda: rt.to_device(
-        pad_cube(env.data) if env.projection == "cube" else env.data))
+    """Device copy of env.data (a cube padded by ``pad_cube``), cached per runtime. A padded
+    cube (fresh, page-aligned memory) is wrapped as it is (``_host_buffer``: on a CPU device
+    no 19 MB copy)."""
+    if env.projection == "cube":
+        return _cached(rt, env.data, "data", lambda: _host_buffer(rt, pad_cube(env.data)))
+    return _cached(rt, env.data, "data", lambda: rt.to_device(env.data))
+
+
+_PAGE = 4096
+
+
+def _aligned_empty(shape, dtype=np.float32) -> np.ndarray:
+    """np.empty(shape, dtype) starting on a page boundary (PoCL's CPU devices use such
+    memory in place for CL_MEM_USE_HOST_PTR buffers instead of copying it)."""
+    nbytes = int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
+    raw = np.empty(nbytes + _PAGE, np.uint8)
+    off = (-raw.ctypes.data) % _PAGE
+    return raw[off:off + nbytes].view(dtype).reshape(shape)
+
+
+def _host_buffer(rt, array: np.ndarray, write: bool = False):
+    """A buffer over ``array``'s own memory (CL_MEM_USE_HOST_PTR): zero-copy on CPU devices
+    (page-aligned arrays, see ``_aligned_empty``), a copy at creation / at ``_read_back`` on
+    others. The buffer keeps the array referenced."""
+    import pyopencl as cl
+
+    mf = cl.mem_flags
+    flags = (mf.WRITE_ONLY if write else mf.READ_ONLY) | mf.USE_HOST_PTR
+    return cl.Buffer(rt.context, flags, hostbuf=array)
+
+
+def _read_back(rt, buf, array: np.ndarray) -> np.ndarray:
+    """``array`` (the host memory of ``_host_buffer(rt, array, write=True)``) made current
+    after the kernels that write ``buf``: a map and unmap (no copy on CPU devices), then the
+    buffer released."""
+    import pyopencl as cl
+
+    if array.size:
+        mapped, _ = cl.enqueue_map_buffer(rt.queue, buf, cl.map_flags.READ, 0, array.shape,
+                                          array.dtype, is_blocking=True)
+        if mapped.ctypes.data != array.ctypes.data:    # a device with its own memory
+            array[...] = mapped
+        mapped.base.release(rt.queue)
+        rt.queue.finish()
+    buf.release()
+    return array
 
 
 def _ring_index(n: int):
@@ -383,7 +426,7 @@ def pad_cube(data: np.ndarray) -> np.ndarray:
     corner is the mean of the three texels that meet at that cube corner. The kernels
     read the seamless 2x2 footprint from it directly."""
     c, _, n, _ = data.shape
-    out = np.empty((c, 6, n + 2, n + 2), np.float32)
+    out = _aligned_empty((c, 6, n + 2, n + 2), np.float32)
     out[:, :, 1:-1, 1:-1] = data
     dst, src, cdst, three = _ring_index(n)
     flat = data.reshape(c, -1)
@@ -393,14 +436,15 @@ def pad_cube(data: np.ndarray) -> np.ndarray:
     return out
 
 
-def _launch(rt, kern, size):
-    """Exact launches (no bounds checks in the kernels): axis 0 as a multiple of 16 plus a tail."""
+def _launch(rt, kern, size, group: int = 16):
+    """Exact launches (no bounds checks in the kernels): axis 0 as a multiple of ``group``
+    (work-groups of group x 1 x 1) plus a tail."""
     import pyopencl as cl
 
     n0, rest = size[0], tuple(size[1:])
-    main = n0 // 16 * 16
+    main = n0 // group * group
     if main:
-        cl.enqueue_nd_range_kernel(rt.queue, kern, (main, *rest), (16, *(1 for _ in rest)))
+        cl.enqueue_nd_range_kernel(rt.queue, kern, (main, *rest), (group, *(1 for _ in rest)))
     if n0 > main:
         cl.enqueue_nd_range_kernel(rt.queue, kern, (n0 - main, *rest), None,
                                    global_work_offset=(main, *(0 for _ in rest)))
@@ -435,7 +479,7 @@ def planar_directions(directions, dtype=np.float32, name: str = "directions") ->
         big = np.abs(d).max(axis=1) if len(d) else np.ones(0)
         if len(d) and 0 < big.min() < 1e-30:
             d = d / np.where(big > 0, big, 1)[:, None]
-    out = np.empty((3, len(d)), dtype)
+    out = _aligned_empty((3, len(d)), dtype)
     with np.errstate(over="ignore", invalid="ignore"):
         out[...] = d.T
     if not np.isfinite(np.add.reduce(out, axis=None, dtype=np.float64)):
@@ -482,12 +526,17 @@ def sample(env: EnvMap, directions, filter: str = "seamless", *, dtype=np.float3
     if real is np.float64:
         rt.require_fp64("dtype=float64")
     kern = rt.kernel(_KERNEL_FILE, "envmap_sample", _options(env, filter, real))
-    dirs = rt.to_device(planar)
-    out = rt.empty(m * env.channels * np.dtype(real).itemsize)
+    dirs = _host_buffer(rt, planar)
+    res = _aligned_empty((env.channels, m), real)
+    out = _host_buffer(rt, res, write=True)
     kern.set_args(*_src_args(rt, env, real), dirs, np.int32(m), out)
-    _launch(rt, kern, (m,))
-    res = rt.from_device(out, (env.channels, m), real)
+    _launch(rt, kern, (m,), _SAMPLE_GROUP)
+    _read_back(rt, out, res)
+    dirs.release()
     return res.T.reshape(shape + (env.channels,))
+
+
+_SAMPLE_GROUP = 128
 
 
 # Mipmaps: pyramid, level of detail, trilinear lookups ------------------------------------
@@ -649,14 +698,19 @@ def convert(env: EnvMap, to: str, size: int, *, filter: str = "seamless",
     real = np.float32
     kern = rt.kernel(_KERNEL_FILE, "envmap_resample", _options(env, filter, real, to, int(k)))
     w, h, planes = {"cube": (size, size, 6), "latlong": (2 * size, size, 1)}.get(to, (size, size, 1))
-    out = rt.empty(w * h * planes * env.channels * 4)
+    shape = (env.channels, 6, h, w) if to == "cube" else (env.channels, h, w)
+    res = _aligned_empty(shape, np.float32)      # the kernel writes the result in place
+    out = _host_buffer(rt, res, write=True)
     world_from_map = ref.LATLONG_AXES[latlong_axes].T
     lon, lat = _trig_tables(rt, w, h, int(k)) if to == "latlong" else (_dummy(rt), _dummy(rt))
     kern.set_args(*_src_args(rt, env, real), np.int32(w), np.int32(h),
                   *[real(v) for v in world_from_map.reshape(-1)], lon, lat, out)
-    _launch(rt, kern, (w, h, planes))
-    shape = (env.channels, 6, h, w) if to == "cube" else (env.channels, h, w)
-    return EnvMap._trusted(to, rt.from_device(out, shape, np.float32), latlong_axes)
+    _launch(rt, kern, (w, h, planes), _CONVERT_GROUP)
+    return EnvMap._trusted(to, _read_back(rt, out, res), latlong_axes)
+
+
+# work-groups of 128 texels of a row: 10-15% faster than 16 on PoCL (fewer work-groups)
+_CONVERT_GROUP = 128
 
 
 def _dummy(rt):
