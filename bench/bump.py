@@ -1,18 +1,31 @@
-"""Throughput of the bump-mapping kernels against vectorised NumPy, and against a copy kernel.
+"""Throughput of the bump-mapping kernels against vectorised NumPy, peers, and a copy kernel.
 
-    python bench/bump.py                 # 2048^2 (normal map also at 8192^2)
-    python bench/bump.py --big           # bump + shading at 8192^2 too (~10 GB of memory)
-    python bench/bump.py --sizes 1024    # other sizes
+    python bench/bump.py                       # 2048^2 and 8192^2 (8192^2 bump+shade: ~11.5 GiB)
+    python bench/bump.py --sizes 2048          # one size
+    python bench/bump.py --sizes 1024 --repeat 5
+    python bench/bump.py --vectorization       # which kernels PoCL vectorises, per variant (~1 min)
 
-For each size: megapixels/s of the OpenCL kernels (device buffers already uploaded; best
-of --repeat runs, queue drained) and of a NumPy float32 implementation of the same
-scheme in the same run, their ratio, and the kernel's effective bandwidth (bytes it must
-read + write / time) as a fraction of a plain copy kernel timed in the same run.
+For each size, in one run:
+  * a plain copy kernel: this machine's attainable bandwidth (read + write);
+  * the normal-map filter: kernel time on device buffers (16 and 1 pixels per work item),
+    NumPy float32 (central, repeat), and peers on the same Sobel 3x3 filter with clamp
+    edges, whole call (host array in, planar RGB out): ``normal_map`` against
+    scipy.ndimage.sobel and cv2.Sobel (where installed) + NumPy normalisation;
+  * bump + shading (sphere G-buffer, 1024x2048 height texture, central differences of
+    bilinear samples, one directional light, sRGB out): ``render()`` per call with the
+    G-buffer already on the device (warm) and on first use (cold: includes the upload),
+    the kernels alone, and a NumPy float32 implementation of the same scheme (run in bands
+    of about 2 Mpx, so that its temporaries stay small; not timed: building its planar
+    input), with ratio and effective bandwidth (bytes the kernels must move / time).
+
+Best of --repeat runs (the machine is shared: figures move by up to 2x between runs).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -26,6 +39,8 @@ from cltex import gbuffer as G         # noqa: E402
 from cltex import shade as S           # noqa: E402
 from cltex.runtime import resolve      # noqa: E402
 
+CAMERA = G.Camera(eye=(0, -2.2, 0.6), fov=50)
+
 
 def best(fn, repeat):
     times = []
@@ -36,17 +51,67 @@ def best(fn, repeat):
     return min(times)
 
 
+def mem_available() -> float:
+    """Bytes of MemAvailable (Linux), or inf where unknown."""
+    try:
+        for line in open("/proc/meminfo"):
+            if line.startswith("MemAvailable:"):
+                return float(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return math.inf
+
+
 def copy_bandwidth(rt, n, repeat):
-    """Bytes/s of the copy_f32 kernel over n floats (read n, write n)."""
+    """Bytes/s of the copy_f32 kernel over n floats (read n, write n), the best over local
+    sizes 16, 64 and 256 (256 is usually best: ~1.5x the 16 used before 2026-12-13)."""
     src, dst = rt.empty(4 * n), rt.empty(4 * n)
     kern = rt.kernel("bump.cl", "copy_f32", B._options())
     kern.set_args(src, dst)
+    out = 0.0
+    for group in (16, 64, 256):
+        def run():
+            B.launch(rt, kern, n, 1, group)
+            rt.queue.finish()
+        run()
+        out = max(out, 8 * n / best(run, repeat))
+    return out
 
-    def run():
-        B.launch(rt, kern, n)
-        rt.queue.finish()
-    run()
-    return 8 * n / best(run, repeat)
+
+# The sphere G-buffer in row bands (G.sphere_gbuffer's float64 temporaries at 8192^2
+# would take ~15 GB): the same formulas, checked against it at a small size -------------
+def sphere_gbuffer_banded(n, camera=CAMERA, band=256) -> G.GBuffer:
+    eye, fwd, right, up = camera.basis()
+    t = math.tan(math.radians(camera.fov) / 2)
+    x = ((np.arange(n) + 0.5) / n * 2 - 1) * t
+    f = {k: np.empty((n, n, c) if c else (n, n), np.float32) for k, c in
+         (("position", 3), ("normal", 3), ("p_u", 3), ("p_v", 3), ("uv", 2), ("depth", 0),
+          ("mask", 0), ("view_dir", 3))}
+    for r0 in range(0, n, band):
+        rows = np.arange(r0, min(n, r0 + band))
+        y = (1 - (rows + 0.5) / n * 2) * t
+        d = fwd + x[None, :, None] * right + y[:, None, None] * up
+        d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+        b = d @ eye
+        disc = b * b - (eye @ eye - 1.0)
+        hit = disc >= 0
+        tt = -b - np.sqrt(np.where(hit, disc, 0.0))
+        hit &= tt > 0
+        p = eye + tt[..., None] * d
+        p /= np.linalg.norm(p, axis=-1, keepdims=True)
+        u = np.mod(np.arctan2(p[..., 1], p[..., 0]) / (2 * np.pi), 1.0)
+        v = np.arccos(np.clip(-p[..., 2], -1, 1)) / np.pi
+        _, pu, pv = G.sphere_frame(u, v)
+        view = eye - p
+        view /= np.maximum(np.linalg.norm(view, axis=-1, keepdims=True), 1e-300)
+        m = hit[..., None]
+        sl = slice(rows[0], rows[-1] + 1)
+        for name, a in (("position", p), ("normal", p), ("p_u", pu), ("p_v", pv),
+                        ("uv", np.stack([u, v], -1)), ("view_dir", view)):
+            f[name][sl] = np.where(m, a, 0.0)
+        f["depth"][sl] = np.where(hit, (p - eye) @ fwd, 0.0)
+        f["mask"][sl] = hit
+    return G.GBuffer(**f)
 
 
 # NumPy float32 implementations of the same schemes ------------------------------------------
@@ -61,6 +126,53 @@ def numpy_normal_map(h, su, sv):
     out[..., 0] = 0.5 + 0.5 * x * k
     out[..., 1] = 0.5 + 0.5 * y * k
     out[..., 2] = 0.5 + 0.5 * k
+    return out
+
+
+def _pack_rgb(gx, gy, su, sv):
+    """Planar RGB of n = normalize(-su dx, -sv dy, 1) from Sobel sums gx = 8 dx (towards
+    +X) and gy = 8 (h[r + 1] - h[r - 1]) = -8 dy, in float32 NumPy."""
+    x = np.float32(-su / 8) * gx
+    y = np.float32(sv / 8) * gy
+    k = 1 / np.sqrt(x * x + y * y + 1)
+    out = np.empty((3,) + gx.shape, np.float32)
+    np.multiply(x, k, out=out[0])
+    np.multiply(y, k, out=out[1])
+    out[2] = k
+    out *= 0.5
+    out += 0.5
+    return np.moveaxis(out, 0, -1)
+
+
+def scipy_normal_map(h, su, sv):
+    """A GIMP-normalmap-like Sobel 3x3 filter with scipy.ndimage (clamp edges)."""
+    import scipy.ndimage as nd
+
+    return _pack_rgb(nd.sobel(h, axis=1, mode="nearest"), nd.sobel(h, axis=0, mode="nearest"), su, sv)
+
+
+def cv2_normal_map(h, su, sv):
+    """The same with cv2.Sobel (BORDER_REPLICATE = clamp; OpenCV's Sobel has no wrap)."""
+    import cv2
+
+    gx = cv2.Sobel(h, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    gy = cv2.Sobel(h, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    return _pack_rgb(gx, gy, su, sv)
+
+
+def peers():
+    out = {}
+    try:
+        import scipy.ndimage  # noqa: F401
+        import scipy
+        out[f"scipy {scipy.__version__}"] = scipy_normal_map
+    except ImportError:
+        pass
+    try:
+        import cv2
+        out[f"cv2 {cv2.__version__} ({cv2.getNumThreads()} threads)"] = cv2_normal_map
+    except ImportError:
+        pass
     return out
 
 
@@ -81,7 +193,13 @@ def numpy_bilinear(tex, u, v):
 
 def numpy_bump_shade(planes, tex, strength, light, albedo, ks, shininess):
     """Central differences of bilinear samples, the surface-gradient form, Lambert +
-    Blinn-Phong with one directional light and sRGB output, all float32 planar NumPy."""
+    Blinn-Phong with one directional light and sRGB output, all float32 planar NumPy
+    (the regular frame only: no screen-space fallback, which the kernel also runs)."""
+    with np.errstate(divide="ignore", invalid="ignore"):     # misses: n = 0
+        return _numpy_bump_shade(planes, tex, strength, light, albedo, ks, shininess)
+
+
+def _numpy_bump_shade(planes, tex, strength, light, albedo, ks, shininess):
     P, N, PU, PV, V, M = planes[0:3], planes[3:6], planes[6:9], planes[9:12], planes[12:15], planes[15]
     u, v = planes[16], planes[17]
     th, tw = tex.shape
@@ -110,19 +228,105 @@ def numpy_bump_shade(planes, tex, strength, light, albedo, ks, shininess):
     return out
 
 
-def bench_normal_map(rt, n, repeat, copy_bw, numpy_too=True):
+def numpy_bump_shade_banded(gb, tex, *args, band_px=1 << 21, keep=8):
+    """numpy_bump_shade over row bands of about band_px pixels: (seconds, every keep-th row
+    of the (3, H, W) result). Building each band's planar input (the G-buffer as 18 float32
+    planes) is not timed."""
+    H, W = gb.shape
+    rows = max(keep, band_px // W // keep * keep)
+    out = np.empty((3, -(-H // keep), W), np.float32)
+    total = 0.0
+    for r0 in range(0, H, rows):
+        sl = slice(r0, min(H, r0 + rows))
+        planes = np.empty((18, sl.stop - sl.start, W), np.float32)
+        k = 0
+        for name in B._PLANES + ("uv",):
+            a = getattr(gb, name)[sl]
+            a = a[None] if a.ndim == 2 else np.moveaxis(a, -1, 0)
+            planes[k:k + len(a)] = a
+            k += len(a)
+        t = time.perf_counter()
+        res = numpy_bump_shade(planes, tex, *args)
+        total += time.perf_counter() - t
+        for c in range(3):
+            out[c, sl.start // keep:-(-sl.stop // keep)] = res[c][::keep]
+        del planes, res
+    return total, out
+
+
+# Which kernels PoCL vectorises (--vectorization) ----------------------------------------------
+VEC_SNIPPET = r"""
+import sys, numpy as np
+sys.path.insert(0, {root!r})
+from cltex import bump as B, shade as S, gbuffer as G
+gb = G.sphere_gbuffer(64, 64, G.Camera(eye=(0, 0, -3), target=(0, 0, 0), up=(0, 1, 0)))  # a pole: *_fix run
+tex = np.random.default_rng(0).random((32, 64), dtype=np.float32)
+{call}
+"""
+
+
+def vectorization_report(root) -> int:
+    """Runs each case in its own process with POCL_VECTORIZER_REMARKS=1 POCL_KERNEL_CACHE=0
+    PYOPENCL_NO_CACHE=1 CLTEX_CACHE_DIR=off (LLVM buffers its remarks, so one process per case) and prints whether LLVM's loop
+    vectoriser took every work-group function compiled for it (one SLP-paired instruction
+    or one builtin call costs 2-5x silently). Returns the number of failing cases."""
+    import re
+    import subprocess
+
+    cases = [("G-buffer upload, bump_derivs, bump_normals(_fix), central bilinear repeat",
+              "B.perturb_normals(gb, tex)")]
+    cases += [(f"  same, {s} {f} {w}", f"B.perturb_normals(gb, tex, scheme={s!r}, filter={f!r}, wrap={w!r})")
+              for s in B.SCHEMES[:-1] for f in B.FILTERS
+              for w in (("repeat", "clamp", "mirror") if s == "central" else ("repeat",))
+              if (s, f, w) != ("central", "bilinear", "repeat")]
+    cases += [
+        ("  same, float64, face_viewer", "B.perturb_normals(gb, tex, dtype=np.float64, face_viewer=True)"),
+        ("shade, constant albedo, directional + point light",
+         "S.shade(gb, gb.normal, lights=(S.Light(), S.Light('point', (1, -2, 2))))"),
+        ("shade, texture albedo", "S.shade(gb, gb.normal, albedo=np.full((8, 8, 3), 0.5, np.float32))"),
+        ("shade, per-pixel albedo", "S.shade(gb, gb.normal, albedo=np.full((64, 64, 3), 0.5, np.float32))"),
+        ("render: bump_derivs + bump_shade(_fix), face_viewer", "S.render(gb, tex)"),
+        ("render: no face_viewer, 2 lights, linear out",
+         "S.render(gb, tex, face_viewer=False, srgb=False, lights=(S.Light(), S.Light()))"),
+        ("normal_map, 1 px/item", "B.normal_map(tex)"),
+        ("normal_map, 16 px/item", "B.normal_map(tex, pixels_per_item=16)"),
+    ]
+    env = dict(os.environ, POCL_VECTORIZER_REMARKS="1", POCL_KERNEL_CACHE="0",
+               PYOPENCL_NO_CACHE="1", CLTEX_CACHE_DIR="off")   # binary caches skip the compile
+    bad = 0
+    for label, call in cases:
+        out = subprocess.run([sys.executable, "-c", VEC_SNIPPET.format(root=str(root), call=call)],
+                             env=env, capture_output=True, text=True)
+        text = out.stdout + out.stderr
+        verdicts = [p.split(":0:0:")[-1].strip() for p in re.split(r"<unknown>|\n", text)]
+        loops = [v for v in verdicts if v.startswith(("vectorized loop", "loop not vectorized:"))]
+        widths = sorted({re.search(r"width: (\d+)", v).group(1) for v in loops if v.startswith("vec")})
+        fails = sorted({v for v in loops if v.startswith("loop not")})
+        if out.returncode:
+            fails = ["error: " + (text.strip().splitlines() or ["?"])[-1]]
+        elif not loops:
+            fails = ["no vectoriser verdict (remarks not printed?)"]
+        bad += bool(fails)
+        print(f"{label:72s} " + (f"NOT vectorized: {'; '.join(fails)}" if fails else
+                                 f"vectorized, width {'/'.join(widths)} ({len(loops)} functions)"),
+              flush=True)
+    print(f"{bad} case(s) with a kernel not vectorized")
+    return bad
+
+
+# Benchmarks ----------------------------------------------------------------------------------
+def bench_normal_map(rt, n, repeat, copy_bw):
     h = np.random.default_rng(0).random((n, n), dtype=np.float32)
     src, out = rt.to_device(h), rt.empty(12 * n * n)
     s = B.DEFAULT_STRENGTH
     rows = []
-    for pix in (16, 1):
+    for pix in (16, 4, 1):
         def run():
             B.run_normal_map(rt, src, out, n, n, "central", "repeat", s * n, s * n, pix)
             rt.queue.finish()
         run()
-        t = best(run, repeat)
-        rows.append((pix, t))
-    tnp = best(lambda: numpy_normal_map(h, s * n, s * n), 1 if n > 4096 else 2) if numpy_too else float("nan")
+        rows.append((pix, best(run, repeat)))
+    tnp = best(lambda: numpy_normal_map(h, s * n, s * n), 1 if n > 4096 else 2)
     mp = n * n / 1e6
     nbytes = 16 * n * n                       # read 4 B of height, write 12 B of RGB per pixel
     for pix, t in rows:
@@ -131,56 +335,108 @@ def bench_normal_map(rt, n, repeat, copy_bw, numpy_too=True):
               f"bandwidth {nbytes / t / 1e9:5.2f} GB/s = {nbytes / t / copy_bw:4.0%} of copy", flush=True)
     del src, out
 
+    # peers: Sobel 3x3, clamp edges, whole call from a host array to planar RGB
+    ours = lambda: B.normal_map(h, scheme="sobel", wrap="clamp", strength=s)
+    ref = ours()
+    t_ours = best(ours, repeat)
+    print(f"normal map  {n:5d}^2  sobel/clamp whole call: cltex {mp / t_ours:7.1f} Mpx/s", flush=True)
+    del ref
+    for name, fn in peers().items():
+        got = fn(h, s * n, s * n)
+        diff = float(np.abs(got - B.normal_map(h, scheme="sobel", wrap="clamp", strength=s)).max())
+        del got
+        t = best(lambda: fn(h, s * n, s * n), 1 if n > 4096 else repeat)
+        print(f"            {n:5d}^2  sobel/clamp whole call: {name:24s} {mp / t:7.1f} Mpx/s  "
+              f"cltex / peer = {t / t_ours:5.1f}x  (max |difference| {diff:.1e})", flush=True)
 
-def bench_bump_shade(rt, n, repeat, copy_bw, numpy_too=True):
-    gb = G.sphere_gbuffer(n, n, G.Camera(eye=(0, -2.2, 0.6), fov=50))
+
+def bench_bump_shade(rt, n, repeat, copy_bw):
+    gb = sphere_gbuffer_banded(n)
     tex = np.random.default_rng(1).random((1024, 2048), dtype=np.float32)
-    packed = B.pack_gbuffer(gb)
-    g = rt.to_device(packed)
+    tex.setflags(write=False)                 # read-only: uploaded once (texture_buffer)
     light = S.Light(vector=(-0.6, -0.9, 0.8), color=(1, 1, 1))
     kw = dict(lights=(light,), albedo=(0.8, 0.2, 0.01), ambient=(0, 0, 0), ks=0.3, shininess=40.0,
               background=(0, 0, 0), srgb=True)
-
-    def run():
-        nrm = B.perturb_on_device(rt, gb, g, tex, strength=0.002, scheme="central", filter="bilinear",
-                                  wrap="repeat", face_viewer=False)
-        S.shade_on_device(rt, gb, g, nrm, **kw)
-    run()
-    t = best(run, repeat)
+    call = lambda: S.render(gb, tex, strength=0.002, face_viewer=False, **kw)
     mp = n * n / 1e6
     hit = float(gb.mask.mean())
-    # bytes: uv 8, G-buffer planes read by bump_normals (15 x 4) + h/du/dv written and read
-    # (2 x 12) + normals written and read (2 x 12) + shade reads (7 x 4) + writes 12
-    nbytes = n * n * (8 + 12 + 60 + 12 + 24 + 28 + 12)
-    line = (f"bump+shade  {n:5d}^2  central/bilinear ({hit:.0%} hits, incl. host uv/albedo prep): "
-            f"{mp / t:8.1f} Mpx/s")
-    if numpy_too:
-        planes = np.concatenate([packed, np.moveaxis(gb.uv, -1, 0)])
-        tnp = best(lambda: numpy_bump_shade(planes, tex, np.float32(0.002), light.vector,
-                                            kw["albedo"], np.float32(0.3), 40.0), 1)
-        line += f"  NumPy {mp / tnp:6.1f} Mpx/s  ratio {tnp / t:5.1f}x"
-        del planes
-    line += f"  bandwidth {nbytes / t / 1e9:5.2f} GB/s = {nbytes / t / copy_bw:4.0%} of copy"
-    print(line, flush=True)
+
+    # NumPy first (its temporaries are gone before the device copies exist)
+    tnp, ref = numpy_bump_shade_banded(gb, tex, np.float32(0.002), light.vector, kw["albedo"],
+                                       np.float32(0.3), 40.0)
+    if n <= 4096:                             # best of 2 where it is quick
+        tnp = min(tnp, numpy_bump_shade_banded(gb, tex, np.float32(0.002), light.vector,
+                                               kw["albedo"], np.float32(0.3), 40.0)[0])
+
+    warmup = sphere_gbuffer_banded(64)        # builds the programs: not part of the cold call
+    S.render(warmup, tex, strength=0.002, face_viewer=False, **kw)
+    del warmup
+    t = time.perf_counter()
+    img = call()                              # cold: packs and uploads the G-buffer
+    t_cold = time.perf_counter() - t
+    diff = np.abs(np.moveaxis(img[::8], -1, 0) - ref)
+    agree = float(np.mean(diff < 1e-3))       # NumPy has no screen-space fallback
+    del img, ref, diff
+
+    def warm():
+        img = call()
+        del img
+    t_warm = best(warm, repeat)
+
+    # the kernels alone (device buffers, G-buffer and texture already uploaded)
+    dg = B.device_gbuffer(rt, gb)
+    out = rt.empty(12 * n * n)
+
+    def kernels():
+        S.bump_shade_on_device(rt, gb, dg, tex, strength=0.002, scheme="central", filter="bilinear",
+                               wrap="repeat", face_viewer=False, out=out, **kw)
+    kernels()
+    t_kern = best(kernels, repeat)
+    del out
+    # bytes: bump_derivs reads u, v (8) and writes h, d_u, d_v (12); bump_shade reads 19
+    # planes (normal, p_u, p_v, position, view 15, mask 1, h d_u d_v 3: 76 B; neighbours
+    # come from cache) and writes RGB (12); the 8 MB texture once
+    nbytes = n * n * (8 + 12 + 76 + 12) + tex.nbytes
+    print(f"bump+shade  {n:5d}^2  central/bilinear, {hit:.0%} hits: render() {mp / t_warm:7.1f} Mpx/s "
+          f"(first call, G-buffer upload included: {mp / t_cold:6.1f})  NumPy {mp / tnp:5.2f} Mpx/s  "
+          f"ratio {tnp / t_warm:5.1f}x  (first call {tnp / t_cold:4.1f}x)", flush=True)
+    print(f"            {n:5d}^2  kernels alone {mp / t_kern:7.1f} Mpx/s = {t_kern * 1e3:.0f} ms of "
+          f"{t_warm * 1e3:.0f} ms per call; bandwidth {nbytes / t_kern / 1e9:5.2f} GB/s = "
+          f"{nbytes / t_kern / copy_bw:4.0%} of copy ({nbytes / (n * n):.0f} B/px); "
+          f"{dg.nfix} degenerate-frame pixels redone; {agree:.2%} of pixels within 1e-3 of NumPy",
+          flush=True)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="*", default=[2048])
-    ap.add_argument("--big", action="store_true", help="also bump+shade at 8192^2 (slow, ~10 GB)")
+    ap.add_argument("--sizes", type=int, nargs="*", default=[2048, 8192])
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--vectorization", action="store_true",
+                    help="only report which bump/shade kernels PoCL vectorises (~1 minute)")
     args = ap.parse_args(argv)
+    if args.vectorization:
+        return int(vectorization_report(Path(__file__).resolve().parent.parent) > 0)
     rt = resolve(None)
-    print(f"device: {rt.device.name.strip()} ({rt.device.max_compute_units} compute units)")
+    print(f"device: {rt.device.name.strip()} ({rt.device.max_compute_units} compute units); "
+          f"load average {os.getloadavg()[0]:.1f}")
+    small = sphere_gbuffer_banded(96, band=40)
+    check = G.sphere_gbuffer(96, 96, CAMERA)
+    assert all(np.array_equal(getattr(small, k), getattr(check, k)) for k in B._PLANES + ("uv", "depth"))
     sizes = sorted(set(args.sizes))
     bw = {}
-    for n in sorted(set(sizes + [8192])):
+    for n in sizes:
         bw[n] = copy_bandwidth(rt, n * n, args.repeat)
         print(f"copy kernel {n:5d}^2 floats: {bw[n] / 1e9:5.2f} GB/s (read + write)", flush=True)
-    for n in sorted(set(sizes + [8192])):
+    for n in sizes:
         bench_normal_map(rt, n, args.repeat, bw[n])
-    for n in sizes + ([8192] if args.big else []):
-        bench_bump_shade(rt, n, args.repeat, bw[n])
+    for n in sizes:
+        need = n * n * (76 + 72 + 12 + 12) + (1 << 30)   # host G-buffer, device copy, h/d, RGB
+        if need > mem_available():
+            print(f"bump+shade  {n:5d}^2  skipped: needs ~{need / 2 ** 30:.1f} GiB, "
+                  f"{mem_available() / 2 ** 30:.1f} GiB available")
+            continue
+        bench_bump_shade(rt, n, max(args.repeat, 5), bw[n])
+    print(f"load average at the end {os.getloadavg()[0]:.1f}")
     return 0
 
 

@@ -28,6 +28,10 @@ Derivative schemes (h the texel size, d sampled with the chosen filter):
 from __future__ import annotations
 
 import math
+import mmap
+import threading
+import weakref
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -287,6 +291,10 @@ def _options(scheme="central", filter="bilinear", wrap="repeat", real=np.float32
     return tuple(opts)
 
 
+GROUP = 64    # local size along axis 0 of the bump and shade kernels (64 or more: measured
+              # 10-15% faster than 16 at 2048^2, fewer work-groups for PoCL to schedule)
+
+
 def launch(rt: Runtime, kern, n0: int, n1: int = 1, group: int = 16):
     """Enqueue ``kern`` over exactly (n0, n1) items: a main launch with axis 0 a multiple of
     ``group`` (local size (group, 1)) and a tail launch at an offset (no bounds checks)."""
@@ -304,45 +312,347 @@ _PLANES = ("position", "normal", "p_u", "p_v", "view_dir", "mask")
 
 
 def pack_gbuffer(gbuffer: GBuffer, dtype=np.float32) -> np.ndarray:
-    """The G-buffer as the kernels read it: (16, H, W) planes position xyz, normal xyz,
-    p_u xyz, p_v xyz, view_dir xyz, mask."""
+    """The G-buffer as planes: (16, H, W) position xyz, normal xyz, p_u xyz, p_v xyz,
+    view_dir xyz, mask (the first 16 planes of ``device_gbuffer``'s layout)."""
     H, W = gbuffer.shape
     out = np.empty((16, H, W), dtype)
+    _fill_planes(out, gbuffer, _PLANES)
+    return out
+
+
+def _fill_planes(out, gbuffer, names):
     k = 0
-    for name in _PLANES:
+    for name in names:
         arr = getattr(gbuffer, name)
         if arr.ndim == 2:
             out[k] = arr
             k += 1
         else:
-            for c in range(arr.shape[-1]):
-                out[k] = arr[..., c]
-                k += 1
-    return out
+            c = arr.shape[-1]
+            np.copyto(out[k:k + c], np.moveaxis(arr, -1, 0), casting="unsafe")
+            k += c
+    return k
 
 
-def _height_planes(rt, gbuffer, height, scheme, filter, wrap, real):
-    """Device buffer of (3, H, W) planes h, d_u, d_v."""
+# Device-side caches: G-buffers, textures, scratch buffers -------------------------------
+GPLANES = 18                 # device G-buffer planes: the 16 of pack_gbuffer, then u, v
+_CACHE_LOCK = threading.RLock()
+
+
+def _pad(width: int) -> int:
+    """Leading values before plane 0 (>= width, a multiple of 32 floats): the kernels load
+    the neighbours i - 1 and i - width of every pixel unconditionally."""
+    return -(-max(int(width), 1) // 32) * 32
+
+
+@dataclass(frozen=True)
+class DeviceGBuffer:
+    """A G-buffer on the device, planar: ``buf`` holds ``pad`` values then GPLANES planes
+    of height x width (kernels/bump.cl gives the plane order). ``fix`` lists the hit pixels
+    whose uv frame is degenerate or nearly so: the main kernels skip the screen-space
+    fallback (16 neighbour loads and ~50 operations a pixel) and *_fix kernels redo these
+    pixels only (a sphere's poles: a few dozen)."""
+
+    buf: object
+    pad: int
+    width: int
+    height: int
+    dtype: type
+    fix: object = None       # int32 indices of the pixels the *_fix kernels redo, or None
+    nfix: int = 0
+
+    @property
+    def npix(self) -> int:
+        return self.width * self.height
+
+
+def map_for_write(rt: Runtime, buf, count: int, dtype):
+    """Map ``count`` values of device buffer ``buf`` for writing (zero copy on a CPU
+    device): returns (array, release); call ``release()`` when written."""
+    import pyopencl as cl
+
+    arr, _ = cl.enqueue_map_buffer(rt.queue, buf, cl.map_flags.WRITE_INVALIDATE_REGION, 0,
+                                   (int(count),), dtype)
+    return arr, lambda: arr.base.release(rt.queue)
+
+
+def _upload_gbuffer(rt: Runtime, gbuffer: GBuffer, real) -> DeviceGBuffer:
+    """Each GBuffer field is wrapped without a copy (CL_MEM_USE_HOST_PTR) and split into
+    planes by the deinterleave kernel (2048^2: ~0.1 s against ~0.3 s for NumPy's strided
+    copies into a mapped buffer; 8192^2: seconds less)."""
+    import pyopencl as cl
+
     H, W = gbuffer.shape
-    npix = H * W
+    pad, npix = _pad(W), H * W
+    count = pad + GPLANES * npix
+    if count >= 2 ** 31:
+        raise InputError(f"gbuffer: {H} x {W} pixels are too many for int32 plane offsets")
+    isz = np.dtype(real).itemsize
+    buf = cl.Buffer(rt.context, cl.mem_flags.READ_WRITE, size=count * isz)
+    cl.enqueue_fill_buffer(rt.queue, buf, real(0), 0, pad * isz)
+    mf = cl.mem_flags
+    k, held = 0, []
+    for name in _PLANES + ("uv",):
+        arr = np.ascontiguousarray(getattr(gbuffer, name), np.float32)
+        ch = 1 if arr.ndim == 2 else arr.shape[-1]
+        src = cl.Buffer(rt.context, mf.READ_ONLY | mf.USE_HOST_PTR, hostbuf=arr)
+        kern = rt.kernel(_FILE, "deinterleave", _options(real=real) + (f"-DCLTEX_CH={ch}",))
+        kern.set_args(src, np.int32(npix), np.int32(pad + k * npix), buf)
+        launch(rt, kern, npix, 1, 4 * GROUP)
+        held.append((src, arr))
+        k += ch
+        if len(held) > 2:                      # bound the wrapped sources in flight
+            rt.queue.finish()
+            held.clear()
+    flags = rt.empty(npix)
+    kern = rt.kernel(_FILE, "bump_fallback_flags", _options(real=real))
+    kern.set_args(buf, np.int32(pad), np.int32(npix), flags)
+    launch(rt, kern, npix, 1, 4 * GROUP)
+    idx = np.flatnonzero(rt.from_device(flags, (npix,), np.int8)).astype(np.int32)
+    del held
+    fix = rt.to_device(idx) if idx.size else None
+    return DeviceGBuffer(buf, pad, W, H, real, fix, int(idx.size))
+
+
+def run_fix(rt: Runtime, kern, dg: DeviceGBuffer, *args):
+    """Enqueue a *_fix kernel over dg's listed pixels: ``args`` are its arguments before
+    the index buffer, then the output."""
+    if not dg.nfix:
+        return
+    *head, out = args
+    kern.set_args(*head, dg.fix, out)
+    launch(rt, kern, dg.nfix, 1, GROUP)
+
+
+_GB_CACHE: "OrderedDict[tuple, tuple]" = OrderedDict()
+GBUFFER_CACHE_ENTRIES = 4
+
+
+def device_gbuffer(rt: Runtime, gbuffer: GBuffer, dtype=np.float32) -> DeviceGBuffer:
+    """``gbuffer`` on ``rt``'s device in the kernels' planar layout, uploaded once per
+    (runtime, G-buffer object, dtype) and reused while the GBuffer lives: a GBuffer is
+    frozen and its arrays are read-only (memory changed behind its back, through another
+    view of an array it was built from, is not seen). At most GBUFFER_CACHE_ENTRIES
+    G-buffers, and at most a quarter of the device's memory, stay cached (least recently
+    used dropped first); an entry goes with its GBuffer."""
+    real = np.dtype(dtype).type
+    key = (id(rt), id(gbuffer), np.dtype(real).str)
+    with _CACHE_LOCK:
+        entry = _GB_CACHE.get(key)
+        if entry is not None and entry[0]() is rt and entry[1]() is gbuffer:
+            _GB_CACHE.move_to_end(key)
+            return entry[2]
+    dg = _upload_gbuffer(rt, gbuffer, real)
+
+    def drop(ref, key=key):
+        with _CACHE_LOCK:
+            old = _GB_CACHE.get(key)
+            if old is not None and ref in (old[0], old[1]):
+                del _GB_CACHE[key]
+
+    with _CACHE_LOCK:
+        _GB_CACHE[key] = (weakref.ref(rt, drop), weakref.ref(gbuffer, drop), dg)
+        _GB_CACHE.move_to_end(key)
+        limit = rt.device.global_mem_size // 4
+        while len(_GB_CACHE) > 1 and (len(_GB_CACHE) > GBUFFER_CACHE_ENTRIES or sum(
+                e[2].buf.size for e in _GB_CACHE.values()) > limit):
+            _GB_CACHE.popitem(last=False)
+    return dg
+
+
+_TEX_CACHE: "OrderedDict[tuple, tuple]" = OrderedDict()
+
+
+def _read_only(arr: np.ndarray) -> bool:
+    """True if no one can write ``arr``'s memory through numpy: it and every array it
+    views are read-only (bytes-backed arrays count as read-only)."""
+    a = arr
+    while isinstance(a, np.ndarray):
+        if a.flags.writeable:
+            return False
+        a = a.base
+    return a is None or isinstance(a, bytes)
+
+
+def texture_buffer(rt: Runtime, height):
+    """(device buffer, (H, W) float32 texture) for a height array, checked (``check_height``).
+
+    Read-only arrays (nobody can change them in place) are uploaded once per runtime and
+    reused while the array lives; writable ones are wrapped per call without a copy
+    (CL_MEM_USE_HOST_PTR): hashing them to detect changes costs more than that (measured
+    8 ms for crc32 of 8 MB against 3 ms to upload)."""
+    import pyopencl as cl
+
+    src = height if isinstance(height, np.ndarray) else None
+    if src is not None and _read_only(src):
+        key = (id(rt), id(src))
+        with _CACHE_LOCK:
+            entry = _TEX_CACHE.get(key)
+            if entry is not None and entry[0]() is rt and entry[1]() is src:
+                _TEX_CACHE.move_to_end(key)
+                return entry[2], entry[3]
+        tex = check_height(src)
+        buf = rt.to_device(tex)
+
+        def drop(ref, key=key):
+            with _CACHE_LOCK:
+                old = _TEX_CACHE.get(key)
+                if old is not None and ref in (old[0], old[1]):
+                    del _TEX_CACHE[key]
+
+        with _CACHE_LOCK:
+            try:
+                _TEX_CACHE[key] = (weakref.ref(rt, drop), weakref.ref(src, drop), buf, tex)
+            except TypeError:              # an ndarray subclass without weak references
+                return buf, tex
+            while len(_TEX_CACHE) > 8:
+                _TEX_CACHE.popitem(last=False)
+        return buf, tex
+    tex = check_height(height)
+    if not tex.flags.writeable:        # a read-only view of writable memory: copy it
+        return rt.to_device(tex), tex
+    mf = cl.mem_flags
+    return cl.Buffer(rt.context, mf.READ_ONLY | mf.USE_HOST_PTR, hostbuf=tex), tex
+
+
+class _Scratch:
+    """Device buffers reused across calls (one pool per runtime): a fresh buffer costs page
+    faults on first touch (a 48 MB buffer: ~10 ms on this machine). ``take`` hands out a
+    free buffer of exactly that size (or a new one), ``give`` returns it once the queue is
+    done with it. At most SCRATCH_BYTES stay pooled."""
+
+    def __init__(self):
+        self.free: "OrderedDict[int, list]" = OrderedDict()
+        self.lock = threading.Lock()
+
+    def take(self, rt: Runtime, nbytes: int):
+        nbytes = max(int(nbytes), 1)
+        with self.lock:
+            lst = self.free.get(nbytes)
+            if lst:
+                return lst.pop()
+        return rt.empty(nbytes)
+
+    def give(self, *bufs):
+        with self.lock:
+            for buf in bufs:
+                self.free.setdefault(buf.size, []).append(buf)
+                self.free.move_to_end(buf.size)
+            total = sum(b.size for lst in self.free.values() for b in lst)
+            while total > SCRATCH_BYTES and self.free:
+                size, lst = next(iter(self.free.items()))
+                total -= size * len(lst)
+                del self.free[size]
+
+
+SCRATCH_BYTES = 2 << 30
+_POOLS: "weakref.WeakKeyDictionary[Runtime, _Scratch]" = weakref.WeakKeyDictionary()
+
+
+def scratch(rt: Runtime) -> _Scratch:
+    with _CACHE_LOCK:
+        pool = _POOLS.get(rt)
+        if pool is None:
+            pool = _POOLS[rt] = _Scratch()
+        return pool
+
+
+_HOST_FREE: dict = {}         # nbytes -> [mmap] of result arrays whose arrays have died
+HOST_POOL_BYTES = 1 << 30
+
+
+def _recycle(mm, nbytes):
+    """Keep one dead result's memory per size (enough for ``img = render(...)`` in a loop:
+    the previous image dies when the call returns), HOST_POOL_BYTES in all."""
+    with _CACHE_LOCK:
+        lst = _HOST_FREE.setdefault(nbytes, [])
+        total = sum(size * len(v) for size, v in _HOST_FREE.items())
+        if not lst and total + nbytes <= HOST_POOL_BYTES:
+            lst.append(mm)
+
+
+def _host_array(nbytes: int) -> np.ndarray:
+    """A page-aligned writable uint8 array of ``nbytes`` for a result.
+
+    Fresh memory costs page faults when first written (this machine: 0.25 ms per MB with
+    MAP_POPULATE, 0.6 ms per MB when the two OpenCL threads fault pages one at a time;
+    its transparent huge pages do not apply): 12 ms of a 2048^2 render, ~0.5 s at 8192^2.
+    So: anonymous memory mapped with MAP_POPULATE, and recycled once every array viewing it
+    has died (a weakref.finalize on the array; see _recycle for what is kept), so that a
+    loop that drops its previous image reuses the pages."""
+    nbytes = max(int(nbytes), 1)
+    with _CACHE_LOCK:
+        lst = _HOST_FREE.get(nbytes)
+        mm = lst.pop() if lst else None
+    if mm is None:
+        try:
+            flags = mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | getattr(mmap, "MAP_POPULATE", 0)
+            mm = mmap.mmap(-1, nbytes, flags=flags)
+        except (AttributeError, OSError, ValueError):
+            raw = np.empty(nbytes + 4096, np.uint8)
+            off = (-raw.ctypes.data) % 4096
+            return raw[off:off + nbytes]
+    arr = np.frombuffer(mm, np.uint8, nbytes)
+    weakref.finalize(arr, _recycle, mm, nbytes).atexit = False
+    return arr
+
+
+def host_result(rt: Runtime, shape, dtype):
+    """(array, device buffer, finish) for a kernel result written straight into a new host
+    array: the array is page-aligned and wrapped with CL_MEM_USE_HOST_PTR, which a CPU
+    device uses in place (no device-to-host copy: 11 ms of a 2048^2 render). Enqueue the
+    kernels on the buffer, then call ``finish()``: it maps the buffer (synchronising host
+    memory, copying only if the device kept its own copy) and drains the queue."""
+    import pyopencl as cl
+
+    dtype = np.dtype(dtype)
+    count = int(np.prod(shape))
+    arr = _host_array(count * dtype.itemsize).view(dtype).reshape(shape)
+    buf = cl.Buffer(rt.context, cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR,
+                    hostbuf=arr if count else np.empty(1, dtype))
+
+    def finish():
+        if count:
+            view, _ = cl.enqueue_map_buffer(rt.queue, buf, cl.map_flags.READ, 0, (count,), dtype)
+            try:
+                if view.ctypes.data != arr.ctypes.data:
+                    arr.reshape(-1)[:] = view
+            finally:
+                view.base.release(rt.queue)
+        rt.queue.finish()
+        return arr
+
+    return arr, buf, finish
+
+
+def _height_planes(rt, dg: DeviceGBuffer, gbuffer, height, scheme, filter, wrap, real):
+    """Device buffer (from the scratch pool: give it back) of the planes h, d_u, d_v after
+    ``dg.pad`` leading values."""
+    import pyopencl as cl
+
+    npix, isz = dg.npix, np.dtype(real).itemsize
     if scheme == "analytic":
         if not hasattr(height, "evaluate"):
             raise InputError("scheme: 'analytic' needs an analytic height (NoiseHeight or "
                              "UVHeight), got an array; pick a difference scheme for arrays")
-        planes = np.stack([np.asarray(a, real) for a in height.evaluate(gbuffer, runtime=rt)])
-        if not np.all(np.isfinite(planes)):
+        planes = [np.ascontiguousarray(a, real) for a in height.evaluate(gbuffer, runtime=rt)]
+        if not all(np.all(np.isfinite(a)) for a in planes):
             raise InputError("height: the analytic source gave NaN or infinite values")
-        return rt.to_device(planes)
+        out = scratch(rt).take(rt, (dg.pad + 3 * npix) * isz)
+        for k, a in enumerate(planes):
+            cl.enqueue_copy(rt.queue, out, np.ascontiguousarray(np.broadcast_to(a, gbuffer.shape)),
+                            dst_offset=(dg.pad + k * npix) * isz)
+        rt.queue.finish()
+        return out
     if hasattr(height, "evaluate"):
         raise InputError(f"scheme: an analytic height takes scheme 'analytic', got {scheme!r}")
-    tex = check_height(height)
-    uv = np.stack([gbuffer.uv[..., 0].ravel(), gbuffer.uv[..., 1].ravel()]).astype(real)
-    out = rt.empty(3 * npix * np.dtype(real).itemsize)
+    tex_b, tex = texture_buffer(rt, height)
+    out = scratch(rt).take(rt, (dg.pad + 3 * npix) * isz)
     kern = rt.kernel(_FILE, "bump_derivs", _options(scheme, filter, wrap, real))
-    tex_b, uv_b = rt.to_device(tex), rt.to_device(uv)   # held: set_args keeps no reference
-    kern.set_args(tex_b, np.int32(tex.shape[1]), np.int32(tex.shape[0]), uv_b, np.int32(npix), out)
-    launch(rt, kern, npix)
-    rt.queue.finish()
+    kern.set_args(tex_b, np.int32(tex.shape[1]), np.int32(tex.shape[0]), dg.buf,
+                  np.int32(dg.pad), np.int32(npix), out)
+    launch(rt, kern, npix, 1, 4 * GROUP)
+    rt.queue.finish()                 # tex_b and tex are held until here
     return out
 
 
@@ -360,6 +670,9 @@ def perturb_normals(gbuffer: GBuffer, height, *, strength: float = DEFAULT_STREN
         Normals with n' . view_dir < 0 (possible at grazing angles and silhouettes) are
         bent back to n' + (0.01 - n' . v) v, normalised. Off: they are returned as they are.
     dtype : float32 or float64 (the float64 kernel needs cl_khr_fp64).
+
+    The G-buffer is uploaded once per GBuffer object and runtime (``device_gbuffer``), a
+    read-only height array once per array (``texture_buffer``).
     """
     if not isinstance(gbuffer, GBuffer):
         raise InputError(f"gbuffer: expected a GBuffer, got {type(gbuffer).__name__}")
@@ -371,25 +684,34 @@ def perturb_normals(gbuffer: GBuffer, height, *, strength: float = DEFAULT_STREN
     rt = resolve(runtime)
     if real is np.float64:
         rt.require_fp64("dtype=float64")
-    g = rt.to_device(pack_gbuffer(gbuffer, real))
-    out = perturb_on_device(rt, gbuffer, g, height, strength=strength, scheme=scheme,
-                            filter=filter, wrap=wrap, face_viewer=face_viewer, real=real)
     H, W = gbuffer.shape
-    return np.moveaxis(rt.from_device(out, (3, H, W), real), 0, -1)
+    dg = device_gbuffer(rt, gbuffer, real)
+    arr, out, finish = host_result(rt, (3, H, W), real)
+    perturb_on_device(rt, gbuffer, dg, height, strength=strength, scheme=scheme,
+                      filter=filter, wrap=wrap, face_viewer=face_viewer, real=real, out=out)
+    return np.moveaxis(finish(), 0, -1)
 
 
-def perturb_on_device(rt: Runtime, gbuffer: GBuffer, g, height, *, strength, scheme, filter,
-                      wrap, face_viewer, real=np.float32):
-    """``perturb_normals`` on device buffers: ``g`` the packed G-buffer (``pack_gbuffer``)
-    already on the device; returns the device buffer of (3, H, W) normals. Arguments are
-    trusted (validated by the callers)."""
+def perturb_on_device(rt: Runtime, gbuffer: GBuffer, dg, height, *, strength, scheme, filter,
+                      wrap, face_viewer, real=np.float32, out=None):
+    """``perturb_normals`` on device buffers: ``dg`` the ``device_gbuffer`` of ``gbuffer``;
+    writes the (3, H, W) normals into ``out`` (a new buffer if None) and returns it, the
+    queue drained. Arguments are trusted (validated by the callers)."""
     H, W = gbuffer.shape
-    hd = _height_planes(rt, gbuffer, height, scheme, filter, wrap, real)
-    out = rt.empty(3 * H * W * np.dtype(real).itemsize)
-    kern = rt.kernel(_FILE, "bump_normals", _options(real=real))
-    kern.set_args(g, hd, np.int32(W), np.int32(H), real(strength), np.int32(bool(face_viewer)), out)
-    launch(rt, kern, W, H)
-    rt.queue.finish()
+    hd = _height_planes(rt, dg, gbuffer, height, scheme, filter, wrap, real)
+    if out is None:
+        out = rt.empty(3 * H * W * np.dtype(real).itemsize)
+    try:
+        args = (dg.buf, hd, np.int32(dg.pad), np.int32(W), np.int32(H), real(strength),
+                np.int32(bool(face_viewer)))
+        opts = _options(real=real) + (f"-DCLTEX_FACE_VIEWER={int(bool(face_viewer))}",)
+        kern = rt.kernel(_FILE, "bump_normals", opts)
+        kern.set_args(*args, out)
+        launch(rt, kern, W, H, GROUP)
+        run_fix(rt, rt.kernel(_FILE, "bump_normals_fix", opts), dg, *args, out)
+        rt.queue.finish()
+    finally:
+        scratch(rt).give(hd)
     return out
 
 
@@ -449,16 +771,16 @@ def normal_map(height, *, scheme: str = "central", strength: float = DEFAULT_STR
     _choice("wrap", wrap, WRAPS)
     strength = _number("strength", strength)
     sx, sy = _signs(green, invert_x, invert_y)
-    tex = check_height(height)
+    check_height(height)
     if pixels_per_item not in (1, 2, 4, 8, 16, 32):
         raise InputError(f"pixels_per_item: expected 1, 2, 4, 8, 16 or 32, got {pixels_per_item!r}")
     rt = resolve(runtime)
+    src, tex = texture_buffer(rt, height)     # no host-side copies in or out
     H, W = tex.shape
-    out = rt.empty(3 * H * W * 4)
-    src = rt.to_device(tex)
+    arr, out, finish = host_result(rt, (3, H, W), np.float32)
     run_normal_map(rt, src, out, W, H, scheme, wrap, sx * strength * W, sy * strength * H,
                    pixels_per_item)
-    return np.moveaxis(rt.from_device(out, (3, H, W), np.float32), 0, -1)
+    return np.moveaxis(finish(), 0, -1)
 
 
 def run_normal_map(rt, src, out, W, H, scheme, wrap, su, sv, pix=16):

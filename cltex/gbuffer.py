@@ -148,6 +148,19 @@ def sphere_frame(u, v):
     return p, pu, pv
 
 
+def unit_sphere_hits(d, eye):
+    """First hits of rays eye + t d (d unit, (..., 3)) with the unit sphere at the origin:
+    (hit (...,) bool, p (..., 3) unit points; meaningless where not hit)."""
+    b = d @ eye
+    disc = b * b - (eye @ eye - 1.0)
+    hit = disc >= 0
+    t = -b - np.sqrt(np.where(hit, disc, 0.0))
+    hit &= t > 0
+    p = eye + t[..., None] * d
+    p /= np.linalg.norm(p, axis=-1, keepdims=True)
+    return hit, p
+
+
 def sphere_gbuffer(width: int = 512, height: int | None = None, camera: Camera = Camera()) -> GBuffer:
     """G-buffer of the unit sphere at the origin seen by ``camera`` (ray-sphere hit).
 
@@ -158,14 +171,7 @@ def sphere_gbuffer(width: int = 512, height: int | None = None, camera: Camera =
     w, h = _size(width, height)
     d, eye = camera_rays(camera, w, h)
     _, fwd, _, _ = camera.basis()
-    b = d @ eye
-    c = eye @ eye - 1.0
-    disc = b * b - c
-    hit = disc >= 0
-    t = -b - np.sqrt(np.where(hit, disc, 0.0))
-    hit &= t > 0
-    p = eye + t[..., None] * d
-    p /= np.linalg.norm(p, axis=-1, keepdims=True)
+    hit, p = unit_sphere_hits(d, eye)
     u = np.mod(np.arctan2(p[..., 1], p[..., 0]) / (2 * np.pi), 1.0)
     v = np.arccos(np.clip(-p[..., 2], -1, 1)) / np.pi
     _, pu, pv = sphere_frame(u, v)

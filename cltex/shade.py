@@ -17,8 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bump import (DEFAULT_STRENGTH, FILTERS, NoiseHeight, SCHEMES, WRAPS, _choice, _number,
-                   launch, pack_gbuffer, perturb_on_device)
+from .bump import (DEFAULT_STRENGTH, FILTERS, GROUP, NoiseHeight, SCHEMES, WRAPS, _choice,
+                   _height_planes, _number, device_gbuffer, host_result, launch, map_for_write,
+                   run_fix, scratch)
 from .errors import InputError
 from .gbuffer import Camera, GBuffer, sphere_gbuffer
 from .noise import Noise, noise_at
@@ -123,31 +124,68 @@ def _albedo_mode(albedo, gbuffer, rt):
     return 2, planes, np.zeros(3), arr.shape[1], arr.shape[0]
 
 
-def shade_on_device(rt, gbuffer: GBuffer, g, nrm, *, lights, albedo, ambient, ks, shininess,
-                    background, srgb):
-    """Run the shading kernel on device buffers (packed G-buffer ``g``, normals ``nrm``);
-    returns the device buffer of (3, H, W) float32 colours. Validates its own arguments."""
+def _shade_setup(rt, gbuffer: GBuffer, *, lights, albedo, ambient, ks, shininess, background,
+                 srgb):
+    """Validated shading arguments: (build options, [albedo buffer, tw, th, light buffer,
+    float32 scalars...] for CLTEX_SHADE_PARAMS, host arrays to hold until the queue drains)."""
+    import pyopencl as cl
+
     lights = _lights(lights)
     ambient = _rgb("ambient", ambient)
     background = _rgb("background", background)
     ks = _number("ks", ks, 0.0)
     shininess = _number("shininess", shininess, 0.0)
     mode, planes, const, tw, th = _albedo_mode(albedo, gbuffer, rt)
-    H, W = gbuffer.shape
-    opts = [f"-DCLTEX_LIGHTS={len(lights)}", f"-DCLTEX_ALBEDO={mode}"]
+    points = sum(1 << k for k, l in enumerate(lights) if l.kind == "point")
+    opts = [f"-DCLTEX_LIGHTS={len(lights)}", f"-DCLTEX_POINT_LIGHTS={points}",
+            f"-DCLTEX_ALBEDO={mode}"]
     if not srgb:
         opts.append("-DCLTEX_LINEAR_OUT")
-    kern = rt.kernel(_FILE, "shade", tuple(opts))
-    alb = rt.to_device(planes if planes is not None else np.zeros(1, np.float32))
-    uv = rt.to_device(np.ascontiguousarray(np.moveaxis(gbuffer.uv, -1, 0)) if mode == 2
-                      else np.zeros(1, np.float32))
+    mf = cl.mem_flags
+    host = planes if planes is not None else np.zeros(1, np.float32)
+    alb = cl.Buffer(rt.context, mf.READ_ONLY | mf.USE_HOST_PTR, hostbuf=host)   # no copy
     lb = rt.to_device(np.asarray([v for l in lights for v in l.packed()], np.float32))
-    out = rt.empty(3 * H * W * 4)
     f = np.float32
-    kern.set_args(g, nrm, alb, uv, np.int32(tw), np.int32(th), lb, np.int32(W), np.int32(H),
-                  *map(f, const), *map(f, ambient), f(ks), f(shininess), *map(f, background), out)
-    launch(rt, kern, W, H)
-    rt.queue.finish()
+    args = [alb, np.int32(tw), np.int32(th), lb, *map(f, const), *map(f, ambient), f(ks),
+            f(shininess), *map(f, background)]
+    return tuple(opts), args, host
+
+
+def shade_on_device(rt, gbuffer: GBuffer, dg, nrm, *, lights, albedo, ambient, ks, shininess,
+                    background, srgb, out=None):
+    """Run the shading kernel on device buffers (``dg`` the ``device_gbuffer``, ``nrm`` the
+    (3, H, W) normals); writes the (3, H, W) float32 colours into ``out`` (a new buffer if
+    None) and returns it, the queue drained. Validates its own arguments."""
+    opts, args, host = _shade_setup(rt, gbuffer, lights=lights, albedo=albedo, ambient=ambient,
+                                    ks=ks, shininess=shininess, background=background, srgb=srgb)
+    H, W = gbuffer.shape
+    if out is None:
+        out = rt.empty(3 * H * W * 4)
+    kern = rt.kernel(_FILE, "shade", opts)
+    kern.set_args(dg.buf, np.int32(dg.pad), nrm, np.int32(W), np.int32(H), *args, out)
+    launch(rt, kern, W, H, GROUP)
+    rt.queue.finish()                      # host (the albedo planes) held until here
+    return out
+
+
+def bump_shade_on_device(rt, gbuffer: GBuffer, dg, height, *, strength, scheme, filter, wrap,
+                         face_viewer, out, **shading):
+    """``render`` on device buffers: bump_derivs, then bump_shade (normals and shading in
+    one pass) into ``out`` ((3, H, W) float32); the queue drained."""
+    opts, args, host = _shade_setup(rt, gbuffer, **shading)
+    opts += (f"-DCLTEX_FACE_VIEWER={int(bool(face_viewer))}",)     # the bend compiled in or out
+    H, W = gbuffer.shape
+    hd = _height_planes(rt, dg, gbuffer, height, scheme, filter, wrap, np.float32)
+    try:
+        head = (dg.buf, hd, np.int32(dg.pad), np.int32(W), np.int32(H), np.float32(strength),
+                np.int32(bool(face_viewer)), *args)
+        kern = rt.kernel(_FILE, "bump_shade", opts)
+        kern.set_args(*head, out)
+        launch(rt, kern, W, H, GROUP)
+        run_fix(rt, rt.kernel(_FILE, "bump_shade_fix", opts), dg, *head, out)
+        rt.queue.finish()
+    finally:
+        scratch(rt).give(hd)
     return out
 
 
@@ -166,11 +204,21 @@ def shade(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8
                          f"got {n.shape}")
     rt = resolve(runtime)
     H, W = gbuffer.shape
-    g = rt.to_device(pack_gbuffer(gbuffer))
-    nrm = rt.to_device(np.ascontiguousarray(np.moveaxis(n, -1, 0), np.float32))
-    out = shade_on_device(rt, gbuffer, g, nrm, lights=lights, albedo=albedo, ambient=ambient,
-                          ks=ks, shininess=shininess, background=background, srgb=srgb)
-    return np.moveaxis(rt.from_device(out, (3, H, W), np.float32), 0, -1)
+    dg = device_gbuffer(rt, gbuffer)
+    pool = scratch(rt)
+    nrm = pool.take(rt, 3 * H * W * 4)
+    try:
+        arr, release = map_for_write(rt, nrm, 3 * H * W, np.float32)
+        try:                                    # planes written straight into the buffer
+            np.copyto(arr.reshape(3, H, W), np.moveaxis(n, -1, 0), casting="unsafe")
+        finally:
+            release()
+        res, out, finish = host_result(rt, (3, H, W), np.float32)
+        shade_on_device(rt, gbuffer, dg, nrm, lights=lights, albedo=albedo, ambient=ambient,
+                        ks=ks, shininess=shininess, background=background, srgb=srgb, out=out)
+        return np.moveaxis(finish(), 0, -1)
+    finally:
+        pool.give(nrm)
 
 
 def shade_reference(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8),
@@ -217,12 +265,13 @@ def render(gbuffer: GBuffer, height, *, strength: float = DEFAULT_STRENGTH, sche
     strength = _number("strength", strength)
     rt = resolve(runtime)
     H, W = gbuffer.shape
-    g = rt.to_device(pack_gbuffer(gbuffer))
-    nrm = perturb_on_device(rt, gbuffer, g, height, strength=strength, scheme=scheme,
-                            filter=filter, wrap=wrap, face_viewer=face_viewer)
-    out = shade_on_device(rt, gbuffer, g, nrm, lights=lights, albedo=albedo, ambient=ambient,
-                          ks=ks, shininess=shininess, background=background, srgb=srgb)
-    return np.moveaxis(rt.from_device(out, (3, H, W), np.float32), 0, -1)
+    dg = device_gbuffer(rt, gbuffer)
+    res, out, finish = host_result(rt, (3, H, W), np.float32)
+    bump_shade_on_device(rt, gbuffer, dg, height, strength=strength, scheme=scheme,
+                         filter=filter, wrap=wrap, face_viewer=face_viewer, out=out,
+                         lights=lights, albedo=albedo, ambient=ambient, ks=ks,
+                         shininess=shininess, background=background, srgb=srgb)
+    return np.moveaxis(finish(), 0, -1)
 
 
 ORANGE = (0.80, 0.20, 0.012)   # linear RGB of orange peel (sRGB about (0.91, 0.48, 0.10))

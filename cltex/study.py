@@ -70,7 +70,7 @@ from . import raster as RA
 from . import reference as NR
 from . import reflect as RF
 from .errors import CltexError, InputError
-from .gbuffer import Camera, GBuffer, camera_rays, sphere_frame, sphere_gbuffer
+from .gbuffer import unit_sphere_hits, Camera, GBuffer, camera_rays, sphere_frame, sphere_gbuffer
 from .noise import Noise, noise_at, noise_image
 from .runtime import Runtime, resolve
 
@@ -455,13 +455,7 @@ def mirror_sphere_reference(pixels: int, sub: int, camera: Camera = Camera(),
     origin: sub x sub subpixel rays per pixel (the centres of a P sub grid), float64 ray-
     sphere hits, r = d - 2 (d.n) n. The mask keeps the pixels whose subsamples all hit."""
     d, eye = camera_rays(camera, pixels * sub, pixels * sub)
-    b = d @ eye
-    disc = b * b - (eye @ eye - 1.0)
-    hit = disc >= 0
-    t = -b - np.sqrt(np.where(hit, disc, 0.0))
-    hit &= t > 0
-    n = eye + t[..., None] * d
-    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    hit, n = unit_sphere_hits(d, eye)
     r = d - 2 * np.sum(d * n, -1, keepdims=True) * n
     col = E.room_radiance(np.where(hit[..., None], r, 1.0).reshape(-1, 3), squares)
     col = col.reshape(pixels, sub, pixels, sub, 3).mean(axis=(1, 3))

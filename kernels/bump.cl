@@ -13,9 +13,15 @@
  * sx, sy the position differences to a neighbouring hit pixel, dh_x, dh_y the height's.
  *
  * Build options: CLTEX_SCHEME 0 backward | 1 forward | 2 central | 3 Sobel | 4 Scharr,
- * CLTEX_FILTER 0 bilinear | 1 bicubic, CLTEX_WRAP (color.h), CLTEX_FP64.
+ * CLTEX_FILTER 0 bilinear | 1 bicubic, CLTEX_WRAP (color.h), CLTEX_FP64, CLTEX_FACE_VIEWER
+ * (0 / 1: the face_viewer argument as a constant), CLTEX_CH (deinterleave), CLTEX_PIX.
  * No kernel has a bounds check (an early exit stops PoCL's vectoriser): the host launches
- * exactly the needed size, a multiple of 16 plus a tail launch at an offset.
+ * exactly the needed size, a multiple of the local size plus a tail launch at an offset.
+ * PoCL vectorises every kernel here (`python bench/bump.py --vectorization`: "vectorized
+ * loop (vectorization width: 8" for float, 4 for double): scalar code, no builtin calls, no
+ * branch around a load, and CLTEX_AFTER (color.h) where LLVM's SLP pass would otherwise pair
+ * two isomorphic chains (the x and y texel index chains; the regular and screen-space
+ * frames of bump_normals). That choice of SLP's is a knife edge: check after any edit.
  */
 #include "color.h"
 
@@ -26,59 +32,155 @@
 #define CLTEX_FILTER 0
 #endif
 
-#if CLTEX_FILTER == 0
-#define CLTEX_SAMPLE(u, v) cltex_bilinear(tex, tw, th, (u), (v))
-#else
-#define CLTEX_SAMPLE(u, v) cltex_bicubic(tex, tw, th, (u), (v))
-#endif
+/* Device layout (cltex.bump.device_gbuffer): g holds 18 planes of npix = w h values
+ * after `pad` (>= w) leading values,
+ *   0-2 position, 3-5 normal, 6-8 p_u, 9-11 p_v, 12-14 view_dir, 15 mask, 16-17 u, v;
+ * hd holds the planes h, d_u, d_v, also after `pad` leading values. The pads keep the
+ * neighbour loads g[i - w], g[i - 1] of pixel 0's row in bounds: neighbours are loaded
+ * unconditionally (plain vector loads) and selected, never gathered at a chosen index. */
 
 /* Pass 1 (height textures): height h and its derivatives d_u, d_v at each pixel's uv,
- * from filtered samples one texel (1/tw in u, 1/th in v) apart, divided by the texel size. */
+ * from filtered samples one texel (1/tw in u, 1/th in v) apart, divided by the texel size.
+ * Samples a whole number of texels apart share their fractions fx, fy: they are blends of
+ * one footprint around the centre sample (rows R_k = row y0 + k, columns C_k = x0 + k,
+ * wrapped), so the footprint's indices are computed once and each texel is loaded once
+ * (central bilinear: 12 texels, not 4 x 4 + 4). A sample (a, b) texels off the centre
+ * (+a right, +b down: v + hv is b = -1) is written S(a, b). */
+#define CLTEX_T(r, c) ((real)tex[(r) + (c)])   /* r: row offset (row * tw), c: column */
+
 __kernel void bump_derivs(__global const float *tex, int tw, int th,
-                          __global const real *uv, int npix,
-                          __global real *hd)
+                          __global const real *g, int pad, int npix, __global real *hd)
 {
     int i = get_global_id(0);
-    real u = uv[i], v = uv[npix + i];
-    real hu = REAL_C(1.0) / (real)tw, hv = REAL_C(1.0) / (real)th;
-    real c = CLTEX_SAMPLE(u, v);
+    g += pad;
+    hd += pad;
+    real u = g[16 * npix + i];
+    real v = g[17 * npix + i];
+    real fw = (real)tw, fh = (real)th;
+    int t, tm;
+    real x = u * fw - REAL_C(0.5);
+    real x0 = cltex_floor(x);
+    real fx = x - x0;
+    int C0 = cltex_wrap_first((int)x0, tw, &t);
+    tm = t;
+    int C1 = cltex_wrap_next(C0, tw, &t);
+    int C2 = cltex_wrap_next(C1, tw, &t);
+    int Cm = cltex_wrap_prev(C0, tw, &tm);
+#if CLTEX_FILTER == 1
+    int C3 = cltex_wrap_next(C2, tw, &t);      /* bicubic: one more texel each way */
+    int Cm2 = cltex_wrap_prev(Cm, tw, &tm);
+#endif
+    real y = (REAL_C(1.0) - v) * fh - REAL_C(0.5) + CLTEX_AFTER(fx + (real)Cm);   /* after x (SLP) */
+    real y0 = cltex_floor(y);
+    real fy = y - y0;
+    int R0 = cltex_wrap_first((int)y0, th, &t);
+    tm = t;
+    int R1 = cltex_wrap_next(R0, th, &t);
+    int R2 = cltex_wrap_next(R1, th, &t);
+    int Rm = cltex_wrap_prev(R0, th, &tm);
+#if CLTEX_FILTER == 1
+    int R3 = cltex_wrap_next(R2, th, &t) * tw;
+    int Rm2 = cltex_wrap_prev(Rm, th, &tm) * tw;
+#endif
+    R0 *= tw; R1 *= tw; R2 *= tw; Rm *= tw;
+
+#if CLTEX_FILTER == 0
+    /* row r blended between columns a and a + 1 of the footprint, then two rows */
+#define CLTEX_ROW(r, ca, cb) (CLTEX_T(r, ca) + fx * (CLTEX_T(r, cb) - CLTEX_T(r, ca)))
+#define CLTEX_COL(top, bot) ((top) + fy * ((bot) - (top)))
+    real m00 = CLTEX_ROW(R0, C0, C1), m10 = CLTEX_ROW(R1, C0, C1);
+    real c = CLTEX_COL(m00, m10);
+#if CLTEX_SCHEME != 0
+    real e0 = CLTEX_ROW(R0, C1, C2), e1 = CLTEX_ROW(R1, C1, C2);
+    real mn = CLTEX_ROW(Rm, C0, C1);
+#define CLTEX_S_E CLTEX_COL(e0, e1)                /* S(+1, 0) */
+#define CLTEX_S_N CLTEX_COL(mn, m00)               /* S(0, -1) */
+#endif
+#if CLTEX_SCHEME != 1
+    real w0 = CLTEX_ROW(R0, Cm, C0), w1 = CLTEX_ROW(R1, Cm, C0);
+    real ms = CLTEX_ROW(R2, C0, C1);
+#define CLTEX_S_W CLTEX_COL(w0, w1)                /* S(-1, 0) */
+#define CLTEX_S_S CLTEX_COL(m10, ms)               /* S(0, +1) */
+#endif
+#if CLTEX_SCHEME >= 3
+    real en = CLTEX_ROW(Rm, C1, C2), es = CLTEX_ROW(R2, C1, C2);
+    real wn = CLTEX_ROW(Rm, Cm, C0), ws = CLTEX_ROW(R2, Cm, C0);
+#define CLTEX_S_EN CLTEX_COL(en, e0)
+#define CLTEX_S_ES CLTEX_COL(e1, es)
+#define CLTEX_S_WN CLTEX_COL(wn, w0)
+#define CLTEX_S_WS CLTEX_COL(w1, ws)
+#endif
+
+#else
+    /* bicubic (Catmull-Rom): samples are ref + sum over 4 rows of 4-column windows,
+     * offsets from the centre's nearest texel ref (a constant texture comes back exactly) */
+    CLTEX_CR_WEIGHTS(fx, a0, a1, a2, a3)
+    CLTEX_CR_WEIGHTS(fy, b0, b1, b2, b3)
+    real ref = CLTEX_T(R0, C0);
+#define CLTEX_ROW4(r, ca, cb, cc, cd) (a0 * (CLTEX_T(r, ca) - ref) + a1 * (CLTEX_T(r, cb) - ref) \
+                                     + a2 * (CLTEX_T(r, cc) - ref) + a3 * (CLTEX_T(r, cd) - ref))
+#define CLTEX_W0(r) CLTEX_ROW4(r, Cm, C0, C1, C2)  /* window of the centre column */
+#define CLTEX_WE(r) CLTEX_ROW4(r, C0, C1, C2, C3)  /* one texel right */
+#define CLTEX_WW(r) CLTEX_ROW4(r, Cm2, Cm, C0, C1) /* one texel left */
+#define CLTEX_COL4(p, q, s_, z) (ref + (b0 * (p) + b1 * (q) + b2 * (s_) + b3 * (z)))
+    real k0m = CLTEX_W0(Rm), k00 = CLTEX_W0(R0), k01 = CLTEX_W0(R1), k02 = CLTEX_W0(R2);
+    real c = CLTEX_COL4(k0m, k00, k01, k02);
+#if CLTEX_SCHEME != 0
+    real kem = CLTEX_WE(Rm), ke0 = CLTEX_WE(R0), ke1 = CLTEX_WE(R1), ke2 = CLTEX_WE(R2);
+    real k0n = CLTEX_W0(Rm2);
+#define CLTEX_S_E CLTEX_COL4(kem, ke0, ke1, ke2)
+#define CLTEX_S_N CLTEX_COL4(k0n, k0m, k00, k01)
+#endif
+#if CLTEX_SCHEME != 1
+    real kwm = CLTEX_WW(Rm), kw0 = CLTEX_WW(R0), kw1 = CLTEX_WW(R1), kw2 = CLTEX_WW(R2);
+    real k0s = CLTEX_W0(R3);
+#define CLTEX_S_W CLTEX_COL4(kwm, kw0, kw1, kw2)
+#define CLTEX_S_S CLTEX_COL4(k00, k01, k02, k0s)
+#endif
+#if CLTEX_SCHEME >= 3
+    real ken = CLTEX_WE(Rm2), kes = CLTEX_WE(R3), kwn = CLTEX_WW(Rm2), kws = CLTEX_WW(R3);
+#define CLTEX_S_EN CLTEX_COL4(ken, kem, ke0, ke1)
+#define CLTEX_S_ES CLTEX_COL4(ke0, ke1, ke2, kes)
+#define CLTEX_S_WN CLTEX_COL4(kwn, kwm, kw0, kw1)
+#define CLTEX_S_WS CLTEX_COL4(kw0, kw1, kw2, kws)
+#endif
+#endif
+
     real du, dv;
 #if CLTEX_SCHEME == 0
-    du = (c - CLTEX_SAMPLE(u - hu, v)) * (real)tw;
-    dv = (c - CLTEX_SAMPLE(u, v - hv)) * (real)th;
+    du = (c - CLTEX_S_W) * fw;
+    dv = (c - CLTEX_S_S) * fh;
 #elif CLTEX_SCHEME == 1
-    du = (CLTEX_SAMPLE(u + hu, v) - c) * (real)tw;
-    dv = (CLTEX_SAMPLE(u, v + hv) - c) * (real)th;
+    du = (CLTEX_S_E - c) * fw;
+    dv = (CLTEX_S_N - c) * fh;
 #elif CLTEX_SCHEME == 2
-    du = (CLTEX_SAMPLE(u + hu, v) - CLTEX_SAMPLE(u - hu, v)) * (REAL_C(0.5) * (real)tw);
-    dv = (CLTEX_SAMPLE(u, v + hv) - CLTEX_SAMPLE(u, v - hv)) * (REAL_C(0.5) * (real)th);
+    du = (CLTEX_S_E - CLTEX_S_W) * (REAL_C(0.5) * fw);
+    dv = (CLTEX_S_N - CLTEX_S_S) * (REAL_C(0.5) * fh);
 #else
 #if CLTEX_SCHEME == 3
     const real wc = REAL_C(0.5), we = REAL_C(0.25);       /* Sobel 1/8 [1 2 1] x [-1 0 1] */
 #else
     const real wc = REAL_C(0.625), we = REAL_C(0.1875);   /* Scharr 1/32 [3 10 3] x [-1 0 1] */
 #endif
-    real pp = CLTEX_SAMPLE(u + hu, v + hv), pm = CLTEX_SAMPLE(u + hu, v - hv);
-    real mp = CLTEX_SAMPLE(u - hu, v + hv), mm = CLTEX_SAMPLE(u - hu, v - hv);
-    real cp = CLTEX_SAMPLE(u, v + hv), cm = CLTEX_SAMPLE(u, v - hv);
-    real pc = CLTEX_SAMPLE(u + hu, v), mc = CLTEX_SAMPLE(u - hu, v);
-    du = (wc * (pc - mc) + we * ((pp - mp) + (pm - mm))) * (REAL_C(0.5) * (real)tw);
-    dv = (wc * (cp - cm) + we * ((pp - pm) + (mp - mm))) * (REAL_C(0.5) * (real)th);
+    real pp = CLTEX_S_EN, pm = CLTEX_S_ES, mp = CLTEX_S_WN, mm = CLTEX_S_WS;
+    du = (wc * (CLTEX_S_E - CLTEX_S_W) + we * ((pp - mp) + (pm - mm))) * (REAL_C(0.5) * fw);
+    dv = (wc * (CLTEX_S_N - CLTEX_S_S) + we * ((pp - pm) + (mp - mm))) * (REAL_C(0.5) * fh);
 #endif
     hd[i] = c;                 /* planes h, d_u, d_v */
     hd[npix + i] = du;
     hd[2 * npix + i] = dv;
 }
 
-/* Pass 2: the perturbed normal per pixel. g: planar G-buffer, planes
- *   0-2 position, 3-5 normal, 6-8 p_u, 9-11 p_v, 12-14 view_dir, 15 mask,
- * each npix = w * h values; hd: planes h, d_u, d_v. Writes 3 planes of n' (0 on a miss).
- * face_viewer != 0 bends n' with n' . V < 0 to n' + (0.01 - n' . V) V, normalised. */
-__kernel void bump_normals(__global const real *g, __global const real *hd, int w, int h,
-                           real strength, int face_viewer, __global real *out)
+/* The perturbed unit normal of pixel (col, row), i = row w + col, into *ox, *oy, *oz
+ * (0 on a miss), from the device G-buffer g and height planes hd (both already offset by
+ * their pads). face_viewer != 0 bends n' with n' . V < 0 to n' + (0.01 - n' . V) V,
+ * normalised. The screen-space fallback starts after det (CLTEX_AFTER): otherwise SLP
+ * pairs it with the regular frame's identical arithmetic. Links are few on purpose: each
+ * one serialises two chains (less overlap of independent work), measured up to 40%. */
+CLTEX_INLINE void cltex_bump_normal(__global const real *g, __global const real *hd, int w,
+                                    int h, int npix, int col, int row, real strength,
+                                    int face_viewer, int fallback, real *ox, real *oy, real *oz)
 {
-    int col = get_global_id(0), row = get_global_id(1);
-    int npix = w * h;
     int i = row * w + col;
     real nx = g[3 * npix + i], ny = g[4 * npix + i], nz = g[5 * npix + i];
     real ux = g[6 * npix + i], uy = g[7 * npix + i], uz = g[8 * npix + i];
@@ -95,43 +197,113 @@ __kernel void bump_normals(__global const real *g, __global const real *hd, int 
     real inv = regular ? REAL_C(1.0) / det : REAL_C(0.0);
     real gx = (du * ax + dv * bx) * inv, gy = (du * ay + dv * by) * inv, gz = (du * az + dv * bz) * inv;
 
-    /* degenerate frame: screen-space surface gradient from hit neighbours */
-    int cr = col + 1 < w ? i + 1 : i, cl = col > 0 ? i - 1 : i;
-    int rd = row + 1 < h ? i + w : i, ru = row > 0 ? i - w : i;
-    int xa = g[15 * npix + cr] > REAL_C(0.5) ? cr : i, xb = xa == i ? cl : i;   /* forward, else backward */
-    xb = g[15 * npix + xb] > REAL_C(0.5) ? xb : i;
-    int ya = g[15 * npix + rd] > REAL_C(0.5) ? rd : i, yb = ya == i ? ru : i;
-    yb = g[15 * npix + yb] > REAL_C(0.5) ? yb : i;
-    real sxx = g[xa] - g[xb], sxy = g[npix + xa] - g[npix + xb], sxz = g[2 * npix + xa] - g[2 * npix + xb];
-    real syx = g[ya] - g[yb], syy = g[npix + ya] - g[npix + yb], syz = g[2 * npix + ya] - g[2 * npix + yb];
-    real dhx = hd[xa] - hd[xb], dhy = hd[ya] - hd[yb];
+    /* degenerate frame: screen-space surface gradient from hit neighbours, forward
+     * differences where the next pixel is a hit, else backward, else none. All loads are
+     * unconditional (no short-circuit && or ?: around a load: that would be a branch).
+     * Only with fallback (a constant after inlining): the main kernels skip it, and the
+     * *_fix kernels redo the pixels whose frame may degenerate (device_gbuffer lists them) */
+    if (fallback) {
+    real link = CLTEX_AFTER(det);
+    real p0 = g[i] + link, p1 = g[npix + i], p2 = g[2 * npix + i];
+    real h0 = hd[i];
+    int fwd_x = (col + 1 < w) & (g[15 * npix + i + 1] > REAL_C(0.5));
+    int bwd_x = !fwd_x & (col > 0) & (g[15 * npix + i - 1] > REAL_C(0.5));
+    int fwd_y = (row + 1 < h) & (g[15 * npix + i + w] > REAL_C(0.5));
+    int bwd_y = !fwd_y & (row > 0) & (g[15 * npix + i - w] > REAL_C(0.5));
+#define CLTEX_DIFF(f, b, p, c, q) ((f) ? (p) - (c) : ((b) ? (c) - (q) : REAL_C(0.0)))
+    real e0 = g[i + 1], w0 = g[i - 1], e1 = g[npix + i + 1], w1 = g[npix + i - 1];
+    real e2 = g[2 * npix + i + 1], w2 = g[2 * npix + i - 1], eh = hd[i + 1], wh = hd[i - 1];
+    real s0 = g[i + w], n0 = g[i - w], s1 = g[npix + i + w], n1 = g[npix + i - w];
+    real s2 = g[2 * npix + i + w], n2 = g[2 * npix + i - w], sh = hd[i + w], nh = hd[i - w];
+    real sxx = CLTEX_DIFF(fwd_x, bwd_x, e0, p0, w0), syx = CLTEX_DIFF(fwd_y, bwd_y, s0, p0, n0);
+    real sxy = CLTEX_DIFF(fwd_x, bwd_x, e1, p1, w1), syy = CLTEX_DIFF(fwd_y, bwd_y, s1, p1, n1);
+    real sxz = CLTEX_DIFF(fwd_x, bwd_x, e2, p2, w2), syz = CLTEX_DIFF(fwd_y, bwd_y, s2, p2, n2);
+    real dhx = CLTEX_DIFF(fwd_x, bwd_x, eh, h0, wh), dhy = CLTEX_DIFF(fwd_y, bwd_y, sh, h0, nh);
     real r1x = syy * nz - syz * ny, r1y = syz * nx - syx * nz, r1z = syx * ny - syy * nx;   /* sy x N */
     real r2x = ny * sxz - nz * sxy, r2y = nz * sxx - nx * sxz, r2z = nx * sxy - ny * sxx;   /* N x sx */
     real sdet = sxx * r1x + sxy * r1y + sxz * r1z;
     real sarea = sxx * sxx + sxy * sxy + sxz * sxz + syx * syx + syy * syy + syz * syz;
-    real sinv = cltex_abs(sdet) > REAL_C(1e-6) * sarea && sarea > REAL_C(0.0) ? REAL_C(1.0) / sdet : REAL_C(0.0);
+    real sinv = ((cltex_abs(sdet) > REAL_C(1e-6) * sarea) & (sarea > REAL_C(0.0))) ? REAL_C(1.0) / sdet : REAL_C(0.0);
     gx = regular ? gx : (dhx * r1x + dhy * r2x) * sinv;
     gy = regular ? gy : (dhx * r1y + dhy * r2y) * sinv;
     gz = regular ? gz : (dhx * r1z + dhy * r2z) * sinv;
+    }
 
     /* zero gradient (constant height, strength 0): N is returned as it is, bit for bit */
-    int flat = strength == REAL_C(0.0) || (gx == REAL_C(0.0) && gy == REAL_C(0.0) && gz == REAL_C(0.0));
+    int flat = (strength == REAL_C(0.0)) | ((gx == REAL_C(0.0)) & (gy == REAL_C(0.0)) & (gz == REAL_C(0.0)));
     real px = nx - strength * gx, py = ny - strength * gy, pz = nz - strength * gz;
     real len2 = px * px + py * py + pz * pz;
-    real k = flat || !(len2 > REAL_C(0.0)) ? REAL_C(1.0) : cltex_rsqrt(len2);
+    real k = (flat | !(len2 > REAL_C(0.0))) ? REAL_C(1.0) : cltex_rsqrt(len2);
     px *= k; py *= k; pz *= k;
 
-    real wx = g[12 * npix + i], wy = g[13 * npix + i], wz = g[14 * npix + i];
-    real nv = px * wx + py * wy + pz * wz;
-    int bent = face_viewer != 0 && nv < REAL_C(0.0);
-    real bend = bent ? REAL_C(0.01) - nv : REAL_C(0.0);
-    px += bend * wx; py += bend * wy; pz += bend * wz;
-    len2 = px * px + py * py + pz * pz;
-    k = bent && len2 > REAL_C(0.0) ? cltex_rsqrt(len2) : REAL_C(1.0);
+    if (face_viewer) {          /* a constant where the build sets CLTEX_FACE_VIEWER */
+        real wx = g[12 * npix + i], wy = g[13 * npix + i], wz = g[14 * npix + i];
+        real nv = px * wx + py * wy + pz * wz;
+        int bent = nv < REAL_C(0.0);
+        real bend = bent ? REAL_C(0.01) - nv : REAL_C(0.0);
+        px += bend * wx; py += bend * wy; pz += bend * wz;
+        len2 = px * px + py * py + pz * pz;
+        k = (bent & (len2 > REAL_C(0.0))) ? cltex_rsqrt(len2) : REAL_C(1.0);
+        px *= k; py *= k; pz *= k;
+    }
     int hit = m > REAL_C(0.5);
-    out[i] = hit ? px * k : REAL_C(0.0);
-    out[npix + i] = hit ? py * k : REAL_C(0.0);
-    out[2 * npix + i] = hit ? pz * k : REAL_C(0.0);
+    *ox = hit ? px : REAL_C(0.0);
+    *oy = hit ? py : REAL_C(0.0);
+    *oz = hit ? pz : REAL_C(0.0);
+}
+
+/* CLTEX_FACE_VIEWER (0 or 1), where set, replaces the face_viewer argument by a constant:
+ * the bend and its second normalisation drop out of the build that does not bend. */
+#ifdef CLTEX_FACE_VIEWER
+#define CLTEX_FACE(arg) (CLTEX_FACE_VIEWER)
+#else
+#define CLTEX_FACE(arg) (arg)
+#endif
+
+/* Pass 2: the perturbed normal per pixel, 3 planes of out (0 on a miss), regular frames
+ * only; then bump_normals_fix over the listed pixels (idx) whose frame may degenerate. */
+__kernel void bump_normals(__global const real *g, __global const real *hd, int pad, int w,
+                           int h, real strength, int face_viewer, __global real *out)
+{
+    int col = get_global_id(0), row = get_global_id(1);
+    int npix = w * h;
+    int i = row * w + col;
+    real x, y, z;
+    cltex_bump_normal(g + pad, hd + pad, w, h, npix, col, row, strength, CLTEX_FACE(face_viewer), 0,
+                      &x, &y, &z);
+    out[i] = x;
+    out[npix + i] = y;
+    out[2 * npix + i] = z;
+}
+
+__kernel void bump_normals_fix(__global const real *g, __global const real *hd, int pad, int w,
+                               int h, real strength, int face_viewer, __global const int *idx,
+                               __global real *out)
+{
+    int i = idx[get_global_id(0)];
+    int npix = w * h;
+    real x, y, z;
+    cltex_bump_normal(g + pad, hd + pad, w, h, npix, i % w, i / w, strength, CLTEX_FACE(face_viewer), 1,
+                      &x, &y, &z);
+    out[i] = x;
+    out[npix + i] = y;
+    out[2 * npix + i] = z;
+}
+
+/* The pixels bump_normals_fix must redo: hits whose frame is degenerate or within 1% of
+ * the threshold (|det| <= 1.01e-3 scale, a superset of the kernels' own test, which the
+ * fix kernels then make exactly). flag: one char per pixel. */
+__kernel void bump_fallback_flags(__global const real *g, int pad, int npix, __global char *flag)
+{
+    int i = get_global_id(0);
+    g += pad;
+    real nx = g[3 * npix + i], ny = g[4 * npix + i], nz = g[5 * npix + i];
+    real ux = g[6 * npix + i], uy = g[7 * npix + i], uz = g[8 * npix + i];
+    real vx = g[9 * npix + i], vy = g[10 * npix + i], vz = g[11 * npix + i];
+    real ax = vy * nz - vz * ny, ay = vz * nx - vx * nz, az = vx * ny - vy * nx;
+    real det = ux * ax + uy * ay + uz * az;
+    real scale = ux * ux + uy * uy + uz * uz + vx * vx + vy * vy + vz * vz;
+    flag[i] = (g[15 * npix + i] > REAL_C(0.5)) & !(cltex_abs(det) > REAL_C(1.01e-3) * scale);
 }
 
 /* Normal-map baking from an (h, w) height image, tangent space with +X right (u), +Y up
@@ -184,6 +356,21 @@ __kernel void normal_map(__global const float *hgt, int w, int h, float su, floa
         rgb[npix + o] = 0.5f + 0.5f * y * k2;
         rgb[2 * npix + o] = 0.5f + 0.5f * k2;
     }
+}
+
+/* Interleaved (npix, CLTEX_CH) float32 to CLTEX_CH planes of npix reals at dst: the
+ * device G-buffer is packed by this on first use (cltex.bump.device_gbuffer), 5-10x faster
+ * than NumPy's strided copies. */
+#ifndef CLTEX_CH
+#define CLTEX_CH 3
+#endif
+__kernel void deinterleave(__global const float *src, int npix, int offset, __global real *dst)
+{
+    int i = get_global_id(0);
+    dst += offset;
+#pragma unroll
+    for (int c = 0; c < CLTEX_CH; ++c)
+        dst[c * npix + i] = (real)src[CLTEX_CH * i + c];
 }
 
 /* A plain copy, timed by bench/bump.py as this machine's attainable bandwidth. */

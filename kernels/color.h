@@ -1,5 +1,5 @@
-/* color.h: texture fetches (wrap modes, bilinear, bicubic) and colour transforms shared
- * by bump.cl and shade.cl. Call-free arithmetic only, so PoCL's vectoriser keeps going.
+/* color.h: texture fetches (wrap modes, bilinear taps) and colour transforms shared by
+ * bump.cl and shade.cl. Call-free arithmetic only, so PoCL's vectoriser keeps going.
  *
  * Texture layout: a planar (H, W) float image, row 0 on top; uv in [0, 1]^2 with v up,
  * so texel (r, c) has its centre at u = (c + 1/2) / W, v = 1 - (r + 1/2) / H.
@@ -13,10 +13,14 @@
 #define CLTEX_WRAP 0
 #endif
 
-/* i mod n in [0, n) without integer division (which does not vectorise); |i| < 2^24 */
+/* i mod n in [0, n) without integer division (which does not vectorise); |i| < 2^24.
+ * The quotient uses the reciprocal of n (loop-invariant: hoisted out of the work-item
+ * loop, where a division per call costs ~10% of bump_derivs); it may be one off, which the
+ * two corrections below repair. */
 CLTEX_INLINE int cltex_imod(int i, int n)
 {
-    int q = (int)cltex_floor((real)i / (real)n);
+    real rn = REAL_C(1.0) / (real)n;
+    int q = (int)cltex_floor((real)i * rn);
     int r = i - q * n;
     r += r < 0 ? n : 0;
     return r >= n ? r - n : r;
@@ -36,57 +40,117 @@ CLTEX_INLINE int cltex_wrap(int i, int n)
 #endif
 }
 
-/* Bilinear fetch at uv (texel centres at half-integers, see the header). */
-CLTEX_INLINE real cltex_bilinear(__global const float *tex, int w, int h, real u, real v)
+/* CLTEX_AFTER(a) is 0 * a (not foldable without fast-math): added to an input, it makes a
+ * computation depend on a, so that LLVM's SLP pass cannot pair two isomorphic chains
+ * (the x and y index chains of a fetch, one colour plane's fetch and the next) into
+ * <2 x float> / <2 x i32> code, which PoCL's work-item loop vectoriser then refuses to
+ * widen ("instruction return type cannot be vectorized"). As CLTEX_CHAIN in noise.cl.
+ * Use few: each link serialises two chains that the core would otherwise overlap
+ * (linking every x/y/z and r/g/b chain of shade made it 40% slower, measured). */
+#define CLTEX_AFTER(a) (REAL_C(0.0) * (a))
+
+/* Wrapped texel indices stepped from one another: cltex_wrap_first gives wrap(i) and a
+ * state *t; cltex_wrap_next / cltex_wrap_prev give wrap(i + 1) / wrap(i - 1) from a =
+ * wrap(i) and move t along. One division for a whole row of taps, and each index depends
+ * on the previous one (SLP cannot pair them). */
+CLTEX_INLINE int cltex_wrap_first(int i, int n, int *t)
 {
+#if CLTEX_WRAP == 0
+    *t = cltex_imod(i, n);
+    return *t;
+#elif CLTEX_WRAP == 1
+    *t = i;
+    i = i < 0 ? 0 : i;
+    return i > n - 1 ? n - 1 : i;
+#else
+    int m = cltex_imod(i, 2 * n);
+    *t = m;
+    return m >= n ? 2 * n - 1 - m : m;
+#endif
+}
+
+CLTEX_INLINE int cltex_wrap_next(int a, int n, int *t)
+{
+#if CLTEX_WRAP == 0
+    int b = a + 1 == n ? 0 : a + 1;
+    *t = b;
+    return b;
+#elif CLTEX_WRAP == 1
+    int i = *t;
+    *t = i + 1;
+    return ((i >= 0) & (i < n - 1)) ? a + 1 : a;
+#else
+    int m = *t;                              /* m in [0, 2n): a = m or 2n - 1 - m */
+    *t = m + 1 == 2 * n ? 0 : m + 1;
+    return m < n - 1 ? a + 1 : (((m == n - 1) | (m == 2 * n - 1)) ? a : a - 1);
+#endif
+}
+
+CLTEX_INLINE int cltex_wrap_prev(int a, int n, int *t)
+{
+#if CLTEX_WRAP == 0
+    int b = a == 0 ? n - 1 : a - 1;
+    *t = b;
+    return b;
+#elif CLTEX_WRAP == 1
+    int i = *t;
+    *t = i - 1;
+    return ((i > 0) & (i <= n - 1)) ? a - 1 : a;
+#else
+    int m = *t;
+    *t = m == 0 ? 2 * n - 1 : m - 1;
+    return ((m > 0) & (m < n)) ? a - 1 : (((m == 0) | (m == n)) ? a : a + 1);
+#endif
+}
+
+/* Bilinear taps at uv (texel centres at half-integers, see the header): the four texel
+ * offsets into a (h, w) plane and the fractions. The y chain starts after the x chain. */
+CLTEX_INLINE void cltex_bilinear_taps(int w, int h, real u, real v, int *o00, int *o01,
+                                      int *o10, int *o11, real *fx, real *fy)
+{
+    int t;
     real x = u * (real)w - REAL_C(0.5);
-    real y = (REAL_C(1.0) - v) * (real)h - REAL_C(0.5);
-    real x0 = cltex_floor(x), y0 = cltex_floor(y);
-    real fx = x - x0, fy = y - y0;
-    int c0 = cltex_wrap((int)x0, w), c1 = cltex_wrap((int)x0 + 1, w);
-    int r0 = cltex_wrap((int)y0, h) * w, r1 = cltex_wrap((int)y0 + 1, h) * w;
-    real a = (real)tex[r0 + c0], b = (real)tex[r0 + c1];
-    real c = (real)tex[r1 + c0], d = (real)tex[r1 + c1];
-    real top = a + fx * (b - a), bot = c + fx * (d - c);
+    real x0 = cltex_floor(x);
+    *fx = x - x0;
+    int c0 = cltex_wrap_first((int)x0, w, &t);
+    int c1 = cltex_wrap_next(c0, w, &t);
+    real y = (REAL_C(1.0) - v) * (real)h - REAL_C(0.5) + CLTEX_AFTER(*fx + (real)c1);
+    real y0 = cltex_floor(y);
+    *fy = y - y0;
+    int r0 = cltex_wrap_first((int)y0, h, &t);
+    int r1 = cltex_wrap_next(r0, h, &t);
+    r0 *= w;
+    r1 *= w;
+    *o00 = r0 + c0; *o01 = r0 + c1; *o10 = r1 + c0; *o11 = r1 + c1;
+}
+
+/* The bilinear blend of one plane at the taps; link: a value the fetch must come after. */
+CLTEX_INLINE real cltex_bilinear_fetch(__global const float *tex, int o00, int o01, int o10,
+                                       int o11, real fx, real fy, real link)
+{
+    real a = (real)tex[o00] + CLTEX_AFTER(link), b = (real)tex[o01];
+    real top = a + fx * (b - a);
+    real c = (real)tex[o10] + CLTEX_AFTER(top), d = (real)tex[o11];
+    real bot = c + fx * (d - c);
     return top + fy * (bot - top);
 }
 
-/* Catmull-Rom weights (Keys a = -1/2): interpolating, reproduces quadratics. */
+/* Bilinear fetch at uv. */
+CLTEX_INLINE real cltex_bilinear(__global const float *tex, int w, int h, real u, real v)
+{
+    int o00, o01, o10, o11;
+    real fx, fy;
+    cltex_bilinear_taps(w, h, u, v, &o00, &o01, &o10, &o11, &fx, &fy);
+    return cltex_bilinear_fetch(tex, o00, o01, o10, o11, fx, fy, fy);
+}
+
+/* Catmull-Rom weights (Keys a = -1/2): interpolating, reproduces quadratics. Bicubic
+ * sampling is in bump.cl (bump_derivs), over a footprint shared by all its samples. */
 #define CLTEX_CR_WEIGHTS(t, w0, w1, w2, w3)                                   \
     real w0 = (t) * ((t) * (REAL_C(-0.5) * (t) + REAL_C(1.0)) - REAL_C(0.5)); \
     real w1 = (t) * (t) * (REAL_C(1.5) * (t) - REAL_C(2.5)) + REAL_C(1.0);    \
     real w2 = (t) * ((t) * (REAL_C(-1.5) * (t) + REAL_C(2.0)) + REAL_C(0.5)); \
     real w3 = (t) * (t) * (REAL_C(0.5) * (t) - REAL_C(0.5));
-
-CLTEX_INLINE real cltex_cr_row(__global const float *row, int c0, int c1, int c2, int c3,
-                               real w0, real w1, real w2, real w3, real ref)
-{
-    return w0 * ((real)row[c0] - ref) + w1 * ((real)row[c1] - ref)
-         + w2 * ((real)row[c2] - ref) + w3 * ((real)row[c3] - ref);
-}
-
-/* Bicubic (Catmull-Rom) fetch at uv: 4 x 4 texels, summed as offsets from the nearest
- * lower-left texel so that a constant texture comes back exactly (the rounded weights
- * do not sum to 1 exactly). */
-CLTEX_INLINE real cltex_bicubic(__global const float *tex, int w, int h, real u, real v)
-{
-    real x = u * (real)w - REAL_C(0.5);
-    real y = (REAL_C(1.0) - v) * (real)h - REAL_C(0.5);
-    real x0 = cltex_floor(x), y0 = cltex_floor(y);
-    real fx = x - x0, fy = y - y0;
-    int ix = (int)x0, iy = (int)y0;
-    int c0 = cltex_wrap(ix - 1, w), c1 = cltex_wrap(ix, w);
-    int c2 = cltex_wrap(ix + 1, w), c3 = cltex_wrap(ix + 2, w);
-    CLTEX_CR_WEIGHTS(fx, a0, a1, a2, a3)
-    CLTEX_CR_WEIGHTS(fy, b0, b1, b2, b3)
-    int r1 = cltex_wrap(iy, h) * w;
-    real ref = (real)tex[r1 + c1];
-    real s = b0 * cltex_cr_row(tex + cltex_wrap(iy - 1, h) * w, c0, c1, c2, c3, a0, a1, a2, a3, ref);
-    s += b1 * cltex_cr_row(tex + r1, c0, c1, c2, c3, a0, a1, a2, a3, ref);
-    s += b2 * cltex_cr_row(tex + cltex_wrap(iy + 1, h) * w, c0, c1, c2, c3, a0, a1, a2, a3, ref);
-    s += b3 * cltex_cr_row(tex + cltex_wrap(iy + 2, h) * w, c0, c1, c2, c3, a0, a1, a2, a3, ref);
-    return ref + s;
-}
 
 /* 1 / sqrt(x), x > 0 and normal: rsqrt, native_rsqrt and 1 / sqrt are all out-of-line
  * calls in PoCL (they stop the vectoriser), so: the bit-level guess 0x5f375a86 - (bits >> 1)
@@ -94,7 +158,14 @@ CLTEX_INLINE real cltex_bicubic(__global const float *tex, int w, int h, real u,
 CLTEX_INLINE real cltex_rsqrt(real x)
 {
 #ifdef CLTEX_FP64
-    return 1.0 / sqrt(x);
+    /* double: guess 0x5fe6eb50c7b537a9 - (bits >> 1), four Newton steps (3.4e-2, 1.7e-3,
+     * 4.5e-6, 3e-11, then rounding): a few ulps, and no call (sqrt is one) */
+    double y = as_double(0x5fe6eb50c7b537a9L - (as_long(x) >> 1));
+    double hx = 0.5 * x;
+    y = y * (1.5 - hx * y * y);
+    y = y * (1.5 - hx * y * y);
+    y = y * (1.5 - hx * y * y);
+    return y * (1.5 - hx * y * y);
 #else
     float y = as_float(0x5f375a86 - (as_int(x) >> 1));
     float hx = 0.5f * x;
@@ -137,7 +208,11 @@ CLTEX_INLINE float cltex_powf(float x, float y)
     return x > 0.0f ? r : 0.0f;
 }
 
-/* IEC 61966-2-1 sRGB transfer functions on [0, 1] (input clipped). */
+/* IEC 61966-2-1 sRGB transfer functions on [0, 1] (input clipped). The encode is the
+ * costliest part of shading (~30% of render()), but the cheaper forms tried (a m^(5/12)
+ * 2^(5e/12) polynomial; this one without exp2f's clamps) tip LLVM's SLP pass into pairing
+ * the three channels' copies, which stops the vectoriser, and linking them with
+ * CLTEX_AFTER serialises them to no gain. */
 CLTEX_INLINE float cltex_linear_to_srgb(float c)
 {
     c = c < 0.0f ? 0.0f : (c > 1.0f ? 1.0f : c);

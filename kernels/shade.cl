@@ -6,14 +6,21 @@
  *     c = albedo * ambient + sum_l E_l (albedo max(n . L, 0) + ks [n . L > 0] max(n . H, 0)^shininess)
  * then sRGB-encoded (IEC 61966-2-1) unless CLTEX_LINEAR_OUT; misses get the background.
  *
- * Build options: CLTEX_LIGHTS (count, the light loop unrolls), CLTEX_ALBEDO 0 constant |
+ * Build options: CLTEX_LIGHTS (count, the light loop unrolls), CLTEX_POINT_LIGHTS (bit l
+ * set: light l is a point light; directional ones skip the per-pixel normalisation),
+ * CLTEX_FACE_VIEWER (bump_shade, see bump.cl), CLTEX_ALBEDO 0 constant |
  * 1 planar per-pixel buffer (linear RGB) | 2 sRGB texture sampled at uv (bilinear, repeat),
  * CLTEX_LINEAR_OUT. Lights: 8 floats each: type (0 directional, 1 point), x, y, z
  * (direction towards the light, unit; or position), r, g, b, unused.
- * g: the packed G-buffer (cltex.bump.pack_gbuffer planes: 0-2 position, 12-14 view, 15 mask).
+ * g: the device G-buffer (cltex.bump.device_gbuffer: `pad` leading values, then planes
+ * 0-2 position, 3-5 normal, ..., 12-14 view, 15 mask, 16-17 u, v).
+ * bump_shade: bump_normals (bump.cl) and shade fused, for render(): the normal never
+ * leaves registers. Both kernels vectorise (POCL_VECTORIZER_REMARKS=1: "vectorized loop
+ * (vectorization width: 8"); the texture albedo's three fetches are linked by CLTEX_AFTER,
+ * which SLP otherwise pairs (see color.h).
  */
 #define CLTEX_WRAP 0
-#include "color.h"
+#include "bump.cl"
 
 #ifndef CLTEX_LIGHTS
 #define CLTEX_LIGHTS 1
@@ -21,41 +28,52 @@
 #ifndef CLTEX_ALBEDO
 #define CLTEX_ALBEDO 0
 #endif
+#ifndef CLTEX_POINT_LIGHTS
+#define CLTEX_POINT_LIGHTS 0        /* bit l set: light l is a point light */
+#endif
 
-__kernel void shade(__global const float *g, __global const float *nrm, __global const float *alb,
-                    __global const float *uvb, int tw, int th,
-                    __constant const float *lights, int w, int h,
-                    float ar, float ag, float ab,          /* constant albedo (linear) */
-                    float amb_r, float amb_g, float amb_b, float ks, float shininess,
-                    float bg_r, float bg_g, float bg_b, __global float *out)
+#define CLTEX_SHADE_PARAMS                                                                 \
+    __global const float *alb, int tw, int th, __constant const float *lights,             \
+    float ar, float ag, float ab,                          /* constant albedo (linear) */  \
+    float amb_r, float amb_g, float amb_b, float ks, float shininess,                      \
+    float bg_r, float bg_g, float bg_b
+#define CLTEX_SHADE_ARGS alb, tw, th, lights, ar, ag, ab, amb_r, amb_g, amb_b, ks, shininess, \
+    bg_r, bg_g, bg_b
+
+/* The shaded colour of pixel i (g already offset by its pad) with unit normal n. */
+CLTEX_INLINE void cltex_shade_pixel(__global const float *g, int npix, int i,
+                                    float nx, float ny, float nz, CLTEX_SHADE_PARAMS,
+                                    __global float *out)
 {
-    int col = get_global_id(0), row = get_global_id(1);
-    int npix = w * h;
-    int i = row * w + col;
     float px = g[i], py = g[npix + i], pz = g[2 * npix + i];
     float vx = g[12 * npix + i], vy = g[13 * npix + i], vz = g[14 * npix + i];
     float m = g[15 * npix + i];
-    float nx = nrm[i], ny = nrm[npix + i], nz = nrm[2 * npix + i];
 #if CLTEX_ALBEDO == 1
     ar = alb[i]; ag = alb[npix + i]; ab = alb[2 * npix + i];
 #elif CLTEX_ALBEDO == 2
-    {
-        float u = uvb[i], v = uvb[npix + i];
-        ar = cltex_srgb_to_linear(cltex_bilinear(alb, tw, th, u, v));
-        ag = cltex_srgb_to_linear(cltex_bilinear(alb + tw * th, tw, th, u, v));
-        ab = cltex_srgb_to_linear(cltex_bilinear(alb + 2 * tw * th, tw, th, u, v));
+    {   /* one set of taps for the three planes; each plane's fetch after the previous */
+        float u = g[16 * npix + i], v = g[17 * npix + i];
+        int o00, o01, o10, o11;
+        float fx, fy;
+        cltex_bilinear_taps(tw, th, u, v, &o00, &o01, &o10, &o11, &fx, &fy);
+        int plane = tw * th;
+        ar = cltex_srgb_to_linear(cltex_bilinear_fetch(alb, o00, o01, o10, o11, fx, fy, fy));
+        ag = cltex_srgb_to_linear(cltex_bilinear_fetch(alb + plane, o00, o01, o10, o11, fx, fy, ar));
+        ab = cltex_srgb_to_linear(cltex_bilinear_fetch(alb + 2 * plane, o00, o01, o10, o11, fx, fy, ag));
     }
 #endif
     float cr = ar * amb_r, cg = ag * amb_g, cb = ab * amb_b;
 #pragma unroll
     for (int l = 0; l < CLTEX_LIGHTS; ++l) {
         __constant const float *L = lights + 8 * l;
-        float point = L[0];
-        float lx = L[1] - point * px, ly = L[2] - point * py, lz = L[3] - point * pz;
-        float d2 = lx * lx + ly * ly + lz * lz;
-        float inv = cltex_rsqrt(d2 > 1e-30f ? d2 : 1e-30f);
-        lx *= inv; ly *= inv; lz *= inv;
-        float fall = point > 0.5f ? inv * inv : 1.0f;          /* inverse square for points */
+        float lx = L[1], ly = L[2], lz = L[3], fall = 1.0f;      /* directional: unit already */
+        if ((CLTEX_POINT_LIGHTS >> l) & 1) {                    /* point (a constant per build) */
+            lx -= px; ly -= py; lz -= pz;
+            float d2 = lx * lx + ly * ly + lz * lz;
+            float inv = cltex_rsqrt(d2 > 1e-30f ? d2 : 1e-30f);
+            lx *= inv; ly *= inv; lz *= inv;
+            fall = inv * inv;                                   /* inverse square */
+        }
         float hx = lx + vx, hy = ly + vy, hz = lz + vz;
         float hl = hx * hx + hy * hy + hz * hz;
         float hk = cltex_rsqrt(hl > 1e-30f ? hl : 1e-30f);
@@ -77,4 +95,39 @@ __kernel void shade(__global const float *g, __global const float *nrm, __global
     out[i] = hit ? cr : bg_r;
     out[npix + i] = hit ? cg : bg_g;
     out[2 * npix + i] = hit ? cb : bg_b;
+}
+
+/* Shading with given normals nrm (3 planes). */
+__kernel void shade(__global const float *g, int pad, __global const float *nrm, int w, int h,
+                    CLTEX_SHADE_PARAMS, __global float *out)
+{
+    int col = get_global_id(0), row = get_global_id(1);
+    int npix = w * h;
+    int i = row * w + col;
+    float nx = nrm[i], ny = nrm[npix + i], nz = nrm[2 * npix + i];
+    cltex_shade_pixel(g + pad, npix, i, nx, ny, nz, CLTEX_SHADE_ARGS, out);
+}
+
+/* Bump mapping and shading in one pass (hd: the height planes of bump_derivs), regular
+ * frames only; then bump_shade_fix over the listed pixels (see bump_normals_fix). */
+__kernel void bump_shade(__global const float *g, __global const float *hd, int pad, int w,
+                         int h, float strength, int face_viewer, CLTEX_SHADE_PARAMS,
+                         __global float *out)
+{
+    int col = get_global_id(0), row = get_global_id(1);
+    int npix = w * h;
+    float nx, ny, nz;
+    cltex_bump_normal(g + pad, hd + pad, w, h, npix, col, row, strength, CLTEX_FACE(face_viewer), 0, &nx, &ny, &nz);
+    cltex_shade_pixel(g + pad, npix, row * w + col, nx, ny, nz, CLTEX_SHADE_ARGS, out);
+}
+
+__kernel void bump_shade_fix(__global const float *g, __global const float *hd, int pad, int w,
+                             int h, float strength, int face_viewer, CLTEX_SHADE_PARAMS,
+                             __global const int *idx, __global float *out)
+{
+    int i = idx[get_global_id(0)];
+    int npix = w * h;
+    float nx, ny, nz;
+    cltex_bump_normal(g + pad, hd + pad, w, h, npix, i % w, i / w, strength, CLTEX_FACE(face_viewer), 1, &nx, &ny, &nz);
+    cltex_shade_pixel(g + pad, npix, i, nx, ny, nz, CLTEX_SHADE_ARGS, out);
 }
