@@ -177,12 +177,14 @@ def _to_env_space(gb: GBuffer) -> GBuffer:
                    view_dir=_env_vectors(gb.view_dir))
 
 
-def _albedo(mat: MaterialSpec, positions: np.ndarray, runtime) -> np.ndarray:
-    """(N, 3) float32 linear albedo at world ``positions`` (N, 3)."""
+def _albedo(mat: MaterialSpec, positions: np.ndarray, runtime, footprint=None) -> np.ndarray:
+    """(N, 3) float32 linear albedo at world ``positions`` (N, 3); ``footprint`` (N,) the
+    pixels' world-space size, which band-limits a noise albedo (no octave finer than the
+    pixel: ``noise_at(footprint=)``)."""
     if mat.albedo_noise is None:
         return np.broadcast_to(np.asarray(mat.albedo, np.float32), positions.shape).copy()
     noise = _noise(mat.albedo_noise)
-    t = noise_at(np.asarray(positions, np.float32), noise, runtime=runtime)
+    t = noise_at(np.asarray(positions, np.float32), noise, footprint=footprint, runtime=runtime)
     t = np.asarray(t, np.float32)
     if noise.pattern == "fbm":
         t = (t + np.float32(1.0)) * np.float32(0.5)
@@ -360,7 +362,9 @@ def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings
     else:
         mesh = _scene_mesh(prep).mesh
         items = np.concatenate([p for _, p in lists]) if lists else np.zeros(0, np.int32)
-        ch = raster._resolve(mesh, frame, items, runtime=runtime)
+        # the footprint channels only when a noise albedo will read them
+        want_fp = any(prep.materials[i].albedo_noise is not None for i, _ in lists)
+        ch = raster._resolve(mesh, frame, items, footprint=want_fp, runtime=runtime)
         out = np.zeros((frame.winner.size, 3), np.float32)
     t1 = clock()
     normals_of = {}
@@ -374,7 +378,11 @@ def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings
         else:
             normals = sub.normal[0]
         normals_of[i] = normals
-        albedo = _albedo(mat, sub.position[0], runtime)
+        fp = None
+        if mat.albedo_noise is not None and "dp_dx" in ch:
+            fp = np.maximum(np.linalg.norm(ch["dp_dx"][a:b], axis=1),
+                            np.linalg.norm(ch["dp_dy"][a:b], axis=1))
+        albedo = _albedo(mat, sub.position[0], runtime, footprint=fp)
         color = shade(sub, normals[None], lights=prep.lights, albedo=albedo[None],
                       ks=mat.specular, shininess=mat.shininess, srgb=False, runtime=runtime)[0]
         if mat.reflectivity > 0:
