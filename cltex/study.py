@@ -791,7 +791,7 @@ def _figure(width: float, height: float):
     try:
         from matplotlib.figure import Figure
     except ImportError:
-        raise CltexError("study: charts need matplotlib; pip install 'cltex[bench]'") from None
+        raise CltexError("study: charts need matplotlib; pip install 'cltex[charts]'") from None
     fig = Figure(figsize=(width, height), dpi=100)
     return fig, fig.subplots()
 
