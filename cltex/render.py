@@ -448,6 +448,23 @@ def _cube_cameras(center):
     return cams
 
 
+def capture_size(mesh, camera: Camera, height: int, limit: int) -> int:
+    """Cube face size for a mirror's capture: no larger than the frame can show.
+
+    A convex mirror of on-screen diameter D pixels shows the whole sphere of directions
+    over its disc, pi (D/2)^2 pixels for 4 pi steradians; a cube of face N has 6 N^2
+    texels, so texels match pixels at N = sqrt(pi / 24) D = 0.36 D. Rounded to a power of
+    two, between 16 and ``limit`` (the environment's face size)."""
+    eye, fwd, _, _ = camera.basis()
+    lo, hi = mesh.bounds
+    centre = (lo + hi) / 2
+    radius = float(np.linalg.norm(mesh.vertices - centre, axis=1).max())
+    dist = max(float((centre - eye) @ fwd), radius * 1.01)
+    diameter = 2 * radius / (dist * math.tan(math.radians(camera.fov) / 2)) * height / 2
+    n = 2 ** round(math.log2(max(0.36 * diameter, 1.0)))
+    return int(min(max(n, 16), max(limit, 16)))
+
+
 def capture_cube(prep: Prepared, center, size: int, *, exclude=(), runtime=None,
                  timings=None) -> envmap.EnvMap:
     """The first pass of the two-pass method: the scene (minus ``exclude``) and its
@@ -495,7 +512,8 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
         cubes = {}
         for i, (obj, mat) in enumerate(zip(prep.objects, prep.materials)):
             if mat.reflectivity >= MIRROR_THRESHOLD and len(prep.objects) > 1:
-                cubes[i] = capture_cube(prep, obj.translate, scene.environment.size // 2,
+                size = capture_size(prep.meshes[i], camera, h, scene.environment.size)
+                cubes[i] = capture_cube(prep, obj.translate, size,
                                         exclude=(i,), runtime=rt, timings=timings)
         linear = _shade(prep, main.result(), cubes=cubes, runtime=rt, timings=timings,
                         aux=aux)[0]

@@ -148,3 +148,17 @@ def test_bump_on_the_object_box_equals_the_whole_frame(runtime):
                            NoiseHeight(_noise(mat.bump_noise)), scheme="analytic",
                            strength=mat.bump_strength, face_viewer=True, runtime=runtime)
     np.testing.assert_allclose(got, full[sel], atol=1e-6)
+
+
+def test_capture_size_follows_what_the_frame_shows():
+    """The mirror's cube is no larger than its disc on screen can show (N ~ 0.36 D, a power
+    of two), so it doubles with the output height, and stays within [16, the env size]."""
+    from cltex.render import capture_size, object_mesh
+
+    s = default_scene()
+    cam = Camera(s.camera.eye, s.camera.target, s.camera.up, s.camera.fov)
+    chrome = next(o for o in s.objects if o.material == "chrome")
+    m = object_mesh(chrome)
+    sizes = [capture_size(m, cam, h, 4096) for h in (256, 512, 1024, 2048)]
+    assert sizes == [sizes[0] * 2 ** k for k in range(4)]
+    assert capture_size(m, cam, 8192, 256) == 256 and capture_size(m, cam, 8, 256) == 16
