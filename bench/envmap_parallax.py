@@ -39,17 +39,9 @@ CUBE = 256
 
 def sphere_orthographic(r: float, pixels: int = PIXELS):
     """G-buffer of the sphere |p| = r seen along +Z orthographically (eye at -Z)."""
-    c = ((np.arange(pixels) + 0.5) / pixels * 2 - 1)
-    x, y = np.meshgrid(c, -c)
-    rr = x * x + y * y
-    hit = rr < 1
-    n = np.stack([x, y, -np.sqrt(np.maximum(1 - rr, 0))], -1) * hit[..., None]
-    v = np.zeros_like(n)
-    v[..., 2] = -1.0
-    v *= hit[..., None]
-    z3 = np.zeros_like(n)
-    return GBuffer(position=r * n, normal=n, p_u=z3, p_v=z3, uv=np.zeros(hit.shape + (2,)),
-                   depth=hit * 1.0, mask=hit * 1.0, view_dir=v)
+    from cltex.study import orthographic_sphere
+
+    return orthographic_sphere(r, pixels)
 
 
 def reference(g: GBuffer) -> np.ndarray:

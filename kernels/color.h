@@ -152,29 +152,6 @@ CLTEX_INLINE real cltex_bilinear(__global const float *tex, int w, int h, real u
     real w2 = (t) * ((t) * (REAL_C(-1.5) * (t) + REAL_C(2.0)) + REAL_C(0.5)); \
     real w3 = (t) * (t) * (REAL_C(0.5) * (t) - REAL_C(0.5));
 
-/* 1 / sqrt(x), x > 0 and normal: rsqrt, native_rsqrt and 1 / sqrt are all out-of-line
- * calls in PoCL (they stop the vectoriser), so: the bit-level guess 0x5f375a86 - (bits >> 1)
- * (error < 3.5%) and three Newton steps (relative error ~1e-7), as envmap.cl does. */
-CLTEX_INLINE real cltex_rsqrt(real x)
-{
-#ifdef CLTEX_FP64
-    /* double: guess 0x5fe6eb50c7b537a9 - (bits >> 1), four Newton steps (3.4e-2, 1.7e-3,
-     * 4.5e-6, 3e-11, then rounding): a few ulps, and no call (sqrt is one) */
-    double y = as_double(0x5fe6eb50c7b537a9L - (as_long(x) >> 1));
-    double hx = 0.5 * x;
-    y = y * (1.5 - hx * y * y);
-    y = y * (1.5 - hx * y * y);
-    y = y * (1.5 - hx * y * y);
-    return y * (1.5 - hx * y * y);
-#else
-    float y = as_float(0x5f375a86 - (as_int(x) >> 1));
-    float hx = 0.5f * x;
-    y = y * (1.5f - hx * y * y);
-    y = y * (1.5f - hx * y * y);
-    return y * (1.5f - hx * y * y);
-#endif
-}
-
 /* log2 and exp2 without calls (PoCL's are out of line): exponent from the bits, and
  * minimax-style polynomials; relative error about 1e-7 over the ranges used here
  * (x > 0 for log2, |x| < 126 for exp2). Enough for shading exponents and sRGB. */

@@ -116,4 +116,27 @@ CLTEX_INLINE real cltex_split(real base, real rest, int *c)
     return s - k;
 }
 
+/* 1 / sqrt(x), x > 0 and normal: rsqrt, native_rsqrt and 1 / sqrt are all out-of-line
+ * calls in PoCL (they stop the vectoriser), so: the bit-level guess 0x5f375a86 - (bits >> 1)
+ * (error < 3.5%) and three Newton steps (relative error ~1e-7). */
+CLTEX_INLINE real cltex_rsqrt(real x)
+{
+#ifdef CLTEX_FP64
+    /* double: guess 0x5fe6eb50c7b537a9 - (bits >> 1), four Newton steps (3.4e-2, 1.7e-3,
+     * 4.5e-6, 3e-11, then rounding): a few ulps, and no call (sqrt is one) */
+    double y = as_double(0x5fe6eb50c7b537a9L - (as_long(x) >> 1));
+    double hx = 0.5 * x;
+    y = y * (1.5 - hx * y * y);
+    y = y * (1.5 - hx * y * y);
+    y = y * (1.5 - hx * y * y);
+    return y * (1.5 - hx * y * y);
+#else
+    float y = as_float(0x5f375a86 - (as_int(x) >> 1));
+    float hx = 0.5f * x;
+    y = y * (1.5f - hx * y * y);
+    y = y * (1.5f - hx * y * y);
+    return y * (1.5f - hx * y * y);
+#endif
+}
+
 #endif /* CLTEX_COMMON_H */

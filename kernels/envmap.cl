@@ -15,7 +15,7 @@
  * ring's corner texel is the mean of the three texels at the cube corner), so seamless
  * bilinear is plain bilinear; a 2D map is (C, H, W); results are
  * planar (C, count). No builtin calls in float builds (PoCL keeps floor, sqrt, atan2...
- * out of line, which stops its work-item loop vectoriser): cltex_floor, envmap_rsqrt,
+ * out of line, which stops its work-item loop vectoriser): cltex_floor, cltex_rsqrt,
  * envmap_atan2 and cltex_sin_turns instead. No bounds checks: the host launches exact
  * sizes (a multiple of 16 plus a tail launch with a global offset).
  *
@@ -105,7 +105,7 @@ __kernel void envmap_resample(__global const float *src, int n0, int n1, ENVMAP_
             x = f < 2 ? mm : sa;
             y = (f >> 1) == 1 ? mm : tb;
             z = f < 2 ? sa : (f < 4 ? tb : mm);
-            real r = envmap_rsqrt(REAL_C(1.0) + a * a + b * b);
+            real r = cltex_rsqrt(REAL_C(1.0) + a * a + b * b);
             wgt = r * r * r;
 #elif CLTEX_DST == 1
             /* sin and cos of the longitude per column and of the latitude per row come

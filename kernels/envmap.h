@@ -23,21 +23,6 @@
 
 #define ENV_C CLTEX_CHANNELS
 
-/* 1/sqrt(q), q > 0 and normal: the bit-level first guess 0x5f375a86 - (bits >> 1)
- * (error < 3.5%) and three Newton steps (rel. error ~1e-7). native_rsqrt is an
- * out-of-line call in PoCL, which stops the vectoriser. Double builds use the builtin. */
-CLTEX_INLINE real envmap_rsqrt(real q)
-{
-#ifdef CLTEX_FP64
-    return rsqrt(q);
-#else
-    real y = as_float(0x5f375a86 - (as_int(q) >> 1));
-    real hq = 0.5f * q;
-    y = y * (1.5f - hq * y * y);
-    y = y * (1.5f - hq * y * y);
-    return y * (1.5f - hq * y * y);
-#endif
-}
 
 /* sqrt(q), q >= 0 (0 gives 0). */
 CLTEX_INLINE real envmap_sqrt(real q)
@@ -46,7 +31,7 @@ CLTEX_INLINE real envmap_sqrt(real q)
     return sqrt(q);
 #else
     real qs = q > 1e-30f ? q : 1e-30f;
-    return q > 0.0f ? q * envmap_rsqrt(qs) : 0.0f;
+    return q > 0.0f ? q * cltex_rsqrt(qs) : 0.0f;
 #endif
 }
 
@@ -170,14 +155,14 @@ CLTEX_INLINE void envmap_latlong_uv(real x, real y, real z, real *u, real *v)
 
 CLTEX_INLINE void envmap_sphere_uv(real x, real y, real z, real *u, real *v)
 {
-    real k = envmap_rsqrt(x * x + y * y + z * z);
+    real k = cltex_rsqrt(x * x + y * y + z * z);
     x *= k;
     y = y * k + REAL_C(0.0) * x;     /* chained: no SLP pairs (see envmap_cube) */
     z = z * k + REAL_C(0.0) * y;
     real zp = z + REAL_C(1.0);
     real q = x * x + y * y + zp * zp;
     int sing = q < REAL_C(1e-12);
-    real im = REAL_C(0.5) * envmap_rsqrt(sing ? REAL_C(1.0) : q);   /* 1/m */
+    real im = REAL_C(0.5) * cltex_rsqrt(sing ? REAL_C(1.0) : q);   /* 1/m */
     real uu = sing ? REAL_C(1.0) : x * im + REAL_C(0.5);
     *u = uu;
     *v = sing ? REAL_C(0.5) : REAL_C(0.5) - y * im + REAL_C(0.0) * uu;   /* 1 - t */
@@ -185,7 +170,7 @@ CLTEX_INLINE void envmap_sphere_uv(real x, real y, real z, real *u, real *v)
 
 CLTEX_INLINE void envmap_angular_uv(real x, real y, real z, real *u, real *v)
 {
-    real k = envmap_rsqrt(x * x + y * y + z * z);
+    real k = cltex_rsqrt(x * x + y * y + z * z);
     x *= k;
     y = y * k + REAL_C(0.0) * x;
     z = z * k + REAL_C(0.0) * y;

@@ -26,7 +26,7 @@
 
 /* 1 / sqrt(x) for x > 0 and normal without a call (PoCL's rsqrt is out of line): the
  * bit-level guess 0x5f375a86 - (bits >> 1) and three Newton steps (~1e-7 relative), as
- * cltex_rsqrt in color.h. */
+ * cltex_rsqrt in common.h. */
 CLTEX_INLINE float gb_rsqrt(float x)
 {
     float y = as_float(0x5f375a86 - (as_int(x) >> 1));

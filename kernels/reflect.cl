@@ -31,7 +31,7 @@
 CLTEX_INLINE void reflect_normalize(real *x, real *y, real *z)
 {
     real q = *x * *x + *y * *y + *z * *z;
-    real k = envmap_rsqrt(q > REAL_C(1e-30) ? q : REAL_C(1e-30));
+    real k = cltex_rsqrt(q > REAL_C(1e-30) ? q : REAL_C(1e-30));
     *x *= k;
     *y = *y * k + REAL_C(0.0) * *x;   /* chained: no SLP pairs */
     *z = *z * k + REAL_C(0.0) * *y;
