@@ -196,3 +196,22 @@ def test_binary_cache_is_used_and_survives_a_corrupt_file(tmp_path, monkeypatch)
     prg = Runtime().program("noise.cl", OPTIONS)   # rebuilt from source, binary rewritten
     assert prg.get_info(__import__("pyopencl").program_info.NUM_KERNELS) > 0
     assert bins[0].read_bytes() != b"garbage"
+
+
+def test_no_platform_says_how_to_get_pocl(monkeypatch, capsys):
+    """With no OpenCL platform at all: a DeviceError naming the PoCL wheel, and the CLI
+    prints it as one line and exits 1."""
+    import pyopencl as cl
+
+    import cli
+    from cltex.errors import DeviceError
+
+    def none():
+        raise cl.LogicError("clGetPlatformIDs failed: PLATFORM_NOT_FOUND_KHR")
+
+    monkeypatch.setattr(cl, "get_platforms", none)
+    with pytest.raises(DeviceError, match="pocl-binary-distribution"):
+        Runtime()
+    assert cli.main(["devices"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pip install pocl-binary-distribution" in err[0]
