@@ -398,3 +398,25 @@ def test_glossy_levels_are_phong_lobes():
     assert integral(lev[2]) == pytest.approx(integral(env), rel=0.05)
     got = E.sample_lod(env, sun, 0.5, levels=lev)
     assert np.all(np.isfinite(got))
+
+
+def test_glossy_levels_match_the_phong_lobe_in_closed_form():
+    """For a linear environment L(w) = c + k (a . w) the normalised Phong lobe
+    max(d . w, 0)^e has the closed form c + k (a . d) (e + 1) / (e + 2) (the lobe's mean
+    direction is d (e + 1)/(e + 2)): each prefiltered level must give it at its texel
+    centres, within 1e-3 for faces of 2 texels and more (source discretisation)."""
+    n0 = 64
+    d = E.texel_directions("cube", n0).reshape(-1, 3)
+    a = np.array([0.3, -0.5, 0.8])
+    a /= np.linalg.norm(a)
+    L = 0.5 + 0.4 * d @ a
+    env = E.EnvMap("cube", np.repeat(L.reshape(1, 6, n0, n0), 3, 0).astype(np.float32))
+    for lev in E.glossy_pyramid(env)[1:]:
+        n = lev.size
+        if n < 2:
+            continue
+        e = max(1.0, n * n / 4)   # glossy_pyramid's default exponent for this level
+        dd = E.texel_directions("cube", n).reshape(-1, 3)
+        want = 0.5 + 0.4 * (dd @ a) * (e + 1) / (e + 2)
+        for c in range(3):
+            assert np.abs(lev.data[c].reshape(-1) - want).max() < 1e-3, f"level of size {n}"
