@@ -92,13 +92,7 @@ def sphere_gbuffer_banded(n, camera=CAMERA, band=256) -> G.GBuffer:
         y = (1 - (rows + 0.5) / n * 2) * t
         d = fwd + x[None, :, None] * right + y[:, None, None] * up
         d = d / np.linalg.norm(d, axis=-1, keepdims=True)
-        b = d @ eye
-        disc = b * b - (eye @ eye - 1.0)
-        hit = disc >= 0
-        tt = -b - np.sqrt(np.where(hit, disc, 0.0))
-        hit &= tt > 0
-        p = eye + tt[..., None] * d
-        p /= np.linalg.norm(p, axis=-1, keepdims=True)
+        hit, p = G.unit_sphere_hits(d, eye)
         u = np.mod(np.arctan2(p[..., 1], p[..., 0]) / (2 * np.pi), 1.0)
         v = np.arccos(np.clip(-p[..., 2], -1, 1)) / np.pi
         _, pu, pv = G.sphere_frame(u, v)

@@ -22,21 +22,8 @@ from cltex import shade as S           # noqa: E402
 from cltex.imageio import write_image  # noqa: E402
 
 
-def height(A, k=3):
-    def f(u, v):
-        c, s = np.cos(2 * np.pi * k * u), np.sin(2 * np.pi * k * u)
-        sv, cv = np.sin(np.pi * v), np.cos(np.pi * v)
-        return A * c * sv ** 2, -A * 2 * np.pi * k * s * sv ** 2, A * c * 2 * np.pi * sv * cv
-    return f
-
-
-def exact(uv, f):
-    u, v = uv[..., 0].astype(np.float64), uv[..., 1].astype(np.float64)
-    p, pu, pv = G.sphere_frame(u, v)
-    d, du, dv = (a[..., None] for a in f(u, v))
-    n = np.cross((1 + d) * pu + du * p, (1 + d) * pv + dv * p)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+height = B.sphere_test_height
+exact = B.displaced_sphere_normal
 
 
 def texture(f, W=1024, H=512):

@@ -36,19 +36,8 @@ from pathlib import Path
 
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def _median_run(fn, repeat):
-    runs = []
-    for _ in range(repeat):
-        t = {}
-        t0, c0 = time.perf_counter(), time.process_time()
-        fn(t)
-        t["total_s"] = time.perf_counter() - t0
-        t["cpu_s"] = time.process_time() - c0
-        runs.append(t)
-    keys = set.intersection(*(set(r) for r in runs))
-    return {k: statistics.median(r[k] for r in runs) for k in keys}
+sys.path.insert(0, str(ROOT / "bench"))
+from render_gbuffer import median_run as _median_run  # noqa: E402  one timing helper for both
 
 
 def gbuffer_100k(size: int, repeat: int) -> None:

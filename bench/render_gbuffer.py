@@ -27,7 +27,9 @@ from cltex.raster import rasterize, uv_gbuffer
 STAGES = ("transform_clip_s", "candidates_s", "edge_test_s", "z_resolve_s", "interpolate_s")
 
 
-def _median_run(fn, repeat):
+def median_run(fn, repeat):
+    """Call fn(timings) ``repeat`` times; the median of each key present in every run,
+    plus wall (total_s) and process CPU time (cpu_s)."""
     runs = []
     for _ in range(repeat):
         t = {}
@@ -36,7 +38,8 @@ def _median_run(fn, repeat):
         t["total_s"] = time.perf_counter() - t0
         t["cpu_s"] = time.process_time() - c0
         runs.append(t)
-    return {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+    keys = set.intersection(*(set(r) for r in runs))
+    return {k: statistics.median(r[k] for r in runs) for k in keys}
 
 
 def _row(name, t):
@@ -76,11 +79,11 @@ def main(argv=None) -> int:
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name, mesh, cull in (("100k torus", big, False), ("100k torus, cull", big, True),
                              ("scene", scene, False), ("scene, cull", scene, True)):
-        t = _median_run(lambda d: rasterize(mesh, cam, n, cull_backfaces=cull, timings=d),
+        t = median_run(lambda d: rasterize(mesh, cam, n, cull_backfaces=cull, timings=d),
                         args.repeat)
         print(_row(name, t))
 
-    t = _median_run(lambda d: uv_gbuffer(big, n, margin=16), max(1, args.repeat // 2))
+    t = median_run(lambda d: uv_gbuffer(big, n, margin=16), max(1, args.repeat // 2))
     print(f"\nuv_gbuffer(100k torus, {n}^2, margin 16): {1e3 * t['total_s']:.0f} ms "
           f"(CPU {1e3 * t['cpu_s']:.0f} ms)")
 

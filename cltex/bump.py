@@ -226,6 +226,31 @@ def derivatives_reference(height, u, v, *, scheme: str = "central", filter: str 
     return c, du, dv
 
 
+def sphere_test_height(A: float, k: int = 3):
+    """An analytic height on the unit sphere, smooth and 0 at the poles, with its exact
+    derivatives: d(u, v) = A cos(2 pi k u) sin^2(pi v); returns f(u, v) -> (d, d_u, d_v).
+    Used by the tests, benchmarks and study as the displaced-sphere check."""
+    def f(u, v):
+        c, s = np.cos(2 * np.pi * k * u), np.sin(2 * np.pi * k * u)
+        sv, cv = np.sin(np.pi * v), np.cos(np.pi * v)
+        return A * c * sv ** 2, -A * 2 * np.pi * k * s * sv ** 2, A * c * 2 * np.pi * sv * cv
+    return f
+
+
+def displaced_sphere_normal(uv, f) -> np.ndarray:
+    """Exact unit normal (..., 3) float64 of the displaced unit sphere q = (1 + d) p
+    (``gbuffer.sphere_frame``): q_u x q_v with q_u = (1 + d) p_u + d_u p, at uv (..., 2),
+    for a height ``f(u, v) -> (d, d_u, d_v)``; NaN at the exact poles (0 / 0)."""
+    from .gbuffer import sphere_frame
+
+    u, v = np.asarray(uv[..., 0], np.float64), np.asarray(uv[..., 1], np.float64)
+    p, pu, pv = sphere_frame(u, v)
+    d, du, dv = (np.asarray(a, np.float64)[..., None] for a in f(u, v))
+    n = np.cross((1 + d) * pu + du * p, (1 + d) * pv + dv * p)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
 def perturb_reference(gbuffer: GBuffer, d, du, dv, *, strength: float = 1.0,
                       face_viewer: bool = False) -> np.ndarray:
     """Blinn's formula literally, float64: n = p_u x p_v oriented like the G-buffer normal

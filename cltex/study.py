@@ -371,25 +371,8 @@ def _noise(sizes: Sizes, rt: Runtime, bar_factory):
 BUMP_AMPLITUDE = 0.002
 
 
-def bump_height(A: float, k: int = 3):
-    """d(u, v) = A cos(2 pi k u) sin^2(pi v) with d_u, d_v: the height of
-    bench/bump_chart.py (smooth on the sphere, 0 at the poles)."""
-    def f(u, v):
-        c, s = np.cos(2 * np.pi * k * u), np.sin(2 * np.pi * k * u)
-        sv, cv = np.sin(np.pi * v), np.cos(np.pi * v)
-        return A * c * sv ** 2, -A * 2 * np.pi * k * s * sv ** 2, A * c * 2 * np.pi * sv * cv
-    return f
-
-
-def displaced_normal(uv, f) -> np.ndarray:
-    """Exact unit normal (..., 3) float64 of the displaced unit sphere (1 + d) p at the
-    uv (..., 2); NaN where it is undefined (the poles)."""
-    u, v = np.asarray(uv[..., 0], np.float64), np.asarray(uv[..., 1], np.float64)
-    p, pu, pv = sphere_frame(u, v)
-    d, du, dv = (np.asarray(a, np.float64)[..., None] for a in f(u, v))
-    n = np.cross((1 + d) * pu + du * p, (1 + d) * pv + dv * p)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+bump_height = B.sphere_test_height
+displaced_normal = B.displaced_sphere_normal
 
 
 def height_array(f, width: int) -> np.ndarray:

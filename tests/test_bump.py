@@ -136,23 +136,8 @@ def test_constant_height_leaves_normals_unchanged_exactly():
 
 
 # The sphere: error against the exact displaced surface ---------------------------------
-def sphere_height(A, k=3):
-    """d = A cos(2 pi k u) sin^2(pi v) and its exact derivatives."""
-    def f(u, v):
-        c, s = np.cos(2 * np.pi * k * u), np.sin(2 * np.pi * k * u)
-        sv, cv = np.sin(np.pi * v), np.cos(np.pi * v)
-        return A * c * sv ** 2, -A * 2 * np.pi * k * s * sv ** 2, A * c * 2 * np.pi * sv * cv
-    return f
-
-
-def exact_displaced_normal(uv, f):
-    """Unit normal of q = p + d n/|n| = (1 + d) p: q_u x q_v with q_u = (1 + d) p_u + d_u p."""
-    u, v = uv[..., 0].astype(np.float64), uv[..., 1].astype(np.float64)
-    p, pu, pv = G.sphere_frame(u, v)
-    d, du, dv = (a[..., None] for a in f(u, v))
-    n = np.cross((1 + d) * pu + du * p, (1 + d) * pv + dv * p)
-    with np.errstate(invalid="ignore", divide="ignore"):    # exact poles: 0 / 0, never hit
-        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+sphere_height = B.sphere_test_height          # d = A cos(2 pi k u) sin^2(pi v), exact derivatives
+exact_displaced_normal = B.displaced_sphere_normal   # float64 closed form of (1 + d) p
 
 
 def lecture_sign_normal(uv, f):
