@@ -39,6 +39,7 @@ from .runtime import Runtime, resolve
 
 PROJECTIONS = ref.PROJECTIONS            # cube, latlong, sphere, angular
 FILTERS = ref.FILTERS                    # nearest, bilinear, seamless
+STORAGES = ("float32", "half")           # a cube's texels on the device (see _device_cube)
 LATLONG_AXES = tuple(ref.LATLONG_AXES)   # y_up, y_up_mirrored, z_up
 CUBE_LAYOUTS = ("hcross", "vcross", "strip", "vstrip", "faces")
 LAYOUTS = CUBE_LAYOUTS + ("latlong", "sphere", "angular")
@@ -296,11 +297,23 @@ def save(env: EnvMap, path, layout: str | None = None, *, srgb: bool | None = No
 
 
 # Device execution ----------------------------------------------------------------------
-def _options(src: EnvMap, filter: str, real, dst: str | None = None, k: int = 1):
+def _check_storage(src: EnvMap, storage: str) -> None:
+    if storage not in STORAGES:
+        raise InputError(f"storage: expected one of {', '.join(STORAGES)}, got {storage!r}")
+    if storage != "float32" and src.projection != "cube":
+        raise InputError(f"storage: {storage!r} is for cube maps; a {src.projection} map "
+                         "is stored as float32")
+
+
+def _options(src: EnvMap, filter: str, real, dst: str | None = None, k: int = 1,
+             storage: str = "float32"):
     if filter not in FILTERS:
         raise InputError(f"filter: expected one of {', '.join(FILTERS)}, got {filter!r}")
+    _check_storage(src, storage)
     opts = [f"-DCLTEX_SRC={PROJECTIONS.index(src.projection)}",
             f"-DCLTEX_FILTER={FILTERS.index(filter)}", f"-DCLTEX_CHANNELS={src.channels}"]
+    if storage != "float32":
+        opts.append(f"-DCLTEX_STORAGE={STORAGES.index(storage)}")
     if dst is not None:
         opts += [f"-DCLTEX_DST={PROJECTIONS.index(dst)}", f"-DCLTEX_SUPER={k}"]
     if real is np.float64:
@@ -308,8 +321,8 @@ def _options(src: EnvMap, filter: str, real, dst: str | None = None, k: int = 1)
     return tuple(opts)
 
 
-def _src_args(rt, env: EnvMap, real):
-    buf = _upload(rt, env)
+def _src_args(rt, env: EnvMap, real, storage: str = "float32"):
+    buf = _upload(rt, env, storage)
     n0 = env.data.shape[-1]
     n1 = env.data.shape[-2]
     m = ref.LATLONG_AXES[env.latlong_axes]
@@ -342,13 +355,72 @@ def _cached(rt, key_obj, kind: str, make):
     return value
 
 
-def _upload(rt, env: EnvMap):
-    """Device copy of env.data (a cube padded by ``pad_cube``), cached per runtime. A padded
-    cube (fresh, page-aligned memory) is wrapped as it is (``_host_buffer``: on a CPU device
-    no 19 MB copy)."""
+def _upload(rt, env: EnvMap, storage: str = "float32"):
+    """Device copy of env.data, cached per runtime: a cube padded (and packed) on the device
+    by ``_device_cube``, a 2D map as it is."""
     if env.projection == "cube":
-        return _cached(rt, env.data, "data", lambda: _host_buffer(rt, pad_cube(env.data)))
+        return _cached(rt, env.data, "cube-" + storage, lambda: _device_cube(rt, env.data, storage))
     return _cached(rt, env.data, "data", lambda: rt.to_device(env.data))
+
+
+def _device_cube(rt, data: np.ndarray, storage: str):
+    """The cube (C, 6, N, N) on the device, padded as ``pad_cube`` pads it, in the layout of
+    ``storage``: "float32" planar (C, 6, N + 2, N + 2), bit for bit ``pad_cube(data)``;
+    "half" planar (ceil(C / 2), 6, N + 2, N + 2) words of two IEEE half floats (kernels/envmap.h;
+    relative error 2^-11, 4.9e-4, at most, and values clamped to 65504). Two kernels:
+    the interior copy (contiguous, vectorised) and the listed ring texels
+    (``_ring_entries``); the source is read in place on a CPU device."""
+    import pyopencl as cl
+
+    c, _, n, _ = data.shape
+    np2 = n + 2
+    opts = (f"-DCLTEX_CHANNELS={c}", f"-DCLTEX_STORAGE={STORAGES.index(storage)}")
+    words = (c if storage == "float32" else (c + 1) // 2) * 6 * np2 * np2
+    dst = cl.Buffer(rt.context, cl.mem_flags.READ_WRITE, words * 4)
+    src = _host_buffer(rt, data)
+    inner = rt.kernel(_KERNEL_FILE, "envmap_pack_interior", opts)
+    inner.set_args(src, np.int32(n), dst)
+    _launch(rt, inner, (n, n, 6))
+    ent, count = _ring_entries(rt, n, storage == "half" and c % 2 == 1)
+    ring = rt.kernel(_KERNEL_FILE, "envmap_pack_ring", opts)
+    ring.set_args(src, np.int32(n), ent, dst)
+    _launch(rt, ring, (count,))
+    rt.queue.finish()
+    src.release()
+    return dst
+
+
+def _ring_entries(rt, n: int, pairs: bool):
+    """(device table, entry count) for ``envmap_pack_ring``: 8 ints per padded texel to
+    write, d, its three sources, its right neighbour's three, flags (kernels/envmap.cl);
+    the ring of every face, and column N - 1 too when ``pairs`` (half storage, odd C).
+    Cached per runtime and (n, pairs)."""
+    def make():
+        dst, src, cdst, three = _ring_index(n)
+        np2 = n + 2
+        total = 6 * np2 * np2
+        s3 = np.zeros((total, 3), np.int32)
+        corner = np.zeros(total, np.int32)
+        f, j, i = np.meshgrid(np.arange(6), np.arange(n), np.arange(n), indexing="ij")
+        s3[((f * np2 + j + 1) * np2 + i + 1).ravel()] = ((f * n + j) * n + i).ravel()[:, None]
+        s3[dst] = src[:, None]
+        s3[cdst] = three.T
+        corner[cdst] = 1
+        rows = np.concatenate([dst, cdst])
+        if pairs:
+            rows = np.concatenate([rows, ((np.arange(6)[:, None] * np2 + np.arange(n) + 1) * np2 + n).ravel()])
+        right = np.minimum(rows + 1, total - 1)
+        ent = np.empty((len(rows), 8), np.int32)
+        ent[:, 0] = rows
+        ent[:, 1:4] = s3[rows]
+        ent[:, 4:7] = s3[right]
+        ent[:, 7] = corner[rows] | (corner[right] << 1)
+        return rt.to_device(ent), len(rows)
+    key = _ring_keys.setdefault((n, pairs), np.empty(0))
+    return _cached(rt, key, "ring", make)
+
+
+_ring_keys: dict = {}
 
 
 _PAGE = 4096
@@ -500,7 +572,7 @@ def _planar(d: np.ndarray, real) -> np.ndarray:
 
 
 def sample(env: EnvMap, directions, filter: str = "seamless", *, dtype=np.float32,
-           runtime: Runtime | str | None = None) -> np.ndarray:
+           storage: str = "float32", runtime: Runtime | str | None = None) -> np.ndarray:
     """Look ``env`` up along ``directions``.
 
     Parameters
@@ -509,6 +581,8 @@ def sample(env: EnvMap, directions, filter: str = "seamless", *, dtype=np.float3
     directions : (..., 3) float, finite and non-zero (need not be unit length)
     filter : "nearest", "bilinear" or "seamless" (2D maps: "seamless" is bilinear)
     dtype : float32, or float64 (the device's fp64 variant, for accuracy checks)
+    storage : a cube's texels on the device, "float32" or "half" (IEEE half floats: half
+        the gathers and memory, relative error up to 4.9e-4; see ``_device_cube``)
 
     Returns
     -------
@@ -525,11 +599,11 @@ def sample(env: EnvMap, directions, filter: str = "seamless", *, dtype=np.float3
     rt = resolve(runtime)
     if real is np.float64:
         rt.require_fp64("dtype=float64")
-    kern = rt.kernel(_KERNEL_FILE, "envmap_sample", _options(env, filter, real))
+    kern = rt.kernel(_KERNEL_FILE, "envmap_sample", _options(env, filter, real, storage=storage))
     dirs = _host_buffer(rt, planar)
     res = _aligned_empty((env.channels, m), real)
     out = _host_buffer(rt, res, write=True)
-    kern.set_args(*_src_args(rt, env, real), dirs, np.int32(m), out)
+    kern.set_args(*_src_args(rt, env, real, storage), dirs, np.int32(m), out)
     _launch(rt, kern, (m,), _SAMPLE_GROUP)
     _read_back(rt, out, res)
     dirs.release()
@@ -674,13 +748,14 @@ def supersample_factor(src: EnvMap, to: str, size: int) -> int:
 
 def convert(env: EnvMap, to: str, size: int, *, filter: str = "seamless",
             supersample: int | None = None, latlong_axes: str = "y_up",
-            runtime: Runtime | str | None = None) -> EnvMap:
+            storage: str = "float32", runtime: Runtime | str | None = None) -> EnvMap:
     """Resample ``env`` into projection ``to`` on the device.
 
     size : face size N for "cube", height H for "latlong" (width 2H), diameter for the discs.
     supersample : k x k subsamples per output texel, each weighted by its solid angle, so
         a map shrunk is averaged over each output texel's solid angle; None chooses k from
         the size change (``supersample_factor``). Each subsample is a ``filter`` lookup.
+    storage : a cube source's texels on the device, "float32" or "half" (see ``sample``).
     Disc-map texels outside the disc are 0.
     """
     if not isinstance(env, EnvMap):
@@ -696,14 +771,17 @@ def convert(env: EnvMap, to: str, size: int, *, filter: str = "seamless",
         raise InputError(f"latlong_axes: expected one of {', '.join(LATLONG_AXES)}, got {latlong_axes!r}")
     rt = resolve(runtime)
     real = np.float32
-    kern = rt.kernel(_KERNEL_FILE, "envmap_resample", _options(env, filter, real, to, int(k)))
+    opts = _options(env, filter, real, to, int(k), storage)
+    if to == "latlong" and latlong_axes == "y_up":
+        opts += ("-DCLTEX_DST_IDENTITY",)
+    kern = rt.kernel(_KERNEL_FILE, "envmap_resample", opts)
     w, h, planes = {"cube": (size, size, 6), "latlong": (2 * size, size, 1)}.get(to, (size, size, 1))
     shape = (env.channels, 6, h, w) if to == "cube" else (env.channels, h, w)
     res = _aligned_empty(shape, np.float32)      # the kernel writes the result in place
     out = _host_buffer(rt, res, write=True)
     world_from_map = ref.LATLONG_AXES[latlong_axes].T
     lon, lat = _trig_tables(rt, w, h, int(k)) if to == "latlong" else (_dummy(rt), _dummy(rt))
-    kern.set_args(*_src_args(rt, env, real), np.int32(w), np.int32(h),
+    kern.set_args(*_src_args(rt, env, real, storage), np.int32(w), np.int32(h),
                   *[real(v) for v in world_from_map.reshape(-1)], lon, lat, out)
     _launch(rt, kern, (w, h, planes), _CONVERT_GROUP)
     return EnvMap._trusted(to, _read_back(rt, out, res), latlong_axes)

@@ -25,11 +25,14 @@
  *   CLTEX_CHANNELS C, 1..4
  *   CLTEX_DST      envmap_resample only: 0 cube, 1 lat-long, 2 sphere map, 3 angular map
  *   CLTEX_SUPER    envmap_resample only: k x k subsamples per output texel
+ *   CLTEX_DST_IDENTITY  envmap_resample to lat-long only: the "y_up" axes (no matrix)
+ *   CLTEX_STORAGE  cube storage: 0 float32 planar (above), 1 half floats packed per texel
+ *                  (ENV_W planes of words, see envmap.h), written by envmap_pack_*
  */
 #include "envmap.h"
 
 /* out[c * count + k] = source(dirs[k], dirs[count + k], dirs[2 count + k]). */
-__kernel void envmap_sample(__global const float *src, int n0, int n1, ENVMAP_M_ARGS,
+__kernel void envmap_sample(__global const envmap_texel *src, int n0, int n1, ENVMAP_M_ARGS,
                             __global const real *dirs, int count, __global real *out)
 {
     int k = get_global_id(0);
@@ -47,7 +50,7 @@ __kernel void envmap_sample(__global const float *src, int n0, int n1, ENVMAP_M_
 /* Trilinear lookups in a padded mip pyramid (see envmap_cube_trilinear):
  * out[c * count + k] = cube(dir k, lambda k), lambda from the footprint foot[k] (radians)
  * by envmap_cube_lambda; lam[k] = lambda (for the tests and for callers that want it). */
-__kernel void envmap_sample_lod(__global const float *src, __global const int *lv, int n,
+__kernel void envmap_sample_lod(__global const envmap_texel *src, __global const int *lv, int n,
                                 int levels, real bias, __global const real *dirs,
                                 __global const real *foot, int count, __global real *out,
                                 __global real *lam)
@@ -74,7 +77,7 @@ __kernel void envmap_sample_lod(__global const float *src, __global const int *l
  *   other destinations ignore them)
  *   angular sin(pi rho)/rho. Texels of a disc map outside the disc get 0.
  * d: world_from_map of the destination (lat-long axes; transpose of map_from_world). */
-__kernel void envmap_resample(__global const float *src, int n0, int n1, ENVMAP_M_ARGS,
+__kernel void envmap_resample(__global const envmap_texel *src, int n0, int n1, ENVMAP_M_ARGS,
                               int w, int h,
                               real d0, real d1, real d2, real d3, real d4, real d5,
                               real d6, real d7, real d8, __global const real *lon,
@@ -117,9 +120,13 @@ __kernel void envmap_resample(__global const float *src, int n0, int n1, ENVMAP_
             real sl = lat[row] + REAL_C(0.0) * cp;
             real cl = lat[h * CLTEX_SUPER + row] + REAL_C(0.0) * sl;
             real X = cl * sp, Y = sl, Z = cl * cp;
+#ifdef CLTEX_DST_IDENTITY
+            x = X; y = Y; z = Z;               /* "y_up": world_from_map is the identity */
+#else
             x = d0 * X + d1 * Y + d2 * Z;
             y = d3 * X + d4 * Y + d5 * Z + REAL_C(0.0) * x;
             z = d6 * X + d7 * Y + d8 * Z + REAL_C(0.0) * y;
+#endif
             wgt = cl;
 #elif CLTEX_DST == 2
             real a = REAL_C(2.0) * u - REAL_C(1.0), b = REAL_C(1.0) - REAL_C(2.0) * v;
@@ -144,6 +151,9 @@ __kernel void envmap_resample(__global const float *src, int n0, int n1, ENVMAP_
             z = inside ? ct : REAL_C(-1.0);
             wgt = kk;
 #endif
+#if CLTEX_SUPER == 1 && CLTEX_DST < 2
+            wgt = REAL_C(1.0);   /* one subsample of weight > 0: the normalisation cancels it */
+#endif
             envmap_lookup(src, n0, n1, ENVMAP_M, x, y, z, wgt, acc);
             wsum += wgt;
         }
@@ -154,6 +164,64 @@ __kernel void envmap_resample(__global const float *src, int n0, int n1, ENVMAP_
 #pragma unroll
     for (int c = 0; c < ENV_C; ++c)
         out[c * count + o] = (float)(acc[c] * inv);
+}
+
+/* Device-side padding (and packing) of a cube: src is (C, 6, N, N) float32 planar; dst
+ * the padded cube of the build's storage. envmap_pack_interior copies texel (i, j) of
+ * face f to padded texel (i + 1, j + 1) (global size N x N x 6); envmap_pack_ring then
+ * writes the listed padded texels from their sources. ent holds 8 ints per entry:
+ *   d, s0, s1, s2, r0, r1, r2, flags
+ * d the padded texel; s0..s2 its source texels (flat in (6, N, N)) and r0..r2 those of its
+ * right neighbour (half storage with odd C: the pair's high half); the value is src[s0]
+ * or, with flag bit 0 (bit 1 for r), the mean of the three (a ring corner). The list holds
+ * the ring and, for half storage with odd C, column N - 1, whose right neighbour is on the
+ * ring (the interior pass paired it with a clamped column). */
+CLTEX_INLINE void envmap_pack_store(__global uint *dst, int pplane, int d, const float *v,
+                                    float right)
+{
+#if CLTEX_STORAGE == 0
+    __global float *o = (__global float *)dst;
+#pragma unroll
+    for (int c = 0; c < ENV_C; ++c)
+        o[c * pplane + d] = v[c];
+#else
+#pragma unroll
+    for (int k = 0; k < ENV_C / 2; ++k)
+        dst[k * pplane + d] = envmap_half_bits(v[2 * k]) | (envmap_half_bits(v[2 * k + 1]) << 16);
+#if ENV_C % 2
+    dst[(ENV_W - 1) * pplane + d] = envmap_half_bits(v[ENV_C - 1]) | (envmap_half_bits(right) << 16);
+#endif
+#endif
+}
+
+__kernel void envmap_pack_interior(__global const float *src, int n, __global uint *dst)
+{
+    int i = get_global_id(0), j = get_global_id(1), f = get_global_id(2);
+    int np2 = n + 2, plane = 6 * n * n;
+    int s = (f * n + j) * n + i;
+    int d = (f * np2 + j + 1) * np2 + i + 1;
+    float v[ENV_C];
+#pragma unroll
+    for (int c = 0; c < ENV_C; ++c)
+        v[c] = src[c * plane + s];
+    int sr = i + 1 < n ? s + 1 : s;                /* column N - 1: fixed by the ring pass */
+    envmap_pack_store(dst, 6 * np2 * np2, d, v, src[(ENV_C - 1) * plane + sr]);
+}
+
+__kernel void envmap_pack_ring(__global const float *src, int n, __global const int *ent,
+                               __global uint *dst)
+{
+    __global const int *q = ent + 8 * get_global_id(0);
+    int np2 = n + 2, plane = 6 * n * n, flags = q[7];
+    float v[ENV_C];
+#pragma unroll
+    for (int c = 0; c < ENV_C; ++c) {
+        __global const float *p = src + c * plane;
+        v[c] = (flags & 1) ? (p[q[1]] + p[q[2]] + p[q[3]]) / 3.0f : p[q[1]];
+    }
+    __global const float *p = src + (ENV_C - 1) * plane;
+    float right = (flags & 2) ? (p[q[4]] + p[q[5]] + p[q[6]]) / 3.0f : p[q[4]];
+    envmap_pack_store(dst, 6 * np2 * np2, q[0], v, right);
 }
 
 /* Bandwidth baseline for the benchmark: out[k] = in[k]. */

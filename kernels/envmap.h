@@ -20,8 +20,49 @@
 #ifndef CLTEX_SUPER
 #define CLTEX_SUPER 1
 #endif
+#ifndef CLTEX_STORAGE
+#define CLTEX_STORAGE 0
+#endif
 
 #define ENV_C CLTEX_CHANNELS
+
+/* Cube storage CLTEX_STORAGE 1 ("half"): ENV_W planes of 32-bit words over the padded
+ * texels (planar, like the float32 storage: word planes (ENV_W, 6, N + 2, N + 2), so the
+ * gathers keep 32-bit indices), channels two per word as IEEE half floats (low half
+ * first); with an odd channel count the last word holds the last channel of the texel
+ * (low) and of its right neighbour (high), so a bilinear row of two taps costs ENV_C
+ * gathers, not 2 ENV_C (3 instead of 6 for RGB).
+ * Decoding without a call: the half's exponent and mantissa shifted into a float's, then
+ * rescaled by 2^112 (exact for normal halves and 0; the packing leaves no subnormals and
+ * no infinities). */
+#define ENV_W ((ENV_C + 1) / 2)
+
+/* The element type of an environment buffer: float, or the half storage's words. Read
+ * through a uint pointer, not as floats reinterpreted: LLVM turns an as_uint of a float
+ * load into an i32 load behind a pointer bitcast, and the gathers then get 64-bit
+ * indices (vpgatherqd, 30% slower than vpgatherdd). */
+#if CLTEX_STORAGE == 0
+typedef float envmap_texel;
+#else
+typedef uint envmap_texel;
+#endif
+#define ENVMAP_HALF_LO(w) (as_float((((w) & 0x8000u) << 16) | (((w) & 0x7fffu) << 13)) * 0x1p112f)
+#define ENVMAP_HALF_HI(w) (as_float(((w) & 0x80000000u) | (((w) >> 3) & 0x0fffe000u)) * 0x1p112f)
+
+/* The half-float bits of x: round to nearest even; |x| clamped to 65504, the largest half;
+ * |x| < 2^-14 (6.1e-5), the subnormal halves, flushed to 0, since a subnormal decodes to a
+ * subnormal float and every multiplication of one costs a microcode assist on x86 (5x
+ * slower conversions, measured). */
+CLTEX_INLINE uint envmap_half_bits(float x)
+{
+    uint b = as_uint(x);
+    float a = as_float(b & 0x7fffffffu);
+    a = a < 65504.0f ? a : 65504.0f;
+    a = a < 0x1p-14f ? 0.0f : a;
+    uint u = as_uint(a * 0x1p-112f);
+    u = u + 0x0fffu + ((u >> 13) & 1u);
+    return ((b >> 16) & 0x8000u) | (u >> 13);
+}
 
 
 /* sqrt(q), q >= 0 (0 gives 0). */
@@ -82,9 +123,10 @@ CLTEX_INLINE int envmap_cube_select(real x, real y, real z, real *sc, real *tc, 
 }
 
 /* acc[c] += wgt * cube(x, y, z)[c] with the build's filter; the padded cube starts at
- * float offset off of the buffer (a mip level of a pyramid; an offset, not a pointer
- * computed per work-item, which PoCL's work-group compiler crashed on). */
-CLTEX_INLINE void envmap_cube_at(__global const float *cube, int off, int n, real x, real y,
+ * offset off of the buffer (a mip level of a pyramid; in floats, in texels for the half
+ * storage; an offset, not a pointer computed per work-item, which PoCL's work-group
+ * compiler crashed on). */
+CLTEX_INLINE void envmap_cube_at(__global const envmap_texel *cube, int off, int n, real x, real y,
                                  real z, real wgt, real *acc)
 {
     real sc, tc, ma;
@@ -93,25 +135,38 @@ CLTEX_INLINE void envmap_cube_at(__global const float *cube, int off, int n, rea
     int stride = 6 * np2 * np2;
     int base = off + f * np2 * np2 + np2 + 1;  /* texel (0, 0) of face f */
     real inv = REAL_C(1.0) / ma;
+#if CLTEX_FILTER == 0
     real s = (sc * inv + REAL_C(1.0)) * REAL_C(0.5);
     real t = (tc * inv + REAL_C(1.0)) * REAL_C(0.5) + REAL_C(0.0) * s;   /* no SLP pair */
-#if CLTEX_FILTER == 0
     int i = (int)(s * (real)n), j = (int)(t * (real)n);   /* s, t >= 0: truncation = floor */
     i = i > n - 1 ? n - 1 : i;
     j = ENVMAP_DEP(j, i);
     j = j > n - 1 ? n - 1 : j;
     int addr = base + j * np2 + i;
+#if CLTEX_STORAGE == 0
 #pragma unroll
     for (int c = 0; c < ENV_C; ++c)
         acc[c] += wgt * (real)cube[c * stride + addr];
 #else
-    /* each second-axis value is chained to the first (+ 0 * ...): independent isomorphic
-     * u / v chains get paired into <2 x float> by the SLP pass, which stops the loop
-     * vectoriser ("instruction return type cannot be vectorized") */
-    real u = s * (real)n - REAL_C(0.5);
-    real v = t * (real)n - REAL_C(0.5) + REAL_C(0.0) * u;
-    real u0 = cltex_floor(u);
-    real v0 = cltex_floor(v + REAL_C(0.0) * u0);
+#pragma unroll
+    for (int k = 0; k < ENV_W; ++k) {
+        uint q = (cube + k * stride)[addr];
+        acc[2 * k] += wgt * ENVMAP_HALF_LO(q);
+        if (2 * k + 1 < ENV_C)
+            acc[2 * k + 1] += wgt * ENVMAP_HALF_HI(q);
+    }
+#endif
+#else
+    /* u = s N - 1/2 with s = (sc / |ma| + 1) / 2, likewise v; each second-axis value is
+     * chained to the first (+ 0 * ...): independent isomorphic u / v chains get paired
+     * into <2 x float> by the SLP pass, which stops the loop vectoriser ("instruction
+     * return type cannot be vectorized"). u, v >= -1/2, so floor(u) = (int)(u + 1) - 1. */
+    real half_n = REAL_C(0.5) * (real)n;
+    real scale = half_n * inv;
+    real u = sc * scale + (half_n - REAL_C(0.5));
+    real v = tc * scale + (half_n - REAL_C(0.5)) + REAL_C(0.0) * u;
+    real u0 = (real)((int)(u + REAL_C(1.0)) - 1);
+    real v0 = (real)((int)(v + REAL_C(1.0) + REAL_C(0.0) * u0) - 1);
     real fu = u - u0;
     real fv = v - v0 + REAL_C(0.0) * fu;
     int i0 = (int)u0, j0 = ENVMAP_DEP((int)v0, fv);     /* in [-1, N - 1] */
@@ -125,6 +180,7 @@ CLTEX_INLINE void envmap_cube_at(__global const float *cube, int off, int n, rea
 #endif
     int a00 = base + r0 * np2 + c0, a10 = base + r0 * np2 + c1;
     int a01 = base + r1 * np2 + c0, a11 = base + r1 * np2 + c1;
+#if CLTEX_STORAGE == 0
 #pragma unroll
     for (int c = 0; c < ENV_C; ++c) {
         __global const float *p = cube + c * stride;
@@ -132,10 +188,43 @@ CLTEX_INLINE void envmap_cube_at(__global const float *cube, int off, int n, rea
         real bot = (real)p[a01] + fu * ((real)p[a11] - (real)p[a01]);
         acc[c] += wgt * (top + fv * (bot - top));
     }
+#else
+    real t00[ENV_C], t10[ENV_C], t01[ENV_C], t11[ENV_C];
+#pragma unroll
+    for (int k = 0; k < ENV_C / 2; ++k) {
+        __global const uint *wp = cube + k * stride;
+        uint q00 = wp[a00], q10 = wp[a10], q01 = wp[a01], q11 = wp[a11];
+        t00[2 * k] = ENVMAP_HALF_LO(q00); t00[2 * k + 1] = ENVMAP_HALF_HI(q00);
+        t10[2 * k] = ENVMAP_HALF_LO(q10); t10[2 * k + 1] = ENVMAP_HALF_HI(q10);
+        t01[2 * k] = ENVMAP_HALF_LO(q01); t01[2 * k + 1] = ENVMAP_HALF_HI(q01);
+        t11[2 * k] = ENVMAP_HALF_LO(q11); t11[2 * k + 1] = ENVMAP_HALF_HI(q11);
+    }
+#if ENV_C % 2
+    {
+        __global const uint *wp = cube + (ENV_W - 1) * stride;
+        uint q0 = wp[a00], q1 = wp[a01];
+        t00[ENV_C - 1] = ENVMAP_HALF_LO(q0);
+        t01[ENV_C - 1] = ENVMAP_HALF_LO(q1);
+#if CLTEX_FILTER == 2
+        t10[ENV_C - 1] = ENVMAP_HALF_HI(q0);     /* c1 = c0 + 1: the pair's high half */
+        t11[ENV_C - 1] = ENVMAP_HALF_HI(q1);
+#else
+        t10[ENV_C - 1] = ENVMAP_HALF_LO(wp[a10]);   /* clamped c1 */
+        t11[ENV_C - 1] = ENVMAP_HALF_LO(wp[a11]);
+#endif
+    }
+#endif
+#pragma unroll
+    for (int c = 0; c < ENV_C; ++c) {
+        real top = t00[c] + fu * (t10[c] - t00[c]);
+        real bot = t01[c] + fu * (t11[c] - t01[c]);
+        acc[c] += wgt * (top + fv * (bot - top));
+    }
+#endif
 #endif
 }
 
-CLTEX_INLINE void envmap_cube(__global const float *cube, int n, real x, real y, real z,
+CLTEX_INLINE void envmap_cube(__global const envmap_texel *cube, int n, real x, real y, real z,
                               real wgt, real *acc)
 {
     envmap_cube_at(cube, 0, n, x, y, z, wgt, acc);
@@ -233,7 +322,7 @@ CLTEX_INLINE void envmap_image(__global const float *img, int w, int h, real u, 
 }
 
 /* acc += wgt * source(direction), source chosen by CLTEX_SRC. m: map_from_world (lat-long). */
-CLTEX_INLINE void envmap_lookup(__global const float *src, int n0, int n1,
+CLTEX_INLINE void envmap_lookup(__global const envmap_texel *src, int n0, int n1,
                                 real m0, real m1, real m2, real m3, real m4, real m5,
                                 real m6, real m7, real m8,
                                 real x, real y, real z, real wgt, real *acc)
@@ -308,7 +397,7 @@ CLTEX_INLINE real envmap_cube_lambda(int n, int levels, real x, real y, real z, 
  * bilinear by default) on levels floor(lambda) and floor(lambda) + 1, mixed linearly.
  * lv[l]: offset in floats of level l in the concatenated padded pyramid, whose level l has
  * faces of n >> l texels. At lambda = 0 the second weight is exactly 0 (bilinear). */
-CLTEX_INLINE void envmap_cube_trilinear(__global const float *src, __global const int *lv,
+CLTEX_INLINE void envmap_cube_trilinear(__global const envmap_texel *src, __global const int *lv,
                                         int n, int levels, real x, real y, real z, real lam,
                                         real wgt, real *acc)
 {

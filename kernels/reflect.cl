@@ -151,7 +151,7 @@ CLTEX_INLINE void reflect_widen(const real *o, const real *q, real *dr, real *dt
 }
 #endif
 
-__kernel void reflect_shade(__global const float *src, int n0, int n1, ENVMAP_M_ARGS,
+__kernel void reflect_shade(__global const envmap_texel *src, int n0, int n1, ENVMAP_M_ARGS,
                             __global const int *lv, int levels, real bias,
                             __global const float *nrm, __global const float *view,
                             __global const float *pos, __global const float *mask,
