@@ -380,7 +380,7 @@ def _device_cube(rt, data: np.ndarray, storage: str):
     src = _host_buffer(rt, data)
     inner = rt.kernel(_KERNEL_FILE, "envmap_pack_interior", opts)
     inner.set_args(src, np.int32(n), dst)
-    _launch(rt, inner, (n, n, 6))
+    _launch(rt, inner, (n, n, 6), _CONVERT_GROUP)
     ent, count = _ring_entries(rt, n, storage == "half" and c % 2 == 1)
     ring = rt.kernel(_KERNEL_FILE, "envmap_pack_ring", opts)
     ring.set_args(src, np.int32(n), ent, dst)

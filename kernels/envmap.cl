@@ -185,12 +185,18 @@ CLTEX_INLINE void envmap_pack_store(__global uint *dst, int pplane, int d, const
     for (int c = 0; c < ENV_C; ++c)
         o[c * pplane + d] = v[c];
 #else
+    /* each conversion chained to the one before (+ 0 * ...): independent isomorphic
+     * conversions are paired by the SLP pass, which stops the loop vectoriser (4x slower) */
+    uint h[2 * ENV_W];
+    float link = 0.0f;
 #pragma unroll
-    for (int k = 0; k < ENV_C / 2; ++k)
-        dst[k * pplane + d] = envmap_half_bits(v[2 * k]) | (envmap_half_bits(v[2 * k + 1]) << 16);
-#if ENV_C % 2
-    dst[(ENV_W - 1) * pplane + d] = envmap_half_bits(v[ENV_C - 1]) | (envmap_half_bits(right) << 16);
-#endif
+    for (int c = 0; c < 2 * ENV_W; ++c) {
+        h[c] = envmap_half_bits((c < ENV_C ? v[c] : right) + 0.0f * link);
+        link = (float)h[c];
+    }
+#pragma unroll
+    for (int k = 0; k < ENV_W; ++k)
+        dst[k * pplane + d] = h[2 * k] | (h[2 * k + 1] << 16);
 #endif
 }
 

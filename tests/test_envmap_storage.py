@@ -1,0 +1,133 @@
+"""Cube storage on the device: the device-side padding against ``pad_cube`` (bit for bit),
+the half-float packing against NumPy's float16 (round to nearest even), and half-storage
+lookups against the float64 reference within the half format's error bound."""
+
+import numpy as np
+import pyopencl as cl
+import pytest
+
+from cltex import envmap as E
+from cltex import envmap_reference as R
+from cltex.errors import InputError
+from cltex.runtime import resolve
+
+RNG = np.random.default_rng(11)
+HALF_EPS = 2.0 ** -11          # relative rounding error of a half float (round to nearest)
+HALF_MIN = 2.0 ** -14          # the smallest normal half; smaller magnitudes are stored as 0
+
+
+def read_padded(buf, c, n):
+    out = np.empty((c, 6, n + 2, n + 2), np.float32)
+    cl.enqueue_copy(resolve(None).queue, out, buf)
+    return out
+
+
+def read_words(buf, c, n):
+    out = np.empty(((c + 1) // 2, 6, n + 2, n + 2), np.uint32)
+    cl.enqueue_copy(resolve(None).queue, out, buf)
+    return out
+
+
+def as_half(words):
+    return ((words & 0xFFFF).astype(np.uint16).view(np.float16),
+            (words >> 16).astype(np.uint16).view(np.float16))
+
+
+def numpy_half(x):
+    """The packing's rule in NumPy: clamp to +-65504, flush |x| < 2^-14 to 0, then RNE."""
+    x = np.clip(np.asarray(x, np.float32), -65504, 65504)
+    return np.where(np.abs(x) < HALF_MIN, np.float32(0), x).astype(np.float16)
+
+
+@pytest.mark.parametrize("c", [1, 2, 3, 4])
+@pytest.mark.parametrize("n", [1, 2, 3, 17])
+def test_device_padding_is_pad_cube_bit_for_bit(c, n):
+    data = RNG.random((c, 6, n, n), dtype=np.float32) * 4 - 1
+    got = read_padded(E._device_cube(resolve(None), data, "float32"), c, n)
+    assert np.array_equal(got, E.pad_cube(data))
+
+
+@pytest.mark.parametrize("c", [1, 2, 3, 4])
+@pytest.mark.parametrize("n", [1, 4, 9])
+def test_half_packing_is_numpy_float16_of_the_padded_cube(c, n):
+    data = (RNG.random((c, 6, n, n), dtype=np.float32) * 8 - 4).astype(np.float32)
+    lo, hi = as_half(read_words(E._device_cube(resolve(None), data, "half"), c, n))
+    want = numpy_half(E.pad_cube(data))
+    for ch in range(c):
+        got = (lo if ch % 2 == 0 else hi)[ch // 2]
+        assert np.array_equal(got, want[ch]), f"channel {ch}"
+    if c % 2:
+        # the last word's high half is the last channel of the right neighbour (the ring
+        # included: column N - 1 pairs with the neighbouring face's texel)
+        assert np.array_equal(hi[-1][:, :, :-1], want[c - 1][:, :, 1:])
+
+
+def test_half_packing_rounds_to_nearest_even_clamps_and_flushes():
+    specials = np.array([1.0, 1 + 2 ** -11, 1 + 3 * 2 ** -11, 65504, 65519, 1e6, -1e6,
+                         HALF_MIN, HALF_MIN * 0.99, 1e-7, -3.5, 0.0, 0.1, 1 / 3], np.float32)
+    n = 4
+    data = np.zeros((1, 6, n, n), np.float32)
+    data.reshape(-1)[:specials.size] = specials
+    lo, _ = as_half(read_words(E._device_cube(resolve(None), data, "half"), 1, n))
+    got = lo[0][:, 1:-1, 1:-1].reshape(-1)[:specials.size]
+    assert np.array_equal(got, numpy_half(specials))
+    assert got[1] == 1.0 and got[2] == np.float16(1 + 2 ** -9)      # ties to even
+    assert got[4] == 65504 and got[5] == 65504 and got[6] == -65504  # clamped, not inf
+    assert got[8] == 0 and got[9] == 0 and got[7] == HALF_MIN        # flushed below 2^-14
+
+
+def edge_heavy_directions(m):
+    """Random directions, half of them pushed close to face edges and corners."""
+    d = RNG.normal(size=(m, 3))
+    k = m // 2
+    a = np.abs(d[:k])
+    big = np.argsort(a, axis=1)
+    # make the second-largest component nearly as large as the largest: near an edge
+    rows = np.arange(k)
+    d[rows, big[:, 1]] = np.sign(d[rows, big[:, 1]]) * a[rows, big[:, 2]] * (1 - RNG.random(k) * 1e-2)
+    return d
+
+
+@pytest.mark.parametrize("filter", ["nearest", "bilinear", "seamless"])
+@pytest.mark.parametrize("c", [1, 3, 4])
+def test_half_lookups_within_the_half_bound_of_the_float64_reference(filter, c):
+    n = 24
+    data = (0.05 + RNG.random((c, 6, n, n))).astype(np.float32) * 3   # positive radiance
+    env = E.EnvMap("cube", data)
+    dirs = edge_heavy_directions(20000)
+    ref = R.sample_cube(data.astype(np.float64), dirs, filter)
+    got = E.sample(env, dirs, filter, storage="half")
+    # each tap is within 2^-11 of itself (relative) and the filter is a convex
+    # combination of positive taps; 4e-6 covers float32 arithmetic and the
+    # nearest filter's texel choice is the float32 storage's
+    assert np.all(np.abs(got - ref) <= (HALF_EPS + 4e-6) * ref + 1e-6)
+    f32 = E.sample(env, dirs, filter)
+    assert np.abs(got - f32).max() > 0          # it is a different storage
+
+
+def test_half_conversion_matches_float32_within_the_bound():
+    cube = E.procedural("sky", 64)
+    a = E.to_latlong(cube, 64).data
+    b = E.to_latlong(cube, 64, storage="half").data
+    assert np.all(np.abs(b - a) <= (HALF_EPS + 4e-6) * np.abs(a) + 1e-6)
+
+
+def test_half_values_are_stored_exactly():
+    """Radiance already in half precision (an OpenEXR half image, an 8-bit decode below
+    1) loses nothing: nearest lookups equal the float32 storage's bit for bit."""
+    n = 16
+    data = (RNG.random((3, 6, n, n)) * 4 + HALF_MIN).astype(np.float16).astype(np.float32)
+    env = E.EnvMap("cube", data)
+    dirs = RNG.normal(size=(5000, 3))
+    assert np.array_equal(E.sample(env, dirs, "nearest", storage="half"), E.sample(env, dirs, "nearest"))
+
+
+def test_storage_bad_input():
+    cube = E.procedural("sky", 8)
+    with pytest.raises(InputError, match="storage: expected one of float32, half, got 'int8'"):
+        E.sample(cube, [[0, 0, 1]], storage="int8")
+    pano = E.to_latlong(cube, 8)
+    with pytest.raises(InputError, match="storage: 'half' is for cube maps"):
+        E.sample(pano, [[0, 0, 1]], storage="half")
+    with pytest.raises(InputError, match="storage: 'half' is for cube maps"):
+        E.to_cube(pano, 8, storage="half")
