@@ -198,7 +198,7 @@ def cmd_normalmap(args) -> int:
 
 
 def _envmap_parser(sub) -> None:
-    from cltex.envmap import CONVERT_TARGETS, FILTERS, LATLONG_AXES, LAYOUTS, convert_file
+    from cltex.envmap import CONVERT_TARGETS, FILTERS, LATLONG_AXES, LAYOUTS, STORAGES, convert_file
 
     d = _defaults(convert_file)
     env = sub.add_parser("envmap", help="environment maps: convert between cube, cross, strip, "
@@ -220,6 +220,9 @@ def _envmap_parser(sub) -> None:
     p.add_argument("--filter", choices=FILTERS, default=d["filter"])
     p.add_argument("--supersample", type=int, default=d["supersample"],
                    help="k x k samples per output texel (default: from the size change)")
+    p.add_argument("--storage", choices=STORAGES, default=d["storage"],
+                   help="a cube input's texels on the device: half floats read faster "
+                        "(relative error at most 4.9e-4, values clamped to 65504)")
     p.set_defaults(func=cmd_envmap_convert)
 
 
@@ -229,7 +232,8 @@ def cmd_envmap_convert(args) -> int:
     start = time.perf_counter()
     paths = convert_file(args.input, args.output, args.to, args.size, layout=args.layout,
                          latlong_axes=args.latlong_axes, out_latlong_axes=args.out_latlong_axes,
-                         filter=args.filter, supersample=args.supersample, runtime=args.device)
+                         filter=args.filter, supersample=args.supersample, storage=args.storage,
+                         runtime=args.device)
     names = ", ".join(str(p) for p in paths[:2]) + (f" (+{len(paths) - 2} more)" if len(paths) > 2 else "")
     print(f"wrote {names} in {time.perf_counter() - start:.2f} s")
     return 0

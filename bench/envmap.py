@@ -1,21 +1,30 @@
 """Environment-map throughput on the OpenCL device, side by side with py360convert and NumPy.
 
-    python bench/envmap.py            # about a minute on 2 cores; prints a Markdown table
+    python bench/envmap.py            # about a minute on 2 cores; prints Markdown tables
 
-1. Seamless bilinear sampling of a 6x512x512 RGB float32 cube by 1024x1024 directions,
-   coherent (a lat-long grid of directions) and incoherent (uniformly random), measured
-   as the kernel alone (buffers on the device) and through ``envmap.sample`` (validation,
-   upload of the directions, download of the result); NumPy: the float64 reference.
-2. Cube to a 2048x1024 lat-long (bilinear, k = 1): ``envmap.to_latlong`` (upload of the
-   cube, kernel, download) against py360convert.c2e (bilinear; cv2.remap when OpenCV is
-   installed, its fastest backend; its remap tables are cached after the first call, so
-   its best-of-3 is remap only) and NumPy (texel directions, then the reference); then
-   the same conversion of the same EnvMap again, its padded cube cached on the device.
+1. Seamless bilinear sampling of a 6x512x512 RGB cube by 1024x1024 directions, coherent
+   (a lat-long grid of directions) and incoherent (uniformly random), measured as the
+   kernel alone (buffers on the device) and through ``envmap.sample`` (validation, the
+   directions wrapped, the result mapped back); NumPy: the float64 reference.
+2. Cube to a 2048x1024 lat-long (seamless bilinear, k = 1): ``envmap.to_latlong`` of a new
+   EnvMap each time ("fresh": the cube padded, and packed for half storage, on the device
+   in the timed call) and of the same EnvMap again ("cached": the padded cube stays on
+   the device, as a GL texture would), against py360convert.c2e (bilinear; cv2.remap when
+   OpenCV is installed, its fastest backend; its remap tables are cached after the first
+   call, so it is remap only) and NumPy (texel directions, then the reference).
+Each row comes in the two cube storages, float32 and half (IEEE half floats: 6 gathers
+per bilinear lookup instead of 12, relative error at most 2^-11).
 
-Bytes per sample: sampling streams 12 B of directions in and 12 B of RGB out (float32);
-the four taps x 3 channels (48 B) come from cache for coherent directions. The
-conversion writes 12 B per output texel and reads the 18.9 MB cube once (9 B per texel at
-2048x1024). The bandwidth-bound rate is the copy kernel's bandwidth over those bytes.
+The machine is shared: every figure is a median of rounds that interleave all the
+contenders of a table (ours and py360convert alternate), so a burst of load hits both.
+
+Bytes per sample. Streamed: sampling moves 12 B of directions in and 12 B of RGB out;
+the conversion writes 12 B per texel and reads the cube once (18.9 MB float32 or 12.7 MB
+half over 2M texels). The "bandwidth-bound" rate is the copy kernel's DRAM bandwidth
+over those bytes. Random directions also pull every cache line their taps touch (the
+lines per sample are counted from the tap addresses below; the cube, 13-19 MB, lives in
+the L3 cache, not in DRAM), so their second bound is the copy kernel's bandwidth on
+L3-resident buffers over (lines x 64 B + 24 B).
 """
 
 from __future__ import annotations
@@ -30,24 +39,25 @@ from cltex import envmap as E
 from cltex import envmap_reference as R
 from cltex.runtime import default_runtime
 
+STORAGES = ("float32", "half")
 
-CPU = {}   # id(fn) -> median CPU seconds (time.process_time: all threads of this process)
 
-
-def best(fn, reps=5):
-    """Median wall time of ``reps`` runs (another worker shares the 2 cores, so the median,
-    not the minimum); the median CPU time goes to CPU[id(fn)]."""
-    times, cpu = [], []
-    for _ in range(reps):
-        t, c = time.perf_counter(), time.process_time()
+def interleaved(fns: dict, rounds: int = 9) -> dict:
+    """Median wall time per function over ``rounds`` rounds, each round running every
+    function once in turn (so load changes hit all of them alike)."""
+    for fn in fns.values():
         fn()
-        cpu.append(time.process_time() - c)
-        times.append(time.perf_counter() - t)
-    CPU[id(fn)] = float(np.median(cpu))
-    return float(np.median(times))
+    times = {k: [] for k in fns}
+    for _ in range(rounds):
+        for k, fn in fns.items():
+            t = time.perf_counter()
+            fn()
+            times[k].append(time.perf_counter() - t)
+    return {k: float(np.median(v)) for k, v in times.items()}
 
 
-def copy_bandwidth(rt, nbytes=256 << 20):
+def copy_bandwidth(rt, nbytes: int) -> float:
+    """Read + write bytes per second of the copy kernel on two buffers of ``nbytes``."""
     import pyopencl as cl
 
     n = nbytes // 4
@@ -57,14 +67,33 @@ def copy_bandwidth(rt, nbytes=256 << 20):
     kern.set_args(src, dst)
 
     def run():
-        cl.enqueue_nd_range_kernel(rt.queue, kern, (n,), (16,))
+        cl.enqueue_nd_range_kernel(rt.queue, kern, (n,), (128,))
         rt.queue.finish()
 
-    run()
-    return 2 * nbytes / best(run, 5)     # bytes read + written per second
+    reps = max(3, int(2e9 // nbytes))
+    return 2 * nbytes / interleaved({"copy": run}, reps)["copy"]
+
+
+def lines_per_sample(directions, n: int, storage: str) -> float:
+    """Mean number of distinct 64-byte cache lines that the seamless bilinear taps of one
+    lookup touch in the padded cube (float32: 3 channel planes; half: 2 word planes)."""
+    face, s, t = R.cube_face_st(directions)
+    u, v = s * n - 0.5, t * n - 0.5
+    i0, j0 = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
+    np2 = n + 2
+    planes = 3 if storage == "float32" else 2
+    lines = []
+    for p in range(planes):
+        for dj in (0, 1):
+            for di in (0, 1):
+                texel = (face * np2 + j0 + dj + 1) * np2 + i0 + di + 1
+                lines.append((p * 6 * np2 * np2 + texel) * 4 // 64)
+    lines = np.sort(np.stack(lines, 1), axis=1)
+    return float(np.mean(1 + np.count_nonzero(np.diff(lines, axis=1), axis=1)))
 
 
 def main() -> int:
+    import py360convert
     import pyopencl as cl
 
     rt = default_runtime()
@@ -74,70 +103,62 @@ def main() -> int:
     m = side * side
     coherent = E.texel_directions("latlong", side // 2).reshape(-1, 3)   # 1024 x 512 ...
     coherent = np.concatenate([coherent, coherent[::-1]])                 # ... twice: 1024^2
-    rng = np.random.default_rng(1)
-    incoherent = rng.normal(size=(m, 3))
+    random = np.random.default_rng(1).normal(size=(m, 3))
+    dram = copy_bandwidth(rt, 256 << 20)
+    l3 = copy_bandwidth(rt, 8 << 20)        # 2 x 8 MB: beyond both L2s, inside the L3
     rows = []
-    bw = copy_bandwidth(rt)
 
     # 1. sampling -----------------------------------------------------------------------
-    kern = rt.kernel("envmap.cl", "envmap_sample", E._options(cube, "seamless", np.float32))
-    src = E._src_args(rt, cube, np.float32)
     out = rt.empty(m * 3 * 4)
-    for name, dirs in (("coherent", coherent), ("random", incoherent)):
-        dbuf = rt.to_device(np.ascontiguousarray(dirs.T, np.float32))
-        kern.set_args(*src, dbuf, np.int32(m), out)
-
-        def run():
-            E._launch(rt, kern, (m,), E._SAMPLE_GROUP)
-            rt.queue.finish()
-
-        run()
-        t_kernel = best(run)
+    for name, dirs in (("coherent", coherent), ("random", random)):
+        dbuf = rt.to_device(E.planar_directions(dirs))
         d32 = dirs.astype(np.float32)
-        E.sample(cube, d32)
-        t_api = best(lambda: E.sample(cube, d32))
+        fns = {}
+        for st in STORAGES:
+            def kernel(st=st):
+                E._enqueue_sample(rt, cube, "seamless", np.float32, st, dbuf, m, out)
+                rt.queue.finish()
+            fns["kernel " + st] = kernel
+            fns["api " + st] = lambda st=st: E.sample(cube, d32, storage=st)
+        t = interleaved(fns)
         sub = slice(0, m // 8)             # the reference is slow: time an eighth, scale up
-        t_np = best(lambda: R.sample_cube(cube.data, dirs[sub], "seamless"), 1) * 8
-        rows.append((f"seamless sampling, {name} directions", m, t_kernel, t_api, None, t_np, 24))
+        t_np = interleaved({"np": lambda: R.sample_cube(cube.data, dirs[sub], "seamless")}, 1)["np"] * 8
+        for st in STORAGES:
+            lines = lines_per_sample(dirs[: 1 << 16], n, st) if name == "random" else None
+            rows.append((f"seamless sampling, {name} directions", st, m, t["kernel " + st],
+                         t["api " + st], None, t_np, 24, lines))
 
     # 2. cube -> lat-long -----------------------------------------------------------------
-    import py360convert
-
     h, w = side, 2 * side
     faces = [np.ascontiguousarray(f) for f in cube.faces()]
     assert E.supersample_factor(cube, "latlong", h) == 1
-
-    def ours():
-        env = E.EnvMap("cube", cube.data.copy())   # a new array: the upload is timed too
-        t = time.perf_counter()
-        E.to_latlong(env, h)
-        return time.perf_counter() - t
-
-    ours()
-    t_ours = float(np.median([ours() for _ in range(5)]))
-    kern = rt.kernel("envmap.cl", "envmap_resample", E._options(cube, "seamless", np.float32, "latlong", 1))
     obuf = rt.empty(h * w * 3 * 4)
-    lon, lat = E._trig_tables(rt, w, h, 1)
-    kern.set_args(*src, np.int32(w), np.int32(h), *[np.float32(v) for v in np.eye(3).reshape(-1)],
-                  lon, lat, obuf)
+    fns = {"py360": lambda: py360convert.c2e(faces, h, w, mode="bilinear", cube_format="list")}
+    fresh_cubes = {st: [] for st in STORAGES}
+    for st in STORAGES:
+        def kernel(st=st):
+            E._enqueue_resample(rt, cube, "latlong", h, 1, "seamless", st, "y_up", obuf)
+            rt.queue.finish()
 
-    def run_k():
-        E._launch(rt, kern, (w, h, 1), E._CONVERT_GROUP)
-        rt.queue.finish()
-
-    run_k()
-    t_k = best(run_k)
-    py360convert.c2e(faces, h, w, mode="bilinear", cube_format="list")
-    t_py = best(lambda: py360convert.c2e(faces, h, w, mode="bilinear", cube_format="list"))
-    t_np = best(lambda: R.sample_cube(cube.data, E.texel_directions("latlong", h // 4).reshape(-1, 3),
-                                      "seamless"), 1) * 16
-    rows.append(("cube 6x512^2 -> lat-long 2048x1024", h * w, t_k, t_ours, t_py, t_np, 12 + 9))
-    E.to_latlong(cube, h)                          # the padded cube stays on the device
-    f_cached = lambda: E.to_latlong(cube, h)
-    t_cached = best(f_cached)
-    print(f"cached conversion: {t_cached * 1e3:.1f} ms wall, {CPU[id(f_cached)] * 1e3:.1f} ms CPU; "
-          f"py360convert {t_py * 1e3:.1f} ms wall")
-    rows.append(("the same, cube cached on the device (2nd call)", h * w, t_k, t_cached, t_py, t_np, 12 + 9))
+        def fresh(st=st):               # a new array each call: padding and packing timed
+            env = fresh_cubes[st].pop() if fresh_cubes[st] else E.EnvMap("cube", cube.data.copy())
+            E.to_latlong(env, h, storage=st)
+        fns["kernel " + st] = kernel
+        fns["fresh " + st] = fresh
+        fns["cached " + st] = lambda st=st: E.to_latlong(cube, h, storage=st)
+    # the fresh EnvMaps are made outside the timed calls (copying 19 MB is not ours to time)
+    for st in STORAGES:
+        fresh_cubes[st] = [E.EnvMap("cube", cube.data.copy()) for _ in range(11)]
+    t = interleaved(fns)
+    t_np = interleaved({"np": lambda: R.sample_cube(
+        cube.data, E.texel_directions("latlong", h // 4).reshape(-1, 3), "seamless")}, 1)["np"] * 16
+    cube_bytes = {"float32": 18.9e6, "half": 12.7e6}
+    for st in STORAGES:
+        bps = 12 + round(cube_bytes[st] / (h * w))
+        rows.append(("cube 6x512^2 -> lat-long 2048x1024, fresh cube", st, h * w, t["kernel " + st],
+                     t["fresh " + st], t["py360"], t_np, bps, None))
+        rows.append(("the same, cube cached on the device", st, h * w, t["kernel " + st],
+                     t["cached " + st], t["py360"], t_np, bps, None))
 
     try:
         import cv2
@@ -147,17 +168,27 @@ def main() -> int:
     print(f"device: {rt.device.name.strip()} ({rt.device.platform.name.strip()}), "
           f"{rt.device.max_compute_units} compute units; python {platform.python_version()}, "
           f"numpy {np.__version__}, py360convert {py360convert.__version__} with {backend}")
-    print(f"copy kernel bandwidth: {bw / 1e9:.1f} GB/s (read + write)\n")
-    print("| task | kernel Ms/s | API Ms/s | py360convert Ms/s | NumPy Ms/s | API / py360 | "
-          "API / NumPy | B/sample | bandwidth-bound Ms/s | kernel fraction |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for name, count, tk, ta, tp, tn, bps in rows:
-        ms = lambda t: count / t / 1e6 if t else float("nan")
-        bound = bw / bps / 1e6
+    print(f"copy kernel bandwidth: {dram / 1e9:.1f} GB/s DRAM (2 x 256 MB), {l3 / 1e9:.1f} GB/s "
+          f"L3-resident (2 x 8 MB), read + write")
+    print(f"py360convert c2e: {t['py360'] * 1e3:.1f} ms; to_latlong cached {t['cached float32'] * 1e3:.1f} "
+          f"(float32) / {t['cached half'] * 1e3:.1f} ms (half), fresh {t['fresh float32'] * 1e3:.1f} / "
+          f"{t['fresh half'] * 1e3:.1f} ms\n")
+    print("| task | storage | kernel Ms/s | API Ms/s | py360convert Ms/s | NumPy Ms/s | API / py360 | "
+          "API / NumPy | streamed B/sample | DRAM-bound Ms/s | kernel / DRAM bound | "
+          "cache lines/sample | line-bound Ms/s | kernel / line bound |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for name, st, count, tk, ta, tp, tn, bps, lines in rows:
+        ms = lambda t: count / t / 1e6
+        bound = dram / bps / 1e6
         py = f"{ms(tp):.1f}" if tp else "-"
         ratio_py = f"{tp / ta:.1f}x" if tp else "-"
-        print(f"| {name} | {ms(tk):.1f} | {ms(ta):.1f} | {py} | {ms(tn):.2f} | {ratio_py} | "
-              f"{tn / ta:.0f}x | {bps} | {bound:.0f} | {ms(tk) / bound:.0%} |")
+        if lines is None:
+            line_cols = "- | - | -"
+        else:
+            lb = l3 / (lines * 64 + 24) / 1e6
+            line_cols = f"{lines:.2f} | {lb:.0f} | {ms(tk) / lb:.0%}"
+        print(f"| {name} | {st} | {ms(tk):.1f} | {ms(ta):.1f} | {py} | {ms(tn):.2f} | {ratio_py} | "
+              f"{tn / ta:.0f}x | {bps} | {bound:.0f} | {ms(tk) / bound:.0%} | {line_cols} |")
     return 0
 
 

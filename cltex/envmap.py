@@ -599,15 +599,21 @@ def sample(env: EnvMap, directions, filter: str = "seamless", *, dtype=np.float3
     rt = resolve(runtime)
     if real is np.float64:
         rt.require_fp64("dtype=float64")
-    kern = rt.kernel(_KERNEL_FILE, "envmap_sample", _options(env, filter, real, storage=storage))
     dirs = _host_buffer(rt, planar)
     res = _aligned_empty((env.channels, m), real)
     out = _host_buffer(rt, res, write=True)
-    kern.set_args(*_src_args(rt, env, real, storage), dirs, np.int32(m), out)
-    _launch(rt, kern, (m,), _SAMPLE_GROUP)
+    _enqueue_sample(rt, env, filter, real, storage, dirs, m, out)
     _read_back(rt, out, res)
     dirs.release()
     return res.T.reshape(shape + (env.channels,))
+
+
+def _enqueue_sample(rt, env: EnvMap, filter: str, real, storage: str, dirs, m: int, out) -> None:
+    """Enqueue ``envmap_sample`` of m planar directions (device buffer ``dirs``) into
+    ``out``; no wait. Also the benchmark's kernel timing."""
+    kern = rt.kernel(_KERNEL_FILE, "envmap_sample", _options(env, filter, real, storage=storage))
+    kern.set_args(*_src_args(rt, env, real, storage), dirs, np.int32(m), out)
+    _launch(rt, kern, (m,), _SAMPLE_GROUP)
 
 
 _SAMPLE_GROUP = 128
@@ -770,21 +776,34 @@ def convert(env: EnvMap, to: str, size: int, *, filter: str = "seamless",
     if latlong_axes not in LATLONG_AXES:
         raise InputError(f"latlong_axes: expected one of {', '.join(LATLONG_AXES)}, got {latlong_axes!r}")
     rt = resolve(runtime)
-    real = np.float32
-    opts = _options(env, filter, real, to, int(k), storage)
-    if to == "latlong" and latlong_axes == "y_up":
-        opts += ("-DCLTEX_DST_IDENTITY",)
-    kern = rt.kernel(_KERNEL_FILE, "envmap_resample", opts)
-    w, h, planes = {"cube": (size, size, 6), "latlong": (2 * size, size, 1)}.get(to, (size, size, 1))
+    w, h, _ = _grid(to, size)
     shape = (env.channels, 6, h, w) if to == "cube" else (env.channels, h, w)
     res = _aligned_empty(shape, np.float32)      # the kernel writes the result in place
     out = _host_buffer(rt, res, write=True)
+    _enqueue_resample(rt, env, to, size, int(k), filter, storage, latlong_axes, out)
+    return EnvMap._trusted(to, _read_back(rt, out, res), latlong_axes)
+
+
+def _grid(to: str, size: int):
+    """(w, h, planes) of a destination grid."""
+    return {"cube": (size, size, 6), "latlong": (2 * size, size, 1)}.get(to, (size, size, 1))
+
+
+def _enqueue_resample(rt, env: EnvMap, to: str, size: int, k: int, filter: str, storage: str,
+                      latlong_axes: str, out) -> None:
+    """Enqueue ``envmap_resample`` of ``env`` into the device buffer ``out`` (planar
+    float32 of the destination grid); no wait. Also the benchmark's kernel timing."""
+    real = np.float32
+    opts = _options(env, filter, real, to, k, storage)
+    if to == "latlong" and latlong_axes == "y_up":
+        opts += ("-DCLTEX_DST_IDENTITY",)
+    kern = rt.kernel(_KERNEL_FILE, "envmap_resample", opts)
+    w, h, planes = _grid(to, size)
     world_from_map = ref.LATLONG_AXES[latlong_axes].T
-    lon, lat = _trig_tables(rt, w, h, int(k)) if to == "latlong" else (_dummy(rt), _dummy(rt))
+    lon, lat = _trig_tables(rt, w, h, k) if to == "latlong" else (_dummy(rt), _dummy(rt))
     kern.set_args(*_src_args(rt, env, real, storage), np.int32(w), np.int32(h),
                   *[real(v) for v in world_from_map.reshape(-1)], lon, lat, out)
     _launch(rt, kern, (w, h, planes), _CONVERT_GROUP)
-    return EnvMap._trusted(to, _read_back(rt, out, res), latlong_axes)
 
 
 # work-groups of 128 texels of a row: 10-15% faster than 16 on PoCL (fewer work-groups)
@@ -830,16 +849,17 @@ CONVERT_TARGETS = ("cube", "cross", "vcross", "strip", "vstrip", "latlong", "sph
 def convert_file(src, dst, to: str, size: int, *, layout: str | None = None,
                  latlong_axes: str = "y_up", out_latlong_axes: str | None = None,
                  filter: str = "seamless", supersample: int | None = None,
-                 runtime: Runtime | str | None = None) -> list[Path]:
+                 storage: str = "float32", runtime: Runtime | str | None = None) -> list[Path]:
     """Read ``src`` (``load``; ``layout`` None guesses), convert to ``to`` (a projection, or a
     cube layout: "cube" writes six files from a "{face}" template if ``dst`` has one, else a
-    horizontal cross; "cross" = hcross), write ``dst``. Returns the written paths."""
+    horizontal cross; "cross" = hcross), write ``dst``. Returns the written paths.
+    ``storage``: a cube input's texels on the device (see ``sample``)."""
     if to not in CONVERT_TARGETS:
         raise InputError(f"to: expected one of {', '.join(CONVERT_TARGETS)}, got {to!r}")
     env = load(src, layout, latlong_axes=latlong_axes)
     proj = to if to in PROJECTIONS else "cube"
     out = convert(env, proj, size, filter=filter, supersample=supersample,
-                  latlong_axes=out_latlong_axes or latlong_axes, runtime=runtime)
+                  latlong_axes=out_latlong_axes or latlong_axes, storage=storage, runtime=runtime)
     if proj != "cube":
         return save(out, dst)
     lay = {"cross": "hcross", "cube": "faces" if "{face}" in str(dst) else "hcross"}.get(to, to)

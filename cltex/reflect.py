@@ -112,7 +112,7 @@ def box_ok(box) -> bool:
 def reflect_shade(gbuffer: GBuffer, normals, env: E.EnvMap, *, reflectivity: float = 1.0,
                   ior: float = 0.0, filter: str = "seamless", background=None,
                   box: Box | None = None, mip: bool = False, levels=None, lod_bias: float = 0.0,
-                  runtime: Runtime | str | None = None) -> np.ndarray:
+                  storage: str = "float32", runtime: Runtime | str | None = None) -> np.ndarray:
     """Environment colour per pixel, (H, W, C) float32 linear radiance (C = env.channels).
 
     gbuffer : GBuffer (mask, view_dir, and position when ``box`` is given)
@@ -125,6 +125,8 @@ def reflect_shade(gbuffer: GBuffer, normals, env: E.EnvMap, *, reflectivity: flo
     box : Box: parallax-corrected lookups; the cube map was captured at box.capture
     mip, levels, lod_bias : trilinear lookups (see the module docstring); levels a list of
         cube EnvMaps (``envmap.glossy_pyramid``), default the box pyramid of ``env``
+    storage : a cube's texels on the device, "float32" or "half" (``envmap.sample``;
+        single-level lookups only)
     """
     r, i = _checks(gbuffer, env, reflectivity, ior)
     if not box_ok(box):
@@ -134,11 +136,13 @@ def reflect_shade(gbuffer: GBuffer, normals, env: E.EnvMap, *, reflectivity: flo
     if (mip or levels is not None) and env.projection != "cube":
         raise InputError(f"mip: trilinear lookups need a cube map, got a {env.projection} map")
     mip = bool(mip or levels is not None)
+    if mip and storage != "float32":
+        raise InputError(f"storage: {storage!r} has no mip pyramids; use mip=False or storage='float32'")
     n = _normals(gbuffer, normals)
     bg = _background(gbuffer, background)
     h, w = gbuffer.shape
     rt = resolve(runtime)
-    opts = list(E._options(env, filter, np.float32))
+    opts = list(E._options(env, filter, np.float32, storage=storage))
     opts += ["-DREFLECT_GLASS"] * (i > 0) + ["-DREFLECT_BOX"] * (box is not None)
     opts += ["-DREFLECT_SKY"] * (bg is not None) + ["-DREFLECT_LOD"] * mip
     kern = rt.kernel(_FILE, "reflect_shade", tuple(opts))
@@ -149,7 +153,7 @@ def reflect_shade(gbuffer: GBuffer, normals, env: E.EnvMap, *, reflectivity: flo
         src_args = [src, np.int32(env.size), np.int32(env.size), *[np.float32(0)] * 9]
         nlev = len(levs)
     else:
-        src_args = E._src_args(rt, env, np.float32)
+        src_args = E._src_args(rt, env, np.float32, storage)
         lv, nlev = rt.to_device(np.zeros(1, np.int32)), 1
     out = rt.empty(env.channels * h * w * 4)
     boxargs = (box.args() if box is not None else [0.0] * 9)

@@ -454,6 +454,7 @@ def _envmap(sizes: Sizes, rt: Runtime, bar_factory):
         cube = E.procedural("room", N, squares=ENV_SQUARES)
         variants = [("nearest", {"filter": "nearest"}), ("bilinear", {"filter": "bilinear"}),
                     ("seamless", {"filter": "seamless"}),
+                    ("seamless half", {"filter": "seamless", "storage": "half"}),
                     ("trilinear", {"filter": "seamless", "mip": True}),
                     ("trilinear bias -1", {"filter": "seamless", "mip": True, "lod_bias": -1.0})]
         for name, kw in variants:

@@ -150,6 +150,24 @@ def test_envmap_convert_round_trip(tmp_path, capsys):
     assert np.abs(a - b).mean() < 0.05
 
 
+def test_envmap_convert_half_storage(tmp_path, capsys):
+    import cltex.envmap as envmap
+
+    src = tmp_path / "sky.npy"
+    np.save(src, envmap.to_layout(envmap.procedural("sky", 32), "hcross"))
+    full, half = tmp_path / "f.npy", tmp_path / "h.npy"
+    assert run(capsys, "envmap", "convert", str(src), str(full), "--to", "latlong", "--size", "32")[0] == 0
+    assert run(capsys, "envmap", "convert", str(src), str(half), "--to", "latlong", "--size", "32",
+               "--storage", "half")[0] == 0
+    a, b = np.load(full), np.load(half)
+    assert 0 < np.abs(a - b).max() and np.all(np.abs(a - b) <= 2.0 ** -11 * np.abs(a) + 1e-5)
+    # a lat-long input has no half storage: a one-line error, nothing written
+    code, _, err = run(capsys, "envmap", "convert", str(full), str(tmp_path / "x.npy"), "--to", "cube",
+                       "--size", "8", "--storage", "half")
+    assert code == 1 and "storage: 'half' is for cube maps" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x.npy").exists()
+
+
 def test_envmap_convert_bad_input(tmp_path, capsys):
     src = tmp_path / "odd.npy"
     np.save(src, np.zeros((10, 17, 3), np.float32))

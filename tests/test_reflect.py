@@ -130,6 +130,20 @@ def test_sphere_gbuffer_against_the_float64_reference(ior, env):
     assert g.mask.mean() > 0.2 and (g.mask == 0).any()
 
 
+def test_half_storage_shading_within_the_half_bound():
+    """Mirror and glass with a half-float cube: within 2^-11 (relative) of the float64
+    shading of the same cube, as each lookup is (tests/test_envmap_storage.py)."""
+    g = sphere_gbuffer(32)
+    env = smooth_cube()
+    for kw in ({}, {"ior": 1.5}):
+        got = RF.reflect_shade(g, None, env, storage="half", **kw)
+        want = RF.reflect_shade_reference(g, None, env, **kw)
+        assert np.all(np.abs(got - want) <= (2.0 ** -11 + 1e-5) * np.abs(want) + 1e-6)
+        assert np.abs(got - RF.reflect_shade(g, None, env, **kw)).max() > 0
+    with pytest.raises(InputError, match="storage: 'half' has no mip pyramids"):
+        RF.reflect_shade(g, None, env, mip=True, storage="half")
+
+
 def test_bumped_normals_are_used_and_checked():
     g = sphere_gbuffer(32)
     env = smooth_cube()
