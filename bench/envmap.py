@@ -11,7 +11,11 @@
    in the timed call) and of the same EnvMap again ("cached": the padded cube stays on
    the device, as a GL texture would), against py360convert.c2e (bilinear; cv2.remap when
    OpenCV is installed, its fastest backend; its remap tables are cached after the first
-   call, so it is remap only) and NumPy (texel directions, then the reference).
+   call, so it is remap only) and NumPy (texel directions, then the reference). Our
+   conversion likewise keeps the footprint of each texel of a destination grid (the
+   "kernel" column is that remap kernel); the last rows time the direct kernel, which
+   computes the footprint from the direction per texel (supersampled conversions and
+   the other filters take it).
 Each row comes in the two cube storages, float32 and half (IEEE half floats: 6 gathers
 per bilinear lookup instead of 12, relative error at most 2^-11).
 
@@ -19,8 +23,9 @@ The machine is shared: every figure is a median of rounds that interleave all th
 contenders of a table (ours and py360convert alternate), so a burst of load hits both.
 
 Bytes per sample. Streamed: sampling moves 12 B of directions in and 12 B of RGB out;
-the conversion writes 12 B per texel and reads the cube once (18.9 MB float32 or 12.7 MB
-half over 2M texels). The "bandwidth-bound" rate is the copy kernel's DRAM bandwidth
+the conversion writes 12 B per texel, reads its footprint table (12 B per texel; the
+direct kernel reads none) and the cube once (18.9 MB float32 or 12.7 MB half over 2M
+texels). The "bandwidth-bound" rate is the copy kernel's DRAM bandwidth
 over those bytes. Random directions also pull every cache line their taps touch (the
 lines per sample are counted from the tap addresses below; the cube, 13-19 MB, lives in
 the L3 cache, not in DRAM), so their second bound is the copy kernel's bandwidth on
@@ -137,8 +142,13 @@ def main() -> int:
     fresh_cubes = {st: [] for st in STORAGES}
     for st in STORAGES:
         def kernel(st=st):
+            E._enqueue_remap(rt, cube, "latlong", h, st, "y_up", obuf)
+            rt.queue.finish()
+
+        def direct(st=st):
             E._enqueue_resample(rt, cube, "latlong", h, 1, "seamless", st, "y_up", obuf)
             rt.queue.finish()
+        fns["direct " + st] = direct
 
         def fresh(st=st):               # a new array each call: padding and packing timed
             env = fresh_cubes[st].pop() if fresh_cubes[st] else E.EnvMap("cube", cube.data.copy())
@@ -154,11 +164,14 @@ def main() -> int:
         cube.data, E.texel_directions("latlong", h // 4).reshape(-1, 3), "seamless")}, 1)["np"] * 16
     cube_bytes = {"float32": 18.9e6, "half": 12.7e6}
     for st in STORAGES:
-        bps = 12 + round(cube_bytes[st] / (h * w))
+        bps = 12 + 12 + round(cube_bytes[st] / (h * w))     # out, footprint table, cube
         rows.append(("cube 6x512^2 -> lat-long 2048x1024, fresh cube", st, h * w, t["kernel " + st],
                      t["fresh " + st], t["py360"], t_np, bps, None))
         rows.append(("the same, cube cached on the device", st, h * w, t["kernel " + st],
                      t["cached " + st], t["py360"], t_np, bps, None))
+    for st in STORAGES:
+        rows.append(("the same, direct kernel (footprint per texel)", st, h * w, t["direct " + st],
+                     None, None, t_np, 12 + round(cube_bytes[st] / (h * w)), None))
 
     try:
         import cv2
@@ -182,13 +195,15 @@ def main() -> int:
         bound = dram / bps / 1e6
         py = f"{ms(tp):.1f}" if tp else "-"
         ratio_py = f"{tp / ta:.1f}x" if tp else "-"
+        api = f"{ms(ta):.1f}" if ta else "-"
+        ratio_np = f"{tn / ta:.0f}x" if ta else "-"
         if lines is None:
             line_cols = "- | - | -"
         else:
             lb = l3 / (lines * 64 + 24) / 1e6
             line_cols = f"{lines:.2f} | {lb:.0f} | {ms(tk) / lb:.0%}"
-        print(f"| {name} | {st} | {ms(tk):.1f} | {ms(ta):.1f} | {py} | {ms(tn):.2f} | {ratio_py} | "
-              f"{tn / ta:.0f}x | {bps} | {bound:.0f} | {ms(tk) / bound:.0%} | {line_cols} |")
+        print(f"| {name} | {st} | {ms(tk):.1f} | {api} | {py} | {ms(tn):.2f} | {ratio_py} | "
+              f"{ratio_np} | {bps} | {bound:.0f} | {ms(tk) / bound:.0%} | {line_cols} |")
     return 0
 
 

@@ -780,8 +780,60 @@ def convert(env: EnvMap, to: str, size: int, *, filter: str = "seamless",
     shape = (env.channels, 6, h, w) if to == "cube" else (env.channels, h, w)
     res = _aligned_empty(shape, np.float32)      # the kernel writes the result in place
     out = _host_buffer(rt, res, write=True)
-    _enqueue_resample(rt, env, to, size, int(k), filter, storage, latlong_axes, out)
+    if _remappable(env, to, int(k), filter):
+        _enqueue_remap(rt, env, to, size, storage, latlong_axes, out)
+    else:
+        _enqueue_resample(rt, env, to, size, int(k), filter, storage, latlong_axes, out)
     return EnvMap._trusted(to, _read_back(rt, out, res), latlong_axes)
+
+
+def _remappable(env: EnvMap, to: str, k: int, filter: str) -> bool:
+    """Whether ``convert`` takes the cached-geometry path (``_enqueue_remap``)."""
+    return env.projection == "cube" and to in ("cube", "latlong") and k == 1 and filter == "seamless"
+
+
+def _enqueue_remap(rt, env: EnvMap, to: str, size: int, storage: str, latlong_axes: str,
+                   out) -> None:
+    """Enqueue ``envmap_remap`` of a cube into ``out`` through the footprint table of the
+    destination grid (``_remap_table``, built on first use); no wait. Same result as
+    ``_enqueue_resample`` with k = 1 and the seamless filter, bit for bit."""
+    w, h, planes = _grid(to, size)
+    idx, wu, wv = _remap_table(rt, env.size, to, size, latlong_axes)
+    kern = rt.kernel(_KERNEL_FILE, "envmap_remap", _options(env, "seamless", np.float32, storage=storage))
+    kern.set_args(_upload(rt, env, storage), np.int32(env.size), idx, wu, wv,
+                  np.int32(w * h * planes), out)
+    _launch(rt, kern, (w * h * planes,), _CONVERT_GROUP)
+
+
+def _remap_table(rt, n: int, to: str, size: int, latlong_axes: str):
+    """Device footprint table of a cube of face size n resampled onto the ``to`` grid of
+    ``size``: per destination texel the padded index of its top-left seamless tap (int32)
+    and its two bilinear weights (float32), 12 bytes per texel; cached per runtime (the
+    LRU of ``_cached``) like py360convert's remap tables."""
+    def make():
+        import pyopencl as cl
+
+        w, h, planes = _grid(to, size)
+        count = w * h * planes
+        mf = cl.mem_flags
+        idx, wu, wv = (cl.Buffer(rt.context, mf.READ_WRITE, count * 4) for _ in range(3))
+        probe = EnvMap._trusted("cube", np.zeros((1, 6, n, n), np.float32))
+        opts = _options(probe, "seamless", np.float32, to, 1)
+        if to == "latlong" and latlong_axes == "y_up":
+            opts += ("-DCLTEX_DST_IDENTITY",)
+        kern = rt.kernel(_KERNEL_FILE, "envmap_remap_build", opts)
+        world_from_map = ref.LATLONG_AXES[latlong_axes].T
+        lon, lat = _trig_tables(rt, w, h, 1) if to == "latlong" else (_dummy(rt), _dummy(rt))
+        kern.set_args(np.int32(n), np.int32(w), np.int32(h),
+                      *[np.float32(v) for v in world_from_map.reshape(-1)], lon, lat, idx, wu, wv)
+        _launch(rt, kern, (w, h, planes), _CONVERT_GROUP)
+        rt.queue.finish()
+        return idx, wu, wv
+    key = _remap_keys.setdefault((n, to, size, latlong_axes), np.empty(0))
+    return _cached(rt, key, "remap", make)
+
+
+_remap_keys: dict = {}
 
 
 def _grid(to: str, size: int):

@@ -69,6 +69,73 @@ __kernel void envmap_sample_lod(__global const envmap_texel *src, __global const
     lam[k] = l;
 }
 
+/* Direction (x, y, z) and solid-angle weight (the return value) of subsample (p, q) of
+ * texel (ix, iy) on plane ``plane`` of a w x h destination grid (see envmap_resample). */
+CLTEX_INLINE real envmap_dst_direction(int ix, int iy, int plane, int p, int q, int w, int h,
+                                       real d0, real d1, real d2, real d3, real d4, real d5,
+                                       real d6, real d7, real d8, __global const real *lon,
+                                       __global const real *lat, real *x, real *y, real *z)
+{
+    const real step = REAL_C(1.0) / (real)CLTEX_SUPER;
+    real u = ((real)ix + ((real)p + REAL_C(0.5)) * step) / (real)w;
+    real v = ((real)iy + ((real)q + REAL_C(0.5)) * step) / (real)h;
+    real wgt;
+#if CLTEX_DST == 0
+    real a = REAL_C(2.0) * u - REAL_C(1.0), b = REAL_C(2.0) * v - REAL_C(1.0);  /* sc, tc */
+    int f = plane;   /* the face table, without equality chains (LLVM makes a switch
+                      * of those, which stops the vectoriser): sc negated on faces
+                      * 0 and 5 (mask 33), tc on 0, 1, 3, 4, 5 (mask 59) */
+    real sa = ((33 >> f) & 1) ? -a : a, tb = ((59 >> f) & 1) ? -b : b;
+    real mm = (f & 1) ? REAL_C(-1.0) : REAL_C(1.0);
+    *x = f < 2 ? mm : sa;
+    *y = (f >> 1) == 1 ? mm : tb;
+    *z = f < 2 ? sa : (f < 4 ? tb : mm);
+    real r = cltex_rsqrt(REAL_C(1.0) + a * a + b * b);
+    wgt = r * r * r;
+#elif CLTEX_DST == 1
+    /* sin and cos of the longitude per column and of the latitude per row come
+     * from tables made once on the host (lon: sin of column c at c, cos at
+     * w k + c; lat likewise with h k rows): no trigonometry per texel */
+    int col = ix * CLTEX_SUPER + p, row = iy * CLTEX_SUPER + q;
+    real sp = lon[col];
+    real cp = lon[w * CLTEX_SUPER + col] + REAL_C(0.0) * sp;   /* chained: no SLP */
+    real sl = lat[row] + REAL_C(0.0) * cp;
+    real cl = lat[h * CLTEX_SUPER + row] + REAL_C(0.0) * sl;
+    real X = cl * sp, Y = sl, Z = cl * cp;
+#ifdef CLTEX_DST_IDENTITY
+    *x = X; *y = Y; *z = Z;               /* "y_up": world_from_map is the identity */
+#else
+    *x = d0 * X + d1 * Y + d2 * Z;
+    *y = d3 * X + d4 * Y + d5 * Z + REAL_C(0.0) * *x;
+    *z = d6 * X + d7 * Y + d8 * Z + REAL_C(0.0) * *y;
+#endif
+    wgt = cl;
+#elif CLTEX_DST == 2
+    real a = REAL_C(2.0) * u - REAL_C(1.0), b = REAL_C(1.0) - REAL_C(2.0) * v;
+    real rr = a * a + b * b;
+    int inside = rr <= REAL_C(1.0);
+    real nz = envmap_sqrt(inside ? REAL_C(1.0) - rr : REAL_C(0.0));
+    *x = REAL_C(2.0) * nz * a;
+    *y = REAL_C(2.0) * nz * b;
+    *z = REAL_C(2.0) * nz * nz - REAL_C(1.0);
+    wgt = inside ? REAL_C(1.0) : REAL_C(0.0);
+#else
+    real a = REAL_C(2.0) * u - REAL_C(1.0), b = REAL_C(1.0) - REAL_C(2.0) * v;
+    real rr = a * a + b * b;
+    int inside = rr <= REAL_C(1.0);
+    real rho = envmap_sqrt(inside ? rr : REAL_C(1.0));
+    real st = cltex_sin_turns(REAL_C(0.5) * rho);
+    real ct = cltex_cos_turns(REAL_C(0.5) * rho + REAL_C(0.0) * st);   /* no SLP pair */
+    real kk = rho > REAL_C(1e-20) ? st / (rho > REAL_C(1e-20) ? rho : REAL_C(1.0)) : CLTEX_PI;
+    kk = inside ? kk : REAL_C(0.0);
+    *x = a * kk;
+    *y = b * kk;
+    *z = inside ? ct : REAL_C(-1.0);
+    wgt = kk;
+#endif
+    return wgt;
+}
+
 /* Resample the source into a destination grid of w x h texels (x, y) on plane p (the
  * cube face, 0 for 2D maps): k x k subsamples per texel, each weighted by the solid angle
  * per unit of destination area (so the average is over the texel's solid angle):
@@ -89,68 +156,14 @@ __kernel void envmap_resample(__global const envmap_texel *src, int n0, int n1, 
     for (int c = 0; c < ENV_C; ++c)
         acc[c] = REAL_C(0.0);
     real wsum = REAL_C(0.0);
-    const real step = REAL_C(1.0) / (real)CLTEX_SUPER;
     /* unrolled: an inner loop left in place stops the work-item loop vectoriser */
 #pragma unroll
     for (int q = 0; q < CLTEX_SUPER; ++q) {
 #pragma unroll
         for (int p = 0; p < CLTEX_SUPER; ++p) {
-            real u = ((real)ix + ((real)p + REAL_C(0.5)) * step) / (real)w;
-            real v = ((real)iy + ((real)q + REAL_C(0.5)) * step) / (real)h;
-            real x, y, z, wgt;
-#if CLTEX_DST == 0
-            real a = REAL_C(2.0) * u - REAL_C(1.0), b = REAL_C(2.0) * v - REAL_C(1.0);  /* sc, tc */
-            int f = plane;   /* the face table, without equality chains (LLVM makes a switch
-                              * of those, which stops the vectoriser): sc negated on faces
-                              * 0 and 5 (mask 33), tc on 0, 1, 3, 4, 5 (mask 59) */
-            real sa = ((33 >> f) & 1) ? -a : a, tb = ((59 >> f) & 1) ? -b : b;
-            real mm = (f & 1) ? REAL_C(-1.0) : REAL_C(1.0);
-            x = f < 2 ? mm : sa;
-            y = (f >> 1) == 1 ? mm : tb;
-            z = f < 2 ? sa : (f < 4 ? tb : mm);
-            real r = cltex_rsqrt(REAL_C(1.0) + a * a + b * b);
-            wgt = r * r * r;
-#elif CLTEX_DST == 1
-            /* sin and cos of the longitude per column and of the latitude per row come
-             * from tables made once on the host (lon: sin of column c at c, cos at
-             * w k + c; lat likewise with h k rows): no trigonometry per texel */
-            int col = ix * CLTEX_SUPER + p, row = iy * CLTEX_SUPER + q;
-            real sp = lon[col];
-            real cp = lon[w * CLTEX_SUPER + col] + REAL_C(0.0) * sp;   /* chained: no SLP */
-            real sl = lat[row] + REAL_C(0.0) * cp;
-            real cl = lat[h * CLTEX_SUPER + row] + REAL_C(0.0) * sl;
-            real X = cl * sp, Y = sl, Z = cl * cp;
-#ifdef CLTEX_DST_IDENTITY
-            x = X; y = Y; z = Z;               /* "y_up": world_from_map is the identity */
-#else
-            x = d0 * X + d1 * Y + d2 * Z;
-            y = d3 * X + d4 * Y + d5 * Z + REAL_C(0.0) * x;
-            z = d6 * X + d7 * Y + d8 * Z + REAL_C(0.0) * y;
-#endif
-            wgt = cl;
-#elif CLTEX_DST == 2
-            real a = REAL_C(2.0) * u - REAL_C(1.0), b = REAL_C(1.0) - REAL_C(2.0) * v;
-            real rr = a * a + b * b;
-            int inside = rr <= REAL_C(1.0);
-            real nz = envmap_sqrt(inside ? REAL_C(1.0) - rr : REAL_C(0.0));
-            x = REAL_C(2.0) * nz * a;
-            y = REAL_C(2.0) * nz * b;
-            z = REAL_C(2.0) * nz * nz - REAL_C(1.0);
-            wgt = inside ? REAL_C(1.0) : REAL_C(0.0);
-#else
-            real a = REAL_C(2.0) * u - REAL_C(1.0), b = REAL_C(1.0) - REAL_C(2.0) * v;
-            real rr = a * a + b * b;
-            int inside = rr <= REAL_C(1.0);
-            real rho = envmap_sqrt(inside ? rr : REAL_C(1.0));
-            real st = cltex_sin_turns(REAL_C(0.5) * rho);
-            real ct = cltex_cos_turns(REAL_C(0.5) * rho + REAL_C(0.0) * st);   /* no SLP pair */
-            real kk = rho > REAL_C(1e-20) ? st / (rho > REAL_C(1e-20) ? rho : REAL_C(1.0)) : CLTEX_PI;
-            kk = inside ? kk : REAL_C(0.0);
-            x = a * kk;
-            y = b * kk;
-            z = inside ? ct : REAL_C(-1.0);
-            wgt = kk;
-#endif
+            real x, y, z;
+            real wgt = envmap_dst_direction(ix, iy, plane, p, q, w, h, d0, d1, d2, d3, d4, d5,
+                                            d6, d7, d8, lon, lat, &x, &y, &z);
 #if CLTEX_SUPER == 1 && CLTEX_DST < 2
             wgt = REAL_C(1.0);   /* one subsample of weight > 0: the normalisation cancels it */
 #endif
@@ -164,6 +177,48 @@ __kernel void envmap_resample(__global const envmap_texel *src, int n0, int n1, 
 #pragma unroll
     for (int c = 0; c < ENV_C; ++c)
         out[c * count + o] = (float)(acc[c] * inv);
+}
+
+/* Cached-geometry conversion from a cube (the remap of py360convert and cv2.remap): the
+ * seamless bilinear footprint of every destination texel depends on the grid only, so
+ * envmap_remap_build stores it once per (face size, destination) - idx: padded texel index
+ * of the top-left tap within a (6, N + 2, N + 2) plane, wu and wv: its weights - and
+ * envmap_remap reads it instead of the direction, face and address arithmetic. One
+ * subsample per texel (CLTEX_SUPER 1), cube or lat-long destinations (weights > 0);
+ * envmap_remap returns what envmap_resample returns, bit for bit (same footprint code). */
+__kernel void envmap_remap_build(int n, int w, int h,
+                                 real d0, real d1, real d2, real d3, real d4, real d5,
+                                 real d6, real d7, real d8, __global const real *lon,
+                                 __global const real *lat, __global int *idx,
+                                 __global float *wu, __global float *wv)
+{
+    int ix = get_global_id(0), iy = get_global_id(1), plane = get_global_id(2);
+    real x, y, z, fu, fv;
+    envmap_dst_direction(ix, iy, plane, 0, 0, w, h, d0, d1, d2, d3, d4, d5, d6, d7, d8,
+                         lon, lat, &x, &y, &z);
+    int i0, j0, np2 = n + 2;
+    int f = envmap_cube_footprint(n, x, y, z, &i0, &j0, &fu, &fv);
+    int o = (plane * h + iy) * w + ix;
+    idx[o] = (f * np2 + j0 + 1) * np2 + i0 + 1;
+    wu[o] = fu;
+    wv[o] = fv;
+}
+
+__kernel void envmap_remap(__global const envmap_texel *src, int n, __global const int *idx,
+                           __global const float *wu, __global const float *wv, int count,
+                           __global float *out)
+{
+    int o = get_global_id(0);
+    int np2 = n + 2, a = idx[o];
+    real acc[ENV_C];
+#pragma unroll
+    for (int c = 0; c < ENV_C; ++c)
+        acc[c] = REAL_C(0.0);
+    envmap_cube_fetch(src, 6 * np2 * np2, a, a + 1, a + np2, a + np2 + 1, wu[o], wv[o],
+                      REAL_C(1.0), acc);
+#pragma unroll
+    for (int c = 0; c < ENV_C; ++c)
+        out[c * count + o] = (float)acc[c];
 }
 
 /* Device-side padding (and packing) of a cube: src is (C, 6, N, N) float32 planar; dst

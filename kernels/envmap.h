@@ -122,64 +122,39 @@ CLTEX_INLINE int envmap_cube_select(real x, real y, real z, real *sc, real *tc, 
     return isx ? (x < 0 ? 1 : 0) : (isy ? (y < 0 ? 3 : 2) : (z < 0 ? 5 : 4));
 }
 
-/* acc[c] += wgt * cube(x, y, z)[c] with the build's filter; the padded cube starts at
- * offset off of the buffer (a mip level of a pyramid; in floats, in texels for the half
- * storage; an offset, not a pointer computed per work-item, which PoCL's work-group
- * compiler crashed on). */
-CLTEX_INLINE void envmap_cube_at(__global const envmap_texel *cube, int off, int n, real x, real y,
-                                 real z, real wgt, real *acc)
+/* The bilinear footprint of (x, y, z) in a cube of face size n: returns the face; (i0, j0)
+ * its top-left texel (each in [-1, N - 1]: -1 is the padded ring) and (fu, fv) the weights
+ * of the right and lower taps. u = s N - 1/2 with s = (sc / |ma| + 1) / 2, likewise v;
+ * each second-axis value is chained to the first (+ 0 * ...): independent isomorphic
+ * u / v chains get paired into <2 x float> by the SLP pass, which stops the loop
+ * vectoriser ("instruction return type cannot be vectorized"). u, v >= -1/2, so
+ * floor(u) = (int)(u + 1) - 1. */
+CLTEX_INLINE int envmap_cube_footprint(int n, real x, real y, real z, int *i0, int *j0,
+                                       real *fu, real *fv)
 {
     real sc, tc, ma;
     int f = envmap_cube_select(x, y, z, &sc, &tc, &ma);
-    int np2 = n + 2;                           /* padded face side */
-    int stride = 6 * np2 * np2;
-    int base = off + f * np2 * np2 + np2 + 1;  /* texel (0, 0) of face f */
-    real inv = REAL_C(1.0) / ma;
-#if CLTEX_FILTER == 0
-    real s = (sc * inv + REAL_C(1.0)) * REAL_C(0.5);
-    real t = (tc * inv + REAL_C(1.0)) * REAL_C(0.5) + REAL_C(0.0) * s;   /* no SLP pair */
-    int i = (int)(s * (real)n), j = (int)(t * (real)n);   /* s, t >= 0: truncation = floor */
-    i = i > n - 1 ? n - 1 : i;
-    j = ENVMAP_DEP(j, i);
-    j = j > n - 1 ? n - 1 : j;
-    int addr = base + j * np2 + i;
-#if CLTEX_STORAGE == 0
-#pragma unroll
-    for (int c = 0; c < ENV_C; ++c)
-        acc[c] += wgt * (real)cube[c * stride + addr];
-#else
-#pragma unroll
-    for (int k = 0; k < ENV_W; ++k) {
-        uint q = (cube + k * stride)[addr];
-        acc[2 * k] += wgt * ENVMAP_HALF_LO(q);
-        if (2 * k + 1 < ENV_C)
-            acc[2 * k + 1] += wgt * ENVMAP_HALF_HI(q);
-    }
-#endif
-#else
-    /* u = s N - 1/2 with s = (sc / |ma| + 1) / 2, likewise v; each second-axis value is
-     * chained to the first (+ 0 * ...): independent isomorphic u / v chains get paired
-     * into <2 x float> by the SLP pass, which stops the loop vectoriser ("instruction
-     * return type cannot be vectorized"). u, v >= -1/2, so floor(u) = (int)(u + 1) - 1. */
     real half_n = REAL_C(0.5) * (real)n;
-    real scale = half_n * inv;
+    real scale = half_n / ma;
     real u = sc * scale + (half_n - REAL_C(0.5));
     real v = tc * scale + (half_n - REAL_C(0.5)) + REAL_C(0.0) * u;
     real u0 = (real)((int)(u + REAL_C(1.0)) - 1);
     real v0 = (real)((int)(v + REAL_C(1.0) + REAL_C(0.0) * u0) - 1);
-    real fu = u - u0;
-    real fv = v - v0 + REAL_C(0.0) * fu;
-    int i0 = (int)u0, j0 = ENVMAP_DEP((int)v0, fv);     /* in [-1, N - 1] */
-#if CLTEX_FILTER == 1
-    int c0 = i0 < 0 ? 0 : i0, c1 = i0 + 1 > n - 1 ? n - 1 : i0 + 1;   /* per-face clamp */
-    int r0 = j0 < 0 ? 0 : j0, r1 = j0 + 1 > n - 1 ? n - 1 : j0 + 1;
-#else
-    /* seamless: the border ring of the padded faces holds the neighbouring faces' texels
-     * (and at the corners the mean of the three), so the footprint is read as it is */
-    int c0 = i0, c1 = i0 + 1, r0 = j0, r1 = j0 + 1;
-#endif
-    int a00 = base + r0 * np2 + c0, a10 = base + r0 * np2 + c1;
-    int a01 = base + r1 * np2 + c0, a11 = base + r1 * np2 + c1;
+    *fu = u - u0;
+    *fv = v - v0 + REAL_C(0.0) * *fu;
+    *i0 = (int)u0;
+    *j0 = ENVMAP_DEP((int)v0, *fv);
+    return f;
+}
+
+/* acc[c] += wgt * the bilinear mix of taps a00, a10 (right), a01 (below), a11 with weights
+ * fu, fv: texel indices into planes of ``stride`` elements (float32: a plane per channel;
+ * half: a plane per word, and with odd C the last channel of a10 / a11 read from the
+ * high halves of a00 / a01 when CLTEX_FILTER is 2 (then a10 = a00 + 1)). */
+CLTEX_INLINE void envmap_cube_fetch(__global const envmap_texel *cube, int stride, int a00,
+                                    int a10, int a01, int a11, real fu, real fv, real wgt,
+                                    real *acc)
+{
 #if CLTEX_STORAGE == 0
 #pragma unroll
     for (int c = 0; c < ENV_C; ++c) {
@@ -221,6 +196,57 @@ CLTEX_INLINE void envmap_cube_at(__global const envmap_texel *cube, int off, int
         acc[c] += wgt * (top + fv * (bot - top));
     }
 #endif
+}
+
+/* acc[c] += wgt * cube(x, y, z)[c] with the build's filter; the padded cube starts at
+ * offset off of the buffer (a mip level of a pyramid; in floats, in texels for the half
+ * storage; an offset, not a pointer computed per work-item, which PoCL's work-group
+ * compiler crashed on). */
+CLTEX_INLINE void envmap_cube_at(__global const envmap_texel *cube, int off, int n, real x, real y,
+                                 real z, real wgt, real *acc)
+{
+    int np2 = n + 2;                           /* padded face side */
+    int stride = 6 * np2 * np2;
+#if CLTEX_FILTER == 0
+    real sc, tc, ma;
+    int f = envmap_cube_select(x, y, z, &sc, &tc, &ma);
+    int base = off + f * np2 * np2 + np2 + 1;  /* texel (0, 0) of face f */
+    real inv = REAL_C(1.0) / ma;
+    real s = (sc * inv + REAL_C(1.0)) * REAL_C(0.5);
+    real t = (tc * inv + REAL_C(1.0)) * REAL_C(0.5) + REAL_C(0.0) * s;   /* no SLP pair */
+    int i = (int)(s * (real)n), j = (int)(t * (real)n);   /* s, t >= 0: truncation = floor */
+    i = i > n - 1 ? n - 1 : i;
+    j = ENVMAP_DEP(j, i);
+    j = j > n - 1 ? n - 1 : j;
+    int addr = base + j * np2 + i;
+#if CLTEX_STORAGE == 0
+#pragma unroll
+    for (int c = 0; c < ENV_C; ++c)
+        acc[c] += wgt * (real)cube[c * stride + addr];
+#else
+#pragma unroll
+    for (int k = 0; k < ENV_W; ++k) {
+        uint q = (cube + k * stride)[addr];
+        acc[2 * k] += wgt * ENVMAP_HALF_LO(q);
+        if (2 * k + 1 < ENV_C)
+            acc[2 * k + 1] += wgt * ENVMAP_HALF_HI(q);
+    }
+#endif
+#else
+    int i0, j0;
+    real fu, fv;
+    int f = envmap_cube_footprint(n, x, y, z, &i0, &j0, &fu, &fv);
+    int base = off + f * np2 * np2 + np2 + 1;  /* texel (0, 0) of face f */
+#if CLTEX_FILTER == 1
+    int c0 = i0 < 0 ? 0 : i0, c1 = i0 + 1 > n - 1 ? n - 1 : i0 + 1;   /* per-face clamp */
+    int r0 = j0 < 0 ? 0 : j0, r1 = j0 + 1 > n - 1 ? n - 1 : j0 + 1;
+#else
+    /* seamless: the border ring of the padded faces holds the neighbouring faces' texels
+     * (and at the corners the mean of the three), so the footprint is read as it is */
+    int c0 = i0, c1 = i0 + 1, r0 = j0, r1 = j0 + 1;
+#endif
+    envmap_cube_fetch(cube, stride, base + r0 * np2 + c0, base + r0 * np2 + c1,
+                      base + r1 * np2 + c0, base + r1 * np2 + c1, fu, fv, wgt, acc);
 #endif
 }
 

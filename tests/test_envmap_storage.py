@@ -131,3 +131,28 @@ def test_storage_bad_input():
         E.sample(pano, [[0, 0, 1]], storage="half")
     with pytest.raises(InputError, match="storage: 'half' is for cube maps"):
         E.to_cube(pano, 8, storage="half")
+
+
+@pytest.mark.parametrize("storage", ["float32", "half"])
+@pytest.mark.parametrize("to,size,axes", [("latlong", 24, "y_up"), ("latlong", 17, "z_up"),
+                                          ("cube", 11, "y_up")])
+def test_cached_geometry_conversion_is_the_direct_kernel_bit_for_bit(storage, to, size, axes):
+    """``convert`` with k = 1 and the seamless filter reads a per-texel footprint table
+    (``_remap_table``); its result is the direct kernel's, to the bit, and a second
+    conversion reuses the table."""
+    rt = resolve(None)
+    env = E.EnvMap("cube", RNG.random((3, 6, 20, 20), dtype=np.float32))
+    assert E._remappable(env, to, 1, "seamless")
+    got = E.convert(env, to, size, supersample=1, storage=storage, latlong_axes=axes).data
+    direct = np.empty_like(got)
+    buf = rt.empty(direct.nbytes)
+    E._enqueue_resample(rt, env, to, size, 1, "seamless", storage, axes, buf)
+    cl.enqueue_copy(rt.queue, direct, buf)
+    assert np.array_equal(got, direct)
+    table = E._remap_table(rt, 20, to, size, axes)
+    assert E._remap_table(rt, 20, to, size, axes) is table
+    # and the table path agrees with the float64 reference (float32 storage: 1e-5)
+    if storage == "float32" and to == "latlong":
+        dirs = E.texel_directions("latlong", size, axes).reshape(-1, 3)
+        want = R.sample_cube(env.data.astype(np.float64), dirs, "seamless")
+        assert np.abs(got.reshape(3, -1).T - want).max() < 1e-5
