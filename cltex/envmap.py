@@ -11,7 +11,8 @@ Conventions (formulas in cltex/envmap_reference.py, the float64 reference)
   py360convert; the +Z cube face appears unmirrored in the middle). ``latlong_axes``:
   "y_up_mirrored" (+X at u = 1/4) and "z_up" (Blender: +Z up, +X centre, -Y at u = 3/4).
 * Sphere map (GL SPHERE_MAP) and angular map (Debevec): +z at the centre, -z the rim,
-  pictures with +y up (row 0 at the top is +y).
+  pictures with +y up (row 0 at the top is +y). A mirror-ball photograph cropped to the
+  ball is a sphere map (layout "mirrorball", see MIRROR_BALL).
 * Storage: ``EnvMap.data`` is planar float32 linear radiance, (C, 6, N, N) for a cube and
   (C, H, W) for the 2D maps, C in 1..4. Directions are (..., 3), any non-zero length.
 
@@ -42,7 +43,15 @@ FILTERS = ref.FILTERS                    # nearest, bilinear, seamless
 STORAGES = ("float32", "half")           # a cube's texels on the device (see _device_cube)
 LATLONG_AXES = tuple(ref.LATLONG_AXES)   # y_up, y_up_mirrored, z_up
 CUBE_LAYOUTS = ("hcross", "vcross", "strip", "vstrip", "faces")
-LAYOUTS = CUBE_LAYOUTS + ("latlong", "sphere", "angular")
+LAYOUTS = CUBE_LAYOUTS + ("latlong", "sphere", "angular", "mirrorball")
+# A photograph of a mirror ball cropped to the ball (HDRShop's "mirrored ball", Debevec's
+# light probes before unwrapping), taken from far away (orthographic): the ball's centre
+# reflects the direction back to the camera (+z), its rim the direction straight behind
+# the ball (-z), +y up and +x right in the picture. That is the GL sphere map exactly, so a
+# mirror ball is read as a "sphere" map. A perspective camera d ball radii away sees other
+# reflections: up to 1/d radians off at the rim, half that halfway out (ray traced:
+# d = 10 gives 5.7 and 2.8 degrees, d = 100 0.57 and 0.29), so shoot from afar and crop.
+MIRROR_BALL = "sphere"
 FACE_NAMES = ("posx", "negx", "posy", "negy", "posz", "negz")   # "{face}" in file templates
 LDR_SUFFIXES = (".png", ".jpg", ".jpeg")
 MAX_SUPERSAMPLE = 16
@@ -246,7 +255,9 @@ def load(path, layout: str | None = None, *, srgb: bool | None = None,
     path : a file, six files (+X, -X, +Y, -Y, +Z, -Z), or a template containing "{face}"
         (filled with posx, negx, posy, negy, posz, negz).
     layout : one of LAYOUTS, or None to guess from the aspect (4:3 hcross, 3:4 vcross,
-        6:1 strip, 1:6 vstrip, 2:1 latlong; a square image needs "sphere" or "angular").
+        6:1 strip, 1:6 vstrip, 2:1 latlong; a square image needs "sphere", "angular" or
+        "mirrorball": a mirror-ball photograph cropped to the ball, read as a sphere map,
+        see MIRROR_BALL).
     srgb : decode sRGB to linear; None: for .png/.jpg only.
     """
     if isinstance(path, (list, tuple)) or "{face}" in str(path):
@@ -267,8 +278,9 @@ def load(path, layout: str | None = None, *, srgb: bool | None = None,
                              f"one of {', '.join(LAYOUTS)}")
     if layout in CUBE_LAYOUTS[:4]:
         return from_layout(img, layout, name=str(path))
-    if layout in ("latlong", "sphere", "angular"):
-        return from_image(img, layout, latlong_axes, name=str(path))
+    if layout in ("latlong", "sphere", "angular", "mirrorball"):
+        return from_image(img, MIRROR_BALL if layout == "mirrorball" else layout, latlong_axes,
+                          name=str(path))
     raise InputError(f"layout: expected one of {', '.join(LAYOUTS)}, got {layout!r}")
 
 
@@ -895,7 +907,8 @@ def to_cube(env: EnvMap, size: int, **kw) -> EnvMap:
 
 
 # The CLI's `cltex envmap convert IN OUT --to ... --size N`: one call.
-CONVERT_TARGETS = ("cube", "cross", "vcross", "strip", "vstrip", "latlong", "sphere", "angular")
+CONVERT_TARGETS = ("cube", "cross", "vcross", "strip", "vstrip", "latlong", "sphere", "angular",
+                   "mirrorball")
 
 
 def convert_file(src, dst, to: str, size: int, *, layout: str | None = None,
@@ -909,7 +922,7 @@ def convert_file(src, dst, to: str, size: int, *, layout: str | None = None,
     if to not in CONVERT_TARGETS:
         raise InputError(f"to: expected one of {', '.join(CONVERT_TARGETS)}, got {to!r}")
     env = load(src, layout, latlong_axes=latlong_axes)
-    proj = to if to in PROJECTIONS else "cube"
+    proj = MIRROR_BALL if to == "mirrorball" else (to if to in PROJECTIONS else "cube")
     out = convert(env, proj, size, filter=filter, supersample=supersample,
                   latlong_axes=out_latlong_axes or latlong_axes, storage=storage, runtime=runtime)
     if proj != "cube":

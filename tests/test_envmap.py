@@ -420,3 +420,29 @@ def test_glossy_levels_match_the_phong_lobe_in_closed_form():
         want = 0.5 + 0.4 * (dd @ a) * (e + 1) / (e + 2)
         for c in range(3):
             assert np.abs(lev.data[c].reshape(-1) - want).max() < 1e-3, f"level of size {n}"
+
+
+def test_mirror_ball_photograph_is_read_as_the_reflected_environment(tmp_path):
+    """A mirror ball ray traced in float64 (orthographic camera on +z, the unit ball filling
+    the picture) and saved as an image reads back, with layout "mirrorball", as the
+    environment it reflects: lookups match the environment itself away from the rim."""
+    n = 256
+    v, u = (np.mgrid[0:n, 0:n] + 0.5) / n
+    a, b = 2 * u - 1, 1 - 2 * v
+    inside = a * a + b * b < 1
+    nz = np.sqrt(np.clip(1 - a * a - b * b, 0, 1))
+    normal = np.stack([a, b, nz], -1)
+    view = np.array([0.0, 0.0, -1.0])
+    r = view - 2 * (normal @ view)[..., None] * normal
+    photo = np.where(inside[..., None], smooth(np.where(inside[..., None], r, 1.0)), 0.0)
+    path = tmp_path / "ball.npy"
+    np.save(path, photo.astype(np.float32))
+    env = E.load(path, "mirrorball")
+    assert env.projection == "sphere"
+    d = random_directions(4000)
+    d = d[d[:, 2] / np.linalg.norm(d, axis=1) > -0.7]      # the rim compresses the back
+    assert np.abs(E.sample(env, d) - smooth(d)).max() < 0.01
+    # and the CLI's --to mirrorball writes a sphere map
+    out = tmp_path / "ball2.npy"
+    E.convert_file(path, out, "mirrorball", 64, layout="mirrorball")
+    assert np.load(out).shape == (64, 64, 3)
