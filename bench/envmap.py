@@ -75,8 +75,9 @@ def copy_bandwidth(rt, nbytes: int) -> float:
         cl.enqueue_nd_range_kernel(rt.queue, kern, (n,), (128,))
         rt.queue.finish()
 
-    reps = max(3, int(2e9 // nbytes))
-    return 2 * nbytes / interleaved({"copy": run}, reps)["copy"]
+    reps = max(3, int(1e9 // nbytes))
+    # a bound is a capability: the best of three medians (a burst of load only lowers it)
+    return max(2 * nbytes / interleaved({"copy": run}, reps)["copy"] for _ in range(3))
 
 
 def lines_per_sample(directions, n: int, storage: str) -> float:
@@ -118,14 +119,16 @@ def main() -> int:
     for name, dirs in (("coherent", coherent), ("random", random)):
         dbuf = rt.to_device(E.planar_directions(dirs))
         d32 = dirs.astype(np.float32)
-        fns = {}
+        kernels, apis = {}, {}
         for st in STORAGES:
             def kernel(st=st):
                 E._enqueue_sample(rt, cube, "seamless", np.float32, st, dbuf, m, out)
                 rt.queue.finish()
-            fns["kernel " + st] = kernel
-            fns["api " + st] = lambda st=st: E.sample(cube, d32, storage=st)
-        t = interleaved(fns)
+            kernels["kernel " + st] = kernel
+            apis["api " + st] = lambda st=st: E.sample(cube, d32, storage=st)
+        # kernels and API calls in separate rounds: the API's fresh 12 MB arrays (page
+        # faults, copies) would otherwise land between the kernel timings
+        t = {**interleaved(kernels), **interleaved(apis)}
         sub = slice(0, m // 8)             # the reference is slow: time an eighth, scale up
         t_np = interleaved({"np": lambda: R.sample_cube(cube.data, dirs[sub], "seamless")}, 1)["np"] * 8
         for st in STORAGES:
