@@ -792,16 +792,23 @@ def convert(env: EnvMap, to: str, size: int, *, filter: str = "seamless",
     shape = (env.channels, 6, h, w) if to == "cube" else (env.channels, h, w)
     res = _aligned_empty(shape, np.float32)      # the kernel writes the result in place
     out = _host_buffer(rt, res, write=True)
-    if _remappable(env, to, int(k), filter):
+    if _remappable(env, to, int(k), filter, size):
         _enqueue_remap(rt, env, to, size, storage, latlong_axes, out)
     else:
         _enqueue_resample(rt, env, to, size, int(k), filter, storage, latlong_axes, out)
     return EnvMap._trusted(to, _read_back(rt, out, res), latlong_axes)
 
 
-def _remappable(env: EnvMap, to: str, k: int, filter: str) -> bool:
-    """Whether ``convert`` takes the cached-geometry path (``_enqueue_remap``)."""
-    return env.projection == "cube" and to in ("cube", "latlong") and k == 1 and filter == "seamless"
+def _remappable(env: EnvMap, to: str, k: int, filter: str, size: int = 1) -> bool:
+    """Whether ``convert`` takes the cached-geometry path (``_enqueue_remap``): a cube
+    source, one seamless subsample per texel, a cube or lat-long grid of at most
+    _REMAP_MAX_TEXELS texels (its table takes 12 bytes per texel)."""
+    w, h, planes = _grid(to, size)
+    return (env.projection == "cube" and to in ("cube", "latlong") and k == 1
+            and filter == "seamless" and w * h * planes <= _REMAP_MAX_TEXELS)
+
+
+_REMAP_MAX_TEXELS = 1 << 24      # a 192 MB table: 4096 x 2048 lat-longs and 1024^2 cubes fit
 
 
 def _enqueue_remap(rt, env: EnvMap, to: str, size: int, storage: str, latlong_axes: str,

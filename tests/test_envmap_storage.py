@@ -142,7 +142,8 @@ def test_cached_geometry_conversion_is_the_direct_kernel_bit_for_bit(storage, to
     conversion reuses the table."""
     rt = resolve(None)
     env = E.EnvMap("cube", RNG.random((3, 6, 20, 20), dtype=np.float32))
-    assert E._remappable(env, to, 1, "seamless")
+    assert E._remappable(env, to, 1, "seamless", size)
+    assert not E._remappable(env, "latlong", 1, "seamless", 4096)   # 32 M texels: direct kernel
     got = E.convert(env, to, size, supersample=1, storage=storage, latlong_axes=axes).data
     direct = np.empty_like(got)
     buf = rt.empty(direct.nbytes)
