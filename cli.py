@@ -222,7 +222,8 @@ def _envmap_parser(sub) -> None:
                    help="k x k samples per output texel (default: from the size change)")
     p.add_argument("--storage", choices=STORAGES, default=d["storage"],
                    help="a cube input's texels on the device: half floats read faster "
-                        "(relative error at most 4.9e-4, values clamped to 65504)")
+                        "(relative error at most 4.9e-4; magnitudes under 6.1e-5 become 0, "
+                        "over 65504 are clamped)")
     p.set_defaults(func=cmd_envmap_convert)
 
 

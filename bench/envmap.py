@@ -17,18 +17,23 @@
    computes the footprint from the direction per texel (supersampled conversions and
    the other filters take it).
 Each row comes in the two cube storages, float32 and half (IEEE half floats: 6 gathers
-per bilinear lookup instead of 12, relative error at most 2^-11).
+per seamless RGB lookup instead of 12, relative error at most 2^-11).
 
-The machine is shared: every figure is a median of rounds that interleave all the
-contenders of a table (ours and py360convert alternate), so a burst of load hits both.
+The machine is shared: our figures are medians of rounds that interleave the contenders
+(py360convert and our conversions alternate; the sampling kernels alternate, and so do the
+sampling API calls, in rounds of their own); the NumPy reference is one run of a part of
+the work, scaled up; the bandwidths are the best of three medians. "Fresh" is a new cube
+each call with the geometry tables of its size already made (ours: the seamless ring
+list and the footprint table; py360convert: its remap maps); a one-off conversion also
+builds them (the footprint table in the same pass as the conversion).
 
 Bytes per sample. Streamed: sampling moves 12 B of directions in and 12 B of RGB out;
 the conversion writes 12 B per texel, reads its footprint table (12 B per texel; the
-direct kernel reads none) and the cube once (18.9 MB float32 or 12.7 MB half over 2M
-texels). The "bandwidth-bound" rate is the copy kernel's DRAM bandwidth
-over those bytes. Random directions also pull every cache line their taps touch (the
-lines per sample are counted from the tap addresses below; the cube, 13-19 MB, lives in
-the L3 cache, not in DRAM), so their second bound is the copy kernel's bandwidth on
+direct kernel reads none) and the padded cube once (19.0 MB float32 or 12.7 MB half over
+2M texels). The "DRAM-bound" rate is the copy kernel's DRAM bandwidth over those bytes.
+Random directions also pull every cache line their taps touch (counted from the tap
+addresses below; on this machine the 13-19 MB cube stays in the 480 MB L3 cache, not in
+DRAM: check `lscpu` elsewhere), so their second bound is the copy kernel's bandwidth on
 L3-resident buffers over (lines x 64 B + 24 B).
 """
 
@@ -82,16 +87,18 @@ def copy_bandwidth(rt, nbytes: int) -> float:
 
 def lines_per_sample(directions, n: int, storage: str) -> float:
     """Mean number of distinct 64-byte cache lines that the seamless bilinear taps of one
-    lookup touch in the padded cube (float32: 3 channel planes; half: 2 word planes)."""
+    lookup read in the padded cube (float32: 3 channel planes; half: 2 word planes)."""
     face, s, t = R.cube_face_st(directions)
     u, v = s * n - 0.5, t * n - 0.5
     i0, j0 = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
     np2 = n + 2
-    planes = 3 if storage == "float32" else 2
+    # the taps read per plane: float32 all four of each channel plane; half all four of
+    # the R|G word plane but only the left two of the B|B' plane (the pair word)
+    reads = [(0, 1)] * 3 if storage == "float32" else [(0, 1), (0,)]
     lines = []
-    for p in range(planes):
+    for p, dis in enumerate(reads):
         for dj in (0, 1):
-            for di in (0, 1):
+            for di in dis:
                 texel = (face * np2 + j0 + dj + 1) * np2 + i0 + di + 1
                 lines.append((p * 6 * np2 * np2 + texel) * 4 // 64)
     lines = np.sort(np.stack(lines, 1), axis=1)
@@ -156,6 +163,7 @@ def main() -> int:
         def fresh(st=st):               # a new array each call: padding and packing timed
             env = fresh_cubes[st].pop() if fresh_cubes[st] else E.EnvMap("cube", cube.data.copy())
             E.to_latlong(env, h, storage=st)
+            E.release(env)              # so the cache keeps the cached rows' cube and tables
         fns["kernel " + st] = kernel
         fns["fresh " + st] = fresh
         fns["cached " + st] = lambda st=st: E.to_latlong(cube, h, storage=st)
@@ -165,7 +173,7 @@ def main() -> int:
     t = interleaved(fns)
     t_np = interleaved({"np": lambda: R.sample_cube(
         cube.data, E.texel_directions("latlong", h // 4).reshape(-1, 3), "seamless")}, 1)["np"] * 16
-    cube_bytes = {"float32": 18.9e6, "half": 12.7e6}
+    cube_bytes = {"float32": 19.0e6, "half": 12.7e6}      # padded: 6 x 514^2 x 12 or 8 B
     for st in STORAGES:
         bps = 12 + 12 + round(cube_bytes[st] / (h * w))     # out, footprint table, cube
         rows.append(("cube 6x512^2 -> lat-long 2048x1024, fresh cube", st, h * w, t["kernel " + st],

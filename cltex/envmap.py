@@ -348,23 +348,50 @@ _device_cache: "OrderedDict" = None
 def _cached(rt, key_obj, kind: str, make):
     """Device data derived from ``key_obj`` (an array, by identity), made once by
     ``make()`` and kept per runtime while ``key_obj`` is alive and among the last
-    _CACHE_ENTRIES used (the entry holds a reference, so an id is never reused while
-    cached). Padded cubes and padded mip pyramids live here."""
+    _CACHE_ENTRIES used (the entry holds references to both, so neither id is reused while
+    cached). Padded cubes, padded mip pyramids and geometry tables live here."""
+    value = _cache_get(rt, key_obj, kind)
+    if value is None:
+        value = make()
+        _cache_put(rt, key_obj, kind, value)
+    return value
+
+
+def _cache_get(rt, key_obj, kind: str):
+    """The cached value (see ``_cached``) or None."""
+    if _device_cache is None:
+        return None
+    key = (id(rt), kind, id(key_obj))
+    hit = _device_cache.get(key)
+    if hit is not None and hit[0] is key_obj and hit[1] is rt:
+        _device_cache.move_to_end(key)
+        return hit[2]
+    return None
+
+
+def release(env: EnvMap) -> None:
+    """Drop the device copies made for ``env`` (padded cubes in either storage, mip
+    pyramids) now, rather than when the cache (the last _CACHE_ENTRIES) lets them go: for
+    loops over many environments that want their device memory back at once."""
+    if _device_cache is None or not isinstance(env, EnvMap):
+        return
+    owned = {id(env.data)}
+    for key, (key_obj, _, value) in list(_device_cache.items()):
+        if key_obj is env.data and key[1] == "levels":     # its pyramid is keyed on a level
+            owned.update(id(lev.data) for lev in value)
+    for key in [k for k, v in _device_cache.items() if id(v[0]) in owned]:
+        del _device_cache[key]
+
+
+def _cache_put(rt, key_obj, kind: str, value) -> None:
     from collections import OrderedDict
 
     global _device_cache
     if _device_cache is None:
         _device_cache = OrderedDict()
-    key = (id(rt), kind, id(key_obj))
-    hit = _device_cache.get(key)
-    if hit is not None and hit[0] is key_obj:
-        _device_cache.move_to_end(key)
-        return hit[1]
-    value = make()
-    _device_cache[key] = (key_obj, value)
+    _device_cache[(id(rt), kind, id(key_obj))] = (key_obj, rt, value)
     while len(_device_cache) > _CACHE_ENTRIES:
         _device_cache.popitem(last=False)
-    return value
 
 
 def _upload(rt, env: EnvMap, storage: str = "float32"):
@@ -379,7 +406,8 @@ def _device_cube(rt, data: np.ndarray, storage: str):
     """The cube (C, 6, N, N) on the device, padded as ``pad_cube`` pads it, in the layout of
     ``storage``: "float32" planar (C, 6, N + 2, N + 2), bit for bit ``pad_cube(data)``;
     "half" planar (ceil(C / 2), 6, N + 2, N + 2) words of two IEEE half floats (kernels/envmap.h;
-    relative error 2^-11, 4.9e-4, at most, and values clamped to 65504). Two kernels:
+    relative error 2^-11, 4.9e-4, at most; magnitudes under 2^-14, 6.1e-5, stored as 0 and
+    over 65504 clamped). Two kernels:
     the interior copy (contiguous, vectorised) and the listed ring texels
     (``_ring_entries``); the source is read in place on a CPU device."""
     import pyopencl as cl
@@ -411,22 +439,31 @@ def _ring_entries(rt, n: int, pairs: bool):
         dst, src, cdst, three = _ring_index(n)
         np2 = n + 2
         total = 6 * np2 * np2
-        s3 = np.zeros((total, 3), np.int32)
-        corner = np.zeros(total, np.int32)
-        f, j, i = np.meshgrid(np.arange(6), np.arange(n), np.arange(n), indexing="ij")
-        s3[((f * np2 + j + 1) * np2 + i + 1).ravel()] = ((f * n + j) * n + i).ravel()[:, None]
-        s3[dst] = src[:, None]
-        s3[cdst] = three.T
-        corner[cdst] = 1
+
+        def sources(p):
+            """(three source indices, corner flag) of padded texels p (ring or interior)."""
+            f, rest = np.divmod(p, np2 * np2)
+            jj, ii = np.divmod(rest, np2)
+            s3 = np.repeat(((f * n + jj - 1) * n + ii - 1)[:, None], 3, axis=1)
+            on_ring = (ii == 0) | (ii == np2 - 1) | (jj == 0) | (jj == np2 - 1)
+            at = np.minimum(np.searchsorted(dst, p), len(dst) - 1)
+            edge = on_ring & (dst[at] == p)
+            s3[edge] = src[at[edge], None]
+            cat = np.minimum(np.searchsorted(cdst, p), len(cdst) - 1)
+            corner = on_ring & (cdst[cat] == p)
+            s3[corner] = three[:, cat[corner]].T
+            return s3, corner.astype(np.int32)
+
         rows = np.concatenate([dst, cdst])
         if pairs:
             rows = np.concatenate([rows, ((np.arange(6)[:, None] * np2 + np.arange(n) + 1) * np2 + n).ravel()])
         right = np.minimum(rows + 1, total - 1)
+        (s_self, c_self), (s_right, c_right) = sources(rows), sources(right)
         ent = np.empty((len(rows), 8), np.int32)
         ent[:, 0] = rows
-        ent[:, 1:4] = s3[rows]
-        ent[:, 4:7] = s3[right]
-        ent[:, 7] = corner[rows] | (corner[right] << 1)
+        ent[:, 1:4] = s_self
+        ent[:, 4:7] = s_right
+        ent[:, 7] = c_self | (c_right << 1)
         return rt.to_device(ent), len(rows)
     key = _ring_keys.setdefault((n, pairs), np.empty(0))
     return _cached(rt, key, "ring", make)
@@ -478,14 +515,19 @@ def _read_back(rt, buf, array: np.ndarray) -> np.ndarray:
 def _ring_index(n: int):
     """Cached gather tables of ``pad_cube`` for face size n: (destination flat indices
     into a (6, N + 2, N + 2) face stack, source flat indices into (6, N, N) for the edge
-    texels, and for the 24 corner texels the three source indices each)."""
+    texels, and for the 24 corner texels the three source indices each); destinations
+    ascending. O(N) work: only the 6 (4 N + 4) ring texels are enumerated."""
     hit = _ring_cache.get(n)
     if hit is not None:
         return hit
     k = np.arange(-1, n + 1)
-    f, j, i = np.meshgrid(np.arange(6), k, k, indexing="ij")
-    ring = (i < 0) | (i >= n) | (j < 0) | (j >= n)
-    f, j, i = f[ring], j[ring], i[ring]
+    inner = np.arange(n)
+    i1 = np.concatenate([k, k, np.full(n, -1), np.full(n, n)])     # top, bottom, left, right
+    j1 = np.concatenate([np.full(n + 2, -1), np.full(n + 2, n), inner, inner])
+    f = np.repeat(np.arange(6), len(i1))
+    i, j = np.tile(i1, 6), np.tile(j1, 6)
+    order = np.argsort((f * (n + 2) + j + 1) * (n + 2) + i + 1)
+    f, i, j = f[order], i[order], j[order]
     f2, i2, j2, corner = ref.seamless_texel(f, i, j, n)
     dst = (f * (n + 2) + j + 1) * (n + 2) + i + 1
     src = (f2 * n + j2) * n + i2
@@ -593,8 +635,9 @@ def sample(env: EnvMap, directions, filter: str = "seamless", *, dtype=np.float3
     directions : (..., 3) float, finite and non-zero (need not be unit length)
     filter : "nearest", "bilinear" or "seamless" (2D maps: "seamless" is bilinear)
     dtype : float32, or float64 (the device's fp64 variant, for accuracy checks)
-    storage : a cube's texels on the device, "float32" or "half" (IEEE half floats: half
-        the gathers and memory, relative error up to 4.9e-4; see ``_device_cube``)
+    storage : a cube's texels on the device, "float32" or "half" (IEEE half floats: 2/3 of
+        the memory for RGB and, with the seamless filter, half the gathers; relative error
+        up to 4.9e-4, magnitudes under 6.1e-5 stored as 0; see ``_device_cube``)
 
     Returns
     -------
@@ -787,6 +830,7 @@ def convert(env: EnvMap, to: str, size: int, *, filter: str = "seamless",
         raise InputError(f"supersample: expected an integer in [1, 64], got {supersample!r}")
     if latlong_axes not in LATLONG_AXES:
         raise InputError(f"latlong_axes: expected one of {', '.join(LATLONG_AXES)}, got {latlong_axes!r}")
+    _check_storage(env, storage)
     rt = resolve(runtime)
     w, h, _ = _grid(to, size)
     shape = (env.channels, 6, h, w) if to == "cube" else (env.channels, h, w)
@@ -799,57 +843,57 @@ def convert(env: EnvMap, to: str, size: int, *, filter: str = "seamless",
     return EnvMap._trusted(to, _read_back(rt, out, res), latlong_axes)
 
 
-def _remappable(env: EnvMap, to: str, k: int, filter: str, size: int = 1) -> bool:
+def _remappable(env: EnvMap, to: str, k: int, filter: str, size: int) -> bool:
     """Whether ``convert`` takes the cached-geometry path (``_enqueue_remap``): a cube
     source, one seamless subsample per texel, a cube or lat-long grid of at most
-    _REMAP_MAX_TEXELS texels (its table takes 12 bytes per texel)."""
+    _REMAP_MAX_TEXELS texels (its table takes 12 bytes per texel, and up to _CACHE_ENTRIES
+    tables stay cached)."""
     w, h, planes = _grid(to, size)
     return (env.projection == "cube" and to in ("cube", "latlong") and k == 1
             and filter == "seamless" and w * h * planes <= _REMAP_MAX_TEXELS)
 
 
-_REMAP_MAX_TEXELS = 1 << 24      # a 192 MB table: 4096 x 2048 lat-longs and 1024^2 cubes fit
+_REMAP_MAX_TEXELS = 1 << 23      # a 96 MiB table: 4096 x 2048 lat-longs and 1024^2 cubes fit
 
 
 def _enqueue_remap(rt, env: EnvMap, to: str, size: int, storage: str, latlong_axes: str,
                    out) -> None:
-    """Enqueue ``envmap_remap`` of a cube into ``out`` through the footprint table of the
-    destination grid (``_remap_table``, built on first use); no wait. Same result as
-    ``_enqueue_resample`` with k = 1 and the seamless filter, bit for bit."""
+    """Enqueue the conversion of a cube into ``out`` through the footprint table of the
+    destination grid: ``envmap_remap`` when the table is cached, else ``envmap_remap_build``,
+    which converts and fills a new table in one pass (so a one-off conversion costs little
+    more than the direct kernel); no wait. Same result as ``_enqueue_resample`` with k = 1
+    and the seamless filter, bit for bit. The table, 12 bytes per destination texel (the
+    top-left tap's padded index, int32, and the two weights, float32), is cached per
+    runtime and (face size, grid), like py360convert's remap maps."""
+    import pyopencl as cl
+
     w, h, planes = _grid(to, size)
-    idx, wu, wv = _remap_table(rt, env.size, to, size, latlong_axes)
-    kern = rt.kernel(_KERNEL_FILE, "envmap_remap", _options(env, "seamless", np.float32, storage=storage))
-    kern.set_args(_upload(rt, env, storage), np.int32(env.size), idx, wu, wv,
-                  np.int32(w * h * planes), out)
-    _launch(rt, kern, (w * h * planes,), _CONVERT_GROUP)
+    count = w * h * planes
+    key = _remap_keys.setdefault((env.size, to, size, latlong_axes), np.empty(0))
+    table = _cache_get(rt, key, "remap")
+    src = _upload(rt, env, storage)
+    if table is not None:
+        kern = rt.kernel(_KERNEL_FILE, "envmap_remap", _options(env, "seamless", np.float32, storage=storage))
+        kern.set_args(src, np.int32(env.size), *table, np.int32(count), out)
+        _launch(rt, kern, (count,), _CONVERT_GROUP)
+        return
+    table = tuple(cl.Buffer(rt.context, cl.mem_flags.READ_WRITE, count * 4) for _ in range(3))
+    opts = _options(env, "seamless", np.float32, to, 1, storage)
+    if to == "latlong" and latlong_axes == "y_up":
+        opts += ("-DCLTEX_DST_IDENTITY",)
+    kern = rt.kernel(_KERNEL_FILE, "envmap_remap_build", opts)
+    world_from_map = ref.LATLONG_AXES[latlong_axes].T
+    lon, lat = _trig_tables(rt, w, h, 1) if to == "latlong" else (_dummy(rt), _dummy(rt))
+    kern.set_args(src, np.int32(env.size), np.int32(w), np.int32(h),
+                  *[np.float32(v) for v in world_from_map.reshape(-1)], lon, lat, *table, out)
+    _launch(rt, kern, (w, h, planes), _CONVERT_GROUP)
+    _cache_put(rt, key, "remap", table)
 
 
 def _remap_table(rt, n: int, to: str, size: int, latlong_axes: str):
-    """Device footprint table of a cube of face size n resampled onto the ``to`` grid of
-    ``size``: per destination texel the padded index of its top-left seamless tap (int32)
-    and its two bilinear weights (float32), 12 bytes per texel; cached per runtime (the
-    LRU of ``_cached``) like py360convert's remap tables."""
-    def make():
-        import pyopencl as cl
-
-        w, h, planes = _grid(to, size)
-        count = w * h * planes
-        mf = cl.mem_flags
-        idx, wu, wv = (cl.Buffer(rt.context, mf.READ_WRITE, count * 4) for _ in range(3))
-        probe = EnvMap._trusted("cube", np.zeros((1, 6, n, n), np.float32))
-        opts = _options(probe, "seamless", np.float32, to, 1)
-        if to == "latlong" and latlong_axes == "y_up":
-            opts += ("-DCLTEX_DST_IDENTITY",)
-        kern = rt.kernel(_KERNEL_FILE, "envmap_remap_build", opts)
-        world_from_map = ref.LATLONG_AXES[latlong_axes].T
-        lon, lat = _trig_tables(rt, w, h, 1) if to == "latlong" else (_dummy(rt), _dummy(rt))
-        kern.set_args(np.int32(n), np.int32(w), np.int32(h),
-                      *[np.float32(v) for v in world_from_map.reshape(-1)], lon, lat, idx, wu, wv)
-        _launch(rt, kern, (w, h, planes), _CONVERT_GROUP)
-        rt.queue.finish()
-        return idx, wu, wv
-    key = _remap_keys.setdefault((n, to, size, latlong_axes), np.empty(0))
-    return _cached(rt, key, "remap", make)
+    """The cached footprint table (idx, wu, wv buffers) of a cube of face size n on the
+    ``to`` grid of ``size``, or None (see ``_enqueue_remap``)."""
+    return _cache_get(rt, _remap_keys.get((n, to, size, latlong_axes)), "remap")
 
 
 _remap_keys: dict = {}

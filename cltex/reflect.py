@@ -136,8 +136,10 @@ def reflect_shade(gbuffer: GBuffer, normals, env: E.EnvMap, *, reflectivity: flo
     if (mip or levels is not None) and env.projection != "cube":
         raise InputError(f"mip: trilinear lookups need a cube map, got a {env.projection} map")
     mip = bool(mip or levels is not None)
+    E._check_storage(env, storage)
     if mip and storage != "float32":
-        raise InputError(f"storage: {storage!r} has no mip pyramids; use mip=False or storage='float32'")
+        raise InputError(f"storage: {storage!r} has no mip pyramids; use storage='float32' for "
+                         "trilinear lookups (mip=True or levels=)")
     n = _normals(gbuffer, normals)
     bg = _background(gbuffer, background)
     h, w = gbuffer.shape

@@ -181,16 +181,17 @@ __kernel void envmap_resample(__global const envmap_texel *src, int n0, int n1, 
 
 /* Cached-geometry conversion from a cube (the remap of py360convert and cv2.remap): the
  * seamless bilinear footprint of every destination texel depends on the grid only, so
- * envmap_remap_build stores it once per (face size, destination) - idx: padded texel index
- * of the top-left tap within a (6, N + 2, N + 2) plane, wu and wv: its weights - and
- * envmap_remap reads it instead of the direction, face and address arithmetic. One
- * subsample per texel (CLTEX_SUPER 1), cube or lat-long destinations (weights > 0);
- * envmap_remap returns what envmap_resample returns, bit for bit (same footprint code). */
-__kernel void envmap_remap_build(int n, int w, int h,
+ * the first conversion onto a grid, envmap_remap_build, also stores it - idx: padded texel
+ * index of the top-left tap within a (6, N + 2, N + 2) plane, wu and wv: its weights -
+ * and later ones, envmap_remap, read it instead of the direction, face and address
+ * arithmetic. One subsample per texel (CLTEX_SUPER 1), cube or lat-long destinations
+ * (weights > 0); both return what envmap_resample returns, bit for bit (same footprint
+ * and fetch code). */
+__kernel void envmap_remap_build(__global const envmap_texel *src, int n, int w, int h,
                                  real d0, real d1, real d2, real d3, real d4, real d5,
                                  real d6, real d7, real d8, __global const real *lon,
                                  __global const real *lat, __global int *idx,
-                                 __global float *wu, __global float *wv)
+                                 __global float *wu, __global float *wv, __global float *out)
 {
     int ix = get_global_id(0), iy = get_global_id(1), plane = get_global_id(2);
     real x, y, z, fu, fv;
@@ -198,10 +199,20 @@ __kernel void envmap_remap_build(int n, int w, int h,
                          lon, lat, &x, &y, &z);
     int i0, j0, np2 = n + 2;
     int f = envmap_cube_footprint(n, x, y, z, &i0, &j0, &fu, &fv);
-    int o = (plane * h + iy) * w + ix;
-    idx[o] = (f * np2 + j0 + 1) * np2 + i0 + 1;
+    int o = (plane * h + iy) * w + ix, count = w * h * get_global_size(2);
+    int a = (f * np2 + j0 + 1) * np2 + i0 + 1;
+    idx[o] = a;
     wu[o] = fu;
     wv[o] = fv;
+    real acc[ENV_C];
+#pragma unroll
+    for (int c = 0; c < ENV_C; ++c)
+        acc[c] = REAL_C(0.0);
+    envmap_cube_fetch(src, 6 * np2 * np2, a, a + 1, a + np2, a + np2 + 1, fu, fv,
+                      REAL_C(1.0), acc);
+#pragma unroll
+    for (int c = 0; c < ENV_C; ++c)
+        out[c * count + o] = (float)acc[c];
 }
 
 __kernel void envmap_remap(__global const envmap_texel *src, int n, __global const int *idx,

@@ -30,8 +30,9 @@
  * texels (planar, like the float32 storage: word planes (ENV_W, 6, N + 2, N + 2), so the
  * gathers keep 32-bit indices), channels two per word as IEEE half floats (low half
  * first); with an odd channel count the last word holds the last channel of the texel
- * (low) and of its right neighbour (high), so a bilinear row of two taps costs ENV_C
- * gathers, not 2 ENV_C (3 instead of 6 for RGB).
+ * (low) and of its right neighbour (high), so with the seamless filter (c1 = c0 + 1) a
+ * bilinear row of two taps costs ENV_C gathers, not 2 ENV_C (3 instead of 6 for RGB; the
+ * per-face clamped bilinear filter reads the neighbour's word: 4).
  * Decoding without a call: the half's exponent and mantissa shifted into a float's, then
  * rescaled by 2^112 (exact for normal halves and 0; the packing leaves no subnormals and
  * no infinities). */

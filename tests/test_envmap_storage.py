@@ -134,26 +134,60 @@ def test_storage_bad_input():
 
 
 @pytest.mark.parametrize("storage", ["float32", "half"])
-@pytest.mark.parametrize("to,size,axes", [("latlong", 24, "y_up"), ("latlong", 17, "z_up"),
-                                          ("cube", 11, "y_up")])
-def test_cached_geometry_conversion_is_the_direct_kernel_bit_for_bit(storage, to, size, axes):
-    """``convert`` with k = 1 and the seamless filter reads a per-texel footprint table
-    (``_remap_table``); its result is the direct kernel's, to the bit, and a second
-    conversion reuses the table."""
+@pytest.mark.parametrize("n,to,size,axes", [(20, "latlong", 24, "y_up"), (20, "latlong", 17, "z_up"),
+                                            (20, "latlong", 9, "y_up_mirrored"), (20, "cube", 11, "y_up"),
+                                            (1, "latlong", 2, "y_up"), (2, "cube", 1, "z_up")])
+def test_cached_geometry_conversion_is_the_direct_kernel_bit_for_bit(monkeypatch, storage, n, to,
+                                                                     size, axes):
+    """``convert`` with k = 1 and the seamless filter fills a per-texel footprint table on
+    its first use of a grid (``envmap_remap_build``) and reads it afterwards
+    (``envmap_remap``); both results are the direct kernel's, to the bit."""
     rt = resolve(None)
-    env = E.EnvMap("cube", RNG.random((3, 6, 20, 20), dtype=np.float32))
+    env = E.EnvMap("cube", RNG.random((3, 6, n, n), dtype=np.float32))
     assert E._remappable(env, to, 1, "seamless", size)
-    assert not E._remappable(env, "latlong", 1, "seamless", 4096)   # 32 M texels: direct kernel
-    got = E.convert(env, to, size, supersample=1, storage=storage, latlong_axes=axes).data
-    direct = np.empty_like(got)
+    direct = np.empty((3,) + ((6, size, size) if to == "cube" else (size, 2 * size)), np.float32)
     buf = rt.empty(direct.nbytes)
     E._enqueue_resample(rt, env, to, size, 1, "seamless", storage, axes, buf)
     cl.enqueue_copy(rt.queue, direct, buf)
-    assert np.array_equal(got, direct)
-    table = E._remap_table(rt, 20, to, size, axes)
-    assert E._remap_table(rt, 20, to, size, axes) is table
-    # and the table path agrees with the float64 reference (float32 storage: 1e-5)
-    if storage == "float32" and to == "latlong":
+
+    def no_direct(*args, **kw):
+        raise AssertionError("convert took the direct kernel")
+    monkeypatch.setattr(E, "_enqueue_resample", no_direct)
+    E._device_cache.clear()                  # no table yet: the first call builds one
+    first = E.convert(env, to, size, supersample=1, storage=storage, latlong_axes=axes).data
+    table = E._remap_table(rt, n, to, size, axes)
+    assert table is not None
+    second = E.convert(env, to, size, supersample=1, storage=storage, latlong_axes=axes).data
+    assert E._remap_table(rt, n, to, size, axes) is table
+    assert np.array_equal(first, direct) and np.array_equal(second, direct)
+    if storage == "float32" and to == "latlong":       # and the float64 reference
         dirs = E.texel_directions("latlong", size, axes).reshape(-1, 3)
         want = R.sample_cube(env.data.astype(np.float64), dirs, "seamless")
-        assert np.abs(got.reshape(3, -1).T - want).max() < 1e-5
+        assert np.abs(second.reshape(3, -1).T - want).max() < 1e-5
+
+
+def test_large_grids_take_the_direct_kernel():
+    env = E.procedural("sky", 8)
+    assert E._remappable(env, "latlong", 1, "seamless", 2048)          # 4096 x 2048: 96 MiB
+    assert not E._remappable(env, "latlong", 1, "seamless", 4096)      # 32 M texels
+    assert not E._remappable(env, "latlong", 2, "seamless", 64)        # supersampled
+    assert not E._remappable(env, "latlong", 1, "bilinear", 64)
+
+
+def test_release_drops_every_device_copy_of_an_environment():
+    if E._device_cache is not None:
+        E._device_cache.clear()       # other tests' pyramids would count below
+    env = E.EnvMap("cube", RNG.random((3, 6, 8, 8), dtype=np.float32))
+    other = E.procedural("sky", 8)
+    dirs = RNG.normal(size=(50, 3))
+    want = E.sample(env, dirs)
+    E.sample(env, dirs, storage="half")
+    E.sample_lod(env, dirs, np.full(len(dirs), 0.05))
+    E.sample(other, dirs)
+    owned = lambda: [k for k, v in E._device_cache.items()
+                     if v[0] is env.data or k[1] == "pyramid"]
+    assert len(owned()) >= 4        # two storages, the level list, the pyramid
+    E.release(env)
+    assert owned() == []
+    assert any(v[0] is other.data for v in E._device_cache.values())   # others stay
+    assert np.array_equal(E.sample(env, dirs), want)                    # and it uploads again
