@@ -27,10 +27,10 @@ each call with the geometry tables of its size already made (ours: the seamless 
 list and the footprint table; py360convert: its remap maps); a one-off conversion also
 builds them (the footprint table in the same pass as the conversion).
 
-Bytes per sample. Streamed: sampling moves 12 B of directions in and 12 B of RGB out;
-the conversion writes 12 B per texel, reads its footprint table (12 B per texel; the
-direct kernel reads none) and the padded cube once (19.0 MB float32 or 12.7 MB half over
-2M texels). The "DRAM-bound" rate is the copy kernel's DRAM bandwidth over those bytes.
+Bytes per sample. Streamed: sampling moves 12 B of directions in and 12 B of RGB out
+and reads the padded cube once (19.0 MB float32 or 12.7 MB half over 1M lookups: 18 or 12
+B); the conversion writes 12 B per texel, reads its footprint table (12 B per texel; the
+direct kernel reads none) and the cube once (over 2M texels: 9 or 6 B). The "DRAM-bound" rate is the copy kernel's DRAM bandwidth over those bytes.
 Random directions also pull every cache line their taps touch (counted from the tap
 addresses below; on this machine the 13-19 MB cube stays in the 480 MB L3 cache, not in
 DRAM: check `lscpu` elsewhere), so their second bound is the copy kernel's bandwidth on
@@ -50,6 +50,7 @@ from cltex import envmap_reference as R
 from cltex.runtime import default_runtime
 
 STORAGES = ("float32", "half")
+CUBE_BYTES = {"float32": 19.0e6, "half": 12.7e6}      # the padded cube: 6 x 514^2 x 12 or 8 B
 
 
 def interleaved(fns: dict, rounds: int = 9) -> dict:
@@ -140,8 +141,9 @@ def main() -> int:
         t_np = interleaved({"np": lambda: R.sample_cube(cube.data, dirs[sub], "seamless")}, 1)["np"] * 8
         for st in STORAGES:
             lines = lines_per_sample(dirs[: 1 << 16], n, st) if name == "random" else None
+            bps = 24 + round(CUBE_BYTES[st] / m)     # directions in, RGB out, the cube once
             rows.append((f"seamless sampling, {name} directions", st, m, t["kernel " + st],
-                         t["api " + st], None, t_np, 24, lines))
+                         t["api " + st], None, t_np, bps, lines))
 
     # 2. cube -> lat-long -----------------------------------------------------------------
     h, w = side, 2 * side
@@ -173,16 +175,15 @@ def main() -> int:
     t = interleaved(fns)
     t_np = interleaved({"np": lambda: R.sample_cube(
         cube.data, E.texel_directions("latlong", h // 4).reshape(-1, 3), "seamless")}, 1)["np"] * 16
-    cube_bytes = {"float32": 19.0e6, "half": 12.7e6}      # padded: 6 x 514^2 x 12 or 8 B
     for st in STORAGES:
-        bps = 12 + 12 + round(cube_bytes[st] / (h * w))     # out, footprint table, cube
+        bps = 12 + 12 + round(CUBE_BYTES[st] / (h * w))     # out, footprint table, cube
         rows.append(("cube 6x512^2 -> lat-long 2048x1024, fresh cube", st, h * w, t["kernel " + st],
                      t["fresh " + st], t["py360"], t_np, bps, None))
         rows.append(("the same, cube cached on the device", st, h * w, t["kernel " + st],
                      t["cached " + st], t["py360"], t_np, bps, None))
     for st in STORAGES:
         rows.append(("the same, direct kernel (footprint per texel)", st, h * w, t["direct " + st],
-                     None, None, t_np, 12 + round(cube_bytes[st] / (h * w)), None))
+                     None, None, t_np, 12 + round(CUBE_BYTES[st] / (h * w)), None))
 
     try:
         import cv2
