@@ -405,11 +405,11 @@ def _upload(rt, env: EnvMap, storage: str = "float32"):
 def _device_cube(rt, data: np.ndarray, storage: str):
     """The cube (C, 6, N, N) on the device, padded as ``pad_cube`` pads it, in the layout of
     ``storage``: "float32" planar (C, 6, N + 2, N + 2), bit for bit ``pad_cube(data)``;
-    "half" planar (ceil(C / 2), 6, N + 2, N + 2) words of two IEEE half floats (kernels/envmap.h;
-    relative error 2^-11, 4.9e-4, at most; magnitudes under 2^-14, 6.1e-5, stored as 0 and
-    over 65504 clamped). Two kernels:
-    the interior copy (contiguous, vectorised) and the listed ring texels
-    (``_ring_entries``); the source is read in place on a CPU device."""
+    "half" planar (ceil(C / 2), 6, N + 2, N + 2) words of two IEEE half floats
+    (kernels/envmap.h; relative error 2^-11, 4.9e-4, at most; magnitudes under 2^-14,
+    6.1e-5, stored as 0 and over 65504 clamped). Two kernels: the interior copy
+    (contiguous, vectorised) and the listed ring texels (``_ring_entries``); the source is
+    read in place on a CPU device."""
     import pyopencl as cl
 
     c, _, n, _ = data.shape
