@@ -8,6 +8,7 @@ out-of-line builtin call silently costs 2.5-5x (see kernels/common.h).
 import itertools
 import os
 import subprocess
+import tempfile
 import sys
 
 SNIPPET = """
@@ -21,10 +22,14 @@ else:
 
 
 def vectorized(**kw) -> str:
-    env = dict(os.environ, POCL_VECTORIZER_REMARKS="1", POCL_KERNEL_CACHE="0")
+    # a fresh cltex program-binary cache too: a cached binary is not compiled, so it prints
+    # no remarks (and would read as "NOT vectorized")
     kw["z"] = None if kw["dim"] == 2 else 0.5
-    out = subprocess.run([sys.executable, "-c", SNIPPET.format(**kw)], env=env,
-                         capture_output=True, text=True)
+    with tempfile.TemporaryDirectory(prefix="cltex-vec-") as cache:
+        env = dict(os.environ, POCL_VECTORIZER_REMARKS="1", POCL_KERNEL_CACHE="0",
+                   CLTEX_CACHE_DIR=cache)
+        out = subprocess.run([sys.executable, "-c", SNIPPET.format(**kw)], env=env,
+                             capture_output=True, text=True)
     text = out.stdout + out.stderr
     if out.returncode:
         return "error: " + text.strip().splitlines()[-1]

@@ -23,6 +23,17 @@
  * Fractional lacunarity: c_i + r_i = split(L^i q) with L^i given as hi + lo and the
  * product formed exactly by fma; exact while |c_0| < 2^24.
  */
+/* CLTEX_GRAD_CHAIN (see perlin.h) where SLP reaches cltex_perlin3_grad's corners: marble's
+ * gradient (the compares of its sin, cltex_sin_turns, lead through the turbulence sum into
+ * several octaves' noise), wood's with a float32 ring phase (the floor of its fract; not
+ * with CLTEX_WOOD_FP64, measured), and the low octave counts where the host sets
+ * CLTEX_SERIAL_CORNERS (1-3 octaves in 2D, 1 in 3D: measured, as for the value noise).
+ * Elsewhere it is left off: it makes fBm's 3D gradient kernel about 35% slower. */
+#if defined(CLTEX_PATTERN) && (CLTEX_PATTERN == 1 || (CLTEX_PATTERN == 2 && !defined(CLTEX_WOOD_FP64)))
+#define CLTEX_GRAD_CHAIN
+#elif defined(CLTEX_SERIAL_CORNERS)
+#define CLTEX_GRAD_CHAIN
+#endif
 #include "perlin.h"
 
 /* CLTEX_CHAIN(a) adds 0 * a (not foldable without fast-math) to make one axis depend on
@@ -44,6 +55,47 @@
 #if CLTEX_PATTERN != 0
 #undef CLTEX_FRACTAL
 #define CLTEX_FRACTAL 1
+#endif
+
+/* +1 or -1 with the sign bit of x (so -1 for x = -0, where n < 0 ? -1 : 1 gives +1; the
+ * derivative of |n| is undefined there and the value (sgn n = |n|) is the same). Bit
+ * operations, not a compare: LLVM's SLP pass seeds on compares, and from `n < 0` it bundled
+ * the 8 octaves' noise evaluations into <8 x float> code (turbulence, ridged, marble, wood),
+ * or, from the compare, walked into the noise and paired two of its operands; the work-item
+ * loop vectoriser then refuses the loop ("instruction return type cannot be vectorized"). */
+CLTEX_INLINE real cltex_sign_bit_one(real x)
+{
+#ifdef CLTEX_FP64
+    return as_double((as_long(x) & (long)0x8000000000000000UL) | 0x3ff0000000000000L);
+#else
+    return as_float((as_int(x) & (int)0x80000000u) | 0x3f800000);
+#endif
+}
+
+/* sqrt(x), x >= 0, without a call (sqrt is out of line in PoCL and stops the vectoriser:
+ * "call instruction cannot be vectorized"): r = x rsqrt(x), then one Newton step
+ * r + (x - r^2) / (2 r), which leaves about an ulp. sqrt(0) = 0 (r = 0 x y). */
+CLTEX_INLINE real cltex_sqrt(real x)
+{
+    real y = cltex_rsqrt(x);
+    real r = x * y;
+    return r + (x - r * r) * (REAL_C(0.5) * y);
+}
+
+#ifdef CLTEX_WOOD_FP64
+/* The same in double for the float kernels' double-precision wood radius (cltex_rsqrt
+ * is float there). */
+CLTEX_INLINE double cltex_sqrt_d(double x)
+{
+    double y = as_double(0x5fe6eb50c7b537a9L - (as_long(x) >> 1));
+    double hx = 0.5 * x;
+    y = y * (1.5 - hx * y * y);
+    y = y * (1.5 - hx * y * y);
+    y = y * (1.5 - hx * y * y);
+    y = y * (1.5 - hx * y * y);
+    double r = x * y;
+    return r + (x - r * r) * (0.5 * y);
+}
 #endif
 
 /* lattice cell of m (c0 + r0) mod 256 and its fraction, m = hi + lo, exactly */
@@ -69,10 +121,11 @@ CLTEX_INLINE int cltex_scaled_cell(int c0, real r0, real hi, real lo, real *frac
 #endif
 
 /* c mod m for m > 0 without integer division (which does not vectorise); exact for
- * |c| < 2^24, which the host checks for periodic noise. */
-CLTEX_INLINE int cltex_mod(int c, int m)
+ * |c| < 2^24, which the host checks for periodic noise. link: a CLTEX_CHAIN (zero) that
+ * makes this axis wait for the previous one (see cltex_fractal). */
+CLTEX_INLINE int cltex_mod(int c, int m, real link)
 {
-    int q = (int)cltex_floor((real)c / (real)m);
+    int q = (int)cltex_floor((real)c / (real)m + link);
     int r = c - q * m;
     r += r < 0 ? m : 0;
     return r >= m ? r - m : r;
@@ -131,9 +184,11 @@ CLTEX_INLINE real cltex_fractal(__constant const int *perm, __constant const int
     int px = 256, py = 256, pz = 256;
 #ifndef CLTEX_FRACTIONAL_LACUNARITY
 #ifdef CLTEX_PERIODIC
-    cx = cltex_mod(cx, itab[0]);
-    cy = cltex_mod(cy, itab[1]);
-    cz = cltex_mod(cz, itab[2]);
+    /* chained: otherwise SLP pairs the axes (their periods are adjacent in itab) into
+     * <2 x i32> code */
+    cx = cltex_mod(cx, itab[0], REAL_C(0.0));
+    cy = cltex_mod(cy, itab[1], CLTEX_CHAIN((real)cx));
+    cz = cltex_mod(cz, itab[2], CLTEX_CHAIN((real)cy));
 #else
     cx &= 255;
     cy &= 255;
@@ -179,13 +234,14 @@ CLTEX_INLINE real cltex_fractal(__constant const int *perm, __constant const int
         sum += weight * n;
         real dw = weight * scale;
 #elif CLTEX_FRACTAL == 1
-        real sgn = n < REAL_C(0.0) ? REAL_C(-1.0) : REAL_C(1.0);
+        real sgn = cltex_sign_bit_one(n);
         sum += (weight * sgn) * n;
         real dw = sgn * weight * scale;
 #else
-        real ridge = ridge_offset - cltex_abs(n);
+        real sgn = cltex_sign_bit_one(n);
+        real ridge = ridge_offset - sgn * n;
         sum += weight * ridge * ridge;
-        real dw = REAL_C(-2.0) * weight * scale * ridge * (n < REAL_C(0.0) ? REAL_C(-1.0) : REAL_C(1.0));
+        real dw = REAL_C(-2.0) * weight * scale * ridge * sgn;
 #endif
         sx += dw * gx;
         sy += dw * gy;
@@ -218,26 +274,30 @@ CLTEX_INLINE real cltex_pattern(__constant const int *perm, __constant const int
                                ridge_offset, limit, octave_mean, dx, dy, dz);
 #if CLTEX_PATTERN == 1
     real phase;
-    (void)cltex_scaled_cell(cx, rx, pattern_hi, pattern_lo, &phase);
+    /* chained to the turbulence value: otherwise SLP pairs this split with the grid's split
+     * of the y coordinate (noise_grid) into <2 x float> code */
+    (void)cltex_scaled_cell(cx, rx + CLTEX_CHAIN(value), pattern_hi, pattern_lo, &phase);
     real turns = phase + distortion * value * REAL_C(0.15915494309189533577);  /* / 2 pi */
-    real half_cos = REAL_C(0.5) * cltex_cos_turns(turns);
+    real sin_t = cltex_sin_turns(turns);
+    /* cos chained to sin: SLP pairs the two otherwise-independent series (gradient only) */
+    real half_cos = REAL_C(0.5) * cltex_cos_turns(turns + CLTEX_CHAIN(sin_t));
     *dx = half_cos * (REAL_C(2.0) * CLTEX_PI * (pattern_hi + pattern_lo) + distortion * *dx);
     *dy = half_cos * distortion * *dy;
     *dz = half_cos * distortion * *dz;
-    value = REAL_C(0.5) + REAL_C(0.5) * cltex_sin_turns(turns);
+    value = REAL_C(0.5) + REAL_C(0.5) * sin_t;
     value = value < REAL_C(0.0) ? REAL_C(0.0) : (value > REAL_C(1.0) ? REAL_C(1.0) : value);
 #elif CLTEX_PATTERN == 2
     real rings = pattern_hi + pattern_lo;
 #ifdef CLTEX_WOOD_FP64
     /* measured: a float32 radius puts the ring phase off by 3e-4 at |q| = 1e4 */
     double qx = (double)cx + (double)rx, qy = (double)cy + (double)ry;
-    double rho = sqrt(qx * qx + qy * qy);
+    double rho = cltex_sqrt_d(qx * qx + qy * qy);
     double t = (double)pattern_hi * rho + (double)pattern_lo * rho + (double)(distortion * value);
     double whole = (double)(long)t;
     value = (real)(t - (whole > t ? whole - 1.0 : whole));
 #else
     real qx = (real)cx + rx, qy = (real)cy + ry;
-    real rho = sqrt(qx * qx + qy * qy);
+    real rho = cltex_sqrt(qx * qx + qy * qy);
     real t = rings * rho + distortion * value;
     value = t - cltex_floor(t);
 #endif

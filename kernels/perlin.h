@@ -41,6 +41,8 @@ CLTEX_INLINE real cltex_dfade(real t)
  * hashes (CLTEX_HLINK) and grad's two selects (CLTEX_SERIAL) are chained too; that costs
  * about 25% at 8 octaves, so it is not the default. */
 #define CLTEX_LINK(a) (REAL_C(0.0) * (a))
+/* the same link, into an integer (a hash): (int)(0 * a) = 0 */
+#define CLTEX_ILINK(a) ((int)(REAL_C(0.0) * (a)))
 #ifdef CLTEX_SERIAL_CORNERS
 #define CLTEX_HLINK(a) ((int)(REAL_C(0.0) * (a)))
 #define CLTEX_SERIAL(expr, prev) ((expr) + REAL_C(0.0) * (prev))
@@ -107,6 +109,15 @@ CLTEX_INLINE real cltex_perlin2(__constant const int *p, int X0, int X1, int Y0,
     return CLTEX_LERP(v, CLTEX_LERP(u, n00, n10), CLTEX_LERP(u, n01, n11));
 }
 
+/* CLTEX_GRAD_CHAIN (noise.cl sets it where needed): chain the corners of cltex_perlin3_grad,
+ * corner k's hash waiting for corner k - 1's value (CLTEX_ILINK). The eight corners are
+ * independent isomorphic chains, and where a compare's operand tree reaches into them (LLVM's
+ * SLP pass starts from compares and tries to pair the two operands of each binary operation
+ * it meets on the way down, such as b1 - b0 or n[1] - n[0] of the blends), it pairs two of
+ * them into <2 x float> code: see CLTEX_LINK. Only a full chain stops it: with corners that
+ * merely share an ancestor (a tree of links) it still pairs the siblings. The chain makes
+ * the gradient kernel about 35% slower (fBm 3D, 8 octaves), so it is only set where needed. */
+
 /* Value and gradient d/d(x, y, z) (through *dx, *dy, *dz) of the 3D noise.
  * With T the trilinear blend of corner values n_ijk = G_ijk . d_ijk:
  *   dn/dx = T(G.x) + fade'(x) dT/du, and likewise for y (v) and z (w). */
@@ -119,17 +130,19 @@ CLTEX_INLINE real cltex_perlin3_grad(__constant const int *p, int X0, int X1, in
     real x1 = x - REAL_C(1.0), y1 = y - REAL_C(1.0), z1 = z - REAL_C(1.0);
     real gx[8], gy[8], gz[8], n[8];
     /* corner k = i + 2 j + 4 l for the corner (X_i, Y_j, Z_l) */
-    cltex_grad_vec(p[AA + Z0], &gx[0], &gy[0], &gz[0]);
-    cltex_grad_vec(p[BA + Z0], &gx[1], &gy[1], &gz[1]);
-    cltex_grad_vec(p[AB + Z0], &gx[2], &gy[2], &gz[2]);
-    cltex_grad_vec(p[BB + Z0], &gx[3], &gy[3], &gz[3]);
-    cltex_grad_vec(p[AA + Z1], &gx[4], &gy[4], &gz[4]);
-    cltex_grad_vec(p[BA + Z1], &gx[5], &gy[5], &gz[5]);
-    cltex_grad_vec(p[AB + Z1], &gx[6], &gy[6], &gz[6]);
-    cltex_grad_vec(p[BB + Z1], &gx[7], &gy[7], &gz[7]);
+    int h[8] = { p[AA + Z0], p[BA + Z0], p[AB + Z0], p[BB + Z0],
+                 p[AA + Z1], p[BA + Z1], p[AB + Z1], p[BB + Z1] };
 #pragma unroll
-    for (int k = 0; k < 8; ++k)
+    for (int k = 0; k < 8; ++k) {
+#ifdef CLTEX_GRAD_CHAIN
+        /* corner k's hash chained to corner k - 1's value (n[7] stands in for k = 0, where
+         * the link is not taken): see CLTEX_GRAD_CHAIN above */
+        cltex_grad_vec(h[k] | (k ? CLTEX_ILINK(n[(k + 7) & 7]) : 0), &gx[k], &gy[k], &gz[k]);
+#else
+        cltex_grad_vec(h[k], &gx[k], &gy[k], &gz[k]);
+#endif
         n[k] = gx[k] * ((k & 1) ? x1 : x) + gy[k] * ((k & 2) ? y1 : y) + gz[k] * ((k & 4) ? z1 : z);
+    }
     real a0 = CLTEX_LERP(u, n[0], n[1]), a1 = CLTEX_LERP(u, n[2], n[3]);
     real a2 = CLTEX_LERP(u, n[4], n[5]), a3 = CLTEX_LERP(u, n[6], n[7]);
     real b0 = CLTEX_LERP(v, a0, a1), b1 = CLTEX_LERP(v, a2, a3);
