@@ -878,14 +878,9 @@ def _enqueue_remap(rt, env: EnvMap, to: str, size: int, storage: str, latlong_ax
         _launch(rt, kern, (count,), _CONVERT_GROUP)
         return
     table = tuple(cl.Buffer(rt.context, cl.mem_flags.READ_WRITE, count * 4) for _ in range(3))
-    opts = _options(env, "seamless", np.float32, to, 1, storage)
-    if to == "latlong" and latlong_axes == "y_up":
-        opts += ("-DCLTEX_DST_IDENTITY",)
+    opts, grid_args = _destination(rt, env, "seamless", to, size, 1, storage, latlong_axes)
     kern = rt.kernel(_KERNEL_FILE, "envmap_remap_build", opts)
-    world_from_map = ref.LATLONG_AXES[latlong_axes].T
-    lon, lat = _trig_tables(rt, w, h, 1) if to == "latlong" else (_dummy(rt), _dummy(rt))
-    kern.set_args(src, np.int32(env.size), np.int32(w), np.int32(h),
-                  *[np.float32(v) for v in world_from_map.reshape(-1)], lon, lat, *table, out)
+    kern.set_args(src, np.int32(env.size), *grid_args, *table, out)
     _launch(rt, kern, (w, h, planes), _CONVERT_GROUP)
     _cache_put(rt, key, "remap", table)
 
@@ -909,16 +904,25 @@ def _enqueue_resample(rt, env: EnvMap, to: str, size: int, k: int, filter: str, 
     """Enqueue ``envmap_resample`` of ``env`` into the device buffer ``out`` (planar
     float32 of the destination grid); no wait. Also the benchmark's kernel timing."""
     real = np.float32
-    opts = _options(env, filter, real, to, k, storage)
+    opts, grid_args = _destination(rt, env, filter, to, size, k, storage, latlong_axes)
+    kern = rt.kernel(_KERNEL_FILE, "envmap_resample", opts)
+    kern.set_args(*_src_args(rt, env, real, storage), *grid_args, out)
+    _launch(rt, kern, _grid(to, size), _CONVERT_GROUP)
+
+
+def _destination(rt, env: EnvMap, filter: str, to: str, size: int, k: int, storage: str,
+                 latlong_axes: str):
+    """(build options, kernel arguments) of a destination grid, shared by envmap_resample
+    and envmap_remap_build: w, h, world_from_map (9 floats; "y_up" lat-longs build with
+    CLTEX_DST_IDENTITY instead) and the lat-long trig tables (dummies otherwise)."""
+    opts = _options(env, filter, np.float32, to, k, storage)
     if to == "latlong" and latlong_axes == "y_up":
         opts += ("-DCLTEX_DST_IDENTITY",)
-    kern = rt.kernel(_KERNEL_FILE, "envmap_resample", opts)
-    w, h, planes = _grid(to, size)
+    w, h, _ = _grid(to, size)
     world_from_map = ref.LATLONG_AXES[latlong_axes].T
     lon, lat = _trig_tables(rt, w, h, k) if to == "latlong" else (_dummy(rt), _dummy(rt))
-    kern.set_args(*_src_args(rt, env, real, storage), np.int32(w), np.int32(h),
-                  *[real(v) for v in world_from_map.reshape(-1)], lon, lat, out)
-    _launch(rt, kern, (w, h, planes), _CONVERT_GROUP)
+    return opts, (np.int32(w), np.int32(h), *[np.float32(v) for v in world_from_map.reshape(-1)],
+                  lon, lat)
 
 
 # work-groups of 128 texels of a row: 10-15% faster than 16 on PoCL (fewer work-groups)

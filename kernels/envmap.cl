@@ -187,6 +187,23 @@ __kernel void envmap_resample(__global const envmap_texel *src, int n0, int n1, 
  * arithmetic. One subsample per texel (CLTEX_SUPER 1), cube or lat-long destinations
  * (weights > 0); both return what envmap_resample returns, bit for bit (same footprint
  * and fetch code). */
+/* out[c * count + o] = the seamless bilinear mix of the footprint at padded texel a
+ * (top-left tap) with weights fu, fv, in a padded cube of face size n. */
+CLTEX_INLINE void envmap_remap_texel(__global const envmap_texel *src, int n, int a, real fu,
+                                     real fv, int o, int count, __global float *out)
+{
+    int np2 = n + 2;
+    real acc[ENV_C];
+#pragma unroll
+    for (int c = 0; c < ENV_C; ++c)
+        acc[c] = REAL_C(0.0);
+    envmap_cube_fetch(src, 6 * np2 * np2, a, a + 1, a + np2, a + np2 + 1, fu, fv,
+                      REAL_C(1.0), acc);
+#pragma unroll
+    for (int c = 0; c < ENV_C; ++c)
+        out[c * count + o] = (float)acc[c];
+}
+
 __kernel void envmap_remap_build(__global const envmap_texel *src, int n, int w, int h,
                                  real d0, real d1, real d2, real d3, real d4, real d5,
                                  real d6, real d7, real d8, __global const real *lon,
@@ -204,15 +221,7 @@ __kernel void envmap_remap_build(__global const envmap_texel *src, int n, int w,
     idx[o] = a;
     wu[o] = fu;
     wv[o] = fv;
-    real acc[ENV_C];
-#pragma unroll
-    for (int c = 0; c < ENV_C; ++c)
-        acc[c] = REAL_C(0.0);
-    envmap_cube_fetch(src, 6 * np2 * np2, a, a + 1, a + np2, a + np2 + 1, fu, fv,
-                      REAL_C(1.0), acc);
-#pragma unroll
-    for (int c = 0; c < ENV_C; ++c)
-        out[c * count + o] = (float)acc[c];
+    envmap_remap_texel(src, n, a, fu, fv, o, count, out);
 }
 
 __kernel void envmap_remap(__global const envmap_texel *src, int n, __global const int *idx,
@@ -220,16 +229,7 @@ __kernel void envmap_remap(__global const envmap_texel *src, int n, __global con
                            __global float *out)
 {
     int o = get_global_id(0);
-    int np2 = n + 2, a = idx[o];
-    real acc[ENV_C];
-#pragma unroll
-    for (int c = 0; c < ENV_C; ++c)
-        acc[c] = REAL_C(0.0);
-    envmap_cube_fetch(src, 6 * np2 * np2, a, a + 1, a + np2, a + np2 + 1, wu[o], wv[o],
-                      REAL_C(1.0), acc);
-#pragma unroll
-    for (int c = 0; c < ENV_C; ++c)
-        out[c * count + o] = (float)acc[c];
+    envmap_remap_texel(src, n, idx[o], wu[o], wv[o], o, count, out);
 }
 
 /* Device-side padding (and packing) of a cube: src is (C, 6, N, N) float32 planar; dst
