@@ -19,6 +19,7 @@ import os
 import re
 import threading
 import warnings
+import weakref
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -169,6 +170,9 @@ def _safe_devices(platform):
         return []
 
 
+_instances = weakref.WeakSet()
+
+
 class Runtime:
     """Owns one OpenCL context and in-order queue, and caches built programs and kernels.
 
@@ -191,7 +195,14 @@ class Runtime:
         self._kernels: dict[tuple[str, tuple[str, ...], str], object] = {}
         self._cache: dict = {}
         self.build_logs: dict[tuple[str, tuple[str, ...]], str] = {}
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()         # programs, kernels and ``cached``
+        self.lock = threading.RLock()         # argument setting + enqueue (``device.enqueue``)
+        _instances.add(self)
+
+    @staticmethod
+    def instances() -> list:
+        """The runtimes alive in this process."""
+        return list(_instances)
 
     def __repr__(self) -> str:
         return f"Runtime(device={self.device.name.strip()!r}, platform={self.device.platform.name.strip()!r})"
@@ -287,6 +298,11 @@ class Runtime:
             if key not in self._cache:
                 self._cache[key] = make()
             return self._cache[key]
+
+    def peek(self, key):
+        """The value ``cached`` holds for ``key``, or None (nothing is made)."""
+        with self._lock:
+            return self._cache.get(key)
 
     def require_fp64(self, what: str) -> None:
         if not self.fp64:
