@@ -30,8 +30,9 @@ def choice(name: str, value, allowed):
 
 
 def number(name: str, value, lo=None, hi=None, *, lo_open: bool = False) -> float:
-    """``value`` as a finite float in [lo, hi] (``lo_open``: (lo, hi])."""
-    if isinstance(value, (bool, np.bool_)):
+    """``value`` as a finite float in [lo, hi] (``lo_open``: (lo, hi]); bools and strings
+    are refused (``True`` is not a number a user means, ``"2"`` is a parsing mistake)."""
+    if isinstance(value, (bool, np.bool_, str, bytes)):
         raise fail(name, "a number", repr(value))
     try:
         v = float(value)
@@ -49,7 +50,7 @@ def number(name: str, value, lo=None, hi=None, *, lo_open: bool = False) -> floa
 def integer(name: str, value, lo: int | None = None, hi: int | None = None) -> int:
     """``value`` as an int in [lo, hi]: ints, integral floats and integral NumPy scalars
     pass; 2.5, "3", True and NaN do not."""
-    if isinstance(value, (bool, np.bool_)):
+    if isinstance(value, (bool, np.bool_, str, bytes)):
         raise fail(name, "an integer", repr(value))
     if isinstance(value, (int, np.integer)):
         k = int(value)
