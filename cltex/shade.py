@@ -5,25 +5,33 @@
 L the unit direction towards light l, H = normalize(L + V), V the G-buffer's view_dir,
 E_l the light's colour (directional) or colour / distance^2 (point). Colours are linear
 (scene-referred) inside; the output is sRGB-encoded (IEC 61966-2-1) after clipping to
-[0, 1], unless ``srgb=False``. Albedo: a constant linear RGB, an (H, W, 3) linear
-per-pixel array, an sRGB texture image sampled at uv (bilinear, repeat), or a noise
-pattern (``NoiseAlbedo``) mixed between two linear colours.
+[0, 1], unless ``srgb=False`` (``cltex.color``'s curves; ``srgb_encode`` / ``srgb_decode``
+are its ``linear_to_srgb`` / ``srgb_to_linear``). Albedo: a constant linear RGB, an
+(H, W, 3) linear per-pixel array, an sRGB texture image sampled at uv (bilinear, repeat),
+or a noise pattern (``NoiseAlbedo``) mixed between two linear colours by
+``cltex.color.noise_to_unit``.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .bump import (DEFAULT_STRENGTH, FILTERS, GROUP, NoiseHeight, SCHEMES, WRAPS, _choice,
-                   _height_planes, _number, device_gbuffer, host_result, launch, map_for_write,
-                   run_fix, scratch)
-from .errors import InputError
+from . import device
+from .bump import DEFAULT_STRENGTH, FILTERS, SCHEMES, WRAPS, NoiseHeight, height_planes
+from .checks import choice, fail, number
+from .color import linear_to_srgb, noise_to_unit, srgb_to_linear
 from .gbuffer import Camera, GBuffer, sphere_gbuffer
+from .gbuffer_device import GROUP, device_gbuffer, run_fix
 from .noise import Noise, noise_at
 from .runtime import Runtime, resolve
+
+__all__ = ["Light", "NoiseAlbedo", "srgb_encode", "srgb_decode", "shade", "shade_reference",
+           "shade_on_device", "bump_shade_on_device", "render", "ORANGE", "render_bump_sphere"]
+
+srgb_encode = linear_to_srgb     # the old names of cltex.color's curves, kept importable
+srgb_decode = srgb_to_linear
 
 _FILE = "shade.cl"
 
@@ -38,16 +46,17 @@ class Light:
     color: tuple = (3.0, 3.0, 3.0)
 
     def __post_init__(self):
-        _choice("light kind", self.kind, ("directional", "point"))
+        choice("light kind", self.kind, ("directional", "point"))
         vec = np.asarray(self.vector, np.float64).reshape(-1)
         col = np.asarray(self.color, np.float64).reshape(-1)
         if vec.size != 3 or not np.all(np.isfinite(vec)):
-            raise InputError(f"light vector: expected 3 finite numbers, got {self.vector!r}")
+            raise fail("light vector", "3 finite numbers", repr(self.vector))
         if col.size != 3 or not np.all(np.isfinite(col)) or np.any(col < 0):
-            raise InputError(f"light color: expected 3 finite numbers >= 0, got {self.color!r}")
+            raise fail("light color", "3 finite numbers >= 0", repr(self.color))
         if self.kind == "directional":
             if np.linalg.norm(vec) == 0:
-                raise InputError("light vector: a directional light needs a non-zero direction")
+                raise fail("light vector", "a non-zero direction (a directional light)",
+                           repr(self.vector))
             vec = vec / np.linalg.norm(vec)
         object.__setattr__(self, "vector", tuple(vec.tolist()))
         object.__setattr__(self, "color", tuple(col.tolist()))
@@ -58,8 +67,10 @@ class Light:
 
 @dataclass(frozen=True)
 class NoiseAlbedo:
-    """Albedo mix(color_a, color_b, t), t = clip((noise(scale x) + 1) / 2, 0, 1), x the world
-    position; colours linear RGB."""
+    """Albedo mix(color_a, color_b, t) = a + t (b - a), colours linear RGB, with
+    t = ``cltex.color.noise_to_unit(noise(scale x), noise.pattern)``, x the world position:
+    fBm (signed) as t = clip((n + 1) / 2, 0, 1), every other pattern (already in [0, 1])
+    as t = clip(n, 0, 1). (H, W, 3) float32; 0 on a miss."""
 
     noise: Noise = Noise(octaves=5, frequency=3.0)
     color_a: tuple = (0.55, 0.12, 0.01)
@@ -70,38 +81,26 @@ class NoiseAlbedo:
         hit = gbuffer.mask > 0.5
         out = np.zeros(gbuffer.shape + (3,), np.float32)
         if hit.any():
-            t = noise_at(gbuffer.position[hit] * np.float32(self.scale), self.noise, runtime=runtime)
-            t = np.clip((t.astype(np.float64) + 1) / 2, 0, 1)[:, None]
+            n = noise_at(gbuffer.position[hit] * np.float32(self.scale), self.noise, runtime=runtime)
+            t = noise_to_unit(n.astype(np.float64), self.noise.pattern)[:, None]
             a, b = np.asarray(self.color_a), np.asarray(self.color_b)
             out[hit] = a + t * (b - a)
         return out
 
 
-def srgb_encode(c):
-    """Linear [0, 1] to sRGB (IEC 61966-2-1), float64; input clipped to [0, 1]."""
-    c = np.clip(np.asarray(c, np.float64), 0, 1)
-    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1 / 2.4) - 0.055)
-
-
-def srgb_decode(c):
-    """sRGB [0, 1] to linear, float64; input clipped to [0, 1]."""
-    c = np.clip(np.asarray(c, np.float64), 0, 1)
-    return np.where(c <= 0.04045, c / 12.92, np.power((c + 0.055) / 1.055, 2.4))
-
-
 def _lights(lights):
     lights = (lights,) if isinstance(lights, Light) else tuple(lights)
     if not lights or not all(isinstance(l, Light) for l in lights):
-        raise InputError("lights: expected one or more Light objects")
+        raise fail("lights", "one or more Light objects", repr(lights))
     if len(lights) > 16:
-        raise InputError(f"lights: at most 16, got {len(lights)}")
+        raise fail("lights", "at most 16", str(len(lights)))
     return lights
 
 
 def _rgb(name, value, lo=0.0):
     arr = np.asarray(value, np.float64).reshape(-1)
     if arr.size != 3 or not np.all(np.isfinite(arr)) or np.any(arr < lo):
-        raise InputError(f"{name}: expected 3 finite numbers >= {lo}, got {value!r}")
+        raise fail(name, f"3 finite numbers >= {lo}", repr(value))
     return arr
 
 
@@ -114,10 +113,9 @@ def _albedo_mode(albedo, gbuffer, rt):
     if arr.ndim == 1 or arr.ndim == 0:
         return 0, None, _rgb("albedo", arr), 1, 1
     if arr.ndim != 3 or arr.shape[2] != 3 or arr.dtype.kind not in "fiu":
-        raise InputError(f"albedo: expected 3 numbers, an (H, W, 3) array or a NoiseAlbedo, "
-                         f"got shape {arr.shape}")
+        raise fail("albedo", "3 numbers, an (H, W, 3) array or a NoiseAlbedo", f"shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise InputError("albedo: expected finite values, found NaN or infinity")
+        raise fail("albedo", "finite values", "NaN or infinity")
     planes = np.ascontiguousarray(np.moveaxis(arr, -1, 0), np.float32)
     if arr.shape[:2] == (H, W):
         return 1, planes, np.zeros(3), 1, 1
@@ -128,22 +126,19 @@ def _shade_setup(rt, gbuffer: GBuffer, *, lights, albedo, ambient, ks, shininess
                  srgb):
     """Validated shading arguments: (build options, [albedo buffer, tw, th, light buffer,
     float32 scalars...] for CLTEX_SHADE_PARAMS, host arrays to hold until the queue drains)."""
-    import pyopencl as cl
-
     lights = _lights(lights)
     ambient = _rgb("ambient", ambient)
     background = _rgb("background", background)
-    ks = _number("ks", ks, 0.0)
-    shininess = _number("shininess", shininess, 0.0)
+    ks = number("ks", ks, 0.0)
+    shininess = number("shininess", shininess, 0.0)
     mode, planes, const, tw, th = _albedo_mode(albedo, gbuffer, rt)
     points = sum(1 << k for k, l in enumerate(lights) if l.kind == "point")
     opts = [f"-DCLTEX_LIGHTS={len(lights)}", f"-DCLTEX_POINT_LIGHTS={points}",
             f"-DCLTEX_ALBEDO={mode}"]
     if not srgb:
         opts.append("-DCLTEX_LINEAR_OUT")
-    mf = cl.mem_flags
     host = planes if planes is not None else np.zeros(1, np.float32)
-    alb = cl.Buffer(rt.context, mf.READ_ONLY | mf.USE_HOST_PTR, hostbuf=host)   # no copy
+    alb = device.host_buffer(rt, host)                                          # no copy
     lb = rt.to_device(np.asarray([v for l in lights for v in l.packed()], np.float32))
     f = np.float32
     args = [alb, np.int32(tw), np.int32(th), lb, *map(f, const), *map(f, ambient), f(ks),
@@ -161,9 +156,9 @@ def shade_on_device(rt, gbuffer: GBuffer, dg, nrm, *, lights, albedo, ambient, k
     H, W = gbuffer.shape
     if out is None:
         out = rt.empty(3 * H * W * 4)
-    kern = rt.kernel(_FILE, "shade", opts)
-    kern.set_args(dg.buf, np.int32(dg.pad), nrm, np.int32(W), np.int32(H), *args, out)
-    launch(rt, kern, W, H, GROUP)
+    device.enqueue(rt, rt.kernel(_FILE, "shade", opts),
+                   (dg.buf, np.int32(dg.pad), nrm, np.int32(W), np.int32(H), *args, out),
+                   (W, H), GROUP)
     rt.queue.finish()                      # host (the albedo planes) held until here
     return out
 
@@ -175,17 +170,15 @@ def bump_shade_on_device(rt, gbuffer: GBuffer, dg, height, *, strength, scheme, 
     opts, args, host = _shade_setup(rt, gbuffer, **shading)
     opts += (f"-DCLTEX_FACE_VIEWER={int(bool(face_viewer))}",)     # the bend compiled in or out
     H, W = gbuffer.shape
-    hd = _height_planes(rt, dg, gbuffer, height, scheme, filter, wrap, np.float32)
+    hd = height_planes(rt, dg, gbuffer, height, scheme, filter, wrap, np.float32)
     try:
         head = (dg.buf, hd, np.int32(dg.pad), np.int32(W), np.int32(H), np.float32(strength),
                 np.int32(bool(face_viewer)), *args)
-        kern = rt.kernel(_FILE, "bump_shade", opts)
-        kern.set_args(*head, out)
-        launch(rt, kern, W, H, GROUP)
+        device.enqueue(rt, rt.kernel(_FILE, "bump_shade", opts), (*head, out), (W, H), GROUP)
         run_fix(rt, rt.kernel(_FILE, "bump_shade_fix", opts), dg, *head, out)
         rt.queue.finish()
     finally:
-        scratch(rt).give(hd)
+        device.scratch(rt).give(hd)
     return out
 
 
@@ -197,23 +190,22 @@ def shade(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8
     (H, W, 3) float32, sRGB-encoded in [0, 1] (linear if ``srgb=False``); misses get
     ``background`` (taken as already encoded)."""
     if not isinstance(gbuffer, GBuffer):
-        raise InputError(f"gbuffer: expected a GBuffer, got {type(gbuffer).__name__}")
+        raise fail("gbuffer", "a GBuffer", type(gbuffer).__name__)
     n = np.asarray(normals)
     if n.shape != gbuffer.shape + (3,) or not np.all(np.isfinite(n)):
-        raise InputError(f"normals: expected finite values of shape {gbuffer.shape + (3,)}, "
-                         f"got {n.shape}")
+        raise fail("normals", f"finite values of shape {gbuffer.shape + (3,)}", f"shape {n.shape}")
     rt = resolve(runtime)
     H, W = gbuffer.shape
     dg = device_gbuffer(rt, gbuffer)
-    pool = scratch(rt)
-    nrm = pool.take(rt, 3 * H * W * 4)
+    pool = device.scratch(rt)
+    nrm = pool.take(3 * H * W * 4)
     try:
-        arr, release = map_for_write(rt, nrm, 3 * H * W, np.float32)
+        arr, release = device.map_for_write(rt, nrm, 3 * H * W, np.float32)
         try:                                    # planes written straight into the buffer
             np.copyto(arr.reshape(3, H, W), np.moveaxis(n, -1, 0), casting="unsafe")
         finally:
             release()
-        res, out, finish = host_result(rt, (3, H, W), np.float32)
+        res, out, finish = device.host_result(rt, (3, H, W), np.float32)
         shade_on_device(rt, gbuffer, dg, nrm, lights=lights, albedo=albedo, ambient=ambient,
                         ks=ks, shininess=shininess, background=background, srgb=srgb, out=out)
         return np.moveaxis(finish(), 0, -1)
@@ -246,7 +238,7 @@ def shade_reference(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8
         spec = np.where(ndl > 0, ks * ndh ** dtype(shininess), 0)
         c = c + E * (alb * ndl + spec)
     if srgb:
-        c = srgb_encode(c).astype(dtype)
+        c = linear_to_srgb(c).astype(dtype)
     return np.where(gbuffer.mask[..., None] > 0.5, c, f(background))
 
 
@@ -258,15 +250,15 @@ def render(gbuffer: GBuffer, height, *, strength: float = DEFAULT_STRENGTH, sche
     """Bump-map and shade ``gbuffer`` in one go, buffers staying on the device:
     (H, W, 3) float32 sRGB (see ``perturb_normals`` and ``shade`` for the arguments)."""
     if not isinstance(gbuffer, GBuffer):
-        raise InputError(f"gbuffer: expected a GBuffer, got {type(gbuffer).__name__}")
-    _choice("scheme", scheme, SCHEMES)
-    _choice("filter", filter, FILTERS)
-    _choice("wrap", wrap, WRAPS)
-    strength = _number("strength", strength)
+        raise fail("gbuffer", "a GBuffer", type(gbuffer).__name__)
+    choice("scheme", scheme, SCHEMES)
+    choice("filter", filter, FILTERS)
+    choice("wrap", wrap, WRAPS)
+    strength = number("strength", strength)
     rt = resolve(runtime)
     H, W = gbuffer.shape
     dg = device_gbuffer(rt, gbuffer)
-    res, out, finish = host_result(rt, (3, H, W), np.float32)
+    res, out, finish = device.host_result(rt, (3, H, W), np.float32)
     bump_shade_on_device(rt, gbuffer, dg, height, strength=strength, scheme=scheme,
                          filter=filter, wrap=wrap, face_viewer=face_viewer, out=out,
                          lights=lights, albedo=albedo, ambient=ambient, ks=ks,
@@ -290,10 +282,10 @@ def render_bump_sphere(width: int = 512, height: int | None = None, *,
     directional light from ``light`` (towards the light); ``bump=False`` gives the smooth
     sphere for comparison.
     """
-    amplitude = _number("amplitude", amplitude)
+    amplitude = number("amplitude", amplitude)
     cam = camera if camera is not None else Camera(eye=(0.0, -3.4, 0.9), fov=38.0)
     gb = sphere_gbuffer(width, height, cam)
-    noise = Noise(pattern="fbm", octaves=octaves, frequency=_number("frequency", frequency, 0.0),
+    noise = Noise(pattern="fbm", octaves=octaves, frequency=number("frequency", frequency, 0.0),
                   seed=seed, gain=0.45)
     src = _Dimples(NoiseHeight(noise, space="position"))
     return render(gb, src, strength=amplitude if bump else 0.0, scheme="analytic", face_viewer=True,
