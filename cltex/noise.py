@@ -19,7 +19,8 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from .errors import InputError
+from . import device
+from .checks import MAX_SIDE, array, choice, fail, image_size, number, real_dtype
 from .permutation import permutation
 from .runtime import Runtime, resolve
 
@@ -35,22 +36,8 @@ MAX_OCTAVES = 32
 # (E n = 0 by symmetry): used for the mean of octaves faded out by a band limit.
 ABS_MEAN = {2: 0.2074, 3: 0.2204}      # E|n|
 SQUARE_MEAN = {2: 0.0653, 3: 0.0731}   # E n^2
-MAX_IMAGE_SIDE = 16384
+MAX_IMAGE_SIDE = MAX_SIDE      # the largest image side (``cltex.checks.MAX_SIDE``)
 _KERNEL_FILE = "noise.cl"
-
-
-def _finite(name: str, value, lo=None, hi=None, lo_open=False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name}: expected a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise InputError(f"{name}: expected a finite number, got {value!r}")
-    if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise InputError(f"{name}: expected {'>' if lo_open else '>='} {lo}, got {value!r}")
-    if hi is not None and v > hi:
-        raise InputError(f"{name}: expected <= {hi}, got {value!r}")
-    return v
 
 
 @dataclass(frozen=True)
@@ -98,35 +85,33 @@ class Noise:
     distortion: float | None = None
 
     def __post_init__(self):
-        if self.pattern not in PATTERNS:
-            raise InputError(f"pattern: expected one of {', '.join(PATTERNS)}, got {self.pattern!r}")
+        choice("pattern", self.pattern, PATTERNS)
         for name, value in PATTERN_DEFAULTS.get(self.pattern, PATTERN_DEFAULTS["marble"]).items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
-        _finite("octaves", self.octaves, 0, MAX_OCTAVES)
-        _finite("lacunarity", self.lacunarity, 0, 1e6, lo_open=True)
-        _finite("gain", self.gain, 0, 1e6)
-        _finite("frequency", self.frequency, 0, 1e12, lo_open=True)
-        _finite("ridge_offset", self.ridge_offset, -1e6, 1e6)
-        _finite("pattern_frequency", self.pattern_frequency, -1e12, 1e12)
-        _finite("distortion", self.distortion, -1e6, 1e6)
+        number("octaves", self.octaves, 0, MAX_OCTAVES)
+        number("lacunarity", self.lacunarity, 0, 1e6, lo_open=True)
+        number("gain", self.gain, 0, 1e6)
+        number("frequency", self.frequency, 0, 1e12, lo_open=True)
+        number("ridge_offset", self.ridge_offset, -1e6, 1e6)
+        number("pattern_frequency", self.pattern_frequency, -1e12, 1e12)
+        number("distortion", self.distortion, -1e6, 1e6)
         off = np.asarray(self.offset, dtype=np.float64).reshape(-1)
         if off.size not in (2, 3) or not np.all(np.isfinite(off)):
-            raise InputError(f"offset: expected 2 or 3 finite numbers, got {self.offset!r}")
+            raise fail("offset", "2 or 3 finite numbers", repr(self.offset))
         object.__setattr__(self, "offset", tuple(float(v) for v in np.pad(off, (0, 3 - off.size))))
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
-            raise InputError(f"seed: expected an integer, got {self.seed!r}")
+            raise fail("seed", "an integer", repr(self.seed))
         if not 0 <= int(self.seed) < 2 ** 63:
-            raise InputError(f"seed: expected 0 <= seed < 2**63, got {self.seed!r}")
+            raise fail("seed", "0 <= seed < 2**63", repr(self.seed))
         if self.period is not None:
             per = np.atleast_1d(np.asarray(self.period, dtype=np.float64))
             if per.size not in (1, 2, 3) or np.any(per < 1) or np.any(per != np.round(per)) \
                     or np.any(per > 2 ** 20):
-                raise InputError(f"period: expected whole numbers of lattice cells in [1, 2**20], "
-                                 f"got {self.period!r}")
+                raise fail("period", "whole numbers of lattice cells in [1, 2**20]", repr(self.period))
             if not self.integer_lacunarity:
-                raise InputError(f"period: needs an integer lacunarity (got lacunarity "
-                                 f"{self.lacunarity!r}): only then does every octave repeat")
+                raise fail("period", "an integer lacunarity (only then does every octave repeat)",
+                           f"lacunarity {self.lacunarity!r}")
             per = np.broadcast_to(per, (3,)) if per.size == 1 else np.pad(per, (0, 3 - per.size),
                                                                           constant_values=256)
             object.__setattr__(self, "period", tuple(int(v) for v in per))
@@ -162,9 +147,9 @@ def _period_table(noise: Noise) -> np.ndarray:
         rows[i, 0:3] = periods
         rows[i, 4:7] = [255 if p == 256 else -1 for p in periods]
         if i < count - 1 and max(periods) * max(L, 1) >= 2 ** 31:
-            raise InputError(f"period: {noise.period} with lacunarity {L} over {noise.octaves} "
-                             "octaves needs lattice periods beyond int32; use fewer octaves, "
-                             "an even lacunarity or a period that divides 256")
+            raise fail("period", "lattice periods within int32 (use fewer octaves, an even "
+                       "lacunarity or a period that divides 256)",
+                       f"{noise.period} with lacunarity {L} over {noise.octaves} octaves")
     return rows.astype(np.int32)
 
 
@@ -189,9 +174,9 @@ def _octave_table(noise: Noise, dtype) -> np.ndarray:
     with np.errstate(over="ignore"):
         finite = np.all(np.isfinite(out[:, 2:].astype(dtype)))
     if not finite:
-        raise InputError(f"gain: {noise.gain} over {noise.octaves} octaves (lacunarity "
-                         f"{noise.lacunarity}) overflows {np.dtype(dtype).name}; "
-                         "normalize, or use fewer octaves or dtype=float64")
+        raise fail("gain", f"octave amplitudes within {np.dtype(dtype).name} (normalize, or "
+                   "use fewer octaves or dtype=float64)", f"{noise.gain} over {noise.octaves} "
+                   f"octaves (lacunarity {noise.lacunarity}), which overflows")
     return out.astype(dtype).reshape(-1)
 
 
@@ -208,38 +193,50 @@ def _norm(noise: Noise) -> float:
     return 1.0 / total if 0 < total < math.inf else 1.0
 
 
+def build_options(noise: Noise, dim: int, *, gradient: bool = False, dtype=np.float32,
+                  band_limit: bool = False, count: int | None = None,
+                  runtime: Runtime | str | None = None) -> tuple:
+    """The build options of kernels/noise.cl that evaluate ``noise`` in ``dim`` (2 or 3)
+    dimensions: ``count`` octaves computed (default all, ceil(octaves)), d value / d x if
+    ``gradient``, per-point octave limits if ``band_limit``, a float32 or float64
+    ``dtype`` (wood in float32 takes its ring phase in float64 where the ``runtime``'s
+    device has cl_khr_fp64)."""
+    octaves = int(math.ceil(noise.octaves))
+    count = octaves if count is None else min(count, octaves)
+    fractal = noise.pattern if noise.pattern in FRACTALS else "turbulence"
+    opts = [f"-DCLTEX_DIM={dim}", f"-DCLTEX_FRACTAL={FRACTALS.index(fractal)}",
+            f"-DCLTEX_PATTERN={max(PATTERNS.index(noise.pattern) - 2, 0)}",
+            f"-DCLTEX_OCTAVE_COUNT={count}"]
+    if count <= (3 if dim == 2 else 1):   # measured: see CLTEX_SERIAL_CORNERS in perlin.h
+        opts.append("-DCLTEX_SERIAL_CORNERS")
+    if noise.period is not None:
+        opts.append("-DCLTEX_PERIODIC")
+    if not noise.integer_lacunarity:
+        opts.append("-DCLTEX_FRACTIONAL_LACUNARITY")
+    if gradient:
+        opts.append("-DCLTEX_GRADIENT")
+    if band_limit:
+        opts.append("-DCLTEX_BAND_LIMIT")
+    if np.dtype(dtype).type is np.float64:
+        opts.append("-DCLTEX_FP64")
+    elif noise.pattern == "wood" and resolve(runtime).fp64:
+        opts.append("-DCLTEX_WOOD_FP64")
+    return tuple(opts)
+
+
 class _Program:
     """The built kernels and uploaded tables for one (runtime, Noise, dim, gradient, dtype)."""
 
     def __init__(self, rt: Runtime, noise: Noise, dim: int, gradient: bool, dtype,
                  band_limit: bool = False, count: int | None = None):
-        import pyopencl as cl
-
         self.rt, self.noise, self.dim, self.gradient = rt, noise, dim, gradient
         self.real = np.dtype(dtype).type
-        fp64 = self.real is np.float64
-        if fp64:
+        if self.real is np.float64:
             rt.require_fp64("dtype=float64")
-        fractal = noise.pattern if noise.pattern in FRACTALS else "turbulence"
-        opts = [f"-DCLTEX_DIM={dim}", f"-DCLTEX_FRACTAL={FRACTALS.index(fractal)}",
-                f"-DCLTEX_PATTERN={max(PATTERNS.index(noise.pattern) - 2, 0)}"]
-        count = int(math.ceil(noise.octaves)) if count is None else min(count, int(math.ceil(noise.octaves)))
-        opts.append(f"-DCLTEX_OCTAVE_COUNT={count}")
-        if count <= (3 if dim == 2 else 1):   # measured: see CLTEX_SERIAL_CORNERS in perlin.h
-            opts.append("-DCLTEX_SERIAL_CORNERS")
-        if noise.period is not None:
-            opts.append("-DCLTEX_PERIODIC")
-        if not noise.integer_lacunarity:
-            opts.append("-DCLTEX_FRACTIONAL_LACUNARITY")
-        if gradient:
-            opts.append("-DCLTEX_GRADIENT")
-        if band_limit:
-            opts.append("-DCLTEX_BAND_LIMIT")
-        if fp64:
-            opts.append("-DCLTEX_FP64")
-        elif noise.pattern == "wood" and rt.fp64:
-            opts.append("-DCLTEX_WOOD_FP64")
-        self.options = tuple(opts)
+        octaves = int(math.ceil(noise.octaves))
+        count = octaves if count is None else min(count, octaves)
+        self.options = build_options(noise, dim, gradient=gradient, dtype=dtype,
+                                     band_limit=band_limit, count=count, runtime=rt)
         self.perm = rt.cached(("permutation", noise.seed),
                               lambda: rt.to_device(permutation(noise.seed)))
         self.itab = rt.to_device(_period_table(noise))
@@ -251,7 +248,6 @@ class _Program:
                      R(noise.lacunarity), R(noise.ridge_offset), R(_octave_mean(noise, dim)),
                      pat_hi, pat_lo,
                      R(noise.distortion), R(noise.frequency)]
-        self.cl = cl
 
     def params(self, out, grad, band):
         return [self.perm, self.itab, self.otab, *self.tail, band, out, grad]
@@ -262,22 +258,15 @@ class _Program:
     def run(self, name, global_size, args, count, band=None):
         """Run kernel ``name`` over ``global_size``; return (values (count,), gradients
         (count, dim) or None). The kernels have no bounds checks (an early exit stops
-        PoCL's vectoriser), so axis 0 runs as a multiple of 16 plus an exact tail launch."""
+        PoCL's vectoriser), so axis 0 runs as a multiple of 16 plus an exact tail launch
+        (``device.enqueue``)."""
         rt = self.rt
         itemsize = np.dtype(self.real).itemsize
         out = rt.empty(count * itemsize)
         grad = rt.empty(count * self.dim * itemsize if self.gradient else 1)
-        kern = self.kernel(name)
         band_buf = rt.to_device(band) if band is not None else rt.empty(4)
-        kern.set_args(*args, *self.params(out, grad, band_buf))
-        n0 = global_size[0]
-        main = n0 // 16 * 16
-        rest = tuple(global_size[1:])
-        if main:
-            self.cl.enqueue_nd_range_kernel(rt.queue, kern, (main, *rest), (16, *(1 for _ in rest)))
-        if n0 > main:
-            self.cl.enqueue_nd_range_kernel(rt.queue, kern, (n0 - main, *rest), None,
-                                            global_work_offset=(main, *(0 for _ in rest)))
+        device.enqueue(rt, self.kernel(name), (*args, *self.params(out, grad, band_buf)),
+                       global_size, 16)
         values = rt.from_device(out, (count,), self.real)
         grads = rt.from_device(grad, (count, self.dim), self.real) if self.gradient else None
         return values, grads
@@ -294,7 +283,7 @@ def _split64(q: np.ndarray, name: str = "points"):
     cell = np.floor(q)
     frac = q - cell
     if np.any(np.abs(cell) >= 2 ** 31):
-        raise InputError(f"{name}: noise-space coordinates beyond 2**31 cells are not supported")
+        raise fail(name, "noise-space coordinates within 2**31 cells", "coordinates beyond")
     return cell.astype(np.int32), frac
 
 
@@ -312,18 +301,16 @@ def _cell_limit(noise: Noise) -> tuple[float, str]:
 def _check_reach(name: str, reach: float, noise: Noise) -> None:
     limit, what = _cell_limit(noise)
     if reach >= limit:
-        raise InputError(f"{name}: noise-space coordinates reach {reach:.3g} cells; "
-                         f"{what} supports |q| < {limit:.3g} (2^{int(math.log2(limit))})")
+        raise fail(name, f"noise-space coordinates |q| < {limit:.3g} (2^{int(math.log2(limit))}) "
+                   f"for {what}", f"coordinates reaching {reach:.3g} cells")
 
 
 def _check_points(points) -> np.ndarray:
-    arr = np.asarray(points)
-    if arr.dtype.kind not in "fiu":
-        raise InputError(f"points: expected a numeric array of shape (N, 2) or (N, 3), got dtype {arr.dtype}")
-    if arr.ndim != 2 or arr.shape[1] not in (2, 3):
-        raise InputError(f"points: expected shape (N, 2) or (N, 3), got {arr.shape}")
+    arr = array("points", points, ndim=2, kinds="fiu", finite=False)
+    if arr.shape[1] not in (2, 3):
+        raise fail("points", "shape (N, 2) or (N, 3)", f"shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise InputError("points: expected finite values, found NaN or infinity")
+        raise fail("points", "finite values", "NaN or infinity")
     return arr
 
 
@@ -353,7 +340,7 @@ def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np
     values : (N,) dtype, or (values, gradients) when ``gradient``.
     """
     arr = _check_points(points)
-    real = _real(dtype)
+    real = real_dtype(dtype)
     rt = resolve(runtime)
     n, dim = arr.shape
     band, count = None, None
@@ -403,8 +390,8 @@ def _band(footprint, n: int, noise: Noise):
     of all ``noise.octaves``: a band-limited value is the same sum, less its fine octaves)."""
     fp = np.asarray(footprint, np.float64).reshape(-1)
     if fp.shape != (n,) or not np.all(np.isfinite(fp)) or np.any(fp < 0):
-        raise InputError(f"footprint: expected {n} finite values >= 0 (one per point), "
-                         f"got shape {np.shape(footprint)}")
+        raise fail("footprint", f"{n} finite values >= 0 (one per point)",
+                   f"shape {np.shape(footprint)}")
     if noise.lacunarity <= 1:
         return None, None
     with np.errstate(divide="ignore"):
@@ -412,20 +399,6 @@ def _band(footprint, n: int, noise: Noise):
     limit = np.clip(limit, 0.0, noise.octaves)
     needed = float(limit.max()) if n else noise.octaves
     return limit, max(int(math.ceil(needed)), 1)
-
-
-def _real(dtype):
-    real = np.dtype(dtype).type
-    if real not in (np.float32, np.float64):
-        raise InputError(f"dtype: expected float32 or float64, got {np.dtype(dtype).name}")
-    return real
-
-
-def _whole(name: str, value) -> int:
-    v = _finite(name, value, 1, MAX_IMAGE_SIDE)
-    if not float(v).is_integer():
-        raise InputError(f"{name}: expected a whole number of pixels, got {value!r}")
-    return int(v)
 
 
 def band_limited_octaves(noise: Noise, cells_per_pixel: float) -> float:
@@ -459,19 +432,18 @@ def noise_image(noise: Noise = Noise(), width: int = 512, height: int | None = N
     gradient : bool
         Also return d value / d (x, y[, z]) as (height, width, D).
     """
-    width = _whole("width", width)
-    height = width if height is None else _whole("height", height)
-    extent = _finite("extent", extent, 0, 1e12, lo_open=True)
-    zoom = _finite("zoom", zoom, 0, 1e12, lo_open=True)
-    rotation = _finite("rotation", rotation)
+    width, height = image_size(width, height)
+    extent = number("extent", extent, 0, 1e12, lo_open=True)
+    zoom = number("zoom", zoom, 0, 1e12, lo_open=True)
+    rotation = number("rotation", rotation)
     if center is None:
         center = (extent / 2, extent * height / width / 2)
     center = np.asarray(center, np.float64).reshape(-1)
     if center.size != 2 or not np.all(np.isfinite(center)):
-        raise InputError(f"center: expected 2 finite numbers, got {center!r}")
+        raise fail("center", "2 finite numbers", repr(center))
     dim = 2 if z is None else 3
-    zval = 0.0 if z is None else _finite("z", z)
-    real = _real(dtype)
+    zval = 0.0 if z is None else number("z", z)
+    real = real_dtype(dtype)
     rt = resolve(runtime)
 
     pixel = extent / (zoom * width)   # domain units per pixel
