@@ -35,6 +35,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from cltex import bump as B            # noqa: E402
+from cltex import device as D          # noqa: E402
 from cltex import gbuffer as G         # noqa: E402
 from cltex import shade as S           # noqa: E402
 from cltex.runtime import resolve      # noqa: E402
@@ -66,12 +67,12 @@ def copy_bandwidth(rt, n, repeat):
     """Bytes/s of the copy_f32 kernel over n floats (read n, write n), the best over local
     sizes 16, 64 and 256 (256 is usually best: ~1.5x the 16 used before 2026-12-13)."""
     src, dst = rt.empty(4 * n), rt.empty(4 * n)
-    kern = rt.kernel("bump.cl", "copy_f32", B._options())
+    kern = rt.kernel("bump.cl", "copy_f32", B.build_options())
     kern.set_args(src, dst)
     out = 0.0
     for group in (16, 64, 256):
         def run():
-            B.launch(rt, kern, n, 1, group)
+            D.enqueue(rt, kern, None, (n, 1), group)
             rt.queue.finish()
         run()
         out = max(out, 8 * n / best(run, repeat))
@@ -234,7 +235,7 @@ def numpy_bump_shade_banded(gb, tex, *args, band_px=1 << 21, keep=8):
         sl = slice(r0, min(H, r0 + rows))
         planes = np.empty((18, sl.stop - sl.start, W), np.float32)
         k = 0
-        for name in B._PLANES + ("uv",):
+        for name in B.PLANES + ("uv",):
             a = getattr(gb, name)[sl]
             a = a[None] if a.ndim == 2 else np.moveaxis(a, -1, 0)
             planes[k:k + len(a)] = a
@@ -415,7 +416,7 @@ def main(argv=None) -> int:
           f"load average {os.getloadavg()[0]:.1f}")
     small = sphere_gbuffer_banded(96, band=40)
     check = G.sphere_gbuffer(96, 96, CAMERA)
-    assert all(np.array_equal(getattr(small, k), getattr(check, k)) for k in B._PLANES + ("uv", "depth"))
+    assert all(np.array_equal(getattr(small, k), getattr(check, k)) for k in B.PLANES + ("uv", "depth"))
     sizes = sorted(set(args.sizes))
     bw = {}
     for n in sizes:

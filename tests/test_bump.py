@@ -1,6 +1,6 @@
 """Bump mapping: perturbed normals, height sampling and normal-map baking.
 
-Expected values come from conventions.md section 3 (Blinn 1978; the minus sign; the plane
+Expected values come from docs/conventions.md section 3 (Blinn 1978; the minus sign; the plane
 and sphere checks) and from closed forms computed here in float64. Tolerances are stated
 per test: float32 kernels are held to a few float32 ulps of the angle (1e-3 degrees is
 about 2e-5 rad, i.e. ~100 ulps of a unit vector's components after the texel-size
@@ -152,7 +152,7 @@ def lecture_sign_normal(uv, f):
 
 def test_sphere_error_grows_as_amplitude_squared(fp64):
     """Measured (analytic derivatives, 96^2 pixels): 0.0086 deg at A = 0.01, 0.88 deg at 0.1
-    (conventions.md quotes 0.02 and 1.6 for its height); the lecture's + sign: 1.1 deg at 0.01."""
+    (docs/conventions.md quotes 0.02 and 1.6 for its height); the lecture's + sign: 1.1 deg at 0.01."""
     gb = G.sphere_gbuffer(96, 96)
     hit = gb.mask > 0.5
     err = {}
@@ -261,6 +261,26 @@ def test_face_viewer_bends_back():
     assert nvb[hit].min() > 0
     assert np.array_equal(bent[hit & (nv >= 0)], raw[hit & (nv >= 0)])   # others untouched
     assert np.allclose(np.linalg.norm(bent[hit], axis=-1), 1, atol=1e-5)
+
+
+# Device-side caches -----------------------------------------------------------------------
+def test_gbuffer_and_texture_uploads_are_cached_by_identity(runtime):
+    """device_gbuffer uploads once per (GBuffer object, dtype) through cltex.device's one
+    identity cache (so device.release drops it); texture_buffer caches read-only arrays
+    only: a writable one could change behind the cache's back, so it is wrapped per call."""
+    from cltex import device
+
+    gb = G.sphere_gbuffer(16, 16)
+    dg = B.device_gbuffer(runtime, gb)
+    assert B.device_gbuffer(runtime, gb) is dg
+    assert B.device_gbuffer(runtime, G.sphere_gbuffer(16, 16)) is not dg    # a new object
+    device.release(gb)
+    assert B.device_gbuffer(runtime, gb) is not dg
+    tex = np.random.default_rng(0).random((8, 8)).astype(np.float32)
+    assert B.texture_buffer(runtime, tex)[0] is not B.texture_buffer(runtime, tex)[0]
+    tex.setflags(write=False)
+    buf, held = B.texture_buffer(runtime, tex)
+    assert B.texture_buffer(runtime, tex)[0] is buf and np.array_equal(held, tex)
 
 
 # Bad input ---------------------------------------------------------------------------------

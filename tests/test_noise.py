@@ -1,5 +1,5 @@
 """cltex.noise against the float64 reference (cltex.reference), the published values of
-Perlin's Improved Noise (shared/reference/conventions.md section 1) and properties
+Perlin's Improved Noise (docs/conventions.md section 1) and properties
 (lattice zeros, periods, continuity, gradients, ranges, band limiting).
 
 Tolerances, each stated again at its assertion:

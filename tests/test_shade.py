@@ -9,7 +9,7 @@ from cltex import bump as B
 from cltex import gbuffer as G
 from cltex import shade as S
 from cltex.errors import InputError
-from cltex.noise import Noise
+from cltex.noise import Noise, noise_at
 
 
 def test_srgb_reference_values():
@@ -73,6 +73,31 @@ def test_albedo_sources():
     lo, hi = np.minimum(S.NoiseAlbedo.color_a, S.NoiseAlbedo.color_b), np.maximum(
         S.NoiseAlbedo.color_a, S.NoiseAlbedo.color_b)
     assert np.all(pat >= lo - 1e-6) and np.all(pat <= hi + 1e-6) and pat[:, 0].std() > 0.01
+
+
+@pytest.mark.parametrize("pattern", ["fbm", "turbulence", "marble"])
+def test_noise_albedo_maps_each_pattern_by_the_one_rule(pattern):
+    """fBm is signed and maps through t = clip((v + 1) / 2, 0, 1); every other pattern is
+    used as it is, t = clip(v, 0, 1) (cltex.color.noise_to_unit, the rule the renderer
+    follows); colour = a + t (b - a). Expected values computed here in float64 from
+    noise_at at the same points; tolerance 1e-6 (the colours are stored as float32, under
+    1: half an ulp is 3e-8). Before the fix every pattern took (v + 1) / 2."""
+    gb = G.sphere_gbuffer(32, 32)
+    hit = gb.mask > 0.5
+    alb = S.NoiseAlbedo(Noise(pattern=pattern, octaves=3, frequency=4), scale=1.5)
+    v = noise_at(gb.position[hit] * np.float32(1.5), alb.noise).astype(np.float64)
+    t = np.clip((v + 1) / 2 if pattern == "fbm" else v, 0, 1)[:, None]
+    a, b = np.asarray(alb.color_a), np.asarray(alb.color_b)
+    want = a + t * (b - a)
+    got = alb.evaluate(gb)
+    assert np.abs(got[hit] - want).max() <= 1e-6
+    assert not got[~hit].any()
+    lit = S.shade(gb, gb.normal, albedo=alb, ks=0.0, ambient=(1, 1, 1), srgb=False,
+                  lights=(S.Light(color=(0, 0, 0)),))          # colour = albedo x 1
+    assert np.abs(lit[hit] - want).max() <= 1e-6
+    if pattern != "fbm":       # the old rule is off by (1 - v) / 2 (b - a): ~0.1 in red
+        old = a + np.clip((v + 1) / 2, 0, 1)[:, None] * (b - a)
+        assert np.abs(got[hit] - old).max() > 0.05
 
 
 def test_shade_bad_input():
