@@ -38,7 +38,8 @@ import numpy as np
 
 from . import device
 from .bump_height import (DEFAULT_STRENGTH, FILTERS, GREENS, SCHEMES, WRAPS, NoiseHeight,
-                          UVHeight, build_options, channel_signs, check_height, load_height)
+                          UVHeight, build_options, channel_signs, check_bump_options,
+                          check_height, load_height)
 from .bump_reference import (angle_deg, derivatives_reference, displaced_sphere_normal,
                              normal_map_reference, perturb_reference, sample,
                              sphere_test_height, wrap_index)
@@ -53,7 +54,7 @@ from .runtime import Runtime, resolve
 __all__ = [
     # options and height sources (cltex.bump_height)
     "SCHEMES", "FILTERS", "WRAPS", "GREENS", "DEFAULT_STRENGTH", "build_options",
-    "channel_signs", "check_height", "load_height", "UVHeight", "NoiseHeight",
+    "check_bump_options", "channel_signs", "check_height", "load_height", "UVHeight", "NoiseHeight",
     # the float64 reference (cltex.bump_reference)
     "angle_deg", "wrap_index", "sample", "derivatives_reference", "sphere_test_height",
     "displaced_sphere_normal", "perturb_reference", "normal_map_reference",
@@ -64,7 +65,8 @@ __all__ = [
     "host_result", "map_for_write", "scratch", "SCRATCH_BYTES", "HOST_POOL_BYTES",
     "GBUFFER_CACHE_ENTRIES", "launch",
     # the kernels' calls
-    "height_planes", "perturb_normals", "perturb_on_device", "normal_map", "run_normal_map",
+    "height_planes", "run_bump_pass", "perturb_normals", "perturb_on_device", "normal_map",
+    "run_normal_map",
     "normal_map_file",
 ]
 
@@ -138,12 +140,7 @@ def perturb_normals(gbuffer: GBuffer, height, *, strength: float = DEFAULT_STREN
     read-only height array once per array (``texture_buffer``), both in
     ``cltex.device``'s identity cache.
     """
-    if not isinstance(gbuffer, GBuffer):
-        raise fail("gbuffer", "a GBuffer", type(gbuffer).__name__)
-    choice("scheme", scheme, SCHEMES)
-    choice("filter", filter, FILTERS)
-    choice("wrap", wrap, WRAPS)
-    strength = number("strength", strength)
+    strength = check_bump_options(gbuffer, scheme, filter, wrap, strength)
     real = real_dtype(dtype)
     rt = resolve(runtime)
     if real is np.float64:
@@ -161,16 +158,30 @@ def perturb_on_device(rt: Runtime, gbuffer: GBuffer, dg, height, *, strength, sc
     """``perturb_normals`` on device buffers: ``dg`` the ``device_gbuffer`` of ``gbuffer``;
     writes the (3, H, W) normals into ``out`` (a new buffer if None) and returns it, the
     queue drained. Arguments are trusted (validated by the callers)."""
+    if out is None:
+        out = rt.empty(3 * gbuffer.shape[0] * gbuffer.shape[1] * np.dtype(real).itemsize)
+    opts = build_options(real=real) + (f"-DCLTEX_FACE_VIEWER={int(bool(face_viewer))}",)
+    return run_bump_pass(rt, gbuffer, dg, height, (_FILE, "bump_normals", opts),
+                         strength=strength, scheme=scheme, filter=filter, wrap=wrap,
+                         face_viewer=face_viewer, real=real, out=out)
+
+
+def run_bump_pass(rt: Runtime, gbuffer: GBuffer, dg: DeviceGBuffer, height, kernel, *,
+                  strength, scheme, filter, wrap, face_viewer, real=np.float32, extra=(),
+                  out):
+    """One pass over ``gbuffer``'s pixels that reads the bumped height: ``height_planes``,
+    then kernel = (file, name, options) over every pixel ((W, H), GROUP along a row) and
+    its ``name``_fix twin over dg's degenerate-frame pixels (``run_fix``), both with the
+    arguments (g, hd, pad, W, H, strength, face_viewer, *extra, out). Returns ``out``, the
+    queue drained and the height planes given back. Arguments are trusted."""
+    file, name, opts = kernel
     H, W = gbuffer.shape
     hd = height_planes(rt, dg, gbuffer, height, scheme, filter, wrap, real)
-    if out is None:
-        out = rt.empty(3 * H * W * np.dtype(real).itemsize)
     try:
-        args = (dg.buf, hd, np.int32(dg.pad), np.int32(W), np.int32(H), real(strength),
-                np.int32(bool(face_viewer)))
-        opts = build_options(real=real) + (f"-DCLTEX_FACE_VIEWER={int(bool(face_viewer))}",)
-        device.enqueue(rt, rt.kernel(_FILE, "bump_normals", opts), (*args, out), (W, H), GROUP)
-        run_fix(rt, rt.kernel(_FILE, "bump_normals_fix", opts), dg, *args, out)
+        head = (dg.buf, hd, np.int32(dg.pad), np.int32(W), np.int32(H), real(strength),
+                np.int32(bool(face_viewer)), *extra)
+        device.enqueue(rt, rt.kernel(file, name, opts), (*head, out), (W, H), GROUP)
+        run_fix(rt, rt.kernel(file, name + "_fix", opts), dg, *head, out)
         rt.queue.finish()
     finally:
         device.scratch(rt).give(hd)

@@ -3,7 +3,8 @@
 Options (one place: ``cltex.bump``, the CLI and the bake read them from here):
 ``SCHEMES`` (derivative schemes, see ``cltex.bump``), ``FILTERS`` (texture filters),
 ``WRAPS`` (texture wraps), ``GREENS`` (normal-map green conventions) and
-``DEFAULT_STRENGTH``. ``build_options`` turns them into the defines of kernels/bump.cl.
+``DEFAULT_STRENGTH``; ``check_bump_options`` checks them. ``build_options`` turns them
+into the defines of kernels/bump.cl.
 
 Height sources: a 2D array checked by ``check_height`` (or a grayscale image file,
 ``load_height``), sampled at the G-buffer's uv; or an analytic source with exact
@@ -43,6 +44,18 @@ def build_options(scheme: str = "central", filter: str = "bilinear", wrap: str =
     if pix:
         opts.append(f"-DCLTEX_PIX={pix}")
     return tuple(opts)
+
+
+def check_bump_options(gbuffer, scheme: str, filter: str, wrap: str, strength) -> float:
+    """Check the arguments every bump call on a G-buffer takes (``perturb_normals``,
+    ``cltex.shade.render``): a ``GBuffer``, a scheme, filter and wrap of SCHEMES, FILTERS
+    and WRAPS; returns ``strength`` as a finite float."""
+    if not isinstance(gbuffer, GBuffer):
+        raise fail("gbuffer", "a GBuffer", type(gbuffer).__name__)
+    choice("scheme", scheme, SCHEMES)
+    choice("filter", filter, FILTERS)
+    choice("wrap", wrap, WRAPS)
+    return number("strength", strength)
 
 
 def channel_signs(green: str, invert_x: bool, invert_y: bool) -> tuple[float, float]:

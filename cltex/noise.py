@@ -15,7 +15,7 @@ fbm within (-1, 1), turbulence and ridged within [0, 1], marble [0, 1], wood [0,
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 
 import numpy as np
 

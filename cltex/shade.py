@@ -19,11 +19,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import device
-from .bump import DEFAULT_STRENGTH, FILTERS, SCHEMES, WRAPS, NoiseHeight, height_planes
+from .bump import DEFAULT_STRENGTH, NoiseHeight, check_bump_options, run_bump_pass
 from .checks import choice, fail, number
 from .color import linear_to_srgb, noise_to_unit, srgb_to_linear
 from .gbuffer import Camera, GBuffer, sphere_gbuffer
-from .gbuffer_device import GROUP, device_gbuffer, run_fix
+from .gbuffer_device import GROUP, device_gbuffer
 from .noise import Noise, noise_at
 from .runtime import Runtime, resolve
 
@@ -169,17 +169,9 @@ def bump_shade_on_device(rt, gbuffer: GBuffer, dg, height, *, strength, scheme, 
     one pass) into ``out`` ((3, H, W) float32); the queue drained."""
     opts, args, host = _shade_setup(rt, gbuffer, **shading)
     opts += (f"-DCLTEX_FACE_VIEWER={int(bool(face_viewer))}",)     # the bend compiled in or out
-    H, W = gbuffer.shape
-    hd = height_planes(rt, dg, gbuffer, height, scheme, filter, wrap, np.float32)
-    try:
-        head = (dg.buf, hd, np.int32(dg.pad), np.int32(W), np.int32(H), np.float32(strength),
-                np.int32(bool(face_viewer)), *args)
-        device.enqueue(rt, rt.kernel(_FILE, "bump_shade", opts), (*head, out), (W, H), GROUP)
-        run_fix(rt, rt.kernel(_FILE, "bump_shade_fix", opts), dg, *head, out)
-        rt.queue.finish()
-    finally:
-        device.scratch(rt).give(hd)
-    return out
+    return run_bump_pass(rt, gbuffer, dg, height, (_FILE, "bump_shade", opts), strength=strength,
+                         scheme=scheme, filter=filter, wrap=wrap, face_viewer=face_viewer,
+                         extra=args, out=out)           # host (the albedo planes) held until here
 
 
 def shade(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8),
@@ -249,12 +241,7 @@ def render(gbuffer: GBuffer, height, *, strength: float = DEFAULT_STRENGTH, sche
            srgb: bool = True, runtime: Runtime | str | None = None) -> np.ndarray:
     """Bump-map and shade ``gbuffer`` in one go, buffers staying on the device:
     (H, W, 3) float32 sRGB (see ``perturb_normals`` and ``shade`` for the arguments)."""
-    if not isinstance(gbuffer, GBuffer):
-        raise fail("gbuffer", "a GBuffer", type(gbuffer).__name__)
-    choice("scheme", scheme, SCHEMES)
-    choice("filter", filter, FILTERS)
-    choice("wrap", wrap, WRAPS)
-    strength = number("strength", strength)
+    strength = check_bump_options(gbuffer, scheme, filter, wrap, strength)
     rt = resolve(runtime)
     H, W = gbuffer.shape
     dg = device_gbuffer(rt, gbuffer)
