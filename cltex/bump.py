@@ -54,7 +54,8 @@ from .runtime import Runtime, resolve
 __all__ = [
     # options and height sources (cltex.bump_height)
     "SCHEMES", "FILTERS", "WRAPS", "GREENS", "DEFAULT_STRENGTH", "build_options",
-    "check_bump_options", "channel_signs", "check_height", "load_height", "UVHeight", "NoiseHeight",
+    "check_bump_options", "channel_signs", "check_height", "load_height", "UVHeight",
+    "NoiseHeight",
     # the float64 reference (cltex.bump_reference)
     "angle_deg", "wrap_index", "sample", "derivatives_reference", "sphere_test_height",
     "displaced_sphere_normal", "perturb_reference", "normal_map_reference",
@@ -66,8 +67,7 @@ __all__ = [
     "GBUFFER_CACHE_ENTRIES", "launch",
     # the kernels' calls
     "height_planes", "run_bump_pass", "perturb_normals", "perturb_on_device", "normal_map",
-    "run_normal_map",
-    "normal_map_file",
+    "run_normal_map", "normal_map_file",
 ]
 
 _FILE = "bump.cl"

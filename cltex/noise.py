@@ -108,7 +108,8 @@ class Noise:
             per = np.atleast_1d(np.asarray(self.period, dtype=np.float64))
             if per.size not in (1, 2, 3) or np.any(per < 1) or np.any(per != np.round(per)) \
                     or np.any(per > 2 ** 20):
-                raise fail("period", "whole numbers of lattice cells in [1, 2**20]", repr(self.period))
+                raise fail("period", "whole numbers of lattice cells in [1, 2**20]",
+                           repr(self.period))
             if not self.integer_lacunarity:
                 raise fail("period", "an integer lacunarity (only then does every octave repeat)",
                            f"lacunarity {self.lacunarity!r}")

@@ -81,7 +81,8 @@ class NoiseAlbedo:
         hit = gbuffer.mask > 0.5
         out = np.zeros(gbuffer.shape + (3,), np.float32)
         if hit.any():
-            n = noise_at(gbuffer.position[hit] * np.float32(self.scale), self.noise, runtime=runtime)
+            pts = gbuffer.position[hit] * np.float32(self.scale)
+            n = noise_at(pts, self.noise, runtime=runtime)
             t = noise_to_unit(n.astype(np.float64), self.noise.pattern)[:, None]
             a, b = np.asarray(self.color_a), np.asarray(self.color_b)
             out[hit] = a + t * (b - a)
