@@ -20,7 +20,7 @@ from typing import Callable
 
 import numpy as np
 
-from .checks import choice, fail, number
+from .checks import array, choice, fail, number
 from .gbuffer import GBuffer
 from .imageio import read_image
 from .noise import Noise, noise_at
@@ -69,15 +69,9 @@ def channel_signs(green: str, invert_x: bool, invert_y: bool) -> tuple[float, fl
 def check_height(height, name: str = "height") -> np.ndarray:
     """``height`` as a contiguous (H, W) float32 array; InputError if it is not 2D, not
     numeric or not finite."""
-    arr = np.asarray(height)
-    if arr.dtype.kind not in "fiub":
-        raise fail(name, "a numeric (H, W) array", f"dtype {arr.dtype}")
-    if arr.ndim != 2 or arr.shape[0] < 1 or arr.shape[1] < 1:
-        raise fail(name, "a 2D (H, W) array", f"shape {arr.shape}")
-    if arr.shape[0] * arr.shape[1] >= 2 ** 31:
+    arr = array(name, height, ndim=2, kinds="fiub", min_size=1)
+    if arr.size >= 2 ** 31:
         raise fail(name, "fewer than 2**31 texels", f"shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise fail(name, "finite values", "NaN or infinity")
     return np.ascontiguousarray(arr, np.float32)
 
 
