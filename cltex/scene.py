@@ -1,4 +1,4 @@
-"""Scene files: TOML (the standard library's tomllib) read into frozen dataclasses.
+"""Scene files: TOML read into frozen dataclasses (through ``cltex.schema``).
 
 Every field has a default, so a scene file says only what differs from the built-in
 default scene. An unknown key, a wrong type or a bad value is an ``InputError`` that names
@@ -8,24 +8,23 @@ the file, the key's path and what was expected, e.g.
     [camera]            eye, target, up, fov (degrees), width, height
     [environment]       kind = "sky" | "room" | "file"; file, layout, size, background
     [[lights]]          kind = "directional" | "point"; vector, color
-    [materials.NAME]    albedo, albedo_noise, albedo_colors, bump_noise, bump_image,
-                        bump_strength, specular, shininess, reflectivity, ior
+    [materials.NAME]    albedo, albedo_noise, albedo_colors, albedo_image, bump_noise,
+                        bump_image, bump_strength, specular, shininess, reflectivity, ior
     [[objects]]         mesh (primitive name or file), material, translate, rotate, scale
     [output]            path, supersample
 """
 
 from __future__ import annotations
 
-import math
-import tomllib
 import typing
-from dataclasses import MISSING, dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from .errors import InputError
+from .schema import error, load_toml, resolve_path, table
 
 Vec3 = typing.Tuple[float, float, float]
 PRIMITIVES = ("sphere", "icosphere", "torus", "plane", "box", "cylinder")
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")   # mesh files by name
 
 
 @dataclass(frozen=True)
@@ -132,111 +131,56 @@ def default_scene() -> Scene:
 
 # --- validation ------------------------------------------------------------------
 
-def _fail(source: str, path: str, msg: str):
-    raise InputError(f"{source}: {path}: {msg}")
-
-
-def _number(src, path, value, integer=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        _fail(src, path, f"expected {'an integer' if integer else 'a number'}, got {value!r}")
-    if integer and not float(value).is_integer():
-        _fail(src, path, f"expected an integer, got {value!r}")
-    if not math.isfinite(value):
-        _fail(src, path, f"expected a finite number, got {value!r}")
-    return int(value) if integer else float(value)
-
-
-def _convert(src: str, path: str, tp, value):
-    origin = typing.get_origin(tp)
-    args = typing.get_args(tp)
-    if tp is float:
-        return _number(src, path, value)
-    if tp is int:
-        return _number(src, path, value, integer=True)
-    if tp is bool:
-        if not isinstance(value, bool):
-            _fail(src, path, f"expected true or false, got {value!r}")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            _fail(src, path, f"expected a string, got {value!r}")
-        return value
-    if origin is typing.Union:
-        if type(None) in args:
-            inner = [a for a in args if a is not type(None)][0]
-            return _convert(src, path, inner, value)
-        errors = []
-        for a in args:
-            try:
-                return _convert(src, path, a, value)
-            except InputError as exc:
-                errors.append(exc)
-        _fail(src, path, f"expected a number or 3 numbers, got {value!r}")
-    if origin is tuple:
-        if not isinstance(value, (list, tuple)):
-            _fail(src, path, f"expected an array, got {value!r}")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(src, f"{path}[{i}]", args[0], v) for i, v in enumerate(value))
-        if len(value) != len(args):
-            _fail(src, path, f"expected {len(args)} values, got {len(value)}")
-        return tuple(_convert(src, f"{path}[{i}]", a, v) for i, (a, v) in enumerate(zip(args, value)))
-    if origin is dict:
-        if not isinstance(value, dict):
-            _fail(src, path, f"expected a table, got {value!r}")
-        return {k: _convert(src, f"{path}.{k}", args[1], v) for k, v in value.items()}
-    if isinstance(tp, type) and hasattr(tp, "__dataclass_fields__"):
-        if not isinstance(value, dict):
-            _fail(src, path, f"expected a table, got {value!r}")
-        return _table(src, path, tp, value)
-    raise TypeError(tp)  # a schema bug, not a user error
-
-
-def _table(src: str, path: str, cls, data: dict):
-    hints = typing.get_type_hints(cls)
-    known = {f.name for f in fields(cls) if f.name != "source"}
-    kwargs = {}
-    for key, value in data.items():
-        where = f"{path}.{key}" if path else key
-        if key not in known:
-            _fail(src, where, f"unknown key; expected one of {', '.join(sorted(known))}")
-        kwargs[key] = _convert(src, where, hints[key], value)
-    return cls(**kwargs)
-
-
 def check_scene(scene: Scene) -> Scene:
+    """``scene`` if its values are in range and its names resolve (sizes, angles, kinds,
+    materials, mesh names); else an ``InputError`` at the offending key's path. Types and
+    keys were checked when the file was read (``cltex.schema``)."""
     src = scene.source
     cam = scene.camera
     if not 1 <= cam.width <= 16384 or not 0 <= cam.height <= 16384:
-        _fail(src, "camera.width", f"expected 1..16384 pixels, got {cam.width} x {cam.height}")
+        raise error(src, "camera.width", f"expected 1..16384 pixels, got {cam.width} x {cam.height}")
     if not 0 < cam.fov < 180:
-        _fail(src, "camera.fov", f"expected degrees in (0, 180), got {cam.fov}")
+        raise error(src, "camera.fov", f"expected degrees in (0, 180), got {cam.fov}")
     env = scene.environment
     if env.kind not in ("sky", "room", "file"):
-        _fail(src, "environment.kind", f"expected sky, room or file, got {env.kind!r}")
+        raise error(src, "environment.kind", f"expected sky, room or file, got {env.kind!r}")
     if env.kind == "file" and not env.file:
-        _fail(src, "environment.file", "expected an image path for kind = \"file\"")
+        raise error(src, "environment.file", "expected an image path for kind = \"file\"")
     if not 4 <= env.size <= 4096:
-        _fail(src, "environment.size", f"expected 4..4096, got {env.size}")
+        raise error(src, "environment.size", f"expected 4..4096, got {env.size}")
     for i, light in enumerate(scene.lights):
         if light.kind not in ("directional", "point"):
-            _fail(src, f"lights[{i}].kind", f"expected directional or point, got {light.kind!r}")
+            raise error(src, f"lights[{i}].kind", f"expected directional or point, got {light.kind!r}")
     for name, mat in scene.materials.items():
         for key in ("bump_strength", "specular", "shininess", "ior"):
             if getattr(mat, key) < 0:
-                _fail(src, f"materials.{name}.{key}", f"expected >= 0, got {getattr(mat, key)}")
+                raise error(src, f"materials.{name}.{key}", f"expected >= 0, got {getattr(mat, key)}")
         if not 0 <= mat.reflectivity <= 1:
-            _fail(src, f"materials.{name}.reflectivity", f"expected 0..1, got {mat.reflectivity}")
+            raise error(src, f"materials.{name}.reflectivity", f"expected 0..1, got {mat.reflectivity}")
     for i, obj in enumerate(scene.objects):
         if obj.material != "default" and obj.material not in scene.materials:
-            _fail(src, f"objects[{i}].material",
+            raise error(src, f"objects[{i}].material",
                   f"no material {obj.material!r}; defined: {', '.join(sorted(scene.materials)) or 'none'}")
-        if obj.mesh not in PRIMITIVES and not obj.mesh.lower().endswith(
-                (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")):
-            _fail(src, f"objects[{i}].mesh",
+        if obj.mesh not in PRIMITIVES and not obj.mesh.lower().endswith(MESH_SUFFIXES):
+            raise error(src, f"objects[{i}].mesh",
                   f"expected a primitive ({', '.join(PRIMITIVES)}) or a mesh file, got {obj.mesh!r}")
     if not 1 <= scene.output.supersample <= 8:
-        _fail(src, "output.supersample", f"expected 1..8, got {scene.output.supersample}")
+        raise error(src, "output.supersample", f"expected 1..8, got {scene.output.supersample}")
     return scene
+
+
+def override(scene: Scene, *, width: int | None = None,
+             supersample: int | None = None) -> Scene:
+    """``scene`` with another camera width (a set camera height scales along, rounded) and
+    another ``output.supersample``; None keeps a value. The result is checked
+    (``check_scene``)."""
+    if width is not None:
+        cam = scene.camera
+        height = round(cam.height * width / cam.width) if cam.height else 0
+        scene = replace(scene, camera=replace(cam, width=width, height=height))
+    if supersample is not None:
+        scene = replace(scene, output=replace(scene.output, supersample=supersample))
+    return check_scene(scene)
 
 
 def load_scene(path) -> Scene:
@@ -244,15 +188,10 @@ def load_scene(path) -> Scene:
     (a file with [[objects]] replaces all default objects; [materials.x] adds or replaces
     material x). Relative file paths inside are taken relative to the scene file."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: scene file not found")
-    try:
-        data = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: not valid TOML ({exc})") from None
+    data = load_toml(path, "scene")
     src = str(path)
     base = default_scene()
-    parsed = _table(src, "", Scene, data)
+    parsed = table(src, "", Scene, data)
     given = set(data)
     scene = replace(
         base,
@@ -270,7 +209,7 @@ def load_scene(path) -> Scene:
 
 def _resolve_paths(scene: Scene, folder: Path) -> Scene:
     def fix(p: str) -> str:
-        return str(folder / p) if p and not Path(p).is_absolute() else p
+        return resolve_path(folder, p)
 
     env = replace(scene.environment, file=fix(scene.environment.file))
     mats = {k: replace(m, albedo_image=fix(m.albedo_image), bump_image=fix(m.bump_image))

@@ -11,7 +11,7 @@ from cltex.bump import NoiseHeight, angle_deg, load_height, normal_map, perturb_
 from cltex.errors import InputError
 from cltex.gbuffer import Camera
 from cltex.imageio import read_image, write_image
-from cltex.render import _albedo, object_mesh
+from cltex.render import material_albedo, noise_settings, object_mesh
 from cltex.scene import MaterialSpec, NoiseSpec, ObjectSpec
 from cltex.shade import Light, shade
 
@@ -63,7 +63,7 @@ def test_baked_albedo_rendered_matches_direct_render(tmp_path, sphere_view, runt
     hit = gb.mask > 0.5
     mat = MaterialSpec(albedo_noise=NoiseSpec(octaves=4, frequency=3.0), albedo_colors=ORANGE)
     direct = np.zeros(gb.shape + (3,), np.float32)
-    direct[hit] = _albedo(mat, gb.position[hit], runtime)   # the noise at the world position
+    direct[hit] = material_albedo(mat, gb.position[hit], runtime)   # the noise at the world position
     lights = (Light(),)
     textured = shade(gb, gb.normal, albedo=tex, lights=lights, runtime=runtime)
     reference = shade(gb, gb.normal, albedo=direct, lights=lights, runtime=runtime)
@@ -93,7 +93,7 @@ def test_baked_normal_map_decodes_to_the_direct_bump(tmp_path, sphere_view, runt
     gb, inner = sphere_view
     c = 2 * _sample_rgb(rgb, gb) - 1
     decoded = bake.from_tangent_space(gb, c)
-    height = NoiseHeight(bake._noise(NoiseSpec(octaves=3, frequency=4.0)))
+    height = NoiseHeight(noise_settings(NoiseSpec(octaves=3, frequency=4.0)))
     direct = perturb_normals(gb, height, strength=0.05, scheme="analytic", runtime=runtime)
     err = angle_deg(decoded, direct)[inner]
     assert angle_deg(gb.normal, direct)[inner].mean() > 5, "the bump must be visible"

@@ -1,0 +1,181 @@
+"""The texture functions of ``cltex.bake`` (arrays in, arrays out), on a uv G-buffer
+(``raster.uv_gbuffer``): albedo, noise height and tangent-space normal maps, the
+tangent frame and its inverse, and how a noise value is stored in a PNG.
+
+Texels off the mask (outside the uv islands and their margin) hold 0 (albedo, height)
+or ``FLAT_NORMAL`` (normal maps). Calls into the device are made under the runtime's
+lock (``device_lock``), so bake workers on several threads can share one runtime.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import checks
+from .color import noise_to_unit, srgb_to_linear
+from .scene import PRIMITIVES, NoiseSpec
+
+__all__ = ["ALBEDO_SOURCES", "FLAT_NORMAL", "albedo_texture", "device_lock", "from_tangent_space",
+           "height_texture", "job_mesh", "normal_texture", "tangent_frame", "tangent_space",
+           "value_encoding"]
+
+FLAT_NORMAL = (0.5, 0.5, 1.0)
+ALBEDO_SOURCES = ("constant", "noise", "image")
+
+
+def device_lock(runtime=None):
+    """The lock that serialises device calls on one runtime: ``Runtime.lock`` (an RLock),
+    the one ``cltex.device.enqueue`` takes. Kernel objects are cached and shared, and two
+    threads setting the arguments of one kernel race. ``runtime``: a ``Runtime``, a device
+    spec or None (the default runtime)."""
+    from .runtime import resolve
+
+    return resolve(runtime).lock
+
+
+def job_mesh(spec):
+    """The mesh of a ``JobSpec``, placed in world space as a scene object with the same
+    keys (mesh, uv_projection, translate, rotate, scale) is placed."""
+    from . import mesh as meshes
+    from .render import object_mesh, transform_matrix
+    from .scene import ObjectSpec
+
+    obj = ObjectSpec(mesh=spec.mesh, translate=spec.translate, rotate=spec.rotate,
+                     scale=spec.scale)
+    if spec.mesh in PRIMITIVES:
+        return object_mesh(obj)
+    return meshes.load_mesh(spec.mesh, spec.uv_projection).transformed(transform_matrix(obj))
+
+
+def _points(gbuffer, hit, space):
+    return gbuffer.position[hit] if space == "position" else gbuffer.uv[hit]
+
+
+def _image_albedo(image, uv) -> np.ndarray:
+    """``image`` (h, w[, C]) sRGB in [0, 1] sampled bilinearly (repeat) at ``uv`` (M, 2),
+    filtered in sRGB, then decoded: (M, 3) float64 linear RGB."""
+    from .bump import sample
+
+    img = np.asarray(image, np.float32)
+    img = img[..., None] if img.ndim == 2 else img[..., :3]
+    uv = uv.astype(np.float64)
+    rgb = np.stack([sample(img[..., min(c, img.shape[2] - 1)], uv[:, 0], uv[:, 1])
+                    for c in range(3)], -1)
+    return srgb_to_linear(rgb)
+
+
+def albedo_texture(gbuffer, *, source="constant", color=(0.8, 0.8, 0.8),
+                   colors=((0.2, 0.2, 0.2), (0.9, 0.9, 0.9)), noise=None, space="position",
+                   image=None, runtime=None) -> np.ndarray:
+    """Linear RGB albedo per texel of a uv G-buffer: (H, W, 3) float32, 0 where mask is 0.
+
+    source "constant": ``color``; "noise": ``render.material_albedo`` of a material with
+    ``albedo_noise=noise`` (a ``scene.NoiseSpec``) and ``albedo_colors=colors``, at the
+    world position (``space="position"``) or at uv; "image": ``image`` ((h, w[, C]) sRGB
+    values in [0, 1]) sampled bilinearly with repeat at the texel's uv, filtered in sRGB
+    and then decoded (as the shading kernel samples an sRGB texture)."""
+    from .render import material_albedo
+    from .runtime import resolve
+    from .scene import MaterialSpec
+
+    hit = gbuffer.mask > 0.5
+    out = np.zeros(gbuffer.shape + (3,), np.float32)
+    if not hit.any():
+        return out
+    if source == "constant":
+        out[hit] = np.asarray(color, np.float32)
+    elif source == "noise":
+        mat = MaterialSpec(albedo_noise=noise if noise is not None else NoiseSpec(),
+                           albedo_colors=tuple(tuple(c) for c in colors))
+        pts = _points(gbuffer, hit, space)
+        with device_lock(runtime):
+            out[hit] = material_albedo(mat, pts, resolve(runtime))
+    elif source == "image":
+        out[hit] = _image_albedo(image, gbuffer.uv[hit])
+    else:
+        checks.choice("source", source, ALBEDO_SOURCES)       # raises: not a source
+    return out
+
+
+def height_texture(gbuffer, noise=None, *, space="position", runtime=None) -> np.ndarray:
+    """The noise value h = N(p) per texel of a uv G-buffer: (H, W) float32, 0 off the mask.
+    ``noise``: a ``scene.NoiseSpec``; p the world position or the uv (``space``)."""
+    from .noise import noise_at
+    from .render import noise_settings
+    from .runtime import resolve
+
+    hit = gbuffer.mask > 0.5
+    out = np.zeros(gbuffer.shape, np.float32)
+    if hit.any():
+        with device_lock(runtime):
+            out[hit] = noise_at(_points(gbuffer, hit, space),
+                                noise_settings(noise or NoiseSpec()), runtime=resolve(runtime))
+    return out
+
+
+def tangent_frame(gbuffer):
+    """Per texel the orthonormal frame (T, B, N), each (H, W, 3) float64:
+    T = normalize(p_u - (p_u . N) N), B = sigma N x T with sigma = sign((p_u x p_v) . N)
+    (-1 on mirrored uv islands), so B points along p_v. Where p_u vanishes T is any unit
+    vector perpendicular to N."""
+    N = np.asarray(gbuffer.normal, np.float64)
+    pu = np.asarray(gbuffer.p_u, np.float64)
+    pv = np.asarray(gbuffer.p_v, np.float64)
+    T = pu - np.sum(pu * N, -1, keepdims=True) * N
+    ln = np.linalg.norm(T, axis=-1, keepdims=True)
+    alt = np.where(np.abs(N[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    alt = alt - np.sum(alt * N, -1, keepdims=True) * N
+    alt /= np.maximum(np.linalg.norm(alt, axis=-1, keepdims=True), 1e-300)
+    T = np.where(ln > 1e-12, T / np.maximum(ln, 1e-300), alt)
+    sigma = np.where(np.sum(np.cross(pu, pv) * N, -1, keepdims=True) < 0, -1.0, 1.0)
+    B = sigma * np.cross(N, T)
+    return T, B, N
+
+
+def tangent_space(gbuffer, normals, *, green: str = "opengl") -> np.ndarray:
+    """World-space unit ``normals`` (H, W, 3) to tangent space on ``gbuffer``'s frame
+    (``tangent_frame``): c = (n.T, s n.B, n.N), s = 1 for OpenGL green, -1 for DirectX.
+    Inverse: ``from_tangent_space``. (H, W, 3) float64 in [-1, 1]."""
+    T, B, N = tangent_frame(gbuffer)
+    n = np.asarray(normals, np.float64)
+    s = -1.0 if green == "directx" else 1.0
+    return np.stack([np.sum(n * T, -1), s * np.sum(n * B, -1), np.sum(n * N, -1)], -1)
+
+
+def from_tangent_space(gbuffer, tangent, *, green: str = "opengl") -> np.ndarray:
+    """Tangent-space vectors (H, W, 3) (e.g. 2 RGB - 1 of a normal map) back to world space
+    on ``gbuffer``'s frame, normalised: the inverse of ``tangent_space``."""
+    T, B, N = tangent_frame(gbuffer)
+    c = np.asarray(tangent, np.float64)
+    s = -1.0 if green == "directx" else 1.0
+    n = c[..., :1] * T + s * c[..., 1:2] * B + c[..., 2:3] * N
+    return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-300)
+
+
+def normal_texture(gbuffer, noise=None, *, strength: float = 0.01, space="position",
+                   green: str = "opengl", runtime=None) -> np.ndarray:
+    """Tangent-space normal map of a noise height over a uv G-buffer: (H, W, 3) float32 RGB
+    in [0, 1], (0.5, 0.5, 1) off the mask. n' = ``bump.perturb_normals`` with
+    ``NoiseHeight(noise, space)`` (analytic derivatives, strength in world units per unit of
+    height), RGB = (``tangent_space``(n') + 1) / 2."""
+    from .bump import NoiseHeight, perturb_normals
+    from .render import noise_settings
+    from .runtime import resolve
+
+    hit = gbuffer.mask > 0.5
+    out = np.broadcast_to(np.asarray(FLAT_NORMAL, np.float32), gbuffer.shape + (3,)).copy()
+    if not hit.any():
+        return out
+    height = NoiseHeight(noise_settings(noise or NoiseSpec()), space=space)
+    with device_lock(runtime):
+        n = perturb_normals(gbuffer, height, strength=strength, scheme="analytic",
+                            runtime=resolve(runtime))
+    c = tangent_space(gbuffer, n, green=green)
+    out[hit] = (0.5 * (c[hit] + 1.0)).astype(np.float32)
+    return out
+
+
+def value_encoding(values, pattern: str) -> np.ndarray:
+    """A noise value as stored in a PNG, float64: ``color.noise_to_unit`` (t = (v + 1) / 2
+    for fbm, v for the other patterns, clipped to [0, 1]), the t a noise albedo mixes by."""
+    return noise_to_unit(np.asarray(values, np.float64), pattern)
