@@ -8,6 +8,7 @@
     cltex render [scene.toml] -o render.png   render a scene (default: the built-in one)
     cltex bake batch.toml              bake textures for many meshes and sizes
     cltex study -o study/ [--quick]    speed against accuracy of every method variant
+    cltex --version                    the version (``cltex.__version__``)
 
 Flags are the API's parameter names with dashes; their defaults are read from the API
 (``cltex.noise.defaults()`` and the signature of ``noise_image``), never typed here.
@@ -22,6 +23,8 @@ import sys
 import time
 
 import numpy as np
+
+from cltex import checks
 
 PALETTES = {
     # value in [0, 1] -> RGB, piecewise linear between the stops (linear-light values)
@@ -93,31 +96,43 @@ def _noise_parser(sub) -> None:
     p.set_defaults(func=cmd_noise)
 
 
+def _tileable_period(args) -> int:
+    """--tileable: the period that makes the image tile, its extent in noise cells."""
+    if not args.tileable:
+        return args.period
+    cells = args.extent * args.frequency / args.zoom
+    if abs(cells - round(cells)) > 1e-9 or round(cells) < 1:
+        raise checks.fail("--tileable", "a whole number of noise cells across the image "
+                                        "(extent * frequency / zoom)", f"{cells:g}")
+    return int(round(cells))
+
+
+def _png_values(values, pattern: str, value_range, palette: str):
+    """Noise values as a PNG shows them: --range (default ``color.noise_range``) mapped
+    to [0, 1] (``color.noise_to_unit``), then through the palette."""
+    from cltex.color import noise_to_unit
+
+    if value_range is not None and not value_range[1] > value_range[0]:
+        raise checks.fail("--range", "LO < HI", f"{value_range[0]} {value_range[1]}")
+    return _apply_palette(noise_to_unit(values, pattern, value_range), palette)
+
+
 def cmd_noise(args) -> int:
-    from cltex.errors import InputError
     from cltex.imageio import write_image
     from cltex.noise import Noise, noise_image
 
-    period = args.period
-    if args.tileable:
-        cells = args.extent * args.frequency / args.zoom
-        if abs(cells - round(cells)) > 1e-9 or round(cells) < 1:
-            raise InputError(f"--tileable: the image spans {cells:g} noise cells "
-                             "(extent * frequency / zoom); it must be a whole number")
-        period = int(round(cells))
     noise = Noise(pattern=args.pattern, octaves=args.octaves, lacunarity=args.lacunarity,
-                  gain=args.gain, frequency=args.frequency, offset=tuple(args.offset), seed=args.seed,
-                  period=period, normalize=args.normalize, ridge_offset=args.ridge_offset,
-                  pattern_frequency=args.pattern_frequency, distortion=args.distortion)
+                  gain=args.gain, frequency=args.frequency, offset=tuple(args.offset),
+                  seed=args.seed, period=_tileable_period(args), normalize=args.normalize,
+                  ridge_offset=args.ridge_offset, pattern_frequency=args.pattern_frequency,
+                  distortion=args.distortion)
     start = time.perf_counter()
     values = noise_image(noise, args.size, args.height, extent=args.extent, center=args.center,
-                         zoom=args.zoom, rotation=args.rotation, z=args.z, band_limit=args.band_limit,
-                         dtype=np.dtype(args.dtype), runtime=args.device)
+                         zoom=args.zoom, rotation=args.rotation, z=args.z,
+                         band_limit=args.band_limit, dtype=np.dtype(args.dtype),
+                         runtime=args.device)
     if args.output.lower().endswith(".png"):
-        lo, hi = args.range or ((-1.0, 1.0) if noise.pattern == "fbm" else (0.0, 1.0))
-        if not hi > lo:
-            raise InputError(f"--range: expected LO < HI, got {lo} {hi}")
-        values = _apply_palette(np.clip((values - lo) / (hi - lo), 0.0, 1.0), args.palette)
+        values = _png_values(values, noise.pattern, args.range, args.palette)
     path = write_image(args.output, values, bits=args.bits)
     h, w = values.shape[:2]
     print(f"wrote {path} ({w}x{h}, {noise.pattern}, {noise.octaves:g} octaves) "
@@ -254,26 +269,18 @@ def _render_parser(sub) -> None:
 
 
 def cmd_render(args) -> int:
-    from dataclasses import replace
     from pathlib import Path
 
-    from cltex.errors import InputError
     from cltex.imageio import write_image
     from cltex.render import gbuffer_images, render_scene
-    from cltex.scene import check_scene, default_scene, load_scene
+    from cltex.scene import default_scene, load_scene, override
 
     start = time.perf_counter()
     scene = load_scene(args.scene) if args.scene else default_scene()
-    if args.size is not None:
-        cam = scene.camera
-        height = round(cam.height * args.size / cam.width) if cam.height else 0
-        scene = replace(scene, camera=replace(cam, width=args.size, height=height))
-    if args.supersample is not None:
-        scene = replace(scene, output=replace(scene.output, supersample=args.supersample))
     if args.gbuffer and not Path(args.gbuffer).is_dir():
-        raise InputError(f"--gbuffer: {args.gbuffer} is not a folder")
+        raise checks.fail("--gbuffer", "a folder", repr(args.gbuffer))
+    scene = override(scene, width=args.size, supersample=args.supersample)
     timings, aux = {}, ({} if args.gbuffer else None)
-    check_scene(scene)
     rgb = render_scene(scene, runtime=args.device, timings=timings, aux=aux)
     t_encode = time.perf_counter()
     path = write_image(args.output or scene.output.path, rgb)
@@ -289,12 +296,14 @@ def cmd_render(args) -> int:
 
 
 def _bake_parser(sub) -> None:
+    from cltex.bake import DEFAULT_WORKERS
+
     p = sub.add_parser("bake", help="run a batch of texture bakes (albedo, height, normal, noise, "
                                     "envmap jobs) from a TOML file; see examples/bake.toml")
     p.add_argument("batch", help="batch .toml file")
     p.add_argument("--skip-existing", action="store_true", help="skip jobs whose outputs all exist (resume)")
     p.add_argument("--dry-run", action="store_true", help="list the jobs, write nothing")
-    p.add_argument("-j", "--jobs", type=int, default=None, help="worker threads (default: 2 or the core count)")
+    p.add_argument("-j", "--jobs", type=int, default=None, help=f"worker threads (default: {DEFAULT_WORKERS})")
     p.add_argument("--no-progress", action="store_true", help="no progress bar / per-job lines")
     p.set_defaults(func=cmd_bake)
 
@@ -309,13 +318,14 @@ def cmd_bake(args) -> int:
 
 
 def _study_parser(sub) -> None:
+    from cltex.study import ALL
+
     p = sub.add_parser("study", help="time every variant of each technique, measure its error against "
                                      "a float64 reference, write CSVs and error-against-time charts")
     p.add_argument("-o", "--output", default="study", help="output folder (created if needed)")
     p.add_argument("--quick", action="store_true", help="smaller work: the whole study in under a minute")
     p.add_argument("--only", nargs="+", default=None, metavar="NAME",
-                   help="techniques and stability maps to run (noise, bump, envmap, gbuffer, "
-                        "noise_coordinate, bump_amplitude, bump_latitude, envmap_parallax)")
+                   help=f"techniques and stability maps to run ({', '.join(ALL)})")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_study)
 
@@ -342,7 +352,10 @@ def cmd_devices(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    import cltex
+
     parser = argparse.ArgumentParser(prog="cltex", description="OpenCL texturing engine: noise, bump and environment mapping")
+    parser.add_argument("--version", action="version", version=f"cltex {cltex.__version__}")
     parser.add_argument("--device", default=None,
                         help="OpenCL device: 'platform:device' index, or part of a device or platform name "
                              "(default: $CLTEX_DEVICE, $PYOPENCL_CTX, then the first CPU device)")

@@ -1,7 +1,9 @@
 """Batch baking: baked textures match the direct render, margins, failures, resume, dry run
 and batch-file errors that name the key path."""
 
+import sys
 import textwrap
+import types
 
 import numpy as np
 import pytest
@@ -176,6 +178,46 @@ def test_failed_job_does_not_stop_the_others(tmp_path, capsys):
     assert "1 failed" in report.format() and lines[0] in report.format()
     err = capsys.readouterr().err
     assert err.count("cltex bake: [") == 3 and "failed" in err
+
+
+def test_progress_bar_keeps_failures_on_screen(tmp_path, monkeypatch):
+    """With tqdm installed (a stand-in here) the bar counts every job and writes the lines
+    of failed jobs above itself; finished jobs that went well get no line."""
+    calls = []
+
+    class Bar:
+        def __init__(self, total, desc, unit, file):
+            calls.append(("bar", total, desc, unit))
+
+        def write(self, text, file=None):
+            calls.append(("write", text))
+
+        def update(self, n):
+            calls.append(("update", n))
+
+        def set_postfix_str(self, text, refresh=True):
+            calls.append(("postfix", text))
+
+        def close(self):
+            calls.append(("close",))
+
+    monkeypatch.setitem(sys.modules, "tqdm", types.SimpleNamespace(tqdm=Bar))
+    path = batch(tmp_path, """
+        [[jobs]]
+        kind = "noise"
+        size = 16
+        output = "n.png"
+        [[jobs]]
+        mesh = "missing.obj"
+        size = 16
+        output = "a.png"
+    """)
+    report = bake.run_batch(path, jobs=1, progress=True)
+    assert [r.status for r in report.results] == ["ok", "failed"]
+    assert calls[0] == ("bar", 2, "cltex bake", "job") and calls[-1] == ("close",)
+    writes = [c[1] for c in calls if c[0] == "write"]
+    assert len(writes) == 1 and writes[0].startswith("failed") and "missing.obj" in writes[0]
+    assert calls.count(("update", 1)) == 2
 
 
 def test_skip_existing_resumes(tmp_path):

@@ -211,3 +211,35 @@ def test_bake_bad_batch_is_one_line(tmp_path, capsys):
     batch.write_text('[[jobs]]\nkind = "noise"\nsize = "big"\n')
     code, _, err = run(capsys, "bake", str(batch))
     assert code == 1 and "jobs[0].size" in err and len(err.strip().splitlines()) == 1
+
+
+def test_version(capsys):
+    import cltex
+
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"cltex {cltex.__version__}"
+
+
+def test_noise_png_maps_the_pattern_range_through_the_colour_rule(tmp_path, capsys):
+    """The PNG of ``cltex noise`` is ``color.noise_to_unit`` of the values, for fbm
+    (signed: (v + 1) / 2) and ridged (as it is), and over an explicit --range."""
+    import cltex
+    from cltex.color import noise_to_unit
+
+    for pattern, extra, value_range in (("fbm", [], None), ("ridged", [], None),
+                                        ("ridged", ["--range", "0.2", "0.6"], (0.2, 0.6))):
+        out = tmp_path / f"{pattern}.png"
+        code, _, _ = run(capsys, "noise", "-o", str(out), "--size", "32", "--bits", "16",
+                         "--pattern", pattern, *extra)
+        assert code == 0
+        values = cltex.noise_image(cltex.Noise(pattern=pattern), 32)
+        want = np.rint(noise_to_unit(values, pattern, value_range).astype(np.float64) * 65535)
+        assert np.array_equal(np.asarray(Image.open(out)).astype(np.float64), want)
+
+
+def test_render_gbuffer_must_be_a_folder(tmp_path, capsys):
+    code, _, err = run(capsys, "render", "-o", str(tmp_path / "r.png"), "--size", "16",
+                       "--gbuffer", str(tmp_path / "nowhere"))
+    assert code == 1 and "--gbuffer: expected a folder" in err

@@ -63,3 +63,47 @@ def test_errors_name_file_and_key(tmp_path, text, needle):
 def test_missing_file(tmp_path):
     with pytest.raises(InputError, match="not found"):
         load_scene(tmp_path / "nope.toml")
+
+
+def test_tomli_is_the_parser_where_tomllib_is_missing(tmp_path, monkeypatch):
+    """Python 3.10 has no tomllib: the schema reader falls back to the tomli package (here
+    a stand-in that records its calls), and scene files read the same."""
+    import importlib
+    import sys
+    import tomllib
+    import types
+
+    import cltex.schema as schema
+
+    calls = []
+    tomli = types.ModuleType("tomli")
+    tomli.TOMLDecodeError = tomllib.TOMLDecodeError
+    tomli.loads = lambda text: calls.append(text) or tomllib.loads(text)
+    path = write(tmp_path, '[camera]\nwidth = 200\n')
+    monkeypatch.setitem(sys.modules, "tomllib", None)      # import tomllib -> ModuleNotFoundError
+    monkeypatch.setitem(sys.modules, "tomli", tomli)
+    try:
+        importlib.reload(schema)
+        assert schema.tomllib is tomli
+        assert load_scene(path).camera.width == 200 and len(calls) == 1
+        with pytest.raises(InputError, match="not valid TOML"):
+            load_scene(write(tmp_path, '[camera\n', "bad.toml"))
+    finally:
+        monkeypatch.undo()
+        importlib.reload(schema)
+    assert schema.tomllib is tomllib
+
+
+def test_override_scales_the_camera_and_checks_the_scene():
+    from dataclasses import replace
+
+    from cltex.scene import CameraSpec, override
+
+    base = default_scene()
+    wide = replace(base, camera=CameraSpec(width=400, height=200))
+    s = override(wide, width=100, supersample=2)
+    assert (s.camera.width, s.camera.height, s.output.supersample) == (100, 50, 2)
+    assert override(base, width=64).camera.height == 0, "height 0 (square) stays 0"
+    assert override(base) == base
+    with pytest.raises(InputError, match="output.supersample"):
+        override(base, supersample=9)
