@@ -20,6 +20,7 @@ import typing
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from .errors import InputError  # noqa: F401  (importable here as before)
 from .schema import error, load_toml, resolve_path, table
 
 Vec3 = typing.Tuple[float, float, float]
