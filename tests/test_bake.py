@@ -1,7 +1,9 @@
 """Batch baking: baked textures match the direct render, margins, failures, resume, dry run
 and batch-file errors that name the key path."""
 
+import sys
 import textwrap
+import types
 
 import numpy as np
 import pytest
@@ -11,7 +13,7 @@ from cltex.bump import NoiseHeight, angle_deg, load_height, normal_map, perturb_
 from cltex.errors import InputError
 from cltex.gbuffer import Camera
 from cltex.imageio import read_image, write_image
-from cltex.render import _albedo, object_mesh
+from cltex.render import material_albedo, noise_settings, object_mesh
 from cltex.scene import MaterialSpec, NoiseSpec, ObjectSpec
 from cltex.shade import Light, shade
 
@@ -63,7 +65,7 @@ def test_baked_albedo_rendered_matches_direct_render(tmp_path, sphere_view, runt
     hit = gb.mask > 0.5
     mat = MaterialSpec(albedo_noise=NoiseSpec(octaves=4, frequency=3.0), albedo_colors=ORANGE)
     direct = np.zeros(gb.shape + (3,), np.float32)
-    direct[hit] = _albedo(mat, gb.position[hit], runtime)   # the noise at the world position
+    direct[hit] = material_albedo(mat, gb.position[hit], runtime)   # the noise at the world position
     lights = (Light(),)
     textured = shade(gb, gb.normal, albedo=tex, lights=lights, runtime=runtime)
     reference = shade(gb, gb.normal, albedo=direct, lights=lights, runtime=runtime)
@@ -93,7 +95,7 @@ def test_baked_normal_map_decodes_to_the_direct_bump(tmp_path, sphere_view, runt
     gb, inner = sphere_view
     c = 2 * _sample_rgb(rgb, gb) - 1
     decoded = bake.from_tangent_space(gb, c)
-    height = NoiseHeight(bake._noise(NoiseSpec(octaves=3, frequency=4.0)))
+    height = NoiseHeight(noise_settings(NoiseSpec(octaves=3, frequency=4.0)))
     direct = perturb_normals(gb, height, strength=0.05, scheme="analytic", runtime=runtime)
     err = angle_deg(decoded, direct)[inner]
     assert angle_deg(gb.normal, direct)[inner].mean() > 5, "the bump must be visible"
@@ -176,6 +178,46 @@ def test_failed_job_does_not_stop_the_others(tmp_path, capsys):
     assert "1 failed" in report.format() and lines[0] in report.format()
     err = capsys.readouterr().err
     assert err.count("cltex bake: [") == 3 and "failed" in err
+
+
+def test_progress_bar_keeps_failures_on_screen(tmp_path, monkeypatch):
+    """With tqdm installed (a stand-in here) the bar counts every job and writes the lines
+    of failed jobs above itself; finished jobs that went well get no line."""
+    calls = []
+
+    class Bar:
+        def __init__(self, total, desc, unit, file):
+            calls.append(("bar", total, desc, unit))
+
+        def write(self, text, file=None):
+            calls.append(("write", text))
+
+        def update(self, n):
+            calls.append(("update", n))
+
+        def set_postfix_str(self, text, refresh=True):
+            calls.append(("postfix", text))
+
+        def close(self):
+            calls.append(("close",))
+
+    monkeypatch.setitem(sys.modules, "tqdm", types.SimpleNamespace(tqdm=Bar))
+    path = batch(tmp_path, """
+        [[jobs]]
+        kind = "noise"
+        size = 16
+        output = "n.png"
+        [[jobs]]
+        mesh = "missing.obj"
+        size = 16
+        output = "a.png"
+    """)
+    report = bake.run_batch(path, jobs=1, progress=True)
+    assert [r.status for r in report.results] == ["ok", "failed"]
+    assert calls[0] == ("bar", 2, "cltex bake", "job") and calls[-1] == ("close",)
+    writes = [c[1] for c in calls if c[0] == "write"]
+    assert len(writes) == 1 and writes[0].startswith("failed") and "missing.obj" in writes[0]
+    assert calls.count(("update", 1)) == 2
 
 
 def test_skip_existing_resumes(tmp_path):
