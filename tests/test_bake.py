@@ -399,7 +399,7 @@ def test_overlapping_uv_islands_are_reported(tmp_path):
     ('[defaults]\nmargin = -1\n[[jobs]]\n', "defaults.margin: expected 0..4096"),
     ('[[jobs]]\nkind = "paint"\n', "jobs[0].kind: expected one of albedo, height"),
     ('[[jobs]]\nnoise = { octaves = "x" }\n', "jobs[0].noise.octaves: expected a number"),
-    ('[[jobs]]\nnoise = { octaves = 99 }\n', "jobs[0].noise.octaves: expected <= 32"),
+    ('[[jobs]]\nnoise = { octaves = 99 }\n', "jobs[0].noise.octaves: expected a number <= 32"),
     ('[[jobs]]\nnoise = { pattern = "plaid" }\n', "jobs[0].noise.pattern: expected one of"),
     ('[[jobs]]\nnoise = { freq = 2 }\n', "jobs[0].noise.freq: unknown key"),
     ('[[jobs]]\noutput = "a.jpg"\n', "jobs[0].output: expected a .png / .npy file"),

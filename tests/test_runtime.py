@@ -84,10 +84,9 @@ def test_bad_spec_names_the_spec(clean_env, spec):
 
 def _options():
     """The build options noise_at uses for 1-octave 2D fBm, read from the library."""
-    from cltex.noise import Noise, _Program
-    from cltex.runtime import default_runtime
+    from cltex.noise import Noise, build_options
 
-    return _Program(default_runtime(), Noise(octaves=1), 2, False, np.float32).options
+    return build_options(Noise(octaves=1), 2)
 
 
 OPTIONS = _options()
