@@ -45,7 +45,9 @@ import time
 
 import numpy as np
 
+from cltex import device
 from cltex import envmap as E
+from cltex import envmap_device as D
 from cltex import envmap_reference as R
 from cltex.runtime import default_runtime
 
@@ -68,17 +70,16 @@ def interleaved(fns: dict, rounds: int = 9) -> dict:
 
 
 def copy_bandwidth(rt, nbytes: int) -> float:
-    """Read + write bytes per second of the copy kernel on two buffers of ``nbytes``."""
-    import pyopencl as cl
-
+    """Read + write bytes per second of the copy kernel on two buffers of ``nbytes``
+    (a multiple of 512: work-groups of 128 with no tail)."""
     n = nbytes // 4
     src = rt.to_device(np.ones(n, np.float32))
     dst = rt.empty(nbytes)
-    kern = rt.kernel("envmap.cl", "envmap_copy")
+    kern = rt.kernel(D.KERNEL_FILE, "envmap_copy")
     kern.set_args(src, dst)
 
     def run():
-        cl.enqueue_nd_range_kernel(rt.queue, kern, (n,), (128,))
+        device.enqueue(rt, kern, None, (n,), 128)
         rt.queue.finish()
 
     reps = max(3, int(1e9 // nbytes))
@@ -108,7 +109,6 @@ def lines_per_sample(directions, n: int, storage: str) -> float:
 
 def main() -> int:
     import py360convert
-    import pyopencl as cl
 
     rt = default_runtime()
     n, side = 512, 1024
@@ -130,7 +130,7 @@ def main() -> int:
         kernels, apis = {}, {}
         for st in STORAGES:
             def kernel(st=st):
-                E._enqueue_sample(rt, cube, "seamless", np.float32, st, dbuf, m, out)
+                D.enqueue_sample(rt, cube, "seamless", np.float32, st, dbuf, m, out)
                 rt.queue.finish()
             kernels["kernel " + st] = kernel
             apis["api " + st] = lambda st=st: E.sample(cube, d32, storage=st)
@@ -154,11 +154,11 @@ def main() -> int:
     fresh_cubes = {st: [] for st in STORAGES}
     for st in STORAGES:
         def kernel(st=st):
-            E._enqueue_remap(rt, cube, "latlong", h, st, "y_up", obuf)
+            D.enqueue_remap(rt, cube, "latlong", h, st, "y_up", obuf)
             rt.queue.finish()
 
         def direct(st=st):
-            E._enqueue_resample(rt, cube, "latlong", h, 1, "seamless", st, "y_up", obuf)
+            D.enqueue_resample(rt, cube, "latlong", h, 1, "seamless", st, "y_up", obuf)
             rt.queue.finish()
         fns["direct " + st] = direct
 

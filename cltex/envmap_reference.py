@@ -4,8 +4,8 @@ Slow and obvious on purpose: the tests and benchmarks compare kernels/envmap.cl 
 Every function takes and returns arrays; directions are (M, 3), need not be unit length
 (the cube map never normalises), and must be finite and non-zero (InputError otherwise).
 
-Cube maps (OpenGL 4.6 core, 8.13 "Cube Map Texture Selection"; conventions.md section 2)
-------------------------------------------------------------------------------------------
+Cube maps (OpenGL 4.6 core, 8.13 "Cube Map Texture Selection"; docs/conventions.md section 2)
+----------------------------------------------------------------------------------------------
 Faces in the order +X, -X, +Y, -Y, +Z, -Z (index 0..5). The major axis (largest |r_i|)
 picks the face, then s = (sc/|ma| + 1)/2, t = (tc/|ma| + 1)/2 with
 
@@ -27,8 +27,9 @@ with (u, v) image coordinates: u to the right, v down from the top row (row = fl
 This is py360convert's axis layout, and it shows the world the same way round as the
 OpenGL cube faces (the +Z face, x right and y up, is the middle of the panorama).
 Other layouts are an axis change ``LATLONG_AXES`` applied first: "y_up_mirrored" (the
-mirror image, +X at u = 1/4; conventions.md reports OpenEXR's this way round) and "z_up"
-(Blender: +Z up, +X at the centre, -Y at u = 3/4). The poles (x = z = 0) give u = 1/2.
+mirror image, +X at u = 1/4; docs/conventions.md section 4 reports OpenEXR's this way
+round) and "z_up" (Blender: +Z up, +X at the centre, -Y at u = 3/4). The poles
+(x = z = 0) give u = 1/2.
 
 Sphere map (GL 1.1 SPHERE_MAP texgen): m = 2 sqrt(rx^2 + ry^2 + (rz + 1)^2),
 s = rx/m + 1/2, t = ry/m + 1/2, with r the eye-space reflection vector (+z towards the
@@ -48,6 +49,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import checks
 from .errors import InputError
 
 FACES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
@@ -72,16 +74,18 @@ FACE_TABLE = np.array([
 ])
 
 
-def check_directions(directions, name: str = "directions") -> np.ndarray:
-    """(M, 3) finite, non-zero directions as float64; InputError naming ``name`` otherwise."""
+def float64_directions(directions, name: str = "directions") -> np.ndarray:
+    """(..., 3) directions validated (numeric, finite, non-zero) and returned as an (M, 3)
+    float64 copy; InputError naming ``name`` otherwise. The device side's counterpart,
+    which avoids the float64 copy, is ``envmap_device.validated_directions``."""
     d = np.asarray(directions)
     if d.dtype.kind not in "fiu":
-        raise InputError(f"{name}: expected a numeric (M, 3) array, got dtype {d.dtype}")
+        raise checks.fail(name, "a numeric (M, 3) array", f"dtype {d.dtype}")
     if d.ndim < 1 or d.shape[-1] != 3:
-        raise InputError(f"{name}: expected shape (..., 3), got {d.shape}")
+        raise checks.fail(name, "shape (..., 3)", str(d.shape))
     d = d.reshape(-1, 3).astype(np.float64)
     if not np.all(np.isfinite(d)):
-        raise InputError(f"{name}: expected finite values, found NaN or infinity")
+        raise checks.fail(name, "finite values", "NaN or infinity")
     zero = ~np.any(d != 0, axis=1)
     if np.any(zero):
         raise InputError(f"{name}: zero-length direction at index {int(np.argmax(zero))}; "
@@ -92,7 +96,7 @@ def check_directions(directions, name: str = "directions") -> np.ndarray:
 # Cube maps -----------------------------------------------------------------------------
 def cube_face_st(directions):
     """Face index (M,) int, s (M,), t (M,) in [0, 1] of each direction (table above)."""
-    d = check_directions(directions)
+    d = float64_directions(directions)
     a = np.abs(d)
     isx = (a[:, 0] >= a[:, 1]) & (a[:, 0] >= a[:, 2])
     isy = ~isx & (a[:, 1] >= a[:, 2])
@@ -200,7 +204,7 @@ def sample_cube(cube, directions, filter: str = "seamless") -> np.ndarray:
         row = np.minimum(np.floor(t * n), n - 1).astype(np.int64)
         return flat[:, (face * n + row) * n + col].T
     if filter not in FILTERS:
-        raise InputError(f"filter: expected one of {', '.join(FILTERS)}, got {filter!r}")
+        checks.choice("filter", filter, FILTERS)
     u, v = s * n - 0.5, t * n - 0.5
     i0, j0 = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
     fu, fv = u - i0, v - j0
@@ -261,7 +265,7 @@ def sample_cube_trilinear(levels, directions, footprint, filter: str = "seamless
     """Trilinear lookup (M, C) in a pyramid (``cube_mipmaps``): ``filter`` within levels
     floor(lambda) and floor(lambda) + 1, mixed linearly (lambda = ``cube_lambda``)."""
     n = levels[0].shape[-1]
-    d = check_directions(directions)
+    d = float64_directions(directions)
     lam = cube_lambda(d, footprint, n, len(levels), bias)
     l0 = np.floor(lam).astype(np.int64)
     l1 = np.minimum(l0 + 1, len(levels) - 1)
@@ -340,14 +344,13 @@ def box_project(points, directions, lo, hi, capture):
 
 # Lat-long ------------------------------------------------------------------------------
 def _axes(axes: str) -> np.ndarray:
-    if axes not in LATLONG_AXES:
-        raise InputError(f"latlong_axes: expected one of {', '.join(LATLONG_AXES)}, got {axes!r}")
+    checks.choice("latlong_axes", axes, tuple(LATLONG_AXES))
     return LATLONG_AXES[axes]
 
 
 def latlong_uv(directions, axes: str = "y_up"):
     """Image coordinates (u, v) in [0, 1] of directions in a lat-long map (u right, v down)."""
-    d = check_directions(directions) @ _axes(axes).T
+    d = float64_directions(directions) @ _axes(axes).T
     x, y, z = d.T
     u = 0.5 + np.arctan2(x, z) / (2 * np.pi)
     v = 0.5 - np.arctan2(y, np.hypot(x, z)) / np.pi
@@ -365,7 +368,7 @@ def latlong_direction(u, v, axes: str = "y_up"):
 # Disc maps -----------------------------------------------------------------------------
 def sphere_map_st(directions):
     """GL SPHERE_MAP (s, t) of reflection vectors; (0, 0, -1) is returned as (1, 1/2)."""
-    d = check_directions(directions)
+    d = float64_directions(directions)
     d = d / np.linalg.norm(d, axis=1, keepdims=True)
     x, y, z = d.T
     m = 2 * np.sqrt(x * x + y * y + (z + 1) ** 2)
@@ -389,7 +392,7 @@ def sphere_map_direction(s, t):
 
 def angular_uv(directions):
     """Debevec angular-map (u, v); +z the centre, -z returned as the rim point (1, 1/2)."""
-    d = check_directions(directions)
+    d = float64_directions(directions)
     d = d / np.linalg.norm(d, axis=1, keepdims=True)
     x, y, z = d.T
     rho = np.hypot(x, y)
@@ -420,7 +423,7 @@ def image_uv(projection: str, directions, axes: str = "y_up"):
     elif projection == "angular":
         s, t = angular_uv(directions)
     else:
-        raise InputError(f"projection: expected latlong, sphere or angular, got {projection!r}")
+        raise checks.fail("projection", "latlong, sphere or angular", repr(projection))
     return s, 1 - t
 
 
@@ -433,7 +436,7 @@ def image_direction(projection: str, u, v, axes: str = "y_up"):
         return sphere_map_direction(u, t)
     if projection == "angular":
         return angular_direction(u, t)
-    raise InputError(f"projection: expected latlong, sphere or angular, got {projection!r}")
+    raise checks.fail("projection", "latlong, sphere or angular", repr(projection))
 
 
 def sample_image(image, projection: str, directions, filter: str = "bilinear",

@@ -32,8 +32,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import checks, device
 from . import envmap as E
 from . import envmap_reference as ref
+from .envmap_device import check_storage, kernel_options, source_args
+from .envmap_maps import require_env
+from .envmap_mip import device_pyramid
+from .envmap_tables import dummy_buffer
 from .errors import InputError
 from .gbuffer import Camera, GBuffer, camera_rays
 from .runtime import Runtime, resolve
@@ -55,10 +60,10 @@ class Box:
         hi = np.asarray(self.hi, np.float64).reshape(-1)
         if lo.size != 3 or hi.size != 3 or not np.all(np.isfinite(lo) & np.isfinite(hi)) \
                 or np.any(hi <= lo):
-            raise InputError(f"box: expected finite lo < hi (3 values each), got {self.lo}, {self.hi}")
+            raise checks.fail("box", "finite lo < hi (3 values each)", f"{self.lo}, {self.hi}")
         cap = (lo + hi) / 2 if self.capture is None else np.asarray(self.capture, np.float64).reshape(-1)
         if cap.size != 3 or not np.all(np.isfinite(cap)):
-            raise InputError(f"box.capture: expected 3 finite numbers, got {self.capture!r}")
+            raise checks.fail("box.capture", "3 finite numbers", repr(self.capture))
         object.__setattr__(self, "lo", tuple(lo.tolist()))
         object.__setattr__(self, "hi", tuple(hi.tolist()))
         object.__setattr__(self, "capture", tuple(cap.tolist()))
@@ -72,9 +77,9 @@ def _normals(gbuffer: GBuffer, normals) -> np.ndarray:
         return gbuffer.normal
     n = np.asarray(normals, np.float32)
     if n.shape != gbuffer.shape + (3,):
-        raise InputError(f"normals: expected shape {gbuffer.shape + (3,)}, got {n.shape}")
+        raise checks.fail("normals", f"shape {gbuffer.shape + (3,)}", str(n.shape))
     if not np.all(np.isfinite(n)):
-        raise InputError("normals: expected finite values, found NaN or infinity")
+        raise checks.fail("normals", "finite values", "NaN or infinity")
     return n
 
 
@@ -87,26 +92,41 @@ def _background(gbuffer: GBuffer, background):
         return camera_rays(background, w, h)[0]
     d = np.asarray(background)
     if d.shape != (h, w, 3):
-        raise InputError(f"background: expected a Camera or directions of shape {(h, w, 3)}, "
-                         f"got {d.shape}")
+        raise checks.fail("background", f"a Camera or directions of shape {(h, w, 3)}", str(d.shape))
     return d
 
 
 def _checks(gbuffer, env, reflectivity, ior):
     if not isinstance(gbuffer, GBuffer):
-        raise InputError(f"gbuffer: expected a GBuffer, got {type(gbuffer).__name__}")
-    if not isinstance(env, E.EnvMap):
-        raise InputError(f"env: expected an EnvMap, got {type(env).__name__}")
-    r, i = float(reflectivity), float(ior)
-    if not (np.isfinite(r) and 0 <= r <= 1):
-        raise InputError(f"reflectivity: expected a number in [0, 1], got {reflectivity!r}")
-    if not (np.isfinite(i) and (i == 0 or i > 0)):
-        raise InputError(f"ior: expected 0 (mirror) or an index of refraction > 0, got {ior!r}")
+        raise checks.fail("gbuffer", "a GBuffer", type(gbuffer).__name__)
+    require_env(env)
+    r = checks.number("reflectivity", reflectivity)
+    if not 0 <= r <= 1:
+        raise checks.fail("reflectivity", "a number in [0, 1]", repr(reflectivity))
+    i = checks.number("ior", ior)
+    if i < 0:
+        raise checks.fail("ior", "0 (mirror) or an index of refraction > 0", repr(ior))
     return r, i
 
 
 def box_ok(box) -> bool:
+    """Whether ``box`` is a valid ``box`` argument: None or a Box."""
     return box is None or isinstance(box, Box)
+
+
+def _check_lookups(env, filter, box, mip, levels, storage) -> bool:
+    """Checks of the lookup options of ``reflect_shade``; returns whether it is mipmapped."""
+    if not box_ok(box):
+        raise checks.fail("box", "a reflect.Box or None", type(box).__name__)
+    checks.choice("filter", filter, E.FILTERS)
+    if (mip or levels is not None) and env.projection != "cube":
+        raise InputError(f"mip: trilinear lookups need a cube map, got a {env.projection} map")
+    mip = bool(mip or levels is not None)
+    check_storage(env, storage)
+    if mip and storage != "float32":
+        raise InputError(f"storage: {storage!r} has no mip pyramids; use storage='float32' for "
+                         "trilinear lookups (mip=True or levels=)")
+    return mip
 
 
 def reflect_shade(gbuffer: GBuffer, normals, env: E.EnvMap, *, reflectivity: float = 1.0,
@@ -129,44 +149,33 @@ def reflect_shade(gbuffer: GBuffer, normals, env: E.EnvMap, *, reflectivity: flo
         single-level lookups only)
     """
     r, i = _checks(gbuffer, env, reflectivity, ior)
-    if not box_ok(box):
-        raise InputError(f"box: expected a reflect.Box or None, got {type(box).__name__}")
-    if filter not in E.FILTERS:
-        raise InputError(f"filter: expected one of {', '.join(E.FILTERS)}, got {filter!r}")
-    if (mip or levels is not None) and env.projection != "cube":
-        raise InputError(f"mip: trilinear lookups need a cube map, got a {env.projection} map")
-    mip = bool(mip or levels is not None)
-    E._check_storage(env, storage)
-    if mip and storage != "float32":
-        raise InputError(f"storage: {storage!r} has no mip pyramids; use storage='float32' for "
-                         "trilinear lookups (mip=True or levels=)")
+    mip = _check_lookups(env, filter, box, mip, levels, storage)
     n = _normals(gbuffer, normals)
     bg = _background(gbuffer, background)
     h, w = gbuffer.shape
     rt = resolve(runtime)
-    opts = list(E._options(env, filter, np.float32, storage=storage))
+    opts = list(kernel_options(env, filter, np.float32, storage=storage))
     opts += ["-DREFLECT_GLASS"] * (i > 0) + ["-DREFLECT_BOX"] * (box is not None)
     opts += ["-DREFLECT_SKY"] * (bg is not None) + ["-DREFLECT_LOD"] * mip
     kern = rt.kernel(_FILE, "reflect_shade", tuple(opts))
-    dummy = rt.to_device(np.zeros(4, np.float32))
+    dummy = dummy_buffer(rt)
     planar = lambda a: rt.to_device(np.ascontiguousarray(np.moveaxis(np.asarray(a, np.float32), -1, 0)))
     if mip:
-        levs, (src, lv) = E._pyramid_of(rt, env, levels)
+        levs, (src, lv) = device_pyramid(rt, env, levels)
         src_args = [src, np.int32(env.size), np.int32(env.size), *[np.float32(0)] * 9]
         nlev = len(levs)
     else:
-        src_args = E._src_args(rt, env, np.float32, storage)
+        src_args = source_args(rt, env, np.float32, storage)
         lv, nlev = rt.to_device(np.zeros(1, np.int32)), 1
     out = rt.empty(env.channels * h * w * 4)
     boxargs = (box.args() if box is not None else [0.0] * 9)
-    # every buffer stays referenced until the launch (set_args keeps no reference)
     bufs = [planar(n), planar(gbuffer.view_dir),
             planar(gbuffer.position) if box is not None else dummy,
             rt.to_device(gbuffer.mask), planar(bg) if bg is not None else dummy]
-    kern.set_args(*src_args, lv, np.int32(nlev), np.float32(lod_bias), *bufs,
-                  np.int32(w), np.int32(h), np.float32(r), np.float32(i),
-                  *[np.float32(v) for v in boxargs], out)
-    E._launch(rt, kern, (w, h))
+    args = (*src_args, lv, np.int32(nlev), np.float32(lod_bias), *bufs,
+            np.int32(w), np.int32(h), np.float32(r), np.float32(i),
+            *[np.float32(v) for v in boxargs], out)
+    device.enqueue(rt, kern, args, (w, h))
     res = rt.from_device(out, (env.channels, h, w), np.float32)
     return np.moveaxis(res, 0, -1)
 
@@ -181,7 +190,7 @@ def skybox(env: E.EnvMap, directions, *, width: int | None = None, height: int |
         directions = camera_rays(directions, int(width), int(height or width))[0]
     d = np.asarray(directions)
     if d.ndim != 3 or d.shape[-1] != 3:
-        raise InputError(f"directions: expected an (H, W, 3) array or a Camera, got shape {d.shape}")
+        raise checks.fail("directions", "an (H, W, 3) array or a Camera", f"shape {d.shape}")
     return E.sample(env, d, filter, runtime=runtime)
 
 

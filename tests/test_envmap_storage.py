@@ -1,15 +1,19 @@
-"""Cube storage on the device: the device-side padding against ``pad_cube`` (bit for bit),
-the half-float packing against NumPy's float16 (round to nearest even), and half-storage
-lookups against the float64 reference within the half format's error bound."""
+"""Cube storage on the device (cltex/envmap_device.py): the device-side padding against
+``pad_cube`` (bit for bit), the half-float packing against NumPy's float16 (round to
+nearest even), half-storage lookups against the float64 reference within the half
+format's error bound, the cached footprint tables of conversions, and the device copies'
+cache (``release``, and entries that go with their environment)."""
 
 import numpy as np
 import pyopencl as cl
 import pytest
 
+from cltex import device
 from cltex import envmap as E
+from cltex import envmap_device as D
 from cltex import envmap_reference as R
 from cltex.errors import InputError
-from cltex.runtime import resolve
+from cltex.runtime import Runtime, resolve
 
 RNG = np.random.default_rng(11)
 HALF_EPS = 2.0 ** -11          # relative rounding error of a half float (round to nearest)
@@ -43,7 +47,7 @@ def numpy_half(x):
 @pytest.mark.parametrize("n", [1, 2, 3, 17])
 def test_device_padding_is_pad_cube_bit_for_bit(c, n):
     data = RNG.random((c, 6, n, n), dtype=np.float32) * 4 - 1
-    got = read_padded(E._device_cube(resolve(None), data, "float32"), c, n)
+    got = read_padded(D.device_cube(resolve(None), data, "float32"), c, n)
     assert np.array_equal(got, E.pad_cube(data))
 
 
@@ -51,7 +55,7 @@ def test_device_padding_is_pad_cube_bit_for_bit(c, n):
 @pytest.mark.parametrize("n", [1, 4, 9])
 def test_half_packing_is_numpy_float16_of_the_padded_cube(c, n):
     data = (RNG.random((c, 6, n, n), dtype=np.float32) * 8 - 4).astype(np.float32)
-    lo, hi = as_half(read_words(E._device_cube(resolve(None), data, "half"), c, n))
+    lo, hi = as_half(read_words(D.device_cube(resolve(None), data, "half"), c, n))
     want = numpy_half(E.pad_cube(data))
     for ch in range(c):
         got = (lo if ch % 2 == 0 else hi)[ch // 2]
@@ -68,7 +72,7 @@ def test_half_packing_rounds_to_nearest_even_clamps_and_flushes():
     n = 4
     data = np.zeros((1, 6, n, n), np.float32)
     data.reshape(-1)[:specials.size] = specials
-    lo, _ = as_half(read_words(E._device_cube(resolve(None), data, "half"), 1, n))
+    lo, _ = as_half(read_words(D.device_cube(resolve(None), data, "half"), 1, n))
     got = lo[0][:, 1:-1, 1:-1].reshape(-1)[:specials.size]
     assert np.array_equal(got, numpy_half(specials))
     assert got[1] == 1.0 and got[2] == np.float16(1 + 2 ** -9)      # ties to even
@@ -142,23 +146,25 @@ def test_cached_geometry_conversion_is_the_direct_kernel_bit_for_bit(monkeypatch
     """``convert`` with k = 1 and the seamless filter fills a per-texel footprint table on
     its first use of a grid (``envmap_remap_build``) and reads it afterwards
     (``envmap_remap``); both results are the direct kernel's, to the bit."""
-    rt = resolve(None)
+    rt = Runtime()            # a runtime of its own: no footprint table yet
     env = E.EnvMap("cube", RNG.random((3, 6, n, n), dtype=np.float32))
-    assert E._remappable(env, to, 1, "seamless", size)
+    assert D.remappable(env, to, 1, "seamless", size)
     direct = np.empty((3,) + ((6, size, size) if to == "cube" else (size, 2 * size)), np.float32)
     buf = rt.empty(direct.nbytes)
-    E._enqueue_resample(rt, env, to, size, 1, "seamless", storage, axes, buf)
+    D.enqueue_resample(rt, env, to, size, 1, "seamless", storage, axes, buf)
     cl.enqueue_copy(rt.queue, direct, buf)
 
     def no_direct(*args, **kw):
         raise AssertionError("convert took the direct kernel")
-    monkeypatch.setattr(E, "_enqueue_resample", no_direct)
-    E._device_cache.clear()                  # no table yet: the first call builds one
-    first = E.convert(env, to, size, supersample=1, storage=storage, latlong_axes=axes).data
-    table = E._remap_table(rt, n, to, size, axes)
+    monkeypatch.setattr(D, "enqueue_resample", no_direct)
+    assert D.remap_table(rt, n, to, size, axes) is None      # the first call builds one
+    first = E.convert(env, to, size, supersample=1, storage=storage, latlong_axes=axes,
+                      runtime=rt).data
+    table = D.remap_table(rt, n, to, size, axes)
     assert table is not None
-    second = E.convert(env, to, size, supersample=1, storage=storage, latlong_axes=axes).data
-    assert E._remap_table(rt, n, to, size, axes) is table
+    second = E.convert(env, to, size, supersample=1, storage=storage, latlong_axes=axes,
+                       runtime=rt).data
+    assert D.remap_table(rt, n, to, size, axes) is table
     assert np.array_equal(first, direct) and np.array_equal(second, direct)
     if storage == "float32" and to == "latlong":       # and the float64 reference
         dirs = E.texel_directions("latlong", size, axes).reshape(-1, 3)
@@ -168,15 +174,15 @@ def test_cached_geometry_conversion_is_the_direct_kernel_bit_for_bit(monkeypatch
 
 def test_large_grids_take_the_direct_kernel():
     env = E.procedural("sky", 8)
-    assert E._remappable(env, "latlong", 1, "seamless", 2048)          # 4096 x 2048: 96 MiB
-    assert not E._remappable(env, "latlong", 1, "seamless", 4096)      # 32 M texels
-    assert not E._remappable(env, "latlong", 2, "seamless", 64)        # supersampled
-    assert not E._remappable(env, "latlong", 1, "bilinear", 64)
+    assert D.remappable(env, "latlong", 1, "seamless", 2048)          # 4096 x 2048: 96 MiB
+    assert not D.remappable(env, "latlong", 1, "seamless", 4096)      # 32 M texels
+    assert not D.remappable(env, "latlong", 2, "seamless", 64)        # supersampled
+    assert not D.remappable(env, "latlong", 1, "bilinear", 64)
 
 
 def test_release_drops_every_device_copy_of_an_environment():
-    if E._device_cache is not None:
-        E._device_cache.clear()       # other tests' pyramids would count below
+    rt = resolve(None)
+    cache = device.cache(rt)
     env = E.EnvMap("cube", RNG.random((3, 6, 8, 8), dtype=np.float32))
     other = E.procedural("sky", 8)
     dirs = RNG.normal(size=(50, 3))
@@ -184,10 +190,34 @@ def test_release_drops_every_device_copy_of_an_environment():
     E.sample(env, dirs, storage="half")
     E.sample_lod(env, dirs, np.full(len(dirs), 0.05))
     E.sample(other, dirs)
-    owned = lambda: [k for k, v in E._device_cache.items()
-                     if v[0] is env.data or k[1] == "pyramid"]
-    assert len(owned()) >= 4        # two storages, the level list, the pyramid
+    kinds = (D.CUBE_KIND + "float32", D.CUBE_KIND + "half", D.LEVELS_KIND)
+    owned = lambda: [k for k in kinds if cache.get(env.data, k) is not None]
+    levels = cache.get(env.data, D.LEVELS_KIND)
+    last = levels[-1].data                 # the pyramid is keyed on the last level
+    assert len(owned()) == 3 and cache.get(last, D.PYRAMID_KIND) is not None
     E.release(env)
-    assert owned() == []
-    assert any(v[0] is other.data for v in E._device_cache.values())   # others stay
+    assert owned() == [] and cache.get(last, D.PYRAMID_KIND) is None
+    assert cache.get(other.data, D.CUBE_KIND + "float32") is not None   # others stay
     assert np.array_equal(E.sample(env, dirs), want)                    # and it uploads again
+
+
+def test_device_copies_go_with_their_environment():
+    """The cache holds the arrays weakly: an environment that dies takes its device
+    copies (padded cube, mip levels, pyramid) with it; one that lives keeps them."""
+    import gc
+
+    rt = Runtime()
+    cache = device.cache(rt)
+    dirs = RNG.normal(size=(50, 3))
+    keep = E.EnvMap("cube", RNG.random((3, 6, 8, 8), dtype=np.float32))
+    env = E.EnvMap("cube", RNG.random((3, 6, 8, 8), dtype=np.float32))
+    for e in (keep, env):
+        E.sample(e, dirs, runtime=rt)
+        E.sample_lod(e, dirs, 0.05, runtime=rt)
+    assert len(cache) == 6                 # per cube: padded cube, mip levels, pyramid
+    before = E.sample(keep, dirs, runtime=rt)
+    del env, e
+    gc.collect()
+    assert len(cache) == 3
+    assert cache.get(keep.data, D.CUBE_KIND + "float32") is not None
+    assert np.array_equal(E.sample(keep, dirs, runtime=rt), before)

@@ -1,0 +1,340 @@
+"""Environment maps on the OpenCL device (kernels/envmap.cl): lookups by direction
+(``sample``) and resampling into another projection (``convert``, ``to_latlong``,
+``to_cube``), with the device copies of the maps they read.
+
+Device copies. A map's texels go to the device once and stay there while its ``data``
+array lives (``device.cached``, keyed by the array's identity; ``release`` drops them at
+once): a cube padded with its seamless ring (``device_cube``, in float32 or half-float
+``storage``), a 2D map as it is. Conversions of a cube with one seamless subsample per
+texel keep a footprint table per destination grid (``enqueue_remap``), bounded by the
+identity cache's eviction rule like the maps. Size-only tables: cltex/envmap_tables.py.
+
+Launch geometry (kept for bit-identical results): lookups in work-groups of 128
+directions, conversions in work-groups of 128 texels of a row, padding kernels as
+``device.enqueue`` splits them. Mip pyramids and trilinear lookups: cltex/envmap_mip.py.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import checks, device
+from . import envmap_reference as ref
+from .envmap_maps import FILTERS, LATLONG_AXES, PROJECTIONS, STORAGES, EnvMap, require_env
+from .envmap_tables import destination_grid, dummy_buffer, ring_entries, trig_tables
+from .errors import InputError
+from .runtime import Runtime, resolve
+
+KERNEL_FILE = "envmap.cl"
+MAX_SUPERSAMPLE = 16
+_SAMPLE_GROUP = 128
+# work-groups of 128 texels of a row: 10-15% faster than 16 on PoCL (fewer work-groups)
+_CONVERT_GROUP = 128
+_REMAP_MAX_TEXELS = 1 << 23      # a 96 MiB table: 4096 x 2048 lat-longs and 1024^2 cubes fit
+
+# Kinds of the identity-cache entries (``device.cached``) made from an EnvMap's data
+DATA_KIND = "envmap data"            # a 2D map's texels
+CUBE_KIND = "envmap cube "           # + storage: the padded (and packed) cube
+LEVELS_KIND = "envmap levels"        # mip levels 1.. of a cube (host EnvMaps, envmap_mip)
+PYRAMID_KIND = "envmap pyramid"      # padded levels on the device, keyed on the last level
+
+
+# Options and arguments shared by every envmap kernel -------------------------------------
+def check_storage(src: EnvMap, storage: str) -> None:
+    """InputError unless ``storage`` is one of STORAGES and fits ``src`` (half storage is
+    for cube maps only)."""
+    checks.choice("storage", storage, STORAGES)
+    if storage != "float32" and src.projection != "cube":
+        raise InputError(f"storage: {storage!r} is for cube maps; a {src.projection} map "
+                         "is stored as float32")
+
+
+def kernel_options(src: EnvMap, filter: str, real, dst: str | None = None, k: int = 1,
+                   storage: str = "float32") -> tuple[str, ...]:
+    """The build options of kernels/envmap.h for lookups in ``src``: its projection,
+    ``filter``, channel count and ``storage``; ``real`` np.float64 builds the fp64
+    variant; ``dst`` and ``k`` the destination projection and supersampling of a
+    conversion. Checks ``filter`` and ``storage``."""
+    checks.choice("filter", filter, FILTERS)
+    check_storage(src, storage)
+    opts = [f"-DCLTEX_SRC={PROJECTIONS.index(src.projection)}",
+            f"-DCLTEX_FILTER={FILTERS.index(filter)}", f"-DCLTEX_CHANNELS={src.channels}"]
+    if storage != "float32":
+        opts.append(f"-DCLTEX_STORAGE={STORAGES.index(storage)}")
+    if dst is not None:
+        opts += [f"-DCLTEX_DST={PROJECTIONS.index(dst)}", f"-DCLTEX_SUPER={k}"]
+    if real is np.float64:
+        opts.append("-DCLTEX_FP64")
+    return tuple(opts)
+
+
+def source_args(rt: Runtime, env: EnvMap, real, storage: str = "float32") -> list:
+    """The leading kernel arguments of a lookup in ``env`` (kernels/envmap.h): its device
+    copy (``upload``), the last two sizes of ``env.data`` (int32) and the 9 entries of its
+    lat-long map_from_world matrix (``real``), row by row."""
+    buf = upload(rt, env, storage)
+    m = ref.LATLONG_AXES[env.latlong_axes]
+    return [buf, np.int32(env.data.shape[-1]), np.int32(env.data.shape[-2]),
+            *[real(v) for v in m.reshape(-1)]]
+
+
+# Device copies ---------------------------------------------------------------------------
+def upload(rt: Runtime, env: EnvMap, storage: str = "float32"):
+    """The device copy of ``env.data`` on ``rt``, cached while the array lives: a cube
+    padded (and packed) on the device by ``device_cube``, a 2D map as it is."""
+    if env.projection == "cube":
+        return device.cached(rt, env.data, CUBE_KIND + storage,
+                             lambda: device_cube(rt, env.data, storage))
+    return device.cached(rt, env.data, DATA_KIND, lambda: rt.to_device(env.data))
+
+
+def device_cube(rt: Runtime, data: np.ndarray, storage: str):
+    """A new device buffer of the cube ``data`` (C, 6, N, N), padded as ``pad_cube`` pads
+    it, in the layout of ``storage``: "float32" planar (C, 6, N + 2, N + 2), bit for bit
+    ``pad_cube(data)``; "half" planar (ceil(C / 2), 6, N + 2, N + 2) words of two IEEE
+    half floats (kernels/envmap.h; relative error 2^-11, 4.9e-4, at most; magnitudes under
+    2^-14, 6.1e-5, stored as 0 and over 65504 clamped). Two kernels: the interior copy
+    (contiguous, vectorised) and the listed ring texels (``envmap_tables.ring_entries``);
+    the source is read in place on a CPU device. Waits for both."""
+    c, _, n, _ = data.shape
+    np2 = n + 2
+    opts = (f"-DCLTEX_CHANNELS={c}", f"-DCLTEX_STORAGE={STORAGES.index(storage)}")
+    words = (c if storage == "float32" else (c + 1) // 2) * 6 * np2 * np2
+    dst = rt.empty(words * 4)
+    src = device.host_buffer(rt, data)
+    inner = rt.kernel(KERNEL_FILE, "envmap_pack_interior", opts)
+    device.enqueue(rt, inner, (src, np.int32(n), dst), (n, n, 6), _CONVERT_GROUP)
+    ent, count = ring_entries(rt, n, storage == "half" and c % 2 == 1)
+    ring = rt.kernel(KERNEL_FILE, "envmap_pack_ring", opts)
+    device.enqueue(rt, ring, (src, np.int32(n), ent, dst), (count,))
+    rt.queue.finish()
+    src.release()
+    return dst
+
+
+def release(env: EnvMap) -> None:
+    """Drop the device copies made for ``env`` (padded cubes in either storage, its mip
+    levels and pyramid) on every runtime now, rather than when the cache lets them go
+    (``device.cached``: when ``env.data`` dies or falls out of the recently used): for
+    loops over many environments that want their device memory back at once."""
+    if not isinstance(env, EnvMap):
+        return
+    for rt in Runtime.instances():
+        levels = device.cache(rt).get(env.data, LEVELS_KIND)
+        for lev in levels or ():
+            device.release(lev.data)       # the pyramid is keyed on its last level
+    device.release(env.data)
+
+
+# Directions ------------------------------------------------------------------------------
+def planar_directions(directions, dtype=np.float32, name: str = "directions") -> np.ndarray:
+    """Validate (..., 3) directions and return them as one contiguous planar (3, M) array of
+    ``dtype`` (the kernels' layout, page-aligned): one copy, checks on the contiguous rows
+    (a NaN or infinity anywhere makes the sum non-finite; zero rows are found without
+    reducing over the short axis). Other input types are checked in their own type before
+    the cast (tiny float64 values are rescaled per direction first, so none flushes to
+    zero). Messages as ``envmap_reference.float64_directions``."""
+    d = np.asarray(directions)
+    if d.dtype.kind not in "fiu":
+        raise checks.fail(name, "a numeric (M, 3) array", f"dtype {d.dtype}")
+    if d.ndim < 1 or d.shape[-1] != 3:
+        raise checks.fail(name, "shape (..., 3)", str(d.shape))
+    d = d.reshape(-1, 3)
+    if d.dtype != dtype and d.dtype.kind == "f" and np.dtype(dtype).itemsize < d.dtype.itemsize:
+        big = np.abs(d).max(axis=1) if len(d) else np.ones(0)
+        if len(d) and 0 < big.min() < 1e-30:
+            d = d / np.where(big > 0, big, 1)[:, None]
+    out = device.aligned_empty((3, len(d)), dtype)
+    with np.errstate(over="ignore", invalid="ignore"):
+        out[...] = d.T
+    if not np.isfinite(np.add.reduce(out, axis=None, dtype=np.float64)):
+        if not np.isfinite(d).all() or not np.isfinite(out).all():
+            raise checks.fail(name, "finite values", "NaN or infinity")
+    zero = (out[0] == 0) & (out[1] == 0) & (out[2] == 0)
+    if zero.any():
+        raise InputError(f"{name}: zero-length direction at index {int(np.argmax(zero))}; "
+                         "a direction must be non-zero")
+    return out
+
+
+def validated_directions(directions, dtype=np.float32, name: str = "directions") -> np.ndarray:
+    """(M, 3) finite, non-zero directions of ``dtype``, validated as the kernels take them
+    (``planar_directions``, whose (3, M) copy this views transposed) without a float64
+    copy. Also importable as ``cltex.envmap.check_directions``, its old name."""
+    return planar_directions(directions, dtype, name).T
+
+
+# Lookups -----------------------------------------------------------------------------------
+def sample(env: EnvMap, directions, filter: str = "seamless", *, dtype=np.float32,
+           storage: str = "float32", runtime: Runtime | str | None = None) -> np.ndarray:
+    """Look ``env`` up along ``directions``.
+
+    Parameters
+    ----------
+    env : EnvMap
+    directions : (..., 3) float, finite and non-zero (need not be unit length)
+    filter : "nearest", "bilinear" or "seamless" (2D maps: "seamless" is bilinear)
+    dtype : float32, or float64 (the device's fp64 variant, for accuracy checks)
+    storage : a cube's texels on the device, "float32" or "half" (IEEE half floats: 2/3 of
+        the memory for RGB and, with the seamless filter, half the gathers; relative error
+        up to 4.9e-4, magnitudes under 6.1e-5 stored as 0; see ``device_cube``)
+
+    Returns
+    -------
+    (..., C) array of ``dtype``: linear radiance.
+    """
+    require_env(env)
+    real = checks.real_dtype(dtype)
+    shape = np.shape(directions)[:-1]
+    planar = planar_directions(directions, real)
+    m = planar.shape[1]
+    if m == 0:
+        return np.zeros(shape + (env.channels,), real)
+    rt = resolve(runtime)
+    if real is np.float64:
+        rt.require_fp64("dtype=float64")
+    dirs = device.host_buffer(rt, planar)
+    res, out, finish = device.host_result(rt, (env.channels, m), real)
+    enqueue_sample(rt, env, filter, real, storage, dirs, m, out)
+    return finish().T.reshape(shape + (env.channels,))
+
+
+def enqueue_sample(rt: Runtime, env: EnvMap, filter: str, real, storage: str, dirs, m: int,
+                   out) -> None:
+    """Enqueue ``envmap_sample`` of ``m`` planar (3, M) directions of ``real`` (device
+    buffer ``dirs``) into the planar (C, M) device buffer ``out``; no wait. The kernel
+    ``sample`` runs (and the benchmark times)."""
+    kern = rt.kernel(KERNEL_FILE, "envmap_sample", kernel_options(env, filter, real, storage=storage))
+    args = (*source_args(rt, env, real, storage), dirs, np.int32(m), out)
+    device.enqueue(rt, kern, args, (m,), _SAMPLE_GROUP)
+
+
+# Conversions -----------------------------------------------------------------------------
+def _density(projection: str, size: int) -> float:
+    """Texels per radian at the centre of the map (texel spacing there)."""
+    return {"cube": size / 2, "latlong": size / math.pi, "sphere": size / 4,
+            "angular": size / (2 * math.pi)}[projection]
+
+
+def supersample_factor(src: EnvMap, to: str, size: int) -> int:
+    """k of the k x k subsamples per output texel: the source's texel density over the
+    output's (at the maps' centres), rounded up, in [1, MAX_SUPERSAMPLE]."""
+    ratio = _density(src.projection, src.size) / _density(to, size)
+    return int(min(max(math.ceil(ratio - 1e-9), 1), MAX_SUPERSAMPLE))
+
+
+def convert(env: EnvMap, to: str, size: int, *, filter: str = "seamless",
+            supersample: int | None = None, latlong_axes: str = "y_up",
+            storage: str = "float32", runtime: Runtime | str | None = None) -> EnvMap:
+    """Resample ``env`` into projection ``to`` on the device.
+
+    size : face size N for "cube", height H for "latlong" (width 2H), diameter for the discs.
+    supersample : k x k subsamples per output texel, each weighted by its solid angle, so
+        a map shrunk is averaged over each output texel's solid angle; None chooses k from
+        the size change (``supersample_factor``). Each subsample is a ``filter`` lookup.
+    storage : a cube source's texels on the device, "float32" or "half" (see ``sample``).
+    Disc-map texels outside the disc are 0.
+    """
+    require_env(env)
+    checks.choice("to", to, PROJECTIONS)
+    size = checks.integer("size", size, 1, checks.MAX_SIDE)
+    k = supersample_factor(env, to, size) if supersample is None else supersample
+    k = checks.integer("supersample", k, 1, 64)
+    checks.choice("latlong_axes", latlong_axes, LATLONG_AXES)
+    check_storage(env, storage)
+    rt = resolve(runtime)
+    w, h, _ = destination_grid(to, size)
+    shape = (env.channels, 6, h, w) if to == "cube" else (env.channels, h, w)
+    res, out, finish = device.host_result(rt, shape, np.float32)   # written in place
+    if remappable(env, to, k, filter, size):
+        enqueue_remap(rt, env, to, size, storage, latlong_axes, out)
+    else:
+        enqueue_resample(rt, env, to, size, k, filter, storage, latlong_axes, out)
+    return EnvMap.unchecked(to, finish(), latlong_axes)
+
+
+def remappable(env: EnvMap, to: str, k: int, filter: str, size: int) -> bool:
+    """Whether ``convert`` takes the footprint-table path (``enqueue_remap``): a cube
+    source, one seamless subsample per texel, a cube or lat-long grid of at most
+    2^23 texels (its table takes 12 bytes per texel)."""
+    w, h, planes = destination_grid(to, size)
+    return (env.projection == "cube" and to in ("cube", "latlong") and k == 1
+            and filter == "seamless" and w * h * planes <= _REMAP_MAX_TEXELS)
+
+
+def _remap_kind(n: int, to: str, size: int, latlong_axes: str) -> str:
+    """The identity-cache kind of a footprint table; its entries are keyed on the runtime."""
+    return f"envmap remap {n} {to} {size} {latlong_axes}"
+
+
+def remap_table(rt: Runtime, n: int, to: str, size: int, latlong_axes: str):
+    """The cached footprint table (idx, wu, wv device buffers) of a cube of face size ``n``
+    on the ``to`` grid of ``size``, or None (see ``enqueue_remap``)."""
+    return device.cache(rt).get(rt, _remap_kind(n, to, size, latlong_axes))
+
+
+def enqueue_remap(rt: Runtime, env: EnvMap, to: str, size: int, storage: str,
+                  latlong_axes: str, out) -> None:
+    """Enqueue the conversion of a cube into device buffer ``out`` through the footprint
+    table of the destination grid: ``envmap_remap`` when the table is cached, else
+    ``envmap_remap_build``, which converts and fills a new table in one pass (so a one-off
+    conversion costs little more than the direct kernel); no wait. Same result as
+    ``enqueue_resample`` with k = 1 and the seamless filter, bit for bit. The table, 12
+    bytes per destination texel (the top-left tap's padded index, int32, and the two
+    weights, float32), is cached per runtime and (face size, grid), like py360convert's
+    remap maps, in the identity cache (keyed on ``rt``), whose eviction bounds them."""
+    w, h, planes = destination_grid(to, size)
+    count = w * h * planes
+    kind = _remap_kind(env.size, to, size, latlong_axes)
+    table = device.cache(rt).get(rt, kind)
+    src = upload(rt, env, storage)
+    if table is not None:
+        opts = kernel_options(env, "seamless", np.float32, storage=storage)
+        kern = rt.kernel(KERNEL_FILE, "envmap_remap", opts)
+        args = (src, np.int32(env.size), *table, np.int32(count), out)
+        device.enqueue(rt, kern, args, (count,), _CONVERT_GROUP)
+        return
+    table = tuple(rt.empty(count * 4) for _ in range(3))
+    opts, grid_args = _destination(rt, env, "seamless", to, size, 1, storage, latlong_axes)
+    kern = rt.kernel(KERNEL_FILE, "envmap_remap_build", opts)
+    args = (src, np.int32(env.size), *grid_args, *table, out)
+    device.enqueue(rt, kern, args, (w, h, planes), _CONVERT_GROUP)
+    device.cache(rt).put(rt, kind, table)
+
+
+def enqueue_resample(rt: Runtime, env: EnvMap, to: str, size: int, k: int, filter: str,
+                     storage: str, latlong_axes: str, out) -> None:
+    """Enqueue ``envmap_resample`` (the direct kernel: each texel's footprint computed
+    from its direction) of ``env`` into the device buffer ``out`` (planar float32 of the
+    destination grid); no wait. Also the benchmark's kernel timing."""
+    opts, grid_args = _destination(rt, env, filter, to, size, k, storage, latlong_axes)
+    kern = rt.kernel(KERNEL_FILE, "envmap_resample", opts)
+    args = (*source_args(rt, env, np.float32, storage), *grid_args, out)
+    device.enqueue(rt, kern, args, destination_grid(to, size), _CONVERT_GROUP)
+
+
+def _destination(rt, env: EnvMap, filter: str, to: str, size: int, k: int, storage: str,
+                 latlong_axes: str):
+    """(build options, kernel arguments) of a destination grid, shared by envmap_resample
+    and envmap_remap_build: w, h, world_from_map (9 floats; "y_up" lat-longs build with
+    CLTEX_DST_IDENTITY instead) and the lat-long trig tables (dummies otherwise)."""
+    opts = kernel_options(env, filter, np.float32, to, k, storage)
+    if to == "latlong" and latlong_axes == "y_up":
+        opts += ("-DCLTEX_DST_IDENTITY",)
+    w, h, _ = destination_grid(to, size)
+    world_from_map = ref.LATLONG_AXES[latlong_axes].T
+    lon, lat = trig_tables(rt, w, h, k) if to == "latlong" else (dummy_buffer(rt), dummy_buffer(rt))
+    return opts, (np.int32(w), np.int32(h), *[np.float32(v) for v in world_from_map.reshape(-1)],
+                  lon, lat)
+
+
+def to_latlong(env: EnvMap, height: int, **kw) -> EnvMap:
+    """``convert(env, "latlong", height, ...)``: a (C, H, 2H) panorama."""
+    return convert(env, "latlong", height, **kw)
+
+
+def to_cube(env: EnvMap, size: int, **kw) -> EnvMap:
+    """``convert(env, "cube", size, ...)``: a (C, 6, N, N) cube."""
+    return convert(env, "cube", size, **kw)
