@@ -1,9 +1,11 @@
 """Reading and writing images and arrays, atomically, through Pillow and NumPy.
 
-Formats by extension:
+Formats by extension (every array read comes back as float32):
   .png        8- or 16-bit, gray (H, W) or RGB(A) (H, W, 3|4); values in [0, 1] are scaled
-  .tif/.tiff  float32, one channel (Pillow's mode "F"), values as they are
-  .npy        float32 (or the array's float dtype), values as they are
+              to the bit depth on write and back to [0, 1] on read
+  .tif/.tiff  written as float32, one channel (Pillow's mode "F"), values as they are;
+              read: float TIFFs as stored, 8- and 16-bit ones scaled to [0, 1]
+  .npy        float32, values as they are (any numeric array is read, as float32)
   .exr        OpenEXR, float32 gray/RGB(A), linear (the ``openexr`` package, extra ``hdr``)
   .hdr        Radiance RGBE, float32 RGB, linear (OpenCV, extra ``hdr``)
   .jpg/.jpeg  8-bit, read only for inputs (lossy: not offered as an output)
@@ -20,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import checks
 from .errors import InputError
 
 WRITE_FORMATS = (".png", ".tif", ".tiff", ".npy", ".exr", ".hdr")
@@ -73,7 +76,7 @@ def write_image(path, values, *, bits: int = 8) -> Path:
     ext = _suffix(path, WRITE_FORMATS)
     arr = np.asarray(values)
     if arr.ndim not in (2, 3) or (arr.ndim == 3 and arr.shape[2] not in (1, 3, 4)):
-        raise InputError(f"{path}: expected an (H, W) or (H, W, 1|3|4) image, got shape {arr.shape}")
+        raise checks.fail(str(path), "an (H, W) or (H, W, 1|3|4) image", f"shape {arr.shape}")
     if arr.ndim == 3 and arr.shape[2] == 1:
         arr = arr[:, :, 0]
     if ext == ".npy":
@@ -88,7 +91,7 @@ def write_image(path, values, *, bits: int = 8) -> Path:
         img = Image.fromarray(np.ascontiguousarray(arr, np.float32), mode="F")
         return atomic_write(path, lambda tmp: img.save(tmp, format="TIFF"))
     if bits not in (8, 16):
-        raise InputError(f"bits: expected 8 or 16, got {bits!r}")
+        raise checks.fail("bits", "8 or 16", repr(bits))
     q = to_unorm(arr, bits)
     if bits == 16 and q.ndim == 3:
         # Pillow writes 16-bit PNGs in gray only; colour goes through _write_png16_rgb.
@@ -171,9 +174,10 @@ def _read_hdr(path: Path) -> np.ndarray:
 
 
 def read_image(path, *, gray: bool = False) -> np.ndarray:
-    """Read an image or array as float32: PNG/JPEG scaled to [0, 1] by their bit depth,
-    TIFF, NPY, EXR and HDR as stored (linear). ``gray=True`` returns (H, W), averaging colour channels
-    (Rec. 709 luma weights on the stored values)."""
+    """Read an image or array as float32 (H, W) or (H, W, C): integer images (PNG, JPEG,
+    8- and 16-bit TIFF) scaled to [0, 1] by their bit depth, float TIFF, NPY, EXR and HDR
+    as stored (linear). ``gray=True`` returns (H, W), the Rec. 709 luma of the stored RGB
+    values (a one- or two-channel image: its first channel). Finite values only."""
     from PIL import Image, UnidentifiedImageError
 
     path = Path(path)
