@@ -30,6 +30,7 @@ from .runtime import Runtime, resolve
 KERNEL_FILE = "envmap.cl"
 MAX_SUPERSAMPLE = 16
 _SAMPLE_GROUP = 128
+_MAPPED_MIN = 1 << 16            # from here on directions reach the device through a mapped write
 # work-groups of 128 texels of a row: 10-15% faster than 16 on PoCL (fewer work-groups)
 _CONVERT_GROUP = 128
 _REMAP_MAX_TEXELS = 1 << 23      # a 96 MiB table: 4096 x 2048 lat-longs and 1024^2 cubes fit
@@ -129,13 +130,9 @@ def release(env: EnvMap) -> None:
 
 
 # Directions ------------------------------------------------------------------------------
-def planar_directions(directions, dtype=np.float32, name: str = "directions") -> np.ndarray:
-    """Validate (..., 3) directions and return them as one contiguous planar (3, M) array of
-    ``dtype`` (the kernels' layout, page-aligned): one copy, checks on the contiguous rows
-    (a NaN or infinity anywhere makes the sum non-finite; zero rows are found without
-    reducing over the short axis). Other input types are checked in their own type before
-    the cast (tiny float64 values are rescaled per direction first, so none flushes to
-    zero). Messages as ``envmap_reference.float64_directions``."""
+def _direction_rows(directions, dtype, name: str) -> np.ndarray:
+    """(M, 3) rows of (..., 3) numeric ``directions``, in their own type; tiny float64
+    values rescaled per direction when ``dtype`` is narrower, so none flushes to zero."""
     d = np.asarray(directions)
     if d.dtype.kind not in "fiu":
         raise checks.fail(name, "a numeric (M, 3) array", f"dtype {d.dtype}")
@@ -146,17 +143,33 @@ def planar_directions(directions, dtype=np.float32, name: str = "directions") ->
         big = np.abs(d).max(axis=1) if len(d) else np.ones(0)
         if len(d) and 0 < big.min() < 1e-30:
             d = d / np.where(big > 0, big, 1)[:, None]
-    out = device.aligned_empty((3, len(d)), dtype)
+    return d
+
+
+def _fill_planar(rows: np.ndarray, out: np.ndarray, name: str) -> np.ndarray:
+    """``out`` (3, M) := ``rows`` (M, 3) transposed and cast, then checked: a NaN or
+    infinity anywhere makes the sum non-finite; zero rows are found without reducing over
+    the short axis."""
     with np.errstate(over="ignore", invalid="ignore"):
-        out[...] = d.T
+        out[...] = rows.T
     if not np.isfinite(np.add.reduce(out, axis=None, dtype=np.float64)):
-        if not np.isfinite(d).all() or not np.isfinite(out).all():
+        if not np.isfinite(rows).all() or not np.isfinite(out).all():
             raise checks.fail(name, "finite values", "NaN or infinity")
     zero = (out[0] == 0) & (out[1] == 0) & (out[2] == 0)
     if zero.any():
         raise InputError(f"{name}: zero-length direction at index {int(np.argmax(zero))}; "
                          "a direction must be non-zero")
     return out
+
+
+def planar_directions(directions, dtype=np.float32, name: str = "directions") -> np.ndarray:
+    """Validate (..., 3) directions and return them as one contiguous planar (3, M) array of
+    ``dtype`` (the kernels' layout, page-aligned): one copy, checked on the copy. Other
+    input types are checked in their own type before the cast (tiny float64 values are
+    rescaled per direction first, so none flushes to zero). Messages as
+    ``envmap_reference.float64_directions``."""
+    rows = _direction_rows(directions, dtype, name)
+    return _fill_planar(rows, device.aligned_empty((3, len(rows)), dtype), name)
 
 
 def validated_directions(directions, dtype=np.float32, name: str = "directions") -> np.ndarray:
@@ -188,17 +201,46 @@ def sample(env: EnvMap, directions, filter: str = "seamless", *, dtype=np.float3
     require_env(env)
     real = checks.real_dtype(dtype)
     shape = np.shape(directions)[:-1]
-    planar = planar_directions(directions, real)
-    m = planar.shape[1]
+    rows = _direction_rows(directions, real, "directions")
+    m = len(rows)
     if m == 0:
         return np.zeros(shape + (env.channels,), real)
     rt = resolve(runtime)
     if real is np.float64:
         rt.require_fp64("dtype=float64")
-    dirs = device.host_buffer(rt, planar)
-    res, out, finish = device.host_result(rt, (env.channels, m), real)
-    enqueue_sample(rt, env, filter, real, storage, dirs, m, out)
-    return finish().T.reshape(shape + (env.channels,))
+    dirs, scratch = _directions_on_device(rt, rows, real)
+    try:
+        _, out, finish = device.host_result(rt, (env.channels, m), real)
+        enqueue_sample(rt, env, filter, real, storage, dirs, m, out)
+        res = finish()
+    finally:
+        if scratch:
+            device.scratch(rt).give(dirs)
+    return res.T.reshape(shape + (env.channels,))
+
+
+def _directions_on_device(rt: Runtime, rows: np.ndarray, real):
+    """(device buffer of the planar (3, M) directions ``rows``, checked on the way; whether
+    it is a scratch buffer to give back once the queue is done). Under _MAPPED_MIN a
+    page-aligned host array the kernel reads in place; from there on written straight
+    into a pooled device buffer: a mapped write costs ~60 us more per call, fresh host
+    pages 0.25 ms and more per MB (the host pool keeps one dead array per size, and the
+    result is an array of the same size for RGB)."""
+    m = len(rows)
+    if m < _MAPPED_MIN:
+        planar = _fill_planar(rows, device.aligned_empty((3, m), real), "directions")
+        return device.host_buffer(rt, planar), False
+    buf = device.scratch(rt).take(3 * m * np.dtype(real).itemsize)
+    try:
+        planar, unmap = device.map_for_write(rt, buf, 3 * m, real)
+        try:
+            _fill_planar(rows, planar.reshape(3, m), "directions")
+        finally:
+            unmap()
+    except BaseException:
+        device.scratch(rt).give(buf)
+        raise
+    return buf, True
 
 
 def enqueue_sample(rt: Runtime, env: EnvMap, filter: str, real, storage: str, dirs, m: int,

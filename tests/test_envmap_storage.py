@@ -221,3 +221,22 @@ def test_device_copies_go_with_their_environment():
     assert len(cache) == 3
     assert cache.get(keep.data, D.CUBE_KIND + "float32") is not None
     assert np.array_equal(E.sample(keep, dirs, runtime=rt), before)
+
+
+def test_large_direction_sets_take_the_mapped_path_with_the_same_lookups():
+    """From ``_MAPPED_MIN`` directions on, ``sample`` writes them into a pooled device
+    buffer instead of a host array: the same lookups, bit for bit, the same checks."""
+    env = E.procedural("sky", 16)
+    m = D._MAPPED_MIN + 123
+    dirs = RNG.normal(size=(m, 3))
+    whole = E.sample(env, dirs)
+    parts = [E.sample(env, dirs[k:k + 1000]) for k in range(0, m, 1000)]
+    assert np.array_equal(whole, np.concatenate(parts))
+    bad = dirs.copy()
+    bad[m - 1] = np.nan
+    with pytest.raises(InputError, match="directions: expected finite values"):
+        E.sample(env, bad)
+    bad[m - 1] = 0
+    with pytest.raises(InputError, match=f"directions: zero-length direction at index {m - 1}"):
+        E.sample(env, bad)
+    assert np.array_equal(E.sample(env, dirs), whole)      # the pool still works
