@@ -9,9 +9,14 @@ once): a cube padded with its seamless ring (``device_cube``, in float32 or half
 texel keep a footprint table per destination grid (``enqueue_remap``), bounded by the
 identity cache's eviction rule like the maps. Size-only tables: cltex/envmap_tables.py.
 
-Launch geometry (kept for bit-identical results): lookups in work-groups of 128
-directions, conversions in work-groups of 128 texels of a row, padding kernels as
-``device.enqueue`` splits them. Mip pyramids and trilinear lookups: cltex/envmap_mip.py.
+Directions: ``sample`` takes (..., 3) directions of any non-zero length; up to 64K of
+them go to the kernel as a page-aligned planar host array read in place, more are
+written straight into a pooled device buffer (``device.scratch``, ``map_for_write``).
+
+Launch geometry (``device.enqueue``, kept for bit-identical results): lookups in
+work-groups of 128 directions, conversions and the interior copy of the padding in
+work-groups of 128 texels of a row, the padding's ring list in groups of 16.
+Mip pyramids and trilinear lookups: cltex/envmap_mip.py.
 """
 
 from __future__ import annotations
@@ -30,9 +35,9 @@ from .runtime import Runtime, resolve
 KERNEL_FILE = "envmap.cl"
 MAX_SUPERSAMPLE = 16
 _SAMPLE_GROUP = 128
-_MAPPED_MIN = 1 << 16            # from here on directions reach the device through a mapped write
 # work-groups of 128 texels of a row: 10-15% faster than 16 on PoCL (fewer work-groups)
 _CONVERT_GROUP = 128
+_MAPPED_MIN = 1 << 16            # from here on directions reach the device through a mapped write
 _REMAP_MAX_TEXELS = 1 << 23      # a 96 MiB table: 4096 x 2048 lat-longs and 1024^2 cubes fit
 
 # Kinds of the identity-cache entries (``device.cached``) made from an EnvMap's data
