@@ -107,22 +107,9 @@ def lines_per_sample(directions, n: int, storage: str) -> float:
     return float(np.mean(1 + np.count_nonzero(np.diff(lines, axis=1), axis=1)))
 
 
-def main() -> int:
-    import py360convert
-
-    rt = default_runtime()
-    n, side = 512, 1024
-    cube = E.procedural("sky", n)
-    cube = E.EnvMap("cube", cube.data + 0.01 * np.random.default_rng(0).random(cube.data.shape, np.float32))
-    m = side * side
-    coherent = E.texel_directions("latlong", side // 2).reshape(-1, 3)   # 1024 x 512 ...
-    coherent = np.concatenate([coherent, coherent[::-1]])                 # ... twice: 1024^2
-    random = np.random.default_rng(1).normal(size=(m, 3))
-    dram = copy_bandwidth(rt, 256 << 20)
-    l3 = copy_bandwidth(rt, 8 << 20)        # 2 x 8 MB: beyond both L2s, inside the L3
+def sampling_rows(rt, cube, m: int, coherent, random) -> list:
+    """Table rows of part 1: seamless lookups of ``m`` coherent and random directions."""
     rows = []
-
-    # 1. sampling -----------------------------------------------------------------------
     out = rt.empty(m * 3 * 4)
     for name, dirs in (("coherent", coherent), ("random", random)):
         dbuf = rt.to_device(E.planar_directions(dirs))
@@ -134,19 +121,23 @@ def main() -> int:
                 rt.queue.finish()
             kernels["kernel " + st] = kernel
             apis["api " + st] = lambda st=st: E.sample(cube, d32, storage=st)
-        # kernels and API calls in separate rounds: the API's fresh 12 MB arrays (page
-        # faults, copies) would otherwise land between the kernel timings
+        # kernels and API calls in separate rounds: the API's 12 MB arrays (page faults,
+        # copies) would otherwise land between the kernel timings
         t = {**interleaved(kernels), **interleaved(apis)}
         sub = slice(0, m // 8)             # the reference is slow: time an eighth, scale up
         t_np = interleaved({"np": lambda: R.sample_cube(cube.data, dirs[sub], "seamless")}, 1)["np"] * 8
         for st in STORAGES:
-            lines = lines_per_sample(dirs[: 1 << 16], n, st) if name == "random" else None
+            lines = lines_per_sample(dirs[: 1 << 16], cube.size, st) if name == "random" else None
             bps = 24 + round(CUBE_BYTES[st] / m)     # directions in, RGB out, the cube once
             rows.append((f"seamless sampling, {name} directions", st, m, t["kernel " + st],
                          t["api " + st], None, t_np, bps, lines))
+    return rows
 
-    # 2. cube -> lat-long -----------------------------------------------------------------
-    h, w = side, 2 * side
+
+def latlong_rows(rt, cube, h: int, py360convert):
+    """(table rows, timings) of part 2: the cube to an (h, 2h) lat-long, fresh and cached,
+    the remap and direct kernels, py360convert."""
+    w = 2 * h
     faces = [np.ascontiguousarray(f) for f in cube.faces()]
     assert E.supersample_factor(cube, "latlong", h) == 1
     obuf = rt.empty(h * w * 3 * 4)
@@ -160,12 +151,12 @@ def main() -> int:
         def direct(st=st):
             D.enqueue_resample(rt, cube, "latlong", h, 1, "seamless", st, "y_up", obuf)
             rt.queue.finish()
-        fns["direct " + st] = direct
 
         def fresh(st=st):               # a new array each call: padding and packing timed
             env = fresh_cubes[st].pop() if fresh_cubes[st] else E.EnvMap("cube", cube.data.copy())
             E.to_latlong(env, h, storage=st)
             E.release(env)              # so the cache keeps the cached rows' cube and tables
+        fns["direct " + st] = direct
         fns["kernel " + st] = kernel
         fns["fresh " + st] = fresh
         fns["cached " + st] = lambda st=st: E.to_latlong(cube, h, storage=st)
@@ -175,6 +166,7 @@ def main() -> int:
     t = interleaved(fns)
     t_np = interleaved({"np": lambda: R.sample_cube(
         cube.data, E.texel_directions("latlong", h // 4).reshape(-1, 3), "seamless")}, 1)["np"] * 16
+    rows = []
     for st in STORAGES:
         bps = 12 + 12 + round(CUBE_BYTES[st] / (h * w))     # out, footprint table, cube
         rows.append(("cube 6x512^2 -> lat-long 2048x1024, fresh cube", st, h * w, t["kernel " + st],
@@ -184,7 +176,11 @@ def main() -> int:
     for st in STORAGES:
         rows.append(("the same, direct kernel (footprint per texel)", st, h * w, t["direct " + st],
                      None, None, t_np, 12 + round(CUBE_BYTES[st] / (h * w)), None))
+    return rows, t
 
+
+def print_report(rt, rows, t: dict, dram: float, l3: float, py360convert) -> None:
+    """The header lines and the Markdown table of every row."""
     try:
         import cv2
         backend = f"cv2 {cv2.__version__}"
@@ -216,6 +212,24 @@ def main() -> int:
             line_cols = f"{lines:.2f} | {lb:.0f} | {ms(tk) / lb:.0%}"
         print(f"| {name} | {st} | {ms(tk):.1f} | {api} | {py} | {ms(tn):.2f} | {ratio_py} | "
               f"{ratio_np} | {bps} | {bound:.0f} | {ms(tk) / bound:.0%} | {line_cols} |")
+
+
+def main() -> int:
+    import py360convert
+
+    rt = default_runtime()
+    n, side = 512, 1024
+    cube = E.procedural("sky", n)
+    cube = E.EnvMap("cube", cube.data + 0.01 * np.random.default_rng(0).random(cube.data.shape, np.float32))
+    m = side * side
+    coherent = E.texel_directions("latlong", side // 2).reshape(-1, 3)   # 1024 x 512 ...
+    coherent = np.concatenate([coherent, coherent[::-1]])                 # ... twice: 1024^2
+    random = np.random.default_rng(1).normal(size=(m, 3))
+    dram = copy_bandwidth(rt, 256 << 20)
+    l3 = copy_bandwidth(rt, 8 << 20)        # 2 x 8 MB: beyond both L2s, inside the L3
+    rows = sampling_rows(rt, cube, m, coherent, random)
+    more, t = latlong_rows(rt, cube, side, py360convert)
+    print_report(rt, rows + more, t, dram, l3, py360convert)
     return 0
 
 

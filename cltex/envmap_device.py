@@ -37,7 +37,7 @@ MAX_SUPERSAMPLE = 16
 _SAMPLE_GROUP = 128
 # work-groups of 128 texels of a row: 10-15% faster than 16 on PoCL (fewer work-groups)
 _CONVERT_GROUP = 128
-_MAPPED_MIN = 1 << 16            # from here on directions reach the device through a mapped write
+MAPPED_MIN = 1 << 16            # from here on directions reach the device through a mapped write
 _REMAP_MAX_TEXELS = 1 << 23      # a 96 MiB table: 4096 x 2048 lat-longs and 1024^2 cubes fit
 
 # Kinds of the identity-cache entries (``device.cached``) made from an EnvMap's data
@@ -226,13 +226,13 @@ def sample(env: EnvMap, directions, filter: str = "seamless", *, dtype=np.float3
 
 def _directions_on_device(rt: Runtime, rows: np.ndarray, real):
     """(device buffer of the planar (3, M) directions ``rows``, checked on the way; whether
-    it is a scratch buffer to give back once the queue is done). Under _MAPPED_MIN a
+    it is a scratch buffer to give back once the queue is done). Under MAPPED_MIN a
     page-aligned host array the kernel reads in place; from there on written straight
     into a pooled device buffer: a mapped write costs ~60 us more per call, fresh host
     pages 0.25 ms and more per MB (the host pool keeps one dead array per size, and the
     result is an array of the same size for RGB)."""
     m = len(rows)
-    if m < _MAPPED_MIN:
+    if m < MAPPED_MIN:
         planar = _fill_planar(rows, device.aligned_empty((3, m), real), "directions")
         return device.host_buffer(rt, planar), False
     buf = device.scratch(rt).take(3 * m * np.dtype(real).itemsize)

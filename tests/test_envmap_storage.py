@@ -224,10 +224,10 @@ def test_device_copies_go_with_their_environment():
 
 
 def test_large_direction_sets_take_the_mapped_path_with_the_same_lookups():
-    """From ``_MAPPED_MIN`` directions on, ``sample`` writes them into a pooled device
+    """From ``MAPPED_MIN`` directions on, ``sample`` writes them into a pooled device
     buffer instead of a host array: the same lookups, bit for bit, the same checks."""
     env = E.procedural("sky", 16)
-    m = D._MAPPED_MIN + 123
+    m = D.MAPPED_MIN + 123
     dirs = RNG.normal(size=(m, 3))
     whole = E.sample(env, dirs)
     parts = [E.sample(env, dirs[k:k + 1000]) for k in range(0, m, 1000)]
