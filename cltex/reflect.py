@@ -23,7 +23,11 @@ surface towards the eye), c = n.v:
   chord to the same lookup in the 4 neighbour pixels of the same kind (hit or miss), the
   level as ``envmap.sample_lod``.
 
-``reflect_shade_reference`` is the float64 NumPy version (no mip).
+``reflect_shade_reference`` is the float64 NumPy version (no mip). ``skybox`` looks the
+environment up along camera rays alone; ``spheres_gbuffer`` and ``render_demo`` make the
+demo image (docs/envmap_mirror.png). Lookup options and device copies come from
+cltex/envmap_device.py and cltex/envmap_mip.py (``kernel_options``, ``source_args``,
+``device_pyramid``), so a reflection reads exactly what ``envmap.sample`` would.
 """
 
 from __future__ import annotations
