@@ -81,7 +81,7 @@ def launch(rt: Runtime, kern, n0: int, n1: int = 1, group: int = 16) -> None:
 
 
 def height_planes(rt: Runtime, dg: DeviceGBuffer, gbuffer: GBuffer, height, scheme: str,
-                  filter: str, wrap: str, real=np.float32):
+                  filter: str, wrap: str, real=np.float32, strength: float | None = None):
     """The height and its derivatives at every pixel of ``gbuffer``, on the device.
 
     Returns a device buffer from ``device.scratch(rt)`` (give it back once the queue is
@@ -91,7 +91,8 @@ def height_planes(rt: Runtime, dg: DeviceGBuffer, gbuffer: GBuffer, height, sche
     (``scheme="analytic"``: its ``evaluate`` is copied in) or an array (sampled at the
     pixels' uv with ``filter`` and ``wrap``, differentiated by ``scheme`` on the device,
     kernel bump_derivs). The queue is drained on return. ``scheme``, ``filter`` and
-    ``wrap`` are trusted (validated by the callers); the height is checked here.
+    ``wrap`` are trusted (validated by the callers); the height is checked here (with
+    ``strength``, also against ``check_slope``).
     """
     import pyopencl as cl
 
@@ -112,7 +113,7 @@ def height_planes(rt: Runtime, dg: DeviceGBuffer, gbuffer: GBuffer, height, sche
         return out
     if hasattr(height, "evaluate"):
         raise fail("scheme", "'analytic' for an analytic height", repr(scheme))
-    tex_b, tex = texture_buffer(rt, height)
+    tex_b, tex = texture_buffer(rt, height, strength)
     out = pool.take((dg.pad + 3 * npix) * isz)
     kern = rt.kernel(_FILE, "bump_derivs", build_options(scheme, filter, wrap, real))
     device.enqueue(rt, kern, (tex_b, np.int32(tex.shape[1]), np.int32(tex.shape[0]), dg.buf,
@@ -176,7 +177,7 @@ def run_bump_pass(rt: Runtime, gbuffer: GBuffer, dg: DeviceGBuffer, height, kern
     queue drained and the height planes given back. Arguments are trusted."""
     file, name, opts = kernel
     H, W = gbuffer.shape
-    hd = height_planes(rt, dg, gbuffer, height, scheme, filter, wrap, real)
+    hd = height_planes(rt, dg, gbuffer, height, scheme, filter, wrap, real, strength)
     try:
         head = (dg.buf, hd, np.int32(dg.pad), np.int32(W), np.int32(H), real(strength),
                 np.int32(bool(face_viewer)), *extra)
@@ -207,11 +208,10 @@ def normal_map(height, *, scheme: str = "central", strength: float = DEFAULT_STR
     choice("wrap", wrap, WRAPS)
     strength = number("strength", strength)
     sx, sy = channel_signs(green, invert_x, invert_y)
-    check_height(height)
     if pixels_per_item not in (1, 2, 4, 8, 16, 32):
         raise fail("pixels_per_item", "1, 2, 4, 8, 16 or 32", repr(pixels_per_item))
     rt = resolve(runtime)
-    src, tex = texture_buffer(rt, height)     # no host-side copies in or out
+    src, tex = texture_buffer(rt, height, strength)     # checked; no host copies in or out
     H, W = tex.shape
     arr, out, finish = host_result(rt, (3, H, W), np.float32)
     run_normal_map(rt, src, out, W, H, scheme, wrap, sx * strength * W, sy * strength * H,

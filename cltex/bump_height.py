@@ -66,13 +66,42 @@ def channel_signs(green: str, invert_x: bool, invert_y: bool) -> tuple[float, fl
     return (-1.0 if invert_x else 1.0), (-sy if invert_y else sy)
 
 
-def check_height(height, name: str = "height") -> np.ndarray:
-    """``height`` as a contiguous (H, W) float32 array; InputError if it is not 2D, not
-    numeric or not finite."""
-    arr = array(name, height, ndim=2, kinds="fiub", min_size=1)
+SLOPE_MAX = 1e15    # |strength| x height range x texels across, at most: float32 normals
+                    # square slopes of that order (1e30) and overflow past about 1.8e19
+
+
+def check_height_span(height, name: str = "height") -> tuple[np.ndarray, float]:
+    """``height`` as a contiguous (H, W) float32 array, and its range max - min (float).
+    InputError if it is not 2D and numeric, or holds NaN, infinity or values beyond
+    float32 (checked after the cast, from the min and max: one pass each, no temporaries)."""
+    arr = array(name, height, ndim=2, kinds="fiub", min_size=1, finite=False)
     if arr.size >= 2 ** 31:
         raise fail(name, "fewer than 2**31 texels", f"shape {arr.shape}")
-    return np.ascontiguousarray(arr, np.float32)
+    with np.errstate(over="ignore", invalid="ignore"):
+        tex = np.ascontiguousarray(arr, np.float32)
+    lo, hi = float(tex.min()), float(tex.max())
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        raise fail(name, "finite float32 values", "NaN, infinity or a value beyond 3.4e38")
+    return tex, hi - lo
+
+
+def check_height(height, name: str = "height") -> np.ndarray:
+    """``height`` as a contiguous (H, W) float32 array (``check_height_span``)."""
+    return check_height_span(height, name)[0]
+
+
+def check_slope(strength: float, span: float, texels: int) -> None:
+    """InputError unless |strength| x ``span`` (the height's range) x ``texels`` (the
+    texture's larger side) <= SLOPE_MAX, and |strength| x ``texels`` <= SLOPE_MAX^2:
+    past either the float32 normals would overflow."""
+    slope = abs(strength) * span * texels
+    if abs(strength) * texels > SLOPE_MAX ** 2:       # float32 strength x texels overflows
+        raise fail("strength", f"|strength| x texels <= {SLOPE_MAX ** 2:g}",
+                   f"{abs(strength):g} x {texels}")
+    if slope > SLOPE_MAX:
+        raise fail("strength", f"|strength| x height range x texels <= {SLOPE_MAX:g} "
+                   "(float32 normals overflow past it)",
+                   f"{abs(strength):g} x {span:g} x {texels} = {slope:.3g}")
 
 
 def load_height(path) -> np.ndarray:

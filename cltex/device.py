@@ -40,6 +40,8 @@ from .runtime import Runtime
 PAGE = 4096
 SCRATCH_BYTES = 2 << 30          # device bytes kept pooled per runtime by ``scratch``
 HOST_POOL_BYTES = 1 << 30        # host bytes of dead results kept for reuse
+HOST_POOL_PER_SIZE = 2           # dead arrays kept per size (a call's input and output)
+MAPPED_MIN_BYTES = 1 << 20       # smaller host arrays come from np.empty (an mmap costs ~9 us)
 CACHE_ENTRIES = 16               # identity-cache entries per runtime ...
 CACHE_FRACTION = 0.25            # ... and at most this share of the device's memory
 
@@ -74,12 +76,13 @@ _HOST_FREE: dict = {}            # nbytes -> [mmap] of results whose arrays have
 
 
 def _recycle(mm, nbytes):
-    """Keep one dead result's memory per size (enough for ``img = render(...)`` in a loop:
-    the previous image dies when the call returns), HOST_POOL_BYTES in all."""
+    """Keep up to HOST_POOL_PER_SIZE dead arrays' memory per size (enough for
+    ``img = render(...)`` in a loop, whose previous image dies when the call returns, and for
+    calls that take two arrays of one size), HOST_POOL_BYTES in all."""
     with _LOCK:
         lst = _HOST_FREE.setdefault(nbytes, [])
         total = sum(size * len(v) for size, v in _HOST_FREE.items())
-        if not lst and total + nbytes <= HOST_POOL_BYTES:
+        if len(lst) < HOST_POOL_PER_SIZE and total + nbytes <= HOST_POOL_BYTES:
             lst.append(mm)
 
 
@@ -89,8 +92,11 @@ def host_array(nbytes: int) -> np.ndarray:
     Fresh memory costs page faults when first written (this machine: 0.25 ms per MB with
     MAP_POPULATE, 0.6 ms per MB when the two OpenCL threads fault pages one at a time): so
     anonymous memory mapped with MAP_POPULATE, recycled once every array viewing it has
-    died (a ``weakref.finalize``; see ``_recycle`` for what is kept)."""
+    died (a ``weakref.finalize``; see ``_recycle`` for what is kept). Arrays under
+    MAPPED_MIN_BYTES come from ``np.empty``, aligned by an offset (cheaper than an mmap)."""
     nbytes = max(int(nbytes), 1)
+    if nbytes < MAPPED_MIN_BYTES:
+        return _aligned_small(nbytes)
     with _LOCK:
         lst = _HOST_FREE.get(nbytes)
         mm = lst.pop() if lst else None
@@ -99,12 +105,16 @@ def host_array(nbytes: int) -> np.ndarray:
             flags = mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | getattr(mmap, "MAP_POPULATE", 0)
             mm = mmap.mmap(-1, nbytes, flags=flags)
         except (AttributeError, OSError, ValueError):
-            raw = np.empty(nbytes + PAGE, np.uint8)
-            off = (-raw.ctypes.data) % PAGE
-            return raw[off:off + nbytes]
+            return _aligned_small(nbytes)
     arr = np.frombuffer(mm, np.uint8, nbytes)
     weakref.finalize(arr, _recycle, mm, nbytes).atexit = False
     return arr
+
+
+def _aligned_small(nbytes: int) -> np.ndarray:
+    raw = np.empty(nbytes + PAGE, np.uint8)
+    off = (-raw.ctypes.data) % PAGE
+    return raw[off:off + nbytes]
 
 
 def aligned_empty(shape, dtype=np.float32) -> np.ndarray:

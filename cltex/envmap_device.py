@@ -153,18 +153,34 @@ def _direction_rows(directions, dtype, name: str) -> np.ndarray:
 
 def _fill_planar(rows: np.ndarray, out: np.ndarray, name: str) -> np.ndarray:
     """``out`` (3, M) := ``rows`` (M, 3) transposed and cast, then checked: a NaN or
-    infinity anywhere makes the sum non-finite; zero rows are found without reducing over
-    the short axis."""
+    infinity anywhere makes the sum non-finite; zero rows are refused. Directions whose
+    largest component lies outside [2^-60, 2^60] are rescaled by a power of two (exact, the
+    same direction): a device flushes subnormals to zero (a direction of 1e-40 would reach
+    the kernel as (0, 0, 0)) and squares overflow float32 past 1.8e19."""
     with np.errstate(over="ignore", invalid="ignore"):
         out[...] = rows.T
     if not np.isfinite(np.add.reduce(out, axis=None, dtype=np.float64)):
         if not np.isfinite(rows).all() or not np.isfinite(out).all():
             raise checks.fail(name, "finite values", "NaN or infinity")
-    zero = (out[0] == 0) & (out[1] == 0) & (out[2] == 0)
-    if zero.any():
-        raise InputError(f"{name}: zero-length direction at index {int(np.argmax(zero))}; "
-                         "a direction must be non-zero")
+    lo, hi = out.dtype.type(DIRECTION_MIN), out.dtype.type(DIRECTION_MAX)
+    tiny = np.less(out[0], lo)                  # rows whose every |component| < lo: in
+    tiny &= np.greater(out[0], -lo)             # place, no float temporaries (1M: 1.5 ms)
+    for k in (1, 2):
+        tiny &= np.less(out[k], lo)
+        tiny &= np.greater(out[k], -lo)
+    huge = out.max() > hi or out.min() < -hi
+    if tiny.any() or huge:
+        big = np.abs(out).max(axis=0)
+        if (big == 0).any():
+            raise InputError(f"{name}: zero-length direction at index "
+                             f"{int(np.argmax(big == 0))}; a direction must be non-zero")
+        odd = (big < lo) | (big > hi)
+        _, e = np.frexp(big[odd])
+        out[:, odd] = np.ldexp(out[:, odd], -e[None, :])
     return out
+
+
+DIRECTION_MIN, DIRECTION_MAX = 2.0 ** -60, 2.0 ** 60   # rescaled outside (see _fill_planar)
 
 
 def planar_directions(directions, dtype=np.float32, name: str = "directions") -> np.ndarray:

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import device
-from .bump_height import build_options, check_height
+from .bump_height import build_options, check_height_span, check_slope
 from .checks import fail
 from .gbuffer import GBuffer
 from .runtime import Runtime
@@ -139,8 +139,9 @@ def run_fix(rt: Runtime, kern, dg: DeviceGBuffer, *args) -> None:
     device.enqueue(rt, kern, (*head, dg.fix, out), (dg.nfix, 1), GROUP)
 
 
-def texture_buffer(rt: Runtime, height):
-    """(device buffer, (H, W) float32 texture) for a height array, checked (``check_height``).
+def texture_buffer(rt: Runtime, height, strength: float | None = None):
+    """(device buffer, (H, W) float32 texture) for a height array, checked
+    (``check_height_span``; with ``strength``, also ``check_slope``).
 
     Read-only arrays (nobody can change them in place: ``device.read_only``) are uploaded
     once per runtime and reused while the array lives (``device.cached``); writable ones
@@ -149,11 +150,15 @@ def texture_buffer(rt: Runtime, height):
     Hold the texture until the queue is done with the buffer."""
     if isinstance(height, np.ndarray) and device.read_only(height):
         def upload():
-            tex = check_height(height)
-            return rt.to_device(tex), tex
+            tex, span = check_height_span(height)
+            return rt.to_device(tex), tex, span
 
-        return device.cached(rt, height, "gbuffer_device.texture", upload, 4 * height.size)
-    tex = check_height(height)
-    if not tex.flags.writeable:        # a read-only view of writable memory: copy it
-        return rt.to_device(tex), tex
-    return device.host_buffer(rt, tex), tex
+        buf, tex, span = device.cached(rt, height, "gbuffer_device.texture", upload,
+                                       4 * height.size)
+    else:
+        tex, span = check_height_span(height)
+        # a read-only view of writable memory is copied: it may change behind our back
+        buf = rt.to_device(tex) if not tex.flags.writeable else device.host_buffer(rt, tex)
+    if strength is not None:
+        check_slope(strength, span, max(tex.shape))
+    return buf, tex
