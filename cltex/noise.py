@@ -411,6 +411,8 @@ def band_limited_octaves(noise: Noise, cells_per_pixel: float) -> float:
     """
     if cells_per_pixel <= 0 or noise.lacunarity <= 1:
         return noise.octaves
+    if not math.isfinite(cells_per_pixel):
+        return float(min(1.0, noise.octaves))
     limit = 1.0 + math.log(1.0 / (2.0 * cells_per_pixel)) / math.log(noise.lacunarity)
     return float(min(noise.octaves, max(limit, min(1.0, noise.octaves))))
 
@@ -434,8 +436,8 @@ def noise_image(noise: Noise = Noise(), width: int = 512, height: int | None = N
         Also return d value / d (x, y[, z]) as (height, width, D).
     """
     width, height = image_size(width, height)
-    extent = number("extent", extent, 0, 1e12, lo_open=True)
-    zoom = number("zoom", zoom, 0, 1e12, lo_open=True)
+    extent = number("extent", extent, 1e-12, 1e12)
+    zoom = number("zoom", zoom, 1e-12, 1e12)
     rotation = number("rotation", rotation)
     if center is None:
         center = (extent / 2, extent * height / width / 2)
