@@ -13,18 +13,24 @@ Conventions (fixed here once, for every producer and consumer of a ``GBuffer``):
 
 Texture space: uv in [0, 1]^2 with v upwards (OpenGL): a height or colour image with
 its top row first covers v = 1 at row 0 and v = 0 at its last row.
+
+Cameras and their rays live in ``cltex.camera`` (``Camera`` and ``camera_rays`` are
+re-exported here, where they used to be defined).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from . import checks
+from .camera import Camera, camera_rays
+from .checks import MAX_SIDE
 from .errors import InputError
 
-MAX_SIDE = 16384
+__all__ = ["GBuffer", "Camera", "camera_rays", "MAX_SIDE", "sphere_frame", "unit_sphere_hits",
+           "sphere_gbuffer", "plane_gbuffer"]
 
 
 @dataclass(frozen=True)
@@ -77,54 +83,6 @@ class GBuffer:
         return np.ascontiguousarray(np.moveaxis(arr, -1, 0))
 
 
-@dataclass(frozen=True)
-class Camera:
-    """A pinhole camera: eye at ``eye`` looking at ``target``, ``up`` roughly upwards,
-    vertical field of view ``fov`` in degrees."""
-
-    eye: tuple = (0.0, -3.2, 1.2)
-    target: tuple = (0.0, 0.0, 0.0)
-    up: tuple = (0.0, 0.0, 1.0)
-    fov: float = 40.0
-
-    def basis(self):
-        """(eye, forward, right, up) as float64 unit vectors (right-handed camera frame)."""
-        eye = np.asarray(self.eye, np.float64)
-        fwd = np.asarray(self.target, np.float64) - eye
-        if not np.all(np.isfinite(fwd)) or np.linalg.norm(fwd) == 0:
-            raise InputError("camera: eye and target must be finite and distinct")
-        fwd /= np.linalg.norm(fwd)
-        right = np.cross(fwd, np.asarray(self.up, np.float64))
-        if np.linalg.norm(right) < 1e-9:
-            raise InputError("camera: up must not be parallel to the viewing direction")
-        right /= np.linalg.norm(right)
-        up = np.cross(right, fwd)
-        if not 0 < float(self.fov) < 180:
-            raise InputError(f"camera.fov: expected degrees in (0, 180), got {self.fov!r}")
-        return eye, fwd, right, up
-
-
-def _size(width, height):
-    try:
-        w = int(width)
-        h = w if height is None else int(height)
-    except (TypeError, ValueError):
-        raise InputError(f"width, height: expected integers, got {width!r}, {height!r}") from None
-    if not (1 <= w <= MAX_SIDE and 1 <= h <= MAX_SIDE):
-        raise InputError(f"width, height: expected 1..{MAX_SIDE}, got {w} x {h}")
-    return w, h
-
-
-def camera_rays(camera: Camera, width: int, height: int):
-    """Unit ray directions (H, W, 3) float64 through pixel centres, and the eye (3,)."""
-    eye, fwd, right, up = camera.basis()
-    t = math.tan(math.radians(camera.fov) / 2)
-    x = ((np.arange(width) + 0.5) / width * 2 - 1) * t * width / height
-    y = (1 - (np.arange(height) + 0.5) / height * 2) * t
-    d = fwd + x[None, :, None] * right + y[:, None, None] * up
-    return d / np.linalg.norm(d, axis=-1, keepdims=True), eye
-
-
 def _pack(hit, p, n, pu, pv, uv, eye, fwd) -> GBuffer:
     m = hit[..., None]
     view = eye - p
@@ -168,7 +126,7 @@ def sphere_gbuffer(width: int = 512, height: int | None = None, camera: Camera =
     sin 2 pi u sin pi v, -cos pi v), u = atan2(y, x) / 2 pi in [0, 1), v = acos(-z) / pi;
     the normal is p itself (outwards) and the tangents are exact. p_u vanishes at the poles.
     """
-    w, h = _size(width, height)
+    w, h = checks.image_size(width, height)
     d, eye = camera_rays(camera, w, h)
     _, fwd, _, _ = camera.basis()
     hit, p = unit_sphere_hits(d, eye)
@@ -182,7 +140,7 @@ def plane_gbuffer(width: int = 512, height: int | None = None,
                   camera: Camera = Camera(eye=(0.5, -0.6, 1.2), target=(0.5, 0.5, 0.0))) -> GBuffer:
     """G-buffer of the plane p(u, v) = (u, v, 0), 0 <= u, v <= 1 (ray-plane hit);
     p_u = (1, 0, 0), p_v = (0, 1, 0), normal (0, 0, 1). Only the front (z > 0) side is hit."""
-    w, h = _size(width, height)
+    w, h = checks.image_size(width, height)
     d, eye = camera_rays(camera, w, h)
     _, fwd, _, _ = camera.basis()
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -1,17 +1,18 @@
 """Rendering a scene: mesh G-buffer (NumPy) -> bump, albedo, shading, reflection (kernels).
 
 Pipeline for one view (``shade_view``):
-  1. visibility (``_visibility``, NumPy): every object rasterised into one canvas
-     (``raster._view``), the triangle and object per pixel; back faces of closed
-     primitives are skipped when the eye is outside them (they never win the z-test);
-  2. attributes (``raster._resolve``, kernels/gbuffer.cl): one launch for the hit pixels,
-     ordered object by object, so each object's G-buffer is a slice of the result;
-  3. per object: normals (bumped by ``bump.perturb_normals`` where its material has a bump,
-     on the bounding box of the object's pixels), albedo (constant or a noise pattern at
-     the world position), Lambert + Blinn-Phong (``shade.shade``, linear light), then
-     (1 - reflectivity) of that plus the environment from ``reflect.reflect_shade``: along
-     r = 2 (n . v) n - v (mirror), or refracted and reflected with Schlick's Fresnel for
-     glass (``ior`` > 0);
+  1. visibility (``_visibility``, NumPy, ``raster.visibility``): every object rasterised
+     into one canvas, the triangle and object per pixel; back faces of closed primitives
+     are culled when the eye is outside them (they never win the z-test);
+  2. attributes (``raster.attributes``, kernels/gbuffer.cl): one launch for the hit
+     pixels, ordered object by object, so each object's G-buffer is a slice of the result;
+  3. per object (``render_material`` says what its material means per pixel): normals,
+     bumped by ``bump.perturb_normals`` where the material has a bump image or noise (on
+     the bounding box of the object's pixels); albedo from its image at uv, its noise at
+     the world position, or its constant; Lambert + Blinn-Phong (``shade.shade``, linear
+     light), then (1 - reflectivity) of that plus the environment from
+     ``reflect.reflect_shade``: along r = 2 (n . v) n - v (mirror), or refracted and
+     reflected with Schlick's Fresnel for glass (``ior`` > 0);
   4. the environment along the camera ray where nothing was hit (skybox), misses only;
   5. resolve supersampling, encode sRGB (IEC 61966-2-1).
 
@@ -22,7 +23,7 @@ and one launch per shading pass), so the other objects appear in its reflection;
 distant environment is used for everything else. No shadows, no inter-reflection beyond
 that one bounce: the method's known limits (see README). What renders of one prepared
 scene share (the concatenated scene mesh with its tangents and device tables, the
-captured cube maps) is kept in ``Prepared.cache``.
+captured cube maps, the materials' images) is kept in ``Prepared.cache``.
 
 World space is right-handed with +Z up; environment maps use OpenGL's +Y up, so
 directions are mapped with ``ENV_FROM_WORLD`` (world +Z -> environment +Y).
@@ -31,23 +32,30 @@ directions are mapped with ``ENV_FROM_WORLD`` (world +Z -> environment +Y).
 from __future__ import annotations
 
 import math
-import threading
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import envmap, mesh as meshes
+from . import checks, envmap, raster, render_material
+from .camera import Camera, OrthoCamera, ray_directions
 from .errors import InputError
-from .gbuffer import Camera, GBuffer
-from .noise import Noise, noise_at
-from .scene import PRIMITIVES, MaterialSpec, NoiseSpec, ObjectSpec, Scene
+from .gbuffer import GBuffer
+from .render_material import material_albedo, noise_settings
+from .render_prepare import (CLOSED_PRIMITIVES, DEFAULT_MATERIAL, Prepared, SceneMesh,
+                             environment, object_mesh, prepare, prepare_meshes, scene_mesh,
+                             transform_matrix)
+from .scene import Scene
+
+__all__ = ["ENV_FROM_WORLD", "MIRROR_THRESHOLD", "DEFAULT_MATERIAL", "CLOSED_PRIMITIVES",
+           "Prepared", "noise_settings", "material_albedo", "transform_matrix", "object_mesh",
+           "environment", "prepare", "prepare_meshes", "scene_mesh", "SceneMesh", "shade_view",
+           "capture_size", "capture_cube", "render_scene", "gbuffer_images"]
 
 ENV_FROM_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 MIRROR_THRESHOLD = 0.5     # reflectivity from which an object gets its own captured cube map
-DEFAULT_MATERIAL = MaterialSpec()
 
-# OpenGL cube faces as (forward, up) in environment space (conventions.md section 2):
+# OpenGL cube faces as (forward, up) in environment space (docs/conventions.md section 2):
 # texel (s, t) of face +X looks along (1, -(2t - 1), -(2s - 1)), so s runs along -Z and
 # t (down the image) along -Y.
 _FACE_AXES = (
@@ -57,86 +65,9 @@ _FACE_AXES = (
 )
 
 
-def _noise(spec: NoiseSpec) -> Noise:
-    extra = {}
-    if spec.pattern_frequency >= 0:
-        extra["pattern_frequency"] = spec.pattern_frequency
-    if spec.distortion >= 0:
-        extra["distortion"] = spec.distortion
-    return Noise(pattern=spec.pattern, octaves=spec.octaves, frequency=spec.frequency,
-                 lacunarity=spec.lacunarity, gain=spec.gain, seed=spec.seed, **extra)
-
-
-def transform_matrix(obj: ObjectSpec) -> np.ndarray:
-    """World-from-object 4x4: scale, then rotate about x, y, z (degrees), then translate."""
-    s = np.broadcast_to(np.asarray(obj.scale, np.float64), (3,))
-    rx, ry, rz = (math.radians(a) for a in obj.rotate)
-    cx, sx, cy, sy, cz, sz = math.cos(rx), math.sin(rx), math.cos(ry), math.sin(ry), math.cos(rz), math.sin(rz)
-    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
-    m = np.eye(4)
-    m[:3, :3] = Rz @ Ry @ Rx @ np.diag(s)
-    m[:3, 3] = obj.translate
-    return m
-
-
-def object_mesh(obj: ObjectSpec) -> meshes.Mesh:
-    """The object's mesh in world space (a primitive of unit size, or a mesh file)."""
-    if obj.mesh in PRIMITIVES:
-        base = {"sphere": lambda: meshes.uv_sphere(segments=96, rings=48),
-                "icosphere": lambda: meshes.ico_sphere(subdivisions=4),
-                "torus": lambda: meshes.torus(),
-                "plane": lambda: meshes.plane(),
-                "box": lambda: meshes.box(),
-                "cylinder": lambda: meshes.cylinder()}[obj.mesh]()
-    else:
-        base = meshes.load_mesh(obj.mesh)
-    return base.transformed(transform_matrix(obj))
-
-
-def environment(scene: Scene) -> envmap.EnvMap:
-    spec = scene.environment
-    if spec.kind == "file":
-        return envmap.load(spec.file, spec.layout or None)
-    return envmap.procedural(spec.kind, spec.size)
-
-
-def _lights(scene: Scene):
-    from .shade import Light
-
-    return tuple(Light(l.kind, l.vector, l.color) for l in scene.lights)
-
-
-@dataclass
-class Prepared:
-    """A scene made ready to render: world meshes per object, materials, environment.
-    ``cache`` holds what the renders of this scene share (concatenated scene meshes, the
-    captured cube maps): keyed by everything they depend on, so a changed object, mesh or
-    environment misses the cache instead of reading a stale entry."""
-
-    scene: Scene
-    objects: list
-    meshes: list
-    materials: list
-    env: envmap.EnvMap
-    lights: tuple
-    cache: dict = field(default_factory=dict, repr=False, compare=False)
-
-
-def prepare(scene: Scene) -> Prepared:
-    prep = _prepare_meshes(scene)
-    prep.env = environment(scene)
-    return prep
-
-
-def _prepare_meshes(scene: Scene) -> Prepared:
-    """``prepare`` without the environment (``env`` None until it is set)."""
-    if not scene.objects:
-        raise InputError(f"{scene.source}: objects: the scene has no objects")
-    mats = [scene.materials.get(o.material, DEFAULT_MATERIAL) for o in scene.objects]
-    return Prepared(scene, list(scene.objects), [object_mesh(o) for o in scene.objects], mats,
-                    None, _lights(scene))
+# the names bake.py imports today (to go once it uses noise_settings / material_albedo)
+_noise = noise_settings
+_albedo = material_albedo
 
 
 def _signed_permutation(m):
@@ -166,10 +97,6 @@ def _env_vectors(a: np.ndarray) -> np.ndarray:
     return out
 
 
-def _env_lookup(env: envmap.EnvMap, world_dirs: np.ndarray, runtime) -> np.ndarray:
-    return envmap.sample(env, _env_vectors(world_dirs), "seamless", runtime=runtime)[..., :3]
-
-
 def _to_env_space(gb: GBuffer) -> GBuffer:
     """The G-buffer's vectors rotated into the environment's frame (+Y up)."""
     return replace(gb, position=_env_vectors(gb.position), normal=_env_vectors(gb.normal),
@@ -177,135 +104,22 @@ def _to_env_space(gb: GBuffer) -> GBuffer:
                    view_dir=_env_vectors(gb.view_dir))
 
 
-def _albedo(mat: MaterialSpec, positions: np.ndarray, runtime, footprint=None) -> np.ndarray:
-    """(N, 3) float32 linear albedo at world ``positions`` (N, 3); ``footprint`` (N,) the
-    pixels' world-space size, which band-limits a noise albedo (no octave finer than the
-    pixel: ``noise_at(footprint=)``)."""
-    if mat.albedo_noise is None:
-        return np.broadcast_to(np.asarray(mat.albedo, np.float32), positions.shape).copy()
-    noise = _noise(mat.albedo_noise)
-    t = noise_at(np.asarray(positions, np.float32), noise, footprint=footprint, runtime=runtime)
-    t = np.asarray(t, np.float32)
-    if noise.pattern == "fbm":
-        t = (t + np.float32(1.0)) * np.float32(0.5)
-    t = np.clip(t, 0.0, 1.0)[:, None]
-    a, b = (np.asarray(c, np.float32) for c in mat.albedo_colors)
-    return a + t * (b - a)
-
-
-# primitives that are closed surfaces (outward faces): seen from outside, their back faces
-# are always hidden behind front faces, so visibility can skip them
-CLOSED_PRIMITIVES = ("sphere", "icosphere", "torus", "box", "cylinder")
-
-
-@dataclass(frozen=True, eq=False)
-class _SceneMesh:
-    """All objects' world meshes as one mesh, made once per prepared scene: its tangents,
-    corner tables and their device copy then serve every view. ``face_object`` (F,) the
-    object of each face; ``closed`` (objects,) bool; ``lo``, ``hi`` (objects, 3) bounds."""
-
-    mesh: meshes.Mesh
-    face_object: np.ndarray
-    closed: np.ndarray
-    lo: np.ndarray
-    hi: np.ndarray
-
-
-_SCENE_MESH_LOCK = threading.Lock()
-
-
-def _scene_mesh(prep: Prepared) -> _SceneMesh:
-    key = ("mesh", tuple(id(m) for m in prep.meshes), tuple(o.mesh for o in prep.objects))
-    with _SCENE_MESH_LOCK:  # made once even when two views ask at the same time
-        return prep.cache.get(key) or _make_scene_mesh(prep, key)
-
-
-def _make_scene_mesh(prep: Prepared, key) -> _SceneMesh:
-    parts = prep.meshes
-    mesh = meshes.concatenate(parts)
-    mesh.tangents  # computed once here, reused by every view
-    got = _SceneMesh(mesh, np.repeat(np.arange(len(parts)), [len(m.faces) for m in parts]),
-                     np.array([o.mesh in CLOSED_PRIMITIVES for o in prep.objects]),
-                     np.array([m.vertices.min(0) for m in parts]),
-                     np.array([m.vertices.max(0) for m in parts]))
-    prep.cache[key] = got
-    return got
-
-
-def _visible_faces(sm: _SceneMesh, keep, eye, near: float) -> np.ndarray:
-    """Faces that can be seen from ``eye``: those of the kept objects, less the back faces
-    of closed objects whose bounding box (grown by ``near``) the eye is outside of."""
-    obj = sm.face_object
-    keep_obj = np.zeros(len(sm.closed), bool)
-    keep_obj[list(keep)] = True
+def _cull_faces(sm: SceneMesh, eye, near: float):
+    """(F,) bool: the faces whose back faces may be culled seen from ``eye``, those of
+    closed objects whose bounding box (grown by ``near``) the eye is outside of (False
+    if there are none)."""
     outside = np.any((eye < sm.lo - near) | (eye > sm.hi + near), axis=1)
     cull = sm.closed & outside
-    ok = keep_obj[obj]
-    if cull.any():
-        m = sm.mesh
-        front = np.einsum("ij,ij->i", m._face_cross, eye - m.vertices[m.faces[:, 0]]) > 0
-        ok &= front | ~cull[obj]
-    return np.flatnonzero(ok)
-
-
-def _sub_gbuffer(ch: dict, a: int, b: int) -> GBuffer:
-    """Items a..b - 1 of resolved channels as a (1, N) G-buffer (views, no copies):
-    shading is per pixel, so the pixels' order is free."""
-    take = lambda k: ch[k][a:b][None]
-    return GBuffer(position=take("position"), normal=take("normal"), p_u=take("p_u"),
-                   p_v=take("p_v"), uv=take("uv"), depth=take("depth"),
-                   mask=take("mask"), view_dir=take("view_dir"))
-
-
-def _bumped_normals(mat, mesh, frame, obj, i, pix, runtime):
-    """Bump-mapped normals (N, 3) of object ``i`` at its canvas pixels ``pix`` (sorted).
-
-    The bump kernel falls back to screen-space differences with hit neighbours where the
-    uv frame degenerates (the sphere's poles), so it needs the object's pixels in their
-    image layout: the G-buffer of the object's bounding box in the canvas, mask 1 on the
-    object only. Pixels outside the box are not the object's either, so the result equals
-    that of the whole frame with the object's mask."""
-    from . import raster
-    from .bump import NoiseHeight, perturb_normals
-
-    W = frame.width
-    rows, cols = np.divmod(pix, W)
-    r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols.min()), int(cols.max()) + 1
-    box = (np.arange(r0, r1)[:, None] * W + np.arange(c0, c1)[None, :]).ravel()
-    items = np.where(obj[box] == i, box, -1).astype(np.int32)
-    gb = raster._gbuffer(raster._resolve(mesh, frame, items, runtime=runtime), c1 - c0, r1 - r0)
-    n = perturb_normals(gb, NoiseHeight(_noise(mat.bump_noise)), scheme="analytic",
-                        strength=mat.bump_strength, face_viewer=True, runtime=runtime)
-    return n.reshape(-1, 3)[items >= 0]
-
-
-def _sky_directions(camera, view_width: int, view_height: int, local: np.ndarray):
-    """Ray directions (N, 3) float32 in environment space through the pixel centres
-    ``local`` (flat indices of a (view_height, view_width) view), not normalised (the
-    lookup does not need it): as ``raster.pixel_rays``, for the misses only."""
-    from .raster import OrthoCamera
-
-    _, fwd, right, up = camera.basis()
-    if isinstance(camera, OrthoCamera):  # parallel rays
-        return np.broadcast_to((ENV_FROM_WORLD @ fwd).astype(np.float32), (len(local), 3)).copy()
-    t = math.tan(math.radians(camera.fov) / 2)
-    i, j = np.divmod(local, view_width)
-    x = (((j + 0.5) / view_width * 2 - 1) * (t * view_width / view_height)).astype(np.float32)
-    y = ((1 - (i + 0.5) / view_height * 2) * t).astype(np.float32)
-    f, r, u = (ENV_FROM_WORLD @ v for v in (fwd, right, up))
-    d = np.empty((len(local), 3), np.float32)
-    for k in range(3):
-        d[:, k] = np.float32(f[k]) + x * np.float32(r[k]) + y * np.float32(u[k])
-    return d
+    return cull[sm.face_object] if cull.any() else False
 
 
 @dataclass(frozen=True, eq=False)
 class _Canvas:
     """The visibility phase of one or more views with one eye (``_visibility``), stacked
-    into one canvas one row apart (``raster._stack``), so that one attribute launch and
-    one launch per shading pass serve them all.
+    into one canvas one row apart (``raster.visibility``), so that one attribute launch
+    and one launch per shading pass serve them all.
 
-    frame : raster._Frame or None (no objects kept)    obj : (H W,) int32 object or -1
+    frame : raster.Frame or None (no objects kept)    obj : (H W,) int32 object or -1
     lists : [(object, its canvas pixels, sorted int32)]  rows : first canvas row per view
     """
 
@@ -320,23 +134,24 @@ class _Canvas:
 
 
 def _visibility(prep: Prepared, cameras, width: int, height: int, exclude=()) -> _Canvas:
-    """NumPy only (no OpenCL): may run beside the shading of another canvas."""
-    from . import raster
-
+    """NumPy only (no OpenCL): may run beside the shading of another canvas. Back faces
+    of closed primitives are culled when the eye is outside them (they never win the
+    z-test there)."""
     t0 = time.perf_counter()
     drop = set(exclude)
     keep = [i for i in range(len(prep.objects)) if i not in drop]
     if not keep:
         return _Canvas(tuple(cameras), width, height, None, None, [],
                        np.arange(len(cameras)) * height, time.perf_counter() - t0)
-    sm = _scene_mesh(prep)
-    mesh = sm.mesh
-    near = raster._near(mesh, None)
-    eye = np.asarray(cameras[0].eye, np.float64)
-    faces = _visible_faces(sm, keep, eye, near) if not isinstance(
-        cameras[0], raster.OrthoCamera) else np.flatnonzero(np.isin(sm.face_object, keep))
-    frame = raster._stack([raster._view(mesh, cam, width, height, near=near, faces=faces)
-                           for cam in cameras])
+    sm = scene_mesh(prep)
+    keep_obj = np.zeros(len(sm.closed), bool)
+    keep_obj[keep] = True
+    faces = np.flatnonzero(keep_obj[sm.face_object])
+    cull = False
+    if not isinstance(cameras[0], OrthoCamera):
+        eye = np.asarray(cameras[0].eye, np.float64)
+        cull = _cull_faces(sm, eye, raster.near_distance(sm.mesh))
+    frame = raster.visibility(sm.mesh, cameras, width, height, faces=faces, cull_backfaces=cull)
     hit = frame.winner >= 0
     obj = np.full(frame.winner.shape, -1, np.int32)
     obj[hit] = sm.face_object[frame.face[frame.winner[hit]]]
@@ -345,14 +160,90 @@ def _visibility(prep: Prepared, cameras, width: int, height: int, exclude=()) ->
                    [(i, p) for i, p in lists if len(p)], frame.rows, time.perf_counter() - t0)
 
 
+def _image(prep: Prepared, load, path):
+    """An image file of a material, read once per prepared scene (``load`` reads it)."""
+    key = ("image", load.__name__) + render_material.file_key(path)
+    got = prep.cache.get(key)
+    if got is None:
+        got = prep.cache[key] = load(path)
+    return got
+
+
+def _bumped_normals(prep, mat, mesh, canvas: _Canvas, i, pix, runtime):
+    """Bump-mapped normals (N, 3) of object ``i`` at its canvas pixels ``pix`` (sorted).
+
+    The bump kernel falls back to screen-space differences with hit neighbours where the
+    uv frame degenerates (the sphere's poles), so it needs the object's pixels in their
+    image layout: the G-buffer of the object's bounding box in the canvas, mask 1 on the
+    object only. Pixels outside the box are not the object's either, so the result equals
+    that of the whole frame with the object's mask."""
+    from .bump import perturb_normals
+
+    W = canvas.frame.width
+    rows, cols = np.divmod(pix, W)
+    r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols.min()), int(cols.max()) + 1
+    box = (np.arange(r0, r1)[:, None] * W + np.arange(c0, c1)[None, :]).ravel()
+    items = np.where(canvas.obj[box] == i, box, -1).astype(np.int32)
+    ch = raster.attributes(mesh, canvas.frame, items, runtime=runtime)
+    gb = raster.to_gbuffer(ch, (r1 - r0, c1 - c0))
+    image = _image(prep, render_material.load_bump_image, mat.bump_image) if mat.bump_image else None
+    height, scheme = render_material.bump_source(mat, image)
+    n = perturb_normals(gb, height, scheme=scheme, strength=mat.bump_strength,
+                        face_viewer=True, runtime=runtime)
+    return n.reshape(-1, 3)[items >= 0]
+
+
+def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime):
+    """(shading normals (N, 3), linear RGB (N, 3)) of object ``i`` at its canvas pixels
+    ``pix``, items a..b - 1 of the resolved channels ``ch``."""
+    from .reflect import reflect_shade
+    from .shade import shade
+
+    mat = prep.materials[i]
+    sub = raster.to_gbuffer(ch, (1, b - a), slice(a, b))  # shading is per pixel: any order
+    if render_material.has_bump(mat):
+        normals = _bumped_normals(prep, mat, mesh, canvas, i, pix, runtime)
+    else:
+        normals = sub.normal[0]
+    fp, image = None, None
+    if mat.albedo_image:
+        image = _image(prep, render_material.load_albedo_image, mat.albedo_image)
+    elif mat.albedo_noise is not None and "dp_dx" in ch:
+        fp = np.maximum(np.linalg.norm(ch["dp_dx"][a:b], axis=1),
+                        np.linalg.norm(ch["dp_dy"][a:b], axis=1))
+    albedo = render_material.material_albedo(mat, sub.position[0], runtime, footprint=fp,
+                                             uv=sub.uv[0], image=image)
+    color = shade(sub, normals[None], lights=prep.lights, albedo=albedo[None],
+                  ks=mat.specular, shininess=mat.shininess, srgb=False, runtime=runtime)[0]
+    if mat.reflectivity > 0:
+        env = (cubes or {}).get(i, prep.env)
+        mirror = reflect_shade(_to_env_space(sub), _env_vectors(normals)[None], env,
+                               reflectivity=mat.reflectivity, ior=mat.ior, runtime=runtime)
+        color = (1 - mat.reflectivity) * color + mirror[0, :, :3]
+    return normals, color
+
+
+def _skybox(prep: Prepared, canvas: _Canvas, out, runtime) -> None:
+    """The environment along the camera rays of the canvas pixels nothing hit, into
+    ``out`` (H W, 3)."""
+    W, height, obj = canvas.width, canvas.height, canvas.obj
+    miss, dirs = [], []
+    for cam, r in zip(canvas.cameras, canvas.rows):
+        seg = slice(int(r) * W, (int(r) + height) * W)
+        local = np.flatnonzero(obj[seg] < 0) if obj is not None else np.arange(height * W)
+        miss.append(local + int(r) * W)
+        # environment-space directions, float32, not normalised (the lookup needs neither)
+        dirs.append(ray_directions(cam, W, height, pixels=local, frame=ENV_FROM_WORLD,
+                                   normalize=False, dtype=np.float32))
+    miss = np.concatenate(miss)
+    if len(miss):
+        out[miss] = envmap.sample(prep.env, np.concatenate(dirs), "seamless", runtime=runtime)[:, :3]
+
+
 def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings=None,
            aux: dict | None = None) -> list:
     """Linear RGB (height, width, 3) per camera of ``canvas``: attributes, then per object
     bump, albedo, shading and reflection, then the skybox where nothing was hit."""
-    from . import raster
-    from .reflect import reflect_shade
-    from .shade import shade
-
     clock = time.perf_counter
     t0 = clock()
     frame, obj, lists, rows = canvas.frame, canvas.obj, canvas.lists, canvas.rows
@@ -360,55 +251,28 @@ def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings
     if frame is None:
         out = np.zeros((len(canvas.cameras) * height * W, 3), np.float32)
     else:
-        mesh = _scene_mesh(prep).mesh
+        mesh = scene_mesh(prep).mesh
         items = np.concatenate([p for _, p in lists]) if lists else np.zeros(0, np.int32)
         # the footprint channels only when a noise albedo will read them
-        want_fp = any(prep.materials[i].albedo_noise is not None for i, _ in lists)
-        ch = raster._resolve(mesh, frame, items, footprint=want_fp, runtime=runtime)
+        want_fp = any(prep.materials[i].albedo_noise is not None and not prep.materials[i].albedo_image
+                      for i, _ in lists)
+        ch = raster.attributes(mesh, frame, items, footprint=want_fp, runtime=runtime)
         out = np.zeros((frame.winner.size, 3), np.float32)
     t1 = clock()
     normals_of = {}
     a = 0
     for i, pix in lists:
         b = a + len(pix)
-        mat = prep.materials[i]
-        sub = _sub_gbuffer(ch, a, b)
-        if mat.bump_noise is not None and mat.bump_strength > 0:
-            normals = _bumped_normals(mat, mesh, frame, obj, i, pix, runtime)
-        else:
-            normals = sub.normal[0]
-        normals_of[i] = normals
-        fp = None
-        if mat.albedo_noise is not None and "dp_dx" in ch:
-            fp = np.maximum(np.linalg.norm(ch["dp_dx"][a:b], axis=1),
-                            np.linalg.norm(ch["dp_dy"][a:b], axis=1))
-        albedo = _albedo(mat, sub.position[0], runtime, footprint=fp)
-        color = shade(sub, normals[None], lights=prep.lights, albedo=albedo[None],
-                      ks=mat.specular, shininess=mat.shininess, srgb=False, runtime=runtime)[0]
-        if mat.reflectivity > 0:
-            env = (cubes or {}).get(i, prep.env)
-            mirror = reflect_shade(_to_env_space(sub), _env_vectors(normals)[None], env,
-                                   reflectivity=mat.reflectivity, ior=mat.ior, runtime=runtime)
-            color = (1 - mat.reflectivity) * color + mirror[0, :, :3]
-        out[pix] = color
+        normals_of[i], out[pix] = _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes,
+                                                runtime)
         a = b
     if prep.scene.environment.background:
-        miss, dirs = [], []
-        for cam, r in zip(canvas.cameras, rows):
-            seg = slice(int(r) * W, (int(r) + height) * W)
-            local = np.flatnonzero(obj[seg] < 0) if obj is not None else np.arange(height * W)
-            miss.append(local + int(r) * W)
-            dirs.append(_sky_directions(cam, W, height, local))
-        miss = np.concatenate(miss)
-        if len(miss):
-            d = np.concatenate(dirs)
-            out[miss] = envmap.sample(prep.env, d, "seamless", runtime=runtime)[:, :3]
+        _skybox(prep, canvas, out, runtime)
     t2 = clock()
     if aux is not None:
         if frame is None:
             raise InputError("aux: the view has no objects to show G-buffer channels of")
-        gb = raster._gbuffer(raster._resolve(mesh, frame, raster._items(frame), runtime=runtime),
-                             W, frame.height)
+        gb = raster.to_gbuffer(raster.attributes(mesh, frame, runtime=runtime), (frame.height, W))
         normals = np.array(gb.normal).reshape(-1, 3)
         for i, pix in lists:
             normals[pix] = normals_of[i]
@@ -420,15 +284,17 @@ def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings
     return [out[int(r) * W:(int(r) + height) * W].reshape(height, W, 3) for r in rows]
 
 
+def _supersample(k) -> int:
+    return checks.integer("supersample", k, 1, raster.MAX_SUPERSAMPLE)
+
+
 def shade_view(prep: Prepared, camera, width: int, height: int, *, exclude=(), cubes=None,
                supersample: int = 1, runtime=None, timings=None, aux: dict | None = None) -> np.ndarray:
     """Linear RGB (height, width, 3) of the prepared scene seen by ``camera``, without the
     objects whose indices are in ``exclude``; ``cubes`` maps an object index to the cube
     map its reflections use (default: the scene's environment). ``aux``, if a dict, receives
     the G-buffer, the shading normals (H, W, 3) and the object id per pixel."""
-    from . import raster
-
-    k = raster._factor(supersample)
+    k = _supersample(supersample)
     canvas = _visibility(prep, [camera], width * k, height * k, exclude)
     out = _shade(prep, canvas, cubes=cubes, runtime=runtime, timings=timings, aux=aux)[0]
     return raster.downsample(out, k) if k > 1 else out
@@ -460,7 +326,7 @@ def capture_size(mesh, camera: Camera, height: int, limit: int) -> int:
     centre = (lo + hi) / 2
     radius = float(np.linalg.norm(mesh.vertices - centre, axis=1).max())
     dist = max(float((centre - eye) @ fwd), radius * 1.01)
-    diameter = 2 * radius / (dist * math.tan(math.radians(camera.fov) / 2)) * height / 2
+    diameter = 2 * radius / (dist * camera.half_height()) * height / 2
     n = 2 ** round(math.log2(max(0.36 * diameter, 1.0)))
     return int(min(max(n, 16), max(limit, 16)))
 
@@ -494,18 +360,17 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
     they overlap the environment's creation and the cube capture on the main thread."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from . import raster
+    from .color import linear_to_srgb
     from .runtime import resolve
-    from .shade import srgb_encode
 
     rt = resolve(runtime)
     cam = scene.camera
     camera = Camera(eye=cam.eye, target=cam.target, up=cam.up, fov=cam.fov)
-    k = raster._factor(scene.output.supersample)
+    k = _supersample(scene.output.supersample)
     w, h = cam.width * k, (cam.height or cam.width) * k
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="cltex-render") as pool:
-        pool.submit(rt.program, raster._KERNEL_FILE, ())
-        prep = prepared or _prepare_meshes(scene)
+        pool.submit(raster.build_kernels, rt)
+        prep = prepared or prepare_meshes(scene)
         main = pool.submit(_visibility, prep, [camera], w, h)
         if prep.env is None:
             prep.env = environment(scene)
@@ -519,7 +384,7 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
                         aux=aux)[0]
     if k > 1:
         linear = raster.downsample(linear, k)
-    return srgb_encode(linear).astype(np.float32)
+    return linear_to_srgb(linear).astype(np.float32)
 
 
 def gbuffer_images(aux: dict) -> dict:

@@ -301,8 +301,7 @@ def test_uv_gbuffer_errors():
 
 def _frame(mesh, cam, w, h, **kw):
     from cltex import raster
-    view = raster._view(mesh, cam, w, h, near=raster._near(mesh, None), **kw)
-    return raster._stack([view])
+    return raster.visibility(mesh, [cam], w, h, **kw)
 
 
 @pytest.mark.parametrize("scene", sorted(SCENES))
@@ -310,11 +309,12 @@ def test_attribute_kernel_matches_float64_reference(scene, tmp_path, runtime):
     """kernels/gbuffer.cl (float32) against the float64 NumPy attribute phase at every
     pixel: measured errors ~1e-6 relative; tolerances 10-50x that."""
     from cltex import raster
+    from cltex.raster_attributes import resolve_reference
     mesh, cam = SCENES[scene](tmp_path)
     frame = _frame(mesh, cam, 72, 56)
-    items = raster._items(frame)
-    got = raster._resolve(mesh, frame, items, footprint=True, runtime=runtime)
-    ref = raster._resolve_reference(mesh, frame, items)
+    items = frame.items()
+    got = raster.attributes(mesh, frame, items, footprint=True, runtime=runtime)
+    ref = resolve_reference(mesh, frame, items)
     s = mesh.scale
     tol = {"position": 1e-5 * s, "normal": 1e-5, "p_u": 2e-5 * s, "p_v": 2e-5 * s, "uv": 1e-5,
            "view_dir": 1e-5, "mask": 0, "bary": 5e-5, "face_normal": 1e-6,
@@ -327,17 +327,14 @@ def test_attribute_kernel_matches_float64_reference(scene, tmp_path, runtime):
 
 def test_uv_space_kernel_matches_reference(runtime):
     from cltex import raster
+    from cltex.raster_attributes import resolve_reference, stack
+    from cltex.raster_visibility import uv_view
     mesh = M.torus(major_segments=24, minor_segments=12)
-    uvc = mesh.uv[mesh.faces]
-    sx, sy = uvc[..., 0] * 64, (1 - uvc[..., 1]) * 64
-    winner, _ = raster._raster(sx, sy, 64, 64)
-    ox, oy = raster._origins(sx, sy, 64, 64)
-    view = raster._View(winner, np.arange(len(mesh.faces)), raster._lambda_coeffs(sx, sy), ox,
-                        oy, 64, 64, raster._UV, np.zeros(3), np.zeros(3))
-    frame = raster._stack([view])
-    items = raster._items(frame)
-    got = raster._resolve(mesh, frame, items, footprint=True, runtime=runtime)
-    ref = raster._resolve_reference(mesh, frame, items)
+    view, _ = uv_view(mesh, 64, 64)
+    frame = stack([view])
+    items = frame.items()
+    got = raster.attributes(mesh, frame, items, footprint=True, runtime=runtime)
+    ref = resolve_reference(mesh, frame, items)
     for name in ("position", "normal", "uv", "bary", "duv_dx", "dp_dy"):
         assert np.abs(got[name] - ref[name]).max() < 2e-5, name
     np.testing.assert_array_equal(got["view_dir"], got["normal"])
@@ -348,7 +345,7 @@ def test_span_scan_equals_bounding_box_scan():
     """Wide triangles are scanned by row spans: the same pixels as testing every pixel of
     the bounding box, bit for bit, including nearly horizontal and vertical edges (whose
     first guess is wrong and found again by bisection) and pixel centres on edges."""
-    from cltex import raster
+    from cltex.raster_scan import scan
     rng = np.random.default_rng(7)
     w = h = 48
     tris = [rng.uniform(-10, 58, (40, 3, 2)),                         # big, overlapping
@@ -359,19 +356,14 @@ def test_span_scan_equals_bounding_box_scan():
     sx = np.concatenate([t[..., 0] for t in tris])
     sy = np.concatenate([t[..., 1] for t in tris])
     depth = rng.uniform(-1, 1, (len(sx), 3)) * [0.01, 0.01, 1]
-    old = raster.SPAN_WIDTH
-    try:
-        raster.SPAN_WIDTH = 10 ** 9  # every triangle through the bounding-box test
-        box, cov_box = raster._raster(sx, sy, w, h, depth=depth, count=True)
-        raster.SPAN_WIDTH = 1        # every triangle through row spans
-        span, cov_span = raster._raster(sx, sy, w, h, depth=depth, count=True)
-    finally:
-        raster.SPAN_WIDTH = old
+    # every triangle through the bounding-box test, then every one through row spans
+    box, cov_box = scan(sx, sy, w, h, depth=depth, count=True, span_width=10 ** 9)
+    span, cov_span = scan(sx, sy, w, h, depth=depth, count=True, span_width=1)
     np.testing.assert_array_equal(box, span)
     np.testing.assert_array_equal(cov_box, cov_span)
     # the two right triangles of the square share their diagonal: covered exactly once
     sq = slice(len(sx) - 2, len(sx))
-    _, cover = raster._raster(sx[sq], sy[sq], w, h, count=True)
+    _, cover = scan(sx[sq], sy[sq], w, h, count=True)
     assert cover.reshape(h, w)[:40, :40].max() == 1 and cover.reshape(h, w)[:40, :40].min() == 1
 
 
@@ -391,11 +383,9 @@ def test_stacked_views_equal_separate_views(runtime):
     from cltex import raster
     mesh = M.uv_sphere(segments=32, rings=16)
     cams = [Camera(eye=(0.0, -3.0, 0.5)), Camera(eye=(0.0, -3.0, 0.5), target=(0.8, 0.0, 0.2))]
-    near = raster._near(mesh, None)
-    views = [raster._view(mesh, c, 40, 30, near=near) for c in cams]
-    frame = raster._stack(views)
+    frame = raster.visibility(mesh, cams, 40, 30)
     assert frame.height == 2 * 30 + 1 and not (frame.winner[30 * 40:31 * 40] >= 0).any()
-    ch = raster._resolve(mesh, frame, raster._items(frame), runtime=runtime)
+    ch = raster.attributes(mesh, frame, runtime=runtime)
     for c, r in zip(cams, frame.rows):
         gb, _ = rasterize(mesh, c, 40, 30, runtime=runtime)
         for name in ("position", "normal", "uv", "p_u", "view_dir", "depth", "mask"):

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from cltex import envmap, raster
-from cltex.gbuffer import Camera
+from cltex.camera import Camera, pixel_rays
 from cltex.render import ENV_FROM_WORLD, _FACE_AXES, capture_cube, prepare, render_scene, shade_view
+from cltex.render_prepare import scene_mesh
 from cltex.scene import CameraSpec, MaterialSpec, ObjectSpec, Scene, default_scene
 
 
@@ -24,7 +25,7 @@ def test_cube_face_cameras_match_opengl_texel_directions():
     for face, (fwd, up) in enumerate(_FACE_AXES):
         cam = Camera(eye=(0, 0, 0), target=tuple(world_from_env @ np.array(fwd, float)),
                      up=tuple(world_from_env @ -np.array(up, float)), fov=90.0)
-        _, dirs = raster.pixel_rays(cam, n, n)
+        _, dirs = pixel_rays(cam, n, n)
         got = dirs[::-1] @ ENV_FROM_WORLD.T
         np.testing.assert_allclose(got, want[face], atol=1e-9, err_msg=f"face {face}")
 
@@ -108,22 +109,24 @@ def test_capture_is_cached_for_a_static_scene(runtime):
 def test_backface_culling_of_closed_objects_is_exact():
     """Seen from outside, a closed object's back faces never win the z-test: culling them
     leaves every pixel's triangle as it was."""
-    from cltex.render import _scene_mesh, _visible_faces
+    from cltex.render import _cull_faces
     scene = default_scene()
     prep = prepare(scene)
-    sm = _scene_mesh(prep)
+    sm = scene_mesh(prep)
     cam = Camera(eye=scene.camera.eye, target=scene.camera.target, up=scene.camera.up,
                  fov=scene.camera.fov)
-    near = raster._near(sm.mesh, None)
-    faces = _visible_faces(sm, [0, 1, 2], np.asarray(cam.eye, float), near)
-    assert len(faces) < 0.6 * len(sm.mesh.faces)  # the spheres' back halves are gone
-    culled = raster._view(sm.mesh, cam, 160, 160, near=near, faces=faces)
-    full = raster._view(sm.mesh, cam, 160, 160, near=near)
-    ids = lambda v: np.where(v.winner >= 0, v.face[np.maximum(v.winner, 0)], -1)
-    np.testing.assert_array_equal(ids(culled), ids(full))
+    near = raster.near_distance(sm.mesh)
+    cull = _cull_faces(sm, np.asarray(cam.eye, float), near)
+    closed = sm.closed[sm.face_object]  # the spheres, not the floor plane
+    np.testing.assert_array_equal(cull, closed)  # the eye is outside every closed object
+    culled = raster.visibility(sm.mesh, [cam], 160, 160, cull_backfaces=cull)
+    full = raster.visibility(sm.mesh, [cam], 160, 160)
+    # ... and the spheres' back halves are gone
+    assert len(np.unique(culled.face)) < 0.6 * len(sm.mesh.faces)
+    np.testing.assert_array_equal(culled.pixel_faces(), full.pixel_faces())
     # an eye inside an object's bounding box culls nothing of it
-    inside = _visible_faces(sm, [0, 1, 2], np.asarray(scene.objects[0].translate, float), near)
-    assert np.all(np.isin(np.flatnonzero(sm.face_object == 0), inside))
+    inside = _cull_faces(sm, np.asarray(scene.objects[0].translate, float), near)
+    assert not inside[sm.face_object == 0].any()
 
 
 def test_bump_on_the_object_box_equals_the_whole_frame(runtime):
@@ -131,7 +134,7 @@ def test_bump_on_the_object_box_equals_the_whole_frame(runtime):
     on the whole frame with the object's mask (the screen-space fallback at the poles
     reads neighbours, which outside the box are never the object's)."""
     from cltex.bump import NoiseHeight, perturb_normals
-    from cltex.render import _bumped_normals, _noise, _scene_mesh, _visibility
+    from cltex.render import _bumped_normals, _visibility, noise_settings
     scene = default_scene()
     prep = prepare(scene)
     orange = next(i for i, o in enumerate(scene.objects) if o.material == "orange")
@@ -140,12 +143,12 @@ def test_bump_on_the_object_box_equals_the_whole_frame(runtime):
     canvas = _visibility(prep, [cam], 96, 80)
     pix = dict(canvas.lists)[orange]
     mat = prep.materials[orange]
-    mesh = _scene_mesh(prep).mesh
-    got = _bumped_normals(mat, mesh, canvas.frame, canvas.obj, orange, pix, runtime)
+    mesh = scene_mesh(prep).mesh
+    got = _bumped_normals(prep, mat, mesh, canvas, orange, pix, runtime)
     gb, _ = raster.rasterize(mesh, cam, 96, 80, runtime=runtime)
     sel = (canvas.obj == orange).reshape(80, 96)
     full = perturb_normals(replace(gb, mask=sel.astype(np.float32)),
-                           NoiseHeight(_noise(mat.bump_noise)), scheme="analytic",
+                           NoiseHeight(noise_settings(mat.bump_noise)), scheme="analytic",
                            strength=mat.bump_strength, face_viewer=True, runtime=runtime)
     np.testing.assert_allclose(got, full[sel], atol=1e-6)
 

@@ -1,0 +1,142 @@
+"""What a scene material says per pixel: the albedo and the bump height source.
+
+Albedo (``material_albedo``), linear RGB, by the first of these the material sets:
+
+* ``albedo_image``: an sRGB image (PNG, JPEG, ... through ``imageio.read_image``; gray is
+  used for all three channels, alpha is ignored) sampled at the pixel's uv, bilinearly
+  with repeat wrapping (``bump.sample``: texel (r, c) at u = (c + 1/2) / w,
+  v = 1 - (r + 1/2) / h), filtered in sRGB and then decoded (``color.srgb_to_linear``):
+  the bake's ``source = "image"`` rule;
+* ``albedo_noise``: a + t (b - a) with (a, b) = ``albedo_colors`` and
+  t = ``color.noise_to_unit(N(p), pattern)`` of the noise at the world position p
+  ((N + 1) / 2 for fBm, N for the other patterns, clipped to [0, 1]), band-limited to
+  the pixel footprint when one is given;
+* ``albedo``: the constant.
+
+Bump (``bump_source``), by the first of these the material sets, displacing the surface
+by ``bump_strength`` world units per unit of height (``bump.perturb_normals``):
+
+* ``bump_image``: a height image (``bump.load_height``: 8/16-bit PNG scaled to [0, 1],
+  colour reduced to luma; float TIFF or .npy as stored) sampled at uv, bilinear with
+  repeat wrapping, central differences per unit of u and v;
+* ``bump_noise``: the noise at the world position with its analytic gradient
+  (``bump.NoiseHeight``).
+
+No bump when ``bump_strength`` is 0.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from .color import noise_to_unit, srgb_to_linear
+from .errors import InputError
+from .noise import Noise, noise_at
+from .scene import MaterialSpec, NoiseSpec
+
+IMAGE_FILTER, IMAGE_WRAP = "bilinear", "repeat"   # how both image keys are sampled at uv
+BUMP_IMAGE_SCHEME = "central"                     # derivatives of a bump image
+
+__all__ = ["noise_settings", "material_albedo", "image_albedo", "load_albedo_image",
+           "load_bump_image", "has_bump", "bump_source", "file_key", "IMAGE_FILTER",
+           "IMAGE_WRAP", "BUMP_IMAGE_SCHEME"]
+
+
+def noise_settings(spec: NoiseSpec) -> Noise:
+    """The ``cltex.Noise`` of a scene file's noise table (``scene.NoiseSpec``): the same
+    fields, with ``pattern_frequency`` and ``distortion`` left at the pattern's defaults
+    where the spec holds a negative value (its "unset")."""
+    extra = {}
+    if spec.pattern_frequency >= 0:
+        extra["pattern_frequency"] = spec.pattern_frequency
+    if spec.distortion >= 0:
+        extra["distortion"] = spec.distortion
+    return Noise(pattern=spec.pattern, octaves=spec.octaves, frequency=spec.frequency,
+                 lacunarity=spec.lacunarity, gain=spec.gain, seed=spec.seed, **extra)
+
+
+def _frozen(arr: np.ndarray) -> np.ndarray:
+    """``arr`` made read-only, so that device caches may keep its upload by identity."""
+    arr.setflags(write=False)
+    return arr
+
+
+def load_albedo_image(path) -> np.ndarray:
+    """An ``albedo_image`` file as (h, w, 3) float32 sRGB values in [0, 1], read-only
+    (gray images are repeated over the three channels, alpha is dropped)."""
+    from .imageio import read_image
+
+    img = read_image(path)
+    img = np.repeat(img[..., None], 3, -1) if img.ndim == 2 else img[..., :3]
+    if img.shape[2] < 3:
+        img = np.repeat(img[..., :1], 3, -1)
+    return _frozen(np.ascontiguousarray(img, np.float32))
+
+
+def load_bump_image(path) -> np.ndarray:
+    """A ``bump_image`` file as an (h, w) float32 height array, read-only
+    (``bump.load_height``)."""
+    from .bump import load_height
+
+    return _frozen(np.array(load_height(path), np.float32))
+
+
+def image_albedo(image, uv) -> np.ndarray:
+    """(N, 3) float32 linear albedo of an sRGB ``image`` (h, w, 3) at texture coordinates
+    ``uv`` (N, 2): each channel sampled bilinearly with repeat wrapping in sRGB, then
+    decoded (IEC 61966-2-1)."""
+    from .bump import sample
+
+    uv = np.asarray(uv, np.float64)
+    rgb = np.stack([sample(image[..., c], uv[:, 0], uv[:, 1], filter=IMAGE_FILTER,
+                           wrap=IMAGE_WRAP) for c in range(3)], -1)
+    return srgb_to_linear(rgb).astype(np.float32)
+
+
+def material_albedo(mat: MaterialSpec, positions: np.ndarray, runtime, footprint=None, *,
+                    uv=None, image=None) -> np.ndarray:
+    """(N, 3) float32 linear albedo of material ``mat`` (module docstring for the rule).
+
+    positions : (N, 3) world positions (the noise albedo's domain)
+    runtime   : the OpenCL runtime of the noise kernel
+    footprint : (N,) the pixels' world-space size: band-limits a noise albedo (no octave
+                finer than the pixel: ``noise_at(footprint=)``); None: every octave
+    uv        : (N, 2) texture coordinates; needed when ``mat.albedo_image`` is set
+    image     : that image already loaded (``load_albedo_image``); None reads the file
+    """
+    if mat.albedo_image:
+        if uv is None:
+            raise InputError(f"albedo_image: {mat.albedo_image} needs the pixels' uv")
+        return image_albedo(load_albedo_image(mat.albedo_image) if image is None else image, uv)
+    if mat.albedo_noise is None:
+        return np.broadcast_to(np.asarray(mat.albedo, np.float32), positions.shape).copy()
+    noise = noise_settings(mat.albedo_noise)
+    t = noise_at(np.asarray(positions, np.float32), noise, footprint=footprint, runtime=runtime)
+    t = noise_to_unit(np.asarray(t, np.float32), noise.pattern)[:, None]
+    a, b = (np.asarray(c, np.float32) for c in mat.albedo_colors)
+    return a + t * (b - a)
+
+
+def has_bump(mat: MaterialSpec) -> bool:
+    """True when the material bumps its normals (a bump image or noise, strength > 0)."""
+    return bool(mat.bump_image or mat.bump_noise is not None) and mat.bump_strength > 0
+
+
+def bump_source(mat: MaterialSpec, image=None):
+    """(height, scheme) for ``bump.perturb_normals``: the bump image's (h, w) height array
+    (``image`` if already loaded, else read) with central differences, or the noise's
+    ``NoiseHeight`` with its analytic gradient."""
+    from .bump import NoiseHeight
+
+    if mat.bump_image:
+        return (load_bump_image(mat.bump_image) if image is None else image), BUMP_IMAGE_SCHEME
+    return NoiseHeight(noise_settings(mat.bump_noise)), "analytic"
+
+
+def file_key(path) -> tuple:
+    """A cache key for an image file: its path, modification time and size (a file
+    rewritten between two renders of one prepared scene is read again)."""
+    st = os.stat(path)
+    return (os.fspath(path), st.st_mtime_ns, st.st_size)

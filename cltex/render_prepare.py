@@ -1,0 +1,137 @@
+"""A scene made ready to render: world meshes, materials, lights, environment, and the one
+mesh that every view of the scene rasterises.
+
+World space is right-handed with +Z up. An object's mesh is a primitive of unit size (or a
+mesh file) under ``transform_matrix``: scale, then rotate about x, y, z, then translate.
+All objects are concatenated into one ``SceneMesh`` per prepared scene, so that its
+tangents and the rasteriser's device tables are made once for every view.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import envmap, mesh as meshes
+from .errors import InputError
+from .scene import PRIMITIVES, MaterialSpec, ObjectSpec, Scene
+
+DEFAULT_MATERIAL = MaterialSpec()
+# primitives that are closed surfaces (outward faces): seen from outside, their back faces
+# are always hidden behind front faces, so visibility can skip them
+CLOSED_PRIMITIVES = ("sphere", "icosphere", "torus", "box", "cylinder")
+
+__all__ = ["DEFAULT_MATERIAL", "CLOSED_PRIMITIVES", "Prepared", "SceneMesh", "transform_matrix",
+           "object_mesh", "environment", "prepare", "prepare_meshes", "scene_mesh"]
+
+
+def transform_matrix(obj: ObjectSpec) -> np.ndarray:
+    """World-from-object 4x4: scale, then rotate about x, y, z (degrees), then translate."""
+    s = np.broadcast_to(np.asarray(obj.scale, np.float64), (3,))
+    rx, ry, rz = (math.radians(a) for a in obj.rotate)
+    cx, sx, cy, sy, cz, sz = math.cos(rx), math.sin(rx), math.cos(ry), math.sin(ry), math.cos(rz), math.sin(rz)
+    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    m = np.eye(4)
+    m[:3, :3] = Rz @ Ry @ Rx @ np.diag(s)
+    m[:3, 3] = obj.translate
+    return m
+
+
+def object_mesh(obj: ObjectSpec) -> meshes.Mesh:
+    """The object's mesh in world space (a primitive of unit size, or a mesh file)."""
+    if obj.mesh in PRIMITIVES:
+        base = {"sphere": lambda: meshes.uv_sphere(segments=96, rings=48),
+                "icosphere": lambda: meshes.ico_sphere(subdivisions=4),
+                "torus": lambda: meshes.torus(),
+                "plane": lambda: meshes.plane(),
+                "box": lambda: meshes.box(),
+                "cylinder": lambda: meshes.cylinder()}[obj.mesh]()
+    else:
+        base = meshes.load_mesh(obj.mesh)
+    return base.transformed(transform_matrix(obj))
+
+
+def environment(scene: Scene) -> envmap.EnvMap:
+    """The scene's environment map: the file it names, or the procedural sky or room."""
+    spec = scene.environment
+    if spec.kind == "file":
+        return envmap.load(spec.file, spec.layout or None)
+    return envmap.procedural(spec.kind, spec.size)
+
+
+def _lights(scene: Scene):
+    from .shade import Light
+
+    return tuple(Light(l.kind, l.vector, l.color) for l in scene.lights)
+
+
+@dataclass
+class Prepared:
+    """A scene made ready to render: world meshes per object, materials, environment.
+    ``cache`` holds what the renders of this scene share (concatenated scene meshes, the
+    captured cube maps, the materials' images): keyed by everything they depend on, so a changed object, mesh or
+    environment misses the cache instead of reading a stale entry."""
+
+    scene: Scene
+    objects: list
+    meshes: list
+    materials: list
+    env: envmap.EnvMap
+    lights: tuple
+    cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+
+def prepare(scene: Scene) -> Prepared:
+    """The scene's world meshes, materials, lights and environment, ready to render."""
+    prep = prepare_meshes(scene)
+    prep.env = environment(scene)
+    return prep
+
+
+def prepare_meshes(scene: Scene) -> Prepared:
+    """``prepare`` without the environment (``env`` None until it is set)."""
+    if not scene.objects:
+        raise InputError(f"{scene.source}: objects: the scene has no objects")
+    mats = [scene.materials.get(o.material, DEFAULT_MATERIAL) for o in scene.objects]
+    return Prepared(scene, list(scene.objects), [object_mesh(o) for o in scene.objects], mats,
+                    None, _lights(scene))
+
+
+@dataclass(frozen=True, eq=False)
+class SceneMesh:
+    """All objects' world meshes as one mesh, made once per prepared scene: its tangents,
+    corner tables and their device copy then serve every view. ``face_object`` (F,) the
+    object of each face; ``closed`` (objects,) bool; ``lo``, ``hi`` (objects, 3) bounds."""
+
+    mesh: meshes.Mesh
+    face_object: np.ndarray
+    closed: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+
+_SCENE_MESH_LOCK = threading.Lock()
+
+
+def scene_mesh(prep: Prepared) -> SceneMesh:
+    """The ``SceneMesh`` of ``prep``, made on first use and kept in ``prep.cache``."""
+    key = ("mesh", tuple(id(m) for m in prep.meshes), tuple(o.mesh for o in prep.objects))
+    with _SCENE_MESH_LOCK:  # made once even when two views ask at the same time
+        return prep.cache.get(key) or _make_scene_mesh(prep, key)
+
+
+def _make_scene_mesh(prep: Prepared, key) -> SceneMesh:
+    parts = prep.meshes
+    mesh = meshes.concatenate(parts)
+    mesh.tangents  # computed once here, reused by every view
+    got = SceneMesh(mesh, np.repeat(np.arange(len(parts)), [len(m.faces) for m in parts]),
+                     np.array([o.mesh in CLOSED_PRIMITIVES for o in prep.objects]),
+                     np.array([m.vertices.min(0) for m in parts]),
+                     np.array([m.vertices.max(0) for m in parts]))
+    prep.cache[key] = got
+    return got
