@@ -13,6 +13,9 @@ Pipeline for one view (``shade_view``):
      light), then (1 - reflectivity) of that plus the environment from
      ``reflect.reflect_shade``: along r = 2 (n . v) n - v (mirror), or refracted and
      reflected with Schlick's Fresnel for glass (``ior`` > 0);
+     The material keys of a scene file ([materials.NAME]: albedo, albedo_noise,
+     albedo_colors, albedo_image, bump_noise, bump_image, bump_strength, ...) mean what
+     ``cltex.render_material``'s docstring says;
   4. the environment along the camera ray where nothing was hit (skybox), misses only;
   5. resolve supersampling, encode sRGB (IEC 61966-2-1).
 

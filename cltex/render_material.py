@@ -138,5 +138,8 @@ def bump_source(mat: MaterialSpec, image=None):
 def file_key(path) -> tuple:
     """A cache key for an image file: its path, modification time and size (a file
     rewritten between two renders of one prepared scene is read again)."""
-    st = os.stat(path)
+    try:
+        st = os.stat(path)
+    except OSError:
+        raise InputError(f"{path}: image file not found") from None
     return (os.fspath(path), st.st_mtime_ns, st.st_size)

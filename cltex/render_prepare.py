@@ -10,6 +10,7 @@ tangents and the rasteriser's device tables are made once for every view.
 from __future__ import annotations
 
 import math
+import os
 import threading
 from dataclasses import dataclass, field
 
@@ -94,10 +95,17 @@ def prepare(scene: Scene) -> Prepared:
 
 
 def prepare_meshes(scene: Scene) -> Prepared:
-    """``prepare`` without the environment (``env`` None until it is set)."""
+    """``prepare`` without the environment (``env`` None until it is set). The image files
+    the objects' materials name must exist (they are read when first rendered)."""
     if not scene.objects:
         raise InputError(f"{scene.source}: objects: the scene has no objects")
     mats = [scene.materials.get(o.material, DEFAULT_MATERIAL) for o in scene.objects]
+    for o, mat in zip(scene.objects, mats):
+        for key in ("albedo_image", "bump_image"):
+            path = getattr(mat, key)
+            if path and not os.path.isfile(path):
+                raise InputError(f"{scene.source}: materials.{o.material}.{key}: "
+                                 f"no such file {path}")
     return Prepared(scene, list(scene.objects), [object_mesh(o) for o in scene.objects], mats,
                     None, _lights(scene))
 

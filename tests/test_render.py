@@ -9,7 +9,8 @@ from cltex import envmap, raster
 from cltex.camera import Camera, pixel_rays
 from cltex.render import ENV_FROM_WORLD, _FACE_AXES, capture_cube, prepare, render_scene, shade_view
 from cltex.render_prepare import scene_mesh
-from cltex.scene import CameraSpec, MaterialSpec, ObjectSpec, Scene, default_scene
+from cltex.scene import (CameraSpec, EnvironmentSpec, MaterialSpec, NoiseSpec, ObjectSpec, Scene,
+                         default_scene)
 
 
 def small(scene, width=64):
@@ -165,3 +166,137 @@ def test_capture_size_follows_what_the_frame_shows():
     sizes = [capture_size(m, cam, h, 4096) for h in (256, 512, 1024, 2048)]
     assert sizes == [sizes[0] * 2 ** k for k in range(4)]
     assert capture_size(m, cam, 8192, 256) == 256 and capture_size(m, cam, 8, 256) == 16
+
+
+# ------------------------------------------------- albedo_image and bump_image, baked vs live
+
+_TEX = (1024, 512)   # the baked textures: 2 x 1 like the sphere's uv layout
+
+
+def _sphere_scene(mat, width=160):
+    obj = ObjectSpec(mesh="sphere", material="m", scale=0.9)
+    return Scene(camera=CameraSpec(eye=(0.3, -3.2, 1.1), target=(0, 0, 0), fov=38, width=width),
+                 environment=EnvironmentSpec(size=16), materials={"m": mat}, objects=(obj,))
+
+
+def _linear_view(scene, runtime):
+    """Linear RGB (H, W, 3) and the aux channels of the scene's camera view."""
+    c = scene.camera
+    aux = {}
+    img = shade_view(prepare(scene), Camera(c.eye, c.target, c.up, c.fov), c.width, c.width,
+                     runtime=runtime, aux=aux)
+    return img, aux
+
+
+def _baked_uv_gbuffer(scene):
+    """The uv G-buffer of the scene's sphere as rendered (world space), texel positions
+    hit everywhere (the margin fills the gaps at the poles)."""
+    from cltex.render import object_mesh
+    gb, _ = raster.uv_gbuffer(object_mesh(scene.objects[0]), *_TEX, margin=4)
+    return gb, gb.mask > 0.5
+
+
+def test_albedo_image_equals_the_noise_it_was_baked_from(tmp_path, runtime):
+    """A noise albedo baked onto the sphere's uv layout (8-bit sRGB PNG) and rendered as
+    ``albedo_image`` gives the render of the noise material itself, within what 8-bit
+    quantisation and bilinear filtering allow.
+
+    Tolerance: quantisation moves a texel by at most 0.5 / 255 in sRGB, i.e. by
+    q = 0.5 / 255 x (the sRGB decode's slope at the texture's brightest value) ~ 0.0045 in
+    linear albedo; bilinear filtering of the 1024 x 512 texture adds 2.5e-4 here (measured
+    with a float texture), allowed 1e-3. Measured together: 0.0031 at most. The shaded
+    difference is the albedo's times the irradiance (ambient + the light's colour, <= 1.38):
+    measured 0.0037 at most in linear RGB. Grazing pixels (n . v <= 0.2) are left out: the
+    live noise is band-limited to the pixel footprint there, the texture is not mip-mapped."""
+    from cltex.color import linear_to_srgb
+    from cltex.imageio import write_image
+    from cltex.render import material_albedo
+    from cltex.render_material import image_albedo, load_albedo_image
+
+    mat = MaterialSpec(albedo_noise=NoiseSpec(octaves=3, frequency=2.0, seed=3),
+                       albedo_colors=((0.1, 0.3, 0.6), (0.9, 0.7, 0.2)))
+    scene = _sphere_scene(mat)
+    ugb, hit = _baked_uv_gbuffer(scene)
+    assert hit.all()
+    albedo = material_albedo(mat, ugb.position.reshape(-1, 3), runtime).reshape(ugb.shape + (3,))
+    png = tmp_path / "albedo.png"
+    write_image(png, linear_to_srgb(albedo), bits=8)
+    live, aux = _linear_view(scene, runtime)
+    baked, _ = _linear_view(_sphere_scene(MaterialSpec(albedo_image=str(png))), runtime)
+    gb = aux["gbuffer"]
+    sel = (gb.mask > 0.5) & (np.sum(gb.normal * gb.view_dir, -1) > 0.2)
+    assert sel.sum() > 10000
+    top = float(linear_to_srgb(albedo).max())
+    q = 0.5 / 255 * 2.4 / 1.055 * ((top + 0.055) / 1.055) ** 1.4
+    tol = q + 1e-3
+    # the albedo itself, at the render's pixels: the image at uv against the noise at p
+    got = image_albedo(load_albedo_image(png), gb.uv[sel])
+    want = material_albedo(mat, gb.position[sel], runtime)
+    assert np.abs(got - want).max() <= tol, (np.abs(got - want).max(), tol)
+    # the shaded pixels
+    irradiance = 0.03 + max(scene.lights[0].color)
+    err = np.abs(baked - live)[sel]
+    assert err.max() <= tol * irradiance, (err.max(), tol * irradiance)
+    # the key is read: a constant albedo renders far from it
+    flat, _ = _linear_view(_sphere_scene(MaterialSpec(albedo=(0.5, 0.5, 0.5))), runtime)
+    assert np.abs(flat - baked)[sel].mean() > 5 * tol * irradiance
+
+
+@pytest.mark.parametrize("fmt", ["tif", "png16"])
+def test_bump_image_equals_the_noise_height_it_was_baked_from(fmt, tmp_path, runtime):
+    """A noise height baked onto the sphere's uv layout and used as ``bump_image`` bends
+    the normals as the ``bump_noise`` of that noise does (analytic gradient).
+
+    A float TIFF is read as stored; a 16-bit PNG holds (h + 1) / 2 in [0, 1], so it takes
+    twice the strength. The image's derivatives are central differences of the bilinear
+    1024 x 512 texture: measured 0.06 degrees median, 0.3 degrees at the 99th percentile
+    and 0.71 at most from the analytic normals (allowed 0.2, 0.6 and 1.5), against the
+    bump's own 3.9 degrees median (the bump is there). Grazing pixels are left out."""
+    from cltex.bump import angle_deg
+    from cltex.imageio import write_image
+    from cltex.noise import noise_at
+    from cltex.render import noise_settings
+
+    bump = NoiseSpec(octaves=2, frequency=3.0, seed=5)
+    mat = MaterialSpec(bump_noise=bump, bump_strength=0.03)
+    scene = _sphere_scene(mat)
+    ugb, hit = _baked_uv_gbuffer(scene)
+    h = noise_at(ugb.position.reshape(-1, 3), noise_settings(bump), runtime=runtime)
+    h = np.asarray(h, np.float32).reshape(ugb.shape)
+    path = tmp_path / f"height.{fmt[:3]}"
+    if fmt == "tif":
+        write_image(path, h)
+        strength = mat.bump_strength
+    else:
+        write_image(path, (h + 1) / 2, bits=16)
+        strength = 2 * mat.bump_strength
+    _, live = _linear_view(scene, runtime)
+    image = MaterialSpec(bump_image=str(path), bump_strength=strength)
+    _, baked = _linear_view(_sphere_scene(image), runtime)
+    gb = live["gbuffer"]
+    sel = (gb.mask > 0.5) & (np.sum(gb.normal * gb.view_dir, -1) > 0.2)
+    ang = angle_deg(live["normals"][sel], baked["normals"][sel])
+    assert np.median(ang) < 0.2 and np.percentile(ang, 99) < 0.6 and ang.max() < 1.5, (
+        np.median(ang), np.percentile(ang, 99), ang.max())
+    assert np.median(angle_deg(live["normals"][sel], gb.normal[sel])) > 2.0
+
+
+def test_image_keys_take_precedence_and_name_their_file(tmp_path, runtime):
+    """An image key wins over the noise of the same material (the bake's rule for
+    ``source = ""``); a missing image fails naming the file."""
+    from cltex.errors import InputError
+    from cltex.imageio import write_image
+    from cltex.render import material_albedo
+
+    png = tmp_path / "red.png"
+    write_image(png, np.broadcast_to(np.array([1.0, 0.0, 0.0]), (4, 8, 3)))
+    mat = MaterialSpec(albedo_noise=NoiseSpec(), albedo_image=str(png))
+    pts = np.zeros((5, 3), np.float32)
+    uv = np.full((5, 2), 0.3, np.float32)
+    np.testing.assert_array_equal(material_albedo(mat, pts, runtime, uv=uv),
+                                  np.broadcast_to(np.float32([1, 0, 0]), (5, 3)))
+    with pytest.raises(InputError, match="uv"):
+        material_albedo(mat, pts, runtime)
+    missing = _sphere_scene(MaterialSpec(bump_image=str(tmp_path / "none.png")), width=16)
+    with pytest.raises(InputError, match="materials.m.bump_image: no such file .*none.png"):
+        render_scene(missing, runtime=runtime)
