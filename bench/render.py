@@ -37,7 +37,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
-from render_gbuffer import median_run as _median_run  # noqa: E402  one timing helper for both
+from render_gbuffer import median_run  # noqa: E402  one timing helper for both
 
 
 def gbuffer_100k(size: int, repeat: int) -> None:
@@ -60,7 +60,7 @@ def gbuffer_100k(size: int, repeat: int) -> None:
     if "footprint" not in inspect.signature(rasterize).parameters:  # an older checkout
         variants = [("all channels", {}), ("cull", {"cull_backfaces": True})]
     for name, kw in variants:
-        t = _median_run(lambda d: rasterize(mesh, cam, size, timings=d, **kw), repeat)
+        t = median_run(lambda d: rasterize(mesh, cam, size, timings=d, **kw), repeat)
         cells = " | ".join(f"{1e3 * t.get(k, 0.0):.0f}" for k in stages + ("total_s", "cpu_s"))
         print(f"| {name} | {t.get('candidates', 0):,.0f} | {cells} |")
     print()
@@ -111,7 +111,7 @@ def startup() -> float:
 def breakdown(size: int) -> None:
     import pyopencl as cl
 
-    from cltex import envmap, imageio, raster, render, runtime, shade
+    from cltex import bump, color, envmap, imageio, raster, render, render_material, runtime, shade
     from cltex.scene import default_scene
     from dataclasses import replace
 
@@ -149,21 +149,22 @@ def breakdown(size: int) -> None:
     record("enqueue_nd_range_kernel", "kernels")
     record("enqueue_copy", "transfers")
     record("enqueue_map_buffer", "transfers")
+    # public names only, patched where the renderer looks them up at call time
     wrap(render, "prepare", "prepare (meshes, procedural environment)")
-    wrap(render, "_prepare_meshes", "prepare: meshes")
+    wrap(render, "prepare_meshes", "prepare: meshes")
     wrap(render, "environment", "prepare: procedural environment")
     wrap(runtime.Runtime, "program", "kernel builds (warm caches)")
     wrap(runtime.Runtime, "to_device", "host copies into device buffers")
-    wrap(raster, "_view", "visibility (NumPy)")
+    wrap(raster, "visibility", "visibility (NumPy)")
     wrap(raster, "rasterize", "rasterize (old path)")
-    wrap(raster, "_resolve", "attributes (gbuffer.cl + its uploads)")
-    wrap(render, "_bumped_normals", "bump (G-buffer box + perturb_normals)")
-    wrap(render, "_albedo", "albedo (noise kernels)")
+    wrap(raster, "attributes", "attributes (gbuffer.cl + its uploads)")
+    wrap(bump, "perturb_normals", "bump (perturb_normals)")
+    wrap(render_material, "material_albedo", "albedo (noise kernels)")
     wrap(shade, "shade", "shade (Blinn-Phong kernel)")
     from cltex import reflect
     wrap(reflect, "reflect_shade", "reflect (environment kernel)")
     wrap(envmap, "sample", "skybox (envmap.sample)")
-    wrap(shade, "srgb_encode", "sRGB encode (NumPy)")
+    wrap(color, "linear_to_srgb", "sRGB encode (NumPy)")
     wrap(imageio, "write_image", "PNG encode + write")
 
     sc = default_scene()

@@ -122,7 +122,7 @@ def unit_sphere_hits(d, eye):
 def sphere_gbuffer(width: int = 512, height: int | None = None, camera: Camera = Camera()) -> GBuffer:
     """G-buffer of the unit sphere at the origin seen by ``camera`` (ray-sphere hit).
 
-    Parametrisation (conventions.md section 3): p(u, v) = (cos 2 pi u sin pi v,
+    Parametrisation (docs/conventions.md section 3): p(u, v) = (cos 2 pi u sin pi v,
     sin 2 pi u sin pi v, -cos pi v), u = atan2(y, x) / 2 pi in [0, 1), v = acos(-z) / pi;
     the normal is p itself (outwards) and the tangents are exact. p_u vanishes at the poles.
     """

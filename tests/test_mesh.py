@@ -138,6 +138,25 @@ def test_mesh_errors():
         M.Mesh(v, [[0, 1, 2]], uv=np.zeros((2, 2)))
     with pytest.raises(InputError, match="segments"):
         M.torus(major_segments=2)
+    with pytest.raises(InputError, match=r"rings: expected an integer, got 2\.5"):
+        M.uv_sphere(rings=2.5)
+    with pytest.raises(InputError, match=r"subdivisions: expected an integer 0\.\.8, got 9"):
+        M.ico_sphere(subdivisions=9)
+
+
+def test_face_cross_and_scale_are_computed_once():
+    """``face_cross`` is public (raster culls with it), read-only and cached like ``scale``;
+    the primitives are still importable from cltex.mesh."""
+    from cltex import mesh_primitives
+
+    m = M.box()
+    fc = m.face_cross
+    assert fc is m.face_cross and not fc.flags.writeable
+    t = m.vertices[m.faces]
+    np.testing.assert_array_equal(fc, np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]))
+    np.testing.assert_allclose(m.areas, 0.5 * np.linalg.norm(fc, axis=1))
+    assert m.scale == pytest.approx(np.sqrt(3)) and "scale" in vars(m)
+    assert M.uv_sphere is mesh_primitives.uv_sphere and M.cylinder is mesh_primitives.cylinder
 
 
 # ----------------------------------------------------------------------------- loading

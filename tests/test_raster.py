@@ -231,6 +231,56 @@ def test_bad_arguments():
         rasterize(mesh, OrthoCamera(height=0.0), 16)
 
 
+def test_one_ray_generator():
+    """gbuffer.camera_rays, raster.pixel_rays and the renderer's float32 skybox rays are
+    one generator (cltex.camera.ray_directions): the old names give the same arrays, the
+    float32 subset in another frame points the same way."""
+    from cltex import camera, gbuffer, raster
+    assert gbuffer.Camera is camera.Camera and raster.OrthoCamera is camera.OrthoCamera
+    assert raster.pixel_rays is camera.pixel_rays and gbuffer.camera_rays is camera.camera_rays
+    o, d = pixel_rays(CAM, 33, 17)
+    d2, eye = gbuffer.camera_rays(CAM, 33, 17)
+    np.testing.assert_array_equal(d, d2)
+    np.testing.assert_array_equal(o, np.broadcast_to(eye, o.shape))
+    np.testing.assert_allclose(np.linalg.norm(d, axis=-1), 1, atol=1e-15)
+    frame = np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])
+    pix = np.array([0, 5, 33 * 17 - 1, 200])
+    d32 = camera.ray_directions(CAM, 33, 17, pixels=pix, frame=frame, normalize=False,
+                                dtype=np.float32)
+    assert d32.dtype == np.float32 and d32.shape == (4, 3)
+    want = d.reshape(-1, 3)[pix] @ frame.T
+    got = d32 / np.linalg.norm(d32, axis=-1, keepdims=True)
+    np.testing.assert_allclose(got, want, atol=1e-6)
+    ortho = OrthoCamera(eye=(2.0, -2.5, 1.5), target=(0, 0, 0), height=2.2)
+    o, d = pixel_rays(ortho, 8, 6)
+    _, fwd, right, up = ortho.basis()
+    np.testing.assert_array_equal(d, np.broadcast_to(fwd, d.shape))
+    np.testing.assert_allclose((o[0, 1] - o[0, 0]) @ right, 2.2 / 6, rtol=1e-12)
+    np.testing.assert_allclose((o[0, 0] - o[1, 0]) @ up, 2.2 / 6, rtol=1e-12)
+
+
+def test_visibility_checks_its_views():
+    from cltex import raster
+    mesh = M.box()
+    with pytest.raises(InputError, match="cameras: expected one eye"):
+        raster.visibility(mesh, [Camera(), Camera(eye=(0, -3, 1))], 8)
+    with pytest.raises(InputError, match="cameras: expected at least one camera"):
+        raster.visibility(mesh, [], 8)
+    with pytest.raises(InputError, match="cull_backfaces: expected 12 flags"):
+        raster.visibility(mesh, [Camera()], 8, cull_backfaces=np.ones(3, bool))
+    with pytest.raises(InputError, match="width: expected an integer 1..16384"):
+        raster.visibility(mesh, [Camera()], 0)
+    # a per-face cull mask culls those faces only
+    cam = Camera(eye=(0.3, -3.0, 1.0))
+    some = np.zeros(len(mesh.faces), bool)
+    some[:6] = True
+    faces = lambda f: set(np.unique(f.face).tolist())
+    full, part, every = (raster.visibility(mesh, [cam], 24, cull_backfaces=c)
+                         for c in (False, some, True))
+    assert faces(every) < faces(part) < faces(full)
+    assert faces(part) == faces(every) | (faces(full) - set(range(6)))
+
+
 def test_supersample_and_downsample():
     gb, _ = rasterize(M.uv_sphere(), Camera(), 32, 24, supersample=3)
     assert gb.shape == (72, 96)

@@ -19,7 +19,7 @@ def small(scene, width=64):
 
 def test_cube_face_cameras_match_opengl_texel_directions():
     """Each face camera, as capture_cube builds it (up negated, image flipped), must look
-    along exactly the OpenGL texel directions of that face (conventions.md section 2)."""
+    along exactly the OpenGL texel directions of that face (docs/conventions.md section 2)."""
     n = 8
     want = envmap.texel_directions("cube", n)  # (6, n, n, 3) in environment space
     world_from_env = ENV_FROM_WORLD.T
