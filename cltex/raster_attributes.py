@@ -14,8 +14,8 @@ corners. ``resolve_reference`` is the same phase in float64 NumPy: the reference
 kernel is tested against.
 
 Device data: the mesh's corner table (45, F) float32 is uploaded once per mesh and
-runtime through ``device.cached`` (keyed on the frozen Mesh's identity); the outputs are
-page-aligned host arrays the kernel writes in place (``device.host_result``).
+runtime through ``device.cached`` (keyed on the frozen Mesh's identity); the kernel writes
+its outputs in place into host arrays (``device.host_buffer``, ``device.read_back``).
 """
 
 from __future__ import annotations
@@ -173,11 +173,11 @@ def resolve(mesh, frame: Frame, pix, *, footprint=False, runtime=None) -> dict:
     rt = resolve_runtime(runtime)
     view = frame.views[0]
     kern = rt.kernel(KERNEL_FILE, "gbuffer_resolve", ("-DGB_FOOTPRINT",) if footprint else ())
-    out, bufs, finishes = {}, [], []
-    for k, c in _channels(footprint):
-        out[k], buf, finish = device.host_result(rt, (n, c) if c > 1 else n, np.float32)
-        bufs.append(buf)
-        finishes.append(finish)
+    # outputs in NumPy's own memory, written in place (CL_MEM_USE_HOST_PTR): they become
+    # the caller's G-buffer; page-aligned pooled arrays (device.host_result) were measured
+    # 60 ms slower per 1024^2 rasterize here (140 MB prefaulted on one thread)
+    out = {k: np.empty((n, c) if c > 1 else n, np.float32) for k, c in _channels(footprint)}
+    bufs = [device.host_buffer(rt, a, write=True) for a in out.values()]
     f32 = np.float32
     # every buffer stays referenced until the queue drains (set_args keeps no reference)
     ins = [rt.to_device(a) for a in (pix, frame.winner, frame.tri_i, frame.tri_q)]
@@ -185,8 +185,8 @@ def resolve(mesh, frame: Frame, pix, *, footprint=False, runtime=None) -> dict:
             _corner_buffer(rt, mesh), np.int32(len(mesh.faces)), np.int32(view.mode),
             *map(f32, view.eye), *map(f32, view.fwd), *bufs)
     device.enqueue(rt, kern, args, n, group=GROUP)
-    for finish in finishes:  # sync the host copies (no copy on a CPU device)
-        finish()
+    for buf, a in zip(bufs, out.values()):  # sync the host copies (no copy on a CPU device)
+        device.read_back(rt, buf, a)
     return out
 
 
