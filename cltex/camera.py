@@ -117,13 +117,15 @@ def ray_directions(camera, width: int, height: int | None = None, *, pixels=None
     if frame is not None:
         m = np.asarray(frame, np.float64)
         fwd, right, up = m @ fwd, m @ right, m @ up
+    if pixels is not None:
+        pixels = checks.array("pixels", pixels, ndim=1, kinds="iu")
     shape = (h, w) if pixels is None else (len(pixels),)
     if isinstance(camera, OrthoCamera):
         return np.broadcast_to(fwd.astype(real), shape + (3,)).copy()
     if pixels is None:
         x, y = _plane_coords(camera, w, h, np.arange(h)[:, None], np.arange(w)[None, :])
     else:
-        x, y = _plane_coords(camera, w, h, *np.divmod(np.asarray(pixels), w))
+        x, y = _plane_coords(camera, w, h, *np.divmod(pixels, w))
     x, y = np.broadcast_to(x.astype(real), shape), np.broadcast_to(y.astype(real), shape)
     d = np.empty(shape + (3,), real)
     for k in range(3):

@@ -2,8 +2,8 @@
 
 Pixel convention (``cltex.gbuffer``): pixel (i, j) is sampled at its centre; in continuous
 screen coordinates (x right, y down, in pixels) the centre is (j + 1/2, i + 1/2). Cameras
-(``Camera``, ``OrthoCamera``) and their rays are ``cltex.camera``'s: a pixel of a
-``rasterize`` G-buffer is what the ray ``pixel_rays`` gives for it hits. UV space: x = u W,
+(``Camera``, ``OrthoCamera``) and their rays are ``cltex.camera``'s: a ``rasterize`` pixel
+shows the first surface the ray ``pixel_rays`` gives for it meets. UV space: x = u W,
 y = (1 - v) H, so row 0 is v = 1 (OpenGL textures, top row first).
 
 Two phases (Mitsuba's split of visibility from attributes), each a module of its own:
