@@ -159,7 +159,8 @@ def _fill_planar(rows: np.ndarray, out: np.ndarray, name: str) -> np.ndarray:
     the kernel as (0, 0, 0)) and squares overflow float32 past 1.8e19."""
     with np.errstate(over="ignore", invalid="ignore"):
         out[...] = rows.T
-    if not np.isfinite(np.add.reduce(out, axis=None, dtype=np.float64)):
+        total = np.add.reduce(out, axis=None, dtype=np.float64)
+    if not np.isfinite(total):
         if not np.isfinite(rows).all() or not np.isfinite(out).all():
             raise checks.fail(name, "finite values", "NaN or infinity")
     lo, hi = out.dtype.type(DIRECTION_MIN), out.dtype.type(DIRECTION_MAX)

@@ -68,9 +68,6 @@ _FACE_AXES = (
 )
 
 
-# the names bake.py imports today (to go once it uses noise_settings / material_albedo)
-_noise = noise_settings
-_albedo = material_albedo
 
 
 def _signed_permutation(m):

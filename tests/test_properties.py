@@ -61,7 +61,8 @@ def arrays(draw, shapes=None, dtypes=DTYPES, max_side: int = 6):
         shape = tuple(draw(st.integers(0, max_side)) if s is None else s for s in shape)
     n = int(np.prod(shape, dtype=np.int64))
     base = np.array(draw(_values(n)), np.float64).reshape(shape)
-    base = base * draw(st.sampled_from([1.0, 1.0, 1.0, 1e-44, 1e-40, 1e-30, 1e30, 1e38]))
+    with np.errstate(over="ignore", invalid="ignore"):
+        base = base * draw(st.sampled_from([1.0, 1.0, 1.0, 1e-44, 1e-40, 1e-30, 1e30, 1e38]))
     dtype = np.dtype(draw(st.sampled_from(dtypes)))
     with np.errstate(all="ignore"):
         if dtype.kind in "US":
