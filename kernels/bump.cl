@@ -352,9 +352,11 @@ __kernel void normal_map(__global const float *hgt, int w, int h, float su, floa
         float x = -su * dx, y = -sv * dy;
         float k2 = cltex_rsqrt(x * x + y * y + 1.0f);
         int o = rc + c;
-        rgb[o] = 0.5f + 0.5f * x * k2;                 /* planar: R, G, B planes of w h */
-        rgb[npix + o] = 0.5f + 0.5f * y * k2;
-        rgb[2 * npix + o] = 0.5f + 0.5f * k2;
+        /* planar: R, G, B planes of w h; clamped to [0, 1] (rounding reaches 1 + 1e-7) */
+        float cr = 0.5f + 0.5f * x * k2, cg = 0.5f + 0.5f * y * k2, cb = 0.5f + 0.5f * k2;
+        rgb[o] = cr < 0.0f ? 0.0f : (cr > 1.0f ? 1.0f : cr);
+        rgb[npix + o] = cg < 0.0f ? 0.0f : (cg > 1.0f ? 1.0f : cg);
+        rgb[2 * npix + o] = cb > 1.0f ? 1.0f : cb;
     }
 }
 

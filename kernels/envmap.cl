@@ -2,7 +2,7 @@
  * directions, and resampling from one projection into another.
  *
  * Formulas and conventions: cltex/envmap_reference.py (the float64 reference) and
- * shared/reference/conventions.md sections 2 and 4. In short:
+ * docs/conventions.md sections 2 and 4. In short:
  *   cube: faces +X -X +Y -Y +Z -Z; major axis picks the face (ties X > Y > Z, r >= 0 is +);
  *         s = (sc/|ma| + 1)/2, t = (tc/|ma| + 1)/2; row = floor(t N), column = floor(s N).
  *   lat-long "y_up": u = 1/2 + atan2(x, z)/(2 pi), v = 1/2 - atan2(y, hypot(x, z))/pi

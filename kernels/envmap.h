@@ -139,6 +139,12 @@ CLTEX_INLINE int envmap_cube_footprint(int n, real x, real y, real z, int *i0, i
     real scale = half_n / ma;
     real u = sc * scale + (half_n - REAL_C(0.5));
     real v = tc * scale + (half_n - REAL_C(0.5)) + REAL_C(0.0) * u;
+    /* u, v in [-1/2, N - 1/2] for any non-zero direction; clamped (NaN to -1/2) so that
+     * no input, a zero direction included, addresses outside the padded face */
+    u = u > REAL_C(-0.5) ? u : REAL_C(-0.5);
+    u = u < half_n * REAL_C(2.0) - REAL_C(0.5) ? u : half_n * REAL_C(2.0) - REAL_C(0.5);
+    v = v > REAL_C(-0.5) + REAL_C(0.0) * u ? v : REAL_C(-0.5);
+    v = v < half_n * REAL_C(2.0) - REAL_C(0.5) ? v : half_n * REAL_C(2.0) - REAL_C(0.5);
     real u0 = (real)((int)(u + REAL_C(1.0)) - 1);
     real v0 = (real)((int)(v + REAL_C(1.0) + REAL_C(0.0) * u0) - 1);
     *fu = u - u0;
@@ -215,7 +221,10 @@ CLTEX_INLINE void envmap_cube_at(__global const envmap_texel *cube, int off, int
     real inv = REAL_C(1.0) / ma;
     real s = (sc * inv + REAL_C(1.0)) * REAL_C(0.5);
     real t = (tc * inv + REAL_C(1.0)) * REAL_C(0.5) + REAL_C(0.0) * s;   /* no SLP pair */
-    int i = (int)(s * (real)n), j = (int)(t * (real)n);   /* s, t >= 0: truncation = floor */
+    real sn = s * (real)n, tn = t * (real)n + REAL_C(0.0) * sn;
+    sn = sn > REAL_C(0.0) ? sn : REAL_C(0.0);  /* >= 0 (NaN to 0): truncation = floor */
+    tn = tn > REAL_C(0.0) + REAL_C(0.0) * sn ? tn : REAL_C(0.0);
+    int i = (int)(sn < (real)n ? sn : (real)n), j = (int)(tn < (real)n ? tn : (real)n);
     i = i > n - 1 ? n - 1 : i;
     j = ENVMAP_DEP(j, i);
     j = j > n - 1 ? n - 1 : j;
@@ -309,9 +318,8 @@ CLTEX_INLINE void envmap_image(__global const float *img, int w, int h, real u, 
     int c0 = (int)fc, r0 = (int)cltex_floor(v * (real)h + REAL_C(0.0) * fc);   /* no SLP pair */
 #if CLTEX_SRC == 1
     c0 = c0 < 0 ? c0 + w : (c0 >= w ? c0 - w : c0);
-#else
-    c0 = c0 < 0 ? 0 : (c0 > w - 1 ? w - 1 : c0);
 #endif
+    c0 = c0 < 0 ? 0 : (c0 > w - 1 ? w - 1 : c0);   /* lat-long: u outside [-1, 2] too */
     r0 = r0 < 0 ? 0 : (r0 > h - 1 ? h - 1 : r0);
     int addr = r0 * w + c0;
 #pragma unroll
@@ -328,6 +336,7 @@ CLTEX_INLINE void envmap_image(__global const float *img, int w, int h, real u, 
     int c0 = (int)x0, c1 = c0 + 1, r0 = ENVMAP_DEP((int)y0, fy), r1 = r0 + 1;
 #if CLTEX_SRC == 1
     c0 = c0 < 0 ? c0 + w : (c0 >= w ? c0 - w : c0);
+    c0 = c0 < 0 ? 0 : (c0 > w - 1 ? w - 1 : c0);   /* u outside [-1, 2]: clamped */
     c1 = c0 + 1 >= w ? 0 : c0 + 1;
 #else
     c0 = c0 < 0 ? 0 : (c0 > w - 1 ? w - 1 : c0);

@@ -284,3 +284,63 @@ def test_load_batch(tmp_path_factory, pairs):
                                     for k, v in pairs) + "\n"
     path.write_text(text)
     outcome(lambda: load_batch(path), [str(path)])
+
+
+# Failing examples the properties found, kept as regular tests ----------------------------
+@pytest.mark.parametrize("projection", sorted(ENVS))
+@pytest.mark.parametrize("scale", [1e-40, 1e-44, 1e25, 3e38 / 4])
+def test_found_tiny_and_huge_directions(projection, scale):
+    """Subnormal directions reached the device flushed to (0, 0, 0) (a cube lookup read
+    outside the cube: SIGSEGV); huge ones overflowed the sphere map's squares (NaN). The
+    host rescales them by a power of two: the lookup equals that of the unit direction, to
+    the precision the float32 input itself keeps (a subnormal has few bits)."""
+    env = ENVS[projection]
+    d = np.random.default_rng(3).normal(size=(64, 3))
+    d /= np.abs(d).max(axis=1, keepdims=True)
+    scaled = (d * scale).astype(np.float32)
+    want = envmap.sample(env, scaled.astype(np.float64) / scale)  # the direction it holds
+    got = envmap.sample(env, scaled)
+    assert np.isfinite(got).all()
+    np.testing.assert_allclose(got, want, atol=2e-5)
+
+
+def test_kernel_clamps_a_zero_direction():
+    """Defence in depth: a zero direction that reaches the kernel anyway (the host refuses
+    it) reads inside the cube: the lookup kernel clamps its addresses."""
+    from cltex import device
+    from cltex.envmap_device import enqueue_sample
+    from cltex.runtime import default_runtime
+
+    rt = default_runtime()
+    for filter in ("nearest", "bilinear", "seamless"):
+        dirs = device.aligned_empty((3, 16), np.float32)
+        dirs[...] = 0
+        arr, out, finish = device.host_result(rt, (3, 16), np.float32)
+        enqueue_sample(rt, ENV, filter, np.float32, "float32", device.host_buffer(rt, dirs),
+                       16, out)
+        res = finish()
+        assert np.isfinite(res).all() and res.min() >= 0 and res.max() <= 1
+
+
+@pytest.mark.parametrize("height, strength", [
+    (np.array([[0, 0, 1.7e19]]), 1.0),           # uint64-sized heights: the slope overflowed
+    (np.array([[0.0, 1.0]]), 1e300),             # strength beyond float32
+    (np.array([[1e300, 0.0]]), 1.0),             # a height beyond float32 (inf after the cast)
+])
+def test_found_overflowing_bumps_are_refused(height, strength):
+    with pytest.raises(InputError, match="^(height|strength):"):
+        bump.normal_map(height, strength=strength)
+    with pytest.raises(InputError, match="^(height|strength):"):
+        bump.perturb_normals(GB, height, strength=strength)
+
+
+def test_found_normal_map_stays_in_unit_range():
+    """0.5 + 0.5 x k rounded to -2e-8 for a steep slope: the kernel clamps to [0, 1]."""
+    out = bump.normal_map(np.array([[0, 0, 86]], np.int8), strength=31)
+    assert out.min() >= 0 and out.max() <= 1
+
+
+def test_found_tiny_zoom():
+    """zoom = 5e-324 raised ValueError (math domain error) from the band limit."""
+    with pytest.raises(InputError, match="^zoom:"):
+        cltex.noise_image(cltex.Noise(octaves=2), 4, 4, zoom=5e-324)
