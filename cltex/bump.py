@@ -147,6 +147,9 @@ def perturb_normals(gbuffer: GBuffer, height, *, strength: float = DEFAULT_STREN
     if real is np.float64:
         rt.require_fp64("dtype=float64")
     H, W = gbuffer.shape
+    isz = np.dtype(real).itemsize
+    device.check_memory(rt, "gbuffer", f"bump mapping a {W} x {H} G-buffer",
+                        (GPLANES + 6) * H * W * isz, GPLANES * H * W * isz)
     dg = device_gbuffer(rt, gbuffer, real)
     arr, out, finish = host_result(rt, (3, H, W), real)
     perturb_on_device(rt, gbuffer, dg, height, strength=strength, scheme=scheme,
@@ -211,6 +214,10 @@ def normal_map(height, *, scheme: str = "central", strength: float = DEFAULT_STR
     if pixels_per_item not in (1, 2, 4, 8, 16, 32):
         raise fail("pixels_per_item", "1, 2, 4, 8, 16 or 32", repr(pixels_per_item))
     rt = resolve(runtime)
+    hw = np.shape(height)
+    if len(hw) == 2:
+        device.check_memory(rt, "height", f"a {hw[1]} x {hw[0]} normal map",
+                            16 * hw[0] * hw[1], 12 * hw[0] * hw[1])
     src, tex = texture_buffer(rt, height, strength)     # checked; no host copies in or out
     H, W = tex.shape
     arr, out, finish = host_result(rt, (3, H, W), np.float32)

@@ -15,6 +15,9 @@ calls and no others:
   result, ``map_for_write`` maps a device buffer for the host to fill.
 - ``scratch(rt)``: a pool of device buffers reused across calls (fresh buffers cost page
   faults on first touch).
+- ``check_memory(rt, name, what, nbytes, largest)``: a call whose buffers would not fit the
+  device's per-buffer limit or the memory budget fails at once, naming the argument and
+  the bytes it would need, before any memory is spent.
 - ``cached(rt, obj, kind, make)``: device data derived from a host object, keyed by the
   object's identity, kept while the object lives and among the most recently used (one
   eviction rule for all: ``CACHE_ENTRIES`` entries and ``CACHE_FRACTION`` of the device's
@@ -29,12 +32,14 @@ may run from several threads at once on one runtime.
 from __future__ import annotations
 
 import mmap
+import os
 import threading
 import weakref
 from collections import OrderedDict
 
 import numpy as np
 
+from .errors import InputError
 from .runtime import Runtime
 
 PAGE = 4096
@@ -69,6 +74,58 @@ def enqueue(rt: Runtime, kernel, args, size, group: int = 16) -> None:
         if n0 > main:
             cl.enqueue_nd_range_kernel(rt.queue, kernel, (n0 - main, *rest), None,
                                        global_work_offset=(main, *(0,) * len(rest)))
+
+
+# Memory budget ----------------------------------------------------------------------
+BUDGET_FRACTION = 0.8            # of the smaller of host and device memory, by default
+
+
+def _bytes(text: str) -> int:
+    units = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
+    t = text.strip().upper().removesuffix("B").removesuffix("I")
+    unit = t[-1:] if t[-1:] in units and not t[-1:].isdigit() else ""
+    try:
+        return int(float(t[:len(t) - len(unit)]) * units[unit])
+    except ValueError:
+        raise InputError(f"CLTEX_MEMORY_BUDGET: expected bytes such as 8G or 512M, "
+                         f"got {text!r}") from None
+
+
+def memory_budget(rt: Runtime) -> int:
+    """Bytes one call may use: ``CLTEX_MEMORY_BUDGET`` (e.g. "8G", "512M") if set, else
+    BUDGET_FRACTION of the smaller of the host's physical memory and the device's."""
+    env = os.environ.get("CLTEX_MEMORY_BUDGET")
+    if env:
+        return _bytes(env)
+    try:
+        host = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        host = rt.device.global_mem_size
+    return int(BUDGET_FRACTION * min(host, rt.device.global_mem_size))
+
+
+def _size(n: float) -> str:
+    for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= scale:
+            return f"{n / scale:.3g} {unit}"
+    return f"{int(n)} bytes"
+
+
+def check_memory(rt: Runtime, name: str, what: str, nbytes: float,
+                 largest: float | None = None) -> None:
+    """InputError now, before memory is spent, if a call needs more than ``memory_budget``
+    (``nbytes`` in all) or one buffer larger than the device allows (``largest``, default
+    ``nbytes``): ``size: 60000 x 60000 normal map needs 43.2 GB; this device allows 8.59 GB
+    per buffer``. ``name`` is the argument at fault, ``what`` says what it makes."""
+    largest = nbytes if largest is None else largest
+    limit = rt.device.max_mem_alloc_size
+    if largest > limit:
+        raise InputError(f"{name}: {what} needs a buffer of {_size(largest)}; this device "
+                         f"allows {_size(limit)} per buffer")
+    budget = memory_budget(rt)
+    if nbytes > budget:
+        raise InputError(f"{name}: {what} needs about {_size(nbytes)}; the memory budget is "
+                         f"{_size(budget)} (set CLTEX_MEMORY_BUDGET to change it)")
 
 
 # Host memory ------------------------------------------------------------------------

@@ -311,6 +311,9 @@ def convert(env: EnvMap, to: str, size: int, *, filter: str = "seamless",
     rt = resolve(runtime)
     w, h, _ = destination_grid(to, size)
     shape = (env.channels, 6, h, w) if to == "cube" else (env.channels, h, w)
+    texels = int(np.prod(shape[1:]))
+    device.check_memory(rt, "size", f"a {to} map of size {size}",
+                        texels * (4 * env.channels + 12), texels * 4 * env.channels)
     res, out, finish = device.host_result(rt, shape, np.float32)   # written in place
     if remappable(env, to, k, filter, size):
         enqueue_remap(rt, env, to, size, storage, latlong_axes, out)

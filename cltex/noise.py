@@ -448,6 +448,9 @@ def noise_image(noise: Noise = Noise(), width: int = 512, height: int | None = N
     zval = 0.0 if z is None else number("z", z)
     real = real_dtype(dtype)
     rt = resolve(runtime)
+    plane = width * height * np.dtype(real).itemsize
+    device.check_memory(rt, "width, height", f"a {width} x {height} noise image",
+                        plane * (1 + dim * bool(gradient)), plane * (dim if gradient else 1))
 
     pixel = extent / (zoom * width)   # domain units per pixel
     a = math.radians(rotation)

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import checks
+from . import checks, device
 from .camera import Camera, OrthoCamera, check_camera, pixel_rays
 from .errors import InputError
 from .gbuffer import GBuffer
@@ -38,9 +38,12 @@ from . import raster_attributes
 from .raster_attributes import FOOTPRINT_CHANNELS, Frame, build_kernels, face_ids, stack, to_gbuffer
 from .raster_scan import CHUNK, SPAN_WIDTH
 from .raster_visibility import camera_view, uv_view
+from .runtime import resolve
 
 MAX_SUPERSAMPLE = 16       # the largest ``supersample`` factor
 MAX_PIXELS = 1 << 26       # the most pixels of one ``rasterize`` image after supersampling
+BYTES_PER_PIXEL = 200      # peak memory of ``rasterize`` per (supersampled) pixel, measured
+UV_BYTES_PER_PIXEL = 250   # and of ``uv_gbuffer`` per texel (177 and 218 at 2048^2)
 
 __all__ = ["MeshHits", "UVHits", "OrthoCamera", "pixel_rays", "Frame", "CHUNK", "SPAN_WIDTH",
            "MAX_SUPERSAMPLE", "MAX_PIXELS", "rasterize", "uv_gbuffer", "downsample",
@@ -201,6 +204,8 @@ def rasterize(mesh: Mesh, camera=Camera(), width: int = 512, height: int | None 
     w, h = w * k, h * k
     if w * h > MAX_PIXELS:
         raise InputError(f"width, height: {w} x {h} pixels after supersampling exceed 2^26")
+    device.check_memory(resolve(runtime), "width, height", f"a {w} x {h} G-buffer",
+                        BYTES_PER_PIXEL * w * h, 12 * w * h)
     check_camera(camera)
     frame = visibility(mesh, [camera], w, h, near=near, cull_backfaces=cull_backfaces,
                        chunk=chunk, timings=timings)
@@ -242,6 +247,8 @@ def uv_gbuffer(mesh: Mesh, width: int = 1024, height: int | None = None, *,
     _check_mesh(mesh)
     w, h = checks.image_size(width, height)
     margin = checks.integer("margin", margin, 0)
+    device.check_memory(resolve(runtime), "width, height", f"a {w} x {h} uv G-buffer",
+                        UV_BYTES_PER_PIXEL * w * h, 12 * w * h)
     if mesh.uv is None:
         raise InputError(f"{mesh.name}: uv_gbuffer needs uvs (use mesh.with_uv first)")
     view, cover = uv_view(mesh, w, h, chunk=chunk)

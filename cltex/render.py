@@ -40,7 +40,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import checks, envmap, raster, render_material
+from . import checks, device, envmap, raster, render_material
 from .camera import Camera, OrthoCamera, ray_directions
 from .errors import InputError
 from .gbuffer import GBuffer
@@ -56,6 +56,7 @@ __all__ = ["ENV_FROM_WORLD", "MIRROR_THRESHOLD", "DEFAULT_MATERIAL", "CLOSED_PRI
            "capture_size", "capture_cube", "render_scene", "gbuffer_images"]
 
 ENV_FROM_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+BYTES_PER_PIXEL = 400      # peak memory of a render per (supersampled) pixel (364 at 2048^2)
 MIRROR_THRESHOLD = 0.5     # reflectivity from which an object gets its own captured cube map
 
 # OpenGL cube faces as (forward, up) in environment space (docs/conventions.md section 2):
@@ -368,6 +369,8 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
     camera = Camera(eye=cam.eye, target=cam.target, up=cam.up, fov=cam.fov)
     k = _supersample(scene.output.supersample)
     w, h = cam.width * k, (cam.height or cam.width) * k
+    device.check_memory(rt, "camera.width", f"a {w} x {h} render (supersampled)",
+                        BYTES_PER_PIXEL * w * h, 16 * w * h)
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="cltex-render") as pool:
         pool.submit(raster.build_kernels, rt)
         prep = prepared or prepare_meshes(scene)
