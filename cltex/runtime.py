@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import os
 import re
+import tempfile
 import threading
 import warnings
 import weakref
@@ -196,6 +197,7 @@ class Runtime:
         self._cache: dict = {}
         self.build_logs: dict[tuple[str, tuple[str, ...]], str] = {}
         self._lock = threading.Lock()         # programs, kernels and ``cached``
+        self._building: dict = {}             # (file, options) -> the lock of its build
         self.lock = threading.RLock()         # argument setting + enqueue (``device.enqueue``)
         _instances.add(self)
 
@@ -208,48 +210,79 @@ class Runtime:
         return f"Runtime(device={self.device.name.strip()!r}, platform={self.device.platform.name.strip()!r})"
 
     def program(self, filename: str, options: tuple[str, ...] = ()):
-        """The built program for ``kernels/filename`` with build ``options``, built once."""
-        import pyopencl as cl
-
+        """The built program for ``kernels/filename`` with build ``options``, built once.
+        Builds of different programs run in parallel (one lock per program, none held
+        across the runtime while a build runs): see ``build``."""
         key = (filename, tuple(options))
         with self._lock:
             prg = self._programs.get(key)
             if prg is not None:
                 return prg
-            source = load_source(filename)
-            build_options = list(options) + ["-cl-std=CL1.2"]
-            cached = self._binary_path(source, build_options)
-            prg = self._from_binary(cached, build_options)
-            if prg is not None:
-                self._programs[key] = prg
-                return prg
-            try:
-                with warnings.catch_warnings(record=True) as notes:
-                    # a successful build's log (some drivers print vectoriser remarks) is
-                    # kept in build_logs rather than shown as a warning per program
-                    warnings.simplefilter("always", cl.CompilerWarning)
-                    prg = cl.Program(self.context, source).build(options=build_options)
-                self.build_logs[key] = "\n".join(str(n.message) for n in notes)
-                self._save_binary(cached, prg)
-            except cl.RuntimeError as exc:
-                log = str(exc)
-                lines = [ln.strip() for ln in log.splitlines() if ln.strip()]
-                first = next((ln for ln in lines if "error" in ln.lower() and ":" in ln
-                              and not ln.startswith(("clBuildProgram", "Build on"))), lines[-1] if lines else "")
-                raise KernelBuildError(
-                    f"kernels/{filename}: build failed on {self.device.name.strip()} "
-                    f"with options {' '.join(options) or '(none)'}: {first.strip()}", log) from exc
-            self._programs[key] = prg
+            lock = self._building.setdefault(key, threading.Lock())
+        with lock:
+            with self._lock:
+                prg = self._programs.get(key)
+            if prg is None:
+                prg = self._build(filename, options)
+                with self._lock:
+                    self._programs[key] = prg
+                    self._building.pop(key, None)
             return prg
+
+    def build(self, programs, workers: int | None = None) -> None:
+        """Build ``programs`` ((filename, options) pairs) ahead of use, in parallel on
+        ``workers`` threads (default: one per core): the first run on a machine compiles
+        them from source, and PoCL compiles one program per thread."""
+        programs = [(f, tuple(o)) for f, o in programs]
+        with self._lock:
+            todo = [p for p in dict.fromkeys(programs) if p not in self._programs]
+        if not todo:
+            return
+        workers = workers or min(len(todo), os.cpu_count() or 1)
+        if workers <= 1:
+            for f, o in todo:
+                self.program(f, o)
+            return
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(workers, thread_name_prefix="cltex-build") as pool:
+            for fut in [pool.submit(self.program, f, o) for f, o in todo]:
+                fut.result()
+
+    def _build(self, filename: str, options: tuple[str, ...]):
+        import pyopencl as cl
+
+        source = load_source(filename)
+        build_options = list(options) + ["-cl-std=CL1.2"]
+        cached = self._binary_path(source, build_options)
+        prg = self._from_binary(cached, build_options)
+        if prg is not None:
+            return prg
+        _announce_compile(self, filename)
+        try:
+            prg = cl.Program(self.context, source).build(options=build_options)
+        except cl.RuntimeError as exc:
+            log = str(exc)
+            lines = [ln.strip() for ln in log.splitlines() if ln.strip()]
+            first = next((ln for ln in lines if "error" in ln.lower() and ":" in ln
+                          and not ln.startswith(("clBuildProgram", "Build on"))), lines[-1] if lines else "")
+            raise KernelBuildError(
+                f"kernels/{filename}: build failed on {self.device.name.strip()} "
+                f"with options {' '.join(options) or '(none)'}: {first.strip()}", log) from exc
+        # a successful build's log (some drivers print vectoriser remarks) is kept in
+        # build_logs; pyopencl's warning about it is filtered for this module (see below)
+        self.build_logs[(filename, tuple(options))] = prg.get_build_info(
+            self.device, cl.program_build_info.LOG) or ""
+        self._save_binary(cached, prg)
+        return prg
 
     # Program binaries: a warm PoCL still spends ~25 ms per clBuildProgram from source,
     # against ~4 ms from a binary, and a render builds a dozen programs. The key hashes the
     # expanded source, the options and the device and driver versions, so an edit to any
     # kernel or header, or another driver, builds from source again.
     def _binary_path(self, source: str, options) -> Path | None:
-        folder = os.environ.get("CLTEX_CACHE_DIR") or os.path.join(
-            os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "cltex")
-        if folder in ("", "0", "off"):
+        folder = cache_dir()
+        if folder is None:
             return None
         d = self.device
         ident = "\0".join([source, " ".join(options), d.name, d.version, d.driver_version,
@@ -262,9 +295,7 @@ class Runtime:
         if path is None or not path.is_file():
             return None
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", cl.CompilerWarning)
-                return cl.Program(self.context, [self.device], [path.read_bytes()]).build(options=options)
+            return cl.Program(self.context, [self.device], [path.read_bytes()]).build(options=options)
         except (cl.Error, OSError, ValueError):
             return None   # stale or foreign binary: build from source instead
 
@@ -276,9 +307,16 @@ class Runtime:
             if not binary:
                 return
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".{os.getpid()}.tmp")
-            tmp.write_bytes(binary)
-            os.replace(tmp, path)
+            # a unique temporary per writer (two processes, or two threads, that build the
+            # same program at once), renamed into place: readers see a whole file or none
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem[:16], suffix=".tmp")
+            try:
+                with os.fdopen(fd, "wb") as f:
+                    f.write(binary)
+                os.replace(tmp, path)
+            except BaseException:
+                os.unlink(tmp)
+                raise
         except OSError:
             pass   # a read-only or full cache folder only costs build time
 
@@ -362,3 +400,49 @@ def _runtime_for_spec(spec: str) -> Runtime:
         if rt is None:
             rt = _by_spec[spec] = Runtime(spec)
         return rt
+
+
+def cache_dir() -> str | None:
+    """The folder of cached program binaries: ``CLTEX_CACHE_DIR`` ("0" or "off": none),
+    else ``$XDG_CACHE_HOME/cltex`` or ``~/.cache/cltex``."""
+    folder = os.environ.get("CLTEX_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "cltex")
+    return None if folder in ("0", "off") else folder
+
+
+# pyopencl warns "Non-empty compiler output encountered" (CompilerWarning) after every build
+# whose log is not empty, e.g. PoCL's vectoriser remarks; cltex keeps each log in
+# Runtime.build_logs instead. That one nag is filtered process-wide (a warnings.catch_warnings
+# per build is not thread-safe, and parallel builds need that); with PYOPENCL_COMPILER_OUTPUT=1
+# pyopencl shows the logs themselves, which stay unfiltered.
+def _quiet_builds() -> None:
+    try:
+        import pyopencl as cl
+    except ImportError:
+        return
+    warnings.filterwarnings("ignore", message="Non-empty compiler output encountered",
+                            category=cl.CompilerWarning)
+
+
+_quiet_builds()
+
+
+# First-compile message --------------------------------------------------------------------
+ANNOUNCE = None          # None: say it when stderr is a terminal; True / False: always / never
+_announced = weakref.WeakSet()
+
+
+def _announce_compile(rt: "Runtime", filename: str, count: int | None = None) -> None:
+    """One line on stderr, once per runtime, when a program must compile from source (a
+    first run: later runs load the cached binaries)."""
+    import sys
+
+    say = ANNOUNCE if ANNOUNCE is not None else getattr(sys.stderr, "isatty", lambda: False)()
+    with _default_lock:
+        if not say or rt in _announced:
+            return
+        _announced.add(rt)
+    what = f"{count} OpenCL programs" if count else "OpenCL programs"
+    print(f"cltex: compiling {what} for {rt.device.name.strip()}, first run only "
+          f"(cached in {cache_dir() or 'no cache: CLTEX_CACHE_DIR=off'})", file=sys.stderr,
+          flush=True)

@@ -214,3 +214,25 @@ def test_no_platform_says_how_to_get_pocl(monkeypatch, capsys):
     assert cli.main(["devices"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "pip install pocl-binary-distribution" in err[0]
+
+
+def test_parallel_builds_give_each_program_once(tmp_path, monkeypatch):
+    """Runtime.build compiles different programs on several threads at once (one lock per
+    program); threads asking for the same program get the same object, and the binary
+    cache written by concurrent builders holds whole files only (unique temporaries)."""
+    from cltex.noise import Noise, build_options
+
+    monkeypatch.setenv("CLTEX_CACHE_DIR", str(tmp_path))
+    rt = Runtime()
+    progs = [("noise.cl", build_options(Noise(octaves=k), 2)) for k in (1, 2, 3)]
+    rt.build(progs + progs, workers=3)
+    import concurrent.futures as cf
+    with cf.ThreadPoolExecutor(4) as pool:
+        got = list(pool.map(lambda p: rt.program(*p), progs * 4))
+    for i, p in enumerate(progs * 4):
+        assert got[i] is rt.program(*p)
+    bins = sorted(tmp_path.iterdir())
+    assert len(bins) == 3 and all(b.suffix == ".bin" and b.stat().st_size > 0 for b in bins)
+    fresh = Runtime()                      # reads the three binaries back
+    for p in progs:
+        assert fresh.program(*p) is not None
