@@ -472,3 +472,8 @@ def sample(projection: str, data, directions, filter: str = "seamless", axes: st
     if projection == "cube":
         return sample_cube(data, directions, filter)
     return sample_image(data, projection, directions, filter, axes)
+
+
+# The old name, kept importable for callers (deprecated: it was one of two different
+# functions called check_directions; ``cltex.envmap.check_directions`` is the device-side one)
+check_directions = float64_directions
