@@ -33,6 +33,7 @@ from .errors import InputError
 from .runtime import Runtime, resolve
 
 KERNEL_FILE = "envmap.cl"
+PACK_FILE = "envmap_pack.cl"         # device_cube's padding kernels: a small program
 MAX_SUPERSAMPLE = 16
 _SAMPLE_GROUP = 128
 # work-groups of 128 texels of a row: 10-15% faster than 16 on PoCL (fewer work-groups)
@@ -110,10 +111,10 @@ def device_cube(rt: Runtime, data: np.ndarray, storage: str):
     words = (c if storage == "float32" else (c + 1) // 2) * 6 * np2 * np2
     dst = rt.empty(words * 4)
     src = device.host_buffer(rt, data)
-    inner = rt.kernel(KERNEL_FILE, "envmap_pack_interior", opts)
+    inner = rt.kernel(PACK_FILE, "envmap_pack_interior", opts)
     device.enqueue(rt, inner, (src, np.int32(n), dst), (n, n, 6), _CONVERT_GROUP)
     ent, count = ring_entries(rt, n, storage == "half" and c % 2 == 1)
-    ring = rt.kernel(KERNEL_FILE, "envmap_pack_ring", opts)
+    ring = rt.kernel(PACK_FILE, "envmap_pack_ring", opts)
     device.enqueue(rt, ring, (src, np.int32(n), ent, dst), (count,))
     rt.queue.finish()
     src.release()

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import device
-from .bump_height import build_options, check_height_span, check_slope
+from .bump_height import check_height_span, check_slope
 from .checks import fail
 from .gbuffer import GBuffer
 from .runtime import Runtime
@@ -35,7 +35,11 @@ PLANES = ("position", "normal", "p_u", "p_v", "view_dir", "mask")   # then uv on
 GPLANES = 18                 # device G-buffer planes: the 16 of pack_gbuffer, then u, v
 GROUP = 64    # local size along axis 0 of the bump and shade kernels (64 or more: measured
               # 10-15% faster than 16 at 2048^2, fewer work-groups for PoCL to schedule)
-_FILE = "bump.cl"
+KERNEL_FILE = "gbuffer_device.cl"   # the upload and the degenerate-frame list
+
+
+def _real_option(real) -> tuple:
+    return ("-DCLTEX_FP64",) if real is np.float64 else ()
 
 
 def pack_gbuffer(gbuffer: GBuffer, dtype=np.float32) -> np.ndarray:
@@ -102,7 +106,7 @@ def _upload_gbuffer(rt: Runtime, gbuffer: GBuffer, real) -> DeviceGBuffer:
         arr = np.ascontiguousarray(getattr(gbuffer, name), np.float32)
         ch = 1 if arr.ndim == 2 else arr.shape[-1]
         src = device.host_buffer(rt, arr)
-        kern = rt.kernel(_FILE, "deinterleave", build_options(real=real) + (f"-DCLTEX_CH={ch}",))
+        kern = rt.kernel(KERNEL_FILE, "deinterleave", _real_option(real) + (f"-DCLTEX_CH={ch}",))
         device.enqueue(rt, kern, (src, np.int32(npix), np.int32(pad + k * npix), buf),
                        (npix, 1), 4 * GROUP)
         held.append((src, arr))
@@ -111,7 +115,7 @@ def _upload_gbuffer(rt: Runtime, gbuffer: GBuffer, real) -> DeviceGBuffer:
             rt.queue.finish()
             held.clear()
     flags = rt.empty(npix)
-    kern = rt.kernel(_FILE, "bump_fallback_flags", build_options(real=real))
+    kern = rt.kernel(KERNEL_FILE, "bump_fallback_flags", _real_option(real))
     device.enqueue(rt, kern, (buf, np.int32(pad), np.int32(npix), flags), (npix, 1), 4 * GROUP)
     idx = np.flatnonzero(rt.from_device(flags, (npix,), np.int8)).astype(np.int32)
     del held

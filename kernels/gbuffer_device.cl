@@ -1,0 +1,38 @@
+/* gbuffer_device.cl: the G-buffer's upload into the planar device layout that bump.cl and
+ * shade.cl read (cltex/gbuffer_device.py), and the list of pixels whose uv frame
+ * degenerates. A small program of its own: it builds in a fraction of bump.cl's time.
+ *
+ * Build options: CLTEX_FP64 (double planes), CLTEX_CH (channels of one deinterleave).
+ */
+#include "color.h"
+
+/* The pixels bump_normals_fix must redo: hits whose frame is degenerate or within 1% of
+ * the threshold (|det| <= 1.01e-3 scale, a superset of the kernels' own test, which the
+ * fix kernels then make exactly). flag: one char per pixel. */
+__kernel void bump_fallback_flags(__global const real *g, int pad, int npix, __global char *flag)
+{
+    int i = get_global_id(0);
+    g += pad;
+    real nx = g[3 * npix + i], ny = g[4 * npix + i], nz = g[5 * npix + i];
+    real ux = g[6 * npix + i], uy = g[7 * npix + i], uz = g[8 * npix + i];
+    real vx = g[9 * npix + i], vy = g[10 * npix + i], vz = g[11 * npix + i];
+    real ax = vy * nz - vz * ny, ay = vz * nx - vx * nz, az = vx * ny - vy * nx;
+    real det = ux * ax + uy * ay + uz * az;
+    real scale = ux * ux + uy * uy + uz * uz + vx * vx + vy * vy + vz * vz;
+    flag[i] = (g[15 * npix + i] > REAL_C(0.5)) & !(cltex_abs(det) > REAL_C(1.01e-3) * scale);
+}
+
+/* Interleaved (npix, CLTEX_CH) float32 to CLTEX_CH planes of npix reals at dst: the
+ * device G-buffer is packed by this on first use (cltex.bump.device_gbuffer), 5-10x faster
+ * than NumPy's strided copies. */
+#ifndef CLTEX_CH
+#define CLTEX_CH 3
+#endif
+__kernel void deinterleave(__global const float *src, int npix, int offset, __global real *dst)
+{
+    int i = get_global_id(0);
+    dst += offset;
+#pragma unroll
+    for (int c = 0; c < CLTEX_CH; ++c)
+        dst[c * npix + i] = (real)src[CLTEX_CH * i + c];
+}
