@@ -106,7 +106,7 @@ def _upload_gbuffer(rt: Runtime, gbuffer: GBuffer, real) -> DeviceGBuffer:
         arr = np.ascontiguousarray(getattr(gbuffer, name), np.float32)
         ch = 1 if arr.ndim == 2 else arr.shape[-1]
         src = device.host_buffer(rt, arr)
-        kern = rt.kernel(KERNEL_FILE, "deinterleave", _real_option(real) + (f"-DCLTEX_CH={ch}",))
+        kern = rt.kernel(KERNEL_FILE, f"deinterleave{ch}", _real_option(real))
         device.enqueue(rt, kern, (src, np.int32(npix), np.int32(pad + k * npix), buf),
                        (npix, 1), 4 * GROUP)
         held.append((src, arr))

@@ -2,7 +2,7 @@
  * shade.cl read (cltex/gbuffer_device.py), and the list of pixels whose uv frame
  * degenerates. A small program of its own: it builds in a fraction of bump.cl's time.
  *
- * Build options: CLTEX_FP64 (double planes), CLTEX_CH (channels of one deinterleave).
+ * Build options: CLTEX_FP64 (double planes).
  */
 #include "color.h"
 
@@ -22,17 +22,20 @@ __kernel void bump_fallback_flags(__global const real *g, int pad, int npix, __g
     flag[i] = (g[15 * npix + i] > REAL_C(0.5)) & !(cltex_abs(det) > REAL_C(1.01e-3) * scale);
 }
 
-/* Interleaved (npix, CLTEX_CH) float32 to CLTEX_CH planes of npix reals at dst: the
- * device G-buffer is packed by this on first use (cltex.bump.device_gbuffer), 5-10x faster
- * than NumPy's strided copies. */
-#ifndef CLTEX_CH
-#define CLTEX_CH 3
-#endif
-__kernel void deinterleave(__global const float *src, int npix, int offset, __global real *dst)
-{
-    int i = get_global_id(0);
-    dst += offset;
-#pragma unroll
-    for (int c = 0; c < CLTEX_CH; ++c)
-        dst[c * npix + i] = (real)src[CLTEX_CH * i + c];
+/* Interleaved (npix, C) float32 to C planes of npix reals at dst + offset, one kernel per
+ * channel count (deinterleave1, 2, 3: one program for all): the device G-buffer is packed
+ * by these on first use (cltex.gbuffer_device.device_gbuffer), 5-10x faster than NumPy's
+ * strided copies. */
+#define CLTEX_DEINTERLEAVE(C)                                                              \
+__kernel void deinterleave##C(__global const float *src, int npix, int offset,             \
+                              __global real *dst)                                         \
+{                                                                                         \
+    int i = get_global_id(0);                                                             \
+    dst += offset;                                                                        \
+    _Pragma("unroll")                                                                     \
+    for (int c = 0; c < C; ++c)                                                           \
+        dst[c * npix + i] = (real)src[C * i + c];                                         \
 }
+CLTEX_DEINTERLEAVE(1)
+CLTEX_DEINTERLEAVE(2)
+CLTEX_DEINTERLEAVE(3)
