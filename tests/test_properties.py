@@ -8,7 +8,8 @@ raises ``cltex.InputError`` whose message starts with the name of the argument (
 at fault. Any other exception, a crash, or a NaN in the output fails.
 
 Budget: the "ci" profile (default) runs about a minute in all; ``CLTEX_HYPOTHESIS=nightly``
-runs many more examples. Failing examples found so far are kept below as regular tests
+runs many more examples; tests/test_oclgrind.py (marked slow) runs the corpus on the
+Oclgrind simulator, which reports any out-of-bounds access a kernel makes. Failing examples found so far are kept below as regular tests
 (``test_found_*``).
 """
 
@@ -32,6 +33,8 @@ settings.register_profile("ci", max_examples=20, deadline=None, derandomize=True
                           suppress_health_check=list(HealthCheck))
 settings.register_profile("nightly", max_examples=400, deadline=None,
                           suppress_health_check=list(HealthCheck))
+settings.register_profile("oclgrind", max_examples=6, deadline=None, derandomize=True,
+                          suppress_health_check=list(HealthCheck))    # tests/test_oclgrind.py
 settings.load_profile(os.environ.get("CLTEX_HYPOTHESIS", "ci"))
 
 F32_MAX = float(np.finfo(np.float32).max)
