@@ -12,13 +12,15 @@
 
 Flags are the API's parameter names with dashes; their defaults are read from the API
 (``cltex.noise.defaults()`` and the signature of ``noise_image``), never typed here.
-Expected errors print one line, ``cltex: error: ...``, and exit with status 1.
+Results ("wrote ...", bake's report) go to stdout, progress and errors to stderr. Expected
+errors print one line, ``cltex: error: ...``; the exit statuses are ``EXIT_STATUSES``.
 """
 
 from __future__ import annotations
 
 import argparse
 import inspect
+import signal
 import sys
 import time
 
@@ -35,6 +37,14 @@ PALETTES = {
     "terrain": [(0.0, (0.05, 0.15, 0.45)), (0.45, (0.15, 0.45, 0.75)), (0.5, (0.85, 0.80, 0.55)),
                 (0.6, (0.20, 0.50, 0.18)), (0.8, (0.40, 0.33, 0.25)), (1.0, (0.97, 0.97, 0.97))],
 }
+
+
+EXIT_STATUSES = """exit status:
+  0    success
+  1    an input or a job failed: one line per error on stderr, naming the file and field
+  2    usage: an unknown command or flag, or a flag value of the wrong type
+  130  interrupted (Ctrl-C; 143: SIGTERM): finished files are whole, no partial or
+       temporary file is left"""
 
 
 def _apply_palette(values: np.ndarray, name: str) -> np.ndarray:
@@ -259,13 +269,22 @@ def _render_parser(sub) -> None:
     p = sub.add_parser("render", help="render a scene file, or the built-in default scene "
                                       "(bumped orange, chrome sphere, marble floor, sky)")
     p.add_argument("scene", nargs="?", default=None, help="scene .toml (default: the built-in scene)")
-    p.add_argument("-o", "--output", default=None, help="output image (default: the scene's output.path)")
+    p.add_argument("-o", "--output", default=None,
+                   help="output image (default: the scene's output.path, which must lie in the "
+                        "scene file's folder or an --allow-path folder)")
     p.add_argument("--size", type=int, default=None, help="override camera.width (height scales along)")
     p.add_argument("--supersample", type=int, default=None, help="override output.supersample")
     p.add_argument("--gbuffer", default=None, metavar="DIR",
                    help="also write the G-buffer channels and the bumped normals as PNGs into DIR")
     p.add_argument("--timings", action="store_true", help="print where the time went")
+    _allow_path_flag(p, "the scene file's output.path")
     p.set_defaults(func=cmd_render)
+
+
+def _allow_path_flag(p, what: str) -> None:
+    p.add_argument("--allow-path", action="append", default=[], metavar="DIR",
+                   help=f"a folder {what} may also write in (repeatable; by default only "
+                        "the file's own folder and below)")
 
 
 def cmd_render(args) -> int:
@@ -273,17 +292,18 @@ def cmd_render(args) -> int:
 
     from cltex.imageio import write_image
     from cltex.render import gbuffer_images, render_scene
-    from cltex.scene import default_scene, load_scene, override
+    from cltex.scene import default_scene, load_scene, output_path, override
 
     start = time.perf_counter()
     scene = load_scene(args.scene) if args.scene else default_scene()
+    out = args.output or output_path(scene, args.allow_path)
     if args.gbuffer and not Path(args.gbuffer).is_dir():
         raise checks.fail("--gbuffer", "a folder", repr(args.gbuffer))
     scene = override(scene, width=args.size, supersample=args.supersample)
     timings, aux = {}, ({} if args.gbuffer else None)
     rgb = render_scene(scene, runtime=args.device, timings=timings, aux=aux)
     t_encode = time.perf_counter()
-    path = write_image(args.output or scene.output.path, rgb)
+    path = write_image(out, rgb)
     timings["encode"] = time.perf_counter() - t_encode
     if aux is not None:
         for name, img in gbuffer_images(aux).items():
@@ -305,15 +325,27 @@ def _bake_parser(sub) -> None:
     p.add_argument("--dry-run", action="store_true", help="list the jobs, write nothing")
     p.add_argument("-j", "--jobs", type=int, default=None, help=f"worker threads (default: {DEFAULT_WORKERS})")
     p.add_argument("--no-progress", action="store_true", help="no progress bar / per-job lines")
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="print only errors (failed jobs, on stderr): no per-job lines, no summary")
+    _allow_path_flag(p, "the batch")
     p.set_defaults(func=cmd_bake)
 
 
 def cmd_bake(args) -> int:
-    from cltex.bake import run_batch
+    from cltex.bake import BatchInterrupted, run_batch
 
-    report = run_batch(args.batch, skip_existing=args.skip_existing, dry_run=args.dry_run,
-                       jobs=args.jobs, progress=not args.no_progress, runtime=args.device)
-    print(report.format())
+    try:
+        report = run_batch(args.batch, skip_existing=args.skip_existing, dry_run=args.dry_run,
+                           jobs=args.jobs, progress=not (args.no_progress or args.quiet),
+                           runtime=args.device, allow=tuple(args.allow_path))
+    except BatchInterrupted as exc:
+        print(f"cltex: interrupted\n{exc.report.format()}", file=sys.stderr)
+        raise
+    if args.quiet and not args.dry_run:
+        for line in report.failure_lines():
+            print(f"cltex: error: {line}", file=sys.stderr)
+    else:
+        print(report.format())
     return report.exit_code
 
 
@@ -354,7 +386,9 @@ def cmd_devices(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     import cltex
 
-    parser = argparse.ArgumentParser(prog="cltex", description="OpenCL texturing engine: noise, bump and environment mapping")
+    parser = argparse.ArgumentParser(prog="cltex", description="OpenCL texturing engine: noise, bump and environment mapping",
+                                     epilog=EXIT_STATUSES,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"cltex {cltex.__version__}")
     parser.add_argument("--device", default=None,
                         help="OpenCL device: 'platform:device' index, or part of a device or platform name "
@@ -372,19 +406,46 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is (as Ctrl-C is), so that it cleans up alike."""
+
+
+def _terminate(signum, frame):
+    raise Terminated()
+
+
+def _interrupt_status(exc: BaseException) -> int:
+    terminated = isinstance(exc, Terminated) or isinstance(exc.__cause__, Terminated)
+    return 128 + (signal.SIGTERM if terminated else signal.SIGINT)
+
+
 def main(argv=None) -> int:
     from cltex.errors import CltexError
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    old_term = None
+    if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:   # an ignored SIGTERM stays so
+        try:
+            old_term = signal.signal(signal.SIGTERM, _terminate)
+        except ValueError:                        # not the main thread: leave signals alone
+            pass
     try:
         return args.func(args)
     except CltexError as exc:
         print(f"cltex: error: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("cltex: interrupted", file=sys.stderr)
-        return 130
+    except OSError as exc:                        # the system's: no space, permission, ...
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"cltex: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt as exc:
+        if not hasattr(exc, "report"):            # bake printed its report already
+            print("cltex: interrupted", file=sys.stderr)
+        return _interrupt_status(exc)
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
 
 
 if __name__ == "__main__":

@@ -71,7 +71,9 @@ Every name is importable from ``cltex.bake``.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import threading
 import time
 from collections import Counter
@@ -91,13 +93,14 @@ from .bump import DEFAULT_STRENGTH
 from .envmap import FACE_NAMES
 from .errors import CltexError, InputError  # noqa: F401  (InputError: importable here as before)
 from .noise import noise_image
+from .imageio import commit_check
 from .progress import Progress
 from .scene import PRIMITIVES, NoiseSpec, Vec3  # noqa: F401  (importable here as before)
 
 __all__ = [
     "ALBEDO_SOURCES", "DEFAULT_STRENGTH", "DEFAULT_WORKERS", "ENVS", "ENV_LAYOUTS",
     "FACE_NAMES", "FLAT_NORMAL", "KEYS", "KINDS", "MAX_WORKERS", "MESH_SUFFIXES",
-    "NORMAL_SOURCES", "SPACES", "Batch", "BatchReport", "Job", "JobResult", "JobSpec",
+    "NORMAL_SOURCES", "SPACES", "Batch", "BatchInterrupted", "BatchReport", "Job", "JobResult", "JobSpec",
     "albedo_texture", "bake_job", "device_lock", "from_tangent_space", "height_texture",
     "job_mesh", "load_batch", "normal_texture", "run_batch", "run_jobs", "tangent_frame",
     "tangent_space", "value_encoding",
@@ -115,8 +118,9 @@ MAX_WORKERS = 16
 
 @dataclass(frozen=True)
 class JobResult:
-    """The outcome of one job. status: "ok", "failed", "skipped" (outputs existed) or
-    "planned" (dry run); error: one line for a failure; notes: warnings (uv overlaps)."""
+    """The outcome of one job. status: "ok", "failed", "skipped" (outputs existed),
+    "planned" (dry run) or "interrupted" (the batch was interrupted before the job was
+    done: it wrote nothing); error: one line for a failure; notes: warnings (uv overlaps)."""
 
     job: Job
     status: str
@@ -166,9 +170,14 @@ class BatchReport:
         return self._with("planned")
 
     @property
+    def interrupted(self) -> tuple:
+        return self._with("interrupted")
+
+    @property
     def exit_code(self) -> int:
-        """0 when no job failed, 1 otherwise (the CLI's exit status)."""
-        return 1 if self.failed else 0
+        """The CLI's exit status: 130 when the batch was interrupted, else 1 when a job
+        failed, else 0."""
+        return 130 if self.interrupted else 1 if self.failed else 0
 
     def failure_lines(self) -> list:
         """One line per failed job: ``jobs[i] <what> -> <output>: <error>``."""
@@ -178,16 +187,20 @@ class BatchReport:
         if self.planned:
             return (f"{self.source}: {len(self.planned)} jobs planned, {len(self.skipped)} "
                     f"would be skipped (dry run: nothing written)")
-        return (f"{self.source}: {len(self.ok)} baked, {len(self.skipped)} skipped, "
+        stopped = (f"interrupted: {len(self.interrupted)} not done "
+                   f"(--skip-existing resumes), " if self.interrupted else "")
+        return (f"{self.source}: {stopped}{len(self.ok)} baked, {len(self.skipped)} skipped, "
                 f"{len(self.failed)} failed in {self.seconds:.2f} s ({self.workers} "
                 f"worker{'s' if self.workers != 1 else ''})")
 
     def format(self) -> str:
-        """The text the CLI prints: a dry run lists every job; a run lists its failures."""
+        """The text the CLI prints: a dry run lists every job; a run lists its failures;
+        an interrupted run also lists the jobs that finished."""
         if self.workers == 0:                      # a dry run
             body = [r.line() for r in self.results]
         else:
-            body = [f"failed: {line}" for line in self.failure_lines()]
+            done = [f"done: {r.job.describe()}" for r in self.ok] if self.interrupted else []
+            body = done + [f"failed: {line}" for line in self.failure_lines()]
         return "\n".join(body + [self.summary()])
 
 
@@ -250,8 +263,27 @@ def _keys(job: Job):
 def _write(path: Path, values, bits: int):
     from .imageio import write_image
 
-    path.parent.mkdir(parents=True, exist_ok=True)
+    _checkpoint()                          # an interrupted batch does not encode the file
+    _make_folder(path)
     return write_image(path, values, bits=bits)
+
+
+def _make_folder(path: Path) -> None:
+    from .imageio import WriteError
+
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise WriteError(f"{path.parent}: cannot create the output folder "
+                         f"({exc.strerror or exc})") from None
+
+
+def _reading(key: str, read):
+    """``read()``, its input errors prefixed with the job key that named the file."""
+    try:
+        return read()
+    except (InputError, OSError) as exc:
+        raise InputError(f"{key}: {_one_line(exc)}") from None
 
 
 def bake_job(job: Job, *, runtime=None, shared: _Shared | None = None) -> tuple:
@@ -263,11 +295,12 @@ def bake_job(job: Job, *, runtime=None, shared: _Shared | None = None) -> tuple:
     shared = shared or _Shared(Counter(_keys(job)))
     gb, notes = None, []
     if job.uses_mesh:
-        mesh = shared.get(_mesh_key(job), lambda: job_mesh(s))
+        mesh = shared.get(_mesh_key(job), lambda: _reading("mesh", lambda: job_mesh(s)))
         gb, hits = shared.get(_gbuffer_key(job),
                               lambda: uv_gbuffer(mesh, job.width, job.height, margin=s.margin))
         if hits.overlap_texels:
             notes.append(f"{hits.overlap_texels} texels covered by overlapping uv islands")
+        _checkpoint()
     _BAKERS[s.kind](job, gb, runtime)
     return tuple(notes)
 
@@ -280,7 +313,7 @@ def _bake_albedo(job: Job, gb, runtime):
     from .color import linear_to_srgb
 
     s = job.spec
-    image = _read_image(s.image) if job.source == "image" else None
+    image = _reading("image", lambda: _read_image(s.image)) if job.source == "image" else None
     lin = albedo_texture(gb, source=job.source, color=s.color, colors=s.colors,
                          noise=s.noise, space=s.space, image=image, runtime=runtime)
     if _is_png(job):
@@ -327,7 +360,7 @@ def _normal_from_image(job: Job, runtime) -> np.ndarray:
     from .bump import load_height, normal_map, sample
 
     s = job.spec
-    height = load_height(s.image)
+    height = _reading("image", lambda: load_height(s.image))
     if job.width and (job.width, job.height) != (height.shape[1], height.shape[0]):
         u = (np.arange(job.width) + 0.5) / job.width
         v = 1 - (np.arange(job.height) + 0.5) / job.height
@@ -347,14 +380,15 @@ def _bake_envmap(job: Job, gb, runtime):
         from .render import capture_cube, prepare
         from .scene import default_scene, load_scene
 
-        scene = load_scene(s.scene) if s.scene else default_scene()
+        scene = _reading("scene", lambda: load_scene(s.scene)) if s.scene else default_scene()
         prep = prepare(scene)
         with device_lock(runtime):
             env = capture_cube(prep, s.center, job.width, runtime=runtime)
     else:
         env = envmap.procedural(s.env, job.width)
+    _checkpoint()
     for p in job.outputs:
-        p.parent.mkdir(parents=True, exist_ok=True)
+        _make_folder(p)
     envmap.save(env, s.output, s.layout, bits=s.bits or 8)
 
 
@@ -375,22 +409,106 @@ def _report(bar: Progress, result: JobResult):
     bar.step(result.line(), keep=result.status == "failed" or bool(result.notes))
 
 
-def _execute(run, todo, workers: int):
-    """``run(job)`` for each job of ``todo``, on ``workers`` threads: yields the results
-    as they finish (in order on one worker). Interrupted, it cancels the jobs not begun."""
+class _Stopped(Exception):
+    """Raised inside a job that is still running when its batch is interrupted."""
+
+
+_STOP = threading.local()           # the running job's stop check (set by run_jobs)
+
+
+def _checkpoint() -> None:
+    """Between a job's stages: raise ``_Stopped`` if the batch was interrupted."""
+    check = getattr(_STOP, "check", None)
+    if check is not None:
+        check()
+
+
+def _execute(run, todo, workers: int, stop: threading.Event, record) -> None:
+    """``record(run(job))`` for each job of ``todo`` on ``workers`` threads, as they finish
+    (in order on one worker, in this thread). Interrupted (``KeyboardInterrupt``): ``stop``
+    is set, the jobs not begun are cancelled, the running ones are waited for (they see
+    ``stop`` at their next stage or before renaming a file into place, and write nothing)
+    and recorded, then the interrupt is raised again."""
     if workers == 1:
         for job in todo:
-            yield run(job)
+            record(run(job))
         return
-    with ThreadPoolExecutor(workers, thread_name_prefix="cltex-bake") as pool:
-        futures = [pool.submit(run, job) for job in todo]
+    pool = ThreadPoolExecutor(workers, thread_name_prefix="cltex-bake")
+    futures = []
+    try:
+        with _signals_deferred():                 # not inside the pool's own bookkeeping
+            futures.extend(pool.submit(run, job) for job in todo)
+        for fut in as_completed(futures):
+            record(fut.result())
+    except BaseException:
+        stop.set()
+        for fut in futures:
+            fut.cancel()
+        pool.shutdown(wait=True)
+        for fut in futures:
+            if fut.done() and not fut.cancelled() and fut.exception() is None:
+                record(fut.result())
+        raise
+    pool.shutdown(wait=True)
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """Run the block with SIGINT (and SIGTERM, where Python handles it) held back: one that
+    arrives is handled, by its own handler, when the block ends. In the main thread only
+    (elsewhere no signal handler runs anyway)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught, old = [], {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        handler = signal.getsignal(sig)
+        if callable(handler):
+            old[sig] = handler
+            signal.signal(sig, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        if caught:
+            old[caught[0]](caught[0], None)
+
+
+def _runner(shared: _Shared, stop: threading.Event, runtime):
+    """The function a worker runs per job: a ``JobResult``, never an exception."""
+    def check():
+        if stop.is_set():
+            raise _Stopped()
+
+    def run(job: Job) -> JobResult:
+        t0 = time.perf_counter()
+        _STOP.check = check
         try:
-            for fut in as_completed(futures):
-                yield fut.result()
-        except BaseException:
-            for fut in futures:
-                fut.cancel()
-            raise
+            check()
+            with commit_check(check):
+                notes = bake_job(job, runtime=runtime, shared=shared)
+            return JobResult(job, "ok", time.perf_counter() - t0, notes=notes)
+        except _Stopped:
+            return JobResult(job, "interrupted", time.perf_counter() - t0)
+        except Exception as exc:                  # one job's failure never stops the batch
+            return JobResult(job, "failed", time.perf_counter() - t0, _one_line(exc))
+        finally:
+            _STOP.check = None
+            for key in _keys(job):
+                shared.done(key)
+
+    return run
+
+
+class BatchInterrupted(KeyboardInterrupt):
+    """``run_batch`` stopped by Ctrl-C (a ``KeyboardInterrupt``): ``report`` is the
+    ``BatchReport`` of what finished (``interrupted``: the jobs not done). Each output file
+    is whole or absent: a job still running wrote nothing and left no temporary file."""
+
+    def __init__(self, report: "BatchReport"):
+        super().__init__(report.summary())
+        self.report = report
 
 
 def run_jobs(batch: Batch, *, skip_existing: bool = False, dry_run: bool = False,
@@ -418,30 +536,31 @@ def run_jobs(batch: Batch, *, skip_existing: bool = False, dry_run: bool = False
     for r in results.values():
         _report(bar, r)
     workers = max(1, min(workers, len(todo)))
+    stop = threading.Event()
 
-    def run(job: Job) -> JobResult:
-        t0 = time.perf_counter()
-        try:
-            notes = bake_job(job, runtime=runtime, shared=shared)
-            return JobResult(job, "ok", time.perf_counter() - t0, notes=notes)
-        except Exception as exc:                  # one job's failure never stops the batch
-            return JobResult(job, "failed", time.perf_counter() - t0, _one_line(exc))
-        finally:
-            for key in _keys(job):
-                shared.done(key)
+    def record(r: JobResult) -> None:
+        results[r.job.index] = r
+        if not stop.is_set():
+            _report(bar, r)
+
+    def report() -> BatchReport:
+        return BatchReport(batch.source, tuple(results.get(j.index, JobResult(j, "interrupted"))
+                                               for j in batch.jobs), workers,
+                           time.perf_counter() - start)
 
     try:
-        for r in _execute(run, todo, workers):
-            results[r.job.index] = r
-            _report(bar, r)
+        _execute(_runner(shared, stop, runtime), todo, workers, stop, record)
+    except KeyboardInterrupt as exc:
+        stop.set()
+        raise BatchInterrupted(report()) from exc
     finally:
         bar.close()
-    return BatchReport(batch.source, tuple(results[j.index] for j in batch.jobs), workers,
-                       time.perf_counter() - start)
+    return report()
 
 
 def run_batch(path, *, skip_existing: bool = False, dry_run: bool = False,
-              jobs: int | None = None, progress: bool = True, runtime=None) -> BatchReport:
+              jobs: int | None = None, progress: bool = True, runtime=None,
+              allow=()) -> BatchReport:
     """Bake every job of the batch file at ``path``.
 
     skip_existing : bool   skip a job whose output files all exist (resume a batch)
@@ -449,10 +568,14 @@ def run_batch(path, *, skip_existing: bool = False, dry_run: bool = False,
     jobs : int or None     worker threads (None: ``DEFAULT_WORKERS``)
     progress : bool        a progress bar on stderr (tqdm if installed, else a line per job)
     runtime                a ``Runtime``, a device spec or None (the default runtime)
+    allow : paths          folders the batch may write in besides its own folder and
+                           below (``load_batch``; the CLI's ``--allow-path``)
 
     A bad batch file raises ``InputError`` (file, key path, what was expected) before any
-    job runs; a failing job is reported in the returned ``BatchReport`` (``failed``,
-    ``failure_lines()``, ``exit_code`` 1) and the other jobs still run.
+    job runs; so does an output outside the allowed folders. A failing job is reported in
+    the returned ``BatchReport`` (``failed``, ``failure_lines()``, ``exit_code`` 1) and the
+    other jobs still run. Ctrl-C raises ``BatchInterrupted`` (a ``KeyboardInterrupt``)
+    carrying the report of what finished; no partial or temporary file is left.
     """
-    return run_jobs(load_batch(path), skip_existing=skip_existing, dry_run=dry_run, jobs=jobs,
-                    progress=progress, runtime=runtime)
+    return run_jobs(load_batch(path, allow=allow), skip_existing=skip_existing,
+                    dry_run=dry_run, jobs=jobs, progress=progress, runtime=runtime)

@@ -27,7 +27,8 @@ from .envmap import FACE_NAMES
 from .errors import InputError
 from .noise import noise_image
 from .scene import MESH_SUFFIXES, PRIMITIVES, NoiseSpec, Vec3
-from .schema import check_key, convert, error, load_toml, resolve_path, table
+from .schema import (check_key, confine, convert, error, load_toml, resolve_path, table,
+                     write_roots)
 
 __all__ = ["ALBEDO_SOURCES", "Batch", "ENVS", "ENV_LAYOUTS", "Job", "JobSpec", "KEYS",
            "KINDS", "MESH_SUFFIXES", "NORMAL_SOURCES", "SPACES", "load_batch"]
@@ -196,14 +197,19 @@ def _read_table(src, path, data) -> dict:
     return out
 
 
-def load_batch(path) -> Batch:
+def load_batch(path, *, allow=()) -> Batch:
     """Read and check a batch file: every job's keys, types, values and output paths.
 
-    Files the jobs read (meshes, images, scenes) are not opened here: a missing one fails
+    Outputs must lie in the batch file's folder or below, or in one of the folders
+    ``allow`` (paths; the CLI's ``--allow-path``), after every symlink is resolved:
+    ``output = "/etc/x.png"``, ``"../x.png"`` or a path through a symlink that leads
+    out is an error at ``jobs[i].output`` (``schema.confine``). Files the jobs read
+    (meshes, images, scenes) may be anywhere and are not opened here: a missing one fails
     that job when it runs, not the batch. Errors are ``InputError`` naming the file, the
     key path (``jobs[3].size``) and what was expected."""
     path = Path(path)
     src = str(path)
+    roots = write_roots(path.parent, allow)
     data = load_toml(path, "batch")
     for key in data:
         if key not in ("defaults", "jobs"):
@@ -215,8 +221,10 @@ def load_batch(path) -> Batch:
     jobs, seen = [], {}
     for i, raw in enumerate(tables):
         given = _read_table(src, f"jobs[{i}]", raw)
-        job = _check_job(_Site(src, path.parent, i, defaults, given))
+        site = _Site(src, path.parent, i, defaults, given)
+        job = _check_job(site)
         for out in job.outputs:
+            confine(src, site.where("output"), str(out), roots)
             key = os.path.normcase(os.path.abspath(out))
             if key in seen:
                 raise error(src, f"jobs[{i}].output", f"writes {out}, as jobs[{seen[key]}] does")

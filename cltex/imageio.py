@@ -11,19 +11,28 @@ Formats by extension (every array read comes back as float32):
   .jpg/.jpeg  8-bit, read only for inputs (lossy: not offered as an output)
 
 Writes go to a temporary file in the target's folder and are renamed into place, so an
-interrupted or failed write never leaves a half-written file or destroys an older one.
+interrupted or failed write (a full disk, a file-size limit, Ctrl-C) never leaves a
+half-written file or destroys an older one; the temporary file is removed. The file gets
+the mode a new file of the process gets, 0o666 & ~umask (not mkstemp's 0o600). A write
+that fails for the system's reasons (``OSError``: no space, read-only folder, permission)
+raises ``WriteError`` (a ``CltexError`` and an ``OSError``) naming the file.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
 
 from . import checks
-from .errors import InputError
+from .errors import CltexError, InputError
+
+__all__ = ["HDR_EXTRA", "PNG_COMPRESS_LEVEL", "READ_FORMATS", "WRITE_FORMATS", "WriteError",
+           "atomic_write", "commit_check", "file_mode", "read_image", "to_unorm", "write_image"]
 
 WRITE_FORMATS = (".png", ".tif", ".tiff", ".npy", ".exr", ".hdr")
 # zlib level for PNG output: 1 encodes a 1024x1024 RGB image in 60 ms against 180 ms at
@@ -41,19 +50,85 @@ def _suffix(path: Path, allowed) -> str:
     return ext
 
 
+class WriteError(CltexError, OSError):
+    """An output file could not be written (no space, a file-size limit, a read-only or
+    unwritable folder): the message names the file and the system's reason."""
+
+
+def _write_error(path: Path, exc: OSError) -> WriteError:
+    err = WriteError(f"{path}: cannot write ({exc.strerror or exc})")
+    err.errno = exc.errno                 # (a filename would change how str() reads)
+    return err
+
+
+def _import_umask() -> int:
+    mask = os.umask(0o022)          # the only portable way to read it is to set it
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _import_umask()
+
+
+def file_mode() -> int:
+    """The mode a new file of this process gets, 0o666 & ~umask: the umask read from
+    /proc/self/status where there is one (so a later ``os.umask`` counts), else the one
+    the process had when this module was imported."""
+    mask = _UMASK
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    mask = int(line.split()[1], 8)
+                    break
+    except (OSError, ValueError):
+        pass
+    return 0o666 & ~mask
+
+
+_COMMIT = threading.local()
+
+
+@contextlib.contextmanager
+def commit_check(check):
+    """Within the block, every ``atomic_write`` of this thread calls ``check()`` after its
+    temporary file is written and before renaming it into place: ``check`` raises to
+    abandon the write (the temporary is removed, an older file is kept). ``cltex.bake``
+    uses it so that a job still running when the batch is interrupted writes nothing."""
+    before = getattr(_COMMIT, "check", None)
+    _COMMIT.check = check
+    try:
+        yield
+    finally:
+        _COMMIT.check = before
+
+
 def atomic_write(path, write) -> Path:
-    """Call ``write(tmp_path)`` then rename the temporary file onto ``path``."""
+    """Call ``write(tmp_path)`` on a temporary file beside ``path``, give it the mode
+    ``file_mode()``, then rename it onto ``path``. On any failure the temporary file is
+    removed and ``path`` is as it was; an ``OSError`` becomes a ``WriteError``."""
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise InputError(f"{path}: output folder {folder} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=folder)
-    os.close(fd)
     try:
-        write(Path(tmp))
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix,
+                                   dir=folder)
+    except OSError as exc:
+        raise _write_error(path, exc) from None
+    tmp = Path(tmp)
+    try:
+        os.close(fd)
+        os.chmod(tmp, file_mode())
+        write(tmp)
+        check = getattr(_COMMIT, "check", None)
+        if check is not None:
+            check()
         os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+    except BaseException as exc:
+        tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError) and not isinstance(exc, CltexError):
+            raise _write_error(path, exc) from None
         raise
     return path
 
@@ -183,7 +258,7 @@ def read_image(path, *, gray: bool = False) -> np.ndarray:
     path = Path(path)
     ext = _suffix(path, READ_FORMATS)
     if not path.is_file():
-        raise InputError(f"{path}: file not found")
+        raise InputError(f"{path}: {'a folder, not a file' if path.is_dir() else 'file not found'}")
     if ext == ".exr":
         arr = _read_exr(path)
     elif ext == ".hdr":

@@ -12,6 +12,11 @@ the file, the key's path and what was expected, e.g.
                         bump_image, bump_strength, specular, shininess, reflectivity, ior
     [[objects]]         mesh (primitive name or file), material, translate, rotate, scale
     [output]            path, supersample
+
+Relative paths in a scene file (meshes, images, ``output.path``) are taken relative to the
+scene file's folder. The file may write only there and below (``output_path``: a render
+farm runs scene files it did not write); a path on the command line (``cltex render -o``)
+is the user's own and is not confined.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from .errors import InputError  # noqa: F401  (importable here as before)
-from .schema import error, load_toml, resolve_path, table
+from .schema import confine, error, load_toml, resolve_path, table, write_roots
 
 Vec3 = typing.Tuple[float, float, float]
 PRIMITIVES = ("sphere", "icosphere", "torus", "plane", "box", "cylinder")
@@ -213,7 +218,20 @@ def _resolve_paths(scene: Scene, folder: Path) -> Scene:
         return resolve_path(folder, p)
 
     env = replace(scene.environment, file=fix(scene.environment.file))
+    out = replace(scene.output, path=fix(scene.output.path))
     mats = {k: replace(m, albedo_image=fix(m.albedo_image), bump_image=fix(m.bump_image))
             for k, m in scene.materials.items()}
     objs = tuple(o if o.mesh in PRIMITIVES else replace(o, mesh=fix(o.mesh)) for o in scene.objects)
-    return replace(scene, environment=env, materials=mats, objects=objs)
+    return replace(scene, environment=env, materials=mats, objects=objs, output=out)
+
+
+def output_path(scene: Scene, allow=()) -> str:
+    """The file ``scene`` renders to, ``output.path``: for a scene read from a file it must
+    lie in the file's folder or below, or in one of the folders ``allow``, every symlink
+    resolved (else an ``InputError`` at ``output.path``). The built-in scene's path is
+    taken as it is."""
+    path = scene.output.path
+    if scene.source != Scene.source:
+        confine(scene.source, "output.path", path,
+                write_roots(Path(scene.source).parent, allow))
+    return path

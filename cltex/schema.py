@@ -18,6 +18,7 @@ On Python 3.10, where the standard library has no ``tomllib``, the ``tomli`` pac
 
 from __future__ import annotations
 
+import os
 import typing
 from dataclasses import fields
 from pathlib import Path
@@ -30,8 +31,8 @@ except ModuleNotFoundError:                  # Python 3.10: the same parser, pac
 from . import checks
 from .errors import InputError
 
-__all__ = ["check_key", "convert", "error", "key_path", "load_toml", "number",
-           "resolve_path", "table"]
+__all__ = ["check_key", "confine", "convert", "error", "key_path", "load_toml", "number",
+           "resolve_path", "table", "write_roots"]
 
 
 def error(source: str, path: str, message: str) -> InputError:
@@ -142,3 +143,31 @@ def resolve_path(folder, path: str) -> str:
     """A path given in a file, taken relative to the file's ``folder`` unless it is
     absolute or empty ("" stays "")."""
     return str(Path(folder) / path) if path and not Path(path).is_absolute() else path
+
+
+def write_roots(folder, allow=()) -> tuple:
+    """The folders a file in ``folder`` may write in: ``folder`` itself and each of
+    ``allow`` (the CLI's ``--allow-path``), symlinks resolved (``os.path.realpath``)."""
+    if isinstance(allow, (str, os.PathLike)):
+        allow = (allow,)
+    roots = []
+    for i, p in enumerate((folder, *allow)):
+        if not isinstance(p, (str, os.PathLike)) or not os.fspath(p):
+            raise checks.fail(f"allow[{i - 1}]" if i else "folder", "a folder path", repr(p))
+        roots.append(os.path.realpath(p))
+    return tuple(roots)
+
+
+def confine(source: str, path: str, target, roots) -> None:
+    """Raise ``<source>: <path>: writes <target>, outside ...`` unless ``target`` (every
+    symlink in it resolved, so a link that leads out counts as out) lies in one of
+    ``roots`` (from ``write_roots``) or below. A file someone else wrote (a batch or scene
+    file a render farm runs) may then only write where its runner allowed."""
+    real = os.path.realpath(target)
+    for root in roots:
+        if os.path.commonpath([real, root]) == root:
+            return
+    via = f" (a symlink to {real})" if os.path.normpath(os.path.abspath(target)) != real else ""
+    raise error(source, path, f"writes {target}{via}, outside the folders this file may "
+                              f"write in ({', '.join(roots)}); allow another one with "
+                              f"--allow-path DIR (API: allow=)")

@@ -82,15 +82,30 @@ def test_bad_input_is_one_line_error(tmp_path, capsys, monkeypatch, argv, needle
 
 
 def test_failed_write_keeps_old_file(tmp_path, capsys, monkeypatch):
+    """A write that fails half-way (half the PNG's bytes are on disk, then ENOSPC) leaves
+    the old file as it was and no temporary file: one line, exit status 1."""
+    import errno
+    import io
+
     out = tmp_path / "keep.png"
     out.write_bytes(b"old contents")
+    real_save = Image.Image.save
+    written = []
 
-    def broken_save(self, fp, *a, **k):
-        raise OSError("disk full")
+    def half_save(self, fp, *a, **k):
+        buf = io.BytesIO()
+        real_save(self, buf, *a, **k)
+        data = buf.getvalue()
+        with open(fp, "wb") as f:                 # fp: the path atomic_write gave
+            f.write(data[:len(data) // 2])
+        written.append(len(data) // 2)
+        raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(Image.Image, "save", broken_save)
-    with pytest.raises(OSError):
-        cli.main(["noise", "-o", str(out), "--size", "16"])
+    monkeypatch.setattr(Image.Image, "save", half_save)
+    code, out_text, err = run(capsys, "noise", "-o", str(out), "--size", "16")
+    assert written and written[0] > 0, "the write must fail after some bytes are on disk"
+    assert code == 1 and out_text == ""
+    assert err == f"cltex: error: {out}: cannot write (No space left on device)\n"
     assert out.read_bytes() == b"old contents"
     assert [p.name for p in tmp_path.iterdir()] == ["keep.png"], "temporary file left behind"
 
