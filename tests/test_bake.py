@@ -437,3 +437,68 @@ def test_bad_arguments():
         bake.run_batch("/nonexistent/batch.toml")
     with pytest.raises(InputError, match="jobs: expected a worker count"):
         bake.run_jobs(bake.Batch("x", ()), jobs=0)
+
+
+# --- where a batch file may write ------------------------------------------------------------
+
+@pytest.fixture
+def farm(tmp_path):
+    """A batch folder ``jobs/`` with a folder outside it, ``elsewhere/``, a symlink out
+    (``jobs/out -> ../elsewhere``) and one that stays in (``jobs/in -> sub``)."""
+    (tmp_path / "jobs" / "sub").mkdir(parents=True)
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "jobs" / "out").symlink_to(tmp_path / "elsewhere")
+    (tmp_path / "jobs" / "in").symlink_to("sub")
+    return tmp_path
+
+
+NOISE_JOB = '[[jobs]]\nkind = "noise"\nsize = 8\noutput = "first.npy"\n'
+
+
+@pytest.mark.parametrize("job, target", [
+    ('output = "/etc/x.npy"', "/etc/x.npy"),
+    ('output = "../../x.npy"', "../../x.npy"),
+    ('output = "sub/../../elsewhere/x.npy"', "elsewhere/x.npy"),
+    ('output = "out/x.npy"', "a symlink to"),
+    ('output = "link.npy"', "a symlink to"),
+    ('kind = "envmap"\nlayout = "faces"\noutput = "sub/e_{face}.png"', "e_negz.png (a symlink"),
+])
+def test_batch_writes_only_in_its_folder(farm, job, target):
+    """An output outside the batch file's folder (absolute, "..", or through a symlink in
+    any component, the file itself included) is refused at its key path before any job
+    runs: the valid first job writes nothing either."""
+    (farm / "jobs" / "link.npy").symlink_to(farm / "elsewhere" / "x.npy")
+    (farm / "jobs" / "sub" / "e_negz.png").symlink_to(farm / "elsewhere" / "e.png")
+    if "{face}" not in job:
+        job = 'kind = "noise"\nsize = 8\n' + job
+    path = batch(farm / "jobs", NOISE_JOB + "[[jobs]]\n" + job + "\n")
+    with pytest.raises(InputError) as exc:
+        bake.run_batch(path, progress=False)
+    msg = str(exc.value)
+    assert msg.startswith(f"{path}: jobs[1].output: writes ") and target in msg, msg
+    assert "outside the folders this file may write in" in msg and "--allow-path" in msg
+    assert not (farm / "jobs" / "first.npy").exists()
+    assert sorted(p.name for p in (farm / "elsewhere").iterdir()) == []
+
+
+def test_allowed_folders_and_symlinks_that_stay_inside(farm, runtime):
+    """``allow`` (the CLI's --allow-path) adds a folder; a symlink that resolves inside
+    is fine; inputs are read from anywhere (an image outside every allowed folder)."""
+    write_image(farm / "elsewhere" / "h.png", np.random.default_rng(0).random((8, 8)), bits=16)
+    path = batch(farm / "jobs", NOISE_JOB + """
+        [[jobs]]
+        kind = "noise"
+        size = 8
+        output = "in/b.npy"
+        [[jobs]]
+        kind = "normal"
+        image = "../elsewhere/h.png"
+        output = "out/n.png"
+    """)
+    with pytest.raises(InputError, match=r"jobs\[2\]\.output: writes .*out/n.png"):
+        bake.load_batch(path)
+    report = bake.run_batch(path, progress=False, runtime=runtime, allow=(farm / "elsewhere",))
+    assert report.exit_code == 0, report.format()
+    assert (farm / "jobs" / "sub" / "b.npy").is_file() and (farm / "elsewhere" / "n.png").is_file()
+    with pytest.raises(InputError, match=r"allow\[0\]: expected a folder path"):
+        bake.load_batch(path, allow=("",))

@@ -1,5 +1,7 @@
 """The command line, run in-process through cli.main(argv)."""
 
+import re
+
 import numpy as np
 import pytest
 from PIL import Image
@@ -258,3 +260,118 @@ def test_render_gbuffer_must_be_a_folder(tmp_path, capsys):
     code, _, err = run(capsys, "render", "-o", str(tmp_path / "r.png"), "--size", "16",
                        "--gbuffer", str(tmp_path / "nowhere"))
     assert code == 1 and "--gbuffer: expected a folder" in err
+
+
+# --- conventions: streams, exit statuses, --quiet, where files may write ----------------------
+
+def test_help_documents_the_exit_statuses(capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--help"])
+    out = capsys.readouterr().out
+    assert exc.value.code == 0
+    statuses = re.findall(r"^  (\d+) +(\S.*)$", out[out.index("exit status:"):], re.M)
+    assert [s for s, _ in statuses] == ["0", "1", "2", "130"]
+    assert "failed" in statuses[1][1] and "usage" in statuses[2][1] and "Ctrl-C" in statuses[3][1]
+
+
+@pytest.mark.parametrize("argv, status", [
+    (["noise", "-o", "n.npy", "--size", "4"], 0),
+    (["noise", "-o", "n.npy", "--size", "0"], 1),                # a value the API refuses
+    (["noise", "--size", "four"], 2),                            # argparse: wrong type
+    (["noise", "--no-such-flag"], 2),
+    (["paint"], 2),
+    ([], 2),
+])
+def test_exit_statuses(tmp_path, capsys, monkeypatch, argv, status):
+    monkeypatch.chdir(tmp_path)
+    try:
+        code = cli.main(argv)
+    except SystemExit as exc:                                    # argparse exits itself
+        code = exc.code
+    out, err = capsys.readouterr()
+    assert code == status, err
+    if status:
+        assert out == "" and "Traceback" not in err
+        assert err.startswith("cltex: error:" if status == 1 else "usage: cltex")
+
+
+@pytest.mark.parametrize("argv, progress", [
+    (["devices"], False),
+    (["noise", "-o", "{d}/n.npy", "--size", "8"], False),
+    (["bump", "-o", "{d}/b.png", "--size", "8"], False),
+    (["normalmap", "{d}/n.npy", "-o", "{d}/nm.png"], False),
+    (["envmap", "convert", "{d}/nm.png", "{d}/e.npy", "--to", "latlong", "--size", "4",
+      "--layout", "sphere"], False),
+    (["render", "-o", "{d}/r.png", "--size", "8"], False),
+    (["bake", "{d}/b.toml"], True),
+    (["study", "-o", "{d}/st", "--quick", "--only", "noise"], True),
+])
+def test_results_on_stdout_progress_on_stderr(tmp_path, capsys, argv, progress):
+    """Each command's result is on stdout (the file it wrote, bake's summary); only the
+    long-running ones (bake, study) write progress, on stderr."""
+    np.save(tmp_path / "n.npy", np.zeros((8, 8), np.float32))
+    imageio.write_image(tmp_path / "nm.png", np.full((8, 8, 3), 0.5))
+    (tmp_path / "b.toml").write_text('[[jobs]]\nkind = "noise"\nsize = 8\noutput = "x.npy"\n')
+    code, out, err = run(capsys, *[a.replace("{d}", str(tmp_path)) for a in argv])
+    assert code == 0, err
+    assert out.strip() and ("wrote" in out or "baked" in out or argv == ["devices"]), out
+    assert bool(err) == progress, err
+    if progress:
+        assert all(line.startswith(("cltex bake: [", "study ")) for line in err.splitlines()), err
+
+
+BATCH_OK_AND_FAILING = ('[[jobs]]\nkind = "noise"\nsize = 8\noutput = "n.npy"\n'
+                        '[[jobs]]\nkind = "albedo"\nmesh = "missing.obj"\nsize = 8\n'
+                        'output = "a.png"\n')
+
+
+def test_bake_quiet_prints_only_errors(tmp_path, capsys):
+    """--quiet: no per-job lines and no summary; a failed job is one line on stderr that
+    names the job, the key and the file; a batch that goes well prints nothing."""
+    batch = tmp_path / "b.toml"
+    batch.write_text(BATCH_OK_AND_FAILING)
+    code, out, err = run(capsys, "bake", str(batch), "--quiet")
+    assert code == 1 and out == ""
+    assert err.splitlines() == [
+        f"cltex: error: jobs[1] albedo (constant) of missing 8x8 -> {tmp_path / 'a.png'}: "
+        f"mesh: {tmp_path / 'missing.obj'}: no such file"]
+    code, out, err = run(capsys, "bake", str(batch))            # the default: both
+    assert code == 1 and len(err.splitlines()) == 2 and err.count("cltex bake: [") == 2
+    assert "] failed  jobs[1]" in err and "missing.obj: no such file" in err
+    lines = out.splitlines()
+    assert len(lines) == 2 and lines[0].startswith("failed: jobs[1] albedo")
+    assert lines[1].startswith(f"{batch}: 1 baked, 0 skipped, 1 failed in ")
+    batch.write_text('[[jobs]]\nkind = "noise"\nsize = 8\noutput = "n.npy"\n')
+    assert run(capsys, "bake", str(batch), "--quiet") == (0, "", "")
+
+
+def test_bake_allow_path(tmp_path, capsys):
+    (tmp_path / "jobs").mkdir()
+    (tmp_path / "out").mkdir()
+    batch = tmp_path / "jobs" / "b.toml"
+    batch.write_text('[[jobs]]\nkind = "noise"\nsize = 8\noutput = "../out/n.npy"\n')
+    code, out, err = run(capsys, "bake", str(batch))
+    assert code == 1 and out == "" and len(err.splitlines()) == 1
+    assert err.startswith(f"cltex: error: {batch}: jobs[0].output: writes ") and "--allow-path" in err
+    code, out, err = run(capsys, "bake", str(batch), "--allow-path", str(tmp_path / "x"),
+                         "--allow-path", str(tmp_path / "out"), "--quiet")
+    assert code == 0 and np.load(tmp_path / "out" / "n.npy").shape == (8, 8)
+
+
+def test_render_scene_output_stays_in_the_scene_folder(tmp_path, capsys, monkeypatch):
+    """A scene file's output.path is relative to the scene file and confined to its
+    folder (or an --allow-path one); -o on the command line is the user's own choice."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "scenes").mkdir()
+    scene = tmp_path / "scenes" / "s.toml"
+    scene.write_text('[camera]\nwidth = 8\n[output]\npath = "r.png"\n')
+    assert run(capsys, "render", str(scene))[0] == 0
+    assert (tmp_path / "scenes" / "r.png").is_file() and not (tmp_path / "r.png").exists()
+    scene.write_text('[camera]\nwidth = 8\n[output]\npath = "/etc/cltex-render.png"\n')
+    code, out, err = run(capsys, "render", str(scene))
+    assert code == 1 and out == "" and len(err.splitlines()) == 1
+    assert err.startswith(f"cltex: error: {scene}: output.path: writes /etc/cltex-render.png")
+    assert run(capsys, "render", str(scene), "-o", str(tmp_path / "mine.png"))[0] == 0
+    scene.write_text('[camera]\nwidth = 8\n[output]\npath = "../r2.png"\n')
+    assert run(capsys, "render", str(scene), "--allow-path", str(tmp_path))[0] == 0
+    assert (tmp_path / "mine.png").is_file() and (tmp_path / "r2.png").is_file()
