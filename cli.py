@@ -128,9 +128,10 @@ def _png_values(values, pattern: str, value_range, palette: str):
 
 
 def cmd_noise(args) -> int:
-    from cltex.imageio import write_image
+    from cltex.imageio import check_output, write_image
     from cltex.noise import Noise, noise_image
 
+    check_output(args.output)
     noise = Noise(pattern=args.pattern, octaves=args.octaves, lacunarity=args.lacunarity,
                   gain=args.gain, frequency=args.frequency, offset=tuple(args.offset),
                   seed=args.seed, period=_tileable_period(args), normalize=args.normalize,
@@ -177,10 +178,11 @@ def _bump_parser(sub) -> None:
 
 
 def cmd_bump(args) -> int:
-    from cltex.imageio import write_image
+    from cltex.imageio import check_output, write_image
     from cltex.shade import render_bump_sphere
 
     start = time.perf_counter()
+    check_output(args.output)
     rgb = render_bump_sphere(args.size, amplitude=args.amplitude, frequency=args.frequency,
                              octaves=args.octaves, seed=args.seed, bump=args.bump,
                              light=tuple(args.light), ks=args.ks, shininess=args.shininess,
@@ -290,18 +292,22 @@ def _allow_path_flag(p, what: str) -> None:
 def cmd_render(args) -> int:
     from pathlib import Path
 
-    from cltex.imageio import write_image
+    from cltex.imageio import check_output, write_image
     from cltex.render import gbuffer_images, render_scene
-    from cltex.scene import default_scene, load_scene, output_path, override
+    from cltex.errors import InputError
+    from cltex.scene import at_input_key, default_scene, load_scene, output_path, override
 
     start = time.perf_counter()
     scene = load_scene(args.scene) if args.scene else default_scene()
-    out = args.output or output_path(scene, args.allow_path)
+    out = check_output(args.output or output_path(scene, args.allow_path))
     if args.gbuffer and not Path(args.gbuffer).is_dir():
         raise checks.fail("--gbuffer", "a folder", repr(args.gbuffer))
     scene = override(scene, width=args.size, supersample=args.supersample)
     timings, aux = {}, ({} if args.gbuffer else None)
-    rgb = render_scene(scene, runtime=args.device, timings=timings, aux=aux)
+    try:
+        rgb = render_scene(scene, runtime=args.device, timings=timings, aux=aux)
+    except InputError as exc:                     # a file the scene reads: name its key
+        raise at_input_key(scene, exc) from None
     t_encode = time.perf_counter()
     path = write_image(out, rgb)
     timings["encode"] = time.perf_counter() - t_encode

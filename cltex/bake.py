@@ -511,13 +511,18 @@ class BatchInterrupted(KeyboardInterrupt):
         self.report = report
 
 
+def _workers(jobs) -> int:
+    workers = DEFAULT_WORKERS if jobs is None else jobs
+    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= MAX_WORKERS:
+        raise checks.fail("jobs", f"a worker count 1..{MAX_WORKERS}", repr(jobs))
+    return workers
+
+
 def run_jobs(batch: Batch, *, skip_existing: bool = False, dry_run: bool = False,
              jobs: int | None = None, progress: bool = True, runtime=None) -> BatchReport:
     """Run a loaded batch (see ``run_batch``)."""
     start = time.perf_counter()
-    workers = DEFAULT_WORKERS if jobs is None else jobs
-    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= MAX_WORKERS:
-        raise checks.fail("jobs", f"a worker count 1..{MAX_WORKERS}", repr(jobs))
+    workers = _workers(jobs)
     results: dict = {}
     todo = []
     for job in batch.jobs:
@@ -577,5 +582,6 @@ def run_batch(path, *, skip_existing: bool = False, dry_run: bool = False,
     other jobs still run. Ctrl-C raises ``BatchInterrupted`` (a ``KeyboardInterrupt``)
     carrying the report of what finished; no partial or temporary file is left.
     """
+    _workers(jobs)                       # the arguments before the file
     return run_jobs(load_batch(path, allow=allow), skip_existing=skip_existing,
                     dry_run=dry_run, jobs=jobs, progress=progress, runtime=runtime)

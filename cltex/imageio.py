@@ -32,7 +32,7 @@ from . import checks
 from .errors import CltexError, InputError
 
 __all__ = ["HDR_EXTRA", "PNG_COMPRESS_LEVEL", "READ_FORMATS", "WRITE_FORMATS", "WriteError",
-           "atomic_write", "commit_check", "file_mode", "read_image", "to_unorm", "write_image"]
+           "atomic_write", "check_output", "commit_check", "file_mode", "read_image", "to_unorm", "write_image"]
 
 WRITE_FORMATS = (".png", ".tif", ".tiff", ".npy", ".exr", ".hdr")
 # zlib level for PNG output: 1 encodes a 1024x1024 RGB image in 60 ms against 180 ms at
@@ -103,14 +103,30 @@ def commit_check(check):
         _COMMIT.check = before
 
 
+def _output_folder(path: Path) -> Path:
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        what = "is a file, not a folder" if folder.exists() else "does not exist"
+        raise InputError(f"{path}: output folder {folder} {what}")
+    return folder
+
+
+def check_output(path) -> Path:
+    """``path`` if ``write_image`` can be asked to write it (a known extension, an existing
+    folder): the checks it makes before writing, for a command to make before it spends
+    time computing what it will write."""
+    path = Path(path)
+    _suffix(path, WRITE_FORMATS)
+    _output_folder(path)
+    return path
+
+
 def atomic_write(path, write) -> Path:
     """Call ``write(tmp_path)`` on a temporary file beside ``path``, give it the mode
     ``file_mode()``, then rename it onto ``path``. On any failure the temporary file is
     removed and ``path`` is as it was; an ``OSError`` becomes a ``WriteError``."""
     path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise InputError(f"{path}: output folder {folder} does not exist")
+    folder = _output_folder(path)
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix,
                                    dir=folder)
@@ -225,10 +241,45 @@ def _write_hdr(tmp: Path, arr: np.ndarray, path: Path) -> None:
         raise InputError(f"{path}: OpenCV could not write a Radiance .hdr file")
 
 
+_NATIVE_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _native_output_dropped():
+    """Drop what a native library prints to stdout and stderr inside the block (OpenEXR
+    prints warnings and errors of a damaged file before it raises, which would break the
+    CLI's one-line errors): sys.stdout and file descriptors 1 and 2 point at /dev/null.
+    Output of other threads in that moment is dropped too; the block is short."""
+    import io
+    import sys
+
+    with _NATIVE_LOCK:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (AttributeError, ValueError, OSError):
+                pass
+        saved, null = [], os.open(os.devnull, os.O_WRONLY)
+        try:
+            for fd in (1, 2):
+                try:
+                    saved.append((fd, os.dup(fd)))
+                    os.dup2(null, fd)
+                except OSError:
+                    pass
+            with contextlib.redirect_stdout(io.StringIO()):
+                yield
+        finally:
+            for fd, copy in saved:
+                os.dup2(copy, fd)
+                os.close(copy)
+            os.close(null)
+
+
 def _read_exr(path: Path) -> np.ndarray:
     OpenEXR = _openexr(path)
     try:
-        with OpenEXR.File(str(path)) as f:
+        with _native_output_dropped(), OpenEXR.File(str(path)) as f:
             ch = {k: v.pixels for k, v in f.channels().items()}
     except Exception as exc:  # the binding raises plain RuntimeError/Exception on bad files
         raise InputError(f"{path}: not a readable OpenEXR file ({exc})") from None
@@ -266,8 +317,10 @@ def read_image(path, *, gray: bool = False) -> np.ndarray:
     elif ext == ".npy":
         try:
             arr = np.load(path, allow_pickle=False)
-        except ValueError as exc:
-            raise InputError(f"{path}: not a NumPy array file ({exc})") from None
+        except (ValueError, EOFError, OSError) as exc:    # EOFError: an empty file
+            msg = str(exc).strip().splitlines()
+            raise InputError(f"{path}: not a NumPy array file "
+                             f"({msg[0] if msg else type(exc).__name__})") from None
         if arr.dtype.kind not in "fiu":
             raise InputError(f"{path}: expected a numeric array, got dtype {arr.dtype}")
         arr = arr.astype(np.float32)

@@ -225,6 +225,29 @@ def _resolve_paths(scene: Scene, folder: Path) -> Scene:
     return replace(scene, environment=env, materials=mats, objects=objs, output=out)
 
 
+def input_files(scene: Scene) -> tuple:
+    """(key path, file) for every file ``scene`` reads: ``environment.file``,
+    ``materials.<name>.albedo_image`` and ``bump_image``, ``objects[i].mesh``."""
+    files = [("environment.file", scene.environment.file)] if scene.environment.kind == "file" else []
+    for name, mat in scene.materials.items():
+        files += [(f"materials.{name}.{key}", getattr(mat, key))
+                  for key in ("albedo_image", "bump_image") if getattr(mat, key)]
+    files += [(f"objects[{i}].mesh", o.mesh) for i, o in enumerate(scene.objects)
+              if o.mesh not in PRIMITIVES]
+    return tuple(files)
+
+
+def at_input_key(scene: Scene, exc: InputError) -> InputError:
+    """``exc``, an error about a file ``scene`` reads (its message starts with the file's
+    path), with the scene file and the key that named the file put in front:
+    ``scene.toml: objects[0].mesh: /m/x.obj: no such file``. Other errors as they are."""
+    msg = str(exc)
+    for key, path in input_files(scene):
+        if msg.startswith(f"{path}:"):
+            return InputError(f"{scene.source}: {key}: {msg}")
+    return exc
+
+
 def output_path(scene: Scene, allow=()) -> str:
     """The file ``scene`` renders to, ``output.path``: for a scene read from a file it must
     lie in the file's folder or below, or in one of the folders ``allow``, every symlink
