@@ -342,6 +342,15 @@ def test_normal_map_from_height_image(tmp_path, runtime):
 
 
 def test_envmap_jobs(tmp_path, runtime):
+    """The room's six face files hold the room's radiance at their own texel directions
+    (sRGB 8-bit PNG: within half a step plus rounding of the decoded linear value); the
+    scene capture's vcross holds ``render.capture_cube`` exactly, each face in the cell
+    cltex.envmap documents (-Z below -Y, turned 180 degrees), the unused cells 0."""
+    from cltex import envmap
+    from cltex.color import linear_to_srgb
+    from cltex.render import capture_cube, prepare
+    from cltex.scene import default_scene
+
     path = batch(tmp_path, """
         [[jobs]]
         kind = "envmap"
@@ -358,10 +367,22 @@ def test_envmap_jobs(tmp_path, runtime):
     """)
     report = bake.run_batch(path, progress=False, runtime=runtime)
     assert report.exit_code == 0, report.format()
-    for face in bake.FACE_NAMES:
-        assert read_image(tmp_path / f"room_{face}.png").shape == (8, 8, 3)
+    dirs = envmap.texel_directions("cube", 8)
+    for f, face in enumerate(("posx", "negx", "posy", "negy", "posz", "negz")):
+        want = linear_to_srgb(envmap.room_radiance(dirs[f].reshape(-1, 3))).reshape(8, 8, 3)
+        got = read_image(tmp_path / f"room_{face}.png")
+        assert np.abs(got - want).max() <= 0.5 / 255 + 1e-6, face
     cross = np.load(tmp_path / "scene.npy")
-    assert cross.shape == (32, 24, 3) and cross.std() > 0.01
+    faces = capture_cube(prepare(default_scene()), (0.0, 0.0, 0.75), 8, runtime=runtime).faces()
+    assert cross.shape == (32, 24, 3) and faces.std() > 0.01
+    cells = [(1, 2), (1, 0), (0, 1), (2, 1), (1, 1), (3, 1)]     # +X -X +Y -Y +Z -Z
+    unused = np.ones((4, 3), bool)
+    for f, (r, c) in enumerate(cells):
+        want = faces[f][::-1, ::-1] if f == 5 else faces[f]
+        np.testing.assert_array_equal(cross[8 * r:8 * r + 8, 8 * c:8 * c + 8], want)
+        unused[r, c] = False
+    for r, c in zip(*np.nonzero(unused)):
+        assert not cross[8 * r:8 * r + 8, 8 * c:8 * c + 8].any()
 
 
 def test_overlapping_uv_islands_are_reported(tmp_path):

@@ -167,6 +167,62 @@ def test_envmap_convert_round_trip(tmp_path, capsys):
     assert np.abs(a - b).mean() < 0.05
 
 
+# hcross cells (row, column) of +X, -X, +Y, -Y, +Z, -Z, as cltex.envmap documents them;
+# written out here so that a swap in the library's own table cannot cancel itself out
+HCROSS_CELLS = [(1, 2), (1, 0), (0, 1), (2, 1), (1, 1), (1, 3)]
+
+
+def _face_error(got, directions):
+    """Per texel, the largest channel error of ``got`` against the room's radiance."""
+    import cltex.envmap as envmap
+
+    want = envmap.room_radiance(directions.reshape(-1, 3)).reshape(got.shape)
+    return np.abs(got - want).max(-1)
+
+
+def test_envmap_convert_keeps_each_face_in_its_direction(tmp_path, capsys):
+    """The checkered room has one tint per wall, a function of direction
+    (``envmap.room_radiance``). A cross built here from the documented cells goes to a
+    lat-long, to six face files and to a cross; every face (every lat-long region of a
+    face's directions) must match the room at its own texels' directions
+    (``envmap.texel_directions``). Bound: median error < 1e-3 and at least 55% of texels
+    within 0.05 per face (measured: medians <= 8e-5, 61-78% within 0.05: the rest are
+    checker edges blurred by the 64-row lat-long); a face swapped with another (or
+    mirrored) gives a median over 0.4 and a third of its texels within 0.05."""
+    import cltex.envmap as envmap
+
+    n = 32
+    faces = envmap.procedural("room", n).faces()
+    cross = np.zeros((3 * n, 4 * n, 3), np.float32)
+    for f, (r, c) in enumerate(HCROSS_CELLS):
+        cross[r * n:(r + 1) * n, c * n:(c + 1) * n] = faces[f]
+    np.save(tmp_path / "room.npy", cross)
+
+    def check(err, what):
+        assert np.median(err) < 1e-3 and (err < 0.05).mean() > 0.55, \
+            (what, float(np.median(err)), float((err < 0.05).mean()))
+
+    assert run(capsys, "envmap", "convert", str(tmp_path / "room.npy"), str(tmp_path / "ll.npy"),
+               "--to", "latlong", "--size", "64")[0] == 0
+    d = envmap.texel_directions("latlong", 64)
+    err = _face_error(np.load(tmp_path / "ll.npy"), d)
+    axis = np.argmax(np.abs(d), -1)
+    negative = np.take_along_axis(d, axis[..., None], -1)[..., 0] < 0
+    for f in range(6):
+        check(err[2 * axis + negative == f], f"lat-long region of face {f}")
+    cube_dirs = envmap.texel_directions("cube", n)
+    assert run(capsys, "envmap", "convert", str(tmp_path / "ll.npy"),
+               str(tmp_path / "e_{face}.npy"), "--to", "cube", "--size", str(n))[0] == 0
+    for f, name in enumerate(("posx", "negx", "posy", "negy", "posz", "negz")):
+        check(_face_error(np.load(tmp_path / f"e_{name}.npy"), cube_dirs[f]), f"face file {name}")
+    assert run(capsys, "envmap", "convert", str(tmp_path / "ll.npy"), str(tmp_path / "x.npy"),
+               "--to", "cross", "--size", str(n))[0] == 0
+    back = np.load(tmp_path / "x.npy")
+    for f, (r, c) in enumerate(HCROSS_CELLS):
+        check(_face_error(back[r * n:(r + 1) * n, c * n:(c + 1) * n], cube_dirs[f]),
+              f"cross cell of face {f}")
+
+
 def test_envmap_convert_half_storage(tmp_path, capsys):
     import cltex.envmap as envmap
 
