@@ -62,8 +62,17 @@ from two threads races (PoCL spreads each kernel over every core anyway). Meshes
 G-buffers are shared by the jobs that need them and dropped after the last one. A failing
 job is recorded and the others go on.
 
-Where the code is: this module runs jobs (``run_batch``, ``run_jobs``, ``bake_job``,
-``BatchReport``); ``cltex.bake_schema`` reads batch files (``JobSpec``, ``Job``,
+Guarantees: a batch file writes only in its own folder and below, or in the folders
+``allow`` names (the CLI's ``--allow-path``), every symlink resolved; an output elsewhere
+is an error before any job runs (reading meshes and images from anywhere is fine). Every
+file is written atomically (``imageio``): whole or not at all, an older file kept until
+the new one is complete. Ctrl-C (``KeyboardInterrupt``) stops the batch: jobs not begun
+are cancelled, running ones stop at their next stage and write nothing, and
+``BatchInterrupted`` carries the report of what finished (``--skip-existing`` resumes).
+
+Where the code is: this module runs batches (``run_batch``, ``run_jobs``,
+``BatchReport``); ``cltex.bake_jobs`` runs one job (``bake_job``, the bakers per kind);
+``cltex.bake_schema`` reads batch files (``JobSpec``, ``Job``,
 ``Batch``, ``load_batch``); ``cltex.bake_textures`` holds the texture functions
 (``albedo_texture``, ``height_texture``, ``normal_texture``, ``tangent_space``, ...).
 Every name is importable from ``cltex.bake``.
@@ -79,9 +88,6 @@ import time
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
-from pathlib import Path
-
-import numpy as np
 
 from . import checks
 from .bake_schema import (ALBEDO_SOURCES, ENV_LAYOUTS, ENVS, KEYS, KINDS, MESH_SUFFIXES,
@@ -89,11 +95,10 @@ from .bake_schema import (ALBEDO_SOURCES, ENV_LAYOUTS, ENVS, KEYS, KINDS, MESH_S
 from .bake_textures import (FLAT_NORMAL, albedo_texture, device_lock, from_tangent_space,
                             height_texture, job_mesh, normal_texture, tangent_frame,
                             tangent_space, value_encoding)
+from .bake_jobs import Shared, Stopped, bake_job, job_keys, one_line, stop_check
 from .bump import DEFAULT_STRENGTH
 from .envmap import FACE_NAMES
-from .errors import CltexError, InputError  # noqa: F401  (InputError: importable here as before)
-from .noise import noise_image
-from .imageio import commit_check
+from .errors import InputError  # noqa: F401  (importable here as before)
 from .progress import Progress
 from .scene import PRIMITIVES, NoiseSpec, Vec3  # noqa: F401  (importable here as before)
 
@@ -204,223 +209,11 @@ class BatchReport:
         return "\n".join(body + [self.summary()])
 
 
-
 # --- running jobs ------------------------------------------------------------------
-
-class _Shared:
-    """Values (meshes, uv G-buffers) computed once and shared by the jobs that need them;
-    dropped when the last such job is done. A failure is shared too (it is the same)."""
-
-    def __init__(self, uses: Counter):
-        self.uses = uses
-        self.values: dict = {}
-        self.keylocks: dict = {}
-        self.lock = threading.Lock()
-
-    def get(self, key, make):
-        with self.lock:
-            klock = self.keylocks.setdefault(key, threading.Lock())
-        with klock:
-            with self.lock:
-                if key in self.values:
-                    ok, value = self.values[key]
-                    if ok:
-                        return value
-                    raise value
-            try:
-                value = make()
-            except Exception as exc:
-                with self.lock:
-                    if self.uses[key] > 1:
-                        self.values[key] = (False, exc)
-                raise
-            with self.lock:
-                if self.uses[key] > 0:
-                    self.values[key] = (True, value)
-            return value
-
-    def done(self, key):
-        with self.lock:
-            self.uses[key] -= 1
-            if self.uses[key] <= 0:
-                self.values.pop(key, None)
-                self.keylocks.pop(key, None)
-
-
-def _mesh_key(job: Job):
-    s = job.spec
-    return ("mesh", s.mesh, s.uv_projection, s.translate, s.rotate, s.scale)
-
-
-def _gbuffer_key(job: Job):
-    return ("uv", _mesh_key(job), job.width, job.height, job.spec.margin)
-
-
-def _keys(job: Job):
-    return (_mesh_key(job), _gbuffer_key(job)) if job.uses_mesh else ()
-
-
-def _write(path: Path, values, bits: int):
-    from .imageio import write_image
-
-    _checkpoint()                          # an interrupted batch does not encode the file
-    _make_folder(path)
-    return write_image(path, values, bits=bits)
-
-
-def _make_folder(path: Path) -> None:
-    from .imageio import WriteError
-
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise WriteError(f"{path.parent}: cannot create the output folder "
-                         f"({exc.strerror or exc})") from None
-
-
-def _reading(key: str, read):
-    """``read()``, its input errors prefixed with the job key that named the file."""
-    try:
-        return read()
-    except (InputError, OSError) as exc:
-        raise InputError(f"{key}: {_one_line(exc)}") from None
-
-
-def bake_job(job: Job, *, runtime=None, shared: _Shared | None = None) -> tuple:
-    """Run one job and write its files; returns its notes (warnings). Raises on failure.
-    ``shared`` holds the meshes and uv G-buffers that several jobs of a batch use."""
-    from .raster import uv_gbuffer
-
-    s = job.spec
-    shared = shared or _Shared(Counter(_keys(job)))
-    gb, notes = None, []
-    if job.uses_mesh:
-        mesh = shared.get(_mesh_key(job), lambda: _reading("mesh", lambda: job_mesh(s)))
-        gb, hits = shared.get(_gbuffer_key(job),
-                              lambda: uv_gbuffer(mesh, job.width, job.height, margin=s.margin))
-        if hits.overlap_texels:
-            notes.append(f"{hits.overlap_texels} texels covered by overlapping uv islands")
-        _checkpoint()
-    _BAKERS[s.kind](job, gb, runtime)
-    return tuple(notes)
-
-
-def _is_png(job: Job) -> bool:
-    return job.outputs[0].suffix.lower() == ".png"
-
-
-def _bake_albedo(job: Job, gb, runtime):
-    from .color import linear_to_srgb
-
-    s = job.spec
-    image = _reading("image", lambda: _read_image(s.image)) if job.source == "image" else None
-    lin = albedo_texture(gb, source=job.source, color=s.color, colors=s.colors,
-                         noise=s.noise, space=s.space, image=image, runtime=runtime)
-    if _is_png(job):
-        _write(job.outputs[0], linear_to_srgb(lin), s.bits or 8)
-    else:
-        _write(job.outputs[0], lin, 8)
-
-
-def _bake_height(job: Job, gb, runtime):
-    s = job.spec
-    h = height_texture(gb, s.noise, space=s.space, runtime=runtime)
-    _write(job.outputs[0], value_encoding(h, s.noise.pattern) if _is_png(job) else h,
-           s.bits or 16)
-
-
-def _bake_normal(job: Job, gb, runtime):
-    s = job.spec
-    if job.source == "noise":
-        rgb = normal_texture(gb, s.noise, strength=s.strength, space=s.space,
-                             green=s.green, runtime=runtime)
-    else:
-        rgb = _normal_from_image(job, runtime)
-    _write(job.outputs[0], rgb, s.bits or 8)
-
-
-def _bake_noise(job: Job, gb, runtime):
-    from .render import noise_settings
-
-    s = job.spec
-    with device_lock(runtime):
-        v = noise_image(noise_settings(s.noise), job.width, job.height, extent=s.extent,
-                        runtime=runtime)
-    _write(job.outputs[0], value_encoding(v, s.noise.pattern) if _is_png(job) else v,
-           s.bits or 16)
-
-
-def _read_image(path):
-    from .imageio import read_image
-
-    return read_image(path)
-
-
-def _normal_from_image(job: Job, runtime) -> np.ndarray:
-    from .bump import load_height, normal_map, sample
-
-    s = job.spec
-    height = _reading("image", lambda: load_height(s.image))
-    if job.width and (job.width, job.height) != (height.shape[1], height.shape[0]):
-        u = (np.arange(job.width) + 0.5) / job.width
-        v = 1 - (np.arange(job.height) + 0.5) / job.height
-        uu, vv = np.meshgrid(u, v)
-        height = sample(height, uu, vv, filter="bicubic", wrap=s.wrap).astype(np.float32)
-    with device_lock(runtime):
-        rgb = normal_map(height, scheme=s.scheme, strength=s.strength, wrap=s.wrap,
-                         green=s.green, runtime=runtime)
-    return np.ascontiguousarray(rgb)
-
-
-def _bake_envmap(job: Job, gb, runtime):
-    from . import envmap
-
-    s = job.spec
-    if s.env == "scene":
-        from .render import capture_cube, prepare
-        from .scene import default_scene, load_scene
-
-        scene = _reading("scene", lambda: load_scene(s.scene)) if s.scene else default_scene()
-        prep = prepare(scene)
-        with device_lock(runtime):
-            env = capture_cube(prep, s.center, job.width, runtime=runtime)
-    else:
-        env = envmap.procedural(s.env, job.width)
-    _checkpoint()
-    for p in job.outputs:
-        _make_folder(p)
-    envmap.save(env, s.output, s.layout, bits=s.bits or 8)
-
-
-_BAKERS = {"albedo": _bake_albedo, "height": _bake_height, "normal": _bake_normal,
-           "noise": _bake_noise, "envmap": _bake_envmap}
-
-
-def _one_line(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    msg = text[0] if text else ""
-    if isinstance(exc, CltexError):
-        return msg or type(exc).__name__
-    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
-
 
 def _report(bar: Progress, result: JobResult):
     """A finished job on the progress bar; failures and warnings stay on screen."""
     bar.step(result.line(), keep=result.status == "failed" or bool(result.notes))
-
-
-class _Stopped(Exception):
-    """Raised inside a job that is still running when its batch is interrupted."""
-
-
-_STOP = threading.local()           # the running job's stop check (set by run_jobs)
-
-
-def _checkpoint() -> None:
-    """Between a job's stages: raise ``_Stopped`` if the batch was interrupted."""
-    check = getattr(_STOP, "check", None)
-    if check is not None:
-        check()
 
 
 def _execute(run, todo, workers: int, stop: threading.Event, record) -> None:
@@ -475,27 +268,25 @@ def _signals_deferred():
             old[caught[0]](caught[0], None)
 
 
-def _runner(shared: _Shared, stop: threading.Event, runtime):
+def _runner(shared: Shared, stop: threading.Event, runtime):
     """The function a worker runs per job: a ``JobResult``, never an exception."""
     def check():
         if stop.is_set():
-            raise _Stopped()
+            raise Stopped()
 
     def run(job: Job) -> JobResult:
         t0 = time.perf_counter()
-        _STOP.check = check
         try:
             check()
-            with commit_check(check):
+            with stop_check(check):
                 notes = bake_job(job, runtime=runtime, shared=shared)
             return JobResult(job, "ok", time.perf_counter() - t0, notes=notes)
-        except _Stopped:
+        except Stopped:
             return JobResult(job, "interrupted", time.perf_counter() - t0)
         except Exception as exc:                  # one job's failure never stops the batch
-            return JobResult(job, "failed", time.perf_counter() - t0, _one_line(exc))
+            return JobResult(job, "failed", time.perf_counter() - t0, one_line(exc))
         finally:
-            _STOP.check = None
-            for key in _keys(job):
+            for key in job_keys(job):
                 shared.done(key)
 
     return run
@@ -535,7 +326,7 @@ def run_jobs(batch: Batch, *, skip_existing: bool = False, dry_run: bool = False
     if dry_run:
         return BatchReport(batch.source, tuple(results[j.index] for j in batch.jobs), 0,
                            time.perf_counter() - start)
-    shared = _Shared(Counter(k for job in todo for k in _keys(job)))
+    shared = Shared(Counter(k for job in todo for k in job_keys(job)))
     bar = Progress(len(batch.jobs), enabled=progress, name="cltex bake", unit="job",
                    prefix="cltex bake:")
     for r in results.values():

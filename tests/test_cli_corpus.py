@@ -16,8 +16,6 @@ there as ``b.toml`` / ``s.toml``).
 """
 
 import os
-import struct
-import zlib
 
 import numpy as np
 import pytest

@@ -102,48 +102,48 @@ def test_interrupted_bake_stops_reports_and_leaves_no_partial_file(tmp_path, sig
 
 
 def test_jobs_running_at_the_interrupt_write_nothing(tmp_path, monkeypatch):
-    """In-process, two workers: job 0 sends SIGINT to the main thread and then, once the
-    batch has stopped, goes on to write through the bake's writer; job 1 writes through
-    ``imageio.write_image`` itself. Neither file appears (job 0 stops before encoding,
-    job 1 before the rename), no temporary is left, job 2 never starts, and ``run_batch``
-    raises ``BatchInterrupted`` with every job reported "interrupted"."""
+    """In-process, two workers, the noise of each job replaced: the first sends SIGINT to
+    the main thread and returns once the batch has stopped (its job goes on to encode and
+    write); the second then writes a file itself through ``imageio.write_image``. No file
+    appears (the first job stops before encoding, the second before the rename), no
+    temporary is left, the third job never starts, and ``run_batch`` raises
+    ``BatchInterrupted`` with every job reported "interrupted"."""
     import threading
 
-    from cltex import bake, imageio
+    from cltex import bake, bake_jobs, imageio
 
     batch = tmp_path / "b.toml"
     batch.write_text("".join(f'[[jobs]]\nkind = "noise"\nsize = 8\noutput = "n{i}.npy"\n'
                              for i in range(3)))
-    real = bake._BAKERS["noise"]
-    signalled, started = threading.Event(), []
+    signalled, lock, calls, encoded = threading.Event(), threading.Lock(), [], []
+    real_write = imageio.write_image
 
-    def baker(job, gb, runtime):
-        started.append(job.index)
-        if job.index == 0:
+    def noise_image(*args, **kwargs):
+        with lock:
+            calls.append(len(calls))
+            first = len(calls) == 1
+        if first:
             signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
             signalled.set()
             time.sleep(0.3)
-            real(job, gb, runtime)
         else:
             signalled.wait(5)
             time.sleep(0.3)
-            real_write(job.outputs[0], np.zeros((8, 8), np.float32))
+            real_write(tmp_path / "direct.npy", np.zeros((8, 8), np.float32))
+        return np.zeros((8, 8), np.float32)
 
-    encoded = []
-    real_write = imageio.write_image
-
-    def write_image(path, *a, **k):
+    def write_image(path, *args, **kwargs):
         encoded.append(Path(path).name)
-        return real_write(path, *a, **k)
+        return real_write(path, *args, **kwargs)
 
-    monkeypatch.setitem(bake._BAKERS, "noise", baker)
+    monkeypatch.setattr(bake_jobs, "noise_image", noise_image)
     monkeypatch.setattr(imageio, "write_image", write_image)
     with pytest.raises(bake.BatchInterrupted) as exc:
         bake.run_batch(batch, jobs=2, progress=False)
     report = exc.value.report
     assert [r.status for r in report.results] == ["interrupted"] * 3
     assert report.exit_code == 130 and "interrupted: 3 not done" in report.summary()
-    assert sorted(started) == [0, 1] and encoded == [], encoded
+    assert len(calls) == 2 and encoded == [], encoded
     assert leftovers(tmp_path, {"b.toml"}) == []
 
 
