@@ -173,25 +173,38 @@ def write_image(path, values, *, bits: int = 8) -> Path:
     if ext == ".npy":
         return atomic_write(path, lambda tmp: np.save(tmp, np.asarray(arr, np.float32)))
     if ext == ".exr":
-        return atomic_write(path, lambda tmp: _write_exr(tmp, np.asarray(arr, np.float32)))
+        return atomic_write(path, lambda tmp: _write_exr(tmp, np.asarray(arr, np.float32), path))
     if ext == ".hdr":
         return atomic_write(path, lambda tmp: _write_hdr(tmp, np.asarray(arr, np.float32), path))
     if ext in (".tif", ".tiff"):
         if arr.ndim != 2:
             raise InputError(f"{path}: float TIFF output takes one channel, got shape {arr.shape}")
-        img = Image.fromarray(np.ascontiguousarray(arr, np.float32), mode="F")
-        return atomic_write(path, lambda tmp: img.save(tmp, format="TIFF"))
+        data = _pil_bytes(Image.fromarray(np.ascontiguousarray(arr, np.float32), mode="F"),
+                          format="TIFF")
+        return atomic_write(path, lambda tmp: tmp.write_bytes(data))
     if bits not in (8, 16):
         raise checks.fail("bits", "8 or 16", repr(bits))
     q = to_unorm(arr, bits)
     if bits == 16 and q.ndim == 3:
-        # Pillow writes 16-bit PNGs in gray only; colour goes through _write_png16_rgb.
-        return atomic_write(path, lambda tmp: _write_png16_rgb(tmp, q))
-    img = Image.fromarray(q)  # uint8 -> L/RGB/RGBA, uint16 (H, W) -> I;16
-    return atomic_write(path, lambda tmp: img.save(tmp, format="PNG", compress_level=PNG_COMPRESS_LEVEL))
+        # Pillow writes 16-bit PNGs in gray only; colour goes through _png16_rgb.
+        data = _png16_rgb(q)
+    else:                     # uint8 -> L/RGB/RGBA, uint16 (H, W) -> I;16
+        data = _pil_bytes(Image.fromarray(q), format="PNG", compress_level=PNG_COMPRESS_LEVEL)
+    return atomic_write(path, lambda tmp: tmp.write_bytes(data))
 
 
-def _write_png16_rgb(path: Path, q: np.ndarray) -> None:
+def _pil_bytes(img, **options) -> bytes:
+    """The file Pillow encodes, in memory: written to disk by Python, whose writes raise on
+    a short write (Pillow's own file writer ignores one: a full disk gave a truncated
+    TIFF and no error)."""
+    import io
+
+    buf = io.BytesIO()
+    img.save(buf, **options)
+    return buf.getvalue()
+
+
+def _png16_rgb(q: np.ndarray) -> bytes:
     """16-bit RGB(A) PNG with zlib: Pillow cannot write 16 bits per channel in colour."""
     import struct
     import zlib
@@ -205,40 +218,8 @@ def _write_png16_rgb(path: Path, q: np.ndarray) -> None:
     def chunk(tag: bytes, data: bytes) -> bytes:
         return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
 
-    png = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, color_type, 0, 0, 0)) \
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, color_type, 0, 0, 0)) \
         + chunk(b"IDAT", zlib.compress(raw.tobytes(), PNG_COMPRESS_LEVEL)) + chunk(b"IEND", b"")
-    path.write_bytes(png)
-
-
-def _openexr(path):
-    try:
-        import OpenEXR
-    except ImportError:
-        raise InputError(f"{path}: OpenEXR files need the openexr package: {HDR_EXTRA}") from None
-    return OpenEXR
-
-
-def _cv2(path):
-    try:
-        import cv2
-    except ImportError:
-        raise InputError(f"{path}: Radiance .hdr files need OpenCV: {HDR_EXTRA}") from None
-    return cv2
-
-
-def _write_exr(tmp: Path, arr: np.ndarray) -> None:
-    OpenEXR = _openexr(tmp)
-    name = "Y" if arr.ndim == 2 else {3: "RGB", 4: "RGBA"}[arr.shape[2]]
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    with OpenEXR.File(header, {name: np.ascontiguousarray(arr)}) as f:
-        f.write(str(tmp))
-
-
-def _write_hdr(tmp: Path, arr: np.ndarray, path: Path) -> None:
-    cv2 = _cv2(path)
-    rgb = np.repeat(arr[..., None], 3, -1) if arr.ndim == 2 else arr[..., :3]
-    if not cv2.imwrite(str(tmp), np.ascontiguousarray(rgb[..., ::-1])):
-        raise InputError(f"{path}: OpenCV could not write a Radiance .hdr file")
 
 
 _NATIVE_LOCK = threading.Lock()
@@ -276,6 +257,47 @@ def _native_output_dropped():
             os.close(null)
 
 
+def _openexr(path):
+    try:
+        import OpenEXR
+    except ImportError:
+        raise InputError(f"{path}: OpenEXR files need the openexr package: {HDR_EXTRA}") from None
+    return OpenEXR
+
+
+def _cv2(path):
+    try:
+        import cv2
+    except ImportError:
+        raise InputError(f"{path}: Radiance .hdr files need OpenCV: {HDR_EXTRA}") from None
+    return cv2
+
+
+def _write_exr(tmp: Path, arr: np.ndarray, path: Path) -> None:
+    """OpenEXR writes the file itself; the binding raises RuntimeError when a write fails
+    (a full disk: "Failed to write pixel data ... File too large.")."""
+    OpenEXR = _openexr(path)
+    name = "Y" if arr.ndim == 2 else {3: "RGB", 4: "RGBA"}[arr.shape[2]]
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    try:
+        with _native_output_dropped(), OpenEXR.File(header, {name: np.ascontiguousarray(arr)}) as f:
+            f.write(str(tmp))
+    except RuntimeError as exc:
+        why = str(exc).strip().splitlines()[0].replace(f' "{tmp}"', "")
+        raise WriteError(f"{path}: cannot write (OpenEXR: {why})") from None
+
+
+def _write_hdr(tmp: Path, arr: np.ndarray, path: Path) -> None:
+    """OpenCV writes the file itself (its in-memory encoder goes through a temporary file
+    of its own) and reports a failed write only as False, logging it on stderr."""
+    cv2 = _cv2(path)
+    rgb = np.repeat(arr[..., None], 3, -1) if arr.ndim == 2 else arr[..., :3]
+    with _native_output_dropped():
+        ok = cv2.imwrite(str(tmp), np.ascontiguousarray(rgb[..., ::-1]))
+    if not ok:
+        raise WriteError(f"{path}: cannot write (OpenCV could not write the Radiance .hdr file)")
+
+
 def _read_exr(path: Path) -> np.ndarray:
     OpenEXR = _openexr(path)
     try:
@@ -293,7 +315,8 @@ def _read_exr(path: Path) -> np.ndarray:
 
 def _read_hdr(path: Path) -> np.ndarray:
     cv2 = _cv2(path)
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    with _native_output_dropped():                 # OpenCV logs a bad file on stderr
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise InputError(f"{path}: not a readable Radiance .hdr file")
     return np.ascontiguousarray(img[..., ::-1], np.float32)

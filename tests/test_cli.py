@@ -87,23 +87,19 @@ def test_failed_write_keeps_old_file(tmp_path, capsys, monkeypatch):
     """A write that fails half-way (half the PNG's bytes are on disk, then ENOSPC) leaves
     the old file as it was and no temporary file: one line, exit status 1."""
     import errno
-    import io
+    import pathlib
 
     out = tmp_path / "keep.png"
     out.write_bytes(b"old contents")
-    real_save = Image.Image.save
     written = []
 
-    def half_save(self, fp, *a, **k):
-        buf = io.BytesIO()
-        real_save(self, buf, *a, **k)
-        data = buf.getvalue()
-        with open(fp, "wb") as f:                 # fp: the path atomic_write gave
+    def half_write(self, data):
+        with open(self, "wb") as f:
             f.write(data[:len(data) // 2])
         written.append(len(data) // 2)
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(Image.Image, "save", half_save)
+    monkeypatch.setattr(pathlib.Path, "write_bytes", half_write)
     code, out_text, err = run(capsys, "noise", "-o", str(out), "--size", "16")
     assert written and written[0] > 0, "the write must fail after some bytes are on disk"
     assert code == 1 and out_text == ""

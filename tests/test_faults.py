@@ -185,6 +185,23 @@ def test_full_disk_during_render_is_one_line_and_keeps_the_old_file(tmp_path):
     assert out.read_bytes() == OLD and leftovers(out.parent, {"r.png"}) == []
 
 
+@pytest.mark.parametrize("ext", [".png", ".tif", ".npy", ".exr", ".hdr"])
+def test_full_disk_in_each_format(tmp_path, ext):
+    """Every output format fails the same way when the disk fills after some bytes: one
+    line, the old file kept, no temporary (Pillow's TIFF writer ignored the short write
+    and a truncated TIFF was renamed into place; OpenEXR raised RuntimeError; OpenCV
+    logged on stderr)."""
+    pytest.importorskip({".exr": "OpenEXR", ".hdr": "cv2"}.get(ext, "numpy"))
+    out, warm = tmp_path / "out" / f"n{ext}", tmp_path / f"warm{ext}"
+    out.parent.mkdir()
+    out.write_bytes(OLD)
+    code, stdout, err = limited(1000, warm, out, "noise", "-o", "OUT", "--size", "64")
+    assert warm.stat().st_size > 2000, "the file must be larger than the limit"
+    assert code == 1 and stdout == "", (stdout, err)
+    assert one_error_line(err).startswith(f"cltex: error: {out}: cannot write ("), err
+    assert out.read_bytes() == OLD and leftovers(out.parent, {out.name}) == []
+
+
 def test_full_disk_during_bake_fails_the_job_in_one_line(tmp_path):
     folder = tmp_path / "batch"
     folder.mkdir()
@@ -240,6 +257,18 @@ def test_read_only_output_folder_is_one_line(readonly_folder):
     line = one_error_line(err)
     assert line.startswith(f"cltex: error: {out}: cannot write (") and \
         re.search(r"Read-only file system|Permission denied", line), line
+    assert out.read_bytes() == OLD and leftovers(readonly_folder, {"old.png"}) == []
+    batch = readonly_folder.parent / "b.toml"          # a bake allowed to write there
+    batch.write_text(f'[[jobs]]\nkind = "noise"\nsize = 8\noutput = "{out}"\n'
+                     f'[[jobs]]\nkind = "noise"\nsize = 8\noutput = "{readonly_folder}/sub/n.png"\n')
+    code, stdout, err = cltex("bake", str(batch), "--quiet", "--allow-path", str(readonly_folder))
+    lines = err.strip().splitlines()
+    assert code == 1 and stdout == "" and len(lines) == 2 and "Traceback" not in err, err
+    why = r" \((Read-only file system|Permission denied)\)"
+    assert re.fullmatch(rf"cltex: error: jobs\[0\] .* -> {out}: {out}: cannot write{why}",
+                        lines[0]), lines[0]
+    assert re.fullmatch(rf"cltex: error: jobs\[1\] .*: {readonly_folder}/sub: cannot create "
+                        rf"the output folder{why}", lines[1]), lines[1]
     assert out.read_bytes() == OLD and leftovers(readonly_folder, {"old.png"}) == []
 
 

@@ -77,3 +77,34 @@ def test_bad_exr_names_the_file(tmp_path):
     bad.write_bytes(b"not an exr")
     with pytest.raises(InputError, match="bad.exr"):
         imageio.read_image(bad)
+
+
+def test_atomic_write_failing_half_way_keeps_the_old_file(tmp_path):
+    """``write`` puts half its bytes on disk and raises: the old file is as it was, no
+    temporary is left, and the OSError becomes a one-line WriteError naming the file."""
+    import errno
+
+    path = tmp_path / "a.npy"
+    path.write_bytes(b"old")
+
+    def write(tmp):
+        with open(tmp, "wb") as f:
+            f.write(b"x" * 1000)
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    with pytest.raises(imageio.WriteError) as exc:
+        imageio.atomic_write(path, write)
+    assert str(exc.value) == f"{path}: cannot write (No space left on device)"
+    assert isinstance(exc.value, OSError) and exc.value.errno == errno.ENOSPC
+    assert path.read_bytes() == b"old" and [p.name for p in tmp_path.iterdir()] == ["a.npy"]
+
+
+def test_output_checks_before_work(tmp_path):
+    with pytest.raises(InputError, match="unsupported file type '.bmp'"):
+        imageio.check_output(tmp_path / "x.bmp")
+    with pytest.raises(InputError, match="output folder .* does not exist"):
+        imageio.check_output(tmp_path / "no" / "x.png")
+    (tmp_path / "f").write_bytes(b"")
+    with pytest.raises(InputError, match="output folder .* is a file, not a folder"):
+        imageio.check_output(tmp_path / "f" / "x.png")
+    assert imageio.check_output(tmp_path / "x.png") == tmp_path / "x.png"
