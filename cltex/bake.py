@@ -62,8 +62,17 @@ from two threads races (PoCL spreads each kernel over every core anyway). Meshes
 G-buffers are shared by the jobs that need them and dropped after the last one. A failing
 job is recorded and the others go on.
 
-Where the code is: this module runs jobs (``run_batch``, ``run_jobs``, ``bake_job``,
-``BatchReport``); ``cltex.bake_schema`` reads batch files (``JobSpec``, ``Job``,
+Guarantees: a batch file writes only in its own folder and below, or in the folders
+``allow`` names (the CLI's ``--allow-path``), every symlink resolved; an output elsewhere
+is an error before any job runs (reading meshes and images from anywhere is fine). Every
+file is written atomically (``imageio``): whole or not at all, an older file kept until
+the new one is complete. Ctrl-C (``KeyboardInterrupt``) stops the batch: jobs not begun
+are cancelled, running ones stop at their next stage and write nothing, and
+``BatchInterrupted`` carries the report of what finished (``--skip-existing`` resumes).
+
+Where the code is: this module runs batches (``run_batch``, ``run_jobs``,
+``BatchReport``); ``cltex.bake_jobs`` runs one job (``bake_job``, the bakers per kind);
+``cltex.bake_schema`` reads batch files (``JobSpec``, ``Job``,
 ``Batch``, ``load_batch``); ``cltex.bake_textures`` holds the texture functions
 (``albedo_texture``, ``height_texture``, ``normal_texture``, ``tangent_space``, ...).
 Every name is importable from ``cltex.bake``.
@@ -71,15 +80,14 @@ Every name is importable from ``cltex.bake``.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import threading
 import time
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
-from pathlib import Path
-
-import numpy as np
 
 from . import checks
 from .bake_schema import (ALBEDO_SOURCES, ENV_LAYOUTS, ENVS, KEYS, KINDS, MESH_SUFFIXES,
@@ -87,17 +95,17 @@ from .bake_schema import (ALBEDO_SOURCES, ENV_LAYOUTS, ENVS, KEYS, KINDS, MESH_S
 from .bake_textures import (FLAT_NORMAL, albedo_texture, device_lock, from_tangent_space,
                             height_texture, job_mesh, normal_texture, tangent_frame,
                             tangent_space, value_encoding)
+from .bake_jobs import Shared, Stopped, bake_job, job_keys, one_line, stop_check
 from .bump import DEFAULT_STRENGTH
 from .envmap import FACE_NAMES
-from .errors import CltexError, InputError  # noqa: F401  (InputError: importable here as before)
-from .noise import noise_image
+from .errors import InputError  # noqa: F401  (importable here as before)
 from .progress import Progress
 from .scene import PRIMITIVES, NoiseSpec, Vec3  # noqa: F401  (importable here as before)
 
 __all__ = [
     "ALBEDO_SOURCES", "DEFAULT_STRENGTH", "DEFAULT_WORKERS", "ENVS", "ENV_LAYOUTS",
     "FACE_NAMES", "FLAT_NORMAL", "KEYS", "KINDS", "MAX_WORKERS", "MESH_SUFFIXES",
-    "NORMAL_SOURCES", "SPACES", "Batch", "BatchReport", "Job", "JobResult", "JobSpec",
+    "NORMAL_SOURCES", "SPACES", "Batch", "BatchInterrupted", "BatchReport", "Job", "JobResult", "JobSpec",
     "albedo_texture", "bake_job", "device_lock", "from_tangent_space", "height_texture",
     "job_mesh", "load_batch", "normal_texture", "run_batch", "run_jobs", "tangent_frame",
     "tangent_space", "value_encoding",
@@ -115,8 +123,9 @@ MAX_WORKERS = 16
 
 @dataclass(frozen=True)
 class JobResult:
-    """The outcome of one job. status: "ok", "failed", "skipped" (outputs existed) or
-    "planned" (dry run); error: one line for a failure; notes: warnings (uv overlaps)."""
+    """The outcome of one job. status: "ok", "failed", "skipped" (outputs existed),
+    "planned" (dry run) or "interrupted" (the batch was interrupted before the job was
+    done: it wrote nothing); error: one line for a failure; notes: warnings (uv overlaps)."""
 
     job: Job
     status: str
@@ -166,9 +175,14 @@ class BatchReport:
         return self._with("planned")
 
     @property
+    def interrupted(self) -> tuple:
+        return self._with("interrupted")
+
+    @property
     def exit_code(self) -> int:
-        """0 when no job failed, 1 otherwise (the CLI's exit status)."""
-        return 1 if self.failed else 0
+        """The CLI's exit status: 130 when the batch was interrupted, else 1 when a job
+        failed, else 0."""
+        return 130 if self.interrupted else 1 if self.failed else 0
 
     def failure_lines(self) -> list:
         """One line per failed job: ``jobs[i] <what> -> <output>: <error>``."""
@@ -178,228 +192,128 @@ class BatchReport:
         if self.planned:
             return (f"{self.source}: {len(self.planned)} jobs planned, {len(self.skipped)} "
                     f"would be skipped (dry run: nothing written)")
-        return (f"{self.source}: {len(self.ok)} baked, {len(self.skipped)} skipped, "
+        stopped = (f"interrupted: {len(self.interrupted)} not done "
+                   f"(--skip-existing resumes), " if self.interrupted else "")
+        return (f"{self.source}: {stopped}{len(self.ok)} baked, {len(self.skipped)} skipped, "
                 f"{len(self.failed)} failed in {self.seconds:.2f} s ({self.workers} "
                 f"worker{'s' if self.workers != 1 else ''})")
 
     def format(self) -> str:
-        """The text the CLI prints: a dry run lists every job; a run lists its failures."""
+        """The text the CLI prints: a dry run lists every job; a run lists its failures;
+        an interrupted run also lists the jobs that finished."""
         if self.workers == 0:                      # a dry run
             body = [r.line() for r in self.results]
         else:
-            body = [f"failed: {line}" for line in self.failure_lines()]
+            done = [f"done: {r.job.describe()}" for r in self.ok] if self.interrupted else []
+            body = done + [f"failed: {line}" for line in self.failure_lines()]
         return "\n".join(body + [self.summary()])
 
 
-
 # --- running jobs ------------------------------------------------------------------
-
-class _Shared:
-    """Values (meshes, uv G-buffers) computed once and shared by the jobs that need them;
-    dropped when the last such job is done. A failure is shared too (it is the same)."""
-
-    def __init__(self, uses: Counter):
-        self.uses = uses
-        self.values: dict = {}
-        self.keylocks: dict = {}
-        self.lock = threading.Lock()
-
-    def get(self, key, make):
-        with self.lock:
-            klock = self.keylocks.setdefault(key, threading.Lock())
-        with klock:
-            with self.lock:
-                if key in self.values:
-                    ok, value = self.values[key]
-                    if ok:
-                        return value
-                    raise value
-            try:
-                value = make()
-            except Exception as exc:
-                with self.lock:
-                    if self.uses[key] > 1:
-                        self.values[key] = (False, exc)
-                raise
-            with self.lock:
-                if self.uses[key] > 0:
-                    self.values[key] = (True, value)
-            return value
-
-    def done(self, key):
-        with self.lock:
-            self.uses[key] -= 1
-            if self.uses[key] <= 0:
-                self.values.pop(key, None)
-                self.keylocks.pop(key, None)
-
-
-def _mesh_key(job: Job):
-    s = job.spec
-    return ("mesh", s.mesh, s.uv_projection, s.translate, s.rotate, s.scale)
-
-
-def _gbuffer_key(job: Job):
-    return ("uv", _mesh_key(job), job.width, job.height, job.spec.margin)
-
-
-def _keys(job: Job):
-    return (_mesh_key(job), _gbuffer_key(job)) if job.uses_mesh else ()
-
-
-def _write(path: Path, values, bits: int):
-    from .imageio import write_image
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return write_image(path, values, bits=bits)
-
-
-def bake_job(job: Job, *, runtime=None, shared: _Shared | None = None) -> tuple:
-    """Run one job and write its files; returns its notes (warnings). Raises on failure.
-    ``shared`` holds the meshes and uv G-buffers that several jobs of a batch use."""
-    from .raster import uv_gbuffer
-
-    s = job.spec
-    shared = shared or _Shared(Counter(_keys(job)))
-    gb, notes = None, []
-    if job.uses_mesh:
-        mesh = shared.get(_mesh_key(job), lambda: job_mesh(s))
-        gb, hits = shared.get(_gbuffer_key(job),
-                              lambda: uv_gbuffer(mesh, job.width, job.height, margin=s.margin))
-        if hits.overlap_texels:
-            notes.append(f"{hits.overlap_texels} texels covered by overlapping uv islands")
-    _BAKERS[s.kind](job, gb, runtime)
-    return tuple(notes)
-
-
-def _is_png(job: Job) -> bool:
-    return job.outputs[0].suffix.lower() == ".png"
-
-
-def _bake_albedo(job: Job, gb, runtime):
-    from .color import linear_to_srgb
-
-    s = job.spec
-    image = _read_image(s.image) if job.source == "image" else None
-    lin = albedo_texture(gb, source=job.source, color=s.color, colors=s.colors,
-                         noise=s.noise, space=s.space, image=image, runtime=runtime)
-    if _is_png(job):
-        _write(job.outputs[0], linear_to_srgb(lin), s.bits or 8)
-    else:
-        _write(job.outputs[0], lin, 8)
-
-
-def _bake_height(job: Job, gb, runtime):
-    s = job.spec
-    h = height_texture(gb, s.noise, space=s.space, runtime=runtime)
-    _write(job.outputs[0], value_encoding(h, s.noise.pattern) if _is_png(job) else h,
-           s.bits or 16)
-
-
-def _bake_normal(job: Job, gb, runtime):
-    s = job.spec
-    if job.source == "noise":
-        rgb = normal_texture(gb, s.noise, strength=s.strength, space=s.space,
-                             green=s.green, runtime=runtime)
-    else:
-        rgb = _normal_from_image(job, runtime)
-    _write(job.outputs[0], rgb, s.bits or 8)
-
-
-def _bake_noise(job: Job, gb, runtime):
-    from .render import noise_settings
-
-    s = job.spec
-    with device_lock(runtime):
-        v = noise_image(noise_settings(s.noise), job.width, job.height, extent=s.extent,
-                        runtime=runtime)
-    _write(job.outputs[0], value_encoding(v, s.noise.pattern) if _is_png(job) else v,
-           s.bits or 16)
-
-
-def _read_image(path):
-    from .imageio import read_image
-
-    return read_image(path)
-
-
-def _normal_from_image(job: Job, runtime) -> np.ndarray:
-    from .bump import load_height, normal_map, sample
-
-    s = job.spec
-    height = load_height(s.image)
-    if job.width and (job.width, job.height) != (height.shape[1], height.shape[0]):
-        u = (np.arange(job.width) + 0.5) / job.width
-        v = 1 - (np.arange(job.height) + 0.5) / job.height
-        uu, vv = np.meshgrid(u, v)
-        height = sample(height, uu, vv, filter="bicubic", wrap=s.wrap).astype(np.float32)
-    with device_lock(runtime):
-        rgb = normal_map(height, scheme=s.scheme, strength=s.strength, wrap=s.wrap,
-                         green=s.green, runtime=runtime)
-    return np.ascontiguousarray(rgb)
-
-
-def _bake_envmap(job: Job, gb, runtime):
-    from . import envmap
-
-    s = job.spec
-    if s.env == "scene":
-        from .render import capture_cube, prepare
-        from .scene import default_scene, load_scene
-
-        scene = load_scene(s.scene) if s.scene else default_scene()
-        prep = prepare(scene)
-        with device_lock(runtime):
-            env = capture_cube(prep, s.center, job.width, runtime=runtime)
-    else:
-        env = envmap.procedural(s.env, job.width)
-    for p in job.outputs:
-        p.parent.mkdir(parents=True, exist_ok=True)
-    envmap.save(env, s.output, s.layout, bits=s.bits or 8)
-
-
-_BAKERS = {"albedo": _bake_albedo, "height": _bake_height, "normal": _bake_normal,
-           "noise": _bake_noise, "envmap": _bake_envmap}
-
-
-def _one_line(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    msg = text[0] if text else ""
-    if isinstance(exc, CltexError):
-        return msg or type(exc).__name__
-    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
-
 
 def _report(bar: Progress, result: JobResult):
     """A finished job on the progress bar; failures and warnings stay on screen."""
     bar.step(result.line(), keep=result.status == "failed" or bool(result.notes))
 
 
-def _execute(run, todo, workers: int):
-    """``run(job)`` for each job of ``todo``, on ``workers`` threads: yields the results
-    as they finish (in order on one worker). Interrupted, it cancels the jobs not begun."""
+def _execute(run, todo, workers: int, stop: threading.Event, record) -> None:
+    """``record(run(job))`` for each job of ``todo`` on ``workers`` threads, as they finish
+    (in order on one worker, in this thread). Interrupted (``KeyboardInterrupt``): ``stop``
+    is set, the jobs not begun are cancelled, the running ones are waited for (they see
+    ``stop`` at their next stage or before renaming a file into place, and write nothing)
+    and recorded, then the interrupt is raised again."""
     if workers == 1:
         for job in todo:
-            yield run(job)
+            record(run(job))
         return
-    with ThreadPoolExecutor(workers, thread_name_prefix="cltex-bake") as pool:
-        futures = [pool.submit(run, job) for job in todo]
+    pool = ThreadPoolExecutor(workers, thread_name_prefix="cltex-bake")
+    futures = []
+    try:
+        with _signals_deferred():                 # not inside the pool's own bookkeeping
+            futures.extend(pool.submit(run, job) for job in todo)
+        for fut in as_completed(futures):
+            record(fut.result())
+    except BaseException:
+        stop.set()
+        for fut in futures:
+            fut.cancel()
+        pool.shutdown(wait=True)
+        for fut in futures:
+            if fut.done() and not fut.cancelled() and fut.exception() is None:
+                record(fut.result())
+        raise
+    pool.shutdown(wait=True)
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """Run the block with SIGINT (and SIGTERM, where Python handles it) held back: one that
+    arrives is handled, by its own handler, when the block ends. In the main thread only
+    (elsewhere no signal handler runs anyway)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught, old = [], {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        handler = signal.getsignal(sig)
+        if callable(handler):
+            old[sig] = handler
+            signal.signal(sig, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        if caught:
+            old[caught[0]](caught[0], None)
+
+
+def _runner(shared: Shared, stop: threading.Event, runtime):
+    """The function a worker runs per job: a ``JobResult``, never an exception."""
+    def check():
+        if stop.is_set():
+            raise Stopped()
+
+    def run(job: Job) -> JobResult:
+        t0 = time.perf_counter()
         try:
-            for fut in as_completed(futures):
-                yield fut.result()
-        except BaseException:
-            for fut in futures:
-                fut.cancel()
-            raise
+            check()
+            with stop_check(check):
+                notes = bake_job(job, runtime=runtime, shared=shared)
+            return JobResult(job, "ok", time.perf_counter() - t0, notes=notes)
+        except Stopped:
+            return JobResult(job, "interrupted", time.perf_counter() - t0)
+        except Exception as exc:                  # one job's failure never stops the batch
+            return JobResult(job, "failed", time.perf_counter() - t0, one_line(exc))
+        finally:
+            for key in job_keys(job):
+                shared.done(key)
+
+    return run
+
+
+class BatchInterrupted(KeyboardInterrupt):
+    """``run_batch`` stopped by Ctrl-C (a ``KeyboardInterrupt``): ``report`` is the
+    ``BatchReport`` of what finished (``interrupted``: the jobs not done). Each output file
+    is whole or absent: a job still running wrote nothing and left no temporary file."""
+
+    def __init__(self, report: "BatchReport"):
+        super().__init__(report.summary())
+        self.report = report
+
+
+def _workers(jobs) -> int:
+    workers = DEFAULT_WORKERS if jobs is None else jobs
+    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= MAX_WORKERS:
+        raise checks.fail("jobs", f"a worker count 1..{MAX_WORKERS}", repr(jobs))
+    return workers
 
 
 def run_jobs(batch: Batch, *, skip_existing: bool = False, dry_run: bool = False,
              jobs: int | None = None, progress: bool = True, runtime=None) -> BatchReport:
     """Run a loaded batch (see ``run_batch``)."""
     start = time.perf_counter()
-    workers = DEFAULT_WORKERS if jobs is None else jobs
-    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= MAX_WORKERS:
-        raise checks.fail("jobs", f"a worker count 1..{MAX_WORKERS}", repr(jobs))
+    workers = _workers(jobs)
     results: dict = {}
     todo = []
     for job in batch.jobs:
@@ -412,36 +326,37 @@ def run_jobs(batch: Batch, *, skip_existing: bool = False, dry_run: bool = False
     if dry_run:
         return BatchReport(batch.source, tuple(results[j.index] for j in batch.jobs), 0,
                            time.perf_counter() - start)
-    shared = _Shared(Counter(k for job in todo for k in _keys(job)))
+    shared = Shared(Counter(k for job in todo for k in job_keys(job)))
     bar = Progress(len(batch.jobs), enabled=progress, name="cltex bake", unit="job",
                    prefix="cltex bake:")
     for r in results.values():
         _report(bar, r)
     workers = max(1, min(workers, len(todo)))
+    stop = threading.Event()
 
-    def run(job: Job) -> JobResult:
-        t0 = time.perf_counter()
-        try:
-            notes = bake_job(job, runtime=runtime, shared=shared)
-            return JobResult(job, "ok", time.perf_counter() - t0, notes=notes)
-        except Exception as exc:                  # one job's failure never stops the batch
-            return JobResult(job, "failed", time.perf_counter() - t0, _one_line(exc))
-        finally:
-            for key in _keys(job):
-                shared.done(key)
+    def record(r: JobResult) -> None:
+        results[r.job.index] = r
+        if not stop.is_set():
+            _report(bar, r)
+
+    def report() -> BatchReport:
+        return BatchReport(batch.source, tuple(results.get(j.index, JobResult(j, "interrupted"))
+                                               for j in batch.jobs), workers,
+                           time.perf_counter() - start)
 
     try:
-        for r in _execute(run, todo, workers):
-            results[r.job.index] = r
-            _report(bar, r)
+        _execute(_runner(shared, stop, runtime), todo, workers, stop, record)
+    except KeyboardInterrupt as exc:
+        stop.set()
+        raise BatchInterrupted(report()) from exc
     finally:
         bar.close()
-    return BatchReport(batch.source, tuple(results[j.index] for j in batch.jobs), workers,
-                       time.perf_counter() - start)
+    return report()
 
 
 def run_batch(path, *, skip_existing: bool = False, dry_run: bool = False,
-              jobs: int | None = None, progress: bool = True, runtime=None) -> BatchReport:
+              jobs: int | None = None, progress: bool = True, runtime=None,
+              allow=()) -> BatchReport:
     """Bake every job of the batch file at ``path``.
 
     skip_existing : bool   skip a job whose output files all exist (resume a batch)
@@ -449,10 +364,15 @@ def run_batch(path, *, skip_existing: bool = False, dry_run: bool = False,
     jobs : int or None     worker threads (None: ``DEFAULT_WORKERS``)
     progress : bool        a progress bar on stderr (tqdm if installed, else a line per job)
     runtime                a ``Runtime``, a device spec or None (the default runtime)
+    allow : paths          folders the batch may write in besides its own folder and
+                           below (``load_batch``; the CLI's ``--allow-path``)
 
     A bad batch file raises ``InputError`` (file, key path, what was expected) before any
-    job runs; a failing job is reported in the returned ``BatchReport`` (``failed``,
-    ``failure_lines()``, ``exit_code`` 1) and the other jobs still run.
+    job runs; so does an output outside the allowed folders. A failing job is reported in
+    the returned ``BatchReport`` (``failed``, ``failure_lines()``, ``exit_code`` 1) and the
+    other jobs still run. Ctrl-C raises ``BatchInterrupted`` (a ``KeyboardInterrupt``)
+    carrying the report of what finished; no partial or temporary file is left.
     """
-    return run_jobs(load_batch(path), skip_existing=skip_existing, dry_run=dry_run, jobs=jobs,
-                    progress=progress, runtime=runtime)
+    _workers(jobs)                       # the arguments before the file
+    return run_jobs(load_batch(path, allow=allow), skip_existing=skip_existing,
+                    dry_run=dry_run, jobs=jobs, progress=progress, runtime=runtime)

@@ -11,19 +11,28 @@ Formats by extension (every array read comes back as float32):
   .jpg/.jpeg  8-bit, read only for inputs (lossy: not offered as an output)
 
 Writes go to a temporary file in the target's folder and are renamed into place, so an
-interrupted or failed write never leaves a half-written file or destroys an older one.
+interrupted or failed write (a full disk, a file-size limit, Ctrl-C) never leaves a
+half-written file or destroys an older one; the temporary file is removed. The file gets
+the mode a new file of the process gets, 0o666 & ~umask (not mkstemp's 0o600). A write
+that fails for the system's reasons (``OSError``: no space, read-only folder, permission)
+raises ``WriteError`` (a ``CltexError`` and an ``OSError``) naming the file.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
 
 from . import checks
-from .errors import InputError
+from .errors import CltexError, InputError
+
+__all__ = ["HDR_EXTRA", "PNG_COMPRESS_LEVEL", "READ_FORMATS", "WRITE_FORMATS", "WriteError",
+           "atomic_write", "check_output", "commit_check", "file_mode", "read_image", "to_unorm", "write_image"]
 
 WRITE_FORMATS = (".png", ".tif", ".tiff", ".npy", ".exr", ".hdr")
 # zlib level for PNG output: 1 encodes a 1024x1024 RGB image in 60 ms against 180 ms at
@@ -41,19 +50,101 @@ def _suffix(path: Path, allowed) -> str:
     return ext
 
 
-def atomic_write(path, write) -> Path:
-    """Call ``write(tmp_path)`` then rename the temporary file onto ``path``."""
-    path = Path(path)
+class WriteError(CltexError, OSError):
+    """An output file could not be written (no space, a file-size limit, a read-only or
+    unwritable folder): the message names the file and the system's reason."""
+
+
+def _write_error(path: Path, exc: OSError) -> WriteError:
+    err = WriteError(f"{path}: cannot write ({exc.strerror or exc})")
+    err.errno = exc.errno                 # (a filename would change how str() reads)
+    return err
+
+
+def _import_umask() -> int:
+    mask = os.umask(0o022)          # the only portable way to read it is to set it
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _import_umask()
+
+
+def file_mode() -> int:
+    """The mode a new file of this process gets, 0o666 & ~umask: the umask read from
+    /proc/self/status where there is one (so a later ``os.umask`` counts), else the one
+    the process had when this module was imported."""
+    mask = _UMASK
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    mask = int(line.split()[1], 8)
+                    break
+    except (OSError, ValueError):
+        pass
+    return 0o666 & ~mask
+
+
+_COMMIT = threading.local()
+
+
+@contextlib.contextmanager
+def commit_check(check):
+    """Within the block, every ``atomic_write`` of this thread calls ``check()`` after its
+    temporary file is written and before renaming it into place: ``check`` raises to
+    abandon the write (the temporary is removed, an older file is kept). ``cltex.bake``
+    uses it so that a job still running when the batch is interrupted writes nothing."""
+    before = getattr(_COMMIT, "check", None)
+    _COMMIT.check = check
+    try:
+        yield
+    finally:
+        _COMMIT.check = before
+
+
+def _output_folder(path: Path) -> Path:
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
-        raise InputError(f"{path}: output folder {folder} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=folder)
-    os.close(fd)
+        what = "is a file, not a folder" if folder.exists() else "does not exist"
+        raise InputError(f"{path}: output folder {folder} {what}")
+    return folder
+
+
+def check_output(path) -> Path:
+    """``path`` if ``write_image`` can be asked to write it (a known extension, an existing
+    folder): the checks it makes before writing, for a command to make before it spends
+    time computing what it will write."""
+    path = Path(path)
+    _suffix(path, WRITE_FORMATS)
+    _output_folder(path)
+    return path
+
+
+def atomic_write(path, write) -> Path:
+    """Call ``write(tmp_path)`` on a temporary file beside ``path``, give it the mode
+    ``file_mode()``, then rename it onto ``path``. On any failure the temporary file is
+    removed and ``path`` is as it was; an ``OSError`` becomes a ``WriteError``."""
+    path = Path(path)
+    folder = _output_folder(path)
     try:
-        write(Path(tmp))
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix,
+                                   dir=folder)
+    except OSError as exc:
+        raise _write_error(path, exc) from None
+    tmp = Path(tmp)
+    try:
+        os.close(fd)
+        os.chmod(tmp, file_mode())
+        write(tmp)
+        check = getattr(_COMMIT, "check", None)
+        if check is not None:
+            check()
         os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+    except BaseException as exc:
+        tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError) and not isinstance(exc, CltexError):
+            raise _write_error(path, exc) from None
         raise
     return path
 
@@ -82,25 +173,38 @@ def write_image(path, values, *, bits: int = 8) -> Path:
     if ext == ".npy":
         return atomic_write(path, lambda tmp: np.save(tmp, np.asarray(arr, np.float32)))
     if ext == ".exr":
-        return atomic_write(path, lambda tmp: _write_exr(tmp, np.asarray(arr, np.float32)))
+        return atomic_write(path, lambda tmp: _write_exr(tmp, np.asarray(arr, np.float32), path))
     if ext == ".hdr":
         return atomic_write(path, lambda tmp: _write_hdr(tmp, np.asarray(arr, np.float32), path))
     if ext in (".tif", ".tiff"):
         if arr.ndim != 2:
             raise InputError(f"{path}: float TIFF output takes one channel, got shape {arr.shape}")
-        img = Image.fromarray(np.ascontiguousarray(arr, np.float32), mode="F")
-        return atomic_write(path, lambda tmp: img.save(tmp, format="TIFF"))
+        data = _pil_bytes(Image.fromarray(np.ascontiguousarray(arr, np.float32), mode="F"),
+                          format="TIFF")
+        return atomic_write(path, lambda tmp: tmp.write_bytes(data))
     if bits not in (8, 16):
         raise checks.fail("bits", "8 or 16", repr(bits))
     q = to_unorm(arr, bits)
     if bits == 16 and q.ndim == 3:
-        # Pillow writes 16-bit PNGs in gray only; colour goes through _write_png16_rgb.
-        return atomic_write(path, lambda tmp: _write_png16_rgb(tmp, q))
-    img = Image.fromarray(q)  # uint8 -> L/RGB/RGBA, uint16 (H, W) -> I;16
-    return atomic_write(path, lambda tmp: img.save(tmp, format="PNG", compress_level=PNG_COMPRESS_LEVEL))
+        # Pillow writes 16-bit PNGs in gray only; colour goes through _png16_rgb.
+        data = _png16_rgb(q)
+    else:                     # uint8 -> L/RGB/RGBA, uint16 (H, W) -> I;16
+        data = _pil_bytes(Image.fromarray(q), format="PNG", compress_level=PNG_COMPRESS_LEVEL)
+    return atomic_write(path, lambda tmp: tmp.write_bytes(data))
 
 
-def _write_png16_rgb(path: Path, q: np.ndarray) -> None:
+def _pil_bytes(img, **options) -> bytes:
+    """The file Pillow encodes, in memory: written to disk by Python, whose writes raise on
+    a short write (Pillow's own file writer ignores one: a full disk gave a truncated
+    TIFF and no error)."""
+    import io
+
+    buf = io.BytesIO()
+    img.save(buf, **options)
+    return buf.getvalue()
+
+
+def _png16_rgb(q: np.ndarray) -> bytes:
     """16-bit RGB(A) PNG with zlib: Pillow cannot write 16 bits per channel in colour."""
     import struct
     import zlib
@@ -114,9 +218,43 @@ def _write_png16_rgb(path: Path, q: np.ndarray) -> None:
     def chunk(tag: bytes, data: bytes) -> bytes:
         return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
 
-    png = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, color_type, 0, 0, 0)) \
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, color_type, 0, 0, 0)) \
         + chunk(b"IDAT", zlib.compress(raw.tobytes(), PNG_COMPRESS_LEVEL)) + chunk(b"IEND", b"")
-    path.write_bytes(png)
+
+
+_NATIVE_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _native_output_dropped():
+    """Drop what a native library prints to stdout and stderr inside the block (OpenEXR
+    prints warnings and errors of a damaged file before it raises, which would break the
+    CLI's one-line errors): sys.stdout and file descriptors 1 and 2 point at /dev/null.
+    Output of other threads in that moment is dropped too; the block is short."""
+    import io
+    import sys
+
+    with _NATIVE_LOCK:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (AttributeError, ValueError, OSError):
+                pass
+        saved, null = [], os.open(os.devnull, os.O_WRONLY)
+        try:
+            for fd in (1, 2):
+                try:
+                    saved.append((fd, os.dup(fd)))
+                    os.dup2(null, fd)
+                except OSError:
+                    pass
+            with contextlib.redirect_stdout(io.StringIO()):
+                yield
+        finally:
+            for fd, copy in saved:
+                os.dup2(copy, fd)
+                os.close(copy)
+            os.close(null)
 
 
 def _openexr(path):
@@ -135,25 +273,35 @@ def _cv2(path):
     return cv2
 
 
-def _write_exr(tmp: Path, arr: np.ndarray) -> None:
-    OpenEXR = _openexr(tmp)
+def _write_exr(tmp: Path, arr: np.ndarray, path: Path) -> None:
+    """OpenEXR writes the file itself; the binding raises RuntimeError when a write fails
+    (a full disk: "Failed to write pixel data ... File too large.")."""
+    OpenEXR = _openexr(path)
     name = "Y" if arr.ndim == 2 else {3: "RGB", 4: "RGBA"}[arr.shape[2]]
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    with OpenEXR.File(header, {name: np.ascontiguousarray(arr)}) as f:
-        f.write(str(tmp))
+    try:
+        with _native_output_dropped(), OpenEXR.File(header, {name: np.ascontiguousarray(arr)}) as f:
+            f.write(str(tmp))
+    except RuntimeError as exc:
+        why = str(exc).strip().splitlines()[0].replace(f' "{tmp}"', "")
+        raise WriteError(f"{path}: cannot write (OpenEXR: {why})") from None
 
 
 def _write_hdr(tmp: Path, arr: np.ndarray, path: Path) -> None:
+    """OpenCV writes the file itself (its in-memory encoder goes through a temporary file
+    of its own) and reports a failed write only as False, logging it on stderr."""
     cv2 = _cv2(path)
     rgb = np.repeat(arr[..., None], 3, -1) if arr.ndim == 2 else arr[..., :3]
-    if not cv2.imwrite(str(tmp), np.ascontiguousarray(rgb[..., ::-1])):
-        raise InputError(f"{path}: OpenCV could not write a Radiance .hdr file")
+    with _native_output_dropped():
+        ok = cv2.imwrite(str(tmp), np.ascontiguousarray(rgb[..., ::-1]))
+    if not ok:
+        raise WriteError(f"{path}: cannot write (OpenCV could not write the Radiance .hdr file)")
 
 
 def _read_exr(path: Path) -> np.ndarray:
     OpenEXR = _openexr(path)
     try:
-        with OpenEXR.File(str(path)) as f:
+        with _native_output_dropped(), OpenEXR.File(str(path)) as f:
             ch = {k: v.pixels for k, v in f.channels().items()}
     except Exception as exc:  # the binding raises plain RuntimeError/Exception on bad files
         raise InputError(f"{path}: not a readable OpenEXR file ({exc})") from None
@@ -167,7 +315,8 @@ def _read_exr(path: Path) -> np.ndarray:
 
 def _read_hdr(path: Path) -> np.ndarray:
     cv2 = _cv2(path)
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    with _native_output_dropped():                 # OpenCV logs a bad file on stderr
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise InputError(f"{path}: not a readable Radiance .hdr file")
     return np.ascontiguousarray(img[..., ::-1], np.float32)
@@ -183,7 +332,7 @@ def read_image(path, *, gray: bool = False) -> np.ndarray:
     path = Path(path)
     ext = _suffix(path, READ_FORMATS)
     if not path.is_file():
-        raise InputError(f"{path}: file not found")
+        raise InputError(f"{path}: {'a folder, not a file' if path.is_dir() else 'file not found'}")
     if ext == ".exr":
         arr = _read_exr(path)
     elif ext == ".hdr":
@@ -191,8 +340,10 @@ def read_image(path, *, gray: bool = False) -> np.ndarray:
     elif ext == ".npy":
         try:
             arr = np.load(path, allow_pickle=False)
-        except ValueError as exc:
-            raise InputError(f"{path}: not a NumPy array file ({exc})") from None
+        except (ValueError, EOFError, OSError) as exc:    # EOFError: an empty file
+            msg = str(exc).strip().splitlines()
+            raise InputError(f"{path}: not a NumPy array file "
+                             f"({msg[0] if msg else type(exc).__name__})") from None
         if arr.dtype.kind not in "fiu":
             raise InputError(f"{path}: expected a numeric array, got dtype {arr.dtype}")
         arr = arr.astype(np.float32)

@@ -342,6 +342,15 @@ def test_normal_map_from_height_image(tmp_path, runtime):
 
 
 def test_envmap_jobs(tmp_path, runtime):
+    """The room's six face files hold the room's radiance at their own texel directions
+    (sRGB 8-bit PNG: within half a step plus rounding of the decoded linear value); the
+    scene capture's vcross holds ``render.capture_cube`` exactly, each face in the cell
+    cltex.envmap documents (-Z below -Y, turned 180 degrees), the unused cells 0."""
+    from cltex import envmap
+    from cltex.color import linear_to_srgb
+    from cltex.render import capture_cube, prepare
+    from cltex.scene import default_scene
+
     path = batch(tmp_path, """
         [[jobs]]
         kind = "envmap"
@@ -358,10 +367,22 @@ def test_envmap_jobs(tmp_path, runtime):
     """)
     report = bake.run_batch(path, progress=False, runtime=runtime)
     assert report.exit_code == 0, report.format()
-    for face in bake.FACE_NAMES:
-        assert read_image(tmp_path / f"room_{face}.png").shape == (8, 8, 3)
+    dirs = envmap.texel_directions("cube", 8)
+    for f, face in enumerate(("posx", "negx", "posy", "negy", "posz", "negz")):
+        want = linear_to_srgb(envmap.room_radiance(dirs[f].reshape(-1, 3))).reshape(8, 8, 3)
+        got = read_image(tmp_path / f"room_{face}.png")
+        assert np.abs(got - want).max() <= 0.5 / 255 + 1e-6, face
     cross = np.load(tmp_path / "scene.npy")
-    assert cross.shape == (32, 24, 3) and cross.std() > 0.01
+    faces = capture_cube(prepare(default_scene()), (0.0, 0.0, 0.75), 8, runtime=runtime).faces()
+    assert cross.shape == (32, 24, 3) and faces.std() > 0.01
+    cells = [(1, 2), (1, 0), (0, 1), (2, 1), (1, 1), (3, 1)]     # +X -X +Y -Y +Z -Z
+    unused = np.ones((4, 3), bool)
+    for f, (r, c) in enumerate(cells):
+        want = faces[f][::-1, ::-1] if f == 5 else faces[f]
+        np.testing.assert_array_equal(cross[8 * r:8 * r + 8, 8 * c:8 * c + 8], want)
+        unused[r, c] = False
+    for r, c in zip(*np.nonzero(unused)):
+        assert not cross[8 * r:8 * r + 8, 8 * c:8 * c + 8].any()
 
 
 def test_overlapping_uv_islands_are_reported(tmp_path):
@@ -437,3 +458,68 @@ def test_bad_arguments():
         bake.run_batch("/nonexistent/batch.toml")
     with pytest.raises(InputError, match="jobs: expected a worker count"):
         bake.run_jobs(bake.Batch("x", ()), jobs=0)
+
+
+# --- where a batch file may write ------------------------------------------------------------
+
+@pytest.fixture
+def farm(tmp_path):
+    """A batch folder ``jobs/`` with a folder outside it, ``elsewhere/``, a symlink out
+    (``jobs/out -> ../elsewhere``) and one that stays in (``jobs/in -> sub``)."""
+    (tmp_path / "jobs" / "sub").mkdir(parents=True)
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "jobs" / "out").symlink_to(tmp_path / "elsewhere")
+    (tmp_path / "jobs" / "in").symlink_to("sub")
+    return tmp_path
+
+
+NOISE_JOB = '[[jobs]]\nkind = "noise"\nsize = 8\noutput = "first.npy"\n'
+
+
+@pytest.mark.parametrize("job, target", [
+    ('output = "/etc/x.npy"', "/etc/x.npy"),
+    ('output = "../../x.npy"', "../../x.npy"),
+    ('output = "sub/../../elsewhere/x.npy"', "elsewhere/x.npy"),
+    ('output = "out/x.npy"', "a symlink to"),
+    ('output = "link.npy"', "a symlink to"),
+    ('kind = "envmap"\nlayout = "faces"\noutput = "sub/e_{face}.png"', "e_negz.png (a symlink"),
+])
+def test_batch_writes_only_in_its_folder(farm, job, target):
+    """An output outside the batch file's folder (absolute, "..", or through a symlink in
+    any component, the file itself included) is refused at its key path before any job
+    runs: the valid first job writes nothing either."""
+    (farm / "jobs" / "link.npy").symlink_to(farm / "elsewhere" / "x.npy")
+    (farm / "jobs" / "sub" / "e_negz.png").symlink_to(farm / "elsewhere" / "e.png")
+    if "{face}" not in job:
+        job = 'kind = "noise"\nsize = 8\n' + job
+    path = batch(farm / "jobs", NOISE_JOB + "[[jobs]]\n" + job + "\n")
+    with pytest.raises(InputError) as exc:
+        bake.run_batch(path, progress=False)
+    msg = str(exc.value)
+    assert msg.startswith(f"{path}: jobs[1].output: writes ") and target in msg, msg
+    assert "outside the folders this file may write in" in msg and "--allow-path" in msg
+    assert not (farm / "jobs" / "first.npy").exists()
+    assert sorted(p.name for p in (farm / "elsewhere").iterdir()) == []
+
+
+def test_allowed_folders_and_symlinks_that_stay_inside(farm, runtime):
+    """``allow`` (the CLI's --allow-path) adds a folder; a symlink that resolves inside
+    is fine; inputs are read from anywhere (an image outside every allowed folder)."""
+    write_image(farm / "elsewhere" / "h.png", np.random.default_rng(0).random((8, 8)), bits=16)
+    path = batch(farm / "jobs", NOISE_JOB + """
+        [[jobs]]
+        kind = "noise"
+        size = 8
+        output = "in/b.npy"
+        [[jobs]]
+        kind = "normal"
+        image = "../elsewhere/h.png"
+        output = "out/n.png"
+    """)
+    with pytest.raises(InputError, match=r"jobs\[2\]\.output: writes .*out/n.png"):
+        bake.load_batch(path)
+    report = bake.run_batch(path, progress=False, runtime=runtime, allow=(farm / "elsewhere",))
+    assert report.exit_code == 0, report.format()
+    assert (farm / "jobs" / "sub" / "b.npy").is_file() and (farm / "elsewhere" / "n.png").is_file()
+    with pytest.raises(InputError, match=r"allow\[0\]: expected a folder path"):
+        bake.load_batch(path, allow=("",))
