@@ -6,14 +6,14 @@
     (256, 256)
 """
 
-from .errors import CltexError, DeviceError, InputError, KernelBuildError
+from .errors import CltexError, DeviceError, InputError, KernelBuildError, WriteError
 from .noise import Noise, band_limited_octaves, noise_at, noise_image
 from .runtime import Runtime, default_runtime, list_devices
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "CltexError", "DeviceError", "InputError", "KernelBuildError",
+    "CltexError", "DeviceError", "InputError", "KernelBuildError", "WriteError",
     "Noise", "band_limited_octaves", "noise_at", "noise_image",
     "Runtime", "default_runtime", "list_devices",
 ]

@@ -18,6 +18,11 @@ class DeviceError(CltexError, RuntimeError):
     """No usable OpenCL platform or device, or a device that lacks a needed feature."""
 
 
+class WriteError(CltexError, OSError):
+    """An output file could not be written (no space, a file-size limit, a read-only or
+    unwritable folder): the message names the file and the system's reason."""
+
+
 class KernelBuildError(CltexError, RuntimeError):
     """An OpenCL program failed to build; the message names the .cl file, `log` holds the build log."""
 

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from . import checks
-from .errors import CltexError, InputError
+from .errors import CltexError, InputError, WriteError
 
 __all__ = ["HDR_EXTRA", "PNG_COMPRESS_LEVEL", "READ_FORMATS", "WRITE_FORMATS", "WriteError",
            "atomic_write", "check_output", "commit_check", "file_mode", "read_image", "to_unorm", "write_image"]
@@ -48,11 +48,6 @@ def _suffix(path: Path, allowed) -> str:
         raise InputError(f"{path}: unsupported file type {ext or '(none)'!r}; "
                          f"expected one of {', '.join(allowed)}")
     return ext
-
-
-class WriteError(CltexError, OSError):
-    """An output file could not be written (no space, a file-size limit, a read-only or
-    unwritable folder): the message names the file and the system's reason."""
 
 
 def _write_error(path: Path, exc: OSError) -> WriteError:

@@ -18,7 +18,7 @@ import numpy as np
 
 from . import envmap, mesh as meshes
 from .errors import InputError
-from .scene import PRIMITIVES, MaterialSpec, ObjectSpec, Scene
+from .scene import PRIMITIVES, MaterialSpec, ObjectSpec, Scene, at_input_key
 
 DEFAULT_MATERIAL = MaterialSpec()
 # primitives that are closed surfaces (outward faces): seen from outside, their back faces
@@ -88,9 +88,13 @@ class Prepared:
 
 
 def prepare(scene: Scene) -> Prepared:
-    """The scene's world meshes, materials, lights and environment, ready to render."""
+    """The scene's world meshes, materials, lights and environment, ready to render. An
+    error about a file the scene reads names the key that named it (``at_input_key``)."""
     prep = prepare_meshes(scene)
-    prep.env = environment(scene)
+    try:
+        prep.env = environment(scene)
+    except InputError as exc:
+        raise at_input_key(scene, exc) from None
     return prep
 
 
@@ -106,8 +110,11 @@ def prepare_meshes(scene: Scene) -> Prepared:
             if path and not os.path.isfile(path):
                 raise InputError(f"{scene.source}: materials.{o.material}.{key}: "
                                  f"no such file {path}")
-    return Prepared(scene, list(scene.objects), [object_mesh(o) for o in scene.objects], mats,
-                    None, _lights(scene))
+    try:
+        meshes = [object_mesh(o) for o in scene.objects]
+    except InputError as exc:
+        raise at_input_key(scene, exc) from None
+    return Prepared(scene, list(scene.objects), meshes, mats, None, _lights(scene))
 
 
 @dataclass(frozen=True, eq=False)

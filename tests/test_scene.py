@@ -70,11 +70,16 @@ def test_tomli_is_the_parser_where_tomllib_is_missing(tmp_path, monkeypatch):
     a stand-in that records its calls), and scene files read the same."""
     import importlib
     import sys
-    import tomllib
     import types
 
     import cltex.schema as schema
 
+    try:
+        import tomllib
+    except ModuleNotFoundError:          # Python 3.10: the real tomli is the parser
+        assert schema.tomllib.__name__ == "tomli"
+        assert load_scene(write(tmp_path, '[camera]\nwidth = 200\n')).camera.width == 200
+        return
     calls = []
     tomli = types.ModuleType("tomli")
     tomli.TOMLDecodeError = tomllib.TOMLDecodeError
