@@ -65,6 +65,36 @@ def test_ties_are_deterministic_and_zero_is_rejected():
         E.sample(env, np.ones((4, 2)))
 
 
+def test_exact_ties_on_the_device_follow_the_convention():
+    """Directions on cube edges and corners (|x| = |y|, |x| = |z|, |y| = |z|, all three;
+    every sign, -0.0 among the others, three lengths) sampled through the kernels: X wins
+    ties over Y and Z, Y over Z, r >= 0 is the + face (docs/conventions.md section 6), as
+    the float64 reference says. The faces hold different random texels, so another face
+    (or the next texel) reads another value: nearest is exact, bilinear (GL LINEAR,
+    each face clamped to its edge: a tie picks which edge) within float32 rounding
+    (measured 1.7e-7). Seamless filtering reads the same texels from either side of an
+    edge, so it cannot tell and is not asserted here."""
+    n = 8
+    env = E.EnvMap("cube", RNG.random((3, 6, n, n)).astype(np.float32))
+    d = []
+    for a in (1.0, -1.0):
+        for b in (1.0, -1.0):
+            for c in (0.3, -0.3, 0.55, 0.0, -0.0):
+                d += [(a, b, c), (a, c, b), (c, a, b)]
+            d += [(a, b, 1.0), (a, b, -1.0)]
+    d = np.array(d)
+    d = np.concatenate([d, 0.5 * d, 3.0 * d])
+    assert np.signbit(d).sum() > np.sum(d < 0)          # -0.0 is among the components
+    face, s, t = R.cube_face_st(d)
+    ax = np.abs(d)
+    assert np.all(face[(ax[:, 0] == ax.max(1))] < 2)     # every tie with X went to X
+    assert np.all((s == 0) | (s == 1) | (t == 0) | (t == 1))  # all on a face edge
+    np.testing.assert_array_equal(E.sample(env, d, "nearest"),
+                                  R.sample_cube(env.data, d, "nearest").astype(np.float32))
+    got = E.sample(env, d, "bilinear")
+    assert np.abs(got - R.sample_cube(env.data, d, "bilinear")).max() < 1e-6
+
+
 def test_direction_texel_direction_round_trip():
     n = 32
     face = np.repeat(np.arange(6), n * n)
@@ -102,7 +132,8 @@ def test_latlong_axes_as_documented():
     np.testing.assert_allclose(v[:4], [0.5, 0.5, 0.5, 0.0])
     assert u[4] in (0.0, 1.0)
     u, v = R.latlong_uv(np.array([(1, 0, 0), (0, -1, 0), (0, 0, 1.0)]), "z_up")   # Blender
-    np.testing.assert_allclose(u, [0.5, 0.75, 0.5]) and np.testing.assert_allclose(v[2], 0.0)
+    np.testing.assert_allclose(u, [0.5, 0.75, 0.5])
+    np.testing.assert_allclose(v, [0.5, 0.5, 0.0], atol=1e-15)   # +Z is straight up
     u, _ = R.latlong_uv(np.array([(1.0, 0, 0)]), "y_up_mirrored")
     assert u[0] == pytest.approx(0.25)
 
@@ -261,10 +292,80 @@ def test_shrinking_averages_over_the_solid_angle():
     small = E.to_cube(big, 4)
     want = E.procedural("room", 4)
     assert np.abs(small.data - want.data).max() < 0.02
-    # the mean over solid angle is preserved when a lat-long shrinks
-    ll = E.to_latlong(smooth_env("cube", 64), 16)
-    assert E.supersample_factor(smooth_env("cube", 64), "latlong", 16) > 1
-    assert np.all(np.isfinite(ll.data))
+
+
+def _asymmetric_cube(n, seed=5):
+    """A cube whose radiance has no mirror symmetry and depends strongly on latitude
+    (most of it near +Y, where lat-long texels are smallest), times 10% texel noise."""
+    d = E.texel_directions("cube", n)
+    x, y, z = np.moveaxis(d / np.linalg.norm(d, axis=-1, keepdims=True), -1, 0)
+    L = np.stack([np.exp(3 * y) * (1 + 0.3 * x), 1 + 0.8 * y ** 3 + 0.3 * x * z,
+                  np.where(y > 0.9, 4.0, 0.2) + 0.1 * z])
+    noise = 1 + 0.1 * np.random.default_rng(seed).random(L.shape)
+    return E.EnvMap("cube", (L * noise).astype(np.float32))
+
+
+def test_shrinking_to_latlong_keeps_the_solid_angle_mean():
+    """The integral of radiance over the sphere, sum L(texel) x solid angle(texel), is kept
+    by a supersampled cube -> lat-long conversion: each lat-long texel averages its k x k
+    subsamples weighted by cos(latitude). Lat-long row r spans latitudes lat_r..lat_r+1,
+    solid angle dphi (sin lat_r - sin lat_r+1) per texel. Measured relative error 1.4e-5,
+    5.6e-6 and 3.4e-4 (the blue cap's sharp edge); unweighted subsamples give 6.5e-3 and
+    1.6e-2 on the red and blue channels (their radiance grows towards the +Y pole)."""
+    src = _asymmetric_cube(64)
+    h = 16
+    k = E.supersample_factor(src, "latlong", h)
+    assert k == 7
+    ll = E.to_latlong(src, h)
+    lat = np.pi * (0.5 - np.arange(h + 1) / h)
+    row = (np.sin(lat[:-1]) - np.sin(lat[1:])) * (2 * np.pi / (2 * h))
+    assert row.sum() * 2 * h == pytest.approx(4 * np.pi, rel=1e-12)
+    target = (ll.data * row[None, :, None]).sum(axis=(1, 2))
+    source = (src.data * R.cube_texel_solid_angle(64)).sum(axis=(1, 2, 3))
+    np.testing.assert_allclose(target, source, rtol=1e-3)
+
+
+def _subsamples(to, size, k):
+    """Directions (M, 3) of the k x k subsample centres of every texel of the ``to`` grid
+    of ``size`` (``convert``'s docstring), and their solid angle per unit of map area,
+    shaped (grid..., k * k): cube 1 / (1 + a^2 + b^2)^(3/2) (a, b the face coordinates in
+    [-1, 1]), lat-long cos(latitude), sphere map 1 inside the disc, angular map
+    sin(pi r) / r (r the radius in [0, 1]); 0 outside a disc."""
+    w = 2 * size if to == "latlong" else size
+    o = (np.arange(k) + 0.5) / k
+    if to == "cube":
+        f, iy, ix, q, p = np.meshgrid(np.arange(6), np.arange(size), np.arange(w), o, o,
+                                      indexing="ij")
+        s, t = (ix + p) / w, (iy + q) / size
+        d = R.cube_direction(f.ravel(), s.ravel(), t.ravel())
+        wgt = (1 + (2 * s - 1) ** 2 + (2 * t - 1) ** 2) ** -1.5
+        return d, wgt.reshape(6, size, w, k * k)
+    iy, ix, q, p = np.meshgrid(np.arange(size), np.arange(w), o, o, indexing="ij")
+    u, v = (ix + p) / w, (iy + q) / size
+    d = R.image_direction(to, u.ravel(), v.ravel())
+    r = np.hypot(2 * u - 1, 1 - 2 * v)
+    wgt = {"latlong": lambda: np.cos(np.pi * (0.5 - v)),
+           "sphere": lambda: (r <= 1) * 1.0,
+           "angular": lambda: (r <= 1) * np.sin(np.pi * r) / np.maximum(r, 1e-300)}[to]()
+    return d, wgt.reshape(size, w, k * k)
+
+
+@pytest.mark.parametrize("to, size, k, tol", [
+    ("latlong", 16, 4, 2e-6), ("cube", 8, 4, 2e-6), ("sphere", 16, 4, 4e-6),
+    ("angular", 16, 7, 5e-5)])
+def test_supersampled_conversion_is_the_solid_angle_weighted_mean(to, size, k, tol):
+    """Each texel of a supersampled conversion is the mean of its k x k seamless lookups
+    weighted by their solid angle (float64 here). Measured 3e-7 (lat-long), 1.4e-7 (cube),
+    7e-7 (sphere) and 1e-5 (angular: the rim); unweighted means differ by 0.15 (lat-long),
+    0.02 (cube) and 0.16 (angular) on random texels."""
+    src = E.EnvMap("cube", RNG.random((3, 6, 32, 32)).astype(np.float32))
+    assert E.supersample_factor(src, to, size) == k
+    got = E.convert(src, to, size).data
+    d, wgt = _subsamples(to, size, k)
+    vals = R.sample_cube(src.data, d, "seamless").reshape(wgt.shape + (3,))
+    total = wgt.sum(-1)[..., None]
+    want = np.moveaxis((vals * wgt[..., None]).sum(-2) / np.where(total > 0, total, 1), -1, 0)
+    assert np.abs(got - want).max() < tol
 
 
 def test_layouts_round_trip_and_vertical_cross_rotates_minus_z(tmp_path):

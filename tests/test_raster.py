@@ -194,6 +194,82 @@ def test_watertight_shared_edges():
     np.testing.assert_array_equal(uh.triangle, hits.triangle)
 
 
+# A mesh in screen space whose edges run exactly through pixel centres: a grid of quads
+# (cells 1 to 8 pixels wide and 1 to 4 high) over a 32 x 16 image, each quad cut along one
+# of its diagonals (alternating, so 4 or 8 triangles meet at the inner vertices), every
+# second triangle wound the other way; 4 x 4 cells have diagonals through pixel centres.
+TIE_W, TIE_H = 32, 16
+TIE_XS = [2.5, 5.5, 9.5, 13.5, 14.5, 18.5, 26.5]
+TIE_YS = [1.5, 5.5, 6.5, 10.5, 13.5]
+
+
+def _tie_triangles():
+    tris = []
+    for r, (y0, y1) in enumerate(zip(TIE_YS, TIE_YS[1:])):
+        for c, (x0, x1) in enumerate(zip(TIE_XS, TIE_XS[1:])):
+            a, b, cc, d = (x0, y0), (x1, y0), (x1, y1), (x0, y1)
+            pair = [(a, b, cc), (a, cc, d)] if (r + c) % 2 else [(a, b, d), (b, cc, d)]
+            tris += [t if (len(tris) + k) % 2 else t[::-1] for k, t in enumerate(pair)]
+    return np.array(tris)                              # (T, 3, 2) screen x, y
+
+
+def _top_left_owners(tris, w, h):
+    """The triangles owning each pixel centre by the top-left rule (D3D's, y down),
+    written out in exact integers (coordinates doubled): a centre on an edge belongs to the
+    triangle if the edge is a top edge (horizontal, the triangle below it) or a left edge
+    (the triangle to its right), strictly inside otherwise. Returns (H, W) lists."""
+    t2 = np.rint(tris * 2).astype(np.int64)
+    owners = [[[] for _ in range(w)] for _ in range(h)]
+    cross = lambda o, a, b: (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+    for k, tri in enumerate(t2.tolist()):
+        for i in range(h):
+            for j in range(w):
+                pt, ok = (2 * j + 1, 2 * i + 1), True
+                for e in range(3):
+                    p, q, r = tri[e], tri[(e + 1) % 3], tri[(e + 2) % 3]
+                    side, want = cross(p, q, pt), cross(p, q, r)
+                    if side == 0:
+                        up, lo = (p, q) if p[1] < q[1] else (q, p)
+                        top_left = r[1] > p[1] if p[1] == q[1] else cross(up, lo, r) < 0
+                        ok &= top_left
+                    else:
+                        ok &= (side > 0) == (want > 0)
+                if ok:
+                    owners[i][j].append(k)
+    return owners
+
+
+def test_tie_rule_on_edges_through_pixel_centres():
+    """Shared edges through pixel centres, horizontal, vertical and diagonal, and vertices
+    on them: every pixel centre of the grid's half-open rectangle [x0, x1) x [y0, y1) is
+    covered exactly once (no gap, no double coverage: the per-pixel count of covering
+    triangles is 1), none outside it, and the winner is the triangle that owns the centre
+    by the top-left rule; in both scans (bounding box, spans) and in uv space."""
+    from cltex.raster_scan import scan
+    tris = _tie_triangles()
+    owners = _top_left_owners(tris, TIE_W, TIE_H)
+    count = np.array([[len(o) for o in row] for row in owners])
+    want = np.array([[o[0] if o else -1 for o in row] for row in owners])
+    cx, cy = np.meshgrid(np.arange(TIE_W) + 0.5, np.arange(TIE_H) + 0.5)
+    half_open = (cx >= TIE_XS[0]) & (cx < TIE_XS[-1]) & (cy >= TIE_YS[0]) & (cy < TIE_YS[-1])
+    np.testing.assert_array_equal(count, half_open)     # the rule itself: one owner each
+    on_edge = np.isin(cx, TIE_XS) | np.isin(cy, TIE_YS)
+    assert (half_open & on_edge).sum() > 100            # many centres on shared edges
+    for span_width in (1, 10 ** 9):
+        winner, cover = scan(tris[..., 0], tris[..., 1], TIE_W, TIE_H, count=True,
+                             span_width=span_width)
+        np.testing.assert_array_equal(cover.reshape(TIE_H, TIE_W), count)
+        np.testing.assert_array_equal(winner.reshape(TIE_H, TIE_W), want)
+    # the same triangles as a mesh laid out in uv (x = u W, y = (1 - v) H, exact here)
+    uv = np.stack([tris[..., 0] / TIE_W, 1 - tris[..., 1] / TIE_H], -1).reshape(-1, 2)
+    verts = np.concatenate([uv, np.zeros((len(uv), 1))], 1)
+    mesh = M.Mesh(verts, np.arange(len(uv)).reshape(-1, 3), uv, None, "ties")
+    _, uh = uv_gbuffer(mesh, TIE_W, TIE_H, margin=0)
+    np.testing.assert_array_equal(uh.triangle, want)
+    np.testing.assert_array_equal(uh.inside, half_open)
+    assert uh.overlap_texels == 0
+
+
 def test_camera_inside_closed_mesh():
     """Documented result: the inside of the sphere fills the view, normals point away."""
     cam = Camera(eye=(0.1, 0.0, 0.05), target=(0.0, 1.0, 0.0), fov=90.0)
@@ -286,9 +362,14 @@ def test_supersample_and_downsample():
     assert gb.shape == (72, 96)
     cov = downsample(gb.mask, 3)
     assert cov.shape == (24, 32) and cov.min() == 0 and cov.max() == 1
+    # each pixel's coverage is the fraction of its 3 x 3 subpixel rays that hit the mesh
+    # (trimesh's ray casting through the fine pixel centres): measured equal to 2e-8
+    hit, _, _ = trimesh_cast(M.uv_sphere(), Camera(), 96, 72)
+    frac = hit.reshape(24, 3, 32, 3).mean(axis=(1, 3))
+    assert np.abs(cov - frac).max() < 1e-6
+    assert ((cov > 0) & (cov < 1)).sum() >= 20          # the rim is fractional
     ref = sphere_gbuffer(32, 24).mask
-    assert np.abs(cov - ref).max() <= 1  # fractional coverage only at the rim
-    assert np.all((cov == ref) | _band(ref > 0))
+    assert np.all((cov == ref) | _band(ref > 0))        # ... and only the rim
 
 
 # ---------------------------------------------------------------------------- uv space
@@ -325,6 +406,47 @@ def test_uv_gbuffer_islands_and_margin():
     pg, ph = uv_gbuffer(M.plane(center=(0.5, 0.5, 0.0)), 32, margin=0)
     np.testing.assert_allclose(ph.dp_dx, np.broadcast_to([1 / 32, 0, 0], (32, 32, 3)), atol=1e-7)
     np.testing.assert_allclose(ph.duv_dy, np.broadcast_to([0, -1 / 32], (32, 32, 2)), atol=1e-7)
+
+
+def test_uv_margin_on_a_non_square_texture():
+    """A 64 x 24 texture with three islands (one clipped by the texture's corner): the
+    margin covers exactly the texels within Chebyshev distance ``margin`` of an island
+    (brute force over all island texels), and a margin texel at distance d copies an
+    island texel at distance exactly d (a path of d dilation steps ends no nearer), whose
+    triangle it reports; a distance-1 texel with an island texel beside it (not only
+    diagonally) copies that one (edge neighbours first)."""
+    w, h, margin = 64, 24, 5
+    uv = np.array([[0.10, 0.40], [0.30, 0.45], [0.18, 0.80],      # a slanted triangle
+                   [0.55, 0.20], [0.75, 0.20], [0.75, 0.42],      # a right triangle
+                   [0.90, 0.03], [1.00, 0.03], [1.00, 0.30]])     # at the corner (1, 0)
+    verts = np.concatenate([uv * [2.0, 1.0], np.zeros((9, 1))], 1)
+    mesh = M.Mesh(verts, np.arange(9).reshape(3, 3), uv, None, "islands")
+    g, hits = uv_gbuffer(mesh, w, h, margin=margin)
+    inside = hits.inside
+    assert inside.sum() > 60 and not inside.all()
+    ii, jj = np.nonzero(inside)
+    rows, cols = np.mgrid[0:h, 0:w]
+    cheb = np.maximum(np.abs(rows[..., None] - ii), np.abs(cols[..., None] - jj))  # (h, w, K)
+    dist = cheb.min(-1)
+    np.testing.assert_array_equal(g.mask > 0, dist <= margin)
+    # the margin reaches exactly ``margin`` texels in both axes (rows and columns)
+    for axis in (0, 1):
+        span = lambda a: np.flatnonzero(a.any(axis=1 - axis))
+        got, isl = span(g.mask > 0), span(inside)
+        assert got.min() == max(isl.min() - margin, 0) and got.max() == min(isl.max() + margin, (h, w)[axis] - 1)
+    band = (dist > 0) & (dist <= margin)
+    src_j = np.floor(g.uv[..., 0] * w).astype(int)
+    src_i = np.floor((1 - g.uv[..., 1]) * h).astype(int)
+    bi, bj = np.nonzero(band)
+    si, sj = src_i[band], src_j[band]
+    assert inside[si, sj].all()
+    np.testing.assert_array_equal(np.maximum(np.abs(bi - si), np.abs(bj - sj)), dist[band])
+    np.testing.assert_array_equal(hits.triangle[band], hits.triangle[si, sj])
+    pad = np.pad(inside, 1)
+    side = pad[:-2, 1:-1] | pad[2:, 1:-1] | pad[1:-1, :-2] | pad[1:-1, 2:]
+    one = band & (dist == 1) & side
+    assert one.sum() > 20
+    assert np.all(np.abs(bi - si)[one[band]] + np.abs(bj - sj)[one[band]] == 1)
 
 
 def test_uv_overlap_detected():

@@ -184,17 +184,41 @@ def test_missing_kernel_file(broken_kernels, clean_env):
 
 def test_binary_cache_is_used_and_survives_a_corrupt_file(tmp_path, monkeypatch):
     """Built programs are stored as device binaries keyed by source, options and driver;
-    a second runtime loads them, and a damaged binary falls back to a source build."""
+    a second runtime with the same CLTEX_CACHE_DIR builds from the binary and never from
+    the source (every pyopencl.Program made is recorded: from source text, or from
+    binaries), and a damaged binary falls back to a source build that rewrites it. No
+    timing is involved."""
+    import pyopencl as cl
+
+    made = []
+    real = cl.Program
+
+    def spy(context, *args):
+        made.append("source" if len(args) == 1 and isinstance(args[0], str) else "binary")
+        return real(context, *args)
+
     monkeypatch.setenv("CLTEX_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(cl, "Program", spy)
     Runtime().program("noise.cl", OPTIONS)
+    assert made == ["source"]                      # nothing cached yet
     bins = list(tmp_path.glob("*.bin"))
     assert len(bins) == 1 and bins[0].stat().st_size > 0
-    rt = Runtime()
-    assert rt._from_binary(bins[0], list(OPTIONS) + ["-cl-std=CL1.2"]) is not None
+    stored = bins[0].read_bytes()
+    made.clear()
+    prg = Runtime().program("noise.cl", OPTIONS)
+    assert made == ["binary"], "a second runtime must load the cached binary"
+    assert prg.get_info(cl.program_info.NUM_KERNELS) > 0
+    assert bins[0].read_bytes() == stored          # read, not rewritten
+    made.clear()
+    Runtime().program("noise.cl", OPTIONS + ("-DCLTEX_CACHE_TEST_OTHER=1",))
+    assert made == ["source"], "other options are another program"
+    assert len(list(tmp_path.glob("*.bin"))) == 2
+    made.clear()
     bins[0].write_bytes(b"garbage")
     prg = Runtime().program("noise.cl", OPTIONS)   # rebuilt from source, binary rewritten
-    assert prg.get_info(__import__("pyopencl").program_info.NUM_KERNELS) > 0
-    assert bins[0].read_bytes() != b"garbage"
+    assert made == ["binary", "source"]
+    assert prg.get_info(cl.program_info.NUM_KERNELS) > 0
+    assert bins[0].read_bytes() not in (b"garbage", b"")
 
 
 def test_no_platform_says_how_to_get_pocl(monkeypatch, capsys):
