@@ -227,29 +227,47 @@ def test_image_matches_reference_at_pixel_centres(runtime, center, z, tol):
     assert err.max() <= tol, f"center {center}, z {z}: max error {err.max():.3g} (tol {tol})"
 
 
-@pytest.mark.parametrize("pattern, setting", [("fbm", "knobs"), ("marble", "plain")],
-                         ids=["lacunarity1.9", "marble"])
-@pytest.mark.parametrize("how", ["points", "image"])
-def test_beyond_2_24_cells(runtime, rng, pattern, setting, how):
-    # either the right value (tol 1e-4, as near 1e6) or an InputError naming the argument;
-    # (integer-lacunarity fbm, turbulence, ridged and wood measured right to 1e-6 at 2^30)
-    nz = Noise(pattern=pattern, **SETTINGS[setting])
+def _far_samples(nz, how, rng, cells):
+    """(noise values, the points they sample) ``cells`` noise-space cells from the origin
+    along x: 64 points, or a 16 x 16 image centred there."""
     f = nz.frequency
-    try:
-        if how == "points":
-            pts = np.stack([(2.0 ** 24 + rng.uniform(0, 1000, 64)) / f,
-                            rng.uniform(-10, 10, 64), rng.uniform(-10, 10, 64)], 1)
-            got = noise_at(pts, nz, runtime=runtime)
-        else:
-            c, extent = ((2.0 ** 24 + 100.3) / f, 0.7), 16.0 / f
-            got = noise_image(nz, 16, extent=extent, center=c, band_limit=False, runtime=runtime)
-            x, y = pixel_centres(16, 16, extent, c, 1.0, 0.0)
-            pts = np.stack([x.ravel(), y.ravel()], 1)
-    except InputError as exc:
-        assert str(exc).startswith(("points", "center"))
-        return
-    err = error(got.ravel(), reference(pts, nz))
-    assert err.max() <= LARGE_TOL, f"max error {err.max():.3g} beyond 2^24 cells (tol 1e-4)"
+    if how == "points":
+        pts = np.stack([(cells + rng.uniform(0, 1000, 64)) / f,
+                        rng.uniform(-10, 10, 64), rng.uniform(-10, 10, 64)], 1)
+        return noise_at(pts, nz), pts
+    c, extent = ((cells + 100.3) / f, 0.7), 16.0 / f
+    got = noise_image(nz, 16, extent=extent, center=c, band_limit=False)
+    x, y = pixel_centres(16, 16, extent, c, 1.0, 0.0)
+    return got, np.stack([x.ravel(), y.ravel()], 1)
+
+
+@pytest.mark.parametrize("pattern, setting, why", [
+    ("fbm", "knobs", "fractional lacunarity"), ("marble", "plain", "marble")],
+    ids=["lacunarity1.9", "marble"])
+@pytest.mark.parametrize("how", ["points", "image"])
+def test_beyond_2_24_cells_is_refused(runtime, rng, pattern, setting, why, how):
+    """Fractional lacunarity and marble carry noise-space coordinates exactly only below
+    2^24 cells (noise.py ``_cell_limit``): just below, the right value (measured 1.1e-6;
+    tolerance 1e-5); from 2^24 on, an InputError naming the argument and the limit, not a
+    wrong value."""
+    nz = Noise(pattern=pattern, **SETTINGS[setting])
+    got, pts = _far_samples(nz, how, rng, 2.0 ** 24 - 2000)
+    assert error(got.ravel(), reference(pts, nz)).max() <= 1e-5
+    arg = "points" if how == "points" else "center"
+    with pytest.raises(InputError, match=rf"^{arg}: expected noise-space coordinates "
+                                         rf"\|q\| < 1\.68e\+07 \(2\^24\) for {why}, got"):
+        _far_samples(nz, how, rng, 2.0 ** 24)
+
+
+@pytest.mark.parametrize("how", ["points", "image"])
+def test_integer_lacunarity_is_right_beyond_2_24_cells(runtime, rng, how):
+    """Integer lacunarity carries the lattice cell exactly for any |q| (noise.cl): fBm at
+    2^24 and 2^30 cells matches the float64 reference (measured 7e-7; tolerance 1e-5)."""
+    nz = Noise()
+    for cells in (2.0 ** 24, 2.0 ** 30):
+        got, pts = _far_samples(nz, how, rng, cells)
+        err = error(got.ravel(), reference(pts, nz))
+        assert err.max() <= 1e-5, f"max error {err.max():.3g} at {cells:.3g} cells"
 
 
 # Periodic noise -------------------------------------------------------------------------

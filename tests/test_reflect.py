@@ -223,16 +223,70 @@ def test_box_projection_is_exact_away_from_the_capture_centre():
     assert np.abs(box2 - exact).mean() < 2e-4 and np.abs(box2 - exact).max() < 1.5e-2
 
 
-def test_mip_shading_is_the_plain_lookup_for_tiny_footprints_and_blurs_large_ones():
+def _unit(a):
+    return a / np.linalg.norm(a, axis=-1, keepdims=True)
+
+
+def mip_reference(g, env, background, ior=0.0, reflectivity=1.0):
+    """float64 version of reflect_shade(..., mip=True), written from the module docstring:
+    per pixel the lookup directions (reflection, and refraction for glass; on a miss the
+    background ray), each one's footprint the largest chord |d - d'| to the same lookup
+    of the 4 neighbour pixels (clamped at the image edges) of the same kind (hit or miss),
+    then trilinear lookups (envmap_reference.sample_cube_trilinear) in the box pyramid
+    of ``env`` (cube_mipmaps), mixed by reflectivity and Schlick's F."""
+    h, w = g.shape
+    hit = g.mask.reshape(-1) > 0.5
+    bg = _unit(camera_rays(background, w, h)[0].reshape(-1, 3))
+    dr, dt = bg.copy(), bg.copy()
+    wr, wt = np.ones(h * w), np.zeros(h * w)
+    n = _unit(g.normal.reshape(-1, 3)[hit].astype(np.float64))
+    v = g.view_dir.reshape(-1, 3)[hit].astype(np.float64)
+    dr[hit] = _unit(R.reflect(n, v))
+    F = np.ones(len(n))
+    if ior > 0:
+        t, F, _ = R.refract(n, v, ior)
+        dt[hit] = _unit(t)
+    wr[hit], wt[hit] = reflectivity * F, reflectivity * (1 - F)
+    idx = np.arange(h * w).reshape(h, w)
+    ii, jj = np.mgrid[0:h, 0:w]
+    out = np.zeros((h * w, env.channels))
+    pyramid = R.cube_mipmaps(env.data)
+    for d, weight in ((dr, wr), (dt, wt)):
+        foot = np.zeros(h * w)
+        for di, dj in ((0, -1), (0, 1), (-1, 0), (1, 0)):
+            nb = idx[np.clip(ii + di, 0, h - 1), np.clip(jj + dj, 0, w - 1)].ravel()
+            chord = np.linalg.norm(d - d[nb], axis=1)
+            foot = np.maximum(foot, np.where(hit == hit[nb], chord, 0.0))
+        out += weight[:, None] * R.sample_cube_trilinear(pyramid, d, foot)
+    return out.reshape(h, w, env.channels)
+
+
+def test_mip_shading_matches_the_float64_reference():
+    """Trilinear (mip) shading of a sphere G-buffer with a skybox, mirror and glass
+    (reflectivity 0.8), in a smooth environment with 30% texel noise (no symmetry; the
+    noise makes the result depend on the level): within 5e-6 of ``mip_reference``
+    (measured 7e-7, hits and misses alike), while the single-level lookup differs by
+    0.16 and 0.11. A footprint so small that lambda is 0 everywhere gives the plain
+    lookup bit for bit."""
+    n = 64
+    d = _unit(E.texel_directions("cube", n))
+    L = np.moveaxis(smooth(d), -1, 0) + 0.3 * RNG.random((3, 6, n, n))
+    env = E.EnvMap("cube", L.astype(np.float32))
     g = sphere_gbuffer(64)
-    env = E.procedural("room", 64)
-    plain = RF.reflect_shade(g, None, env, background=Camera())
-    fine = RF.reflect_shade(g, None, env, background=Camera(), mip=True, lod_bias=-30)
+    cam = Camera()
+    plain = RF.reflect_shade(g, None, env, background=cam)
+    fine = RF.reflect_shade(g, None, env, background=cam, mip=True, lod_bias=-30)
     np.testing.assert_array_equal(fine, plain)
-    mip = RF.reflect_shade(g, None, env, background=Camera(), mip=True)
-    glass = RF.reflect_shade(g, None, env, ior=1.5, mip=True)
-    assert np.all(np.isfinite(mip)) and np.all(np.isfinite(glass))
     hit = g.mask > 0
+    assert 0.3 < hit.mean() < 0.9
+    for ior, refl in ((0.0, 1.0), (1.5, 0.8)):
+        got = RF.reflect_shade(g, None, env, background=cam, mip=True, ior=ior,
+                               reflectivity=refl)
+        want = mip_reference(g, env, cam, ior, refl)
+        assert np.abs(got - want).max() < 5e-6, (ior, np.abs(got - want).max())
+        single = RF.reflect_shade(g, None, env, background=cam, ior=ior, reflectivity=refl)
+        assert np.abs(single - want).max() > 0.05
     # near the silhouette the reflected directions spread: there the mip result is smoother
+    mip = RF.reflect_shade(g, None, env, background=cam, mip=True)
     rough = lambda a: np.abs(np.diff(a, axis=1))[hit[:, 1:] & hit[:, :-1]].mean()
     assert rough(mip) < rough(plain)

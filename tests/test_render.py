@@ -59,24 +59,40 @@ def test_default_scene_renders(runtime):
     assert img.std() > 0.05, "not a flat image"
 
 
-def test_mirror_reflects_the_environment_exactly():
+def test_mirror_reflects_the_environment_exactly(tmp_path):
     """A perfect mirror (reflectivity 1, no diffuse) sphere alone: each pixel equals the
-    environment along the reflected view ray (sampled here in float64 on the host)."""
+    environment along the reflected view ray, r = 2 (n . v) n - v from the G-buffer,
+    looked up in float64 (seamless bilinear, the float64 reference) and sRGB-encoded. The
+    environment is a file holding a random cube (no symmetry, so a mirrored or rotated
+    reflection reads other texels: a reflection mirrored in x, or r = 2 (n . v) n + v,
+    errs by 0.11 at the median); measured error median 2.1e-7, 99th percentile 1.7e-6,
+    max 4.8e-6 (float32 directions and interpolation); the skybox 3.7e-7."""
+    rng = np.random.default_rng(21)
+    cube = envmap.EnvMap("cube", (0.05 + 0.9 * rng.random((3, 6, 32, 32))).astype(np.float32))
+    path = tmp_path / "random_cube.npy"
+    envmap.save(cube, path, "hcross")
     scene = Scene(camera=CameraSpec(eye=(0, -4, 0), target=(0, 0, 0), up=(0, 0, 1), fov=30, width=48),
+                  environment=EnvironmentSpec(kind="file", file=str(path)),
                   materials={"m": MaterialSpec(albedo=(0, 0, 0), specular=0.0, reflectivity=1.0)},
                   objects=(ObjectSpec(mesh="sphere", material="m"),))
-    # reflectivity >= 0.5 triggers a capture, which with nothing else is the environment itself
     aux = {}
     img = render_scene(scene, aux=aux)
     gb = aux["gbuffer"]
     hit = gb.mask > 0.5
+    assert hit.mean() > 0.3
     n, v = gb.normal[hit].astype(float), gb.view_dir[hit].astype(float)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
     r = 2 * np.einsum("ij,ij->i", n, v)[:, None] * n - v
-    expected = envmap.sky_radiance(r @ ENV_FROM_WORLD.T)
+    from cltex import envmap_reference
     from cltex.shade import srgb_encode
+    expected = envmap_reference.sample_cube(cube.data, r @ ENV_FROM_WORLD.T, "seamless")
     err = np.abs(img[hit] - srgb_encode(expected))
-    # capture at size/2 = 128 texels per face, bilinear: within 0.06 in sRGB at the median
-    assert np.median(err) < 0.02 and np.percentile(err, 95) < 0.1, (np.median(err), np.percentile(err, 95))
+    assert np.median(err) < 1e-6 and np.percentile(err, 99) < 1e-5 and err.max() < 2e-5, \
+        (np.median(err), np.percentile(err, 99), err.max())
+    # the sky behind the sphere is the environment along the camera rays
+    _, rays = pixel_rays(Camera(eye=(0, -4, 0), target=(0, 0, 0), up=(0, 0, 1), fov=30), 48, 48)
+    sky = envmap_reference.sample_cube(cube.data, rays[~hit] @ ENV_FROM_WORLD.T, "seamless")
+    assert np.abs(img[~hit] - srgb_encode(sky)).max() < 2e-6
 
 
 def test_capture_canvas_matches_face_by_face(runtime):

@@ -187,7 +187,11 @@ def test_gbuffer_error_falls_with_supersampling(quick):
     ks = [int(params(r)["supersample"]) for r in rows]
     errs = [float(r["error"]) for r in rows]
     assert ks == sorted(ks) and all(a > 1.5 * b for a, b in zip(errs, errs[1:])), errs
-    assert all(r["pareto"] == "1" for r in rows)                 # each level costs and pays
+    # each level pays for itself: with fixed costs growing as k^2 (the pixels it shades;
+    # the measured times are the machine's, so the CSV's own flag is not asserted here)
+    # every level is on the front, each cutting the error by more than FRONT_RTOL
+    cost = [float(k * k) for k in ks]
+    assert S.pareto_front(cost, errs, S.FRONT_RTOL).tolist() == list(range(len(rows)))
 
 
 def test_float64_beats_float32_where_rounding_is_the_error(quick, fp64):
