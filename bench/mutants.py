@@ -16,7 +16,10 @@ test files that exercise the mutated code run, with ``-x``: a failure, a crash o
 timeout kills the mutant; a run that passes lets it survive.
 
 Output: a line per mutant, then a Markdown report (--out, default
-bench/RESULTS_mutation.md) with the kill rate per file. Mutants marked ``equivalent``
+bench/RESULTS_mutation.md) with the kill rate per file. Results are kept by mutant id in
+--scratch/results.json, so a run of some mutants (``--only``, e.g. the survivors after a
+new test) updates their rows and the report still covers every mutant run so far (a
+mutant's row says when it ran). Mutants marked ``equivalent``
 (no input the API accepts tells them apart from the original; the reason is written in
 the list) are run all the same but left out of the rate.
 """
@@ -24,6 +27,7 @@ the list) are run all the same but left out of the rate.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import shutil
@@ -298,10 +302,19 @@ def run_tests(copy: Path, cache: Path, tests, timeout: float):
     return "failed", why, dt
 
 
+def load_results(path: Path) -> dict:
+    """{mutant id: {"status", "why", "seconds", "when"}} of earlier runs."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
 def report(rows, args, elapsed: float) -> str:
     lines = ["# Mutation testing: hand-picked one-line mutants", "",
              f"Command: `python bench/mutants.py{' ' + ' '.join(args) if args else ''}` "
-             f"({elapsed / 60:.1f} min on this machine). Each mutant is one edit in a scratch copy "
+             f"(the last run: {elapsed / 60:.1f} min on this machine; the rows of mutants "
+             "run earlier are kept, with their dates). Each mutant is one edit in a scratch copy "
              "of the tree (its own `cltex/kernels` and `CLTEX_CACHE_DIR`); only the test files "
              "that exercise the edited code run, with `-x`. Killed: a test failed, crashed or "
              "timed out. Equivalent mutants (no accepted input tells them apart) are left out "
@@ -309,7 +322,7 @@ def report(rows, args, elapsed: float) -> str:
              "| file | mutants | killed | equivalent | kill rate (non-equivalent) |",
              "| --- | ---: | ---: | ---: | ---: |"]
     by = {}
-    for m, status, why, dt in rows:
+    for m, status, why, dt, _ in rows:
         by.setdefault(m.path, []).append((m, status))
     tot_n = tot_k = 0
     for path, items in by.items():
@@ -323,13 +336,15 @@ def report(rows, args, elapsed: float) -> str:
     lines.append(f"| **all** | {len(rows)} | {tot_k} | "
                  f"{sum(1 for r in rows if r[0].equivalent)} | "
                  f"**{100 * tot_k / max(tot_n, 1):.0f}%** |")
-    lines += ["", "| id | file | bug | result | by | s |", "| --- | --- | --- | --- | --- | ---: |"]
-    for m, status, why, dt in rows:
+    lines += ["", "| id | file | bug | result | by | s | run |",
+              "| --- | --- | --- | --- | --- | ---: | --- |"]
+    for m, status, why, dt, when in rows:
         res = {"failed": "killed", "timeout": "killed (timeout)", "passed": "SURVIVED",
                "stale": "stale (text not found)"}[status]
         if m.equivalent:
             res += " (equivalent: " + m.equivalent + ")"
-        lines.append(f"| {m.id} | {m.path} | {m.what} | {res} | {why.replace('|', '/')} | {dt:.0f} |")
+        lines.append(f"| {m.id} | {m.path} | {m.what} | {res} | {why.replace('|', '/')} | "
+                     f"{dt:.0f} | {when} |")
     return "\n".join(lines) + "\n"
 
 
@@ -370,8 +385,16 @@ def main(argv=None) -> int:
         word = {"failed": "killed", "timeout": "killed (timeout)", "passed": "SURVIVED"}[status]
         print(f"{m.id} {word:16s} {dt:6.1f} s  {m.path}: {m.what}  {why}", flush=True)
     elapsed = time.perf_counter() - t_all
+    store = scratch / "results.json"
+    saved = load_results(store)
+    today = time.strftime("%Y-%m-%d %H:%M")
+    for m, status, why, dt in rows:
+        saved[m.id] = {"status": status, "why": why, "seconds": round(dt, 1), "when": today}
+    store.write_text(json.dumps(saved, indent=1))
+    every = [(m, saved[m.id]["status"], saved[m.id]["why"], saved[m.id]["seconds"],
+              saved[m.id]["when"]) for m in MUTANTS if m.id in saved]
     shown = [x for x in (sys.argv[1:] if argv is None else argv)]
-    Path(a.out).write_text(report(rows, shown, elapsed))
+    Path(a.out).write_text(report(every, shown, elapsed))
     killed = sum(1 for _, s, _, _ in rows if s in ("failed", "timeout"))
     print(f"{killed} of {len(rows)} killed in {elapsed / 60:.1f} min; report: {a.out}")
     return 0

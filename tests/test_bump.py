@@ -125,6 +125,29 @@ def test_plane_degenerate_frame_uses_surface_gradient(fp64):
     assert B.angle_deg(n64[inner], expect).max() < 1e-6
 
 
+def test_degenerate_frame_to_the_image_borders(fp64):
+    """A plane p = (u, v, 0) filling a 40 x 24 image head-on (uv in [1/4, 3/4], so the
+    linear height's bilinear samples are exact everywhere) with no tangent frame: every
+    pixel takes the screen-space gradient, forward differences inside, backward ones in
+    the last column and row (whose forward neighbours are off the image), and gets the
+    exact normal (0.01 degrees in float32, 1e-6 in float64), borders included."""
+    w, h = 40, 24
+    jj, ii = np.meshgrid(np.arange(w), np.arange(h))
+    u, v = 0.25 + 0.5 * (jj + 0.5) / w, 0.75 - 0.5 * (ii + 0.5) / h
+    zero, one = np.zeros((h, w)), np.ones((h, w))
+    pos = np.stack([u, v, zero], -1)
+    up = np.stack([zero, zero, one], -1)
+    flat = np.stack([one, zero, zero], -1)            # p_u = p_v: a degenerate frame
+    gb = G.GBuffer(position=pos, normal=up, p_u=flat, p_v=flat, uv=np.stack([u, v], -1),
+                   depth=one, mask=one, view_dir=up)
+    tu, tv = texel_grid(64, 64)
+    expect = np.array([-A_, -B_, 1.0]) / np.linalg.norm([-A_, -B_, 1.0])
+    for dtype, tol in ((np.float32, 1e-2), (np.float64, 1e-6)):
+        n = B.perturb_normals(gb, A_ * tu + B_ * tv, strength=1.0, scheme="central",
+                              wrap="clamp", dtype=dtype)
+        assert B.angle_deg(n.reshape(-1, 3), expect).max() < tol, dtype
+
+
 def test_constant_height_leaves_normals_unchanged_exactly():
     gb = G.sphere_gbuffer(40, 40)
     for scheme in DIFF:

@@ -1,6 +1,8 @@
 """Environment shading of G-buffers (cltex/reflect.py, kernels/reflect.cl): reflection,
 refraction with total internal reflection, Schlick Fresnel, skybox, box projection, mip."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -262,12 +264,12 @@ def mip_reference(g, env, background, ior=0.0, reflectivity=1.0):
 
 
 def test_mip_shading_matches_the_float64_reference():
-    """Trilinear (mip) shading of a sphere G-buffer with a skybox, mirror and glass
-    (reflectivity 0.8), in a smooth environment with 30% texel noise (no symmetry; the
-    noise makes the result depend on the level): within 5e-6 of ``mip_reference``
-    (measured 7e-7, hits and misses alike), while the single-level lookup differs by
-    0.16 and 0.11. A footprint so small that lambda is 0 everywhere gives the plain
-    lookup bit for bit."""
+    """Trilinear (mip) shading of a sphere G-buffer with a skybox: mirror, glass
+    (reflectivity 0.8) and glass seen from inside (total internal reflection), in a
+    smooth environment with 30% texel noise (no symmetry; the noise makes the result
+    depend on the level): within 5e-6 of ``mip_reference`` (measured 7e-7, hits and misses
+    alike), while the single-level lookup differs by 0.16 and 0.11. A footprint so small
+    that lambda is 0 everywhere gives the plain lookup bit for bit."""
     n = 64
     d = _unit(E.texel_directions("cube", n))
     L = np.moveaxis(smooth(d), -1, 0) + 0.3 * RNG.random((3, 6, n, n))
@@ -279,12 +281,17 @@ def test_mip_shading_matches_the_float64_reference():
     np.testing.assert_array_equal(fine, plain)
     hit = g.mask > 0
     assert 0.3 < hit.mean() < 0.9
-    for ior, refl in ((0.0, 1.0), (1.5, 0.8)):
-        got = RF.reflect_shade(g, None, env, background=cam, mip=True, ior=ior,
+    # seen from inside the glass (normals turned away from the eye): total internal
+    # reflection near the rim, where the refracted lookup is the reflected one
+    inner = replace(g, normal=-g.normal)
+    _, _, tir = R.refract(-g.normal[hit].astype(float), g.view_dir[hit].astype(float), 1.5)
+    assert 0.1 < tir.mean() < 0.9
+    for gb, ior, refl in ((g, 0.0, 1.0), (g, 1.5, 0.8), (inner, 1.5, 1.0)):
+        got = RF.reflect_shade(gb, None, env, background=cam, mip=True, ior=ior,
                                reflectivity=refl)
-        want = mip_reference(g, env, cam, ior, refl)
+        want = mip_reference(gb, env, cam, ior, refl)
         assert np.abs(got - want).max() < 5e-6, (ior, np.abs(got - want).max())
-        single = RF.reflect_shade(g, None, env, background=cam, ior=ior, reflectivity=refl)
+        single = RF.reflect_shade(gb, None, env, background=cam, ior=ior, reflectivity=refl)
         assert np.abs(single - want).max() > 0.05
     # near the silhouette the reflected directions spread: there the mip result is smoother
     mip = RF.reflect_shade(g, None, env, background=cam, mip=True)

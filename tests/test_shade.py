@@ -19,6 +19,32 @@ def test_srgb_reference_values():
     assert np.allclose(S.srgb_decode(S.srgb_encode(x)), x, atol=1e-12)
 
 
+def test_color_rules_one_home():
+    """cltex.color, the one home of the colour rules: IEC 61966-2-1 both ways with the
+    thresholds on the linear piece (c <= 0.04045, L <= 0.0031308, exactly), clipping to
+    [0, 1], float64 out; noise values to [0, 1] by pattern (fBm (v + 1) / 2, the others as
+    they are) or by a given range, clipped, float32 kept and anything else float64."""
+    from cltex import color as C
+    lin = C.srgb_to_linear([-0.5, 0.0, 0.02, 0.04045, 0.5, 1.0, 1.5])
+    np.testing.assert_array_equal(lin[:4], [0.0, 0.0, 0.02 / 12.92, 0.04045 / 12.92])
+    np.testing.assert_allclose(lin[4:], [0.21404114048223255, 1.0, 1.0], rtol=1e-15)
+    enc = C.linear_to_srgb([-1.0, 0.001, 0.0031308, 0.5, 2.0])
+    np.testing.assert_array_equal(enc[:3], [0.0, 12.92 * 0.001, 12.92 * 0.0031308])
+    np.testing.assert_allclose(enc[3:], [0.7353569830524495, 1.0], rtol=1e-15)
+    half = np.float32(0.5)
+    assert C.srgb_to_linear(half).dtype == C.linear_to_srgb(half).dtype == np.float64
+    assert C.linear_to_srgb(half) == pytest.approx(0.7353569830524495, rel=1e-15)
+    assert C.noise_range("fbm") == (-1.0, 1.0) and C.noise_range("ridged") == (0.0, 1.0)
+    v = np.array([-3.0, -0.5, 0.25, 0.5, 5.0])
+    np.testing.assert_array_equal(C.noise_to_unit(v, "fbm"), [0, 0.25, 0.625, 0.75, 1])
+    np.testing.assert_array_equal(C.noise_to_unit(v, "turbulence"), [0, 0, 0.25, 0.5, 1])
+    np.testing.assert_array_equal(C.noise_to_unit(v, "fbm", (0.0, 2.0)), [0, 0, 0.125, 0.25, 1])
+    np.testing.assert_array_equal(C.noise_to_unit(v, "marble", (-1.0, 0.0)), [0, 0.5, 1, 1, 1])
+    assert C.noise_to_unit(v.astype(np.float32), "fbm").dtype == np.float32
+    assert C.noise_to_unit(v.astype(np.float16), "wood").dtype == np.float64
+    np.testing.assert_array_equal(C.noise_to_unit(np.array([-1, 0, 1]), "fbm"), [0, 0.5, 1])
+
+
 def _shade_both(gb, n, **kw):
     got = S.shade(gb, n, **kw)
     ref = S.shade_reference(gb, n, **kw)
