@@ -21,7 +21,8 @@ bench/RESULTS_mutation.md) with the kill rate per file. Results are kept by muta
 new test) updates their rows and the report still covers every mutant run so far (a
 mutant's row says when it ran). Mutants marked ``equivalent``
 (no input the API accepts tells them apart from the original; the reason is written in
-the list) are run all the same but left out of the rate.
+the list) are run all the same but left out of the rate. What follows the line KEEP in
+the report (the Python mutation testing with mutmut) is kept as it is.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+KEEP = "<!-- kept: written by hand below, not by this script -->"
 
 ENV = ("tests/test_envmap.py", "tests/test_envmap_storage.py")
 REFL = ("tests/test_reflect.py",)
@@ -394,7 +396,10 @@ def main(argv=None) -> int:
     every = [(m, saved[m.id]["status"], saved[m.id]["why"], saved[m.id]["seconds"],
               saved[m.id]["when"]) for m in MUTANTS if m.id in saved]
     shown = [x for x in (sys.argv[1:] if argv is None else argv)]
-    Path(a.out).write_text(report(every, shown, elapsed))
+    out = Path(a.out)
+    kept = out.read_text().split(KEEP, 1) if out.is_file() else []
+    tail = KEEP + kept[1] if len(kept) == 2 else ""
+    out.write_text(report(every, shown, elapsed) + ("\n" + tail if tail else ""))
     killed = sum(1 for _, s, _, _ in rows if s in ("failed", "timeout"))
     print(f"{killed} of {len(rows)} killed in {elapsed / 60:.1f} min; report: {a.out}")
     return 0

@@ -127,10 +127,12 @@ def test_plane_degenerate_frame_uses_surface_gradient(fp64):
 
 def test_degenerate_frame_to_the_image_borders(fp64):
     """A plane p = (u, v, 0) filling a 40 x 24 image head-on (uv in [1/4, 3/4], so the
-    linear height's bilinear samples are exact everywhere) with no tangent frame: every
-    pixel takes the screen-space gradient, forward differences inside, backward ones in
-    the last column and row (whose forward neighbours are off the image), and gets the
-    exact normal (0.01 degrees in float32, 1e-6 in float64), borders included."""
+    height's bilinear samples stay inside the texture) with no tangent frame: every pixel
+    takes the screen-space gradient, forward differences inside, backward ones in the last
+    column and row (whose forward neighbours are off the image). A linear height gets the
+    exact normal (0.01 degrees in float32, 1e-6 in float64), borders included; a curved
+    one, h + C u^2, the normal of its slope within one pixel's difference (measured 0.34
+    degrees; a difference to a pixel across the image errs by degrees)."""
     w, h = 40, 24
     jj, ii = np.meshgrid(np.arange(w), np.arange(h))
     u, v = 0.25 + 0.5 * (jj + 0.5) / w, 0.75 - 0.5 * (ii + 0.5) / h
@@ -146,6 +148,12 @@ def test_degenerate_frame_to_the_image_borders(fp64):
         n = B.perturb_normals(gb, A_ * tu + B_ * tv, strength=1.0, scheme="central",
                               wrap="clamp", dtype=dtype)
         assert B.angle_deg(n.reshape(-1, 3), expect).max() < tol, dtype
+    c = 0.5
+    n = B.perturb_normals(gb, A_ * tu + B_ * tv + c * tu ** 2, strength=1.0, scheme="central",
+                          wrap="clamp")
+    slope = np.stack([-(A_ + 2 * c * u), np.full_like(u, -B_), np.ones_like(u)], -1)
+    err = B.angle_deg(n.reshape(-1, 3), (slope / np.linalg.norm(slope, axis=-1, keepdims=True)).reshape(-1, 3))
+    assert err.max() < 0.5, err.max()
 
 
 def test_constant_height_leaves_normals_unchanged_exactly():

@@ -6,6 +6,7 @@ import pytest
 
 from cltex import envmap as E
 from cltex import envmap_reference as R
+from cltex.envmap_maps import require_cube, require_env
 from cltex.errors import InputError
 
 RNG = np.random.default_rng(4)
@@ -437,6 +438,93 @@ def test_bad_inputs_name_the_input(tmp_path):
         E.convert(env, "cube", 0)
     with pytest.raises(InputError, match="latlong_axes: expected one of"):
         E.EnvMap("latlong", np.zeros((3, 4, 8)), "x_up")
+
+
+_FACE = np.zeros((4, 4, 3))
+_LL = lambda: E.EnvMap("latlong", np.zeros((3, 4, 8)))
+BAD_MAPS = [   # (the call, its one-line message, whole): the message format is the API's
+    (lambda: E.EnvMap("mercator", np.zeros((3, 4, 8))),
+     "projection: expected one of cube, latlong, sphere, angular, got 'mercator'"),
+    (lambda: E.EnvMap("cube", np.zeros((3, 6, 4))),
+     "data: expected planar (C, 6, N, N) with C in 1..4 for a cube map, got shape (3, 6, 4)"),
+    (lambda: E.EnvMap("cube", np.zeros((5, 6, 4, 4))),
+     "data: expected planar (C, 6, N, N) with C in 1..4 for a cube map, got shape (5, 6, 4, 4)"),
+    (lambda: E.EnvMap("latlong", np.zeros((0, 4, 8))),
+     "data: expected planar (C, H, W) with C in 1..4 for a latlong map, got shape (0, 4, 8)"),
+    (lambda: E.EnvMap("cube", np.zeros((3, 5, 4, 4))),
+     "data: a cube needs shape (C, 6, N, N), got (3, 5, 4, 4)"),
+    (lambda: E.EnvMap("cube", np.zeros((3, 6, 4, 5))),
+     "data: a cube needs shape (C, 6, N, N), got (3, 6, 4, 5)"),
+    (lambda: E.EnvMap("sphere", np.zeros((3, 4, 5))), "data: a sphere map must be square, got (4, 5)"),
+    (lambda: E.EnvMap("angular", np.zeros((3, 4, 5))), "data: a angular map must be square, got (4, 5)"),
+    (lambda: E.EnvMap("latlong", np.zeros((3, 0, 8))), "data: expected a non-empty array of finite values"),
+    (lambda: E.EnvMap("latlong", np.full((3, 4, 8), np.nan)),
+     "data: expected a non-empty array of finite values"),
+    (lambda: _LL().faces(), "env: faces() needs a cube map, got a latlong map"),
+    (lambda: E.EnvMap("cube", np.zeros((1, 6, 2, 2))).image(),
+     "env: image() needs a 2D map; use faces() or to_layout() for a cube"),
+    (lambda: require_env(3, "src"), "src: expected an EnvMap, got int"),
+    (lambda: require_cube(_LL(), "src"), "src: expected a cube map, got a latlong map"),
+    (lambda: E.from_faces("x"), "faces: expected six face images (+X, -X, +Y, -Y, +Z, -Z), got str"),
+    (lambda: E.from_faces([_FACE] * 7), "faces: expected six face images (+X, -X, +Y, -Y, +Z, -Z), got 7"),
+    (lambda: E.from_faces(np.zeros((5, 4, 4, 3))),
+     "faces: expected six face images (+X, -X, +Y, -Y, +Z, -Z), got ndarray"),
+    (lambda: E.from_faces([_FACE] * 5 + [np.array([["a"]])]),
+     "faces[-Z]: expected a numeric image, got dtype <U1"),
+    (lambda: E.from_faces([_FACE] * 2 + [np.zeros((4, 4, 5))] + [_FACE] * 3),
+     "faces[+Y]: expected an (H, W) or (H, W, 1..4) image, got shape (4, 4, 5)"),
+    (lambda: E.from_faces([_FACE] * 3 + [np.zeros(4)] + [_FACE] * 2),
+     "faces[-Y]: expected an (H, W) or (H, W, 1..4) image, got shape (4,)"),
+    (lambda: E.from_faces([_FACE] * 4 + [np.full((4, 4), np.nan)] + [_FACE]),
+     "faces[+Z]: contains NaN or infinite values"),
+    (lambda: E.from_faces([_FACE] + [np.zeros((4, 5, 3))] + [_FACE] * 4),
+     "faces[-X]: a cube face must be square, got 5x4 (width x height)"),
+    (lambda: E.from_faces([_FACE] * 5 + [np.zeros((4, 4))]),
+     "faces[-Z]: all faces must have the same size and channels; +X is (4, 4, 3), -Z is (4, 4, 1)"),
+    (lambda: E.from_layout(np.zeros((6, 8, 3)), "cross"),
+     "layout: expected one of hcross, vcross, strip, vstrip, got 'cross'"),
+    (lambda: E.from_layout(np.zeros((4, 25, 3)), "strip", name="pic"),
+     "pic: a strip image needs width:height = 6:1 with whole square faces, got 25x4"),
+    (lambda: E.from_layout(np.zeros((24, 5)), "vstrip"),
+     "image: a vstrip image needs width:height = 1:6 with whole square faces, got 5x24"),
+    (lambda: E.to_layout(_LL(), "hcross"), "env: expected a cube map, got a latlong map"),
+    (lambda: E.to_layout(E.EnvMap("cube", np.zeros((1, 6, 2, 2))), "faces"),
+     "layout: expected one of hcross, vcross, strip, vstrip, got 'faces'"),
+    (lambda: E.from_image(np.zeros((4, 8, 3)), "cube"),
+     "projection: expected one of latlong, sphere, angular, got 'cube'"),
+    (lambda: E.from_image(np.zeros((4, 8, 3)), "sphere", name="ball"),
+     "ball: a sphere map must be square, got 8x4"),
+    (lambda: E.from_image(np.zeros((4, 5, 3)), "angular"), "image: a angular map must be square, got 5x4"),
+    (lambda: E.from_image(np.zeros((4, 9, 3)), "latlong", name="pano"),
+     "pano: a lat-long image needs width = 2 x height, got 9x4"),
+    (lambda: E.from_image(np.zeros((4, 8, 3)), "latlong", "x_up"),
+     "latlong_axes: expected one of y_up, y_up_mirrored, z_up, got 'x_up'"),
+]
+
+
+@pytest.mark.parametrize("call, message", BAD_MAPS, ids=range(len(BAD_MAPS)))
+def test_bad_maps_give_their_whole_message(call, message):
+    with pytest.raises(InputError) as info:
+        call()
+    assert str(info.value) == message
+
+
+def test_maps_from_arrays():
+    """from_faces takes a list, a tuple or one (6, N, N[, C]) array, (N, N) faces as one
+    channel; the data is planar float32; sizes and channels as stated."""
+    faces = RNG.random((6, 5, 5, 2))
+    env = E.from_faces(faces)
+    assert env.data.dtype == np.float32 and env.data.shape == (2, 6, 5, 5)
+    np.testing.assert_array_equal(env.data, np.moveaxis(faces, -1, 0).astype(np.float32))
+    assert (env.size, env.channels) == (5, 2)
+    np.testing.assert_array_equal(E.from_faces(tuple(faces)).data, env.data)
+    gray = E.from_faces(faces[..., 0])
+    assert gray.data.shape == (1, 6, 5, 5) and np.array_equal(gray.data[0], env.data[0])
+    ll = E.from_image(RNG.random((4, 8)), "latlong", "z_up")
+    assert ll.data.shape == (1, 4, 8) and ll.latlong_axes == "z_up" and ll.size == 4
+    np.testing.assert_array_equal(ll.image()[..., 0], ll.data[0])
+    raw = np.zeros((3, 4, 8), np.float32)
+    assert E.EnvMap.unchecked("latlong", raw, "z_up").data is raw
 
 
 # Mipmaps ---------------------------------------------------------------------------------------

@@ -391,15 +391,17 @@ def central_differences(points, nz, h=1e-6):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-@pytest.mark.parametrize("pattern", ["fbm", "turbulence", "ridged", "marble"])
+@pytest.mark.parametrize("pattern", ["fbm", "turbulence", "ridged", "marble", "wood"])
 def test_gradient_matches_finite_differences(runtime, rng, pattern, dim):
+    # wood: the ring phase jumps from 1 to 0 between rings, where the kink test drops the
+    # points; elsewhere its gradient is rings x q / |q| plus the distortion's
     nz = Noise(pattern=pattern, octaves=5, frequency=1.3)
     pts = rng.uniform(-20, 20, (1000, dim)).astype(np.float32)
     value, grad = noise_at(pts, nz, gradient=True, runtime=runtime)
     assert grad.shape == (1000, dim)
     fd, kink = central_differences(pts, nz)
     assert kink.mean() < 0.01, f"{kink.mean():.1%} of the points sit on a kink"
-    verr = error(value, reference(pts, nz)).max()
+    verr = error(value, reference(pts, nz), pattern).max()
     assert verr <= F32_TOL, f"value beside the gradient: error {verr:.3g} (tol 1e-5)"
     # float32 rounding of ~6e-8 per step, times the octave frequencies: measured 5e-6
     err = (np.abs(grad - fd) / (1 + np.abs(fd)))[~kink]

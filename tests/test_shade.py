@@ -45,6 +45,29 @@ def test_color_rules_one_home():
     np.testing.assert_array_equal(C.noise_to_unit(np.array([-1, 0, 1]), "fbm"), [0, 0.5, 1])
 
 
+def test_no_highlight_where_the_light_is_behind():
+    """Blinn-Phong's highlight needs n . L > 0: with the light just below the surface's
+    horizon (n . L < 0) and the half vector still above it (n . H > 0), a pixel gets the
+    ambient term alone; lit from above, the highlight is there (both linear, exact)."""
+    n = np.array([0.0, 0.0, 1.0])
+    view = np.array([-0.2, 0.0, 1.0]) / np.hypot(0.2, 1.0)
+    z3 = np.zeros((1, 2, 3))
+    gb = G.GBuffer(position=z3, normal=np.broadcast_to(n, (1, 2, 3)), p_u=z3, p_v=z3,
+                   uv=np.zeros((1, 2, 2)), depth=np.ones((1, 2)), mask=np.ones((1, 2)),
+                   view_dir=np.broadcast_to(view, (1, 2, 3)))
+    kw = dict(albedo=(0.5, 0.4, 0.3), ambient=(0.1, 0.1, 0.1), ks=0.8, shininess=2.0, srgb=False)
+    below = S.Light("directional", (1.0, 0.0, -0.1), (2.0, 2.0, 2.0))
+    lit = np.asarray(below.vector) + view
+    assert np.asarray(below.vector) @ n < 0 < lit @ n        # n . L < 0 < n . H
+    got = S.shade(gb, gb.normal, lights=(below,), **kw)
+    np.testing.assert_allclose(got[0, 0], [0.05, 0.04, 0.03], rtol=1e-6)
+    above = S.Light("directional", (1.0, 0.0, 1.0), (2.0, 2.0, 2.0))
+    L = np.array([1.0, 0.0, 1.0]) / np.sqrt(2)
+    H = (L + view) / np.linalg.norm(L + view)
+    want = np.array([0.05, 0.04, 0.03]) + 2.0 * (np.array([0.5, 0.4, 0.3]) * L[2] + 0.8 * H[2] ** 2)
+    np.testing.assert_allclose(S.shade(gb, gb.normal, lights=(above,), **kw)[0, 1], want, rtol=1e-5)
+
+
 def _shade_both(gb, n, **kw):
     got = S.shade(gb, n, **kw)
     ref = S.shade_reference(gb, n, **kw)
