@@ -6,6 +6,7 @@ import pytest
 
 from cltex import envmap as E
 from cltex import envmap_reference as R
+from cltex.envmap_maps import require_cube, require_env
 from cltex.errors import InputError
 
 RNG = np.random.default_rng(4)
@@ -65,6 +66,36 @@ def test_ties_are_deterministic_and_zero_is_rejected():
         E.sample(env, np.ones((4, 2)))
 
 
+def test_exact_ties_on_the_device_follow_the_convention():
+    """Directions on cube edges and corners (|x| = |y|, |x| = |z|, |y| = |z|, all three;
+    every sign, -0.0 among the others, three lengths) sampled through the kernels: X wins
+    ties over Y and Z, Y over Z, r >= 0 is the + face (docs/conventions.md section 6), as
+    the float64 reference says. The faces hold different random texels, so another face
+    (or the next texel) reads another value: nearest is exact, bilinear (GL LINEAR,
+    each face clamped to its edge: a tie picks which edge) within float32 rounding
+    (measured 1.7e-7). Seamless filtering reads the same texels from either side of an
+    edge, so it cannot tell and is not asserted here."""
+    n = 8
+    env = E.EnvMap("cube", RNG.random((3, 6, n, n)).astype(np.float32))
+    d = []
+    for a in (1.0, -1.0):
+        for b in (1.0, -1.0):
+            for c in (0.3, -0.3, 0.55, 0.0, -0.0):
+                d += [(a, b, c), (a, c, b), (c, a, b)]
+            d += [(a, b, 1.0), (a, b, -1.0)]
+    d = np.array(d)
+    d = np.concatenate([d, 0.5 * d, 3.0 * d])
+    assert np.signbit(d).sum() > np.sum(d < 0)          # -0.0 is among the components
+    face, s, t = R.cube_face_st(d)
+    ax = np.abs(d)
+    assert np.all(face[(ax[:, 0] == ax.max(1))] < 2)     # every tie with X went to X
+    assert np.all((s == 0) | (s == 1) | (t == 0) | (t == 1))  # all on a face edge
+    np.testing.assert_array_equal(E.sample(env, d, "nearest"),
+                                  R.sample_cube(env.data, d, "nearest").astype(np.float32))
+    got = E.sample(env, d, "bilinear")
+    assert np.abs(got - R.sample_cube(env.data, d, "bilinear")).max() < 1e-6
+
+
 def test_direction_texel_direction_round_trip():
     n = 32
     face = np.repeat(np.arange(6), n * n)
@@ -102,7 +133,8 @@ def test_latlong_axes_as_documented():
     np.testing.assert_allclose(v[:4], [0.5, 0.5, 0.5, 0.0])
     assert u[4] in (0.0, 1.0)
     u, v = R.latlong_uv(np.array([(1, 0, 0), (0, -1, 0), (0, 0, 1.0)]), "z_up")   # Blender
-    np.testing.assert_allclose(u, [0.5, 0.75, 0.5]) and np.testing.assert_allclose(v[2], 0.0)
+    np.testing.assert_allclose(u, [0.5, 0.75, 0.5])
+    np.testing.assert_allclose(v, [0.5, 0.5, 0.0], atol=1e-15)   # +Z is straight up
     u, _ = R.latlong_uv(np.array([(1.0, 0, 0)]), "y_up_mirrored")
     assert u[0] == pytest.approx(0.25)
 
@@ -261,10 +293,80 @@ def test_shrinking_averages_over_the_solid_angle():
     small = E.to_cube(big, 4)
     want = E.procedural("room", 4)
     assert np.abs(small.data - want.data).max() < 0.02
-    # the mean over solid angle is preserved when a lat-long shrinks
-    ll = E.to_latlong(smooth_env("cube", 64), 16)
-    assert E.supersample_factor(smooth_env("cube", 64), "latlong", 16) > 1
-    assert np.all(np.isfinite(ll.data))
+
+
+def _asymmetric_cube(n, seed=5):
+    """A cube whose radiance has no mirror symmetry and depends strongly on latitude
+    (most of it near +Y, where lat-long texels are smallest), times 10% texel noise."""
+    d = E.texel_directions("cube", n)
+    x, y, z = np.moveaxis(d / np.linalg.norm(d, axis=-1, keepdims=True), -1, 0)
+    L = np.stack([np.exp(3 * y) * (1 + 0.3 * x), 1 + 0.8 * y ** 3 + 0.3 * x * z,
+                  np.where(y > 0.9, 4.0, 0.2) + 0.1 * z])
+    noise = 1 + 0.1 * np.random.default_rng(seed).random(L.shape)
+    return E.EnvMap("cube", (L * noise).astype(np.float32))
+
+
+def test_shrinking_to_latlong_keeps_the_solid_angle_mean():
+    """The integral of radiance over the sphere, sum L(texel) x solid angle(texel), is kept
+    by a supersampled cube -> lat-long conversion: each lat-long texel averages its k x k
+    subsamples weighted by cos(latitude). Lat-long row r spans latitudes lat_r..lat_r+1,
+    solid angle dphi (sin lat_r - sin lat_r+1) per texel. Measured relative error 1.4e-5,
+    5.6e-6 and 3.4e-4 (the blue cap's sharp edge); unweighted subsamples give 6.5e-3 and
+    1.6e-2 on the red and blue channels (their radiance grows towards the +Y pole)."""
+    src = _asymmetric_cube(64)
+    h = 16
+    k = E.supersample_factor(src, "latlong", h)
+    assert k == 7
+    ll = E.to_latlong(src, h)
+    lat = np.pi * (0.5 - np.arange(h + 1) / h)
+    row = (np.sin(lat[:-1]) - np.sin(lat[1:])) * (2 * np.pi / (2 * h))
+    assert row.sum() * 2 * h == pytest.approx(4 * np.pi, rel=1e-12)
+    target = (ll.data * row[None, :, None]).sum(axis=(1, 2))
+    source = (src.data * R.cube_texel_solid_angle(64)).sum(axis=(1, 2, 3))
+    np.testing.assert_allclose(target, source, rtol=1e-3)
+
+
+def _subsamples(to, size, k):
+    """Directions (M, 3) of the k x k subsample centres of every texel of the ``to`` grid
+    of ``size`` (``convert``'s docstring), and their solid angle per unit of map area,
+    shaped (grid..., k * k): cube 1 / (1 + a^2 + b^2)^(3/2) (a, b the face coordinates in
+    [-1, 1]), lat-long cos(latitude), sphere map 1 inside the disc, angular map
+    sin(pi r) / r (r the radius in [0, 1]); 0 outside a disc."""
+    w = 2 * size if to == "latlong" else size
+    o = (np.arange(k) + 0.5) / k
+    if to == "cube":
+        f, iy, ix, q, p = np.meshgrid(np.arange(6), np.arange(size), np.arange(w), o, o,
+                                      indexing="ij")
+        s, t = (ix + p) / w, (iy + q) / size
+        d = R.cube_direction(f.ravel(), s.ravel(), t.ravel())
+        wgt = (1 + (2 * s - 1) ** 2 + (2 * t - 1) ** 2) ** -1.5
+        return d, wgt.reshape(6, size, w, k * k)
+    iy, ix, q, p = np.meshgrid(np.arange(size), np.arange(w), o, o, indexing="ij")
+    u, v = (ix + p) / w, (iy + q) / size
+    d = R.image_direction(to, u.ravel(), v.ravel())
+    r = np.hypot(2 * u - 1, 1 - 2 * v)
+    wgt = {"latlong": lambda: np.cos(np.pi * (0.5 - v)),
+           "sphere": lambda: (r <= 1) * 1.0,
+           "angular": lambda: (r <= 1) * np.sin(np.pi * r) / np.maximum(r, 1e-300)}[to]()
+    return d, wgt.reshape(size, w, k * k)
+
+
+@pytest.mark.parametrize("to, size, k, tol", [
+    ("latlong", 16, 4, 2e-6), ("cube", 8, 4, 2e-6), ("sphere", 16, 4, 4e-6),
+    ("angular", 16, 7, 5e-5)])
+def test_supersampled_conversion_is_the_solid_angle_weighted_mean(to, size, k, tol):
+    """Each texel of a supersampled conversion is the mean of its k x k seamless lookups
+    weighted by their solid angle (float64 here). Measured 3e-7 (lat-long), 1.4e-7 (cube),
+    7e-7 (sphere) and 1e-5 (angular: the rim); unweighted means differ by 0.15 (lat-long),
+    0.02 (cube) and 0.16 (angular) on random texels."""
+    src = E.EnvMap("cube", RNG.random((3, 6, 32, 32)).astype(np.float32))
+    assert E.supersample_factor(src, to, size) == k
+    got = E.convert(src, to, size).data
+    d, wgt = _subsamples(to, size, k)
+    vals = R.sample_cube(src.data, d, "seamless").reshape(wgt.shape + (3,))
+    total = wgt.sum(-1)[..., None]
+    want = np.moveaxis((vals * wgt[..., None]).sum(-2) / np.where(total > 0, total, 1), -1, 0)
+    assert np.abs(got - want).max() < tol
 
 
 def test_layouts_round_trip_and_vertical_cross_rotates_minus_z(tmp_path):
@@ -336,6 +438,93 @@ def test_bad_inputs_name_the_input(tmp_path):
         E.convert(env, "cube", 0)
     with pytest.raises(InputError, match="latlong_axes: expected one of"):
         E.EnvMap("latlong", np.zeros((3, 4, 8)), "x_up")
+
+
+_FACE = np.zeros((4, 4, 3))
+_LL = lambda: E.EnvMap("latlong", np.zeros((3, 4, 8)))
+BAD_MAPS = [   # (the call, its one-line message, whole): the message format is the API's
+    (lambda: E.EnvMap("mercator", np.zeros((3, 4, 8))),
+     "projection: expected one of cube, latlong, sphere, angular, got 'mercator'"),
+    (lambda: E.EnvMap("cube", np.zeros((3, 6, 4))),
+     "data: expected planar (C, 6, N, N) with C in 1..4 for a cube map, got shape (3, 6, 4)"),
+    (lambda: E.EnvMap("cube", np.zeros((5, 6, 4, 4))),
+     "data: expected planar (C, 6, N, N) with C in 1..4 for a cube map, got shape (5, 6, 4, 4)"),
+    (lambda: E.EnvMap("latlong", np.zeros((0, 4, 8))),
+     "data: expected planar (C, H, W) with C in 1..4 for a latlong map, got shape (0, 4, 8)"),
+    (lambda: E.EnvMap("cube", np.zeros((3, 5, 4, 4))),
+     "data: a cube needs shape (C, 6, N, N), got (3, 5, 4, 4)"),
+    (lambda: E.EnvMap("cube", np.zeros((3, 6, 4, 5))),
+     "data: a cube needs shape (C, 6, N, N), got (3, 6, 4, 5)"),
+    (lambda: E.EnvMap("sphere", np.zeros((3, 4, 5))), "data: a sphere map must be square, got (4, 5)"),
+    (lambda: E.EnvMap("angular", np.zeros((3, 4, 5))), "data: a angular map must be square, got (4, 5)"),
+    (lambda: E.EnvMap("latlong", np.zeros((3, 0, 8))), "data: expected a non-empty array of finite values"),
+    (lambda: E.EnvMap("latlong", np.full((3, 4, 8), np.nan)),
+     "data: expected a non-empty array of finite values"),
+    (lambda: _LL().faces(), "env: faces() needs a cube map, got a latlong map"),
+    (lambda: E.EnvMap("cube", np.zeros((1, 6, 2, 2))).image(),
+     "env: image() needs a 2D map; use faces() or to_layout() for a cube"),
+    (lambda: require_env(3, "src"), "src: expected an EnvMap, got int"),
+    (lambda: require_cube(_LL(), "src"), "src: expected a cube map, got a latlong map"),
+    (lambda: E.from_faces("x"), "faces: expected six face images (+X, -X, +Y, -Y, +Z, -Z), got str"),
+    (lambda: E.from_faces([_FACE] * 7), "faces: expected six face images (+X, -X, +Y, -Y, +Z, -Z), got 7"),
+    (lambda: E.from_faces(np.zeros((5, 4, 4, 3))),
+     "faces: expected six face images (+X, -X, +Y, -Y, +Z, -Z), got ndarray"),
+    (lambda: E.from_faces([_FACE] * 5 + [np.array([["a"]])]),
+     "faces[-Z]: expected a numeric image, got dtype <U1"),
+    (lambda: E.from_faces([_FACE] * 2 + [np.zeros((4, 4, 5))] + [_FACE] * 3),
+     "faces[+Y]: expected an (H, W) or (H, W, 1..4) image, got shape (4, 4, 5)"),
+    (lambda: E.from_faces([_FACE] * 3 + [np.zeros(4)] + [_FACE] * 2),
+     "faces[-Y]: expected an (H, W) or (H, W, 1..4) image, got shape (4,)"),
+    (lambda: E.from_faces([_FACE] * 4 + [np.full((4, 4), np.nan)] + [_FACE]),
+     "faces[+Z]: contains NaN or infinite values"),
+    (lambda: E.from_faces([_FACE] + [np.zeros((4, 5, 3))] + [_FACE] * 4),
+     "faces[-X]: a cube face must be square, got 5x4 (width x height)"),
+    (lambda: E.from_faces([_FACE] * 5 + [np.zeros((4, 4))]),
+     "faces[-Z]: all faces must have the same size and channels; +X is (4, 4, 3), -Z is (4, 4, 1)"),
+    (lambda: E.from_layout(np.zeros((6, 8, 3)), "cross"),
+     "layout: expected one of hcross, vcross, strip, vstrip, got 'cross'"),
+    (lambda: E.from_layout(np.zeros((4, 25, 3)), "strip", name="pic"),
+     "pic: a strip image needs width:height = 6:1 with whole square faces, got 25x4"),
+    (lambda: E.from_layout(np.zeros((24, 5)), "vstrip"),
+     "image: a vstrip image needs width:height = 1:6 with whole square faces, got 5x24"),
+    (lambda: E.to_layout(_LL(), "hcross"), "env: expected a cube map, got a latlong map"),
+    (lambda: E.to_layout(E.EnvMap("cube", np.zeros((1, 6, 2, 2))), "faces"),
+     "layout: expected one of hcross, vcross, strip, vstrip, got 'faces'"),
+    (lambda: E.from_image(np.zeros((4, 8, 3)), "cube"),
+     "projection: expected one of latlong, sphere, angular, got 'cube'"),
+    (lambda: E.from_image(np.zeros((4, 8, 3)), "sphere", name="ball"),
+     "ball: a sphere map must be square, got 8x4"),
+    (lambda: E.from_image(np.zeros((4, 5, 3)), "angular"), "image: a angular map must be square, got 5x4"),
+    (lambda: E.from_image(np.zeros((4, 9, 3)), "latlong", name="pano"),
+     "pano: a lat-long image needs width = 2 x height, got 9x4"),
+    (lambda: E.from_image(np.zeros((4, 8, 3)), "latlong", "x_up"),
+     "latlong_axes: expected one of y_up, y_up_mirrored, z_up, got 'x_up'"),
+]
+
+
+@pytest.mark.parametrize("call, message", BAD_MAPS, ids=range(len(BAD_MAPS)))
+def test_bad_maps_give_their_whole_message(call, message):
+    with pytest.raises(InputError) as info:
+        call()
+    assert str(info.value) == message
+
+
+def test_maps_from_arrays():
+    """from_faces takes a list, a tuple or one (6, N, N[, C]) array, (N, N) faces as one
+    channel; the data is planar float32; sizes and channels as stated."""
+    faces = RNG.random((6, 5, 5, 2))
+    env = E.from_faces(faces)
+    assert env.data.dtype == np.float32 and env.data.shape == (2, 6, 5, 5)
+    np.testing.assert_array_equal(env.data, np.moveaxis(faces, -1, 0).astype(np.float32))
+    assert (env.size, env.channels) == (5, 2)
+    np.testing.assert_array_equal(E.from_faces(tuple(faces)).data, env.data)
+    gray = E.from_faces(faces[..., 0])
+    assert gray.data.shape == (1, 6, 5, 5) and np.array_equal(gray.data[0], env.data[0])
+    ll = E.from_image(RNG.random((4, 8)), "latlong", "z_up")
+    assert ll.data.shape == (1, 4, 8) and ll.latlong_axes == "z_up" and ll.size == 4
+    np.testing.assert_array_equal(ll.image()[..., 0], ll.data[0])
+    raw = np.zeros((3, 4, 8), np.float32)
+    assert E.EnvMap.unchecked("latlong", raw, "z_up").data is raw
 
 
 # Mipmaps ---------------------------------------------------------------------------------------

@@ -19,6 +19,55 @@ def test_srgb_reference_values():
     assert np.allclose(S.srgb_decode(S.srgb_encode(x)), x, atol=1e-12)
 
 
+def test_color_rules_one_home():
+    """cltex.color, the one home of the colour rules: IEC 61966-2-1 both ways with the
+    thresholds on the linear piece (c <= 0.04045, L <= 0.0031308, exactly), clipping to
+    [0, 1], float64 out; noise values to [0, 1] by pattern (fBm (v + 1) / 2, the others as
+    they are) or by a given range, clipped, float32 kept and anything else float64."""
+    from cltex import color as C
+    lin = C.srgb_to_linear([-0.5, 0.0, 0.02, 0.04045, 0.5, 1.0, 1.5])
+    np.testing.assert_array_equal(lin[:4], [0.0, 0.0, 0.02 / 12.92, 0.04045 / 12.92])
+    np.testing.assert_allclose(lin[4:], [0.21404114048223255, 1.0, 1.0], rtol=1e-15)
+    enc = C.linear_to_srgb([-1.0, 0.001, 0.0031308, 0.5, 2.0])
+    np.testing.assert_array_equal(enc[:3], [0.0, 12.92 * 0.001, 12.92 * 0.0031308])
+    np.testing.assert_allclose(enc[3:], [0.7353569830524495, 1.0], rtol=1e-15)
+    half = np.float32(0.5)
+    assert C.srgb_to_linear(half).dtype == C.linear_to_srgb(half).dtype == np.float64
+    assert C.linear_to_srgb(half) == pytest.approx(0.7353569830524495, rel=1e-15)
+    assert C.noise_range("fbm") == (-1.0, 1.0) and C.noise_range("ridged") == (0.0, 1.0)
+    v = np.array([-3.0, -0.5, 0.25, 0.5, 5.0])
+    np.testing.assert_array_equal(C.noise_to_unit(v, "fbm"), [0, 0.25, 0.625, 0.75, 1])
+    np.testing.assert_array_equal(C.noise_to_unit(v, "turbulence"), [0, 0, 0.25, 0.5, 1])
+    np.testing.assert_array_equal(C.noise_to_unit(v, "fbm", (0.0, 2.0)), [0, 0, 0.125, 0.25, 1])
+    np.testing.assert_array_equal(C.noise_to_unit(v, "marble", (-1.0, 0.0)), [0, 0.5, 1, 1, 1])
+    assert C.noise_to_unit(v.astype(np.float32), "fbm").dtype == np.float32
+    assert C.noise_to_unit(v.astype(np.float16), "wood").dtype == np.float64
+    np.testing.assert_array_equal(C.noise_to_unit(np.array([-1, 0, 1]), "fbm"), [0, 0.5, 1])
+
+
+def test_no_highlight_where_the_light_is_behind():
+    """Blinn-Phong's highlight needs n . L > 0: with the light just below the surface's
+    horizon (n . L < 0) and the half vector still above it (n . H > 0), a pixel gets the
+    ambient term alone; lit from above, the highlight is there (both linear, exact)."""
+    n = np.array([0.0, 0.0, 1.0])
+    view = np.array([-0.2, 0.0, 1.0]) / np.hypot(0.2, 1.0)
+    z3 = np.zeros((1, 2, 3))
+    gb = G.GBuffer(position=z3, normal=np.broadcast_to(n, (1, 2, 3)), p_u=z3, p_v=z3,
+                   uv=np.zeros((1, 2, 2)), depth=np.ones((1, 2)), mask=np.ones((1, 2)),
+                   view_dir=np.broadcast_to(view, (1, 2, 3)))
+    kw = dict(albedo=(0.5, 0.4, 0.3), ambient=(0.1, 0.1, 0.1), ks=0.8, shininess=2.0, srgb=False)
+    below = S.Light("directional", (1.0, 0.0, -0.1), (2.0, 2.0, 2.0))
+    lit = np.asarray(below.vector) + view
+    assert np.asarray(below.vector) @ n < 0 < lit @ n        # n . L < 0 < n . H
+    got = S.shade(gb, gb.normal, lights=(below,), **kw)
+    np.testing.assert_allclose(got[0, 0], [0.05, 0.04, 0.03], rtol=1e-6)
+    above = S.Light("directional", (1.0, 0.0, 1.0), (2.0, 2.0, 2.0))
+    L = np.array([1.0, 0.0, 1.0]) / np.sqrt(2)
+    H = (L + view) / np.linalg.norm(L + view)
+    want = np.array([0.05, 0.04, 0.03]) + 2.0 * (np.array([0.5, 0.4, 0.3]) * L[2] + 0.8 * H[2] ** 2)
+    np.testing.assert_allclose(S.shade(gb, gb.normal, lights=(above,), **kw)[0, 1], want, rtol=1e-5)
+
+
 def _shade_both(gb, n, **kw):
     got = S.shade(gb, n, **kw)
     ref = S.shade_reference(gb, n, **kw)
