@@ -443,3 +443,75 @@ def test_normal_map_file_round_trip(tmp_path, bits):
     assert np.array_equal(np.rint(got * 255), np.broadcast_to([128, 128, 255], got.shape))
     with pytest.raises(InputError, match="bits"):
         B.normal_map_file(flat, tmp_path / "g.png", bits=12)
+
+
+# Height sources and argument checks (cltex/bump_height.py) --------------------------------
+def test_bump_height_options_and_checks(tmp_path):
+    """Build options, the channel signs of every green / invert combination, and each
+    check's whole message (the argument named, the limit given)."""
+    from cltex import bump_height as H
+    from cltex import imageio
+    assert H.build_options() == ("-DCLTEX_SCHEME=2", "-DCLTEX_FILTER=0", "-DCLTEX_WRAP=0")
+    assert H.build_options("analytic", "bicubic", "mirror", np.float64, 4) == (
+        "-DCLTEX_SCHEME=2", "-DCLTEX_FILTER=1", "-DCLTEX_WRAP=2", "-DCLTEX_FP64", "-DCLTEX_PIX=4")
+    assert H.build_options("sobel", pix=0) == ("-DCLTEX_SCHEME=3", "-DCLTEX_FILTER=0", "-DCLTEX_WRAP=0")
+    signs = [H.channel_signs(g, a, b) for g in H.GREENS for a in (False, True) for b in (False, True)]
+    assert signs == [(1, 1), (1, -1), (-1, 1), (-1, -1), (1, -1), (1, 1), (-1, -1), (-1, 1)]
+    tex, span = H.check_height_span(np.array([[0, 3], [1, 2]], np.int64))
+    assert tex.dtype == np.float32 and tex.flags.c_contiguous and span == 3.0
+    assert H.check_height(np.array([[True, False]])).tolist() == [[1.0, 0.0]]
+    H.check_slope(1.0, 1e12, 1000)                       # exactly SLOPE_MAX: accepted
+    gb = G.plane_gbuffer(8, 8)
+    bad = [
+        (lambda: H.check_bump_options("g", "central", "bilinear", "repeat", 1.0),
+         "gbuffer: expected a GBuffer, got str"),
+        (lambda: H.check_bump_options(gb, "sideways", "bilinear", "repeat", 1.0),
+         "scheme: expected one of backward, forward, central, sobel, scharr, analytic, got 'sideways'"),
+        (lambda: H.check_bump_options(gb, "central", "cubic", "repeat", 1.0),
+         "filter: expected one of bilinear, bicubic, got 'cubic'"),
+        (lambda: H.check_bump_options(gb, "central", "bilinear", "tile", 1.0),
+         "wrap: expected one of repeat, clamp, mirror, got 'tile'"),
+        (lambda: H.check_bump_options(gb, "central", "bilinear", "repeat", "1"),
+         "strength: expected a number, got '1'"),
+        (lambda: H.channel_signs("vulkan", False, False),
+         "green: expected one of opengl, directx, got 'vulkan'"),
+        (lambda: H.check_height_span(np.zeros(4), "bumps"), "bumps: expected a 2-d array, got shape (4,)"),
+        (lambda: H.check_height_span(np.zeros((2, 0)), "bumps"),
+         "bumps: expected at least 1 values, got shape (2, 0)"),
+        (lambda: H.check_height_span(np.array([[1.0, np.nan]]), "bumps"),
+         "bumps: expected finite float32 values, got NaN, infinity or a value beyond 3.4e38"),
+        (lambda: H.check_height(np.array([[1.0, 1e39]])),
+         "height: expected finite float32 values, got NaN, infinity or a value beyond 3.4e38"),
+        (lambda: H.check_height(np.array([["a"]]), "bumps"), "bumps: expected a numeric array, got dtype <U1"),
+        (lambda: H.check_slope(1e28, 0.0, 1000),
+         "strength: expected |strength| x texels <= 1e+30, got 1e+28 x 1000"),
+        (lambda: H.check_slope(1.0, 1.01e12, 1000),
+         "strength: expected |strength| x height range x texels <= 1e+15 (float32 normals "
+         "overflow past it), got 1 x 1.01e+12 x 1000 = 1.01e+15"),
+        (lambda: H.NoiseHeight(space="tangent"), "space: expected one of position, uv, got 'tangent'"),
+        (lambda: H.NoiseHeight(scale="a"), "scale: expected a number, got 'a'"),
+    ]
+    for call, message in bad:
+        with pytest.raises(InputError) as info:
+            call()
+        assert str(info.value) == message
+    # a colour PNG is read as its luma (Rec. 709: pure red is 0.2126), a named error else
+    rgb = np.zeros((4, 6, 3), np.float32)
+    rgb[..., 0] = 1.0
+    imageio.write_image(tmp_path / "red.png", rgb, bits=16)
+    h = H.load_height(tmp_path / "red.png")
+    assert h.shape == (4, 6) and h.dtype == np.float32
+    np.testing.assert_allclose(h, 0.2126, atol=1e-4)
+    np.save(tmp_path / "nan.npy", np.full((3, 3), np.nan, np.float32))
+    with pytest.raises(InputError, match=r"nan\.npy: contains NaN or infinite values"):
+        H.load_height(tmp_path / "nan.npy")
+
+
+def test_uv_height_is_float64_of_the_gbuffer_uv():
+    from cltex import bump_height as H
+    gb = G.plane_gbuffer(8, 8)
+    seen = []
+    d, du, dv = H.UVHeight(lambda u, v: (seen.append(u.dtype) or np.float32(1.5) * u, 2, v)).evaluate(gb)
+    assert seen == [np.float64] and d.dtype == du.dtype == dv.dtype == np.float64
+    assert d.shape == du.shape == gb.shape and np.all(du == 2)
+    np.testing.assert_array_equal(dv, gb.uv[..., 1].astype(np.float64))

@@ -481,6 +481,12 @@ BAD_MAPS = [   # (the call, its one-line message, whole): the message format is 
      "faces[-X]: a cube face must be square, got 5x4 (width x height)"),
     (lambda: E.from_faces([_FACE] * 5 + [np.zeros((4, 4))]),
      "faces[-Z]: all faces must have the same size and channels; +X is (4, 4, 3), -Z is (4, 4, 1)"),
+    (lambda: E.from_faces([np.zeros((4, 4))] + [_FACE] * 5),
+     "faces[-X]: all faces must have the same size and channels; +X is (4, 4, 1), -X is (4, 4, 3)"),
+    (lambda: E.from_layout(np.zeros((6, 8, 5)), "hcross", name="pic"),
+     "pic: expected an (H, W) or (H, W, 1..4) image, got shape (6, 8, 5)"),
+    (lambda: E.from_image(np.zeros((4, 8, 3), bool), "latlong", name="pano"),
+     "pano: expected a numeric image, got dtype bool"),
     (lambda: E.from_layout(np.zeros((6, 8, 3)), "cross"),
      "layout: expected one of hcross, vcross, strip, vstrip, got 'cross'"),
     (lambda: E.from_layout(np.zeros((4, 25, 3)), "strip", name="pic"),
@@ -512,6 +518,11 @@ def test_bad_maps_give_their_whole_message(call, message):
 def test_maps_from_arrays():
     """from_faces takes a list, a tuple or one (6, N, N[, C]) array, (N, N) faces as one
     channel; the data is planar float32; sizes and channels as stated."""
+    rgba = E.from_faces(RNG.random((6, 3, 3, 4)))
+    assert rgba.channels == 4
+    lay = E.to_layout(rgba, "strip")
+    assert lay.dtype == np.float32 and lay.shape == (3, 18, 4)
+    assert E.from_image(RNG.random((4, 4)), "sphere").latlong_axes == "y_up"
     faces = RNG.random((6, 5, 5, 2))
     env = E.from_faces(faces)
     assert env.data.dtype == np.float32 and env.data.shape == (2, 6, 5, 5)
