@@ -152,7 +152,8 @@ def test_degenerate_frame_to_the_image_borders(fp64):
     n = B.perturb_normals(gb, A_ * tu + B_ * tv + c * tu ** 2, strength=1.0, scheme="central",
                           wrap="clamp")
     slope = np.stack([-(A_ + 2 * c * u), np.full_like(u, -B_), np.ones_like(u)], -1)
-    err = B.angle_deg(n.reshape(-1, 3), (slope / np.linalg.norm(slope, axis=-1, keepdims=True)).reshape(-1, 3))
+    slope /= np.linalg.norm(slope, axis=-1, keepdims=True)
+    err = B.angle_deg(n.reshape(-1, 3), slope.reshape(-1, 3))
     assert err.max() < 0.5, err.max()
 
 
@@ -482,7 +483,8 @@ def test_bump_height_options_and_checks(tmp_path):
          "bumps: expected finite float32 values, got NaN, infinity or a value beyond 3.4e38"),
         (lambda: H.check_height(np.array([[1.0, 1e39]])),
          "height: expected finite float32 values, got NaN, infinity or a value beyond 3.4e38"),
-        (lambda: H.check_height(np.array([["a"]]), "bumps"), "bumps: expected a numeric array, got dtype <U1"),
+        (lambda: H.check_height(np.array([["a"]]), "bumps"),
+         "bumps: expected a numeric array, got dtype <U1"),
         (lambda: H.check_slope(1e28, 0.0, 1000),
          "strength: expected |strength| x texels <= 1e+30, got 1e+28 x 1000"),
         (lambda: H.check_slope(1.0, 1.01e12, 1000),
@@ -515,3 +517,35 @@ def test_uv_height_is_float64_of_the_gbuffer_uv():
     assert seen == [np.float64] and d.dtype == du.dtype == dv.dtype == np.float64
     assert d.shape == du.shape == gb.shape and np.all(du == 2)
     np.testing.assert_array_equal(dv, gb.uv[..., 1].astype(np.float64))
+
+
+@pytest.mark.parametrize("space, scale", [("position", 1.7), ("uv", 3.0)])
+def test_noise_height_is_the_noise_and_its_gradient(space, scale):
+    """NoiseHeight.evaluate against noise_at itself: "position" d = N(s p), d_u = s grad .
+    p_u, d_v = s grad . p_v; "uv" d = N(s uv), (d_u, d_v) = s grad; 0 at misses; no hit at
+    all gives zeros."""
+    from cltex import bump_height as H
+    from cltex.noise import Noise, noise_at
+    gb = G.sphere_gbuffer(24, 20)
+    hit = gb.mask > 0.5
+    assert 0.3 < hit.mean() < 0.9
+    nz = Noise(octaves=3, frequency=2.0)
+    d, du, dv = H.NoiseHeight(nz, space, scale).evaluate(gb)
+    src = gb.position if space == "position" else gb.uv
+    val, grad = noise_at(src[hit] * np.float32(scale), nz, gradient=True)
+    grad = grad.astype(np.float64) * scale
+    if space == "position":
+        want_u = np.einsum("ij,ij->i", grad, gb.p_u[hit])
+        want_v = np.einsum("ij,ij->i", grad, gb.p_v[hit])
+    else:
+        want_u, want_v = grad[:, 0], grad[:, 1]
+    np.testing.assert_array_equal(d[hit], val)
+    np.testing.assert_allclose(du[hit], want_u, rtol=1e-6, atol=1e-12)   # float32 products
+    np.testing.assert_allclose(dv[hit], want_v, rtol=1e-6, atol=1e-12)
+    assert not (d[~hit].any() or du[~hit].any() or dv[~hit].any())
+    assert np.abs(du[hit]).max() > 0.1 and np.abs(dv[hit]).max() > 0.1
+    empty = G.GBuffer(**{k: np.zeros_like(getattr(gb, k)) for k in
+                         ("position", "normal", "p_u", "p_v", "uv", "depth", "mask", "view_dir")})
+    for a in H.NoiseHeight(nz, space, scale).evaluate(empty):
+        assert a.shape == gb.shape and not a.any()
+

@@ -433,7 +433,8 @@ def test_uv_margin_on_a_non_square_texture():
     for axis in (0, 1):
         span = lambda a: np.flatnonzero(a.any(axis=1 - axis))
         got, isl = span(g.mask > 0), span(inside)
-        assert got.min() == max(isl.min() - margin, 0) and got.max() == min(isl.max() + margin, (h, w)[axis] - 1)
+        assert got.min() == max(isl.min() - margin, 0)
+        assert got.max() == min(isl.max() + margin, (h, w)[axis] - 1)
     band = (dist > 0) & (dist <= margin)
     src_j = np.floor(g.uv[..., 0] * w).astype(int)
     src_i = np.floor((1 - g.uv[..., 1]) * h).astype(int)
