@@ -402,6 +402,46 @@ def test_convert_file_writes_each_target(tmp_path):
         assert np.load(out[0]).shape == shape
 
 
+def test_procedural_environments_as_documented():
+    """The sky at documented points (+Y up): straight up the zenith colour, below the
+    horizon the ground, on the horizon line half of each, above it horizon + (zenith -
+    horizon) sqrt(y); the sun disc adds ``sun_intensity`` x (1, 0.95, 0.85), fully within
+    ``sun_radius_deg``, fading over the next degree (half at radius + 0.5). The room: the
+    unit box's walls in checks of ``squares`` (parity of the check indices), each wall
+    its tint, the other checks 0.08."""
+    zenith, horizon = np.array([.10, .25, .65]), np.array([.70, .80, .95])
+    ground = np.array([.2, .15, .1])
+    y = 0.05
+    d = np.array([(0, 1.0, 0), (0, -1.0, 0), (1.0, 0, 0), (np.sqrt(1 - y * y), y, 0)])
+    want = np.stack([zenith, ground, (ground + horizon) / 2, horizon + (zenith - horizon) * np.sqrt(y)])
+    np.testing.assert_allclose(E.sky_radiance(d), want, rtol=1e-12)
+    sun = np.array(E.SUN_DIRECTION) / np.linalg.norm(E.SUN_DIRECTION)
+    side = np.cross(sun, [0, 1.0, 0])
+    side /= np.linalg.norm(side)
+    rot = lambda deg: np.cos(np.radians(deg)) * sun + np.sin(np.radians(deg)) * side
+    dirs = np.array([sun, rot(2.5), rot(3.25), rot(3.5), rot(4.0)])
+    base = E.sky_radiance(dirs, sun_intensity=0.0)
+    extra = E.sky_radiance(dirs, sun_intensity=8.0) - base
+    np.testing.assert_allclose(extra / (8.0 * np.array([1.0, 0.95, 0.85])),
+                               np.repeat([[1.0], [1.0], [0.25], [0.0], [0.0]], 3, 1), atol=1e-9)
+    np.testing.assert_allclose(E.sky_radiance(dirs[:1])[0] - base[0], 50 * np.array([1.0, 0.95, 0.85]))
+    small = E.sky_radiance(dirs, sun_radius_deg=1.0, sun_intensity=8.0) - base
+    assert small[1:].max() == 0 and small[0, 0] == pytest.approx(8.0)
+    other = E.sky_radiance(np.array([[0, 1.0, 0]]), sun=(0, 1, 0), sun_intensity=2.0)
+    np.testing.assert_allclose(other[0], zenith + 2.0 * np.array([1.0, 0.95, 0.85]))
+    # the room: +X wall at (p_y, p_z) = (0.1, 0.2) is check (3, 2, 2), parity 1: the +X tint
+    room = E.room_radiance(np.array([(1.0, 0.1, 0.2), (1.0, -0.6, 0.2), (2.0, -0.8, 0.4),
+                                     (0.3, -0.2, -1.0), (0.3, 1.0, 0.6)]))
+    np.testing.assert_allclose(room, [[.9, .3, .3], [.9, .3, .3], [.08] * 3, [.9, .8, .3],
+                                      [.08] * 3])
+    two = E.room_radiance(np.array([(1.0, 0.1, 0.2), (1.0, -0.1, 0.2)]), squares=2)
+    np.testing.assert_allclose(two, [[.9, .3, .3], [.08] * 3])
+    np.testing.assert_allclose(E.procedural("room", 2, squares=1).data, 0.08)
+    with pytest.raises(InputError) as info:
+        E.procedural("forest", 4)
+    assert str(info.value) == "name: expected one of sky, room, got 'forest'"
+
+
 def test_procedural_environments():
     sky = E.sky_radiance(np.array([E.SUN_DIRECTION, (0, 1, 0), (0, -1, 0)]))
     assert sky[0].min() > 10 and sky[1, 2] > sky[1, 0] and sky[2].max() < 0.3
