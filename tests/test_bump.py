@@ -458,10 +458,11 @@ def test_bump_height_options_and_checks(tmp_path):
     assert H.build_options("sobel", pix=0) == ("-DCLTEX_SCHEME=3", "-DCLTEX_FILTER=0", "-DCLTEX_WRAP=0")
     signs = [H.channel_signs(g, a, b) for g in H.GREENS for a in (False, True) for b in (False, True)]
     assert signs == [(1, 1), (1, -1), (-1, 1), (-1, -1), (1, -1), (1, 1), (-1, -1), (-1, 1)]
-    tex, span = H.check_height_span(np.array([[0, 3], [1, 2]], np.int64))
+    tex, span = H.check_height_span(np.array([[1, 4], [2, 3]], np.int64))
     assert tex.dtype == np.float32 and tex.flags.c_contiguous and span == 3.0
     assert H.check_height(np.array([[True, False]])).tolist() == [[1.0, 0.0]]
     H.check_slope(1.0, 1e12, 1000)                       # exactly SLOPE_MAX: accepted
+    H.check_slope(1e27, 0.0, 1000)                       # |strength| x texels = SLOPE_MAX^2
     gb = G.plane_gbuffer(8, 8)
     bad = [
         (lambda: H.check_bump_options("g", "central", "bilinear", "repeat", 1.0),
