@@ -314,9 +314,10 @@ def load_results(path: Path) -> dict:
 
 def report(rows, args, elapsed: float) -> str:
     lines = ["# Mutation testing: hand-picked one-line mutants", "",
-             f"Command: `python bench/mutants.py{' ' + ' '.join(args) if args else ''}` "
-             f"(the last run: {elapsed / 60:.1f} min on this machine; the rows of mutants "
-             "run earlier are kept, with their dates). Each mutant is one edit in a scratch copy "
+             "Command: `python bench/mutants.py` (every mutant; each row is dated by the run "
+             "that made it, a run of `--only` ids replaces theirs; the last run: "
+             f"`{' '.join(args) or '(no options)'}`, {elapsed / 60:.1f} min on this machine). "
+             "Each mutant is one edit in a scratch copy "
              "of the tree (its own `cltex/kernels` and `CLTEX_CACHE_DIR`); only the test files "
              "that exercise the edited code run, with `-x`. Killed: a test failed, crashed or "
              "timed out. Equivalent mutants (no accepted input tells them apart) are left out "
@@ -345,7 +346,8 @@ def report(rows, args, elapsed: float) -> str:
                "stale": "stale (text not found)"}[status]
         if m.equivalent:
             res += " (equivalent: " + m.equivalent + ")"
-        lines.append(f"| {m.id} | {m.path} | {m.what} | {res} | {why.replace('|', '/')} | "
+        what = m.what.replace("|", "\\|")
+        lines.append(f"| {m.id} | {m.path} | {what} | {res} | {why.replace('|', '/')} | "
                      f"{dt:.0f} | {when} |")
     return "\n".join(lines) + "\n"
 

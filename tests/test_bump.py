@@ -478,6 +478,7 @@ def test_bump_height_options_and_checks(tmp_path):
         (lambda: H.channel_signs("vulkan", False, False),
          "green: expected one of opengl, directx, got 'vulkan'"),
         (lambda: H.check_height_span(np.zeros(4), "bumps"), "bumps: expected a 2-d array, got shape (4,)"),
+        (lambda: H.check_height_span(np.zeros(4)), "height: expected a 2-d array, got shape (4,)"),
         (lambda: H.check_height_span(np.zeros((2, 0)), "bumps"),
          "bumps: expected at least 1 values, got shape (2, 0)"),
         (lambda: H.check_height_span(np.array([[1.0, np.nan]]), "bumps"),

@@ -411,9 +411,12 @@ def test_procedural_environments_as_documented():
     its tint, the other checks 0.08."""
     zenith, horizon = np.array([.10, .25, .65]), np.array([.70, .80, .95])
     ground = np.array([.2, .15, .1])
-    y = 0.05
-    d = np.array([(0, 1.0, 0), (0, -1.0, 0), (1.0, 0, 0), (np.sqrt(1 - y * y), y, 0)])
-    want = np.stack([zenith, ground, (ground + horizon) / 2, horizon + (zenith - horizon) * np.sqrt(y)])
+    y, low = 0.05, 0.01                 # blend = clip(20 y + 1/2, 0, 1): 1 at y, 0.7 at low
+    d = np.array([(0, 1.0, 0), (0, -1.0, 0), (1.0, 0, 0), (np.sqrt(1 - y * y), y, 0),
+                  (np.sqrt(1 - low * low), low, 0)])
+    above = lambda t: horizon + (zenith - horizon) * np.sqrt(t)
+    want = np.stack([zenith, ground, (ground + horizon) / 2, above(y),
+                     0.3 * ground + 0.7 * above(low)])
     np.testing.assert_allclose(E.sky_radiance(d), want, rtol=1e-12)
     sun = np.array(E.SUN_DIRECTION) / np.linalg.norm(E.SUN_DIRECTION)
     side = np.cross(sun, [0, 1.0, 0])
@@ -504,6 +507,8 @@ BAD_MAPS = [   # (the call, its one-line message, whole): the message format is 
     (lambda: E.EnvMap("cube", np.zeros((1, 6, 2, 2))).image(),
      "env: image() needs a 2D map; use faces() or to_layout() for a cube"),
     (lambda: require_env(3, "src"), "src: expected an EnvMap, got int"),
+    (lambda: require_env(None), "env: expected an EnvMap, got NoneType"),
+    (lambda: require_cube(3, "src"), "src: expected an EnvMap, got int"),
     (lambda: require_cube(_LL(), "src"), "src: expected a cube map, got a latlong map"),
     (lambda: E.from_faces("x"), "faces: expected six face images (+X, -X, +Y, -Y, +Z, -Z), got str"),
     (lambda: E.from_faces([_FACE] * 7), "faces: expected six face images (+X, -X, +Y, -Y, +Z, -Z), got 7"),
@@ -575,7 +580,9 @@ def test_maps_from_arrays():
     assert ll.data.shape == (1, 4, 8) and ll.latlong_axes == "z_up" and ll.size == 4
     np.testing.assert_array_equal(ll.image()[..., 0], ll.data[0])
     raw = np.zeros((3, 4, 8), np.float32)
-    assert E.EnvMap.unchecked("latlong", raw, "z_up").data is raw
+    fast = E.EnvMap.unchecked("latlong", raw, "z_up")
+    assert fast.data is raw and fast.latlong_axes == "z_up" and fast.projection == "latlong"
+    assert E.EnvMap.unchecked("latlong", raw).latlong_axes == "y_up"
 
 
 # Mipmaps ---------------------------------------------------------------------------------------
