@@ -310,9 +310,9 @@ def test_shrinking_to_latlong_keeps_the_solid_angle_mean():
     """The integral of radiance over the sphere, sum L(texel) x solid angle(texel), is kept
     by a supersampled cube -> lat-long conversion: each lat-long texel averages its k x k
     subsamples weighted by cos(latitude). Lat-long row r spans latitudes lat_r..lat_r+1,
-    solid angle dphi (sin lat_r - sin lat_r+1) per texel. Measured relative error 1.4e-5,
-    5.6e-6 and 3.4e-4 (the blue cap's sharp edge); unweighted subsamples give 6.5e-3 and
-    1.6e-2 on the red and blue channels (their radiance grows towards the +Y pole)."""
+    solid angle dphi (sin lat_r - sin lat_r+1) per texel. Measured relative error 1.8e-6,
+    2.6e-5 and 3.3e-4 (the blue cap's sharp edge); unweighted subsamples give 6.4e-3 and
+    1.7e-2 on the red and blue channels (their radiance grows towards the +Y pole)."""
     src = _asymmetric_cube(64)
     h = 16
     k = E.supersample_factor(src, "latlong", h)
