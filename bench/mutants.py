@@ -232,6 +232,9 @@ MUTANTS = [
     M("P06", "cltex/raster.py", "shifts = [(0, 1), (0, -1), (1, 0), (-1, 0), (1, 1),",
       "shifts = [(1, 1), (0, 1), (0, -1), (1, 0), (-1, 0),", RAST,
       "uv margin: a diagonal neighbour before the edge ones"),
+    M("P07", "cltex/noise.py", 'return 2.0 ** 24, "fractional lacunarity"',
+      'return 2.0 ** 31, "fractional lacunarity"', NOISE,
+      "fractional lacunarity accepted past 2^24 cells (wrong values)"),
 ]
 
 
