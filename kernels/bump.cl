@@ -14,7 +14,8 @@
  *
  * Build options: CLTEX_SCHEME 0 backward | 1 forward | 2 central | 3 Sobel | 4 Scharr,
  * CLTEX_FILTER 0 bilinear | 1 bicubic, CLTEX_WRAP (color.h), CLTEX_FP64, CLTEX_FACE_VIEWER
- * (0 / 1: the face_viewer argument as a constant), CLTEX_CH (deinterleave), CLTEX_PIX.
+ * (0 / 1: the face_viewer argument as a constant), CLTEX_PIX. The G-buffer's upload and
+ * its degenerate-frame list are kernels/gbuffer_device.cl.
  * No kernel has a bounds check (an early exit stops PoCL's vectoriser): the host launches
  * exactly the needed size, a multiple of the local size plus a tail launch at an offset.
  * PoCL vectorises every kernel here (`python bench/bump.py --vectorization`: "vectorized
@@ -32,7 +33,7 @@
 #define CLTEX_FILTER 0
 #endif
 
-/* Device layout (cltex.bump.device_gbuffer): g holds 18 planes of npix = w h values
+/* Device layout (cltex.gbuffer_device.device_gbuffer): g holds 18 planes of npix = w h values
  * after `pad` (>= w) leading values,
  *   0-2 position, 3-5 normal, 6-8 p_u, 9-11 p_v, 12-14 view_dir, 15 mask, 16-17 u, v;
  * hd holds the planes h, d_u, d_v, also after `pad` leading values. The pads keep the
@@ -290,22 +291,6 @@ __kernel void bump_normals_fix(__global const real *g, __global const real *hd, 
     out[2 * npix + i] = z;
 }
 
-/* The pixels bump_normals_fix must redo: hits whose frame is degenerate or within 1% of
- * the threshold (|det| <= 1.01e-3 scale, a superset of the kernels' own test, which the
- * fix kernels then make exactly). flag: one char per pixel. */
-__kernel void bump_fallback_flags(__global const real *g, int pad, int npix, __global char *flag)
-{
-    int i = get_global_id(0);
-    g += pad;
-    real nx = g[3 * npix + i], ny = g[4 * npix + i], nz = g[5 * npix + i];
-    real ux = g[6 * npix + i], uy = g[7 * npix + i], uz = g[8 * npix + i];
-    real vx = g[9 * npix + i], vy = g[10 * npix + i], vz = g[11 * npix + i];
-    real ax = vy * nz - vz * ny, ay = vz * nx - vx * nz, az = vx * ny - vy * nx;
-    real det = ux * ax + uy * ay + uz * az;
-    real scale = ux * ux + uy * uy + uz * uz + vx * vx + vy * vy + vz * vz;
-    flag[i] = (g[15 * npix + i] > REAL_C(0.5)) & !(cltex_abs(det) > REAL_C(1.01e-3) * scale);
-}
-
 /* Normal-map baking from an (h, w) height image, tangent space with +X right (u), +Y up
  * (v, towards row 0), +Z out: n = normalize(-sx su dh/du, -sy sv dh/dv, 1), RGB = (n + 1)/2,
  * su = strength * w and sv = strength * h turn texel differences into derivatives;
@@ -358,21 +343,6 @@ __kernel void normal_map(__global const float *hgt, int w, int h, float su, floa
         rgb[npix + o] = cg < 0.0f ? 0.0f : (cg > 1.0f ? 1.0f : cg);
         rgb[2 * npix + o] = cb > 1.0f ? 1.0f : cb;
     }
-}
-
-/* Interleaved (npix, CLTEX_CH) float32 to CLTEX_CH planes of npix reals at dst: the
- * device G-buffer is packed by this on first use (cltex.bump.device_gbuffer), 5-10x faster
- * than NumPy's strided copies. */
-#ifndef CLTEX_CH
-#define CLTEX_CH 3
-#endif
-__kernel void deinterleave(__global const float *src, int npix, int offset, __global real *dst)
-{
-    int i = get_global_id(0);
-    dst += offset;
-#pragma unroll
-    for (int c = 0; c < CLTEX_CH; ++c)
-        dst[c * npix + i] = (real)src[CLTEX_CH * i + c];
 }
 
 /* A plain copy, timed by bench/bump.py as this machine's attainable bandwidth. */

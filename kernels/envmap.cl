@@ -27,7 +27,7 @@
  *   CLTEX_SUPER    envmap_resample only: k x k subsamples per output texel
  *   CLTEX_DST_IDENTITY  envmap_resample to lat-long only: the "y_up" axes (no matrix)
  *   CLTEX_STORAGE  cube storage: 0 float32 planar (above), 1 half floats packed per texel
- *                  (ENV_W planes of words, see envmap.h), written by envmap_pack_*
+ *                  (ENV_W planes of words, see envmap.h), written by kernels/envmap_pack.cl
  */
 #include "envmap.h"
 
@@ -230,70 +230,6 @@ __kernel void envmap_remap(__global const envmap_texel *src, int n, __global con
 {
     int o = get_global_id(0);
     envmap_remap_texel(src, n, idx[o], wu[o], wv[o], o, count, out);
-}
-
-/* Device-side padding (and packing) of a cube: src is (C, 6, N, N) float32 planar; dst
- * the padded cube of the build's storage. envmap_pack_interior copies texel (i, j) of
- * face f to padded texel (i + 1, j + 1) (global size N x N x 6); envmap_pack_ring then
- * writes the listed padded texels from their sources. ent holds 8 ints per entry:
- *   d, s0, s1, s2, r0, r1, r2, flags
- * d the padded texel; s0..s2 its source texels (flat in (6, N, N)) and r0..r2 those of its
- * right neighbour (half storage with odd C: the pair's high half); the value is src[s0]
- * or, with flag bit 0 (bit 1 for r), the mean of the three (a ring corner). The list holds
- * the ring and, for half storage with odd C, column N - 1, whose right neighbour is on the
- * ring (the interior pass paired it with a clamped column). */
-CLTEX_INLINE void envmap_pack_store(__global uint *dst, int pplane, int d, const float *v,
-                                    float right)
-{
-#if CLTEX_STORAGE == 0
-    __global float *o = (__global float *)dst;
-#pragma unroll
-    for (int c = 0; c < ENV_C; ++c)
-        o[c * pplane + d] = v[c];
-#else
-    /* each conversion chained to the one before (+ 0 * ...): independent isomorphic
-     * conversions are paired by the SLP pass, which stops the loop vectoriser (4x slower) */
-    uint h[2 * ENV_W];
-    float link = 0.0f;
-#pragma unroll
-    for (int c = 0; c < 2 * ENV_W; ++c) {
-        h[c] = envmap_half_bits((c < ENV_C ? v[c] : right) + 0.0f * link);
-        link = (float)h[c];
-    }
-#pragma unroll
-    for (int k = 0; k < ENV_W; ++k)
-        dst[k * pplane + d] = h[2 * k] | (h[2 * k + 1] << 16);
-#endif
-}
-
-__kernel void envmap_pack_interior(__global const float *src, int n, __global uint *dst)
-{
-    int i = get_global_id(0), j = get_global_id(1), f = get_global_id(2);
-    int np2 = n + 2, plane = 6 * n * n;
-    int s = (f * n + j) * n + i;
-    int d = (f * np2 + j + 1) * np2 + i + 1;
-    float v[ENV_C];
-#pragma unroll
-    for (int c = 0; c < ENV_C; ++c)
-        v[c] = src[c * plane + s];
-    int sr = i + 1 < n ? s + 1 : s;                /* column N - 1: fixed by the ring pass */
-    envmap_pack_store(dst, 6 * np2 * np2, d, v, src[(ENV_C - 1) * plane + sr]);
-}
-
-__kernel void envmap_pack_ring(__global const float *src, int n, __global const int *ent,
-                               __global uint *dst)
-{
-    __global const int *q = ent + 8 * get_global_id(0);
-    int np2 = n + 2, plane = 6 * n * n, flags = q[7];
-    float v[ENV_C];
-#pragma unroll
-    for (int c = 0; c < ENV_C; ++c) {
-        __global const float *p = src + c * plane;
-        v[c] = (flags & 1) ? (p[q[1]] + p[q[2]] + p[q[3]]) / 3.0f : p[q[1]];
-    }
-    __global const float *p = src + (ENV_C - 1) * plane;
-    float right = (flags & 2) ? (p[q[4]] + p[q[5]] + p[q[6]]) / 3.0f : p[q[4]];
-    envmap_pack_store(dst, 6 * np2 * np2, q[0], v, right);
 }
 
 /* Bandwidth baseline for the benchmark: out[k] = in[k]. */
