@@ -144,3 +144,16 @@ def test_array_refusals():
             "a: expected finite values, got NaN or infinity")
     refused(lambda: checks.array("a", np.zeros(2, bool), kinds="f"),
             "a: expected a numeric array, got dtype bool")
+
+
+def test_array_edges():
+    """Boundaries mutation testing found unpinned: an empty array passes by default, exactly
+    ``min_size`` values pass, ``last`` is the last axis of a 3-d array, and a value float()
+    cannot read is shown as it is."""
+    empty = np.zeros(0)
+    assert checks.array("a", empty) is empty
+    assert checks.array("a", np.zeros(2), min_size=2).shape == (2,)
+    assert checks.array("a", np.zeros((2, 3, 4)), last=4).shape == (2, 3, 4)
+    refused(lambda: checks.array("a", np.zeros((2, 4, 3)), last=4),
+            "a: expected shape (..., 4), got shape (2, 4, 3)")
+    refused(lambda: checks.integer("n", [1]), "n: expected an integer, got [1]")
