@@ -101,7 +101,16 @@ def test_interrupted_bake_stops_reports_and_leaves_no_partial_file(tmp_path, sig
     assert waited < 20, f"stopping took {waited:.1f} s"
 
 
-def test_jobs_running_at_the_interrupt_write_nothing(tmp_path, monkeypatch):
+@pytest.fixture
+def python_sigint():
+    """Python's own Ctrl-C handler for the test, whatever this process inherited (a test run
+    started in the background, `cmd &` or some CI runners, inherits SIGINT ignored)."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
+def test_jobs_running_at_the_interrupt_write_nothing(tmp_path, monkeypatch, python_sigint):
     """In-process, two workers, the noise of each job replaced: the first sends SIGINT to
     the main thread and returns once the batch has stopped (its job goes on to encode and
     write); the second then writes a file itself through ``imageio.write_image``. No file
