@@ -189,6 +189,8 @@ class Runtime:
 
         spec = device or os.environ.get("CLTEX_DEVICE") or os.environ.get("PYOPENCL_CTX")
         self.device = _pick_device(spec)
+        if not _instances:
+            _quiet_builds()
         self.context = cl.Context([self.device])
         self.queue = cl.CommandQueue(self.context)
         self.fp64 = "cl_khr_fp64" in self.device.extensions
@@ -416,15 +418,10 @@ def cache_dir() -> str | None:
 # per build is not thread-safe, and parallel builds need that); with PYOPENCL_COMPILER_OUTPUT=1
 # pyopencl shows the logs themselves, which stay unfiltered.
 def _quiet_builds() -> None:
-    try:
-        import pyopencl as cl
-    except ImportError:
-        return
+    import pyopencl as cl     # called by the first Runtime: importing cltex stays lazy
+
     warnings.filterwarnings("ignore", message="Non-empty compiler output encountered",
                             category=cl.CompilerWarning)
-
-
-_quiet_builds()
 
 
 # First-compile message --------------------------------------------------------------------
