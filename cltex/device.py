@@ -12,7 +12,8 @@ calls and no others:
   uses them in place for ``CL_MEM_USE_HOST_PTR`` buffers instead of copying); results are
   recycled once dead. ``host_buffer`` wraps an array without a copy, ``read_back`` makes
   the array current after the kernels that wrote it, ``host_result`` does both for a new
-  result, ``map_for_write`` maps a device buffer for the host to fill.
+  result, ``map_for_write`` maps a device buffer for the host to fill (``Runtime.from_device``
+  copies a device buffer into a new host array).
 - ``scratch(rt)``: a pool of device buffers reused across calls (fresh buffers cost page
   faults on first touch).
 - ``check_memory(rt, name, what, nbytes, largest)``: a call whose buffers would not fit the
@@ -231,16 +232,6 @@ def map_for_write(rt: Runtime, buf, count: int, dtype):
     arr, _ = cl.enqueue_map_buffer(rt.queue, buf, cl.map_flags.WRITE_INVALIDATE_REGION, 0,
                                    (int(count),), dtype)
     return arr, lambda: arr.base.release(rt.queue)
-
-
-def to_host(rt: Runtime, buf, shape, dtype) -> np.ndarray:
-    """A new host array of ``shape`` and ``dtype`` copied from device buffer ``buf``."""
-    import pyopencl as cl
-
-    out = np.empty(shape, dtype)
-    if out.size:
-        cl.enqueue_copy(rt.queue, out, buf)
-    return out
 
 
 # Scratch buffers ---------------------------------------------------------------------
