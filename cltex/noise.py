@@ -15,6 +15,7 @@ fbm within (-1, 1), turbulence and ridged within [0, 1], marble [0, 1], wood [0,
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -25,6 +26,7 @@ from .permutation import permutation
 from .runtime import Runtime, resolve
 
 FRACTALS = ("fbm", "turbulence", "ridged")
+LATTICES = ("perlin", "hash")
 PATTERNS = FRACTALS + ("marble", "wood")
 # Per-pattern defaults of the fields left as None: one place, read by Noise and the CLI.
 PATTERN_DEFAULTS = {
@@ -57,7 +59,14 @@ class Noise:
     offset : (3,) float
         Added in noise space after the frequency (q = frequency x + offset).
     seed : int
-        0 is Perlin's published permutation; others shuffle it deterministically.
+        0 is Perlin's published permutation; others shuffle it deterministically (with
+        ``lattice="hash"``, the seed is hashed into the corners instead).
+    lattice : str
+        "perlin": Perlin's permutation table (seed 0 is his reference noise), which repeats
+        every 256 cells. "hash": the corner gradients come from an integer hash of the cell
+        (FastNoise2's primes) instead of table lookups, 2-3x faster on a CPU, repeating
+        every 2^32 cells; the same 12 gradients and the same statistics
+        (bench/RESULTS_noise_quality.md), but other values.
     period : int or (D,) ints or None
         Lattice cells per axis after which the noise repeats (needs integer lacunarity).
     normalize : bool
@@ -78,6 +87,7 @@ class Noise:
     frequency: float = 1.0
     offset: tuple = (0.0, 0.0, 0.0)
     seed: int = 0
+    lattice: str = "perlin"
     period: object = None
     normalize: bool = True
     ridge_offset: float = 1.0
@@ -86,6 +96,7 @@ class Noise:
 
     def __post_init__(self):
         choice("pattern", self.pattern, PATTERNS)
+        choice("lattice", self.lattice, LATTICES)
         for name, value in PATTERN_DEFAULTS.get(self.pattern, PATTERN_DEFAULTS["marble"]).items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
@@ -142,14 +153,18 @@ def _period_table(noise: Noise) -> np.ndarray:
     L = int(noise.lacunarity)
     rows = np.zeros((count, 8), dtype=np.int64)
     per = noise.period if noise.period is not None else (256, 256, 256)
+    # the hash lattice has no 256-cell repeat to fall back on (and without a period the
+    # kernel reads no period)
+    table = noise.lattice == "perlin" or noise.period is None
     for i in range(count):
         p_i = [int(p) * L ** i for p in per]
-        periods = [256 if p % 256 == 0 else p for p in p_i]
+        periods = [256 if table and p % 256 == 0 else p for p in p_i]
         rows[i, 0:3] = periods
-        rows[i, 4:7] = [255 if p == 256 else -1 for p in periods]
+        rows[i, 4:7] = [255 if table and p == 256 else -1 for p in periods]
         if i < count - 1 and max(periods) * max(L, 1) >= 2 ** 31:
+            hint = "a period that divides 256" if table else "a smaller period"
             raise fail("period", "lattice periods within int32 (use fewer octaves, an even "
-                       "lacunarity or a period that divides 256)",
+                       f"lacunarity or {hint})",
                        f"{noise.period} with lacunarity {L} over {noise.octaves} octaves")
     return rows.astype(np.int32)
 
@@ -208,8 +223,13 @@ def build_options(noise: Noise, dim: int, *, gradient: bool = False, dtype=np.fl
     opts = [f"-DCLTEX_DIM={dim}", f"-DCLTEX_FRACTAL={FRACTALS.index(fractal)}",
             f"-DCLTEX_PATTERN={max(PATTERNS.index(noise.pattern) - 2, 0)}",
             f"-DCLTEX_OCTAVE_COUNT={count}"]
-    if count <= (3 if dim == 2 else 1):   # measured: see CLTEX_SERIAL_CORNERS in perlin.h
+    lanes = noise_lanes(noise, dtype, runtime)
+    if lanes > 1:
+        opts[-1] = f"-DCLTEX_LANES={lanes}"     # the octave count is an argument then
+    elif count <= (3 if dim == 2 else 1):   # measured: see CLTEX_SERIAL_CORNERS in perlin.h
         opts.append("-DCLTEX_SERIAL_CORNERS")
+    if noise.lattice == "hash":
+        opts.append("-DCLTEX_HASH")
     if noise.period is not None:
         opts.append("-DCLTEX_PERIODIC")
     if not noise.integer_lacunarity:
@@ -225,6 +245,28 @@ def build_options(noise: Noise, dim: int, *, gradient: bool = False, dtype=np.fl
     return tuple(opts)
 
 
+def noise_lanes(noise: Noise, dtype=np.float32, runtime: Runtime | str | None = None) -> int:
+    """Points per work-item of the noise kernels (kernels/common.h's CLTEX_LANES).
+
+    16 (one AVX-512 register of float32 points) for the hash lattice on a CPU device; 1
+    elsewhere: on a GPU (a work-item is a lane already), in float64, and for Perlin's table,
+    whose lookups have no vector form in OpenCL C (PoCL's work-item loop vectoriser makes
+    gathers of them instead: measured faster; bench/RESULTS_noise.md). ``CLTEX_NOISE_LANES``
+    (1, 4, 8 or 16) overrides the choice for float32, for tests and measurements."""
+    if np.dtype(dtype).type is np.float64:
+        return 1
+    env = os.environ.get("CLTEX_NOISE_LANES", "").strip()
+    if env:
+        if env not in ("1", "4", "8", "16"):
+            raise fail("CLTEX_NOISE_LANES", "1, 4, 8 or 16", repr(env))
+        return int(env)
+    if noise.lattice != "hash":
+        return 1
+    import pyopencl as cl
+
+    return 16 if resolve(runtime).device.type & cl.device_type.CPU else 1
+
+
 class _Program:
     """The built kernels and uploaded tables for one (runtime, Noise, dim, gradient, dtype)."""
 
@@ -238,8 +280,10 @@ class _Program:
         count = octaves if count is None else min(count, octaves)
         self.options = build_options(noise, dim, gradient=gradient, dtype=dtype,
                                      band_limit=band_limit, count=count, runtime=rt)
-        self.perm = rt.cached(("permutation", noise.seed),
+        self.lanes = noise_lanes(noise, dtype, rt)
+        self.perm = rt.cached(("permutation", noise.seed if noise.lattice == "perlin" else 0),
                               lambda: rt.to_device(permutation(noise.seed)))
+        self.seed = np.int32(hash_seed(noise.seed) if noise.lattice == "hash" else 0)
         self.itab = rt.to_device(_period_table(noise))
         self.otab = rt.to_device(_octave_table(noise, self.real))
         R = self.real
@@ -251,7 +295,7 @@ class _Program:
                      R(noise.distortion), R(noise.frequency)]
 
     def params(self, out, grad, band):
-        return [self.perm, self.itab, self.otab, *self.tail, band, out, grad]
+        return [self.perm, self.seed, self.itab, self.otab, *self.tail, band, out, grad]
 
     def kernel(self, name):
         return self.rt.kernel(_KERNEL_FILE, name, self.options)
@@ -262,15 +306,23 @@ class _Program:
         PoCL's vectoriser), so axis 0 runs as a multiple of 16 plus an exact tail launch
         (``device.enqueue``)."""
         rt = self.rt
-        itemsize = np.dtype(self.real).itemsize
-        out = rt.empty(count * itemsize)
-        grad = rt.empty(count * self.dim * itemsize if self.gradient else 1)
+        vals, out, finish = device.host_result(rt, (count,), self.real)
+        if self.gradient:
+            grads, grad, finish_grad = device.host_result(rt, (count, self.dim), self.real)
+        else:
+            grad = rt.empty(4)
         band_buf = rt.to_device(band) if band is not None else rt.empty(4)
+        lanes = self.lanes
+        size = (-(-global_size[0] // lanes), *global_size[1:])   # a work-item per lanes
         device.enqueue(rt, self.kernel(name), (*args, *self.params(out, grad, band_buf)),
-                       global_size, 16)
-        values = rt.from_device(out, (count,), self.real)
-        grads = rt.from_device(grad, (count, self.dim), self.real) if self.gradient else None
-        return values, grads
+                       size, 16 if lanes == 1 else 4)
+        return finish(), finish_grad() if self.gradient else None
+
+
+def hash_seed(seed: int) -> int:
+    """The hash lattice's 32-bit seed (as int32) of a ``Noise.seed``: its two halves xored."""
+    s = (int(seed) ^ (int(seed) >> 32)) & 0xFFFFFFFF
+    return s - (1 << 32) if s >= 1 << 31 else s
 
 
 def _scalars(values, dtype, count):
@@ -306,13 +358,18 @@ def _check_reach(name: str, reach: float, noise: Noise) -> None:
                    f"for {what}", f"coordinates reaching {reach:.3g} cells")
 
 
-def _check_points(points) -> np.ndarray:
+def _check_points(points) -> tuple[np.ndarray, float]:
+    """(points as an array, max |coordinate|); one pass for the minimum and one for the
+    maximum, which also find a NaN or an infinity (they propagate through both)."""
     arr = array("points", points, ndim=2, kinds="fiu", finite=False)
     if arr.shape[1] not in (2, 3):
         raise fail("points", "shape (N, 2) or (N, 3)", f"shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not arr.size:
+        return arr, 0.0
+    lo, hi = float(arr.min()), float(arr.max())
+    if not (math.isfinite(lo) and math.isfinite(hi)):
         raise fail("points", "finite values", "NaN or infinity")
-    return arr
+    return arr, max(-lo, hi)
 
 
 def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np.float32,
@@ -340,7 +397,7 @@ def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np
     -------
     values : (N,) dtype, or (values, gradients) when ``gradient``.
     """
-    arr = _check_points(points)
+    arr, largest = _check_points(points)
     real = real_dtype(dtype)
     rt = resolve(runtime)
     n, dim = arr.shape
@@ -353,13 +410,16 @@ def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np
         vals, grads = np.zeros(0, real), np.zeros((0, dim), real)
         return (vals, grads) if gradient else vals
     offset = np.asarray(noise.offset[:dim], np.float64)
-    reach = float(np.abs(arr).max()) * noise.frequency + float(np.abs(offset).max())
+    reach = largest * noise.frequency + float(np.abs(offset).max())
     _check_reach("points", reach, noise)
     if real is np.float64 or arr.dtype != np.float64:
         pts = np.ascontiguousarray(arr, dtype=real)
         o_cell, o_frac = _split64(offset)
         f_hi, f_lo = _two_float(noise.frequency, real)
-        args = [rt.to_device(pts), np.int32(n), f_hi, f_lo,
+        # the caller's own memory where it can be (no copy on a CPU device): the call
+        # returns only once the kernel has finished with it
+        src = device.host_buffer(rt, pts) if pts.flags.writeable else rt.to_device(pts)
+        args = [src, np.int32(n), f_hi, f_lo,
                 *_scalars(o_cell, np.int32, 3), *_scalars(o_frac, real, 3)]
         vals, grads = prog.run("noise_points", (n,), args, n, band)
     else:

@@ -2,7 +2,9 @@
 
 Written from the published definitions, not from the kernels: Perlin's Java reference
 (hash chain A, AA, AB, B, BA, BB) for noise, and fractal sums evaluated directly as
-noise(L^i q) in float64, with no lattice/fraction splitting.
+noise(L^i q) in float64, with no lattice/fraction splitting. The hash lattice
+(``lattice="hash"``) replaces the table by h = ((s ^ X Px ^ Y Py ^ Z Pz) M mod 2^32) >> 28
+on cells mod 2^32 (or mod the period), s the 32-bit seed (``cltex.noise.hash_seed``).
 """
 
 from __future__ import annotations
@@ -29,12 +31,44 @@ def _lerp(t, a, b):
     return a + t * (b - a)
 
 
-def perlin3(x, y, z, seed: int = 0, period=None):
+HASH_PRIMES = (501125321, 1136930381, 1720413743)   # FastNoise2's, per axis
+HASH_MULTIPLIER = 0x27D4EB2D
+HASH_CELLS = 1 << 32                                  # the hash lattice repeats this often
+
+
+def hash_corner(s: int, X, Y, Z):
+    """The hash lattice's gradient index (0..15) of cells X, Y, Z (int64 arrays)."""
+    m = 0xFFFFFFFF
+    v = np.int64(s & m) ^ (X * HASH_PRIMES[0] & m) ^ (Y * HASH_PRIMES[1] & m) \
+        ^ (Z * HASH_PRIMES[2] & m)
+    return ((v * HASH_MULTIPLIER) & m) >> 28
+
+
+def _hash_perlin3(x, y, z, s: int, period):
+    fx, fy, fz = np.floor(x), np.floor(y), np.floor(z)
+    x, y, z = x - fx, y - fy, z - fz
+    P = np.broadcast_to(np.asarray(HASH_CELLS if period is None else period, np.int64), (3,))
+    c0 = [np.mod(f.astype(np.int64), Pi) for f, Pi in zip((fx, fy, fz), P)]
+    c1 = [(c + 1) % Pi for c, Pi in zip(c0, P)]
+    u, v, w = fade(x), fade(y), fade(z)
+
+    def n(i, j, k):
+        h = hash_corner(s, (c0, c1)[i][0], (c0, c1)[j][1], (c0, c1)[k][2])
+        return grad(h, x - i, y - j, z - k)
+    return _lerp(w, _lerp(v, _lerp(u, n(0, 0, 0), n(1, 0, 0)), _lerp(u, n(0, 1, 0), n(1, 1, 0))),
+                    _lerp(v, _lerp(u, n(0, 0, 1), n(1, 0, 1)), _lerp(u, n(0, 1, 1), n(1, 1, 1))))
+
+
+def perlin3(x, y, z, seed: int = 0, period=None, lattice: str = "perlin"):
     """Improved Noise at float64 points, Perlin's reference structure.
 
     period : int, (3,) ints or None
         Wrap lattice cells modulo ``period`` (per axis) before hashing.
+    lattice : "perlin" (the table) or "hash" (``hash_corner``, seed folded to 32 bits)
     """
+    if lattice == "hash":
+        s = (int(seed) ^ (int(seed) >> 32)) & 0xFFFFFFFF
+        return _hash_perlin3(*(np.asarray(a, np.float64) for a in (x, y, z)), s, period)
     p = permutation(seed).astype(np.int64)
     x = np.asarray(x, np.float64)
     y = np.asarray(y, np.float64)
@@ -71,15 +105,16 @@ def perlin3(x, y, z, seed: int = 0, period=None):
                           _lerp(u, grad(h011, x, y - 1, z - 1), grad(h111, x - 1, y - 1, z - 1))))
 
 
-def noise(points, seed: int = 0, period=None):
+def noise(points, seed: int = 0, period=None, lattice: str = "perlin"):
     """Improved Noise at (N, 2) or (N, 3) float64 points; 2D is 3D at z = 0."""
     q = np.asarray(points, np.float64)
     z = q[:, 2] if q.shape[1] == 3 else np.zeros(len(q))
-    return perlin3(q[:, 0], q[:, 1], z, seed, period)
+    return perlin3(q[:, 0], q[:, 1], z, seed, period, lattice)
 
 
 def fractal(points, *, fractal="fbm", octaves=8.0, lacunarity=2.0, gain=0.5, frequency=1.0,
-            offset=(0.0, 0.0, 0.0), seed=0, period=None, normalize=False, ridge_offset=1.0):
+            offset=(0.0, 0.0, 0.0), seed=0, period=None, normalize=False, ridge_offset=1.0,
+            lattice="perlin"):
     """Fractal sum at (N, D) points, all in float64, straight from the definition.
 
     q = frequency x + offset; octave i adds weight_i gain^i f(noise(lacunarity^i q)) with
@@ -97,7 +132,7 @@ def fractal(points, *, fractal="fbm", octaves=8.0, lacunarity=2.0, gain=0.5, fre
         weight = gain ** i * (1.0 if i < np.floor(octaves) else octaves - np.floor(octaves))
         scale = lacunarity ** i
         per = None if period is None else np.round(np.asarray(period, np.float64) * scale).astype(np.int64)
-        n = noise(q * scale, seed, per)
+        n = noise(q * scale, seed, per, lattice)
         if fractal == "fbm":
             f = n
         elif fractal == "turbulence":

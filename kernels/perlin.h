@@ -12,20 +12,32 @@
  * hashing exactly because p[i + 256] = p[i].
  * 2D noise is the 3D noise at z = 0 (Z0 = 0, fraction 0): fade(0) = 0 leaves only the
  * four z = 0 corners, so cltex_perlin2 evaluates those four and nothing else.
+ *
+ * Two lattices give h for a corner (X, Y, Z):
+ *   perlin (default)  h = p[p[p[X] + Y] + Z], X, Y, Z in [0, 255]: Perlin's table, a
+ *                     gather per lookup (14 per 3D corner set).
+ *   hash (CLTEX_HASH) h = ((seed ^ X Px ^ Y Py ^ Z Pz) * M) >> 28 in unsigned 32-bit
+ *                     arithmetic, X, Y, Z the cells mod 2^32 (the lattice repeats every
+ *                     2^32 cells, or with the period): no memory access at all. Px, Py, Pz, M are FastNoise2's primes
+ *                     (501125321, 1136930381, 1720413743, 0x27d4eb2d); the top four bits of
+ *                     the product, which depend on every bit of the cell, pick Perlin's
+ *                     gradient, so both lattices share grad() and its 12 directions.
+ * Every function takes CLTEX_LATTICE_PARAMS (the table and the seed) and works on realv /
+ * intv, so that one source gives the scalar kernels and the CLTEX_LANES-wide ones.
  */
 #ifndef CLTEX_PERLIN_H
 #define CLTEX_PERLIN_H
 
 #include "common.h"
 
-CLTEX_INLINE real cltex_fade(real t)
+CLTEX_INLINE realv cltex_fade(realv t)
 {
     return t * t * t * (t * (t * REAL_C(6.0) - REAL_C(15.0)) + REAL_C(10.0));
 }
 
-CLTEX_INLINE real cltex_dfade(real t)
+CLTEX_INLINE realv cltex_dfade(realv t)
 {
-    real s = t * (t - REAL_C(1.0));
+    realv s = t * (t - REAL_C(1.0));
     return REAL_C(30.0) * s * s;
 }
 
@@ -40,10 +52,16 @@ CLTEX_INLINE real cltex_dfade(real t)
  * LLVM 14 was measured to pair them anyway: 2D with 1-3 octaves, 3D with 1) the corner
  * hashes (CLTEX_HLINK) and grad's two selects (CLTEX_SERIAL) are chained too; that costs
  * about 25% at 8 octaves, so it is not the default. */
+#if CLTEX_LANES == 1
 #define CLTEX_LINK(a) (REAL_C(0.0) * (a))
 /* the same link, into an integer (a hash): (int)(0 * a) = 0 */
 #define CLTEX_ILINK(a) ((int)(REAL_C(0.0) * (a)))
-#ifdef CLTEX_SERIAL_CORNERS
+#else
+/* explicit lanes need no vectoriser, so nothing to keep apart */
+#define CLTEX_LINK(a) REAL_C(0.0)
+#define CLTEX_ILINK(a) 0
+#endif
+#if defined(CLTEX_SERIAL_CORNERS) && CLTEX_LANES == 1
 #define CLTEX_HLINK(a) ((int)(REAL_C(0.0) * (a)))
 #define CLTEX_SERIAL(expr, prev) ((expr) + REAL_C(0.0) * (prev))
 #else
@@ -51,61 +69,153 @@ CLTEX_INLINE real cltex_dfade(real t)
 #define CLTEX_SERIAL(expr, prev) (expr)
 #endif
 
-/* Perlin's grad(), written with selects so that it vectorises. */
-CLTEX_INLINE real cltex_grad(int h, real x, real y, real z)
+#define CLTEX_LATTICE_PARAMS __constant const int *p, int seed
+#define CLTEX_LATTICE_ARGS p, seed
+#ifdef CLTEX_HASH
+#define CLTEX_PRIME_X 501125321
+#define CLTEX_PRIME_Y 1136930381
+#define CLTEX_PRIME_Z 1720413743
+/* a corner's hash from the seed-xored, primed coordinates: h is its top nibble, which
+ * cltex_grad reads in place (bit 31 = h & 8, ..., bit 28 = h & 1) */
+CLTEX_INLINE intv cltex_hash(intv v)
+{
+    return CLTEX_AS_INT(CLTEX_AS_UINT(v) * 0x27d4eb2du);
+}
+/* c * prime in wrapping (unsigned) arithmetic; CLTEX_PRIMED1 that of the next cell c1,
+ * which is c + 1 (a multiply saved) except where a period wraps it */
+#define CLTEX_PRIMED(c, prime) CLTEX_AS_INT(CLTEX_AS_UINT(c) * (uint)(prime))
+#ifdef CLTEX_PERIODIC
+#define CLTEX_PRIMED1(c, c1, prime) CLTEX_PRIMED(c1, prime)
+#else
+#define CLTEX_PRIMED1(c, c1, prime) CLTEX_AS_INT(CLTEX_AS_UINT(c) * (uint)(prime) + (uint)(prime))
+#endif
+#else
+#if CLTEX_LANES == 1
+#define CLTEX_GATHER(p, i) ((p)[i])
+#else
+/* one table lookup per lane: OpenCL C has no gather */
+CLTEX_INLINE intv cltex_gather(__constant const int *p, intv i)
+{
+    intv r;
+    r.s0 = p[i.s0]; r.s1 = p[i.s1]; r.s2 = p[i.s2]; r.s3 = p[i.s3];
+#if CLTEX_LANES >= 8
+    r.s4 = p[i.s4]; r.s5 = p[i.s5]; r.s6 = p[i.s6]; r.s7 = p[i.s7];
+#endif
+#if CLTEX_LANES == 16
+    r.s8 = p[i.s8]; r.s9 = p[i.s9]; r.sa = p[i.sa]; r.sb = p[i.sb];
+    r.sc = p[i.sc]; r.sd = p[i.sd]; r.se = p[i.se]; r.sf = p[i.sf];
+#endif
+    return r;
+}
+#define CLTEX_GATHER(p, i) cltex_gather(p, i)
+#endif
+#endif
+
+/* Perlin's grad(), written with selects so that it vectorises. With the hash lattice, h
+ * is the whole hash and its top nibble the index: the same tests on the high bits
+ * (h < 8: bit 31 clear, h < 4: below 2^30 unsigned, h = 12 or 14: bits 31..28 = 11x0,
+ * sign bits h & 1 and h & 2 from bits 28 and 29). */
+#ifdef CLTEX_HASH
+CLTEX_INLINE realv cltex_grad(intv h, realv x, realv y, realv z)
+{
+    realv u = CLTEX_RCOND(h >= 0) ? x : y;
+    realv v = CLTEX_RCOND(CLTEX_AS_UINT(h) < 0x40000000u) ? y
+            : (CLTEX_RCOND((h & (int)0xD0000000u) == (int)0xC0000000u) ? x : z);
+    /* bit tests, not shifts: LLVM folds a shift of the hash's product into a second
+     * multiply (one vpmulld more per sign) */
+    return (CLTEX_RCOND((h & 0x10000000) != 0) ? -u : u)
+         + (CLTEX_RCOND((h & 0x20000000) != 0) ? -v : v);
+}
+#else
+CLTEX_INLINE realv cltex_grad(intv h, realv x, realv y, realv z)
 {
     h &= 15;
-    real u = h < 8 ? x : y;
-    real v = CLTEX_SERIAL(h < 4 ? y : ((h == 12 || h == 14) ? x : z), u);
+    realv u = CLTEX_RCOND(h < 8) ? x : y;
+    realv v = CLTEX_SERIAL(CLTEX_RCOND(h < 4) ? y : (CLTEX_RCOND((h & 13) == 12) ? x : z), u);
+#if CLTEX_LANES == 1
     /* the two signs are applied in different forms (select, multiply), so that LLVM's SLP
      * pass does not pair u and v into a <2 x float> (see CLTEX_LINK) */
     return ((h & 1) ? -u : u) + v * (real)(1 - (h & 2));
+#else
+    /* the signs as sign-bit flips: bit 0 to bit 31, bit 1 to bit 31 */
+    intv s1 = CLTEX_AS_INT(CLTEX_AS_UINT(h) << 31), s2 = CLTEX_AS_INT(CLTEX_AS_UINT(h & 2) << 30);
+    return CLTEX_AS_REAL(CLTEX_AS_BITS(u) ^ s1) + CLTEX_AS_REAL(CLTEX_AS_BITS(v) ^ s2);
+#endif
 }
+#endif
 
 /* The gradient vector G_h with grad(h, d) = dot(G_h, d), as scalars. */
-CLTEX_INLINE void cltex_grad_vec(int h, real *gx, real *gy, real *gz)
+CLTEX_INLINE void cltex_grad_vec(intv h, realv *gx, realv *gy, realv *gz)
 {
+#ifdef CLTEX_HASH
+    h = CLTEX_AS_INT(CLTEX_AS_UINT(h) >> 28);     /* the index: the top nibble */
+#else
     h &= 15;
-    real su = (h & 1) ? REAL_C(-1.0) : REAL_C(1.0);
-    real sv = (h & 2) ? REAL_C(-1.0) : REAL_C(1.0);
-    int vx = (h == 12 || h == 14);
-    int vy = h < 4;
-    *gx = (h < 8 ? su : REAL_C(0.0)) + (vx ? sv : REAL_C(0.0));
-    *gy = (h < 8 ? REAL_C(0.0) : su) + (vy ? sv : REAL_C(0.0));
-    *gz = (vx || vy) ? REAL_C(0.0) : sv;
+#endif
+    realv su = CLTEX_RCOND((h & 1) != 0) ? CLTEX_RV(REAL_C(-1.0)) : CLTEX_RV(REAL_C(1.0));
+    realv sv = CLTEX_RCOND((h & 2) != 0) ? CLTEX_RV(REAL_C(-1.0)) : CLTEX_RV(REAL_C(1.0));
+    intv vx = h == 12 || h == 14;
+    intv vy = h < 4;
+    realv zero = CLTEX_RV(REAL_C(0.0));
+    *gx = (CLTEX_RCOND(h < 8) ? su : zero) + (CLTEX_RCOND(vx) ? sv : zero);
+    *gy = (CLTEX_RCOND(h < 8) ? zero : su) + (CLTEX_RCOND(vy) ? sv : zero);
+    *gz = CLTEX_RCOND(vx || vy) ? zero : sv;
 }
 
 #define CLTEX_LERP(t, a, b) ((a) + (t) * ((b) - (a)))
 
+/* The corner hashes: CLTEX_CORNERS_XY sets AA, BA, AB, BB from the x and y cells (A = X0,
+ * B = X1 along x; the second letter Y0 or Y1), CLTEX_CORNER(ab, Z) gives corner (ab, Z)'s h. */
+#ifdef CLTEX_HASH
+#define CLTEX_CORNERS_XY                                                         \
+    intv xp0 = CLTEX_PRIMED(X0, CLTEX_PRIME_X) ^ seed;                           \
+    intv xp1 = CLTEX_PRIMED1(X0, X1, CLTEX_PRIME_X) ^ seed;                      \
+    intv yp0 = CLTEX_PRIMED(Y0, CLTEX_PRIME_Y);                                  \
+    intv yp1 = CLTEX_PRIMED1(Y0, Y1, CLTEX_PRIME_Y);                             \
+    intv AA = xp0 ^ yp0, AB = xp0 ^ yp1, BA = xp1 ^ yp0, BB = xp1 ^ yp1;
+#define CLTEX_CORNERS_Z intv zp0 = CLTEX_PRIMED(Z0, CLTEX_PRIME_Z);              \
+    intv zp1 = CLTEX_PRIMED1(Z0, Z1, CLTEX_PRIME_Z);
+#define CLTEX_CORNER(ab, zc) cltex_hash((ab) ^ zp##zc)
+#define CLTEX_CORNER2(ab) cltex_hash(ab)
+#else
+#define CLTEX_CORNERS_XY                                                         \
+    intv A = CLTEX_GATHER(p, X0), B = CLTEX_GATHER(p, X1);                       \
+    intv AA = CLTEX_GATHER(p, A + Y0), AB = CLTEX_GATHER(p, A + Y1);             \
+    intv BA = CLTEX_GATHER(p, B + Y0), BB = CLTEX_GATHER(p, B + Y1);
+#define CLTEX_CORNERS_Z intv zp0 = Z0, zp1 = Z1;
+#define CLTEX_CORNER(ab, zc) CLTEX_GATHER(p, (ab) + zp##zc)
+#define CLTEX_CORNER2(ab) CLTEX_GATHER(p, ab)
+#endif
 
-CLTEX_INLINE real cltex_perlin3(__constant const int *p, int X0, int X1, int Y0, int Y1,
-                                int Z0, int Z1, real x, real y, real z)
+CLTEX_INLINE realv cltex_perlin3(CLTEX_LATTICE_PARAMS, intv X0, intv X1, intv Y0, intv Y1,
+                                 intv Z0, intv Z1, realv x, realv y, realv z)
 {
-    real u = cltex_fade(x), v = cltex_fade(y), w = cltex_fade(z);
-    int AA = p[p[X0] + Y0], AB = p[p[X0] + Y1], BA = p[p[X1] + Y0], BB = p[p[X1] + Y1];
-    real x1 = x - REAL_C(1.0), y1 = y - REAL_C(1.0), z1 = z - REAL_C(1.0);
-    real n000 = cltex_grad(p[AA + Z0], x, y, z);
-    real n100 = cltex_grad(p[BA + Z0] | CLTEX_HLINK(n000), x1 + CLTEX_LINK(n000), y, z);
-    real n010 = cltex_grad(p[AB + Z0] | CLTEX_HLINK(n100), x + CLTEX_LINK(n100), y1, z);
-    real n110 = cltex_grad(p[BB + Z0] | CLTEX_HLINK(n010), x1 + CLTEX_LINK(n010), y1, z);
-    real n001 = cltex_grad(p[AA + Z1] | CLTEX_HLINK(n110), x + CLTEX_LINK(n110), y, z1);
-    real n101 = cltex_grad(p[BA + Z1] | CLTEX_HLINK(n001), x1 + CLTEX_LINK(n001), y, z1);
-    real n011 = cltex_grad(p[AB + Z1] | CLTEX_HLINK(n101), x + CLTEX_LINK(n101), y1, z1);
-    real n111 = cltex_grad(p[BB + Z1] | CLTEX_HLINK(n011), x1 + CLTEX_LINK(n011), y1, z1);
+    realv u = cltex_fade(x), v = cltex_fade(y), w = cltex_fade(z);
+    CLTEX_CORNERS_XY
+    CLTEX_CORNERS_Z
+    realv x1 = x - REAL_C(1.0), y1 = y - REAL_C(1.0), z1 = z - REAL_C(1.0);
+    realv n000 = cltex_grad(CLTEX_CORNER(AA, 0), x, y, z);
+    realv n100 = cltex_grad(CLTEX_CORNER(BA, 0) | CLTEX_HLINK(n000), x1 + CLTEX_LINK(n000), y, z);
+    realv n010 = cltex_grad(CLTEX_CORNER(AB, 0) | CLTEX_HLINK(n100), x + CLTEX_LINK(n100), y1, z);
+    realv n110 = cltex_grad(CLTEX_CORNER(BB, 0) | CLTEX_HLINK(n010), x1 + CLTEX_LINK(n010), y1, z);
+    realv n001 = cltex_grad(CLTEX_CORNER(AA, 1) | CLTEX_HLINK(n110), x + CLTEX_LINK(n110), y, z1);
+    realv n101 = cltex_grad(CLTEX_CORNER(BA, 1) | CLTEX_HLINK(n001), x1 + CLTEX_LINK(n001), y, z1);
+    realv n011 = cltex_grad(CLTEX_CORNER(AB, 1) | CLTEX_HLINK(n101), x + CLTEX_LINK(n101), y1, z1);
+    realv n111 = cltex_grad(CLTEX_CORNER(BB, 1) | CLTEX_HLINK(n011), x1 + CLTEX_LINK(n011), y1, z1);
     return CLTEX_LERP(w, CLTEX_LERP(v, CLTEX_LERP(u, n000, n100), CLTEX_LERP(u, n010, n110)),
                          CLTEX_LERP(v, CLTEX_LERP(u, n001, n101), CLTEX_LERP(u, n011, n111)));
 }
 
-CLTEX_INLINE real cltex_perlin2(__constant const int *p, int X0, int X1, int Y0, int Y1,
-                                real x, real y)
+CLTEX_INLINE realv cltex_perlin2(CLTEX_LATTICE_PARAMS, intv X0, intv X1, intv Y0, intv Y1,
+                                 realv x, realv y)
 {
-    real u = cltex_fade(x), v = cltex_fade(y);
-    int AA = p[p[X0] + Y0], AB = p[p[X0] + Y1], BA = p[p[X1] + Y0], BB = p[p[X1] + Y1];
-    real x1 = x - REAL_C(1.0), y1 = y - REAL_C(1.0), z = REAL_C(0.0);
-    real n00 = cltex_grad(p[AA], x, y, z);
-    real n10 = cltex_grad(p[BA] | CLTEX_HLINK(n00), x1 + CLTEX_LINK(n00), y, z);
-    real n01 = cltex_grad(p[AB] | CLTEX_HLINK(n10), x + CLTEX_LINK(n10), y1, z);
-    real n11 = cltex_grad(p[BB] | CLTEX_HLINK(n01), x1 + CLTEX_LINK(n01), y1, z);
+    realv u = cltex_fade(x), v = cltex_fade(y);
+    CLTEX_CORNERS_XY
+    realv x1 = x - REAL_C(1.0), y1 = y - REAL_C(1.0), z = CLTEX_RV(REAL_C(0.0));
+    realv n00 = cltex_grad(CLTEX_CORNER2(AA), x, y, z);
+    realv n10 = cltex_grad(CLTEX_CORNER2(BA) | CLTEX_HLINK(n00), x1 + CLTEX_LINK(n00), y, z);
+    realv n01 = cltex_grad(CLTEX_CORNER2(AB) | CLTEX_HLINK(n10), x + CLTEX_LINK(n10), y1, z);
+    realv n11 = cltex_grad(CLTEX_CORNER2(BB) | CLTEX_HLINK(n01), x1 + CLTEX_LINK(n01), y1, z);
     return CLTEX_LERP(v, CLTEX_LERP(u, n00, n10), CLTEX_LERP(u, n01, n11));
 }
 
@@ -121,17 +231,18 @@ CLTEX_INLINE real cltex_perlin2(__constant const int *p, int X0, int X1, int Y0,
 /* Value and gradient d/d(x, y, z) (through *dx, *dy, *dz) of the 3D noise.
  * With T the trilinear blend of corner values n_ijk = G_ijk . d_ijk:
  *   dn/dx = T(G.x) + fade'(x) dT/du, and likewise for y (v) and z (w). */
-CLTEX_INLINE real cltex_perlin3_grad(__constant const int *p, int X0, int X1, int Y0, int Y1,
-                                     int Z0, int Z1, real x, real y, real z,
-                                     real *dx, real *dy, real *dz)
+CLTEX_INLINE realv cltex_perlin3_grad(CLTEX_LATTICE_PARAMS, intv X0, intv X1, intv Y0, intv Y1,
+                                      intv Z0, intv Z1, realv x, realv y, realv z,
+                                      realv *dx, realv *dy, realv *dz)
 {
-    real u = cltex_fade(x), v = cltex_fade(y), w = cltex_fade(z);
-    int AA = p[p[X0] + Y0], AB = p[p[X0] + Y1], BA = p[p[X1] + Y0], BB = p[p[X1] + Y1];
-    real x1 = x - REAL_C(1.0), y1 = y - REAL_C(1.0), z1 = z - REAL_C(1.0);
-    real gx[8], gy[8], gz[8], n[8];
+    realv u = cltex_fade(x), v = cltex_fade(y), w = cltex_fade(z);
+    CLTEX_CORNERS_XY
+    CLTEX_CORNERS_Z
+    realv x1 = x - REAL_C(1.0), y1 = y - REAL_C(1.0), z1 = z - REAL_C(1.0);
+    realv gx[8], gy[8], gz[8], n[8];
     /* corner k = i + 2 j + 4 l for the corner (X_i, Y_j, Z_l) */
-    int h[8] = { p[AA + Z0], p[BA + Z0], p[AB + Z0], p[BB + Z0],
-                 p[AA + Z1], p[BA + Z1], p[AB + Z1], p[BB + Z1] };
+    intv h[8] = { CLTEX_CORNER(AA, 0), CLTEX_CORNER(BA, 0), CLTEX_CORNER(AB, 0), CLTEX_CORNER(BB, 0),
+                  CLTEX_CORNER(AA, 1), CLTEX_CORNER(BA, 1), CLTEX_CORNER(AB, 1), CLTEX_CORNER(BB, 1) };
 #pragma unroll
     for (int k = 0; k < 8; ++k) {
 #ifdef CLTEX_GRAD_CHAIN
@@ -143,13 +254,13 @@ CLTEX_INLINE real cltex_perlin3_grad(__constant const int *p, int X0, int X1, in
 #endif
         n[k] = gx[k] * ((k & 1) ? x1 : x) + gy[k] * ((k & 2) ? y1 : y) + gz[k] * ((k & 4) ? z1 : z);
     }
-    real a0 = CLTEX_LERP(u, n[0], n[1]), a1 = CLTEX_LERP(u, n[2], n[3]);
-    real a2 = CLTEX_LERP(u, n[4], n[5]), a3 = CLTEX_LERP(u, n[6], n[7]);
-    real b0 = CLTEX_LERP(v, a0, a1), b1 = CLTEX_LERP(v, a2, a3);
+    realv a0 = CLTEX_LERP(u, n[0], n[1]), a1 = CLTEX_LERP(u, n[2], n[3]);
+    realv a2 = CLTEX_LERP(u, n[4], n[5]), a3 = CLTEX_LERP(u, n[6], n[7]);
+    realv b0 = CLTEX_LERP(v, a0, a1), b1 = CLTEX_LERP(v, a2, a3);
 #define CLTEX_TRI(g) CLTEX_LERP(w, CLTEX_LERP(v, CLTEX_LERP(u, g[0], g[1]), CLTEX_LERP(u, g[2], g[3])), \
                                    CLTEX_LERP(v, CLTEX_LERP(u, g[4], g[5]), CLTEX_LERP(u, g[6], g[7])))
-    real dTdu = CLTEX_LERP(w, CLTEX_LERP(v, n[1] - n[0], n[3] - n[2]),
-                              CLTEX_LERP(v, n[5] - n[4], n[7] - n[6]));
+    realv dTdu = CLTEX_LERP(w, CLTEX_LERP(v, n[1] - n[0], n[3] - n[2]),
+                               CLTEX_LERP(v, n[5] - n[4], n[7] - n[6]));
     *dx = CLTEX_TRI(gx) + cltex_dfade(x) * dTdu;
     *dy = CLTEX_TRI(gy) + cltex_dfade(y) * CLTEX_LERP(w, a1 - a0, a3 - a2);
     *dz = CLTEX_TRI(gz) + cltex_dfade(z) * (b1 - b0);
