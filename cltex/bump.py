@@ -39,7 +39,7 @@ import numpy as np
 from . import device
 from .bump_height import (DEFAULT_STRENGTH, FILTERS, GREENS, SCHEMES, WRAPS, NoiseHeight,
                           UVHeight, build_options, channel_signs, check_bump_options,
-                          check_height, load_height)
+                          check_height, check_slope, check_span, height_array, load_height)
 from .bump_reference import (angle_deg, derivatives_reference, displaced_sphere_normal,
                              normal_map_reference, perturb_reference, sample,
                              sphere_test_height, wrap_index)
@@ -72,6 +72,7 @@ __all__ = [
 
 _FILE = "bump.cl"
 GBUFFER_CACHE_ENTRIES = device.CACHE_ENTRIES   # one identity cache for all kinds now
+GROUP_NM = 16            # work-items per group of the normal-map kernel (along a row)
 
 
 def launch(rt: Runtime, kern, n0: int, n1: int = 1, group: int = 16) -> None:
@@ -195,7 +196,7 @@ def run_bump_pass(rt: Runtime, gbuffer: GBuffer, dg: DeviceGBuffer, height, kern
 # Normal-map baking -----------------------------------------------------------------------
 def normal_map(height, *, scheme: str = "central", strength: float = DEFAULT_STRENGTH,
                wrap: str = "repeat", green: str = "opengl", invert_x: bool = False,
-               invert_y: bool = False, pixels_per_item: int = 1,
+               invert_y: bool = False, pixels_per_item: int = 16,
                runtime: Runtime | str | None = None) -> np.ndarray:
     """Tangent-space normal map of an (H, W) height image: (H, W, 3) float32 RGB in [0, 1].
 
@@ -204,8 +205,9 @@ def normal_map(height, *, scheme: str = "central", strength: float = DEFAULT_STR
     ``strength`` in world units per unit of height over a texture one unit across (GIMP's
     per-texel "scale" k is strength = k / W). ``green="directx"`` flips +Y (DirectX,
     Unreal); ``invert_x`` / ``invert_y`` flip a channel on top. A flat height gives
-    (0.5, 0.5, 1). The result is an (H, W, 3) view of planar (3, H, W) storage (the
-    kernel writes planes: faster); ``np.ascontiguousarray`` it if interleaved is needed.
+    (0.5, 0.5, 1). The result is C-contiguous (the kernel writes interleaved RGB, in
+    vectors of ``pixels_per_item`` pixels: 1, 2, 4, 8, 16 or 32 along a row; the results
+    do not depend on it).
     """
     choice("scheme", scheme, SCHEMES[:-1])
     choice("wrap", wrap, WRAPS)
@@ -218,28 +220,61 @@ def normal_map(height, *, scheme: str = "central", strength: float = DEFAULT_STR
     if len(hw) == 2:
         device.check_memory(rt, "height", f"a {hw[1]} x {hw[0]} normal map",
                             16 * hw[0] * hw[1], 12 * hw[0] * hw[1])
-    src, tex = texture_buffer(rt, height, strength)     # checked; no host copies in or out
+    if isinstance(height, np.ndarray) and device.read_only(height):
+        src, tex = texture_buffer(rt, height, strength)   # checked once, uploaded once
+        checked = True
+    else:
+        # no host copies in or out: a writable float32 array is wrapped as it is, and its
+        # values are checked from the min and max the kernel gives back (2 fewer passes)
+        tex, checked = height_array(height), False
+        check_slope(strength, 0.0, max(tex.shape))       # |strength| x texels; span later
+        src = rt.to_device(tex) if not tex.flags.writeable else device.host_buffer(rt, tex)
     H, W = tex.shape
-    arr, out, finish = host_result(rt, (3, H, W), np.float32)
-    run_normal_map(rt, src, out, W, H, scheme, wrap, sx * strength * W, sy * strength * H,
-                   pixels_per_item)
-    return np.moveaxis(finish(), 0, -1)
+    arr, out, finish = host_result(rt, (H, W, 3), np.float32)
+    span = run_normal_map(rt, src, out, W, H, scheme, wrap, sx * strength * W,
+                          sy * strength * H, pixels_per_item)
+    if not checked:                    # the columns no vector kernel saw: on the host
+        rest = tex[:, W // pixels_per_item * pixels_per_item if span else 0:]
+        lo, hi = (rest.min(), rest.max()) if rest.size else (np.inf, -np.inf)
+    finish()                           # the queue drained: nothing writes arr any more
+    if not checked:
+        if span:
+            vlo, vhi = span()
+            lo, hi = np.minimum(lo, vlo), np.maximum(hi, vhi)     # NaN propagates
+        check_slope(strength, check_span(lo, hi), max(H, W))
+    return arr
 
 
 def run_normal_map(rt, src, out, W, H, scheme, wrap, su, sv, pix=16):
     """Enqueue the normal-map kernel on device buffers (used by ``normal_map`` and the
-    bench): ``src`` the (H, W) float32 height, ``out`` the (3, H, W) float32 result, ``su``
-    and ``sv`` the signed slope scales (sx s W, sy s H), ``pix`` pixels per work-item
-    along a row (the last W % pix columns run one per item)."""
-    main = W // pix
+    bench): ``src`` the (H, W) float32 height, ``out`` the (H, W, 3) float32 result
+    (interleaved RGB), ``su`` and ``sv`` the signed slope scales (sx s W, sy s H), ``pix``
+    pixels per work-item along a row (the last W % pix columns run one per item).
+
+    Returns a function giving the least and greatest height of columns 0 .. W // pix pix - 1
+    (NaN if one of them is NaN or infinite; the queue drained), from the values the
+    vector kernel writes per work-item; None where no vector kernel ran (pix 1, W < pix)."""
+    main = W // pix if pix > 1 else 0
     head = (src, np.int32(W), np.int32(H), np.float32(su), np.float32(sv))
+    span = None
     if main:
         kern = rt.kernel(_FILE, "normal_map", build_options(scheme, wrap=wrap, pix=pix))
-        device.enqueue(rt, kern, (*head, np.int32(0), out), (main, H))
+        parts, pbuf, pfinish = host_result(rt, (H * main, 2), np.float32)
+        device.enqueue(rt, kern, (*head, np.int32(0), out, pbuf), (main, H), _group(main))
+
+        def span():
+            pfinish()
+            return parts[:, 0].min(), parts[:, 1].max()
     if W > main * pix:                 # the last W % pix columns: one pixel per item
         tail = rt.kernel(_FILE, "normal_map", build_options(scheme, wrap=wrap, pix=1))
         rest = W - main * pix
         device.enqueue(rt, tail, (*head, np.int32(main * pix), out), (rest, H), group=rest)
+    return span
+
+
+def _group(items: int) -> int:
+    """Local size along a row of ``items`` work-items of the normal-map kernel."""
+    return GROUP_NM if items >= GROUP_NM else items
 
 
 def normal_map_file(in_path, out_path, *, bits: int = 8, **options) -> Path:

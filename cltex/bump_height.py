@@ -74,15 +74,28 @@ def check_height_span(height, name: str = "height") -> tuple[np.ndarray, float]:
     """``height`` as a contiguous (H, W) float32 array, and its range max - min (float).
     InputError if it is not 2D and numeric, or holds NaN, infinity or values beyond
     float32 (checked after the cast, from the min and max: one pass each, no temporaries)."""
+    tex = height_array(height, name)
+    return tex, check_span(tex.min(), tex.max(), name)
+
+
+def height_array(height, name: str = "height") -> np.ndarray:
+    """``height`` as a contiguous (H, W) float32 array, its values not checked yet
+    (``check_span`` does that from their min and max): InputError if it is not 2D and
+    numeric, or has 2**31 texels or more. Values beyond float32 become infinities."""
     arr = array(name, height, ndim=2, kinds="fiub", min_size=1, finite=False)
     if arr.size >= 2 ** 31:
         raise fail(name, "fewer than 2**31 texels", f"shape {arr.shape}")
     with np.errstate(over="ignore", invalid="ignore"):
-        tex = np.ascontiguousarray(arr, np.float32)
-    lo, hi = float(tex.min()), float(tex.max())
+        return np.ascontiguousarray(arr, np.float32)
+
+
+def check_span(lo, hi, name: str = "height") -> float:
+    """The range hi - lo of a height whose least and greatest values are ``lo`` and ``hi``
+    (NaN where a value is NaN): InputError unless both are finite."""
+    lo, hi = float(lo), float(hi)
     if not (np.isfinite(lo) and np.isfinite(hi)):
         raise fail(name, "finite float32 values", "NaN, infinity or a value beyond 3.4e38")
-    return tex, hi - lo
+    return hi - lo
 
 
 def check_height(height, name: str = "height") -> np.ndarray:

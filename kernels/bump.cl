@@ -295,55 +295,235 @@ __kernel void bump_normals_fix(__global const real *g, __global const real *hd, 
  * (v, towards row 0), +Z out: n = normalize(-sx su dh/du, -sy sv dh/dv, 1), RGB = (n + 1)/2,
  * su = strength * w and sv = strength * h turn texel differences into derivatives;
  * sx, sy = +-1 carry invert-X and the DirectX / invert-Y green flips.
- * Work item (j, r): row r, columns CLTEX_PIX j .. CLTEX_PIX j + CLTEX_PIX - 1 (the host
- * covers the last partial group with a launch at CLTEX_PIX = 1). Output: planar R, G, B
- * (interleaved RGB stores measured 28% of copy bandwidth, planar ones more). */
+ * Work item (j, r): row r, columns col0 + CLTEX_PIX j .. col0 + CLTEX_PIX j + CLTEX_PIX - 1
+ * (the host covers the last W % CLTEX_PIX columns with a launch at CLTEX_PIX = 1).
+ * Output: interleaved RGB, (h, w, 3) floats, as NumPy wants it.
+ *
+ * Written in explicit vectors, not left to PoCL's work-item-loop vectoriser: that one
+ * turns the three stride-3 stores of a pixel into scalar stores (interleaved output
+ * measured half the speed of planar). Here a work item computes CLTEX_NV = min(CLTEX_PIX,
+ * 16) pixels as one floatN (16 x 32 bits: one AVX-512 register), CLTEX_PIX / CLTEX_NV
+ * times, from unaligned vector loads of the row and its shifts by one column (the first
+ * and last run of a row shift the wrapped edge texel in), and writes 3 N floats as three
+ * vstoreN of R, G, B interleaved by two shuffles each. Lane for lane it is the same
+ * arithmetic as the one-pixel path (CLTEX_PIX = 1), so the results are identical. */
 #ifndef CLTEX_PIX
 #define CLTEX_PIX 1
 #endif
+#define CLTEX_CAT_(a, b) a##b
+#define CLTEX_CAT(a, b) CLTEX_CAT_(a, b)
+
+/* clamps to [0, 1] (rounding reaches 1 + 1e-7, and -2e-8); NaN passes as before */
+#define CLTEX_UNIT(v, T) ((v) < 0.0f ? (T)(0.0f) : ((v) > 1.0f ? (T)(1.0f) : (v)))
+#define CLTEX_UNIT1(v, T) ((v) > 1.0f ? (T)(1.0f) : (v))
+
+#if CLTEX_PIX == 1
 __kernel void normal_map(__global const float *hgt, int w, int h, float su, float sv,
                          int col0, __global float *rgb)
 {
     int r = get_global_id(1);
-    int rc = r * w, npix = w * h;
+    int rc = r * w;
     int rn = (r > 0 ? r - 1 : cltex_wrap(-1, h)) * w;
     int rs = (r + 1 < h ? r + 1 : cltex_wrap(h, h)) * w;   /* north is up */
-    int base = col0 + CLTEX_PIX * get_global_id(0);
-#if CLTEX_PIX > 1
-#pragma unroll
-#endif
-    for (int k = 0; k < CLTEX_PIX; ++k) {
-        int c = base + k;
-        int cw = c > 0 ? c - 1 : cltex_wrap(-1, w), ce = c + 1 < w ? c + 1 : cltex_wrap(w, w);
+    int c = col0 + get_global_id(0);
+    int cw = c > 0 ? c - 1 : cltex_wrap(-1, w), ce = c + 1 < w ? c + 1 : cltex_wrap(w, w);
 #if CLTEX_SCHEME == 0
-        float dx = hgt[rc + c] - hgt[rc + cw];
-        float dy = hgt[rc + c] - hgt[rs + c];
+    float dx = hgt[rc + c] - hgt[rc + cw];
+    float dy = hgt[rc + c] - hgt[rs + c];
 #elif CLTEX_SCHEME == 1
-        float dx = hgt[rc + ce] - hgt[rc + c];
-        float dy = hgt[rn + c] - hgt[rc + c];
+    float dx = hgt[rc + ce] - hgt[rc + c];
+    float dy = hgt[rn + c] - hgt[rc + c];
 #elif CLTEX_SCHEME == 2
-        float dx = 0.5f * (hgt[rc + ce] - hgt[rc + cw]);
-        float dy = 0.5f * (hgt[rn + c] - hgt[rs + c]);
+    float dx = 0.5f * (hgt[rc + ce] - hgt[rc + cw]);
+    float dy = 0.5f * (hgt[rn + c] - hgt[rs + c]);
+#else
+#if CLTEX_SCHEME == 3
+    const float wc = 0.25f, we = 0.125f;
+#else
+    const float wc = 0.3125f, we = 0.09375f;
+#endif
+    float ne = hgt[rn + ce], nw = hgt[rn + cw], se = hgt[rs + ce], sw = hgt[rs + cw];
+    float dx = wc * (hgt[rc + ce] - hgt[rc + cw]) + we * ((ne - nw) + (se - sw));
+    float dy = wc * (hgt[rn + c] - hgt[rs + c]) + we * ((ne - se) + (nw - sw));
+#endif
+    float x = -su * dx, y = -sv * dy;
+    float k2 = cltex_rsqrt(x * x + y * y + 1.0f);
+    float cr = 0.5f + 0.5f * x * k2, cg = 0.5f + 0.5f * y * k2, cb = 0.5f + 0.5f * k2;
+    int o = 3 * (rc + c);
+    rgb[o] = CLTEX_UNIT(cr, float);
+    rgb[o + 1] = CLTEX_UNIT(cg, float);
+    rgb[o + 2] = CLTEX_UNIT1(cb, float);
+}
+
+#else
+#if CLTEX_PIX < 16
+#define CLTEX_NV CLTEX_PIX
+#else
+#define CLTEX_NV 16
+#endif
+typedef CLTEX_CAT(float, CLTEX_NV) cltex_fv;
+typedef CLTEX_CAT(int, CLTEX_NV) cltex_iv;
+/* Unaligned vector loads and stores: PoCL's vloadN / vstoreN are out-of-line calls (one
+ * per 16 pixels cost more than the arithmetic), a vector type of 4-byte alignment is a
+ * plain (v)movups. Other compilers get vloadN / vstoreN. */
+#ifdef __clang__
+typedef float cltex_fvu __attribute__((ext_vector_type(CLTEX_NV), aligned(4)));
+#define CLTEX_VLOAD(i, p) (*(__global const cltex_fvu *)((p) + (i) * CLTEX_NV))
+#define CLTEX_VSTORE(v, i, p) (*(__global cltex_fvu *)((p) + (i) * CLTEX_NV) = (v))
+#else
+#define CLTEX_VLOAD CLTEX_CAT(vload, CLTEX_NV)
+#define CLTEX_VSTORE CLTEX_CAT(vstore, CLTEX_NV)
+#endif
+#define CLTEX_SHUF(a, b, m) __builtin_shufflevector(a, b, CLTEX_CAT(m, CLTEX_NV))
+
+/* Shuffle masks, N lanes: [x, v0 .. v(N-2)] (SHL), [v1 .. v(N-1), x] (SHR), and output
+ * chunk m of R, G, B interleaved: RGm takes R and G into their lanes, Bm adds B. */
+#define CLTEX_SHL_2 0, 2
+#define CLTEX_SHR_2 1, 2
+#define CLTEX_RG0_2 0, 2
+#define CLTEX_B0_2 0, 1
+#define CLTEX_RG1_2 -1, 1
+#define CLTEX_B1_2 2, 1
+#define CLTEX_RG2_2 3, -1
+#define CLTEX_B2_2 0, 3
+#define CLTEX_SHL_4 0, 4, 5, 6
+#define CLTEX_SHR_4 1, 2, 3, 4
+#define CLTEX_RG0_4 0, 4, -1, 1
+#define CLTEX_B0_4 0, 1, 4, 3
+#define CLTEX_RG1_4 5, -1, 2, 6
+#define CLTEX_B1_4 0, 5, 2, 3
+#define CLTEX_RG2_4 -1, 3, 7, -1
+#define CLTEX_B2_4 6, 1, 2, 7
+#define CLTEX_SHL_8 0, 8, 9, 10, 11, 12, 13, 14
+#define CLTEX_SHR_8 1, 2, 3, 4, 5, 6, 7, 8
+#define CLTEX_RG0_8 0, 8, -1, 1, 9, -1, 2, 10
+#define CLTEX_B0_8 0, 1, 8, 3, 4, 9, 6, 7
+#define CLTEX_RG1_8 -1, 3, 11, -1, 4, 12, -1, 5
+#define CLTEX_B1_8 10, 1, 2, 11, 4, 5, 12, 7
+#define CLTEX_RG2_8 13, -1, 6, 14, -1, 7, 15, -1
+#define CLTEX_B2_8 0, 13, 2, 3, 14, 5, 6, 15
+#define CLTEX_SHL_16 0, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29, 30
+#define CLTEX_SHR_16 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16
+#define CLTEX_RG0_16 0, 16, -1, 1, 17, -1, 2, 18, -1, 3, 19, -1, 4, 20, -1, 5
+#define CLTEX_B0_16 0, 1, 16, 3, 4, 17, 6, 7, 18, 9, 10, 19, 12, 13, 20, 15
+#define CLTEX_RG1_16 21, -1, 6, 22, -1, 7, 23, -1, 8, 24, -1, 9, 25, -1, 10, 26
+#define CLTEX_B1_16 0, 21, 2, 3, 22, 5, 6, 23, 8, 9, 24, 11, 12, 25, 14, 15
+#define CLTEX_RG2_16 -1, 11, 27, -1, 12, 28, -1, 13, 29, -1, 14, 30, -1, 15, 31, -1
+#define CLTEX_B2_16 26, 1, 2, 27, 4, 5, 28, 7, 8, 29, 10, 11, 30, 13, 14, 31
+
+/* 1 / sqrt(x) lane by lane, cltex_rsqrt's steps exactly (no call) */
+CLTEX_INLINE cltex_fv cltex_rsqrt_v(cltex_fv x)
+{
+    cltex_fv y = CLTEX_CAT(as_float, CLTEX_NV)((cltex_iv)(0x5f375a86) - (CLTEX_CAT(as_int, CLTEX_NV)(x) >> 1));
+    cltex_fv hx = 0.5f * x;
+    y = y * (1.5f - hx * y * y);
+    y = y * (1.5f - hx * y * y);
+    return y * (1.5f - hx * y * y);
+}
+
+/* The N texels of row p from column c, and the row shifted by one column each way
+ * (*l[k] = column c + k - 1, *e[k] = c + k + 1), edge texels wrapped */
+CLTEX_INLINE void cltex_row3(__global const float *p, int c, int w, cltex_fv *l, cltex_fv *m,
+                             cltex_fv *e)
+{
+    cltex_fv v = CLTEX_VLOAD(0, p + c);
+    *m = v;
+    *l = c > 0 ? CLTEX_VLOAD(0, p + c - 1)
+               : CLTEX_SHUF((cltex_fv)(p[cltex_wrap(-1, w)]), v, CLTEX_SHL_);
+    *e = c + CLTEX_NV < w ? CLTEX_VLOAD(0, p + c + 1)
+                          : CLTEX_SHUF(v, (cltex_fv)(p[cltex_wrap(w, w)]), CLTEX_SHR_);
+}
+
+/* The smaller (*lo) and larger (*hi) of a and b, lane by lane; a NaN in b is dropped (the
+ * caller carries NaN and infinity in a sum of b * 0 instead) */
+#define CLTEX_MINMAX(T, a, b, lo_, hi_) T lo_ = (b) < (a) ? (b) : (a), hi_ = (b) > (a) ? (b) : (a)
+
+/* The vector kernel also writes span[2 i], span[2 i + 1] = the least and the greatest height
+ * of its pixels, i = r (w / CLTEX_PIX) + j, the greatest plus 0 x every height (NaN if any
+ * height is NaN or infinite): the host checks the heights from these (one pass over them,
+ * not two more). */
+__kernel void normal_map(__global const float *hgt, int w, int h, float su, float sv,
+                         int col0, __global float *rgb, __global float *span)
+{
+    int r = get_global_id(1);
+    int rc = r * w;
+    int rn = (r > 0 ? r - 1 : cltex_wrap(-1, h)) * w;
+    int rs = (r + 1 < h ? r + 1 : cltex_wrap(h, h)) * w;   /* north is up */
+    cltex_fv lo, hi, z;
+    for (int k = 0; k < CLTEX_PIX / CLTEX_NV; ++k) {
+        int c = col0 + CLTEX_PIX * (int)get_global_id(0) + CLTEX_NV * k;
+        cltex_fv cw, cc, ce, nw, nc, ne, sw, sc, se;
+        cltex_row3(hgt + rc, c, w, &cw, &cc, &ce);
+        if (k == 0) {
+            lo = cc;
+            hi = cc;
+            z = 0.0f * cc;
+        } else {
+            lo = cc < lo ? cc : lo;
+            hi = cc > hi ? cc : hi;
+            z += 0.0f * cc;
+        }
+#if CLTEX_SCHEME >= 3
+        cltex_row3(hgt + rn, c, w, &nw, &nc, &ne);
+        cltex_row3(hgt + rs, c, w, &sw, &sc, &se);
+#else
+        nc = CLTEX_VLOAD(0, hgt + rn + c);
+        sc = CLTEX_VLOAD(0, hgt + rs + c);
+#endif
+#if CLTEX_SCHEME == 0
+        cltex_fv dx = cc - cw;
+        cltex_fv dy = cc - sc;
+#elif CLTEX_SCHEME == 1
+        cltex_fv dx = ce - cc;
+        cltex_fv dy = nc - cc;
+#elif CLTEX_SCHEME == 2
+        cltex_fv dx = 0.5f * (ce - cw);
+        cltex_fv dy = 0.5f * (nc - sc);
 #else
 #if CLTEX_SCHEME == 3
         const float wc = 0.25f, we = 0.125f;
 #else
         const float wc = 0.3125f, we = 0.09375f;
 #endif
-        float ne = hgt[rn + ce], nw = hgt[rn + cw], se = hgt[rs + ce], sw = hgt[rs + cw];
-        float dx = wc * (hgt[rc + ce] - hgt[rc + cw]) + we * ((ne - nw) + (se - sw));
-        float dy = wc * (hgt[rn + c] - hgt[rs + c]) + we * ((ne - se) + (nw - sw));
+        cltex_fv dx = wc * (ce - cw) + we * ((ne - nw) + (se - sw));
+        cltex_fv dy = wc * (nc - sc) + we * ((ne - se) + (nw - sw));
 #endif
-        float x = -su * dx, y = -sv * dy;
-        float k2 = cltex_rsqrt(x * x + y * y + 1.0f);
-        int o = rc + c;
-        /* planar: R, G, B planes of w h; clamped to [0, 1] (rounding reaches 1 + 1e-7) */
-        float cr = 0.5f + 0.5f * x * k2, cg = 0.5f + 0.5f * y * k2, cb = 0.5f + 0.5f * k2;
-        rgb[o] = cr < 0.0f ? 0.0f : (cr > 1.0f ? 1.0f : cr);
-        rgb[npix + o] = cg < 0.0f ? 0.0f : (cg > 1.0f ? 1.0f : cg);
-        rgb[2 * npix + o] = cb > 1.0f ? 1.0f : cb;
+        cltex_fv x = -su * dx, y = -sv * dy;
+        cltex_fv k2 = cltex_rsqrt_v(x * x + y * y + 1.0f);
+        cltex_fv cr = 0.5f + 0.5f * x * k2, cg = 0.5f + 0.5f * y * k2, cb = 0.5f + 0.5f * k2;
+        cr = CLTEX_UNIT(cr, cltex_fv);
+        cg = CLTEX_UNIT(cg, cltex_fv);
+        cb = CLTEX_UNIT1(cb, cltex_fv);
+        __global float *o = rgb + 3 * (rc + c);
+        CLTEX_VSTORE(CLTEX_SHUF(CLTEX_SHUF(cr, cg, CLTEX_RG0_), cb, CLTEX_B0_), 0, o);
+        CLTEX_VSTORE(CLTEX_SHUF(CLTEX_SHUF(cr, cg, CLTEX_RG1_), cb, CLTEX_B1_), 1, o);
+        CLTEX_VSTORE(CLTEX_SHUF(CLTEX_SHUF(cr, cg, CLTEX_RG2_), cb, CLTEX_B2_), 2, o);
     }
+    /* lanes halved down to one */
+#if CLTEX_NV == 16
+    CLTEX_MINMAX(float8, lo.lo, lo.hi, lo8, t8); CLTEX_MINMAX(float8, hi.lo, hi.hi, s8, hi8);
+    float8 z8 = z.lo + z.hi;
+#elif CLTEX_NV == 8
+    float8 lo8 = lo, hi8 = hi, z8 = z;
+#endif
+#if CLTEX_NV >= 8
+    CLTEX_MINMAX(float4, lo8.lo, lo8.hi, lo4, t4); CLTEX_MINMAX(float4, hi8.lo, hi8.hi, s4, hi4);
+    float4 z4 = z8.lo + z8.hi;
+#elif CLTEX_NV == 4
+    float4 lo4 = lo, hi4 = hi, z4 = z;
+#endif
+#if CLTEX_NV >= 4
+    CLTEX_MINMAX(float2, lo4.lo, lo4.hi, lo2, t2); CLTEX_MINMAX(float2, hi4.lo, hi4.hi, s2, hi2);
+    float2 z2 = z4.lo + z4.hi;
+#else
+    float2 lo2 = lo, hi2 = hi, z2 = z;
+#endif
+    CLTEX_MINMAX(float, lo2.s0, lo2.s1, lo1, t1); CLTEX_MINMAX(float, hi2.s0, hi2.s1, s1, hi1);
+    int i = r * (w / CLTEX_PIX) + (int)get_global_id(0);
+    span[2 * i] = lo1;
+    span[2 * i + 1] = hi1 + (z2.s0 + z2.s1);
 }
+#endif
 
 /* A plain copy, timed by bench/bump.py as this machine's attainable bandwidth. */
 __kernel void copy_f32(__global const float *src, __global float *dst)

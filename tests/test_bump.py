@@ -369,6 +369,50 @@ def test_normal_map_kernel_matches_numpy(scheme, wrap, pix):
     assert np.abs(got - ref).max() < 1e-6
 
 
+@pytest.mark.parametrize("pix", [1, 2, 4, 8, 32])
+def test_normal_map_every_run_length_matches_numpy(pix):
+    """Every pixels_per_item, on a width with a tail launch (70 = 2 x 32 + 6) and rows that
+    wrap; the result is C-contiguous (H, W, 3) float32 whatever the run length."""
+    tex = np.random.default_rng(12).random((9, 70)).astype(np.float32)
+    for scheme, wrap in (("sobel", "repeat"), ("central", "mirror"), ("backward", "clamp")):
+        got = B.normal_map(tex, scheme=scheme, wrap=wrap, strength=0.03, pixels_per_item=pix)
+        ref = B.normal_map_reference(tex, scheme=scheme, wrap=wrap, strength=0.03)
+        assert got.shape == (9, 70, 3) and got.dtype == np.float32 and got.flags.c_contiguous
+        assert np.abs(got - ref).max() < 1e-6
+        assert np.array_equal(got, B.normal_map(tex, scheme=scheme, wrap=wrap, strength=0.03))
+
+
+@pytest.mark.parametrize("pix", [1, 16, 32])
+@pytest.mark.parametrize("col", [0, 15, 16, 40, 68])      # vector runs and the tail columns
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf, 1e39])
+def test_normal_map_refuses_non_finite_heights_anywhere(bad, col, pix):
+    """The kernel reports each run's min and max (the host checks the tail columns): a NaN,
+    an infinity or a float64 beyond float32 anywhere is refused, in float32 arrays (wrapped
+    without a copy) and float64 ones (converted) alike."""
+    for dtype in (np.float32, np.float64):
+        if dtype is np.float32 and bad == 1e39:
+            continue
+        tex = np.zeros((5, 70), dtype)
+        tex[3, col] = bad
+        with pytest.raises(InputError, match="height"):
+            B.normal_map(tex, pixels_per_item=pix)
+
+
+@pytest.mark.parametrize("col", [5, 66])
+def test_normal_map_refuses_overflowing_slopes_from_the_kernels_span(col):
+    """|strength| x height range x texels > SLOPE_MAX is refused whether the range is seen
+    by the kernel (column 5) or by the host (tail column 66); read-only arrays (checked on
+    the host when uploaded) too."""
+    tex = np.zeros((4, 70), np.float32)
+    tex[1, col] = 1e12
+    with pytest.raises(InputError, match="strength"):
+        B.normal_map(tex, strength=1e3)
+    tex.setflags(write=False)
+    with pytest.raises(InputError, match="strength"):
+        B.normal_map(tex, strength=1e3)
+    assert np.isfinite(B.normal_map(tex, strength=1e-3)).all()
+
+
 def test_seam_column_repeat_vs_clamp():
     """A tiling height sin(2 pi u): with wrap=repeat the edge columns are as good as the
     rest; clamp (a non-wrapped filter) breaks the seam columns by degrees."""
