@@ -4,12 +4,14 @@
     python bench/bump.py --sizes 2048          # one size
     python bench/bump.py --sizes 1024 --repeat 5
     python bench/bump.py --vectorization       # which kernels PoCL vectorises, per variant (~1 min)
+    python bench/bump.py --host                # normal_map host -> host, 2048^2, 5 fresh processes
+    python bench/bump.py --host --against /path/to/other/checkout --rounds 7   # paired A/B
 
 For each size, in one run:
   * a plain copy kernel: this machine's attainable bandwidth (read + write);
   * the normal-map filter: kernel time on device buffers (16 and 1 pixels per work item),
     NumPy float32 (central, repeat), and peers on the same Sobel 3x3 filter with clamp
-    edges, whole call (host array in, planar RGB out): ``normal_map`` against
+    edges, whole call (host array in, interleaved (H, W, 3) RGB out): ``normal_map`` against
     scipy.ndimage.sobel and cv2.Sobel (where installed) + NumPy normalisation;
   * bump + shading (sphere G-buffer, 1024x2048 height texture, central differences of
     bilinear samples, one directional light, sRGB out): ``render()`` per call with the
@@ -19,6 +21,18 @@ For each size, in one run:
     input), with ratio and effective bandwidth (bytes the kernels must move / time).
 
 Best of --repeat runs (the machine is shared: figures move by up to 2x between runs).
+
+--host: ``normal_map`` of a 2048^2 float32 host array to a host array, as a user calls it,
+each round in a fresh process (``HOST_SNIPPET``), alternating with --against's tree if
+given: the first call after import (new input: runtime, programs from the binary cache,
+fresh output pages), a one-off call in the warm process (new input, fresh output: the
+previous result still held), repeated calls (median of 9, the previous result dropped:
+pooled output), NumPy's ``numpy_normal_map`` (the same formula, median of 3), the user's
+first NumPy op on the result (``2 * n - 1``), and the copy bandwidth in the same process:
+np.copyto of 64 MiB into a pre-faulted array and np.copy into fresh memory, counted as read +
+write bytes. Bytes normal_map must move: 4 B in + 12 B out per pixel (64 MiB at 2048^2);
+fraction of copy bandwidth = (16 B x pixels / time) / copy bandwidth (repeated calls against
+the pre-faulted copy, one-off calls against the fresh-memory copy). Medians over rounds.
 """
 
 from __future__ import annotations
@@ -260,6 +274,9 @@ tex = np.random.default_rng(0).random((32, 64), dtype=np.float32)
 """
 
 
+EXPLICIT = "explicit: "   # a case whose kernel is written in vector types (expected: no widening)
+
+
 def vectorization_report(root) -> int:
     """Runs each case in its own process with POCL_VECTORIZER_REMARKS=1 POCL_KERNEL_CACHE=0
     PYOPENCL_NO_CACHE=1 CLTEX_CACHE_DIR=off (LLVM buffers its remarks, so one process per case) and prints whether LLVM's loop
@@ -283,8 +300,10 @@ def vectorization_report(root) -> int:
         ("render: bump_derivs + bump_shade(_fix), face_viewer", "S.render(gb, tex)"),
         ("render: no face_viewer, 2 lights, linear out",
          "S.render(gb, tex, face_viewer=False, srgb=False, lights=(S.Light(), S.Light()))"),
-        ("normal_map, 1 px/item", "B.normal_map(tex)"),
-        ("normal_map, 16 px/item", "B.normal_map(tex, pixels_per_item=16)"),
+        ("normal_map, 1 px/item (also the tail columns of the others)",
+         "B.normal_map(tex, pixels_per_item=1)"),
+        (EXPLICIT + "normal_map, 16 px/item (default): explicit float16", "B.normal_map(tex)"),
+        (EXPLICIT + "normal_map, 32 px/item: explicit float16", "B.normal_map(tex, pixels_per_item=32)"),
     ]
     env = dict(os.environ, POCL_VECTORIZER_REMARKS="1", POCL_KERNEL_CACHE="0",
                PYOPENCL_NO_CACHE="1", CLTEX_CACHE_DIR="off")   # binary caches skip the compile
@@ -297,10 +316,14 @@ def vectorization_report(root) -> int:
         loops = [v for v in verdicts if v.startswith(("vectorized loop", "loop not vectorized:"))]
         widths = sorted({re.search(r"width: (\d+)", v).group(1) for v in loops if v.startswith("vec")})
         fails = sorted({v for v in loops if v.startswith("loop not")})
+        explicit = label.startswith(EXPLICIT)
+        label = label.removeprefix(EXPLICIT)
         if out.returncode:
             fails = ["error: " + (text.strip().splitlines() or ["?"])[-1]]
         elif not loops:
             fails = ["no vectoriser verdict (remarks not printed?)"]
+        elif explicit:       # written in vector types: the loop vectoriser leaves it alone
+            fails, widths = [], ["explicit float16"]
         bad += bool(fails)
         print(f"{label:72s} " + (f"NOT vectorized: {'; '.join(fails)}" if fails else
                                  f"vectorized, width {'/'.join(widths)} ({len(loops)} functions)"),
@@ -330,7 +353,7 @@ def bench_normal_map(rt, n, repeat, copy_bw):
               f"bandwidth {nbytes / t / 1e9:5.2f} GB/s = {nbytes / t / copy_bw:4.0%} of copy", flush=True)
     del src, out
 
-    # peers: Sobel 3x3, clamp edges, whole call from a host array to planar RGB
+    # peers: Sobel 3x3, clamp edges, whole call from a host array to interleaved RGB
     ours = lambda: B.normal_map(h, scheme="sobel", wrap="clamp", strength=s)
     ref = ours()
     t_ours = best(ours, repeat)
@@ -402,13 +425,116 @@ def bench_bump_shade(rt, n, repeat, copy_bw):
           flush=True)
 
 
+# normal_map host -> host (--host), each round a fresh process ---------------------------------
+HOST_SNIPPET = r"""
+import json, os, sys, time
+t0 = time.perf_counter()
+import numpy as np
+import cltex.runtime as R
+from pathlib import Path
+if (Path({tree!r}) / "kernels" / "bump.cl").is_file():   # that tree's kernels, not the installed ones
+    R.kernel_dir = lambda: Path({tree!r}) / "kernels"
+from cltex import bump as B
+t_import = time.perf_counter() - t0
+sys.path.insert(0, {bench!r})
+from bump import numpy_normal_map
+
+def med(fn, k):
+    ts = []
+    for _ in range(k):
+        t = time.perf_counter(); x = fn(); ts.append(time.perf_counter() - t); del x
+    return float(np.median(ts))
+
+n = {n}
+rng = np.random.default_rng(0)
+h1, h2, h = (rng.random((n, n), dtype=np.float32) for _ in range(3))
+t = time.perf_counter(); r1 = B.normal_map(h1); first = time.perf_counter() - t
+t = time.perf_counter(); r2 = B.normal_map(h2); oneoff = time.perf_counter() - t   # r1 held
+del r1, r2
+keep = [B.normal_map(h)]
+def again():
+    keep[0] = None              # the previous result dies first, as in  n = normal_map(h)
+    keep[0] = B.normal_map(h)
+repeated = med(again, 9)
+res = keep[0]
+first_op = med(lambda: 2 * res - 1, 5)
+ref = numpy_normal_map(h, B.DEFAULT_STRENGTH * n, B.DEFAULT_STRENGTH * n)
+diff = float(np.abs(np.asarray(res) - ref).max())
+numpy_t = med(lambda: numpy_normal_map(h, B.DEFAULT_STRENGTH * n, B.DEFAULT_STRENGTH * n), 3)
+src = np.ones(16 << 20, np.float32)
+dst = np.zeros_like(src)
+copy = med(lambda: np.copyto(dst, src), 9)
+fresh = med(lambda: src.copy(), 9)
+print(json.dumps(dict(import_s=t_import, first=first, oneoff=oneoff, repeated=repeated,
+                      numpy=numpy_t, first_op=first_op, copy=copy, fresh=fresh,
+                      copy_bytes=2 * src.nbytes, contiguous=bool(res.flags.c_contiguous),
+                      diff_numpy=diff, load=os.getloadavg()[0])))
+"""
+
+
+def bench_host(trees, n=2048, rounds=5):
+    """normal_map host -> host in fresh processes, the trees alternated each round (A/B):
+    prints each round and the medians; returns {tree: {figure: median}}."""
+    import json
+    import statistics
+    import subprocess
+
+    bench = str(Path(__file__).resolve().parent)
+    runs = {t: [] for t in trees}
+    nbytes = 16 * n * n
+    for r in range(rounds):
+        for tree in trees:
+            env = dict(os.environ, PYTHONPATH=tree + os.pathsep + os.environ.get("PYTHONPATH", ""))
+            out = subprocess.run([sys.executable, "-c", HOST_SNIPPET.format(bench=bench, n=n, tree=tree)],
+                                 env=env, capture_output=True, text=True, cwd=tree)
+            if out.returncode:
+                raise SystemExit(f"{tree}: {out.stderr.strip()[-2000:]}")
+            d = json.loads(out.stdout.strip().splitlines()[-1])
+            runs[tree].append(d)
+            print(f"round {r + 1} {Path(tree).name:12s} load {d['load']:.1f}: first {d['first'] * 1e3:6.1f} ms  "
+                  f"one-off {d['oneoff'] * 1e3:5.1f}  repeated {d['repeated'] * 1e3:5.2f}  NumPy "
+                  f"{d['numpy'] * 1e3:5.1f} ({d['numpy'] / d['repeated']:4.1f}x)  copy "
+                  f"{d['copy_bytes'] / d['copy'] / 1e9:4.1f} GB/s, fresh {d['copy_bytes'] / d['fresh'] / 1e9:4.1f}  "
+                  f"first op {d['first_op'] * 1e3:5.1f} ms", flush=True)
+    summary = {}
+    for tree, ds in runs.items():
+        m = {k: statistics.median(d[k] for d in ds) for k in ds[0] if k not in ("contiguous",)}
+        ratio = statistics.median(d["numpy"] / d["repeated"] for d in ds)
+        ratio1 = statistics.median(d["numpy"] / d["oneoff"] for d in ds)
+        frac = statistics.median(nbytes / d["repeated"] / (d["copy_bytes"] / d["copy"]) for d in ds)
+        frac1 = statistics.median(nbytes / d["oneoff"] / (d["copy_bytes"] / d["fresh"]) for d in ds)
+        frac1c = statistics.median(nbytes / d["oneoff"] / (d["copy_bytes"] / d["copy"]) for d in ds)
+        m.update(ratio=ratio, ratio_oneoff=ratio1, frac=frac, frac_oneoff=frac1, frac_oneoff_prefaulted=frac1c)
+        summary[tree] = m
+        print(f"{tree}: medians of {len(ds)} rounds, {n}^2, {nbytes / 2 ** 20:.0f} MiB moved "
+              f"(4 B in + 12 B out per pixel), result C-contiguous: {ds[0]['contiguous']}, max |diff| to "
+              f"NumPy {m['diff_numpy']:.1e}\n"
+              f"  first call after import {m['first'] * 1e3:.1f} ms (import {m['import_s'] * 1e3:.0f} ms before it)\n"
+              f"  one-off (warm process, new input, fresh output) {m['oneoff'] * 1e3:.1f} ms = {ratio1:.1f}x NumPy, "
+              f"{frac1:.2f} of fresh-memory copy bandwidth ({m['copy_bytes'] / m['fresh'] / 1e9:.1f} GB/s), "
+              f"{frac1c:.2f} of pre-faulted copy\n"
+              f"  repeated {m['repeated'] * 1e3:.2f} ms = {ratio:.1f}x NumPy ({m['numpy'] * 1e3:.1f} ms), "
+              f"{frac:.2f} of copy bandwidth ({m['copy_bytes'] / m['copy'] / 1e9:.1f} GB/s, np.copyto of 64 MiB)\n"
+              f"  first NumPy op on the result (2 * n - 1) {m['first_op'] * 1e3:.1f} ms", flush=True)
+    return summary
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="*", default=[2048, 8192])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--vectorization", action="store_true",
                     help="only report which bump/shade kernels PoCL vectorises (~1 minute)")
+    ap.add_argument("--host", action="store_true",
+                    help="only normal_map host -> host at 2048^2, in fresh processes (A/B with --against)")
+    ap.add_argument("--against", metavar="TREE", help="with --host: another checkout, alternated")
+    ap.add_argument("--rounds", type=int, default=5, help="with --host: processes per tree")
     args = ap.parse_args(argv)
+    if args.host:
+        root = str(Path(__file__).resolve().parent.parent)
+        bench_host([root] + ([str(Path(args.against).resolve())] if args.against else []),
+                   rounds=args.rounds)
+        return 0
     if args.vectorization:
         return int(vectorization_report(Path(__file__).resolve().parent.parent) > 0)
     rt = resolve(None)
