@@ -527,13 +527,13 @@ def main(argv=None) -> int:
                     help="only report which bump/shade kernels PoCL vectorises (~1 minute)")
     ap.add_argument("--host", action="store_true",
                     help="only normal_map host -> host at 2048^2, in fresh processes (A/B with --against)")
-    ap.add_argument("--against", metavar="TREE", help="with --host: another checkout, alternated")
+    ap.add_argument("--against", metavar="TREE", action="append", default=[],
+                    help="with --host: another checkout, alternated (may be repeated)")
     ap.add_argument("--rounds", type=int, default=5, help="with --host: processes per tree")
     args = ap.parse_args(argv)
     if args.host:
         root = str(Path(__file__).resolve().parent.parent)
-        bench_host([root] + ([str(Path(args.against).resolve())] if args.against else []),
-                   rounds=args.rounds)
+        bench_host([root] + [str(Path(t).resolve()) for t in args.against], rounds=args.rounds)
         return 0
     if args.vectorization:
         return int(vectorization_report(Path(__file__).resolve().parent.parent) > 0)

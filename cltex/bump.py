@@ -72,7 +72,7 @@ __all__ = [
 
 _FILE = "bump.cl"
 GBUFFER_CACHE_ENTRIES = device.CACHE_ENTRIES   # one identity cache for all kinds now
-GROUP_NM = 16            # work-items per group of the normal-map kernel (along a row)
+GROUP_NM = 128           # work-items per group of the normal-map kernel (a 2048-wide row)
 
 
 def launch(rt: Runtime, kern, n0: int, n1: int = 1, group: int = 16) -> None:

@@ -411,6 +411,16 @@ typedef float cltex_fvu __attribute__((ext_vector_type(CLTEX_NV), aligned(4)));
 #define CLTEX_RG2_16 -1, 11, 27, -1, 12, 28, -1, 13, 29, -1, 14, 30, -1, 15, 31, -1
 #define CLTEX_B2_16 26, 1, 2, 27, 4, 5, 28, 7, 8, 29, 10, 11, 30, 13, 14, 31
 
+/* Streaming (non-temporal) stores of the output, x86 with clang (PoCL's CPU devices), 16
+ * lanes, 64-byte aligned runs: the 48 MB of a 2048^2 map are not read for ownership
+ * first and do not evict the input from the cache (measured ~1.4x faster under load). */
+#if defined(__clang__) && (defined(__x86_64__) || defined(__i386__)) && CLTEX_NV == 16 \
+    && !defined(CLTEX_NO_NT)
+#define CLTEX_NT 1
+#else
+#define CLTEX_NT 0
+#endif
+
 /* 1 / sqrt(x) lane by lane, cltex_rsqrt's steps exactly (no call) */
 CLTEX_INLINE cltex_fv cltex_rsqrt_v(cltex_fv x)
 {
@@ -495,10 +505,29 @@ __kernel void normal_map(__global const float *hgt, int w, int h, float su, floa
         cg = CLTEX_UNIT(cg, cltex_fv);
         cb = CLTEX_UNIT1(cb, cltex_fv);
         __global float *o = rgb + 3 * (rc + c);
-        CLTEX_VSTORE(CLTEX_SHUF(CLTEX_SHUF(cr, cg, CLTEX_RG0_), cb, CLTEX_B0_), 0, o);
-        CLTEX_VSTORE(CLTEX_SHUF(CLTEX_SHUF(cr, cg, CLTEX_RG1_), cb, CLTEX_B1_), 1, o);
-        CLTEX_VSTORE(CLTEX_SHUF(CLTEX_SHUF(cr, cg, CLTEX_RG2_), cb, CLTEX_B2_), 2, o);
+        cltex_fv o0 = CLTEX_SHUF(CLTEX_SHUF(cr, cg, CLTEX_RG0_), cb, CLTEX_B0_);
+        cltex_fv o1 = CLTEX_SHUF(CLTEX_SHUF(cr, cg, CLTEX_RG1_), cb, CLTEX_B1_);
+        cltex_fv o2 = CLTEX_SHUF(CLTEX_SHUF(cr, cg, CLTEX_RG2_), cb, CLTEX_B2_);
+#if CLTEX_NT
+        if (((ulong)o & 63) == 0) {       /* every run when w % 16 == 0: rows of 192 B x k */
+            __builtin_nontemporal_store(o0, (__global cltex_fv *)o);
+            __builtin_nontemporal_store(o1, (__global cltex_fv *)o + 1);
+            __builtin_nontemporal_store(o2, (__global cltex_fv *)o + 2);
+        } else
+#endif
+        {
+            CLTEX_VSTORE(o0, 0, o);
+            CLTEX_VSTORE(o1, 1, o);
+            CLTEX_VSTORE(o2, 2, o);
+        }
     }
+#if CLTEX_NT
+    /* streaming stores are weakly ordered: fence them before the group's end is signalled
+     * (PoCL runs a group's work-items in order on one thread, so the last one's fence
+     * covers the group's; one per item costs 40x the kernel: it waits for the stores) */
+    if (get_local_id(0) == get_local_size(0) - 1)
+        __builtin_ia32_sfence();
+#endif
     /* lanes halved down to one */
 #if CLTEX_NV == 16
     CLTEX_MINMAX(float8, lo.lo, lo.hi, lo8, t8); CLTEX_MINMAX(float8, hi.lo, hi.hi, s8, hi8);
