@@ -18,7 +18,8 @@
  * its degenerate-frame list are kernels/gbuffer_device.cl.
  * No kernel has a bounds check (an early exit stops PoCL's vectoriser): the host launches
  * exactly the needed size, a multiple of the local size plus a tail launch at an offset.
- * PoCL vectorises every kernel here (`python bench/bump.py --vectorization`: "vectorized
+ * PoCL vectorises every kernel here but normal_map at CLTEX_PIX > 1, which is written in
+ * explicit vectors (`python bench/bump.py --vectorization`: "vectorized
  * loop (vectorization width: 8" for float, 4 for double): scalar code, no builtin calls, no
  * branch around a load, and CLTEX_AFTER (color.h) where LLVM's SLP pass would otherwise pair
  * two isomorphic chains (the x and y texel index chains; the regular and screen-space
