@@ -311,9 +311,6 @@ __kernel void bump_normals_fix(__global const real *g, __global const real *hd, 
 #ifndef CLTEX_PIX
 #define CLTEX_PIX 1
 #endif
-#define CLTEX_CAT_(a, b) a##b
-#define CLTEX_CAT(a, b) CLTEX_CAT_(a, b)
-
 /* clamps to [0, 1] (rounding reaches 1 + 1e-7, and -2e-8); NaN passes as before */
 #define CLTEX_UNIT(v, T) ((v) < 0.0f ? (T)(0.0f) : ((v) > 1.0f ? (T)(1.0f) : (v)))
 #define CLTEX_UNIT1(v, T) ((v) > 1.0f ? (T)(1.0f) : (v))
@@ -375,7 +372,13 @@ typedef float cltex_fvu __attribute__((ext_vector_type(CLTEX_NV), aligned(4)));
 #define CLTEX_VLOAD CLTEX_CAT(vload, CLTEX_NV)
 #define CLTEX_VSTORE CLTEX_CAT(vstore, CLTEX_NV)
 #endif
+#ifdef __clang__
 #define CLTEX_SHUF(a, b, m) __builtin_shufflevector(a, b, CLTEX_CAT(m, CLTEX_NV))
+#else
+/* OpenCL's own shuffle2 (an undefined lane, -1, becomes lane 2N - 1) */
+#define CLTEX_SHUF(a, b, m) shuffle2(a, b, \
+    (CLTEX_CAT(uint, CLTEX_NV))(CLTEX_CAT(m, CLTEX_NV)) & (uint)(2 * CLTEX_NV - 1))
+#endif
 
 /* Shuffle masks, N lanes: [x, v0 .. v(N-2)] (SHL), [v1 .. v(N-1), x] (SHR), and output
  * chunk m of R, G, B interleaved: RGm takes R and G into their lanes, Bm adds B. */
