@@ -3,8 +3,9 @@
 Written from the published definitions, not from the kernels: Perlin's Java reference
 (hash chain A, AA, AB, B, BA, BB) for noise, and fractal sums evaluated directly as
 noise(L^i q) in float64, with no lattice/fraction splitting. The hash lattice
-(``lattice="hash"``) replaces the table by h = ((s ^ X Px ^ Y Py ^ Z Pz) M mod 2^32) >> 28
-on cells mod 2^32 (or mod the period), s the 32-bit seed (``cltex.noise.hash_seed``).
+(``lattice="hash"``) replaces the table by h = rev4(((s ^ X Px ^ Y Py ^ Z Pz) M mod 2^32)
+>> 28) on cells mod 2^32 (or mod the period), s the 32-bit seed (``cltex.noise.hash_seed``)
+and rev4 the four bits in reverse order (bit 31 of the product is h & 1).
 """
 
 from __future__ import annotations
@@ -41,7 +42,8 @@ def hash_corner(s: int, X, Y, Z):
     m = 0xFFFFFFFF
     v = np.int64(s & m) ^ (X * HASH_PRIMES[0] & m) ^ (Y * HASH_PRIMES[1] & m) \
         ^ (Z * HASH_PRIMES[2] & m)
-    return ((v * HASH_MULTIPLIER) & m) >> 28
+    t = ((v * HASH_MULTIPLIER) & m) >> 28
+    return ((t & 1) << 3) | ((t & 2) << 1) | ((t & 4) >> 1) | ((t & 8) >> 3)
 
 
 def _hash_perlin3(x, y, z, s: int, period):

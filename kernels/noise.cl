@@ -68,6 +68,10 @@
 #endif
 /* c * m + k in wrapping (unsigned) 32-bit arithmetic */
 #define CLTEX_MAD_WRAP(c, m, k) CLTEX_AS_INT(CLTEX_AS_UINT(c) * (uint)(m) + CLTEX_AS_UINT(k))
+/* the same for the octave advance: lacunarity 2 (the usual one) as a shift, which the
+ * compiler hoists out of the octave loop (a vector multiply is two micro-ops) */
+#define CLTEX_LAC_WRAP(c, k) (ilac == 2 ? CLTEX_AS_INT((CLTEX_AS_UINT(c) << 1) + CLTEX_AS_UINT(k)) \
+                                        : CLTEX_MAD_WRAP(c, ilac, k))
 
 
 #ifndef CLTEX_DIM
@@ -206,7 +210,7 @@ CLTEX_INLINE realv cltex_octave_noise(CLTEX_LATTICE_PARAMS, intv cx, intv cy, in
     (r) = s_ - CLTEX_TO_REAL(k_); (c) = ((c) * ilac + k_) & (mask); }
 #else
 #define CLTEX_ADVANCE(c, r, mask) { realv s_ = (r) * lac; intv k_ = CLTEX_TO_INT(s_);     \
-    (r) = s_ - CLTEX_TO_REAL(k_); (c) = CLTEX_MAD_WRAP(c, ilac, k_) & CLTEX_CELL_MASK; }
+    (r) = s_ - CLTEX_TO_REAL(k_); (c) = CLTEX_LAC_WRAP(c, k_) & CLTEX_CELL_MASK; }
 #endif
 
 /* The fractal sum at q = c + r; returns the value, writes d/dq through d*.

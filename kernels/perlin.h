@@ -16,12 +16,13 @@
  * Two lattices give h for a corner (X, Y, Z):
  *   perlin (default)  h = p[p[p[X] + Y] + Z], X, Y, Z in [0, 255]: Perlin's table, a
  *                     gather per lookup (14 per 3D corner set).
- *   hash (CLTEX_HASH) h = ((seed ^ X Px ^ Y Py ^ Z Pz) * M) >> 28 in unsigned 32-bit
- *                     arithmetic, X, Y, Z the cells mod 2^32 (the lattice repeats every
- *                     2^32 cells, or with the period): no memory access at all. Px, Py, Pz, M are FastNoise2's primes
- *                     (501125321, 1136930381, 1720413743, 0x27d4eb2d); the top four bits of
- *                     the product, which depend on every bit of the cell, pick Perlin's
- *                     gradient, so both lattices share grad() and its 12 directions.
+ *   hash (CLTEX_HASH) h = rev4(((seed ^ X Px ^ Y Py ^ Z Pz) * M) >> 28) in unsigned
+ *                     32-bit arithmetic, X, Y, Z the cells mod 2^32 (the lattice repeats
+ *                     every 2^32 cells, or with the period): no memory access at all.
+ *                     Px, Py, Pz, M are FastNoise2's primes (501125321, 1136930381,
+ *                     1720413743, 0x27d4eb2d); the top four bits of the product, which
+ *                     depend on every bit of the cell, read from bit 31 down (rev4), pick
+ *                     Perlin's gradient, so both lattices share its 12 directions.
  * Every function takes CLTEX_LATTICE_PARAMS (the table and the seed) and works on realv /
  * intv, so that one source gives the scalar kernels and the CLTEX_LANES-wide ones.
  */
@@ -112,19 +113,28 @@ CLTEX_INLINE intv cltex_gather(__constant const int *p, intv i)
 #endif
 
 /* Perlin's grad(), written with selects so that it vectorises. With the hash lattice, h
- * is the whole hash and its top nibble the index: the same tests on the high bits
- * (h < 8: bit 31 clear, h < 4: below 2^30 unsigned, h = 12 or 14: bits 31..28 = 11x0,
- * sign bits h & 1 and h & 2 from bits 28 and 29). */
+ * is the whole hash and the index is its top four bits read downwards (bit 31 is h & 1,
+ * bit 30 h & 2, bit 29 h & 4, bit 28 h & 8), so that u's sign is a float's sign bit
+ * already: the same tests on those bits. */
 #ifdef CLTEX_HASH
+#define CLTEX_H1 ((int)0x80000000u)   /* h & 1: the sign of u, already a float's sign bit */
+#define CLTEX_H2 0x40000000             /* h & 2: the sign of v */
+#define CLTEX_H4 0x20000000             /* h & 4 */
+#define CLTEX_H8 0x10000000             /* h & 8: u = y */
 CLTEX_INLINE realv cltex_grad(intv h, realv x, realv y, realv z)
 {
-    realv u = CLTEX_RCOND(h >= 0) ? x : y;
-    realv v = CLTEX_RCOND(CLTEX_AS_UINT(h) < 0x40000000u) ? y
-            : (CLTEX_RCOND((h & (int)0xD0000000u) == (int)0xC0000000u) ? x : z);
-    /* bit tests, not shifts: LLVM folds a shift of the hash's product into a second
-     * multiply (one vpmulld more per sign) */
-    return (CLTEX_RCOND((h & 0x10000000) != 0) ? -u : u)
-         + (CLTEX_RCOND((h & 0x20000000) != 0) ? -v : v);
+    realv u = CLTEX_RCOND((h & CLTEX_H8) == 0) ? x : y;                        /* h < 8 */
+    realv v = CLTEX_RCOND((h & (CLTEX_H8 | CLTEX_H4)) == 0) ? y                 /* h < 4 */
+            : (CLTEX_RCOND((h & (CLTEX_H8 | CLTEX_H4 | CLTEX_H1)) == (CLTEX_H8 | CLTEX_H4))
+               ? x : z);                                                     /* 12, 14 */
+    /* bit tests and masks, not shifts: LLVM folds a shift of the hash's product into
+     * another multiply */
+#ifdef CLTEX_FP64
+    return (CLTEX_RCOND((h & CLTEX_H1) != 0) ? -u : u) + (CLTEX_RCOND((h & CLTEX_H2) != 0) ? -v : v);
+#else
+    return CLTEX_AS_REAL(CLTEX_AS_BITS(u) ^ (h & CLTEX_H1))
+         + (CLTEX_RCOND((h & CLTEX_H2) != 0) ? -v : v);
+#endif
 }
 #else
 CLTEX_INLINE realv cltex_grad(intv h, realv x, realv y, realv z)
@@ -148,7 +158,8 @@ CLTEX_INLINE realv cltex_grad(intv h, realv x, realv y, realv z)
 CLTEX_INLINE void cltex_grad_vec(intv h, realv *gx, realv *gy, realv *gz)
 {
 #ifdef CLTEX_HASH
-    h = CLTEX_AS_INT(CLTEX_AS_UINT(h) >> 28);     /* the index: the top nibble */
+    /* the index: the top nibble read downwards (see cltex_grad) */
+    h = ((h >> 31) & 1) | ((h >> 29) & 2) | ((h >> 27) & 4) | ((h >> 25) & 8);
 #else
     h &= 15;
 #endif
