@@ -41,6 +41,7 @@ need the ``hdr`` extra) are linear as stored.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -48,16 +49,17 @@ import numpy as np
 from . import checks, imageio
 from . import envmap_reference as ref
 from .color import linear_to_srgb, srgb_to_linear
-from .envmap_device import (MAX_SUPERSAMPLE, convert, planar_directions, release, sample,
+from .envmap_device import (MAX_SUPERSAMPLE, convert, encode_srgb8, planar_directions, release, sample,
                             supersample_factor, to_cube, to_latlong, validated_directions)
 from .envmap_maps import (CUBE_LAYOUTS, FACE_NAMES, FILTERS, IMAGE_LAYOUTS, LATLONG_AXES, LAYOUTS,
+                          layout_image,
                           MIRROR_BALL, PROJECTIONS, STORAGES, SUN_DIRECTION, EnvMap, from_faces,
-                          from_image, from_layout, procedural, room_radiance, sky_radiance,
+                          from_image, from_layout, from_levels, procedural, room_radiance, sky_radiance,
                           texel_directions, to_layout)
 from .envmap_mip import glossy_pyramid, lod, mip_pyramid, sample_lod
 from .envmap_tables import pad_cube
-from .errors import InputError
-from .runtime import Runtime
+from .errors import DeviceError, InputError
+from .runtime import Runtime, resolve
 
 check_directions = validated_directions      # its name before the split (kept for users)
 
@@ -79,8 +81,31 @@ __all__ = [
 _GUESSES = {(4, 3): "hcross", (3, 4): "vcross", (6, 1): "strip", (1, 6): "vstrip", (2, 1): "latlong"}
 
 
+@lru_cache(maxsize=2)
+def _decode_table(top: int) -> np.ndarray:
+    """float32 linear radiance of each level 0..top of an sRGB file: the value the float
+    path gives, ``srgb_to_linear(level / top)`` cast to float32, so a lookup is the same to
+    the bit (read-only, shared)."""
+    table = srgb_to_linear(np.arange(top + 1, dtype=np.float32) / np.float32(top)).astype(np.float32)
+    table.setflags(write=False)
+    return table
+
+
+def _levels(path: Path, srgb):
+    """(levels, decode table) of an sRGB-decoded 8- or 16-bit file (``imageio.read_levels``),
+    or None: a file read as floats (``_read``)."""
+    if not (srgb if srgb is not None else path.suffix.lower() in LDR_SUFFIXES):
+        return None
+    lv = imageio.read_levels(path)
+    return None if lv is None else (lv[0], _decode_table(lv[1]))
+
+
 def _read(path, srgb) -> np.ndarray:
     path = Path(path)
+    lv = _levels(path, srgb)
+    if lv is not None:                     # a lookup per texel, not a float64 pow
+        levels, table = lv
+        return np.take(table, levels, mode="clip")
     img = imageio.read_image(path)
     if srgb if srgb is not None else path.suffix.lower() in LDR_SUFFIXES:
         img = srgb_to_linear(img).astype(np.float32)
@@ -107,7 +132,9 @@ def load(path, layout: str | None = None, *, srgb: bool | None = None,
         if len(paths) != 6:
             raise checks.fail("path", "six face files", str(len(paths)))
         return from_faces([_read(p, srgb) for p in paths])
-    img = _read(path, srgb)
+    path_ = Path(path)
+    lv = _levels(path_, srgb)
+    img = lv[0] if lv is not None else _read(path_, srgb)
     h, w = img.shape[:2]
     if layout is None:
         g = math.gcd(w, h)
@@ -116,6 +143,9 @@ def load(path, layout: str | None = None, *, srgb: bool | None = None,
             raise InputError(f"{path}: cannot tell the layout of a {w}x{h} image; pass layout= "
                              f"one of {', '.join(LAYOUTS)}")
     checks.choice("layout", layout, LAYOUTS)
+    if lv is not None and layout != "faces":
+        return from_levels(img, lv[1], MIRROR_BALL if layout == "mirrorball" else layout,
+                           latlong_axes, name=str(path))
     if layout in IMAGE_LAYOUTS:
         return from_layout(img, layout, name=str(path))
     if layout == "faces":
@@ -126,28 +156,47 @@ def load(path, layout: str | None = None, *, srgb: bool | None = None,
 
 
 def save(env: EnvMap, path, layout: str | None = None, *, srgb: bool | None = None,
-         bits: int = 8) -> list[Path]:
+         bits: int = 8, runtime: Runtime | str | None = None) -> list[Path]:
     """Write ``env``; a cube as ``layout`` (default "hcross"; "faces" needs a "{face}"
     template). PNG output is sRGB-encoded (srgb=None), .npy/.tif/.exr/.hdr linear.
-    Returns the paths."""
+    8-bit sRGB PNGs are encoded on the device (``runtime``; ``envmap_device.encode_srgb8``,
+    the same bytes as the host's ``linear_to_srgb`` and ``to_unorm``), on the host where
+    there is no device. Returns the paths."""
     path = str(path)
     suffix = Path(path).suffix.lower()
     encode = srgb if srgb is not None else suffix in LDR_SUFFIXES
-
-    def write(p, img):
-        img = linear_to_srgb(img) if encode else img
-        return imageio.write_image(p, img, bits=bits)
-
     if env.projection == "cube":
         layout = layout or "hcross"
-        if layout == "faces":
-            if "{face}" not in path:
-                raise checks.fail("path", "a template with {face} for layout 'faces'", repr(path))
-            return [write(path.replace("{face}", n), f) for n, f in zip(FACE_NAMES, env.faces())]
-        return [write(path, to_layout(env, layout))]
-    if layout not in (None, env.projection):
+        if layout == "faces" and "{face}" not in path:
+            raise checks.fail("path", "a template with {face} for layout 'faces'", repr(path))
+        if layout != "faces":
+            checks.choice("layout", layout, IMAGE_LAYOUTS)
+    elif layout not in (None, env.projection):
         raise InputError(f"layout: a {env.projection} map is written as itself; convert() first")
-    return [write(path, env.image())]
+    codes = _srgb8_codes(env, runtime) if encode and suffix == ".png" and bits == 8 else None
+
+    def write(p, img, levels=False):
+        img = linear_to_srgb(img) if encode and not levels else img
+        return imageio.write_image(p, img, bits=bits, levels=levels)
+
+    if env.projection == "cube":
+        faces = env.faces() if codes is None else codes
+        if layout == "faces":
+            return [write(path.replace("{face}", n), f, codes is not None)
+                    for n, f in zip(FACE_NAMES, faces)]
+        img = to_layout(env, layout) if codes is None else layout_image(codes, layout)
+        return [write(path, img, codes is not None)]
+    return [write(path, env.image() if codes is None else codes, codes is not None)]
+
+
+def _srgb8_codes(env: EnvMap, runtime):
+    """The 8-bit sRGB codes of ``env``'s texels, (6, N, N, C) for a cube, else (H, W, C),
+    encoded on the device; None where no device can be had (then the host encodes)."""
+    try:
+        rt = resolve(runtime)
+    except DeviceError:
+        return None
+    return encode_srgb8(rt, env.data)
 
 
 def convert_file(src, dst, to: str, size: int, *, layout: str | None = None,
@@ -164,6 +213,6 @@ def convert_file(src, dst, to: str, size: int, *, layout: str | None = None,
     out = convert(env, proj, size, filter=filter, supersample=supersample,
                   latlong_axes=out_latlong_axes or latlong_axes, storage=storage, runtime=runtime)
     if proj != "cube":
-        return save(out, dst)
+        return save(out, dst, runtime=runtime)
     lay = {"cross": "hcross", "cube": "faces" if "{face}" in str(dst) else "hcross"}.get(to, to)
-    return save(out, dst, lay)
+    return save(out, dst, lay, runtime=runtime)

@@ -22,6 +22,7 @@ Mip pyramids and trilinear lookups: cltex/envmap_mip.py.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -109,7 +110,7 @@ def device_cube(rt: Runtime, data: np.ndarray, storage: str):
     np2 = n + 2
     opts = (f"-DCLTEX_CHANNELS={c}", f"-DCLTEX_STORAGE={STORAGES.index(storage)}")
     words = (c if storage == "float32" else (c + 1) // 2) * 6 * np2 * np2
-    dst = rt.empty(words * 4)
+    dst = _padded_buffer(rt, words)
     src = device.host_buffer(rt, data)
     inner = rt.kernel(PACK_FILE, "envmap_pack_interior", opts)
     device.enqueue(rt, inner, (src, np.int32(n), dst), (n, n, 6), _CONVERT_GROUP)
@@ -119,6 +120,19 @@ def device_cube(rt: Runtime, data: np.ndarray, storage: str):
     rt.queue.finish()
     src.release()
     return dst
+
+
+def _padded_buffer(rt: Runtime, words: int):
+    """A read-write buffer of ``words`` 32-bit words over a page-aligned host array
+    (``device.aligned_empty``: pre-faulted, and recycled once a cube dies) rather than a
+    fresh device allocation, whose pages the two PoCL threads faulted one at a time:
+    8 ms of a 6 x 512^2 RGB cube's 10 ms padding here. On a CPU device the kernels use the
+    array in place; the buffer keeps it alive."""
+    import pyopencl as cl
+
+    mf = cl.mem_flags
+    host = device.aligned_empty((max(words, 1),), np.uint32)
+    return cl.Buffer(rt.context, mf.READ_WRITE | mf.USE_HOST_PTR, hostbuf=host)
 
 
 def release(env: EnvMap) -> None:
@@ -133,6 +147,71 @@ def release(env: EnvMap) -> None:
         for lev in levels or ():
             device.release(lev.data)       # the pyramid is keyed on its last level
     device.release(env.data)
+
+
+# 8-bit sRGB output ------------------------------------------------------------------------
+_BUCKET_SHIFT = 13           # kernels/envmap_pack.cl envmap_encode_srgb8
+
+
+@lru_cache(maxsize=1)
+def srgb8_tables() -> tuple[np.ndarray, np.ndarray]:
+    """(t, lo), the tables of ``envmap_encode_srgb8``. t (257,) float32: entry k (1..255)
+    is the least float32 whose 8-bit sRGB code is k, the code
+    ``imageio.to_unorm(color.linear_to_srgb(x), 8)`` that ``envmap.save`` writes (t[0] is
+    -inf, t[256] +inf). That code is a non-decreasing step function of x (checked over
+    every float32 in [0, 1], tests/test_envmap_encode.py), so counting the thresholds <= x
+    gives it exactly; t is found by bisection over the float32 bit patterns of [0, 1] with
+    the host rule itself. lo (uint8): the code of the least float of each bucket of 2^13
+    consecutive floats (checked here: no bucket spans two steps). Read-only."""
+    from .color import linear_to_srgb
+    from .imageio import to_unorm
+
+    k = np.arange(1, 256)
+    one = int(np.float32(1).view(np.int32))
+    lo = np.zeros(255, np.int64)                      # code(lo) < k <= code(hi)
+    hi = np.full(255, one, np.int64)
+    while (hi - lo > 1).any():
+        mid = (lo + hi) // 2
+        code = to_unorm(linear_to_srgb(mid.astype(np.int32).view(np.float32)), 8)
+        up = code >= k
+        hi, lo = np.where(up, mid, hi), np.where(up, lo, mid)
+    t = np.concatenate([[-np.inf], hi.astype(np.int32).view(np.float32), [np.inf]]).astype(np.float32)
+    start = np.arange(0, (one >> _BUCKET_SHIFT) + 1, dtype=np.int64) << _BUCKET_SHIFT
+    first = np.searchsorted(t[1:256], start.astype(np.int32).view(np.float32), side="right")
+    last = np.minimum(start + (1 << _BUCKET_SHIFT) - 1, one).astype(np.int32).view(np.float32)
+    if (np.searchsorted(t[1:256], last, side="right") - first > 1).any():
+        raise AssertionError("srgb8_tables: a bucket spans two code steps")
+    buckets = first.astype(np.uint8)
+    for a in (t, buckets):
+        a.setflags(write=False)
+    return t, buckets
+
+
+def encode_srgb8(rt: Runtime, data: np.ndarray, planar: bool = True) -> np.ndarray:
+    """The 8-bit sRGB codes of linear float32 ``data`` on the device, bit for bit
+    ``to_unorm(linear_to_srgb(x), 8)`` (``srgb8_tables``): planar (C, H, W) data gives the
+    (H, W, C) uint8 image (transposed on the way), other data (``planar`` False) the codes
+    in its own shape. ``data`` is read in place where it is page-aligned (a kernel's
+    result); 30 ms for a 2048 x 1024 RGB lat-long against 130-270 ms on the host here."""
+    data = np.ascontiguousarray(data, np.float32)
+    c = data.shape[0] if planar and data.ndim else 1
+    count = data.size // c if c else 0
+    shape = (*data.shape[1:], c) if planar and data.ndim else data.shape
+    if count == 0:
+        return np.zeros(shape, np.uint8)
+    tables = srgb8_tables()
+    t, lo = device.cached(rt, tables, "envmap srgb8", lambda: tuple(rt.to_device(a) for a in tables))
+    src = device.host_buffer(rt, data)
+    try:
+        res, out, finish = device.host_result(rt, (count * c,), np.uint8)
+        # the build options device_cube's padding used: no other program to load
+        opts = (f"-DCLTEX_CHANNELS={min(max(c, 1), 4)}", "-DCLTEX_STORAGE=0")
+        kern = rt.kernel(PACK_FILE, "envmap_encode_srgb8", opts)
+        device.enqueue(rt, kern, (src, np.int32(count), np.int32(c), t, lo, out), (count,),
+                       _CONVERT_GROUP)
+        return finish().reshape(shape)
+    finally:
+        src.release()
 
 
 # Directions ------------------------------------------------------------------------------

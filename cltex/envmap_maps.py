@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import checks
+from . import checks, device
 from . import envmap_reference as ref
 from .errors import InputError
 
@@ -121,7 +121,9 @@ def require_cube(env, name: str = "env") -> EnvMap:
 
 
 # Construction from arrays ------------------------------------------------------------
-def _hwc(arr, name: str) -> np.ndarray:
+def _hwc_view(arr, name: str) -> np.ndarray:
+    """``arr`` as an (H, W, C) numeric image, checked (numeric, 1..4 channels, finite in its
+    own type), not copied."""
     a = np.asarray(arr)
     if a.dtype.kind not in "fiu":
         raise checks.fail(name, "a numeric image", f"dtype {a.dtype}")
@@ -129,20 +131,51 @@ def _hwc(arr, name: str) -> np.ndarray:
         a = a[:, :, None]
     if a.ndim != 3 or not 1 <= a.shape[2] <= 4:
         raise checks.fail(name, "an (H, W) or (H, W, 1..4) image", f"shape {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if a.dtype.kind == "f" and not np.isfinite(a).all():
         raise InputError(f"{name}: contains NaN or infinite values")
-    return a.astype(np.float32)
+    return a
+
+
+def _hwc(arr, name: str) -> np.ndarray:
+    return _hwc_view(arr, name).astype(np.float32)
+
+
+def _planar_cube(imgs, whole=None) -> EnvMap:
+    """The cube EnvMap of six checked, equal (N, N, C) images (``_hwc_view``): one
+    transposing copy into a page-aligned planar (C, 6, N, N) float32 array (which the
+    device reads in place), from ``whole`` (their (6, N, N, C) array) where given. A
+    float32 cast can overflow a wider type: such data is refused as the constructor
+    refuses it."""
+    n, _, c = imgs[0].shape
+    if n == 0:
+        raise InputError("data: expected a non-empty array of finite values")
+    data = device.aligned_empty((c, 6, n, n), np.float32)
+    with np.errstate(over="ignore"):
+        if whole is not None:
+            data[...] = np.moveaxis(whole, -1, 0)
+        else:
+            for f, im in enumerate(imgs):
+                data[:, f] = np.moveaxis(im, -1, 0)
+    if imgs[0].dtype.itemsize > 4 and not np.isfinite(data).all():
+        raise InputError("data: expected a non-empty array of finite values")
+    return EnvMap.unchecked("cube", data)
 
 
 def from_faces(faces) -> EnvMap:
     """A cube from six face images, +X, -X, +Y, -Y, +Z, -Z, each (N, N) or (N, N, C)
     (a list, or one (6, N, N[, C]) array), top row first, as OpenGL takes them."""
+    whole = None
     if isinstance(faces, np.ndarray) and faces.ndim in (3, 4) and faces.shape[0] == 6:
+        whole = faces if faces.ndim == 4 else faces[..., None]
         faces = list(faces)
     if not isinstance(faces, (list, tuple)) or len(faces) != 6:
         got = len(faces) if isinstance(faces, (list, tuple)) else type(faces).__name__
         raise checks.fail("faces", "six face images (+X, -X, +Y, -Y, +Z, -Z)", str(got))
-    imgs = [_hwc(f, f"faces[{ref.FACES[i]}]") for i, f in enumerate(faces)]
+    imgs = [_hwc_view(f, f"faces[{ref.FACES[i]}]") for i, f in enumerate(faces)]
+    return _checked_faces(imgs, whole)
+
+
+def _checked_faces(imgs, whole=None) -> EnvMap:
     for i, im in enumerate(imgs):
         if im.shape[0] != im.shape[1]:
             raise InputError(f"faces[{ref.FACES[i]}]: a cube face must be square, got "
@@ -152,7 +185,7 @@ def from_faces(faces) -> EnvMap:
         if im.shape != first:
             raise InputError(f"faces[{ref.FACES[i]}]: all faces must have the same size and "
                              f"channels; +X is {first}, {ref.FACES[i]} is {im.shape}")
-    return EnvMap("cube", np.moveaxis(np.stack(imgs), -1, 0))
+    return _planar_cube(imgs, whole)
 
 
 def _cell(layout: str, face: int) -> tuple[int, int]:
@@ -175,23 +208,64 @@ def from_layout(image, layout: str, name: str = "image") -> EnvMap:
     the middle, +Y above and -Y below +Z), "vcross" (3x4, -Z below -Y rotated 180 degrees),
     "strip" (6x1, +X..-Z left to right) or "vstrip" (1x6, OpenEXR's N x 6N, top to bottom)."""
     checks.choice("layout", layout, IMAGE_LAYOUTS)
-    img = _hwc(image, name)
+    img = _hwc_view(image, name)
     n = _face_size(layout, img.shape[0], img.shape[1], name)
+    return _checked_faces(layout_faces(img, layout, n))
+
+
+def layout_faces(img: np.ndarray, layout: str, n: int) -> list[np.ndarray]:
+    """The six (N, N, C) face views of an (H, W, C) image in ``layout``."""
     faces = []
     for f in range(6):
         r, c = _cell(layout, f)
         face = img[r * n:(r + 1) * n, c * n:(c + 1) * n]
         faces.append(face[::-1, ::-1] if layout == "vcross" and f == 5 else face)
-    return from_faces(faces)
+    return faces
+
+
+def from_levels(levels: np.ndarray, table: np.ndarray, layout: str, latlong_axes: str = "y_up",
+                name: str = "image") -> EnvMap:
+    """``from_layout(table[levels], layout)`` for a one-image cube layout, else
+    ``from_image(table[levels], layout, latlong_axes)``, the same EnvMap with the same
+    checks and messages, made in one pass: each texel's level looked up in ``table``
+    (float32, finite, one entry per level: an image file's decode, such as sRGB to linear
+    for 8-bit files) straight into the planar data, with no float image between."""
+    if layout not in IMAGE_LAYOUTS:
+        checks.choice("projection", layout, PROJECTIONS[1:])
+    lv = _hwc_view(levels, name)
+    h, w, c = lv.shape
+    if layout in IMAGE_LAYOUTS:
+        n = _face_size(layout, h, w, name)
+        if n == 0:
+            raise InputError("data: expected a non-empty array of finite values")
+        data = device.aligned_empty((c, 6, n, n), np.float32)
+        for f, face in enumerate(layout_faces(lv, layout, n)):
+            for k in range(c):
+                np.take(table, face[..., k], out=data[k, f], mode="clip")
+        return EnvMap.unchecked("cube", data)
+    _check_image_shape(layout, h, w, name)
+    checks.choice("latlong_axes", latlong_axes, LATLONG_AXES)
+    if min(h, w) < 1:
+        raise InputError("data: expected a non-empty array of finite values")
+    data = device.aligned_empty((c, h, w), np.float32)
+    for k in range(c):
+        np.take(table, lv[..., k], out=data[k], mode="clip")
+    return EnvMap.unchecked(layout, data, latlong_axes)
 
 
 def to_layout(env: EnvMap, layout: str) -> np.ndarray:
     """A cube's (H, W, C) image in ``layout`` (see ``from_layout``); unused cross cells are 0."""
     faces = require_cube(env).faces()
     checks.choice("layout", layout, IMAGE_LAYOUTS)
+    return layout_image(faces, layout)
+
+
+def layout_image(faces: np.ndarray, layout: str) -> np.ndarray:
+    """(6, N, N, C) faces of any dtype as the (H, W, C) image of a one-image ``layout``
+    (``to_layout``'s arrangement; unused cross cells 0)."""
     n, c = faces.shape[1], faces.shape[3]
     cols, rows = _GRID[layout]
-    out = np.zeros((rows * n, cols * n, c), np.float32)
+    out = np.zeros((rows * n, cols * n, c), faces.dtype)
     for f in range(6):
         r, cc = _cell(layout, f)
         face = faces[f][::-1, ::-1] if layout == "vcross" and f == 5 else faces[f]
@@ -203,12 +277,15 @@ def from_image(image, projection: str, latlong_axes: str = "y_up", name: str = "
     """A 2D map ("latlong" 2:1, "sphere" or "angular" square) from an (H, W[, C]) image."""
     checks.choice("projection", projection, PROJECTIONS[1:])
     img = _hwc(image, name)
-    h, w = img.shape[:2]
+    _check_image_shape(projection, *img.shape[:2], name)
+    return EnvMap(projection, np.moveaxis(img, -1, 0), latlong_axes)
+
+
+def _check_image_shape(projection: str, h: int, w: int, name: str) -> None:
     if projection == "latlong" and w != 2 * h:
         raise InputError(f"{name}: a lat-long image needs width = 2 x height, got {w}x{h}")
     if projection in ("sphere", "angular") and w != h:
         raise InputError(f"{name}: a {projection} map must be square, got {w}x{h}")
-    return EnvMap(projection, np.moveaxis(img, -1, 0), latlong_axes)
 
 
 def texel_directions(projection: str, size: int, latlong_axes: str = "y_up") -> np.ndarray:

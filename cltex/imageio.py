@@ -32,7 +32,7 @@ from . import checks
 from .errors import CltexError, InputError, WriteError
 
 __all__ = ["HDR_EXTRA", "PNG_COMPRESS_LEVEL", "READ_FORMATS", "WRITE_FORMATS", "WriteError",
-           "atomic_write", "check_output", "commit_check", "file_mode", "read_image", "to_unorm", "write_image"]
+           "atomic_write", "check_output", "commit_check", "file_mode", "read_image", "read_levels", "to_unorm", "write_image"]
 
 WRITE_FORMATS = (".png", ".tif", ".tiff", ".npy", ".exr", ".hdr")
 # zlib level for PNG output: 1 encodes a 1024x1024 RGB image in 60 ms against 180 ms at
@@ -151,10 +151,12 @@ def to_unorm(values: np.ndarray, bits: int) -> np.ndarray:
     return np.clip(np.rint(np.asarray(values, np.float64) * top), 0, top).astype(dtype)
 
 
-def write_image(path, values, *, bits: int = 8) -> Path:
+def write_image(path, values, *, bits: int = 8, levels: bool = False) -> Path:
     """Write (H, W) or (H, W, C) ``values`` to ``path`` (format from the extension).
 
     PNG takes values in [0, 1] (clipped) and ``bits`` 8 or 16; TIFF and NPY keep floats.
+    ``levels``: ``values`` are a PNG's stored integer levels already (uint8 for 8 bits,
+    uint16 for 16; ``to_unorm``'s output), written as they are.
     """
     from PIL import Image
 
@@ -165,6 +167,12 @@ def write_image(path, values, *, bits: int = 8) -> Path:
         raise checks.fail(str(path), "an (H, W) or (H, W, 1|3|4) image", f"shape {arr.shape}")
     if arr.ndim == 3 and arr.shape[2] == 1:
         arr = arr[:, :, 0]
+    if levels:
+        if ext != ".png":
+            raise InputError(f"{path}: integer levels are written as PNG only")
+        want = np.uint8 if bits == 8 else np.uint16
+        if arr.dtype != want:
+            raise checks.fail("values", f"{np.dtype(want).name} levels for {bits} bits", f"dtype {arr.dtype}")
     if ext == ".npy":
         return atomic_write(path, lambda tmp: np.save(tmp, np.asarray(arr, np.float32)))
     if ext == ".exr":
@@ -179,7 +187,7 @@ def write_image(path, values, *, bits: int = 8) -> Path:
         return atomic_write(path, lambda tmp: tmp.write_bytes(data))
     if bits not in (8, 16):
         raise checks.fail("bits", "8 or 16", repr(bits))
-    q = to_unorm(arr, bits)
+    q = arr if levels else to_unorm(arr, bits)
     if bits == 16 and q.ndim == 3:
         # Pillow writes 16-bit PNGs in gray only; colour goes through _png16_rgb.
         data = _png16_rgb(q)
@@ -317,17 +325,65 @@ def _read_hdr(path: Path) -> np.ndarray:
     return np.ascontiguousarray(img[..., ::-1], np.float32)
 
 
+def _check_readable(path: Path) -> str:
+    ext = _suffix(path, READ_FORMATS)
+    if not path.is_file():
+        raise InputError(f"{path}: {'a folder, not a file' if path.is_dir() else 'file not found'}")
+    return ext
+
+
+def _pil_array(path: Path) -> tuple[np.ndarray, str]:
+    """(the stored values, their Pillow mode) of an image Pillow reads; modes other than L,
+    LA, RGB, RGBA and the 16-bit, 32-bit and float ones are converted to RGB(A)."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as img:
+            img.load()
+            mode = img.mode
+            arr = np.asarray(img)
+    except (UnidentifiedImageError, OSError) as exc:
+        raise InputError(f"{path}: not a readable image ({exc})") from None
+    if mode not in ("L", "LA", "RGB", "RGBA", "F", "I", "I;16", "I;16B", "I;16L"):
+        mode = "RGBA" if "A" in mode else "RGB"
+        with Image.open(path) as img:
+            arr = np.asarray(img.convert(mode))
+    return arr, mode
+
+
+_LEVEL_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff")
+
+
+def read_levels(path) -> tuple[np.ndarray, int] | None:
+    """The stored integer levels of an 8- or 16-bit image (PNG, JPEG, TIFF) and their full
+    scale, (uint8 array, 255) or (uint16 array, 65535), shaped as ``read_image`` returns
+    (H, W[, C]): ``read_image`` gives exactly ``levels.astype(np.float32) / scale``. None
+    for the other files (float TIFF, 32-bit integer images, NPY, EXR, HDR): read those with
+    ``read_image``. For decoders that map each level through a table (an sRGB decode of a
+    byte is one of 256 values) instead of one float pass per pixel. Same errors as
+    ``read_image``."""
+    path = Path(path)
+    if _check_readable(path) not in _LEVEL_SUFFIXES:
+        return None
+    arr, mode = _pil_array(path)
+    if mode.startswith("I;16"):
+        levels, top = arr.astype(np.uint16, copy=False), 65535
+    elif mode in ("F", "I"):
+        return None
+    else:
+        levels, top = arr, 255
+    if levels.ndim not in (2, 3):
+        raise InputError(f"{path}: expected a 2D image, got an array of shape {levels.shape}")
+    return levels, top
+
+
 def read_image(path, *, gray: bool = False) -> np.ndarray:
     """Read an image or array as float32 (H, W) or (H, W, C): integer images (PNG, JPEG,
     8- and 16-bit TIFF) scaled to [0, 1] by their bit depth, float TIFF, NPY, EXR and HDR
     as stored (linear). ``gray=True`` returns (H, W), the Rec. 709 luma of the stored RGB
     values (a one- or two-channel image: its first channel). Finite values only."""
-    from PIL import Image, UnidentifiedImageError
-
     path = Path(path)
-    ext = _suffix(path, READ_FORMATS)
-    if not path.is_file():
-        raise InputError(f"{path}: {'a folder, not a file' if path.is_dir() else 'file not found'}")
+    ext = _check_readable(path)
     if ext == ".exr":
         arr = _read_exr(path)
     elif ext == ".hdr":
@@ -343,21 +399,12 @@ def read_image(path, *, gray: bool = False) -> np.ndarray:
             raise InputError(f"{path}: expected a numeric array, got dtype {arr.dtype}")
         arr = arr.astype(np.float32)
     else:
-        try:
-            with Image.open(path) as img:
-                img.load()
-                mode = img.mode
-                arr = np.asarray(img)
-        except (UnidentifiedImageError, OSError) as exc:
-            raise InputError(f"{path}: not a readable image ({exc})") from None
+        arr, mode = _pil_array(path)
         if mode in ("I;16", "I;16B", "I;16L", "I"):
             arr = arr.astype(np.float32) / (65535.0 if arr.max(initial=0) > 255 or mode.startswith("I;16") else 255.0)
         elif mode == "F":
             arr = arr.astype(np.float32)
         else:
-            if mode not in ("L", "LA", "RGB", "RGBA"):
-                with Image.open(path) as img:
-                    arr = np.asarray(img.convert("RGBA" if "A" in mode else "RGB"))
             arr = arr.astype(np.float32) / 255.0
     if gray and arr.ndim == 3:
         rgb = arr[:, :, :3] if arr.shape[2] >= 3 else arr[:, :, :1]

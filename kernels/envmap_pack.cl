@@ -70,3 +70,27 @@ __kernel void envmap_pack_ring(__global const float *src, int n, __global const 
     float right = (flags & 2) ? (p[q[4]] + p[q[5]] + p[q[6]]) / 3.0f : p[q[4]];
     envmap_pack_store(dst, 6 * np2 * np2, q[0], v, right);
 }
+
+/* 8-bit sRGB encoding of linear float values, bit for bit the host's rule (cltex/envmap.py
+ * save: linear_to_srgb in float64, then round to nearest of 255 levels, clipped), which
+ * is a non-decreasing step function of the float (cltex/envmap_device.py srgb8_tables):
+ * t[k], k = 1..255, is the least float whose code is k (t[0] unused, t[256] = +inf), and
+ * lo[b] the code of the least float of bucket b, the floats of [0, 1] whose bits >> 13
+ * are b (2^13 floats, a relative width of 2^-10: under 0.12 of a code step, so no bucket
+ * holds more than one threshold). The code of x is lo[b], plus one from the threshold
+ * t[lo[b] + 1] on; 0 for x <= 0 and NaN, 255 from 1 on (bucket 0x3F800000 >> 13 is 1.0).
+ * src holds c planes of count values (planar (C, H, W); c = 1 for values in any order),
+ * dst the codes interleaved, (count, c): an (H, W, C) image. Global size count. */
+__kernel void envmap_encode_srgb8(__global const float *src, int count, int c,
+                                  __global const float *t, __global const uchar *lo,
+                                  __global uchar *dst)
+{
+    int p = get_global_id(0);
+    for (int k = 0; k < c; ++k) {
+        float x = src[k * count + p];
+        int b = min(as_int(x), 0x3F800000) >> 13;
+        int q = lo[max(b, 0)];
+        q += x >= t[q + 1] ? 1 : 0;                /* q = 255: t[256] only for +inf */
+        dst[p * c + k] = x > 0.0f ? min(q, 255) : 0;
+    }
+}

@@ -1,0 +1,192 @@
+"""The fast paths of environment-map files (cltex/envmap.py, issue 12): 8- and 16-bit sRGB
+files decoded through a table of levels straight into the planar data, 8-bit sRGB PNGs
+encoded on the device (``envmap_device.encode_srgb8``), and ``from_faces`` in one copy.
+Each is checked against the float path it replaces, to the bit."""
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from cltex import device, imageio
+from cltex import envmap as E
+from cltex import envmap_device as D
+from cltex.color import linear_to_srgb
+from cltex.errors import InputError
+from cltex.imageio import to_unorm
+
+RNG = np.random.default_rng(12)
+
+
+def host_codes(x):
+    """The 8-bit code the host writes for linear ``x`` (save before the device encoder)."""
+    with np.errstate(invalid="ignore"):
+        return to_unorm(linear_to_srgb(x), 8)
+
+
+def test_thresholds_are_the_host_rule(runtime):
+    """t[k] is the least float32 of code k: its predecessor has code k - 1. The code is a
+    non-decreasing step function of x over every float32 in [0, 1] (all 1.07e9 of them
+    checked once, bench/RESULTS_envmap.md); here every 4099th bit pattern of [0, 1] and
+    the neighbours of every threshold go through the kernel and the host rule."""
+    t, lo = D.srgb8_tables()
+    assert t[0] == -np.inf and t[256] == np.inf and np.all(np.diff(t) > 0)
+    k = np.arange(1, 256)
+    assert np.array_equal(host_codes(t[1:256]), k)
+    assert np.array_equal(host_codes(np.nextafter(t[1:256], np.float32(-1))), k - 1)
+    one = int(np.float32(1).view(np.int32))
+    grid = np.arange(0, one + 1, 4099, dtype=np.int32).view(np.float32)
+    near = np.concatenate([t[1:256], np.nextafter(t[1:256], np.float32(-1)),
+                           np.nextafter(t[1:256], np.float32(2))])
+    x = np.concatenate([grid, near]).astype(np.float32)
+    assert np.array_equal(D.encode_srgb8(runtime, x, planar=False), host_codes(x))
+
+
+def test_encoder_special_values(runtime):
+    x = np.array([np.nan, -np.nan, np.inf, -np.inf, -0.0, 0.0, 1e-45, -1e-30, 1.0, 1.5, 3e38,
+                  np.nextafter(np.float32(1), np.float32(0))], np.float32)
+    assert np.array_equal(D.encode_srgb8(runtime, x, planar=False), host_codes(x))
+
+
+@pytest.mark.parametrize("shape", [(1, 5, 7), (2, 3, 3), (3, 33, 66), (4, 1, 130), (3, 6, 4, 4)])
+def test_encoder_planar_layout(runtime, shape):
+    """Planar (C, ...) data comes back as (..., C) codes, values of any range."""
+    data = (RNG.normal(size=shape) * 0.7 + 0.3).astype(np.float32)
+    got = D.encode_srgb8(runtime, data)
+    assert got.shape == shape[1:] + shape[:1] and got.dtype == np.uint8
+    assert np.array_equal(got, host_codes(np.moveaxis(data, 0, -1)))
+
+
+def test_encoder_empty(runtime):
+    assert D.encode_srgb8(runtime, np.zeros((3, 0, 4), np.float32)).shape == (0, 4, 3)
+
+
+@pytest.mark.parametrize("layout, env", [
+    ("hcross", E.procedural("sky", 16)), ("vcross", E.procedural("room", 8)),
+    ("strip", E.procedural("room", 8)), ("faces", E.procedural("sky", 8)),
+    (None, E.convert(E.procedural("sky", 16), "latlong", 16)),
+    (None, E.convert(E.procedural("room", 16), "angular", 20)),
+])
+def test_save_writes_the_host_bytes(tmp_path, monkeypatch, layout, env):
+    """A PNG written through the device encoder has the bytes of the host path's."""
+    name = "x_{face}.png" if layout == "faces" else "x.png"
+    dev = E.save(env, tmp_path / ("dev_" + name), layout)
+    monkeypatch.setattr(E, "_srgb8_codes", lambda env, runtime: None)
+    host = E.save(env, tmp_path / ("host_" + name), layout)
+    assert len(dev) == len(host) == (6 if layout == "faces" else 1)
+    for a, b in zip(dev, host):
+        assert a.read_bytes() == b.read_bytes()
+
+
+def test_save_checks_before_encoding(tmp_path):
+    env = E.procedural("sky", 4)
+    with pytest.raises(InputError, match="layout: expected one of hcross"):
+        E.save(env, tmp_path / "a.png", "diagonal")
+    with pytest.raises(InputError, match="a template with"):
+        E.save(env, tmp_path / "a.png", "faces")
+
+
+def _files(tmp_path):
+    """(path, layout) pairs of 8- and 16-bit files of every mode the table path reads."""
+    out = []
+    cross = (RNG.random((12, 16, 3)) * 255).astype(np.uint8)
+    Image.fromarray(cross).save(tmp_path / "cross.png")
+    out.append((tmp_path / "cross.png", None))
+    Image.fromarray(cross).save(tmp_path / "cross.jpg", quality=90)
+    out.append((tmp_path / "cross.jpg", None))
+    Image.fromarray(cross).convert("P").save(tmp_path / "pal.png")
+    out.append((tmp_path / "pal.png", "hcross"))
+    imageio.write_image(tmp_path / "v16.png", RNG.random((16, 12, 3)), bits=16)
+    out.append((tmp_path / "v16.png", "vcross"))
+    imageio.write_image(tmp_path / "g16.png", RNG.random((6, 12)), bits=16)
+    out.append((tmp_path / "g16.png", None))
+    Image.fromarray((RNG.random((8, 8, 4)) * 255).astype(np.uint8)).save(tmp_path / "ball.png")
+    out.append((tmp_path / "ball.png", "mirrorball"))
+    Image.fromarray((RNG.random((8, 8, 2)) * 255).astype(np.uint8), "LA").save(tmp_path / "la.png")
+    out.append((tmp_path / "la.png", "angular"))
+    Image.fromarray((RNG.random((4, 24)) * 255).astype(np.uint8)).save(tmp_path / "strip.png")
+    out.append((tmp_path / "strip.png", None))
+    return out
+
+
+def test_load_through_levels_is_the_float_path(tmp_path, monkeypatch):
+    """envmap.load of an sRGB 8/16-bit file through the table of levels gives the data of
+    the float path (read_image, then srgb_to_linear in float64, then float32), to the bit."""
+    files = _files(tmp_path)
+    fast = [E.load(p, lay) for p, lay in files]
+    monkeypatch.setattr(imageio, "read_levels", lambda path: None)
+    for (p, lay), a in zip(files, fast):
+        b = E.load(p, lay)
+        assert (a.projection, a.latlong_axes) == (b.projection, b.latlong_axes), p
+        assert a.data.dtype == np.float32 and a.data.flags.c_contiguous
+        assert np.array_equal(a.data, b.data), p
+
+
+def test_load_faces_template_through_levels(tmp_path, monkeypatch):
+    for name in E.FACE_NAMES:
+        Image.fromarray((RNG.random((4, 4, 3)) * 255).astype(np.uint8)).save(tmp_path / f"{name}.png")
+    fast = E.load(str(tmp_path / "{face}.png"))
+    monkeypatch.setattr(imageio, "read_levels", lambda path: None)
+    assert np.array_equal(fast.data, E.load(str(tmp_path / "{face}.png")).data)
+
+
+def test_load_levels_errors_as_before(tmp_path):
+    Image.fromarray(np.zeros((5, 7, 3), np.uint8)).save(tmp_path / "odd.png")
+    with pytest.raises(InputError, match="cannot tell the layout of a 7x5 image"):
+        E.load(tmp_path / "odd.png")
+    with pytest.raises(InputError, match="a hcross image needs width:height = 4:3"):
+        E.load(tmp_path / "odd.png", "hcross")
+    with pytest.raises(InputError, match="a lat-long image needs width = 2 x height"):
+        E.load(tmp_path / "odd.png", "latlong")
+    with pytest.raises(InputError, match="six face files"):
+        E.load(tmp_path / "odd.png", "faces")
+
+
+def test_read_levels(tmp_path):
+    q = (RNG.random((5, 6, 3)) * 255).astype(np.uint8)
+    Image.fromarray(q).save(tmp_path / "a.png")
+    levels, top = imageio.read_levels(tmp_path / "a.png")
+    assert top == 255 and np.array_equal(levels, q)
+    np.testing.assert_array_equal(levels.astype(np.float32) / 255.0, imageio.read_image(tmp_path / "a.png"))
+    imageio.write_image(tmp_path / "b.png", RNG.random((4, 4)), bits=16)
+    levels, top = imageio.read_levels(tmp_path / "b.png")
+    assert top == 65535 and levels.dtype == np.uint16
+    np.testing.assert_array_equal(levels.astype(np.float32) / 65535.0, imageio.read_image(tmp_path / "b.png"))
+    np.save(tmp_path / "c.npy", np.zeros((2, 2)))
+    assert imageio.read_levels(tmp_path / "c.npy") is None
+    with pytest.raises(InputError, match="file not found"):
+        imageio.read_levels(tmp_path / "missing.png")
+
+
+def test_write_levels(tmp_path):
+    q = (RNG.random((5, 6, 3)) * 255).astype(np.uint8)
+    path = imageio.write_image(tmp_path / "a.png", q, levels=True)
+    assert np.array_equal(np.asarray(Image.open(path)), q)
+    with pytest.raises(InputError, match="values: expected uint8 levels for 8 bits"):
+        imageio.write_image(tmp_path / "b.png", q.astype(np.float32), levels=True)
+    with pytest.raises(InputError, match="integer levels are written as PNG only"):
+        imageio.write_image(tmp_path / "b.npy", q, levels=True)
+
+
+@pytest.mark.parametrize("faces", [
+    RNG.random((6, 5, 5, 3)), RNG.random((6, 4, 4)).astype(np.float32),
+    (RNG.random((6, 3, 3, 2)) * 100).astype(np.uint8), list(RNG.random((6, 2, 2, 4))),
+])
+def test_from_faces_one_copy(faces):
+    """One copy into page-aligned planar float32: the old stack-and-transpose result."""
+    env = E.from_faces(faces)
+    arr = np.asarray(faces)
+    want = np.moveaxis(arr if arr.ndim == 4 else arr[..., None], -1, 0).astype(np.float32)
+    assert env.data.flags.c_contiguous and env.data.dtype == np.float32
+    assert env.data.ctypes.data % device.PAGE == 0
+    assert np.array_equal(env.data, want)
+    assert not np.shares_memory(env.data, arr)
+
+
+def test_from_faces_overflowing_float32():
+    """float64 values past float32's range are refused as the constructor refused them."""
+    faces = np.ones((6, 2, 2, 3))
+    faces[2, 1, 1, 0] = 1e39
+    with pytest.raises(InputError, match="^data: expected a non-empty array of finite values$"):
+        E.from_faces(faces)
+    with pytest.raises(InputError, match="^data: expected a non-empty array of finite values$"):
+        E.from_faces(np.zeros((6, 0, 0, 3)))
