@@ -389,7 +389,17 @@ def cmd_devices(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+# The subcommands whose arguments need their module's defaults (imported when built)
+_SUBCOMMANDS = {"noise": _noise_parser, "bump": _bump_parser, "normalmap": _normalmap_parser,
+                "envmap": _envmap_parser, "render": _render_parser, "bake": _bake_parser,
+                "study": _study_parser}
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The whole parser; with ``command`` (a subcommand's name) only that subcommand gets
+    its arguments, the others are listed by name: building one imports its module for the
+    defaults (noise, bump, bake, study: about 0.1 s of start-up together), which a command
+    line naming another never needs. ``main`` passes the command its argv names."""
     import cltex
 
     parser = argparse.ArgumentParser(prog="cltex", description="OpenCL texturing engine: noise, bump and environment mapping",
@@ -402,14 +412,29 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     dev = sub.add_parser("devices", help="list OpenCL platforms and devices")
     dev.set_defaults(func=cmd_devices)
-    _noise_parser(sub)
-    _bump_parser(sub)
-    _normalmap_parser(sub)
-    _envmap_parser(sub)
-    _render_parser(sub)
-    _bake_parser(sub)
-    _study_parser(sub)
+    for name, build in _SUBCOMMANDS.items():
+        if command is None or command == name:
+            build(sub)
+        else:
+            sub.add_parser(name)
     return parser
+
+
+def _command_word(argv) -> str | None:
+    """The subcommand ``argv`` names when nothing before it but ``--device X`` can change
+    what argparse does (no help, version, abbreviated or unknown option), else None."""
+    i = 0
+    while i < len(argv):
+        arg = argv[i]
+        if arg == "--device":
+            i += 2
+        elif arg.startswith("--device="):
+            i += 1
+        elif arg.startswith("-"):
+            return None
+        else:
+            return arg if arg in _SUBCOMMANDS else None
+    return None
 
 
 class Terminated(KeyboardInterrupt):
@@ -428,7 +453,7 @@ def _interrupt_status(exc: BaseException) -> int:
 def main(argv=None) -> int:
     from cltex.errors import CltexError
 
-    parser = build_parser()
+    parser = build_parser(_command_word(sys.argv[1:] if argv is None else argv))
     args = parser.parse_args(argv)
     old_term = None
     if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:   # an ignored SIGTERM stays so

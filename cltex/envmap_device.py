@@ -426,8 +426,11 @@ def enqueue_remap(rt: Runtime, env: EnvMap, to: str, size: int, storage: str,
                   latlong_axes: str, out) -> None:
     """Enqueue the conversion of a cube into device buffer ``out`` through the footprint
     table of the destination grid: ``envmap_remap`` when the table is cached, else
-    ``envmap_remap_build``, which converts and fills a new table in one pass (so a one-off
-    conversion costs little more than the direct kernel); no wait. Same result as
+    ``envmap_remap_build``, which converts and fills a new table in one pass; the first
+    conversion onto a grid on ``rt`` takes the direct kernel (``enqueue_resample``), since
+    a one-off (the CLI's) never reads a table back: 43-56 ms against 62-77 ms for the
+    build, 32-41 ms from a table, 2048 x 1024 from 6 x 512^2 RGB on a loaded machine; no
+    wait. Same result as
     ``enqueue_resample`` with k = 1 and the seamless filter, bit for bit. The table, 12
     bytes per destination texel (the top-left tap's padded index, int32, and the two
     weights, float32), is cached per runtime and (face size, grid), like py360convert's
@@ -436,6 +439,12 @@ def enqueue_remap(rt: Runtime, env: EnvMap, to: str, size: int, storage: str,
     count = w * h * planes
     kind = _remap_kind(env.size, to, size, latlong_axes)
     table = device.cache(rt).get(rt, kind)
+    if table is None:
+        seen = rt.cached(("cltex.envmap", "remap grids seen"), set)
+        if kind not in seen:      # a first conversion onto this grid may be the only one:
+            seen.add(kind)        # the direct kernel, without the table's 12 B per texel
+            enqueue_resample(rt, env, to, size, 1, "seamless", storage, latlong_axes, out)
+            return
     src = upload(rt, env, storage)
     if table is not None:
         opts = kernel_options(env, "seamless", np.float32, storage=storage)

@@ -143,9 +143,10 @@ def test_storage_bad_input():
                                             (1, "latlong", 2, "y_up"), (2, "cube", 1, "z_up")])
 def test_cached_geometry_conversion_is_the_direct_kernel_bit_for_bit(monkeypatch, storage, n, to,
                                                                      size, axes):
-    """``convert`` with k = 1 and the seamless filter fills a per-texel footprint table on
-    its first use of a grid (``envmap_remap_build``) and reads it afterwards
-    (``envmap_remap``); both results are the direct kernel's, to the bit."""
+    """``convert`` with k = 1 and the seamless filter takes the direct kernel on its first
+    use of a grid, fills a per-texel footprint table on the second
+    (``envmap_remap_build``) and reads it afterwards (``envmap_remap``); all results are
+    the direct kernel's, to the bit."""
     rt = Runtime()            # a runtime of its own: no footprint table yet
     env = E.EnvMap("cube", RNG.random((3, 6, n, n), dtype=np.float32))
     assert D.remappable(env, to, 1, "seamless", size)
@@ -154,18 +155,26 @@ def test_cached_geometry_conversion_is_the_direct_kernel_bit_for_bit(monkeypatch
     D.enqueue_resample(rt, env, to, size, 1, "seamless", storage, axes, buf)
     cl.enqueue_copy(rt.queue, direct, buf)
 
+    kernels = []
+    direct_kernel = D.enqueue_resample
+    monkeypatch.setattr(D, "enqueue_resample",
+                        lambda *a, **kw: kernels.append("direct") or direct_kernel(*a, **kw))
+    zeroth = E.convert(env, to, size, supersample=1, storage=storage, latlong_axes=axes,
+                       runtime=rt).data
+    assert kernels == ["direct"] and D.remap_table(rt, n, to, size, axes) is None
+
     def no_direct(*args, **kw):
         raise AssertionError("convert took the direct kernel")
     monkeypatch.setattr(D, "enqueue_resample", no_direct)
-    assert D.remap_table(rt, n, to, size, axes) is None      # the first call builds one
     first = E.convert(env, to, size, supersample=1, storage=storage, latlong_axes=axes,
-                      runtime=rt).data
+                      runtime=rt).data                       # the second call builds one
     table = D.remap_table(rt, n, to, size, axes)
     assert table is not None
     second = E.convert(env, to, size, supersample=1, storage=storage, latlong_axes=axes,
                        runtime=rt).data
     assert D.remap_table(rt, n, to, size, axes) is table
-    assert np.array_equal(first, direct) and np.array_equal(second, direct)
+    assert np.array_equal(zeroth, direct) and np.array_equal(first, direct)
+    assert np.array_equal(second, direct)
     if storage == "float32" and to == "latlong":       # and the float64 reference
         dirs = E.texel_directions("latlong", size, axes).reshape(-1, 3)
         want = R.sample_cube(env.data.astype(np.float64), dirs, "seamless")
