@@ -208,11 +208,73 @@ def convert_file(src, dst, to: str, size: int, *, layout: str | None = None,
     horizontal cross; "cross" = hcross), write ``dst``. Returns the written paths.
     ``storage``: a cube input's texels on the device (see ``sample``)."""
     checks.choice("to", to, CONVERT_TARGETS)
-    env = load(src, layout, latlong_axes=latlong_axes)
     proj = MIRROR_BALL if to == "mirrorball" else (to if to in PROJECTIONS else "cube")
+    ahead = _device_ahead(src, layout, proj, size, dst, runtime, filter=filter,
+                          supersample=supersample, storage=storage,
+                          latlong_axes=out_latlong_axes or latlong_axes)
+    try:
+        env = load(src, layout, latlong_axes=latlong_axes)
+    finally:
+        if ahead is not None:
+            ahead.join()
     out = convert(env, proj, size, filter=filter, supersample=supersample,
                   latlong_axes=out_latlong_axes or latlong_axes, storage=storage, runtime=runtime)
     if proj != "cube":
         return save(out, dst, runtime=runtime)
     lay = {"cross": "hcross", "cube": "faces" if "{face}" in str(dst) else "hcross"}.get(to, to)
     return save(out, dst, lay, runtime=runtime)
+
+
+def _header(src, layout) -> tuple[str, int, int] | None:
+    """(projection, channels, size) that ``load(src, layout)`` will give, from an image
+    file's header alone (Pillow reads no pixels for it); None where that cannot be told
+    cheaply (six files, NPY, EXR, HDR) or the file will not load."""
+    from PIL import Image
+
+    if isinstance(src, (list, tuple)) or "{face}" in str(src):
+        return None
+    path = Path(src)
+    if path.suffix.lower() not in (".png", ".jpg", ".jpeg", ".tif", ".tiff"):
+        return None
+    try:
+        with Image.open(path) as img:
+            (w, h), mode = img.size, img.mode
+    except Exception:       # whatever it is, load reports it
+        return None
+    channels = {"L": 1, "I": 1, "F": 1, "LA": 2, "RGB": 3, "RGBA": 4}.get(
+        mode, 1 if mode.startswith("I;16") else 4 if "A" in mode else 3)
+    g = math.gcd(w, h) or 1
+    layout = layout or _GUESSES.get((w // g, h // g))
+    if layout in IMAGE_LAYOUTS:
+        cols, rows = {"hcross": (4, 3), "vcross": (3, 4), "strip": (6, 1), "vstrip": (1, 6)}[layout]
+        return ("cube", channels, w // cols) if w * rows == h * cols and w % cols == 0 else None
+    if layout in ("latlong", "sphere", "angular", "mirrorball"):
+        return (MIRROR_BALL if layout == "mirrorball" else layout), channels, h
+    return None
+
+
+def _device_ahead(src, layout, to: str, size, dst, runtime, **convert_kw):
+    """A started thread that makes the device ready for ``convert_file`` while it reads and
+    decodes the file: the runtime (importing pyopencl and creating the context: 0.1-0.2 s
+    of a one-off conversion's 0.5 s), the programs and the size-only tables that the
+    conversion of ``src``, as its header says, will use (``prepare_convert``). Its errors
+    are dropped: ``convert`` meets them again on the main thread and reports them there.
+    None when ``runtime`` is a Runtime already holding what it needs is not known, i.e.
+    when the header cannot be read (no thread then)."""
+    import threading
+
+    hint = _header(src, layout)
+    if hint is None or not isinstance(size, int):
+        return None
+    encode = str(dst).lower().endswith(".png")
+    from .envmap_device import prepare_convert
+
+    def work():
+        try:
+            prepare_convert(resolve(runtime), *hint, to, size, encode=encode, **convert_kw)
+        except Exception:
+            pass
+
+    thread = threading.Thread(target=work, name="cltex-device-ahead", daemon=True)
+    thread.start()
+    return thread

@@ -486,6 +486,42 @@ def _destination(rt, env: EnvMap, filter: str, to: str, size: int, k: int, stora
                   lon, lat)
 
 
+def prepare_convert(rt: Runtime, projection: str, channels: int, n: int, to: str, size: int, *,
+                    filter: str = "seamless", supersample: int | None = None,
+                    latlong_axes: str = "y_up", storage: str = "float32",
+                    encode: bool = False) -> None:
+    """Make ahead what ``convert`` of a ``projection`` map of ``channels`` channels and size
+    ``n`` into ``to`` at ``size`` will need on ``rt``: its programs (built, or loaded from
+    the binary cache), the padding's ring table and the lat-long trig tables, and with
+    ``encode`` the 8-bit sRGB tables. For ``envmap.convert_file``, which runs this on a
+    thread while it reads the file. Arguments outside what ``convert`` accepts make nothing
+    (``convert`` reports them)."""
+    try:
+        checks.choice("to", to, PROJECTIONS)
+        size = checks.integer("size", size, 1, checks.MAX_SIDE)
+        checks.choice("latlong_axes", latlong_axes, LATLONG_AXES)
+        shape = (channels, 6, n, n) if projection == "cube" else (channels, n, 2 * n if projection == "latlong" else n)
+        dummy = EnvMap.unchecked(projection, np.lib.stride_tricks.as_strided(
+            np.zeros(1, np.float32), shape, (0,) * len(shape)), latlong_axes)
+        k = supersample_factor(dummy, to, size) if supersample is None else supersample
+        k = checks.integer("supersample", k, 1, 64)
+        opts, _ = _destination(rt, dummy, filter, to, size, k, storage, latlong_axes)
+    except (InputError, ValueError, KeyError, TypeError):
+        return
+    programs = [(KERNEL_FILE, opts)]
+    if projection == "cube":
+        programs.append((PACK_FILE, (f"-DCLTEX_CHANNELS={channels}",
+                                     f"-DCLTEX_STORAGE={STORAGES.index(storage)}")))
+    if encode:
+        programs.append((PACK_FILE, (f"-DCLTEX_CHANNELS={channels}", "-DCLTEX_STORAGE=0")))
+    rt.build(programs, workers=1)
+    if projection == "cube":
+        ring_entries(rt, n, storage == "half" and channels % 2 == 1)
+    if encode:
+        tables = srgb8_tables()
+        device.cached(rt, tables, "envmap srgb8", lambda: tuple(rt.to_device(a) for a in tables))
+
+
 def to_latlong(env: EnvMap, height: int, **kw) -> EnvMap:
     """``convert(env, "latlong", height, ...)``: a (C, H, 2H) panorama."""
     return convert(env, "latlong", height, **kw)

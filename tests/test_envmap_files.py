@@ -190,3 +190,49 @@ def test_from_faces_overflowing_float32():
         E.from_faces(faces)
     with pytest.raises(InputError, match="^data: expected a non-empty array of finite values$"):
         E.from_faces(np.zeros((6, 0, 0, 3)))
+
+
+def test_header_hint_is_what_load_gives(tmp_path):
+    """convert_file's device-ahead thread prepares for the map the header announces: the
+    projection, channels and size that load then gives."""
+    for path, layout in _files(tmp_path):
+        if path.suffix == ".jpg":
+            continue
+        env = E.load(path, layout)
+        assert E._header(path, layout) == (env.projection, env.channels, env.size), path
+    assert E._header(tmp_path / "missing.png", None) is None
+    assert E._header(str(tmp_path / "{face}.png"), None) is None
+
+
+def test_prepare_convert_builds_what_convert_uses(tmp_path):
+    """prepare_convert loads every program the conversion and the PNG encoding then use
+    (a runtime of its own, so nothing was built before), and makes nothing for arguments
+    convert refuses."""
+    from cltex.runtime import Runtime
+
+    rt = Runtime()
+    D.prepare_convert(rt, "cube", 3, 8, "latlong", 8, encode=True)
+    built = set(rt._programs)
+    env = E.EnvMap("cube", RNG.random((3, 6, 8, 8), dtype=np.float32))
+    out = E.convert(env, "latlong", 8, runtime=rt)
+    D.encode_srgb8(rt, out.data)
+    assert set(rt._programs) == built
+    rt2 = Runtime()
+    D.prepare_convert(rt2, "cube", 3, 8, "latlong", -1)
+    D.prepare_convert(rt2, "cube", 3, 8, "latlong", 8, filter="bogus")
+    assert not rt2._programs
+
+
+def test_convert_file_with_the_thread_ahead(tmp_path, monkeypatch):
+    """The same files with and without the device-ahead thread; a bad input still fails
+    with its own message."""
+    env = E.procedural("sky", 16)
+    src = E.save(env, tmp_path / "cross.png")[0]
+    a = E.convert_file(src, tmp_path / "a.png", "latlong", 16)[0]
+    monkeypatch.setattr(E, "_device_ahead", lambda *args, **kw: None)
+    b = E.convert_file(src, tmp_path / "b.png", "latlong", 16)[0]
+    assert a.read_bytes() == b.read_bytes()
+    monkeypatch.undo()
+    (tmp_path / "bad.png").write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 40)
+    with pytest.raises(InputError, match="bad.png: not a readable image"):
+        E.convert_file(tmp_path / "bad.png", tmp_path / "c.png", "latlong", 16)
