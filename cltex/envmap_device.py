@@ -232,26 +232,32 @@ def _direction_rows(directions, dtype, name: str) -> np.ndarray:
 
 
 def _fill_planar(rows: np.ndarray, out: np.ndarray, name: str) -> np.ndarray:
-    """``out`` (3, M) := ``rows`` (M, 3) transposed and cast, then checked: a NaN or
-    infinity anywhere makes the sum non-finite; zero rows are refused. Directions whose
-    largest component lies outside [2^-60, 2^60] are rescaled by a power of two (exact, the
-    same direction): a device flushes subnormals to zero (a direction of 1e-40 would reach
-    the kernel as (0, 0, 0)) and squares overflow float32 past 1.8e19."""
+    """``out`` (3, M) := ``rows`` (M, 3) transposed and cast, then checked: NaN or infinity
+    anywhere is refused, and so are zero rows. Directions whose largest |component| lies
+    outside [2^-60, 2^60] are rescaled by a power of two (exact, the same direction): a
+    device flushes subnormals to zero (a direction of 1e-40 would reach the kernel as
+    (0, 0, 0)) and squares overflow float32 past 1.8e19.
+
+    One look at each component after the copy: the per-row maximum and minimum (NaN
+    propagates through both), then O(M) work on those: whether the largest is finite and
+    at most 2^60 and the smallest at least -2^60, and whether any row's largest magnitude,
+    max(max, -min), is under 2^-60 (a zero row is). Only a batch with such a row takes the
+    slow path. 1M directions: 1.0 ms of checks against 3.3 ms for the sum, the six
+    comparisons and the two extrema that did it before."""
     with np.errstate(over="ignore", invalid="ignore"):
         out[...] = rows.T
-        total = np.add.reduce(out, axis=None, dtype=np.float64)
-    if not np.isfinite(total):
-        if not np.isfinite(rows).all() or not np.isfinite(out).all():
-            raise checks.fail(name, "finite values", "NaN or infinity")
+    if out.shape[1] == 0:
+        return out
     lo, hi = out.dtype.type(DIRECTION_MIN), out.dtype.type(DIRECTION_MAX)
-    tiny = np.less(out[0], lo)                  # rows whose every |component| < lo: in
-    tiny &= np.greater(out[0], -lo)             # place, no float temporaries (1M: 1.5 ms)
-    for k in (1, 2):
-        tiny &= np.less(out[k], lo)
-        tiny &= np.greater(out[k], -lo)
-    huge = out.max() > hi or out.min() < -hi
-    if tiny.any() or huge:
-        big = np.abs(out).max(axis=0)
+    top = np.maximum.reduce(out, axis=0)
+    bottom = np.minimum.reduce(out, axis=0)
+    largest, smallest = top.max(), bottom.min()
+    if not (np.isfinite(largest) and np.isfinite(smallest)):
+        raise checks.fail(name, "finite values", "NaN or infinity")
+    np.negative(bottom, out=bottom)
+    np.maximum(top, bottom, out=top)            # each row's largest |component|
+    if top.min() < lo or largest > hi or smallest < -hi:
+        big = top
         if (big == 0).any():
             raise InputError(f"{name}: zero-length direction at index "
                              f"{int(np.argmax(big == 0))}; a direction must be non-zero")
@@ -310,7 +316,9 @@ def sample(env: EnvMap, directions, filter: str = "seamless", *, dtype=np.float3
     rt = resolve(runtime)
     if real is np.float64:
         rt.require_fp64("dtype=float64")
-    dirs, scratch = _directions_on_device(rt, rows, real)
+    pack = (f"-DCLTEX_CHANNELS={env.channels}",     # the padding's program (any options do)
+            f"-DCLTEX_STORAGE={STORAGES.index(storage) if storage in STORAGES else 0}")
+    dirs, scratch = _directions_on_device(rt, rows, real, pack)
     try:
         _, out, finish = device.host_result(rt, (env.channels, m), real)
         enqueue_sample(rt, env, filter, real, storage, dirs, m, out)
@@ -321,18 +329,29 @@ def sample(env: EnvMap, directions, filter: str = "seamless", *, dtype=np.float3
     return res.T.reshape(shape + (env.channels,))
 
 
-def _directions_on_device(rt: Runtime, rows: np.ndarray, real):
+def _directions_on_device(rt: Runtime, rows: np.ndarray, real, pack=None):
     """(device buffer of the planar (3, M) directions ``rows``, checked on the way; whether
     it is a scratch buffer to give back once the queue is done). Under MAPPED_MIN a
-    page-aligned host array the kernel reads in place; from there on written straight
-    into a pooled device buffer: a mapped write costs ~60 us more per call, fresh host
-    pages 0.25 ms and more per MB (the host pool keeps one dead array per size, and the
-    result is an array of the same size for RGB)."""
+    page-aligned host array the kernel reads in place; from there on a pooled device
+    buffer: contiguous float32 rows are made planar and checked by
+    ``envmap_pack_directions`` (program options ``pack``; 1M directions: 2.5 ms against
+    10-12 ms for NumPy's transposing copy and checks, on a loaded machine), and the batch goes the host's way only when that kernel flags a row (tiny,
+    huge, zero or not finite: rescaled or refused by ``_fill_planar``, the same result as
+    before). Other rows are written by the host into the mapped buffer: a mapped write
+    costs ~60 us more per call, fresh host pages 0.25 ms and more per MB (the host pool
+    keeps one dead array per size, and the result is an array of the same size for RGB)."""
     m = len(rows)
     if m < MAPPED_MIN:
         planar = _fill_planar(rows, device.aligned_empty((3, m), real), "directions")
         return device.host_buffer(rt, planar), False
     buf = device.scratch(rt).take(3 * m * np.dtype(real).itemsize)
+    if pack is not None and rows.dtype == real == np.float32 and rows.flags.c_contiguous:
+        try:
+            if _pack_directions(rt, rows, buf, pack):
+                return buf, True
+        except BaseException:
+            device.scratch(rt).give(buf)
+            raise
     try:
         planar, unmap = device.map_for_write(rt, buf, 3 * m, real)
         try:
@@ -343,6 +362,32 @@ def _directions_on_device(rt: Runtime, rows: np.ndarray, real):
         device.scratch(rt).give(buf)
         raise
     return buf, True
+
+
+def _pack_directions(rt: Runtime, rows: np.ndarray, buf, pack) -> bool:
+    """Make float32 ``rows`` (M, 3) planar (3, M) in ``buf`` with ``envmap_pack_directions``
+    (``rows`` wrapped as a host-pointer buffer: read in place on a CPU device, copied
+    once on others); True when no row is flagged (``buf`` is ready), False when the host
+    must redo the batch (``buf`` holds nothing of use). Waits."""
+    import pyopencl as cl
+
+    m = len(rows)
+    pool = device.scratch(rt)
+    flag = pool.take(4)
+    src = None
+    try:
+        found = np.zeros(1, np.int32)
+        cl.enqueue_copy(rt.queue, flag, found, is_blocking=False)
+        src = device.host_buffer(rt, rows)      # read in place on a CPU device
+        kern = rt.kernel(PACK_FILE, "envmap_pack_directions", pack)
+        device.enqueue(rt, kern, (src, np.int32(m), buf, flag), (m,), _SAMPLE_GROUP)
+        cl.enqueue_copy(rt.queue, found, flag, is_blocking=True)
+    finally:
+        rt.queue.finish()
+        if src is not None:
+            src.release()
+        pool.give(flag)
+    return not found[0]
 
 
 def enqueue_sample(rt: Runtime, env: EnvMap, filter: str, real, storage: str, dirs, m: int,

@@ -94,3 +94,24 @@ __kernel void envmap_encode_srgb8(__global const float *src, int count, int c,
         dst[p * c + k] = x > 0.0f ? min(q, 255) : 0;
     }
 }
+
+/* Directions for the lookups: rows (M, 3) float32 as the caller gave them, copied to the
+ * planar (3, M) layout the kernels read, and checked on their bits (integer tests, so a
+ * device that flushes subnormals to zero sees what the host sees): a row whose largest
+ * |component| is under 2^-60 (a zero row, a subnormal one), over 2^60, or not finite sets
+ * *flag. The host then redoes the batch on its own path (cltex/envmap_device.py
+ * _fill_planar: the rescaling by a power of two, or the error) before any lookup reads
+ * it. Global size M. */
+__kernel void envmap_pack_directions(__global const float *rows, int m, __global float *planar,
+                                     __global int *flag)
+{
+    int p = get_global_id(0);
+    float x = rows[3 * p], y = rows[3 * p + 1], z = rows[3 * p + 2];
+    planar[p] = x;
+    planar[m + p] = y;
+    planar[2 * m + p] = z;
+    uint big = max(as_uint(x) & 0x7fffffffu, max(as_uint(y) & 0x7fffffffu, as_uint(z) & 0x7fffffffu));
+    /* 2^-60: biased exponent 67; 2^60: 187 (larger values have more bits set) */
+    if (big < (67u << 23) || big > (187u << 23))
+        *flag = 1;
+}
