@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Whole-process cube cross -> lat-long, cltex against py360convert + OpenCV (issue 12,
+# item 3), paired in one hyperfine run so that the machine's load hits both alike:
+#
+#   bash bench/envmap_cli.sh [PYTHON] [RUNS]
+#
+# PYTHON: an interpreter with cltex, py360convert and opencv installed (default: .venv's);
+# the command under test is the `cltex` console script beside it. The input, a 2048 x 1536
+# horizontal cross of 512^2 faces of the procedural sky, is made once in a temporary
+# folder; both write a 2048 x 1024 PNG (cltex's --size is the lat-long's height).
+# Prints hyperfine's summary and the medians (hyperfine's own line gives means).
+set -euo pipefail
+here="$(cd "$(dirname "$0")/.." && pwd)"
+py="${1:-$here/.venv/bin/python}"
+runs="${2:-15}"
+work="$(mktemp -d)"
+trap 'rm -rf "$work"' EXIT
+cd "$work"
+"$py" -c "from cltex import envmap; envmap.save(envmap.procedural('sky', 512), 'sky_cross.png')"
+hyperfine -N --warmup 2 -r "$runs" --export-json times.json \
+    -n cltex "$(dirname "$py")/cltex envmap convert sky_cross.png ll.png --to latlong --size 1024" \
+    -n py360convert "$py $here/bench/peers/py360_convert.py sky_cross.png peer.png 1024"
+"$py" - <<'EOF'
+import json
+r = {x["command"]: sorted(x["times"]) for x in json.load(open("times.json"))["results"]}
+med = {k: v[len(v) // 2] if len(v) % 2 else (v[len(v) // 2 - 1] + v[len(v) // 2]) / 2 for k, v in r.items()}
+print("medians: " + ", ".join(f"{k} {1e3 * m:.0f} ms" for k, m in med.items())
+      + f"; cltex / py360convert {med['cltex'] / med['py360convert']:.2f}")
+EOF
