@@ -49,13 +49,12 @@ import numpy as np
 from . import checks, imageio
 from . import envmap_reference as ref
 from .color import linear_to_srgb, srgb_to_linear
-from .envmap_device import (MAX_SUPERSAMPLE, convert, encode_srgb8, planar_directions, release, sample,
-                            supersample_factor, to_cube, to_latlong, validated_directions)
+from .envmap_device import (MAX_SUPERSAMPLE, convert, encode_srgb8, planar_directions, release,
+                            sample, supersample_factor, to_cube, to_latlong, validated_directions)
 from .envmap_maps import (CUBE_LAYOUTS, FACE_NAMES, FILTERS, IMAGE_LAYOUTS, LATLONG_AXES, LAYOUTS,
-                          layout_image,
                           MIRROR_BALL, PROJECTIONS, STORAGES, SUN_DIRECTION, EnvMap, from_faces,
-                          from_image, from_layout, from_levels, procedural, room_radiance, sky_radiance,
-                          texel_directions, to_layout)
+                          from_image, from_layout, from_levels, layout_image, procedural,
+                          room_radiance, sky_radiance, texel_directions, to_layout)
 from .envmap_mip import glossy_pyramid, lod, mip_pyramid, sample_lod
 from .envmap_tables import pad_cube
 from .errors import DeviceError, InputError
@@ -132,9 +131,9 @@ def load(path, layout: str | None = None, *, srgb: bool | None = None,
         if len(paths) != 6:
             raise checks.fail("path", "six face files", str(len(paths)))
         return from_faces([_read(p, srgb) for p in paths])
-    path_ = Path(path)
-    lv = _levels(path_, srgb)
-    img = lv[0] if lv is not None else _read(path_, srgb)
+    file = Path(path)
+    lv = _levels(file, srgb)              # 8/16-bit sRGB: decoded by a table, straight to planar
+    img = lv[0] if lv is not None else _read(file, srgb)
     h, w = img.shape[:2]
     if layout is None:
         g = math.gcd(w, h)
@@ -259,8 +258,7 @@ def _device_ahead(src, layout, to: str, size, dst, runtime, **convert_kw):
     of a one-off conversion's 0.5 s), the programs and the size-only tables that the
     conversion of ``src``, as its header says, will use (``prepare_convert``). Its errors
     are dropped: ``convert`` meets them again on the main thread and reports them there.
-    None when ``runtime`` is a Runtime already holding what it needs is not known, i.e.
-    when the header cannot be read (no thread then)."""
+    None (no thread) when the header does not tell what ``load`` will give."""
     import threading
 
     hint = _header(src, layout)

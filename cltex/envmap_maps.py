@@ -5,8 +5,10 @@ procedural environments (a sky, a checkered room) that the tests use for exact v
 Conventions (formulas in cltex/envmap_reference.py; sources in ``docs/conventions.md``
 sections 2 and 4): cube faces +X, -X, +Y, -Y, +Z, -Z, each stored top row first and used
 unflipped (OpenGL); ``EnvMap.data`` is planar float32 linear radiance, (C, 6, N, N) for a
-cube and (C, H, W) for the 2D maps, C in 1..4. Nothing here touches the device:
-cltex/envmap_device.py samples and converts maps, cltex/envmap.py reads and writes files.
+cube and (C, H, W) for the 2D maps, C in 1..4. Nothing here touches the device (maps made
+here get page-aligned host memory from ``device.aligned_empty``, which a CPU device reads in
+place): cltex/envmap_device.py samples and converts maps, cltex/envmap.py reads and writes
+files.
 """
 
 from __future__ import annotations
