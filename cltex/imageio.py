@@ -188,10 +188,11 @@ def write_image(path, values, *, bits: int = 8, levels: bool = False) -> Path:
     if bits not in (8, 16):
         raise checks.fail("bits", "8 or 16", repr(bits))
     q = arr if levels else to_unorm(arr, bits)
-    if bits == 16 and q.ndim == 3:
-        # Pillow writes 16-bit PNGs in gray only; colour goes through _png16_rgb.
-        data = _png16_rgb(q)
-    else:                     # uint8 -> L/RGB/RGBA, uint16 (H, W) -> I;16
+    if bits == 8 or q.ndim == 3:
+        # our encoder: 16-bit colour (Pillow writes 16-bit PNGs in gray only), and 8-bit
+        # images, 2-3x faster than Pillow's at the same zlib level (_png_bytes)
+        data = _png_bytes(q)
+    else:                     # uint16 (H, W) -> I;16
         data = _pil_bytes(Image.fromarray(q), format="PNG", compress_level=PNG_COMPRESS_LEVEL)
     return atomic_write(path, lambda tmp: tmp.write_bytes(data))
 
@@ -207,22 +208,32 @@ def _pil_bytes(img, **options) -> bytes:
     return buf.getvalue()
 
 
-def _png16_rgb(q: np.ndarray) -> bytes:
-    """16-bit RGB(A) PNG with zlib: Pillow cannot write 16 bits per channel in colour."""
+def _png_bytes(q: np.ndarray) -> bytes:
+    """A PNG of uint8 (H, W), (H, W, 3) or (H, W, 4) levels, or uint16 (H, W, 3|4): gray, RGB
+    or RGBA, every row with filter type 0 (none), one zlib stream at PNG_COMPRESS_LEVEL.
+    Pillow picks a filter per row by trying them, which costs more than it saves at this
+    level: a 2048 x 1024 RGB sky 24 ms and 110 kB against Pillow's 57 ms and 132 kB, a
+    marble 85 ms and 1.48 MB against 217 ms and 1.37 MB, white noise 255 against 508 ms
+    (the same size)."""
     import struct
     import zlib
 
-    h, w, c = q.shape
-    color_type = {3: 2, 4: 6}[c]
-    raw = np.empty((h, 1 + w * c * 2), np.uint8)
+    h, w = q.shape[:2]
+    c = q.shape[2] if q.ndim == 3 else 1
+    color_type = {1: 0, 3: 2, 4: 6}[c]
+    bits = 8 * q.dtype.itemsize
+    raw = np.empty((h, 1 + w * c * q.dtype.itemsize), np.uint8)
     raw[:, 0] = 0
-    raw[:, 1:] = q.astype(">u2").reshape(h, -1).view(np.uint8)
+    raw[:, 1:] = q.astype(">u2" if bits == 16 else np.uint8, copy=False).reshape(h, -1).view(np.uint8)
 
     def chunk(tag: bytes, data: bytes) -> bytes:
         return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
 
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, color_type, 0, 0, 0)) \
-        + chunk(b"IDAT", zlib.compress(raw.tobytes(), PNG_COMPRESS_LEVEL)) + chunk(b"IEND", b"")
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, bits, color_type, 0, 0, 0)) \
+        + chunk(b"IDAT", zlib.compress(raw.data, PNG_COMPRESS_LEVEL)) + chunk(b"IEND", b"")
+
+
+_png16_rgb = _png_bytes          # its name when it wrote 16-bit colour only
 
 
 _NATIVE_LOCK = threading.Lock()
