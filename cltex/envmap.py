@@ -47,12 +47,14 @@ from pathlib import Path
 import numpy as np
 
 from . import checks, imageio
+from . import envmap_maps as _maps
 from . import envmap_reference as ref
 from .color import linear_to_srgb, srgb_to_linear
-from .envmap_device import (MAX_SUPERSAMPLE, convert, encode_srgb8, planar_directions, release,
+from .envmap_device import (FACES_ON_DEVICE_MIN, MAX_SUPERSAMPLE, convert, encode_srgb8,
+                            faces_on_device, planar_directions, release,
                             sample, supersample_factor, to_cube, to_latlong, validated_directions)
 from .envmap_maps import (CUBE_LAYOUTS, FACE_NAMES, FILTERS, IMAGE_LAYOUTS, LATLONG_AXES, LAYOUTS,
-                          MIRROR_BALL, PROJECTIONS, STORAGES, SUN_DIRECTION, EnvMap, from_faces,
+                          MIRROR_BALL, PROJECTIONS, STORAGES, SUN_DIRECTION, EnvMap,
                           from_image, from_layout, from_levels, layout_image, procedural,
                           room_radiance, sky_radiance, texel_directions, to_layout)
 from .envmap_mip import glossy_pyramid, lod, mip_pyramid, sample_lod
@@ -61,6 +63,28 @@ from .errors import DeviceError, InputError
 from .runtime import Runtime, resolve
 
 check_directions = validated_directions      # its name before the split (kept for users)
+
+
+def from_faces(faces) -> EnvMap:
+    """A cube from six face images, +X, -X, +Y, -Y, +Z, -Z, each (N, N) or (N, N, C)
+    (a list, or one (6, N, N[, C]) array), top row first, as OpenGL takes them
+    (``envmap_maps.from_faces``). One (6, N, N, C) float32 array of 1 MB or more, while
+    the process has a runtime already, is packed on the device in one pass that also pads
+    the cube for the lookups (``envmap_device.faces_on_device``): the same EnvMap."""
+    if (isinstance(faces, np.ndarray) and faces.nbytes >= FACES_ON_DEVICE_MIN
+            and faces.dtype == np.float32 and faces.ndim == 4):
+        rt = _runtime_made()
+        env = faces_on_device(rt, faces) if rt is not None else None
+        if env is not None:
+            return env
+    return _maps.from_faces(faces)
+
+
+def _runtime_made() -> Runtime | None:
+    """The default runtime if this process has made it (none is made here)."""
+    from . import runtime as _runtime
+
+    return _runtime._default
 
 LDR_SUFFIXES = (".png", ".jpg", ".jpeg")
 # The CLI's `cltex envmap convert IN OUT --to ... --size N`: one call.

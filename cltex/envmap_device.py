@@ -135,6 +135,54 @@ def _padded_buffer(rt: Runtime, words: int):
     return cl.Buffer(rt.context, mf.READ_WRITE | mf.USE_HOST_PTR, hostbuf=host)
 
 
+FACES_ON_DEVICE_MIN = 1 << 20     # bytes of faces from which from_faces packs on the device
+
+
+def faces_on_device(rt: Runtime, faces: np.ndarray) -> EnvMap | None:
+    """``envmap_maps.from_faces(faces)`` for a C-contiguous (6, N, N, C) float32 array with
+    its float32 padded cube made in the same pass (``envmap_pack_faces``; the ring by
+    ``envmap_pack_ring``) and cached for the new EnvMap as ``upload`` caches it: the
+    one-off ``to_latlong(from_faces(faces), ...)`` reads the faces once instead of three
+    times (finiteness check, transposing copy, padding). The same data to the bit; None
+    when a value is not finite (the host path then refuses the faces with its message) or
+    the array is not of that form."""
+    import pyopencl as cl
+
+    if not (isinstance(faces, np.ndarray) and faces.dtype == np.float32 and faces.ndim == 4
+            and faces.shape[0] == 6 and faces.shape[1] == faces.shape[2] > 0
+            and 1 <= faces.shape[3] <= 4 and faces.flags.c_contiguous):
+        return None
+    _, n, _, c = faces.shape
+    np2 = n + 2
+    data = device.aligned_empty((c, 6, n, n), np.float32)
+    mf = cl.mem_flags                     # written by the first kernel, read by the ring's
+    out = cl.Buffer(rt.context, mf.READ_WRITE | mf.USE_HOST_PTR, hostbuf=data)
+    src = device.host_buffer(rt, faces)
+    dst = _padded_buffer(rt, c * 6 * np2 * np2)
+    flag = device.scratch(rt).take(4)
+    found = np.zeros(1, np.int32)
+    try:
+        opts = (f"-DCLTEX_CHANNELS={c}", "-DCLTEX_STORAGE=0")
+        cl.enqueue_copy(rt.queue, flag, found, is_blocking=False)
+        kern = rt.kernel(PACK_FILE, "envmap_pack_faces", opts)
+        device.enqueue(rt, kern, (src, np.int32(n), out, dst, flag), (n, n, 6), _CONVERT_GROUP)
+        cl.enqueue_copy(rt.queue, found, flag, is_blocking=True)
+        if found[0]:
+            return None
+        ent, count = ring_entries(rt, n, False)
+        ring = rt.kernel(PACK_FILE, "envmap_pack_ring", opts)
+        device.enqueue(rt, ring, (out, np.int32(n), ent, dst), (count,))
+        device.read_back(rt, out, data)
+    finally:
+        rt.queue.finish()
+        src.release()
+        out.release()
+        device.scratch(rt).give(flag)
+    env = EnvMap.unchecked("cube", data)
+    device.cached(rt, env.data, CUBE_KIND + "float32", lambda: dst)
+    return env
+
+
 def release(env: EnvMap) -> None:
     """Drop the device copies made for ``env`` (padded cubes in either storage, its mip
     levels and pyramid) on every runtime now, rather than when the cache lets them go

@@ -236,3 +236,52 @@ def test_convert_file_with_the_thread_ahead(tmp_path, monkeypatch):
     (tmp_path / "bad.png").write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 40)
     with pytest.raises(InputError, match="bad.png: not a readable image"):
         E.convert_file(tmp_path / "bad.png", tmp_path / "c.png", "latlong", 16)
+
+
+@pytest.mark.parametrize("c", [1, 2, 3, 4])
+def test_faces_packed_on_the_device(runtime, c):
+    """One (6, N, N, C) float32 array of 1 MB or more, with a runtime made, is packed on
+    the device: the host path's data to the bit, and the padded cube cached for it is
+    ``pad_cube``'s; the lookups the host path's."""
+    import pyopencl as cl
+    from cltex.envmap_maps import from_faces as host_from_faces
+    from cltex.envmap_tables import pad_cube
+
+    n = int(np.ceil(np.sqrt(D.FACES_ON_DEVICE_MIN / (24 * c)))) + 1
+    faces = RNG.random((6, n, n, c), dtype=np.float32)
+    env, want = E.from_faces(faces), host_from_faces(faces)
+    assert np.array_equal(env.data, want.data) and env.data.ctypes.data % device.PAGE == 0
+    buf = device.cache(runtime).get(env.data, D.CUBE_KIND + "float32")
+    assert buf is not None
+    padded = np.empty((c, 6, n + 2, n + 2), np.float32)
+    cl.enqueue_copy(runtime.queue, padded, buf)
+    assert np.array_equal(padded, pad_cube(want.data))
+    assert np.array_equal(E.to_latlong(env, 32).data, E.to_latlong(want, 32).data)
+    assert not np.shares_memory(env.data, faces)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_faces_on_the_device_refuse_as_the_host(bad):
+    faces = RNG.random((6, 256, 256, 3), dtype=np.float32)
+    faces[4, 255, 3, 2] = bad
+    with pytest.raises(InputError) as info:
+        E.from_faces(faces)
+    assert str(info.value) == "faces[+Z]: contains NaN or infinite values"
+
+
+def test_faces_on_the_device_only_where_it_pays(monkeypatch):
+    """Lists, other types, small or non-contiguous arrays, and a process without a
+    runtime take the host path."""
+    calls = []
+    monkeypatch.setattr(E, "faces_on_device", lambda rt, f: calls.append(1))
+    big = RNG.random((6, 256, 256, 3), dtype=np.float32)
+    for faces in (list(big), big.astype(np.float64), big[:, :64, :64]):
+        E.from_faces(faces)
+    assert calls == []
+    rt = D.resolve(None)
+    assert D.faces_on_device(rt, np.ascontiguousarray(big[:, ::2, ::2])) is not None
+    assert D.faces_on_device(rt, big[:, ::2, ::2]) is None         # not C-contiguous
+    assert D.faces_on_device(rt, big[:, :, :255]) is None          # not square
+    monkeypatch.setattr(E, "_runtime_made", lambda: None)
+    assert np.array_equal(E.from_faces(big).data, np.moveaxis(big, -1, 0))
+    assert calls == []
