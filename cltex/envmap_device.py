@@ -6,8 +6,10 @@ Device copies. A map's texels go to the device once and stay there while its ``d
 array lives (``device.cached``, keyed by the array's identity; ``release`` drops them at
 once): a cube padded with its seamless ring (``device_cube``, in float32 or half-float
 ``storage``), a 2D map as it is. Conversions of a cube with one seamless subsample per
-texel keep a footprint table per destination grid (``enqueue_remap``), bounded by the
-identity cache's eviction rule like the maps. Size-only tables: cltex/envmap_tables.py.
+texel keep a footprint table per destination grid from their second conversion onto it
+(``enqueue_remap``), bounded by the identity cache's eviction rule like the maps; a large
+float32 array given to ``envmap.from_faces`` gets its padded cube in the same pass
+(``faces_on_device``). Size-only tables: cltex/envmap_tables.py.
 
 Directions: ``sample`` takes (..., 3) directions of any non-zero length; up to 64K of
 them go to the kernel as a page-aligned planar host array read in place, more are
