@@ -41,25 +41,50 @@ need the ``hdr`` extra) are linear as stored.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from . import checks, imageio
+from . import envmap_maps as _maps
 from . import envmap_reference as ref
 from .color import linear_to_srgb, srgb_to_linear
-from .envmap_device import (MAX_SUPERSAMPLE, convert, planar_directions, release, sample,
-                            supersample_factor, to_cube, to_latlong, validated_directions)
+from .envmap_device import (FACES_ON_DEVICE_MIN, MAX_SUPERSAMPLE, convert, encode_srgb8,
+                            faces_on_device, planar_directions, release,
+                            sample, supersample_factor, to_cube, to_latlong, validated_directions)
 from .envmap_maps import (CUBE_LAYOUTS, FACE_NAMES, FILTERS, IMAGE_LAYOUTS, LATLONG_AXES, LAYOUTS,
-                          MIRROR_BALL, PROJECTIONS, STORAGES, SUN_DIRECTION, EnvMap, from_faces,
-                          from_image, from_layout, procedural, room_radiance, sky_radiance,
-                          texel_directions, to_layout)
+                          MIRROR_BALL, PROJECTIONS, STORAGES, SUN_DIRECTION, EnvMap,
+                          from_image, from_layout, from_levels, layout_image, procedural,
+                          room_radiance, sky_radiance, texel_directions, to_layout)
 from .envmap_mip import glossy_pyramid, lod, mip_pyramid, sample_lod
 from .envmap_tables import pad_cube
-from .errors import InputError
-from .runtime import Runtime
+from .errors import DeviceError, InputError
+from .runtime import Runtime, resolve
 
 check_directions = validated_directions      # its name before the split (kept for users)
+
+
+def from_faces(faces) -> EnvMap:
+    """A cube from six face images, +X, -X, +Y, -Y, +Z, -Z, each (N, N) or (N, N, C)
+    (a list, or one (6, N, N[, C]) array), top row first, as OpenGL takes them
+    (``envmap_maps.from_faces``). One (6, N, N, C) float32 array of 1 MB or more, while
+    the process has a runtime already, is packed on the device in one pass that also pads
+    the cube for the lookups (``envmap_device.faces_on_device``): the same EnvMap."""
+    if (isinstance(faces, np.ndarray) and faces.nbytes >= FACES_ON_DEVICE_MIN
+            and faces.dtype == np.float32 and faces.ndim == 4):
+        rt = _runtime_made()
+        env = faces_on_device(rt, faces) if rt is not None else None
+        if env is not None:
+            return env
+    return _maps.from_faces(faces)
+
+
+def _runtime_made() -> Runtime | None:
+    """The default runtime if this process has made it (none is made here)."""
+    from . import runtime as _runtime
+
+    return _runtime._default
 
 LDR_SUFFIXES = (".png", ".jpg", ".jpeg")
 # The CLI's `cltex envmap convert IN OUT --to ... --size N`: one call.
@@ -79,8 +104,31 @@ __all__ = [
 _GUESSES = {(4, 3): "hcross", (3, 4): "vcross", (6, 1): "strip", (1, 6): "vstrip", (2, 1): "latlong"}
 
 
+@lru_cache(maxsize=2)
+def _decode_table(top: int) -> np.ndarray:
+    """float32 linear radiance of each level 0..top of an sRGB file: the value the float
+    path gives, ``srgb_to_linear(level / top)`` cast to float32, so a lookup is the same to
+    the bit (read-only, shared)."""
+    table = srgb_to_linear(np.arange(top + 1, dtype=np.float32) / np.float32(top)).astype(np.float32)
+    table.setflags(write=False)
+    return table
+
+
+def _levels(path: Path, srgb):
+    """(levels, decode table) of an sRGB-decoded 8- or 16-bit file (``imageio.read_levels``),
+    or None: a file read as floats (``_read``)."""
+    if not (srgb if srgb is not None else path.suffix.lower() in LDR_SUFFIXES):
+        return None
+    lv = imageio.read_levels(path)
+    return None if lv is None else (lv[0], _decode_table(lv[1]))
+
+
 def _read(path, srgb) -> np.ndarray:
     path = Path(path)
+    lv = _levels(path, srgb)
+    if lv is not None:                     # a lookup per texel, not a float64 pow
+        levels, table = lv
+        return np.take(table, levels, mode="clip")
     img = imageio.read_image(path)
     if srgb if srgb is not None else path.suffix.lower() in LDR_SUFFIXES:
         img = srgb_to_linear(img).astype(np.float32)
@@ -107,7 +155,9 @@ def load(path, layout: str | None = None, *, srgb: bool | None = None,
         if len(paths) != 6:
             raise checks.fail("path", "six face files", str(len(paths)))
         return from_faces([_read(p, srgb) for p in paths])
-    img = _read(path, srgb)
+    file = Path(path)
+    lv = _levels(file, srgb)              # 8/16-bit sRGB: decoded by a table, straight to planar
+    img = lv[0] if lv is not None else _read(file, srgb)
     h, w = img.shape[:2]
     if layout is None:
         g = math.gcd(w, h)
@@ -116,6 +166,9 @@ def load(path, layout: str | None = None, *, srgb: bool | None = None,
             raise InputError(f"{path}: cannot tell the layout of a {w}x{h} image; pass layout= "
                              f"one of {', '.join(LAYOUTS)}")
     checks.choice("layout", layout, LAYOUTS)
+    if lv is not None and layout != "faces":
+        return from_levels(img, lv[1], MIRROR_BALL if layout == "mirrorball" else layout,
+                           latlong_axes, name=str(path))
     if layout in IMAGE_LAYOUTS:
         return from_layout(img, layout, name=str(path))
     if layout == "faces":
@@ -126,28 +179,47 @@ def load(path, layout: str | None = None, *, srgb: bool | None = None,
 
 
 def save(env: EnvMap, path, layout: str | None = None, *, srgb: bool | None = None,
-         bits: int = 8) -> list[Path]:
+         bits: int = 8, runtime: Runtime | str | None = None) -> list[Path]:
     """Write ``env``; a cube as ``layout`` (default "hcross"; "faces" needs a "{face}"
     template). PNG output is sRGB-encoded (srgb=None), .npy/.tif/.exr/.hdr linear.
-    Returns the paths."""
+    8-bit sRGB PNGs are encoded on the device (``runtime``; ``envmap_device.encode_srgb8``,
+    the same bytes as the host's ``linear_to_srgb`` and ``to_unorm``), on the host where
+    there is no device. Returns the paths."""
     path = str(path)
     suffix = Path(path).suffix.lower()
     encode = srgb if srgb is not None else suffix in LDR_SUFFIXES
-
-    def write(p, img):
-        img = linear_to_srgb(img) if encode else img
-        return imageio.write_image(p, img, bits=bits)
-
     if env.projection == "cube":
         layout = layout or "hcross"
-        if layout == "faces":
-            if "{face}" not in path:
-                raise checks.fail("path", "a template with {face} for layout 'faces'", repr(path))
-            return [write(path.replace("{face}", n), f) for n, f in zip(FACE_NAMES, env.faces())]
-        return [write(path, to_layout(env, layout))]
-    if layout not in (None, env.projection):
+        if layout == "faces" and "{face}" not in path:
+            raise checks.fail("path", "a template with {face} for layout 'faces'", repr(path))
+        if layout != "faces":
+            checks.choice("layout", layout, IMAGE_LAYOUTS)
+    elif layout not in (None, env.projection):
         raise InputError(f"layout: a {env.projection} map is written as itself; convert() first")
-    return [write(path, env.image())]
+    codes = _srgb8_codes(env, runtime) if encode and suffix == ".png" and bits == 8 else None
+
+    def write(p, img, levels=False):
+        img = linear_to_srgb(img) if encode and not levels else img
+        return imageio.write_image(p, img, bits=bits, levels=levels)
+
+    if env.projection == "cube":
+        faces = env.faces() if codes is None else codes
+        if layout == "faces":
+            return [write(path.replace("{face}", n), f, codes is not None)
+                    for n, f in zip(FACE_NAMES, faces)]
+        img = to_layout(env, layout) if codes is None else layout_image(codes, layout)
+        return [write(path, img, codes is not None)]
+    return [write(path, env.image() if codes is None else codes, codes is not None)]
+
+
+def _srgb8_codes(env: EnvMap, runtime):
+    """The 8-bit sRGB codes of ``env``'s texels, (6, N, N, C) for a cube, else (H, W, C),
+    encoded on the device; None where no device can be had (then the host encodes)."""
+    try:
+        rt = resolve(runtime)
+    except DeviceError:
+        return None
+    return encode_srgb8(rt, env.data)
 
 
 def convert_file(src, dst, to: str, size: int, *, layout: str | None = None,
@@ -159,11 +231,72 @@ def convert_file(src, dst, to: str, size: int, *, layout: str | None = None,
     horizontal cross; "cross" = hcross), write ``dst``. Returns the written paths.
     ``storage``: a cube input's texels on the device (see ``sample``)."""
     checks.choice("to", to, CONVERT_TARGETS)
-    env = load(src, layout, latlong_axes=latlong_axes)
     proj = MIRROR_BALL if to == "mirrorball" else (to if to in PROJECTIONS else "cube")
+    ahead = _device_ahead(src, layout, proj, size, dst, runtime, filter=filter,
+                          supersample=supersample, storage=storage,
+                          latlong_axes=out_latlong_axes or latlong_axes)
+    try:
+        env = load(src, layout, latlong_axes=latlong_axes)
+    finally:
+        if ahead is not None:
+            ahead.join()
     out = convert(env, proj, size, filter=filter, supersample=supersample,
                   latlong_axes=out_latlong_axes or latlong_axes, storage=storage, runtime=runtime)
     if proj != "cube":
-        return save(out, dst)
+        return save(out, dst, runtime=runtime)
     lay = {"cross": "hcross", "cube": "faces" if "{face}" in str(dst) else "hcross"}.get(to, to)
-    return save(out, dst, lay)
+    return save(out, dst, lay, runtime=runtime)
+
+
+def _header(src, layout) -> tuple[str, int, int] | None:
+    """(projection, channels, size) that ``load(src, layout)`` will give, from an image
+    file's header alone (Pillow reads no pixels for it); None where that cannot be told
+    cheaply (six files, NPY, EXR, HDR) or the file will not load."""
+    from PIL import Image
+
+    if isinstance(src, (list, tuple)) or "{face}" in str(src):
+        return None
+    path = Path(src)
+    if path.suffix.lower() not in (".png", ".jpg", ".jpeg", ".tif", ".tiff"):
+        return None
+    try:
+        with Image.open(path) as img:
+            (w, h), mode = img.size, img.mode
+    except Exception:       # whatever it is, load reports it
+        return None
+    channels = {"L": 1, "I": 1, "F": 1, "LA": 2, "RGB": 3, "RGBA": 4}.get(
+        mode, 1 if mode.startswith("I;16") else 4 if "A" in mode else 3)
+    g = math.gcd(w, h) or 1
+    layout = layout or _GUESSES.get((w // g, h // g))
+    if layout in IMAGE_LAYOUTS:
+        cols, rows = {"hcross": (4, 3), "vcross": (3, 4), "strip": (6, 1), "vstrip": (1, 6)}[layout]
+        return ("cube", channels, w // cols) if w * rows == h * cols and w % cols == 0 else None
+    if layout in ("latlong", "sphere", "angular", "mirrorball"):
+        return (MIRROR_BALL if layout == "mirrorball" else layout), channels, h
+    return None
+
+
+def _device_ahead(src, layout, to: str, size, dst, runtime, **convert_kw):
+    """A started thread that makes the device ready for ``convert_file`` while it reads and
+    decodes the file: the runtime (importing pyopencl and creating the context: 0.1-0.2 s
+    of a one-off conversion's 0.5 s), the programs and the size-only tables that the
+    conversion of ``src``, as its header says, will use (``prepare_convert``). Its errors
+    are dropped: ``convert`` meets them again on the main thread and reports them there.
+    None (no thread) when the header does not tell what ``load`` will give."""
+    import threading
+
+    hint = _header(src, layout)
+    if hint is None or not isinstance(size, int):
+        return None
+    encode = str(dst).lower().endswith(".png")
+    from .envmap_device import prepare_convert
+
+    def work():
+        try:
+            prepare_convert(resolve(runtime), *hint, to, size, encode=encode, **convert_kw)
+        except Exception:
+            pass
+
+    thread = threading.Thread(target=work, name="cltex-device-ahead", daemon=True)
+    thread.start()
+    return thread

@@ -6,8 +6,10 @@ Device copies. A map's texels go to the device once and stay there while its ``d
 array lives (``device.cached``, keyed by the array's identity; ``release`` drops them at
 once): a cube padded with its seamless ring (``device_cube``, in float32 or half-float
 ``storage``), a 2D map as it is. Conversions of a cube with one seamless subsample per
-texel keep a footprint table per destination grid (``enqueue_remap``), bounded by the
-identity cache's eviction rule like the maps. Size-only tables: cltex/envmap_tables.py.
+texel keep a footprint table per destination grid from their second conversion onto it
+(``enqueue_remap``), bounded by the identity cache's eviction rule like the maps; a large
+float32 array given to ``envmap.from_faces`` gets its padded cube in the same pass
+(``faces_on_device``). Size-only tables: cltex/envmap_tables.py.
 
 Directions: ``sample`` takes (..., 3) directions of any non-zero length; up to 64K of
 them go to the kernel as a page-aligned planar host array read in place, more are
@@ -22,6 +24,7 @@ Mip pyramids and trilinear lookups: cltex/envmap_mip.py.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -109,7 +112,7 @@ def device_cube(rt: Runtime, data: np.ndarray, storage: str):
     np2 = n + 2
     opts = (f"-DCLTEX_CHANNELS={c}", f"-DCLTEX_STORAGE={STORAGES.index(storage)}")
     words = (c if storage == "float32" else (c + 1) // 2) * 6 * np2 * np2
-    dst = rt.empty(words * 4)
+    dst = _padded_buffer(rt, words)
     src = device.host_buffer(rt, data)
     inner = rt.kernel(PACK_FILE, "envmap_pack_interior", opts)
     device.enqueue(rt, inner, (src, np.int32(n), dst), (n, n, 6), _CONVERT_GROUP)
@@ -119,6 +122,67 @@ def device_cube(rt: Runtime, data: np.ndarray, storage: str):
     rt.queue.finish()
     src.release()
     return dst
+
+
+def _padded_buffer(rt: Runtime, words: int):
+    """A read-write buffer of ``words`` 32-bit words over a page-aligned host array
+    (``device.aligned_empty``: pre-faulted, and recycled once a cube dies) rather than a
+    fresh device allocation, whose pages the two PoCL threads faulted one at a time:
+    8 ms of a 6 x 512^2 RGB cube's 10 ms padding here. On a CPU device the kernels use the
+    array in place; the buffer keeps it alive."""
+    import pyopencl as cl
+
+    mf = cl.mem_flags
+    host = device.aligned_empty((max(words, 1),), np.uint32)
+    return cl.Buffer(rt.context, mf.READ_WRITE | mf.USE_HOST_PTR, hostbuf=host)
+
+
+FACES_ON_DEVICE_MIN = 1 << 20     # bytes of faces from which from_faces packs on the device
+
+
+def faces_on_device(rt: Runtime, faces: np.ndarray) -> EnvMap | None:
+    """``envmap_maps.from_faces(faces)`` for a C-contiguous (6, N, N, C) float32 array with
+    its float32 padded cube made in the same pass (``envmap_pack_faces``; the ring by
+    ``envmap_pack_ring``) and cached for the new EnvMap as ``upload`` caches it: the
+    one-off ``to_latlong(from_faces(faces), ...)`` reads the faces once instead of three
+    times (finiteness check, transposing copy, padding). The same data to the bit; None
+    when a value is not finite (the host path then refuses the faces with its message) or
+    the array is not of that form."""
+    import pyopencl as cl
+
+    if not (isinstance(faces, np.ndarray) and faces.dtype == np.float32 and faces.ndim == 4
+            and faces.shape[0] == 6 and faces.shape[1] == faces.shape[2] > 0
+            and 1 <= faces.shape[3] <= 4 and faces.flags.c_contiguous):
+        return None
+    _, n, _, c = faces.shape
+    np2 = n + 2
+    data = device.aligned_empty((c, 6, n, n), np.float32)
+    mf = cl.mem_flags                     # written by the first kernel, read by the ring's
+    out = cl.Buffer(rt.context, mf.READ_WRITE | mf.USE_HOST_PTR, hostbuf=data)
+    src = device.host_buffer(rt, faces)
+    dst = _padded_buffer(rt, c * 6 * np2 * np2)
+    flag = device.scratch(rt).take(4)
+    found = np.zeros(1, np.int32)
+    try:
+        opts = (f"-DCLTEX_CHANNELS={c}", "-DCLTEX_STORAGE=0")
+        cl.enqueue_copy(rt.queue, flag, found, is_blocking=False)
+        kern = rt.kernel(PACK_FILE, "envmap_pack_faces", opts)
+        device.enqueue(rt, kern, (src, np.int32(n), out, dst, flag), (n, n, 6), _CONVERT_GROUP)
+        cl.enqueue_copy(rt.queue, found, flag, is_blocking=True)
+        if found[0]:
+            return None
+        ent, count = ring_entries(rt, n, False)
+        ring = rt.kernel(PACK_FILE, "envmap_pack_ring", opts)
+        device.enqueue(rt, ring, (out, np.int32(n), ent, dst), (count,))
+        device.read_back(rt, out, data)
+    finally:
+        rt.queue.finish()
+        src.release()
+        out.release()
+        device.scratch(rt).give(flag)
+    env = EnvMap.unchecked("cube", data)
+    device.cached(rt, env.data, CUBE_KIND + "float32", lambda: dst)
+    return env
 
 
 def release(env: EnvMap) -> None:
@@ -133,6 +197,71 @@ def release(env: EnvMap) -> None:
         for lev in levels or ():
             device.release(lev.data)       # the pyramid is keyed on its last level
     device.release(env.data)
+
+
+# 8-bit sRGB output ------------------------------------------------------------------------
+_BUCKET_SHIFT = 13           # kernels/envmap_pack.cl envmap_encode_srgb8
+
+
+@lru_cache(maxsize=1)
+def srgb8_tables() -> tuple[np.ndarray, np.ndarray]:
+    """(t, lo), the tables of ``envmap_encode_srgb8``. t (257,) float32: entry k (1..255)
+    is the least float32 whose 8-bit sRGB code is k, the code
+    ``imageio.to_unorm(color.linear_to_srgb(x), 8)`` that ``envmap.save`` writes (t[0] is
+    -inf, t[256] +inf). That code is a non-decreasing step function of x (checked over
+    every float32 in [0, 1], tests/test_envmap_encode.py), so counting the thresholds <= x
+    gives it exactly; t is found by bisection over the float32 bit patterns of [0, 1] with
+    the host rule itself. lo (uint8): the code of the least float of each bucket of 2^13
+    consecutive floats (checked here: no bucket spans two steps). Read-only."""
+    from .color import linear_to_srgb
+    from .imageio import to_unorm
+
+    k = np.arange(1, 256)
+    one = int(np.float32(1).view(np.int32))
+    lo = np.zeros(255, np.int64)                      # code(lo) < k <= code(hi)
+    hi = np.full(255, one, np.int64)
+    while (hi - lo > 1).any():
+        mid = (lo + hi) // 2
+        code = to_unorm(linear_to_srgb(mid.astype(np.int32).view(np.float32)), 8)
+        up = code >= k
+        hi, lo = np.where(up, mid, hi), np.where(up, lo, mid)
+    t = np.concatenate([[-np.inf], hi.astype(np.int32).view(np.float32), [np.inf]]).astype(np.float32)
+    start = np.arange(0, (one >> _BUCKET_SHIFT) + 1, dtype=np.int64) << _BUCKET_SHIFT
+    first = np.searchsorted(t[1:256], start.astype(np.int32).view(np.float32), side="right")
+    last = np.minimum(start + (1 << _BUCKET_SHIFT) - 1, one).astype(np.int32).view(np.float32)
+    if (np.searchsorted(t[1:256], last, side="right") - first > 1).any():
+        raise AssertionError("srgb8_tables: a bucket spans two code steps")
+    buckets = first.astype(np.uint8)
+    for a in (t, buckets):
+        a.setflags(write=False)
+    return t, buckets
+
+
+def encode_srgb8(rt: Runtime, data: np.ndarray, planar: bool = True) -> np.ndarray:
+    """The 8-bit sRGB codes of linear float32 ``data`` on the device, bit for bit
+    ``to_unorm(linear_to_srgb(x), 8)`` (``srgb8_tables``): planar (C, H, W) data gives the
+    (H, W, C) uint8 image (transposed on the way), other data (``planar`` False) the codes
+    in its own shape. ``data`` is read in place where it is page-aligned (a kernel's
+    result); 30 ms for a 2048 x 1024 RGB lat-long against 130-270 ms on the host here."""
+    data = np.ascontiguousarray(data, np.float32)
+    c = data.shape[0] if planar and data.ndim else 1
+    count = data.size // c if c else 0
+    shape = (*data.shape[1:], c) if planar and data.ndim else data.shape
+    if count == 0:
+        return np.zeros(shape, np.uint8)
+    tables = srgb8_tables()
+    t, lo = device.cached(rt, tables, "envmap srgb8", lambda: tuple(rt.to_device(a) for a in tables))
+    src = device.host_buffer(rt, data)
+    try:
+        res, out, finish = device.host_result(rt, (count * c,), np.uint8)
+        # the build options device_cube's padding used: no other program to load
+        opts = (f"-DCLTEX_CHANNELS={min(max(c, 1), 4)}", "-DCLTEX_STORAGE=0")
+        kern = rt.kernel(PACK_FILE, "envmap_encode_srgb8", opts)
+        device.enqueue(rt, kern, (src, np.int32(count), np.int32(c), t, lo, out), (count,),
+                       _CONVERT_GROUP)
+        return finish().reshape(shape)
+    finally:
+        src.release()
 
 
 # Directions ------------------------------------------------------------------------------
@@ -153,26 +282,32 @@ def _direction_rows(directions, dtype, name: str) -> np.ndarray:
 
 
 def _fill_planar(rows: np.ndarray, out: np.ndarray, name: str) -> np.ndarray:
-    """``out`` (3, M) := ``rows`` (M, 3) transposed and cast, then checked: a NaN or
-    infinity anywhere makes the sum non-finite; zero rows are refused. Directions whose
-    largest component lies outside [2^-60, 2^60] are rescaled by a power of two (exact, the
-    same direction): a device flushes subnormals to zero (a direction of 1e-40 would reach
-    the kernel as (0, 0, 0)) and squares overflow float32 past 1.8e19."""
+    """``out`` (3, M) := ``rows`` (M, 3) transposed and cast, then checked: NaN or infinity
+    anywhere is refused, and so are zero rows. Directions whose largest |component| lies
+    outside [2^-60, 2^60] are rescaled by a power of two (exact, the same direction): a
+    device flushes subnormals to zero (a direction of 1e-40 would reach the kernel as
+    (0, 0, 0)) and squares overflow float32 past 1.8e19.
+
+    One look at each component after the copy: the per-row maximum and minimum (NaN
+    propagates through both), then O(M) work on those: whether the largest is finite and
+    at most 2^60 and the smallest at least -2^60, and whether any row's largest magnitude,
+    max(max, -min), is under 2^-60 (a zero row is). Only a batch with such a row takes the
+    slow path. 1M directions: 1.0 ms of checks against 3.3 ms for the sum, the six
+    comparisons and the two extrema that did it before."""
     with np.errstate(over="ignore", invalid="ignore"):
         out[...] = rows.T
-        total = np.add.reduce(out, axis=None, dtype=np.float64)
-    if not np.isfinite(total):
-        if not np.isfinite(rows).all() or not np.isfinite(out).all():
-            raise checks.fail(name, "finite values", "NaN or infinity")
+    if out.shape[1] == 0:
+        return out
     lo, hi = out.dtype.type(DIRECTION_MIN), out.dtype.type(DIRECTION_MAX)
-    tiny = np.less(out[0], lo)                  # rows whose every |component| < lo: in
-    tiny &= np.greater(out[0], -lo)             # place, no float temporaries (1M: 1.5 ms)
-    for k in (1, 2):
-        tiny &= np.less(out[k], lo)
-        tiny &= np.greater(out[k], -lo)
-    huge = out.max() > hi or out.min() < -hi
-    if tiny.any() or huge:
-        big = np.abs(out).max(axis=0)
+    top = np.maximum.reduce(out, axis=0)
+    bottom = np.minimum.reduce(out, axis=0)
+    largest, smallest = top.max(), bottom.min()
+    if not (np.isfinite(largest) and np.isfinite(smallest)):
+        raise checks.fail(name, "finite values", "NaN or infinity")
+    np.negative(bottom, out=bottom)
+    np.maximum(top, bottom, out=top)            # each row's largest |component|
+    if top.min() < lo or largest > hi or smallest < -hi:
+        big = top
         if (big == 0).any():
             raise InputError(f"{name}: zero-length direction at index "
                              f"{int(np.argmax(big == 0))}; a direction must be non-zero")
@@ -231,7 +366,9 @@ def sample(env: EnvMap, directions, filter: str = "seamless", *, dtype=np.float3
     rt = resolve(runtime)
     if real is np.float64:
         rt.require_fp64("dtype=float64")
-    dirs, scratch = _directions_on_device(rt, rows, real)
+    pack = (f"-DCLTEX_CHANNELS={env.channels}",     # the padding's program (any options do)
+            f"-DCLTEX_STORAGE={STORAGES.index(storage) if storage in STORAGES else 0}")
+    dirs, scratch = _directions_on_device(rt, rows, real, pack)
     try:
         _, out, finish = device.host_result(rt, (env.channels, m), real)
         enqueue_sample(rt, env, filter, real, storage, dirs, m, out)
@@ -242,18 +379,29 @@ def sample(env: EnvMap, directions, filter: str = "seamless", *, dtype=np.float3
     return res.T.reshape(shape + (env.channels,))
 
 
-def _directions_on_device(rt: Runtime, rows: np.ndarray, real):
+def _directions_on_device(rt: Runtime, rows: np.ndarray, real, pack=None):
     """(device buffer of the planar (3, M) directions ``rows``, checked on the way; whether
     it is a scratch buffer to give back once the queue is done). Under MAPPED_MIN a
-    page-aligned host array the kernel reads in place; from there on written straight
-    into a pooled device buffer: a mapped write costs ~60 us more per call, fresh host
-    pages 0.25 ms and more per MB (the host pool keeps one dead array per size, and the
-    result is an array of the same size for RGB)."""
+    page-aligned host array the kernel reads in place; from there on a pooled device
+    buffer: contiguous float32 rows are made planar and checked by
+    ``envmap_pack_directions`` (program options ``pack``; 1M directions: 2.5 ms against
+    10-12 ms for NumPy's transposing copy and checks, on a loaded machine), and the batch goes the host's way only when that kernel flags a row (tiny,
+    huge, zero or not finite: rescaled or refused by ``_fill_planar``, the same result as
+    before). Other rows are written by the host into the mapped buffer: a mapped write
+    costs ~60 us more per call, fresh host pages 0.25 ms and more per MB (the host pool
+    keeps one dead array per size, and the result is an array of the same size for RGB)."""
     m = len(rows)
     if m < MAPPED_MIN:
         planar = _fill_planar(rows, device.aligned_empty((3, m), real), "directions")
         return device.host_buffer(rt, planar), False
     buf = device.scratch(rt).take(3 * m * np.dtype(real).itemsize)
+    if pack is not None and rows.dtype == real == np.float32 and rows.flags.c_contiguous:
+        try:
+            if _pack_directions(rt, rows, buf, pack):
+                return buf, True
+        except BaseException:
+            device.scratch(rt).give(buf)
+            raise
     try:
         planar, unmap = device.map_for_write(rt, buf, 3 * m, real)
         try:
@@ -264,6 +412,32 @@ def _directions_on_device(rt: Runtime, rows: np.ndarray, real):
         device.scratch(rt).give(buf)
         raise
     return buf, True
+
+
+def _pack_directions(rt: Runtime, rows: np.ndarray, buf, pack) -> bool:
+    """Make float32 ``rows`` (M, 3) planar (3, M) in ``buf`` with ``envmap_pack_directions``
+    (``rows`` wrapped as a host-pointer buffer: read in place on a CPU device, copied
+    once on others); True when no row is flagged (``buf`` is ready), False when the host
+    must redo the batch (``buf`` holds nothing of use). Waits."""
+    import pyopencl as cl
+
+    m = len(rows)
+    pool = device.scratch(rt)
+    flag = pool.take(4)
+    src = None
+    try:
+        found = np.zeros(1, np.int32)
+        cl.enqueue_copy(rt.queue, flag, found, is_blocking=False)
+        src = device.host_buffer(rt, rows)      # read in place on a CPU device
+        kern = rt.kernel(PACK_FILE, "envmap_pack_directions", pack)
+        device.enqueue(rt, kern, (src, np.int32(m), buf, flag), (m,), _SAMPLE_GROUP)
+        cl.enqueue_copy(rt.queue, found, flag, is_blocking=True)
+    finally:
+        rt.queue.finish()
+        if src is not None:
+            src.release()
+        pool.give(flag)
+    return not found[0]
 
 
 def enqueue_sample(rt: Runtime, env: EnvMap, filter: str, real, storage: str, dirs, m: int,
@@ -347,8 +521,11 @@ def enqueue_remap(rt: Runtime, env: EnvMap, to: str, size: int, storage: str,
                   latlong_axes: str, out) -> None:
     """Enqueue the conversion of a cube into device buffer ``out`` through the footprint
     table of the destination grid: ``envmap_remap`` when the table is cached, else
-    ``envmap_remap_build``, which converts and fills a new table in one pass (so a one-off
-    conversion costs little more than the direct kernel); no wait. Same result as
+    ``envmap_remap_build``, which converts and fills a new table in one pass; the first
+    conversion onto a grid on ``rt`` takes the direct kernel (``enqueue_resample``), since
+    a one-off (the CLI's) never reads a table back: 43-56 ms against 62-77 ms for the
+    build, 32-41 ms from a table, 2048 x 1024 from 6 x 512^2 RGB on a loaded machine; no
+    wait. Same result as
     ``enqueue_resample`` with k = 1 and the seamless filter, bit for bit. The table, 12
     bytes per destination texel (the top-left tap's padded index, int32, and the two
     weights, float32), is cached per runtime and (face size, grid), like py360convert's
@@ -357,6 +534,12 @@ def enqueue_remap(rt: Runtime, env: EnvMap, to: str, size: int, storage: str,
     count = w * h * planes
     kind = _remap_kind(env.size, to, size, latlong_axes)
     table = device.cache(rt).get(rt, kind)
+    if table is None:
+        seen = rt.cached(("cltex.envmap", "remap grids seen"), set)
+        if kind not in seen:      # a first conversion onto this grid may be the only one:
+            seen.add(kind)        # the direct kernel, without the table's 12 B per texel
+            enqueue_resample(rt, env, to, size, 1, "seamless", storage, latlong_axes, out)
+            return
     src = upload(rt, env, storage)
     if table is not None:
         opts = kernel_options(env, "seamless", np.float32, storage=storage)
@@ -396,6 +579,42 @@ def _destination(rt, env: EnvMap, filter: str, to: str, size: int, k: int, stora
     lon, lat = trig_tables(rt, w, h, k) if to == "latlong" else (dummy_buffer(rt), dummy_buffer(rt))
     return opts, (np.int32(w), np.int32(h), *[np.float32(v) for v in world_from_map.reshape(-1)],
                   lon, lat)
+
+
+def prepare_convert(rt: Runtime, projection: str, channels: int, n: int, to: str, size: int, *,
+                    filter: str = "seamless", supersample: int | None = None,
+                    latlong_axes: str = "y_up", storage: str = "float32",
+                    encode: bool = False) -> None:
+    """Make ahead what ``convert`` of a ``projection`` map of ``channels`` channels and size
+    ``n`` into ``to`` at ``size`` will need on ``rt``: its programs (built, or loaded from
+    the binary cache), the padding's ring table and the lat-long trig tables, and with
+    ``encode`` the 8-bit sRGB tables. For ``envmap.convert_file``, which runs this on a
+    thread while it reads the file. Arguments outside what ``convert`` accepts make nothing
+    (``convert`` reports them)."""
+    try:
+        checks.choice("to", to, PROJECTIONS)
+        size = checks.integer("size", size, 1, checks.MAX_SIDE)
+        checks.choice("latlong_axes", latlong_axes, LATLONG_AXES)
+        shape = (channels, 6, n, n) if projection == "cube" else (channels, n, 2 * n if projection == "latlong" else n)
+        dummy = EnvMap.unchecked(projection, np.lib.stride_tricks.as_strided(
+            np.zeros(1, np.float32), shape, (0,) * len(shape)), latlong_axes)
+        k = supersample_factor(dummy, to, size) if supersample is None else supersample
+        k = checks.integer("supersample", k, 1, 64)
+        opts, _ = _destination(rt, dummy, filter, to, size, k, storage, latlong_axes)
+    except (InputError, ValueError, KeyError, TypeError):
+        return
+    programs = [(KERNEL_FILE, opts)]
+    if projection == "cube":
+        programs.append((PACK_FILE, (f"-DCLTEX_CHANNELS={channels}",
+                                     f"-DCLTEX_STORAGE={STORAGES.index(storage)}")))
+    if encode:
+        programs.append((PACK_FILE, (f"-DCLTEX_CHANNELS={channels}", "-DCLTEX_STORAGE=0")))
+    rt.build(programs, workers=1)
+    if projection == "cube":
+        ring_entries(rt, n, storage == "half" and channels % 2 == 1)
+    if encode:
+        tables = srgb8_tables()
+        device.cached(rt, tables, "envmap srgb8", lambda: tuple(rt.to_device(a) for a in tables))
 
 
 def to_latlong(env: EnvMap, height: int, **kw) -> EnvMap:

@@ -70,3 +70,75 @@ __kernel void envmap_pack_ring(__global const float *src, int n, __global const 
     float right = (flags & 2) ? (p[q[4]] + p[q[5]] + p[q[6]]) / 3.0f : p[q[4]];
     envmap_pack_store(dst, 6 * np2 * np2, q[0], v, right);
 }
+
+/* 8-bit sRGB encoding of linear float values, bit for bit the host's rule (cltex/envmap.py
+ * save: linear_to_srgb in float64, then round to nearest of 255 levels, clipped), which
+ * is a non-decreasing step function of the float (cltex/envmap_device.py srgb8_tables):
+ * t[k], k = 1..255, is the least float whose code is k (t[0] unused, t[256] = +inf), and
+ * lo[b] the code of the least float of bucket b, the floats of [0, 1] whose bits >> 13
+ * are b (2^13 floats, a relative width of 2^-10: under 0.12 of a code step, so no bucket
+ * holds more than one threshold). The code of x is lo[b], plus one from the threshold
+ * t[lo[b] + 1] on; 0 for x <= 0 and NaN, 255 from 1 on (bucket 0x3F800000 >> 13 is 1.0).
+ * src holds c planes of count values (planar (C, H, W); c = 1 for values in any order),
+ * dst the codes interleaved, (count, c): an (H, W, C) image. Global size count. */
+__kernel void envmap_encode_srgb8(__global const float *src, int count, int c,
+                                  __global const float *t, __global const uchar *lo,
+                                  __global uchar *dst)
+{
+    int p = get_global_id(0);
+    for (int k = 0; k < c; ++k) {
+        float x = src[k * count + p];
+        int b = min(as_int(x), 0x3F800000) >> 13;
+        int q = lo[max(b, 0)];
+        q += x >= t[q + 1] ? 1 : 0;                /* q = 255: t[256] only for +inf */
+        dst[p * c + k] = x > 0.0f ? min(q, 255) : 0;
+    }
+}
+
+/* Directions for the lookups: rows (M, 3) float32 as the caller gave them, copied to the
+ * planar (3, M) layout the kernels read, and checked on their bits (integer tests, so a
+ * device that flushes subnormals to zero sees what the host sees): a row whose largest
+ * |component| is under 2^-60 (a zero row, a subnormal one), over 2^60, or not finite sets
+ * *flag. The host then redoes the batch on its own path (cltex/envmap_device.py
+ * _fill_planar: the rescaling by a power of two, or the error) before any lookup reads
+ * it. Global size M. */
+__kernel void envmap_pack_directions(__global const float *rows, int m, __global float *planar,
+                                     __global int *flag)
+{
+    int p = get_global_id(0);
+    float x = rows[3 * p], y = rows[3 * p + 1], z = rows[3 * p + 2];
+    planar[p] = x;
+    planar[m + p] = y;
+    planar[2 * m + p] = z;
+    uint big = max(as_uint(x) & 0x7fffffffu, max(as_uint(y) & 0x7fffffffu, as_uint(z) & 0x7fffffffu));
+    /* 2^-60: biased exponent 67; 2^60: 187 (larger values have more bits set) */
+    if (big < (67u << 23) || big > (187u << 23))
+        *flag = 1;
+}
+
+/* A cube from six interleaved faces in one pass (cltex/envmap_device.py faces_on_device):
+ * faces is (6, N, N, C) float32 as the caller gave it; texel (i, j) of face f goes to the
+ * planar (C, 6, N, N) host data of the new EnvMap and, as envmap_pack_interior writes it,
+ * to the padded float32 cube (then envmap_pack_ring fills the ring from the planar data).
+ * A value that is not finite (exponent bits all ones) sets *flag: the host then discards
+ * both and refuses the faces as it always did. Global size N x N x 6. Float32 storage
+ * (CLTEX_STORAGE 0) only. */
+__kernel void envmap_pack_faces(__global const float *faces, int n, __global float *planar,
+                                __global uint *dst, __global int *flag)
+{
+    int i = get_global_id(0), j = get_global_id(1), f = get_global_id(2);
+    int np2 = n + 2, plane = 6 * n * n;
+    int s = (f * n + j) * n + i;
+    int d = (f * np2 + j + 1) * np2 + i + 1;
+    float v[ENV_C];
+    uint bad = 0;
+#pragma unroll
+    for (int c = 0; c < ENV_C; ++c) {
+        v[c] = faces[s * ENV_C + c];
+        planar[c * plane + s] = v[c];
+        bad |= (as_uint(v[c]) & 0x7f800000u) == 0x7f800000u;
+    }
+    envmap_pack_store(dst, 6 * np2 * np2, d, v, 0.0f);
+    if (bad)
+        *flag = 1;
+}
