@@ -117,12 +117,36 @@ CLTEX_INLINE intv cltex_gather(__constant const int *p, intv i)
  * bit 30 h & 2, bit 29 h & 4, bit 28 h & 8), so that u's sign is a float's sign bit
  * already: the same tests on those bits. */
 #ifdef CLTEX_HASH
+#if CLTEX_LANES == 16 && defined(__AVX512F__) && defined(__clang__) && !defined(CLTEX_FP64)
+/* On AVX-512, the gradient as three 16-entry tables indexed by the top nibble t (one
+ * vpermps each, as FastNoise2 does on AVX-512): G[t] = Perlin's G_rev4(t). The dot with
+ * the zero component adds an exact 0, so the value is the select form's. */
+#define CLTEX_GRAD_TABLES
+#ifdef CLTEX_HASH
+#define CLTEX_GX ((realv)(1, 0, 1, 1, 1, 0, 1, -1, -1, 0, -1, 0, -1, 0, -1, 0))
+#define CLTEX_GY ((realv)(1, 1, 0, 1, -1, 1, 0, 1, 1, -1, 0, -1, -1, -1, 0, -1))
+#define CLTEX_GZ ((realv)(0, 1, 1, 0, 0, -1, -1, 0, 0, 1, 1, 1, 0, -1, -1, -1))
+#define CLTEX_NIBBLE(h) CLTEX_AS_INT(CLTEX_AS_UINT(h) >> 28)
+#else
+/* Perlin's table: G[h & 15] in his order (vpermps reads the low four bits itself) */
+#define CLTEX_GX ((realv)(1, -1, 1, -1, 1, -1, 1, -1, 0, 0, 0, 0, 1, 0, -1, 0))
+#define CLTEX_GY ((realv)(1, 1, -1, -1, 0, 0, 0, 0, 1, -1, 1, -1, 1, -1, 1, -1))
+#define CLTEX_GZ ((realv)(0, 0, 0, 0, 1, 1, -1, -1, 1, 1, -1, -1, 0, 1, 0, -1))
+#define CLTEX_NIBBLE(h) (h)
+#endif
+#define CLTEX_PERMUTE(table, t) __builtin_ia32_permvarsf512(table, t)
+#endif
 #define CLTEX_H1 ((int)0x80000000u)   /* h & 1: the sign of u, already a float's sign bit */
 #define CLTEX_H2 0x40000000             /* h & 2: the sign of v */
 #define CLTEX_H4 0x20000000             /* h & 4 */
 #define CLTEX_H8 0x10000000             /* h & 8: u = y */
 CLTEX_INLINE realv cltex_grad(intv h, realv x, realv y, realv z)
 {
+#ifdef CLTEX_GRAD_TABLES
+    intv t = CLTEX_NIBBLE(h);
+    return CLTEX_PERMUTE(CLTEX_GX, t) * x + CLTEX_PERMUTE(CLTEX_GY, t) * y
+         + CLTEX_PERMUTE(CLTEX_GZ, t) * z;
+#endif
     realv u = CLTEX_RCOND((h & CLTEX_H8) == 0) ? x : y;                        /* h < 8 */
     realv v = CLTEX_RCOND((h & (CLTEX_H8 | CLTEX_H4)) == 0) ? y                 /* h < 4 */
             : (CLTEX_RCOND((h & (CLTEX_H8 | CLTEX_H4 | CLTEX_H1)) == (CLTEX_H8 | CLTEX_H4))
@@ -157,6 +181,13 @@ CLTEX_INLINE realv cltex_grad(intv h, realv x, realv y, realv z)
 /* The gradient vector G_h with grad(h, d) = dot(G_h, d), as scalars. */
 CLTEX_INLINE void cltex_grad_vec(intv h, realv *gx, realv *gy, realv *gz)
 {
+#ifdef CLTEX_GRAD_TABLES
+    intv t = CLTEX_NIBBLE(h);
+    *gx = CLTEX_PERMUTE(CLTEX_GX, t);
+    *gy = CLTEX_PERMUTE(CLTEX_GY, t);
+    *gz = CLTEX_PERMUTE(CLTEX_GZ, t);
+    return;
+#endif
 #ifdef CLTEX_HASH
     /* the index: the top nibble read downwards (see cltex_grad) */
     h = ((h >> 31) & 1) | ((h >> 29) & 2) | ((h >> 27) & 4) | ((h >> 25) & 8);
