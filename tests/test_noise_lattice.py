@@ -4,7 +4,7 @@ The hash lattice is checked the way Perlin's is in test_noise.py: against the fl
 reference (cltex.reference, written from the definition h = ((s ^ X Px ^ Y Py ^ Z Pz) M
 mod 2^32) >> 28, not from the kernel), for large coordinates, periods and gradients; then
 for the properties that make it a stand-in for Perlin's table (the same moments, range and
-per-axis slope, measured on 2^18 points). The lanes kernels (16 points per work-item) must give
+per-axis slope, measured on 2^18 points, and the same radial power spectrum). The lanes kernels (16 points per work-item) must give
 exactly what the one-point kernels give, including blocks cut short at the end of an array
 or an image row.
 
@@ -190,6 +190,31 @@ def test_hash_has_the_tables_statistics(runtime, dim):
     # must show the same spread per axis, not a new one
     axes = h["axes"]
     assert np.all(np.abs(axes / t["axes"] - 1) < 0.03), f"hash {axes}, table {t['axes']}"
+
+
+def band_powers(img: np.ndarray) -> np.ndarray:
+    """Share of the image's power in octave-wide rings of frequency (1-8, 8-16, 16-32,
+    32-64, 64-128 cycles per image)."""
+    f = np.abs(np.fft.fftshift(np.fft.fft2(img - img.mean()))) ** 2
+    y, x = np.indices(f.shape)
+    r = np.hypot(x - img.shape[1] // 2, y - img.shape[0] // 2)
+    bands = np.array([f[(r >= lo) & (r < hi)].mean() for lo, hi in
+                      ((1, 8), (8, 16), (16, 32), (32, 64), (64, 128))])
+    return bands / bands.sum()
+
+
+def test_hash_has_the_tables_spectrum(runtime):
+    # one octave at 8 pixels per cell, three seeds per lattice averaged: the radial power
+    # spectrum band by band (seeds of the table alone differ by up to 30% in a band, so
+    # three are averaged; measured hash / table: 0.90-1.15)
+    spectra = {}
+    for lattice in ("perlin", "hash"):
+        spectra[lattice] = np.mean([band_powers(noise_image(
+            Noise(octaves=1, normalize=False, lattice=lattice, seed=seed), 512, extent=64,
+            band_limit=False, runtime=runtime).astype(np.float64)) for seed in (0, 1, 2)], 0)
+    main = spectra["perlin"] > 0.01
+    ratio = spectra["hash"][main] / spectra["perlin"][main]
+    assert np.all(np.abs(ratio - 1) < 0.2), f"band power hash / table {ratio.round(3)} (tol 20%)"
 
 
 # Lanes: 16 points per work-item give what one point per work-item gives --------------------
