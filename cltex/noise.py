@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -248,11 +249,14 @@ def build_options(noise: Noise, dim: int, *, gradient: bool = False, dtype=np.fl
 def noise_lanes(noise: Noise, dtype=np.float32, runtime: Runtime | str | None = None) -> int:
     """Points per work-item of the noise kernels (kernels/common.h's CLTEX_LANES).
 
-    16 (one AVX-512 register of float32 points) for the hash lattice on a CPU device; 1
-    elsewhere: on a GPU (a work-item is a lane already), in float64, and for Perlin's table,
-    whose lookups have no vector form in OpenCL C (PoCL's work-item loop vectoriser makes
-    gathers of them instead: measured faster; bench/RESULTS_noise.md). ``CLTEX_NOISE_LANES``
-    (1, 4, 8 or 16) overrides the choice for float32, for tests and measurements."""
+    Measured on the CPU implementations a user may have (bench/RESULTS_devices.md):
+    the hash lattice wants 16 (one AVX-512 register of float32 points) everywhere but
+    Mesa's rusticl (llvmpipe, 2.6x slower at 16); Perlin's table wants 1 (PoCL's work-item
+    loop vectoriser makes gathers of its lookups) where PoCL is built on LLVM 14 or Intel's
+    runtime runs it, but 16 on PoCL with LLVM 15 or later, whose vectoriser gives up on the
+    one-lane kernels (6.9x slower) and which makes real gathers of the 16 lanes. 1 on a GPU
+    (a work-item is a lane already) and in float64. ``CLTEX_NOISE_LANES`` (1, 4, 8 or 16)
+    overrides the choice for float32, for tests and measurements."""
     if np.dtype(dtype).type is np.float64:
         return 1
     env = os.environ.get("CLTEX_NOISE_LANES", "").strip()
@@ -260,11 +264,18 @@ def noise_lanes(noise: Noise, dtype=np.float32, runtime: Runtime | str | None = 
         if env not in ("1", "4", "8", "16"):
             raise fail("CLTEX_NOISE_LANES", "1, 4, 8 or 16", repr(env))
         return int(env)
-    if noise.lattice != "hash":
-        return 1
     import pyopencl as cl
 
-    return 16 if resolve(runtime).device.type & cl.device_type.CPU else 1
+    dev = resolve(runtime).device
+    if not dev.type & cl.device_type.CPU:
+        return 1
+    platform = f"{dev.platform.name} {dev.platform.version}"
+    if "rusticl" in platform or "Clover" in platform or "Mesa" in platform:
+        return 1
+    if noise.lattice == "hash":
+        return 16
+    llvm = re.search(r"LLVM (\d+)", platform)
+    return 16 if "PoCL" in platform and llvm and int(llvm.group(1)) >= 15 else 1
 
 
 class _Program:

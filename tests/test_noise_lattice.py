@@ -255,9 +255,16 @@ def test_lanes_equal_one_lane_on_images(runtime, lanes, lattice, width):
 
 def test_lane_choice(runtime, monkeypatch):
     monkeypatch.delenv("CLTEX_NOISE_LANES", raising=False)
+    # the rule of noise_lanes' docstring, measured in bench/RESULTS_devices.md
+    import re
+
     cpu = bool(runtime.device.type & 2)           # CL_DEVICE_TYPE_CPU
-    assert noise_lanes(Noise(lattice="hash"), runtime=runtime) == (16 if cpu else 1)
-    assert noise_lanes(Noise(), runtime=runtime) == 1            # the table: gathers
+    platform = f"{runtime.device.platform.name} {runtime.device.platform.version}"
+    mesa = any(m in platform for m in ("rusticl", "Clover", "Mesa"))
+    llvm = re.search(r"LLVM (\d+)", platform)
+    new_pocl = "PoCL" in platform and llvm and int(llvm.group(1)) >= 15
+    assert noise_lanes(Noise(lattice="hash"), runtime=runtime) == (16 if cpu and not mesa else 1)
+    assert noise_lanes(Noise(), runtime=runtime) == (16 if cpu and not mesa and new_pocl else 1)
     assert noise_lanes(Noise(lattice="hash"), np.float64, runtime=runtime) == 1
     monkeypatch.setenv("CLTEX_NOISE_LANES", "3")
     with pytest.raises(InputError, match="CLTEX_NOISE_LANES"):
