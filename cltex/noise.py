@@ -351,6 +351,15 @@ def _split64(q: np.ndarray, name: str = "points"):
     return cell.astype(np.int32), frac
 
 
+def _device_reach(noise: Noise, offset: np.ndarray) -> float:
+    """The largest |coordinate| the lanes kernel passes unflagged: within the cell limit
+    once scaled and offset (rounded down to float32, so that it never passes more)."""
+    limit, _ = _cell_limit(noise)
+    x = (limit - float(np.abs(offset).max(initial=0.0))) / noise.frequency
+    x32 = np.float32(max(x, 0.0))
+    return float(np.nextafter(x32, np.float32(0)) if x32 > x else x32)
+
+
 def _cell_limit(noise: Noise) -> tuple[float, str]:
     """The largest |noise-space coordinate| the kernels carry exactly, and why."""
     if noise.period is not None:
@@ -408,10 +417,18 @@ def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np
     -------
     values : (N,) dtype, or (values, gradients) when ``gradient``.
     """
-    arr, largest = _check_points(points)
     real = real_dtype(dtype)
     rt = resolve(runtime)
-    n, dim = arr.shape
+    arr = array("points", points, ndim=2, kinds="fiu", finite=False)
+    n, dim = arr.shape if arr.ndim == 2 else (0, 0)
+    # float32 points on a lanes kernel are checked by the kernel itself (``bad``)
+    lanes = noise_lanes(noise, real, rt)
+    on_device = lanes > 1 and arr.dtype == np.float32 and real is np.float32 and n > 0
+    if on_device:
+        if dim not in (2, 3):
+            raise fail("points", "shape (N, 2) or (N, 3)", f"shape {arr.shape}")
+    else:
+        arr, largest = _check_points(arr)
     band, count = None, None
     if footprint is not None:
         band, count = _band(footprint, n, noise)
@@ -421,8 +438,8 @@ def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np
         vals, grads = np.zeros(0, real), np.zeros((0, dim), real)
         return (vals, grads) if gradient else vals
     offset = np.asarray(noise.offset[:dim], np.float64)
-    reach = largest * noise.frequency + float(np.abs(offset).max())
-    _check_reach("points", reach, noise)
+    if not on_device:
+        _check_reach("points", largest * noise.frequency + float(np.abs(offset).max()), noise)
     if real is np.float64 or arr.dtype != np.float64:
         pts = np.ascontiguousarray(arr, dtype=real)
         o_cell, o_frac = _split64(offset)
@@ -430,9 +447,20 @@ def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np
         # the caller's own memory where it can be (no copy on a CPU device): the call
         # returns only once the kernel has finished with it
         src = device.host_buffer(rt, pts) if pts.flags.writeable else rt.to_device(pts)
+        if on_device:
+            bad, bad_buf, bad_done = device.host_result(rt, (-(-n // lanes),), np.int32)
+        else:
+            bad_buf = rt.empty(4)
         args = [src, np.int32(n), f_hi, f_lo,
-                *_scalars(o_cell, np.int32, 3), *_scalars(o_frac, real, 3)]
+                *_scalars(o_cell, np.int32, 3), *_scalars(o_frac, real, 3),
+                real(_device_reach(noise, offset)), bad_buf]
         vals, grads = prog.run("noise_points", (n,), args, n, band)
+        if on_device and bad_done().any():
+            # a point the kernel flagged: the host check names it (or, at the last ulp of
+            # the float32 limit, accepts it: the values stand)
+            _, largest = _check_points(arr)
+            _check_reach("points", largest * noise.frequency + float(np.abs(offset).max()),
+                         noise)
     else:
         cell, frac = _split64(noise.frequency * arr + offset)
         args = [rt.to_device(cell), rt.to_device(frac.astype(real)), np.int32(n)]

@@ -502,15 +502,34 @@ CLTEX_INLINE realv cltex_affine_split(realv x, real f_hi, real f_lo, int o_cell,
 
 /* out[i] = pattern(frequency * points[i] + offset); points is (n, CLTEX_DIM) in real,
  * offset = oc + of per axis.
+ * With lanes, work-item w also writes bad[w] = 1 where a coordinate of its points is not
+ * within (-reach, reach) (NaN and infinities included), 0 elsewhere: the host's input
+ * check, for free (the host then finds the culprit itself). Table lookups are masked and
+ * the hash reads no memory, so such a point is harmless here.
  * No bounds check with one lane: the host launches exactly n work items (ceil(n / lanes)). */
 __kernel void noise_points(__global const real *points, int n, real f_hi, real f_lo,
                            int ocx, int ocy, int ocz, real ofx, real ofy, real ofz,
-                           CLTEX_NOISE_PARAMS)
+                           real reach, __global int *bad, CLTEX_NOISE_PARAMS)
 {
     int base = CLTEX_LANES * get_global_id(0);
     intv cx, cy, cz = 0;
     realv px, py, pz, rx, ry, rz = CLTEX_RV(REAL_C(0.0));
     cltex_load_points(points, base, n, &px, &py, &pz);
+#if CLTEX_LANES > 1
+    {
+        intv ok = cltex_abs(px) < reach && cltex_abs(py) < reach;
+#if CLTEX_DIM == 3
+        ok = ok && cltex_abs(pz) < reach;
+#endif
+        union { intv v; int s[CLTEX_LANES]; } u;
+        u.v = ok;
+        int all = -1;
+#pragma unroll
+        for (int i = 0; i < CLTEX_LANES; ++i)
+            all &= u.s[i];
+        bad[get_global_id(0)] = all == 0;
+    }
+#endif
     rx = cltex_affine_split(px, f_hi, f_lo, ocx, ofx, &cx);
     ry = cltex_affine_split(py, f_hi, f_lo, ocy, ofy + CLTEX_CHAIN(rx), &cy);
 #if CLTEX_DIM == 3
