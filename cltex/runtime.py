@@ -10,6 +10,17 @@ Programs are built once per (context, source, options) and cached on the runtime
 kernel objects are fetched once per program. ``#include "x.h"`` lines naming our own
 headers are expanded before the build, so editing a header changes the source text
 that every cache (ours and PoCL's binary cache) keys on.
+
+On PoCL, kernels run through PoCL's generic work-group function (one per kernel, for any
+local size and offset) unless the environment already sets
+``POCL_WORK_GROUP_SPECIALIZATION``: by default PoCL compiles one more function per
+(kernel, local size, offset) combination at its first launch, and a launch of exactly
+``n`` items here is two combinations (the multiple of the group size and the tail at an
+offset). The generic function is compiled anyway, for the program binary that
+``_save_binary`` caches. Measured 2026-12-16 on the 2-core PoCL 3.0 CPU device: a first
+``cltex render`` of the default scene 27.3 s -> 12.5 s; steady-state CPU time of renders,
+noise, bump, envmap and conversion calls within -2% .. +5% of the specialised ones,
+renders bit-identical (``_pocl_generic_workgroups``).
 """
 
 from __future__ import annotations
@@ -191,6 +202,7 @@ class Runtime:
         self.device = _pick_device(spec)
         if not _instances:
             _quiet_builds()
+        _pocl_generic_workgroups(self.device)
         self.context = cl.Context([self.device])
         self.queue = cl.CommandQueue(self.context)
         self.fp64 = "cl_khr_fp64" in self.device.extensions
@@ -252,6 +264,15 @@ class Runtime:
                 fut.result()
 
     def _build(self, filename: str, options: tuple[str, ...]):
+        import time
+
+        t0 = time.perf_counter()
+        prg, how = self._build_program(filename, options)
+        _log_build(filename, options, how, time.perf_counter() - t0)
+        return prg
+
+    def _build_program(self, filename: str, options: tuple[str, ...]):
+        """(program, "binary" or "source")."""
         import pyopencl as cl
 
         source = load_source(filename)
@@ -259,7 +280,7 @@ class Runtime:
         cached = self._binary_path(source, build_options)
         prg = self._from_binary(cached, build_options)
         if prg is not None:
-            return prg
+            return prg, "binary"
         _announce_compile(self, filename)
         try:
             prg = cl.Program(self.context, source).build(options=build_options)
@@ -276,7 +297,7 @@ class Runtime:
         self.build_logs[(filename, tuple(options))] = prg.get_build_info(
             self.device, cl.program_build_info.LOG) or ""
         self._save_binary(cached, prg)
-        return prg
+        return prg, "source"
 
     # Program binaries: a warm PoCL still spends ~25 ms per clBuildProgram from source,
     # against ~4 ms from a binary, and a render builds a dozen programs. The key hashes the
@@ -305,7 +326,7 @@ class Runtime:
         if path is None:
             return
         try:
-            binary = prg.binaries[0]
+            binary = _program_binary(prg)
             if not binary:
                 return
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -422,6 +443,96 @@ def _quiet_builds() -> None:
 
     warnings.filterwarnings("ignore", message="Non-empty compiler output encountered",
                             category=cl.CompilerWarning)
+
+
+# Fetching a program's binary makes PoCL compile a generic work-group function for each of
+# its kernels: seconds on a first run, as long as the build itself or longer. pyopencl's
+# ``Program.binaries`` holds the GIL all that time (its ``build`` releases it), which
+# serialises parallel builds (``Runtime.build``) and stalls every other Python thread, so
+# the binary is fetched through ctypes, which releases the GIL for the call.
+_CL_PROGRAM_NUM_DEVICES, _CL_PROGRAM_BINARY_SIZES, _CL_PROGRAM_BINARIES = 0x1162, 0x1165, 0x1166
+_cl_get_program_info = None
+
+
+def _opencl_function():
+    """clGetProgramInfo of the OpenCL library pyopencl loaded (found in /proc/self/maps),
+    or None where that cannot be found (then ``Program.binaries`` serves)."""
+    global _cl_get_program_info
+    if _cl_get_program_info is None:
+        import ctypes
+
+        fn = False
+        try:
+            with open("/proc/self/maps") as maps:
+                paths = {ln.split()[-1] for ln in maps if "libOpenCL" in ln and "/" in ln}
+            for path in sorted(paths):
+                if os.path.basename(path).startswith("libOpenCL"):
+                    fn = ctypes.CDLL(path).clGetProgramInfo
+                    fn.restype = ctypes.c_int32
+                    fn.argtypes = [ctypes.c_void_p, ctypes.c_uint32, ctypes.c_size_t,
+                                   ctypes.c_void_p, ctypes.c_void_p]
+                    break
+        except (OSError, AttributeError):
+            fn = False
+        _cl_get_program_info = fn
+    return _cl_get_program_info or None
+
+
+def _program_binary(prg) -> bytes:
+    """The binary of a program built for one device, fetched without holding the GIL."""
+    import ctypes
+
+    fn = _opencl_function()
+    if fn is None:
+        return prg.binaries[0]
+    handle = ctypes.c_void_p(prg.int_ptr)
+    count, size = ctypes.c_uint32(), ctypes.c_size_t()
+    if (fn(handle, _CL_PROGRAM_NUM_DEVICES, ctypes.sizeof(count), ctypes.byref(count), None)
+            or count.value != 1
+            or fn(handle, _CL_PROGRAM_BINARY_SIZES, ctypes.sizeof(size), ctypes.byref(size), None)):
+        return prg.binaries[0]
+    if not size.value:
+        return b""
+    data = ctypes.create_string_buffer(size.value)
+    pointers = (ctypes.c_void_p * 1)(ctypes.cast(data, ctypes.c_void_p))
+    if fn(handle, _CL_PROGRAM_BINARIES, ctypes.sizeof(pointers), pointers, None):
+        return prg.binaries[0]
+    return data.raw
+
+
+def _log_build(filename: str, options, how: str, seconds: float) -> None:
+    """With ``CLTEX_BUILD_LOG`` naming a file, one tab-separated line per program build is
+    appended to it: pid, seconds, "source" or "binary", file, options, and the pytest test
+    that asked (``PYTEST_CURRENT_TEST``, which subprocesses inherit). For counting which
+    programs a run or a test suite builds and where the build time goes."""
+    path = os.environ.get("CLTEX_BUILD_LOG")
+    if not path:
+        return
+    line = "\t".join([str(os.getpid()), f"{seconds:.3f}", how, filename, " ".join(options),
+                      os.environ.get("PYTEST_CURRENT_TEST", "")]) + "\n"
+    try:   # one write of one short line, O_APPEND: lines of concurrent writers stay whole
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        try:
+            os.write(fd, line.encode())
+        finally:
+            os.close(fd)
+    except OSError:
+        pass
+
+
+def _pocl_generic_workgroups(device) -> None:
+    """On PoCL, ``POCL_WORK_GROUP_SPECIALIZATION=0`` unless the environment sets it: every
+    launch then runs the generic work-group function that building the program's binary
+    compiled, instead of compiling a specialised one per local size and offset at the first
+    launch of each (see the module docstring). PoCL reads the variable at each launch, so
+    setting it before this runtime's first launch is enough; ``=1`` in the environment
+    restores PoCL's default."""
+    try:
+        platform = device.platform.name
+    except Exception:       # pragma: no cover - a driver without the query
+        return
+    if "portable computing language" in platform.lower() or "pocl" in platform.lower():
+        os.environ.setdefault("POCL_WORK_GROUP_SPECIALIZATION", "0")
 
 
 # First-compile message --------------------------------------------------------------------
