@@ -169,7 +169,8 @@ def bump_shade_on_device(rt, gbuffer: GBuffer, dg, height, *, strength, scheme, 
     """``render`` on device buffers: bump_derivs, then bump_shade (normals and shading in
     one pass) into ``out`` ((3, H, W) float32); the queue drained."""
     opts, args, host = _shade_setup(rt, gbuffer, **shading)
-    opts += (f"-DCLTEX_FACE_VIEWER={int(bool(face_viewer))}",)     # the bend compiled in or out
+    # the bend compiled in or out; bump.cl's code only in this kernel's programs
+    opts += ("-DCLTEX_BUMP_SHADE", f"-DCLTEX_FACE_VIEWER={int(bool(face_viewer))}")
     return run_bump_pass(rt, gbuffer, dg, height, (_FILE, "bump_shade", opts), strength=strength,
                          scheme=scheme, filter=filter, wrap=wrap, face_viewer=face_viewer,
                          extra=args, out=out)           # host (the albedo planes) held until here

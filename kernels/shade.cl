@@ -10,7 +10,8 @@
  * set: light l is a point light; directional ones skip the per-pixel normalisation),
  * CLTEX_FACE_VIEWER (bump_shade, see bump.cl), CLTEX_ALBEDO 0 constant |
  * 1 planar per-pixel buffer (linear RGB) | 2 sRGB texture sampled at uv (bilinear, repeat),
- * CLTEX_LINEAR_OUT. Lights: 8 floats each: type (0 directional, 1 point), x, y, z
+ * CLTEX_LINEAR_OUT, CLTEX_BUMP_SHADE (the bump_shade kernels, which include bump.cl: a
+ * program of the plain shade kernel compiles none of bump.cl's kernels). Lights: 8 floats each: type (0 directional, 1 point), x, y, z
  * (direction towards the light, unit; or position), r, g, b, unused.
  * g: the device G-buffer (cltex.bump.device_gbuffer: `pad` leading values, then planes
  * 0-2 position, 3-5 normal, ..., 12-14 view, 15 mask, 16-17 u, v).
@@ -20,7 +21,11 @@
  * which SLP otherwise pairs (see color.h).
  */
 #define CLTEX_WRAP 0
+#ifdef CLTEX_BUMP_SHADE
 #include "bump.cl"
+#else
+#include "color.h"
+#endif
 
 #ifndef CLTEX_LIGHTS
 #define CLTEX_LIGHTS 1
@@ -108,6 +113,7 @@ __kernel void shade(__global const float *g, int pad, __global const float *nrm,
     cltex_shade_pixel(g + pad, npix, i, nx, ny, nz, CLTEX_SHADE_ARGS, out);
 }
 
+#ifdef CLTEX_BUMP_SHADE
 /* Bump mapping and shading in one pass (hd: the height planes of bump_derivs), regular
  * frames only; then bump_shade_fix over the listed pixels (see bump_normals_fix). */
 __kernel void bump_shade(__global const float *g, __global const float *hd, int pad, int w,
@@ -131,3 +137,4 @@ __kernel void bump_shade_fix(__global const float *g, __global const float *hd, 
     cltex_bump_normal(g + pad, hd + pad, w, h, npix, i % w, i / w, strength, CLTEX_FACE(face_viewer), 1, &nx, &ny, &nz);
     cltex_shade_pixel(g + pad, npix, i, nx, ny, nz, CLTEX_SHADE_ARGS, out);
 }
+#endif
