@@ -31,6 +31,7 @@ from .runtime import resolve as resolve_runtime
 
 KERNEL_FILE = "gbuffer.cl"
 GROUP = 16                 # work-group size of the attribute launch
+FOOTPRINT_OPTIONS = ("-DGB_FOOTPRINT",)   # the program that also writes FOOTPRINT_CHANNELS
 # channels the kernel writes, with their widths: the G-buffer's, then the footprint's
 GBUFFER_CHANNELS = (("position", 3), ("normal", 3), ("p_u", 3), ("p_v", 3), ("uv", 2),
                     ("depth", 1), ("view_dir", 3), ("mask", 1))
@@ -42,7 +43,7 @@ _LAYOUT = {"position": (0, 3), "normal": (3, 6), "uv": (6, 8), "p_u": (8, 11),
            "duv_dy": (22, 24), "dp_dx": (24, 27), "dp_dy": (27, 30)}
 _WIDTH = 30
 
-__all__ = ["KERNEL_FILE", "GROUP", "GBUFFER_CHANNELS", "FOOTPRINT_CHANNELS", "Frame", "stack",
+__all__ = ["KERNEL_FILE", "GROUP", "FOOTPRINT_OPTIONS", "GBUFFER_CHANNELS", "FOOTPRINT_CHANNELS", "Frame", "stack",
            "face_ids", "build_kernels", "resolve", "resolve_reference", "to_gbuffer"]
 
 
@@ -172,7 +173,7 @@ def resolve(mesh, frame: Frame, pix, *, footprint=False, runtime=None) -> dict:
         return _empty_channels(n, footprint)
     rt = resolve_runtime(runtime)
     view = frame.views[0]
-    kern = rt.kernel(KERNEL_FILE, "gbuffer_resolve", ("-DGB_FOOTPRINT",) if footprint else ())
+    kern = rt.kernel(KERNEL_FILE, "gbuffer_resolve", FOOTPRINT_OPTIONS if footprint else ())
     # outputs in NumPy's own memory, written in place (CL_MEM_USE_HOST_PTR): they become
     # the caller's G-buffer; page-aligned pooled arrays (device.host_result) were measured
     # 60 ms slower per 1024^2 rasterize here (140 MB prefaulted on one thread)

@@ -45,9 +45,9 @@ from .camera import Camera, OrthoCamera, ray_directions
 from .errors import InputError
 from .gbuffer import GBuffer
 from .render_material import material_albedo, noise_settings
-from .render_prepare import (CLOSED_PRIMITIVES, DEFAULT_MATERIAL, Prepared, SceneMesh,
-                             environment, object_mesh, prepare, prepare_meshes, scene_mesh,
-                             transform_matrix)
+from .render_prepare import (CLOSED_PRIMITIVES, DEFAULT_MATERIAL, MIRROR_THRESHOLD, Prepared,
+                             SceneMesh, environment, environment_standin, object_mesh, prepare,
+                             prepare_meshes, programs, scene_mesh, transform_matrix)
 from .scene import Scene
 
 __all__ = ["ENV_FROM_WORLD", "MIRROR_THRESHOLD", "DEFAULT_MATERIAL", "CLOSED_PRIMITIVES",
@@ -57,7 +57,6 @@ __all__ = ["ENV_FROM_WORLD", "MIRROR_THRESHOLD", "DEFAULT_MATERIAL", "CLOSED_PRI
 
 ENV_FROM_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 BYTES_PER_PIXEL = 400      # peak memory of a render per (supersampled) pixel (364 at 2048^2)
-MIRROR_THRESHOLD = 0.5     # reflectivity from which an object gets its own captured cube map
 
 # OpenGL cube faces as (forward, up) in environment space (docs/conventions.md section 2):
 # texel (s, t) of face +X looks along (1, -(2t - 1), -(2s - 1)), so s runs along -Z and
@@ -356,9 +355,11 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
     """The scene's camera view: (H, W, 3) float32 sRGB in [0, 1]. ``aux``: see shade_view
     (at the supersampled resolution).
 
-    Pipelined on one worker thread, which only builds the attribute kernel and runs the
-    main view's NumPy visibility phase: both release the GIL for most of their time, so
-    they overlap the environment's creation and the cube capture on the main thread."""
+    Pipelined: the programs the render runs start compiling at once, one thread per core
+    (``Runtime.prebuild``: a first run only; later runs load cached binaries), and one
+    worker thread runs the main view's NumPy visibility phase; builds and NumPy release
+    the GIL for most of their time, so they overlap the environment's creation and the
+    cube capture on the main thread."""
     from concurrent.futures import ThreadPoolExecutor
 
     from .color import linear_to_srgb
@@ -371,23 +372,33 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
     w, h = cam.width * k, (cam.height or cam.width) * k
     device.check_memory(rt, "camera.width", f"a {w} x {h} render (supersampled)",
                         BYTES_PER_PIXEL * w * h, 16 * w * h)
+    prep = prepared or prepare_meshes(scene)
+    # every program the render runs, compiled in parallel beside the work below on a first
+    # run (a file environment's lookups are compiled where used: not known until read)
+    builds = rt.prebuild(programs(prep, rt, prep.env or environment_standin(scene)))
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="cltex-render") as pool:
-        pool.submit(raster.build_kernels, rt)
-        prep = prepared or prepare_meshes(scene)
-        main = pool.submit(_visibility, prep, [camera], w, h)
-        if prep.env is None:
-            prep.env = environment(scene)
-        cubes = {}
-        for i, (obj, mat) in enumerate(zip(prep.objects, prep.materials)):
-            if mat.reflectivity >= MIRROR_THRESHOLD and len(prep.objects) > 1:
-                size = capture_size(prep.meshes[i], camera, h, scene.environment.size)
-                cubes[i] = capture_cube(prep, obj.translate, size,
-                                        exclude=(i,), runtime=rt, timings=timings)
-        linear = _shade(prep, main.result(), cubes=cubes, runtime=rt, timings=timings,
-                        aux=aux)[0]
+        try:
+            linear = _render_main(prep, scene, camera, w, h, pool, rt, timings, aux)
+        finally:
+            builds.cancel()        # the ones not started (an error, or a wrong guess)
     if k > 1:
         linear = raster.downsample(linear, k)
     return linear_to_srgb(linear).astype(np.float32)
+
+
+def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux):
+    """render_scene's linear (h, w, 3) image: the main view's visibility on ``pool``'s
+    worker, the environment and the mirrors' cube captures here, then the main view."""
+    main = pool.submit(_visibility, prep, [camera], w, h)
+    if prep.env is None:
+        prep.env = environment(scene)
+    cubes = {}
+    for i, (obj, mat) in enumerate(zip(prep.objects, prep.materials)):
+        if mat.reflectivity >= MIRROR_THRESHOLD and len(prep.objects) > 1:
+            size = capture_size(prep.meshes[i], camera, h, scene.environment.size)
+            cubes[i] = capture_cube(prep, obj.translate, size,
+                                    exclude=(i,), runtime=rt, timings=timings)
+    return _shade(prep, main.result(), cubes=cubes, runtime=rt, timings=timings, aux=aux)[0]
 
 
 def gbuffer_images(aux: dict) -> dict:

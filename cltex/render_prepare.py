@@ -21,12 +21,14 @@ from .errors import InputError
 from .scene import PRIMITIVES, MaterialSpec, ObjectSpec, Scene, at_input_key
 
 DEFAULT_MATERIAL = MaterialSpec()
+MIRROR_THRESHOLD = 0.5     # reflectivity from which an object gets its own captured cube map
 # primitives that are closed surfaces (outward faces): seen from outside, their back faces
 # are always hidden behind front faces, so visibility can skip them
 CLOSED_PRIMITIVES = ("sphere", "icosphere", "torus", "box", "cylinder")
 
-__all__ = ["DEFAULT_MATERIAL", "CLOSED_PRIMITIVES", "Prepared", "SceneMesh", "transform_matrix",
-           "object_mesh", "environment", "prepare", "prepare_meshes", "scene_mesh"]
+__all__ = ["DEFAULT_MATERIAL", "MIRROR_THRESHOLD", "CLOSED_PRIMITIVES", "Prepared", "SceneMesh", "transform_matrix",
+           "object_mesh", "environment", "prepare", "prepare_meshes", "scene_mesh", "programs",
+           "environment_standin"]
 
 
 def transform_matrix(obj: ObjectSpec) -> np.ndarray:
@@ -150,3 +152,62 @@ def _make_scene_mesh(prep: Prepared, key) -> SceneMesh:
                      np.array([m.vertices.max(0) for m in parts]))
     prep.cache[key] = got
     return got
+
+
+def programs(prep: Prepared, runtime, env=None) -> list:
+    """The (kernel file, build options) of the programs a render of ``prep`` runs, roughly
+    in the order it first needs them, for ``Runtime.prebuild`` (a first run compiles them
+    in parallel). A hint, not a contract: a program missed here is built where it is used,
+    one listed and not used costs a compile. ``env`` stands for ``prep.env`` (which may
+    not exist yet): only its projection and channel count are read; None leaves the
+    environment's lookups out. tests/test_render.py checks the list against what a
+    render builds."""
+    from . import bump_height, envmap_device, gbuffer_device, raster_attributes, shade
+    from .noise import build_options as noise_options
+    from .render_material import (BUMP_IMAGE_SCHEME, IMAGE_FILTER, IMAGE_WRAP, has_bump,
+                                  noise_settings)
+
+    f32 = np.float32
+    gb = raster_attributes.KERNEL_FILE
+    mats = list(dict.fromkeys(prep.materials))
+    noisy = [m for m in mats if m.albedo_noise is not None and not m.albedo_image]
+    out = [(gb, ())] + [(gb, raster_attributes.FOOTPRINT_OPTIONS)] * bool(noisy)
+    for mat in mats:
+        if has_bump(mat):
+            if mat.bump_image:
+                out.append(("bump.cl", bump_height.build_options(
+                    BUMP_IMAGE_SCHEME, IMAGE_FILTER, IMAGE_WRAP, f32)))
+            else:
+                out.append(("noise.cl", noise_options(noise_settings(mat.bump_noise), 3,
+                                                      gradient=True, runtime=runtime)))
+            out.append((gbuffer_device.KERNEL_FILE, ()))
+            # bump.perturb_normals(face_viewer=True), as render._bumped_normals calls it
+            out.append(("bump.cl", bump_height.build_options(real=f32) + ("-DCLTEX_FACE_VIEWER=1",)))
+        if mat in noisy:   # band-limited to the pixel footprint (render._shade_object)
+            out.append(("noise.cl", noise_options(noise_settings(mat.albedo_noise), 3,
+                                                  band_limit=True, runtime=runtime)))
+    out.append(("shade.cl", shade.shade_options(prep.lights, 1, srgb=False)))
+    if env is not None:
+        if env.projection == "cube":   # its upload (envmap_device.device_cube)
+            out.append(("envmap_pack.cl", (f"-DCLTEX_CHANNELS={env.channels}", "-DCLTEX_STORAGE=0")))
+        look = envmap_device.kernel_options(env, "seamless", f32)
+        # mirrors and glass (reflect.reflect_shade); captured cubes are 3-channel cubes
+        for mat in mats:
+            if mat.reflectivity > 0:
+                cube = mat.reflectivity >= MIRROR_THRESHOLD and len(prep.objects) > 1
+                src = _CUBE_STANDIN if cube else env
+                out.append(("reflect.cl", envmap_device.kernel_options(src, "seamless", f32)
+                            + ("-DREFLECT_GLASS",) * (mat.ior > 0)))
+        if prep.scene.environment.background:
+            out.append(("envmap.cl", look))         # the skybox (render._skybox)
+    return list(dict.fromkeys(out))
+
+
+def environment_standin(scene: Scene):
+    """What ``environment(scene)`` will be, for ``programs`` before it is made: a
+    procedural environment is a 3-channel cube (``envmap.procedural``); a file's is only
+    known once read (None)."""
+    return None if scene.environment.kind == "file" else _CUBE_STANDIN
+
+
+_CUBE_STANDIN = envmap.EnvMap.unchecked("cube", np.zeros((3, 6, 1, 1), np.float32))

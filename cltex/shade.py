@@ -27,7 +27,8 @@ from .gbuffer_device import GROUP, device_gbuffer
 from .noise import Noise, noise_at
 from .runtime import Runtime, resolve
 
-__all__ = ["Light", "NoiseAlbedo", "srgb_encode", "srgb_decode", "shade", "shade_reference",
+__all__ = ["Light", "NoiseAlbedo", "srgb_encode", "srgb_decode", "shade", "shade_options",
+           "shade_reference",
            "shade_on_device", "bump_shade_on_device", "render", "ORANGE", "render_bump_sphere"]
 
 srgb_encode = linear_to_srgb     # the old names of cltex.color's curves, kept importable
@@ -123,6 +124,18 @@ def _albedo_mode(albedo, gbuffer, rt):
     return 2, planes, np.zeros(3), arr.shape[1], arr.shape[0]
 
 
+def shade_options(lights, albedo_mode: int, srgb: bool) -> tuple:
+    """The build options of the shade kernel (kernels/shade.cl) for ``lights`` (Light
+    objects), albedo mode 0 constant | 1 per-pixel | 2 texture, and sRGB or linear output."""
+    lights = _lights(lights)
+    points = sum(1 << k for k, l in enumerate(lights) if l.kind == "point")
+    opts = [f"-DCLTEX_LIGHTS={len(lights)}", f"-DCLTEX_POINT_LIGHTS={points}",
+            f"-DCLTEX_ALBEDO={albedo_mode}"]
+    if not srgb:
+        opts.append("-DCLTEX_LINEAR_OUT")
+    return tuple(opts)
+
+
 def _shade_setup(rt, gbuffer: GBuffer, *, lights, albedo, ambient, ks, shininess, background,
                  srgb):
     """Validated shading arguments: (build options, [albedo buffer, tw, th, light buffer,
@@ -133,18 +146,14 @@ def _shade_setup(rt, gbuffer: GBuffer, *, lights, albedo, ambient, ks, shininess
     ks = number("ks", ks, 0.0)
     shininess = number("shininess", shininess, 0.0)
     mode, planes, const, tw, th = _albedo_mode(albedo, gbuffer, rt)
-    points = sum(1 << k for k, l in enumerate(lights) if l.kind == "point")
-    opts = [f"-DCLTEX_LIGHTS={len(lights)}", f"-DCLTEX_POINT_LIGHTS={points}",
-            f"-DCLTEX_ALBEDO={mode}"]
-    if not srgb:
-        opts.append("-DCLTEX_LINEAR_OUT")
+    opts = shade_options(lights, mode, srgb)
     host = planes if planes is not None else np.zeros(1, np.float32)
     alb = device.host_buffer(rt, host)                                          # no copy
     lb = rt.to_device(np.asarray([v for l in lights for v in l.packed()], np.float32))
     f = np.float32
     args = [alb, np.int32(tw), np.int32(th), lb, *map(f, const), *map(f, ambient), f(ks),
             f(shininess), *map(f, background)]
-    return tuple(opts), args, host
+    return opts, args, host
 
 
 def shade_on_device(rt, gbuffer: GBuffer, dg, nrm, *, lights, albedo, ambient, ks, shininess,

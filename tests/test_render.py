@@ -316,3 +316,28 @@ def test_image_keys_take_precedence_and_name_their_file(tmp_path, runtime):
     missing = _sphere_scene(MaterialSpec(bump_image=str(tmp_path / "none.png")), width=16)
     with pytest.raises(InputError, match="materials.m.bump_image: no such file .*none.png"):
         render_scene(missing, runtime=runtime)
+
+
+@pytest.mark.parametrize("variant", ["default", "glass_point_light"])
+def test_prebuild_list_is_what_a_render_builds(variant, monkeypatch):
+    """``render_prepare.programs`` (what render_scene compiles ahead, in parallel with its
+    own work, on a first run) names exactly the programs the render then uses: a fresh
+    runtime with the prebuild switched off builds that same set (from the binary cache)."""
+    from cltex.render_prepare import environment_standin, programs, prepare_meshes
+    from cltex.runtime import Prebuild, Runtime
+    from cltex.shade import Light
+
+    scene = default_scene()
+    if variant != "default":
+        mats = dict(scene.materials)
+        mats["chrome"] = replace(mats["chrome"], ior=1.5)
+        scene = replace(scene, materials=mats)
+    monkeypatch.setattr(Runtime, "prebuild", lambda self, progs, workers=1: Prebuild([]))
+    rt = Runtime()
+    prep = prepare_meshes(scene)
+    if variant != "default":     # a point light: another shade program
+        prep.lights = prep.lights + (Light("point", (0.0, -2.0, 3.0), (2.0, 2.0, 2.0)),)
+    want = programs(prep, rt, environment_standin(scene))
+    render_scene(scene, runtime=rt, prepared=prep)
+    assert len(want) == len(set(want))
+    assert set(rt._programs) == set(want)

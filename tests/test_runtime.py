@@ -260,3 +260,31 @@ def test_parallel_builds_give_each_program_once(tmp_path, monkeypatch):
     fresh = Runtime()                      # reads the three binaries back
     for p in progs:
         assert fresh.program(*p) is not None
+
+
+def test_prebuild_builds_in_the_background_and_says_how_many(tmp_path, monkeypatch, capsys):
+    """Runtime.prebuild returns at once, says "compiling N OpenCL programs" once (N those
+    not in the binary cache), and program() afterwards gets the very objects it built; a
+    second prebuild of cached programs says nothing, and cancel() drops what has not
+    started."""
+    from cltex import runtime as R
+    from cltex.noise import Noise, build_options
+
+    monkeypatch.setenv("CLTEX_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(R, "ANNOUNCE", True)
+    progs = [("noise.cl", build_options(Noise(octaves=k), 2) + ("-DCLTEX_PREBUILD_TEST",))
+             for k in (1, 2)]
+    rt = Runtime()
+    handle = rt.prebuild(progs + progs[:1])
+    handle.wait()
+    err = capsys.readouterr().err
+    assert err.count("compiling 2 OpenCL programs") == 1 and "first run only" in err
+    built = [rt.program(*p) for p in progs]
+    assert all(b is not None for b in built) and rt.program(*progs[0]) is built[0]
+    fresh = Runtime()
+    fresh.prebuild(progs).wait()                  # cached binaries: nothing to say
+    assert capsys.readouterr().err == ""
+    assert rt.prebuild(progs).futures == []       # already built here: nothing to do
+    later = fresh.prebuild([("noise.cl", build_options(Noise(octaves=3), 2))] * 1)
+    later.cancel()
+    later.wait()                                  # cancelled or done, never an error
