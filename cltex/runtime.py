@@ -10,6 +10,17 @@ Programs are built once per (context, source, options) and cached on the runtime
 kernel objects are fetched once per program. ``#include "x.h"`` lines naming our own
 headers are expanded before the build, so editing a header changes the source text
 that every cache (ours and PoCL's binary cache) keys on.
+
+On PoCL, kernels run through PoCL's generic work-group function (one per kernel, for any
+local size and offset) unless the environment already sets
+``POCL_WORK_GROUP_SPECIALIZATION``: by default PoCL compiles one more function per
+(kernel, local size, offset) combination at its first launch, and a launch of exactly
+``n`` items here is two combinations (the multiple of the group size and the tail at an
+offset). The generic function is compiled anyway, for the program binary that
+``_save_binary`` caches. Measured 2026-12-16 on the 2-core PoCL 3.0 CPU device: a first
+``cltex render`` of the default scene 27.3 s -> 12.5 s; steady-state CPU time of renders,
+noise, bump, envmap and conversion calls within -2% .. +5% of the specialised ones,
+renders bit-identical (``_pocl_generic_workgroups``).
 """
 
 from __future__ import annotations
@@ -19,7 +30,6 @@ import os
 import re
 import tempfile
 import threading
-import warnings
 import weakref
 from dataclasses import dataclass
 from importlib import resources
@@ -28,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import DeviceError, KernelBuildError
+from .runtime_build import Prebuild, _log_build, _pocl_generic_workgroups, _program_binary, _quiet_builds
 
 INSTALL_POCL_HINT = (
     "no OpenCL platform found: install a CPU driver with "
@@ -191,6 +202,7 @@ class Runtime:
         self.device = _pick_device(spec)
         if not _instances:
             _quiet_builds()
+        _pocl_generic_workgroups(self.device)
         self.context = cl.Context([self.device])
         self.queue = cl.CommandQueue(self.context)
         self.fp64 = "cl_khr_fp64" in self.device.extensions
@@ -232,9 +244,11 @@ class Runtime:
             return prg
 
     def build(self, programs, workers: int | None = None) -> None:
-        """Build ``programs`` ((filename, options) pairs) ahead of use, in parallel on
-        ``workers`` threads (default: one per core): the first run on a machine compiles
-        them from source, and PoCL compiles one program per thread."""
+        """Build ``programs`` ((filename, options) pairs) now, on ``workers`` threads
+        (default: one per core). PoCL 3.0 compiles one program at a time per process
+        (measured: two envmap.cl builds on two threads took 1.9 s of CPU and 3.0 s of
+        wall against 2.3 s on one thread), so threads gain nothing there; other drivers
+        may build in parallel."""
         programs = [(f, tuple(o)) for f, o in programs]
         with self._lock:
             todo = [p for p in dict.fromkeys(programs) if p not in self._programs]
@@ -251,7 +265,55 @@ class Runtime:
             for fut in [pool.submit(self.program, f, o) for f, o in todo]:
                 fut.result()
 
+    def prebuild(self, programs, workers: int = 1) -> "Prebuild":
+        """Start building ``programs`` ((filename, options) pairs, in the order they will
+        be needed) on ``workers`` background threads and return at once: on a first run
+        their compiles overlap the caller's own work (NumPy, file reading), and a later
+        ``program`` call for one of them waits for that build (or makes it, if no thread
+        has started it yet). One thread by default: PoCL compiles one program at a time
+        per process (see ``build``), and one thread finishes them in the order given. Says "compiling N OpenCL programs" once when any of
+        them must compile from source. ``cancel()`` on the result drops the builds not yet
+        started; build errors surface where the program is used, not here."""
+        programs = [(f, tuple(o)) for f, o in programs]
+        with self._lock:
+            todo = [p for p in dict.fromkeys(programs) if p not in self._programs]
+        if not todo:
+            return Prebuild([])
+        cold = [p for p in todo if not self._has_binary(*p)]
+        if cold:
+            _announce_compile(self, cold[0][0], len(cold))
+        from concurrent.futures import ThreadPoolExecutor
+
+        pool = ThreadPoolExecutor(max(1, min(len(todo), workers)),
+                                  thread_name_prefix="cltex-prebuild")
+        futures = [pool.submit(self._prebuild_one, f, o) for f, o in todo]
+        pool.shutdown(wait=False)
+        return Prebuild(futures)
+
+    def _prebuild_one(self, filename, options) -> None:
+        try:
+            self.program(filename, options)
+        except Exception:      # the caller's own program() call raises it, where it is used
+            pass
+
+    def _has_binary(self, filename: str, options: tuple[str, ...]) -> bool:
+        """Whether the binary cache holds this program (then it needs no compile)."""
+        try:
+            path = self._binary_path(load_source(filename), list(options) + ["-cl-std=CL1.2"])
+        except KernelBuildError:
+            return False
+        return path is not None and path.is_file()
+
     def _build(self, filename: str, options: tuple[str, ...]):
+        import time
+
+        t0 = time.perf_counter()
+        prg, how = self._build_program(filename, options)
+        _log_build(filename, options, how, time.perf_counter() - t0)
+        return prg
+
+    def _build_program(self, filename: str, options: tuple[str, ...]):
+        """(program, "binary" or "source")."""
         import pyopencl as cl
 
         source = load_source(filename)
@@ -259,7 +321,7 @@ class Runtime:
         cached = self._binary_path(source, build_options)
         prg = self._from_binary(cached, build_options)
         if prg is not None:
-            return prg
+            return prg, "binary"
         _announce_compile(self, filename)
         try:
             prg = cl.Program(self.context, source).build(options=build_options)
@@ -276,7 +338,7 @@ class Runtime:
         self.build_logs[(filename, tuple(options))] = prg.get_build_info(
             self.device, cl.program_build_info.LOG) or ""
         self._save_binary(cached, prg)
-        return prg
+        return prg, "source"
 
     # Program binaries: a warm PoCL still spends ~25 ms per clBuildProgram from source,
     # against ~4 ms from a binary, and a render builds a dozen programs. The key hashes the
@@ -305,7 +367,7 @@ class Runtime:
         if path is None:
             return
         try:
-            binary = prg.binaries[0]
+            binary = _program_binary(prg)
             if not binary:
                 return
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -410,18 +472,6 @@ def cache_dir() -> str | None:
     folder = os.environ.get("CLTEX_CACHE_DIR") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "cltex")
     return None if folder in ("0", "off") else folder
-
-
-# pyopencl warns "Non-empty compiler output encountered" (CompilerWarning) after every build
-# whose log is not empty, e.g. PoCL's vectoriser remarks; cltex keeps each log in
-# Runtime.build_logs instead. That one nag is filtered process-wide (a warnings.catch_warnings
-# per build is not thread-safe, and parallel builds need that); with PYOPENCL_COMPILER_OUTPUT=1
-# pyopencl shows the logs themselves, which stay unfiltered.
-def _quiet_builds() -> None:
-    import pyopencl as cl     # called by the first Runtime: importing cltex stays lazy
-
-    warnings.filterwarnings("ignore", message="Non-empty compiler output encountered",
-                            category=cl.CompilerWarning)
 
 
 # First-compile message --------------------------------------------------------------------
