@@ -54,7 +54,8 @@ def noise_settings(spec: NoiseSpec) -> Noise:
     if spec.distortion >= 0:
         extra["distortion"] = spec.distortion
     return Noise(pattern=spec.pattern, octaves=spec.octaves, frequency=spec.frequency,
-                 lacunarity=spec.lacunarity, gain=spec.gain, seed=spec.seed, **extra)
+                 lacunarity=spec.lacunarity, gain=spec.gain, seed=spec.seed,
+                 lattice=spec.lattice, **extra)
 
 
 def _frozen(arr: np.ndarray) -> np.ndarray:

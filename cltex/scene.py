@@ -67,6 +67,7 @@ class NoiseSpec:
     lacunarity: float = 2.0
     gain: float = 0.5
     seed: int = 0
+    lattice: str = "perlin"           # cltex.Noise's lattice: "perlin" or "hash"
     pattern_frequency: float = -1.0   # < 0: the pattern's default
     distortion: float = -1.0          # < 0: the pattern's default
 
@@ -115,15 +116,18 @@ class Scene:
 def default_scene() -> Scene:
     """The built-in scene that shows the three techniques together: an orange-peel
     bump-mapped sphere with a noise albedo, a chrome sphere reflecting the environment,
-    a marble floor, and the environment as the background."""
+    a marble floor, and the environment as the background. Its noise is on the hash
+    lattice (``Noise(lattice="hash")``): the same statistics as Perlin's table, and
+    kernels that run 2.5x faster and compile 2-3x faster (a fresh machine's first render)."""
     return Scene(
         materials={
-            "orange": MaterialSpec(albedo_noise=NoiseSpec(octaves=4, frequency=3.0),
+            "orange": MaterialSpec(albedo_noise=NoiseSpec(octaves=4, frequency=3.0, lattice="hash"),
                                    albedo_colors=((0.50, 0.10, 0.005), (0.85, 0.28, 0.02)),
-                                   bump_noise=NoiseSpec(octaves=4, frequency=22.0),
+                                   bump_noise=NoiseSpec(octaves=4, frequency=22.0, lattice="hash"),
                                    bump_strength=0.012, specular=0.35, shininess=40.0),
             "chrome": MaterialSpec(albedo=(0.95, 0.95, 0.95), specular=0.0, reflectivity=0.92),
-            "marble": MaterialSpec(albedo_noise=NoiseSpec(pattern="marble", octaves=6, frequency=0.7),
+            "marble": MaterialSpec(albedo_noise=NoiseSpec(pattern="marble", octaves=6, frequency=0.7,
+                                                          lattice="hash"),
                                    albedo_colors=((0.10, 0.11, 0.15), (0.75, 0.74, 0.70)),
                                    specular=0.3, shininess=120.0, reflectivity=0.04),
         },
