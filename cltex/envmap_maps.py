@@ -294,10 +294,15 @@ def texel_directions(projection: str, size: int, latlong_axes: str = "y_up") -> 
     """Unit directions through the texel centres: (6, N, N, 3) for a cube, (H, W, 3) else
     (outside a disc map's disc: the rim direction -z)."""
     if projection == "cube":
-        c = (np.arange(size) + 0.5) / size
-        s, t = np.meshgrid(c, c)
-        out = [ref.cube_direction(np.full(s.size, f), s.ravel(), t.ravel()) for f in range(6)]
-        return np.stack(out).reshape(6, size, size, 3)
+        # ref.cube_direction face by face, broadcast (no per-texel index tables)
+        c = 2 * (np.arange(size) + 0.5) / size - 1
+        out = np.empty((6, size, size, 3))
+        for f, (major, sign, s_axis, s_sign, t_axis, t_sign) in enumerate(ref.FACE_TABLE):
+            out[f, :, :, major] = sign
+            out[f, :, :, s_axis] = s_sign * c[None, :]
+            out[f, :, :, t_axis] = t_sign * c[:, None]
+        out /= np.sqrt(np.einsum("...i,...i->...", out, out))[..., None]
+        return out
     w = 2 * size if projection == "latlong" else size
     u, v = np.meshgrid((np.arange(w) + 0.5) / w, (np.arange(size) + 0.5) / size)
     return ref.image_direction(projection, u.ravel(), v.ravel(), latlong_axes).reshape(size, w, 3)
@@ -312,17 +317,21 @@ def sky_radiance(directions, sun=SUN_DIRECTION, sun_radius_deg: float = 3.0,
     """(M, 3) linear RGB of a sky: a zenith-to-horizon blue gradient above, a brown ground
     below (+Y up), and a sun disc with a smooth one-degree edge of ``sun_intensity``."""
     d = ref.float64_directions(directions)
-    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    d = d / np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
     y = d[:, 1:2]
     zenith, horizon = np.array([0.10, 0.25, 0.65]), np.array([0.70, 0.80, 0.95])
     ground = np.array([0.20, 0.15, 0.10])
-    up = np.clip(y, 0, 1) ** 0.5
+    up = np.sqrt(np.clip(y, 0, 1))
     sky = horizon + (zenith - horizon) * up
     blend = np.clip(y * 20 + 0.5, 0, 1)           # soft horizon line
     rgb = ground * (1 - blend) + sky * blend
     s = np.asarray(sun, np.float64) / np.linalg.norm(sun)
-    ang = np.degrees(np.arccos(np.clip(d @ s, -1, 1)))
-    disc = np.clip(sun_radius_deg + 0.5 - ang, 0, 1)[:, None]
+    cos_ang = np.clip(d @ s, -1, 1)
+    # the disc (and its edge) only where the angle is under radius + 0.5 degrees: arccos
+    # of those few texels alone, the rest get exactly 0 as before
+    near = np.flatnonzero(cos_ang > np.cos(np.radians(sun_radius_deg + 0.5)))
+    disc = np.zeros((len(d), 1))
+    disc[near, 0] = np.clip(sun_radius_deg + 0.5 - np.degrees(np.arccos(cos_ang[near])), 0, 1)
     return rgb + disc * sun_intensity * np.array([1.0, 0.95, 0.85])
 
 
