@@ -4,7 +4,8 @@ Device choice, first match wins:
   1. the ``device`` argument (``"pocl"``, ``"0:1"`` platform:device, or a name substring),
   2. the ``CLTEX_DEVICE`` environment variable (same forms),
   3. ``PYOPENCL_CTX`` (pyopencl's own variable, same forms as pyopencl takes),
-  4. the first CPU device of any platform, then any device at all.
+  4. the first CPU device of any platform (Mesa's rusticl and Clover last: measured 4-30x
+     slower), then any device at all.
 
 Programs are built once per (context, source, options) and cached on the runtime;
 kernel objects are fetched once per program. ``#include "x.h"`` lines naming our own
@@ -165,12 +166,20 @@ def _pick_device(spec: str | None):
         raise DeviceError(f"device {spec!r}: no device or platform name contains it; "
                           "`cltex devices` lists them")
     kinds = cl.device_type.CPU | cl.device_type.GPU | cl.device_type.ACCELERATOR
-    # a plain CPU device first: a simulator such as Oclgrind claims every type at once
+    # a plain CPU device first: a simulator such as Oclgrind claims every type at once;
+    # among CPU devices, Mesa's (rusticl, Clover: 4-30x slower on every kernel measured,
+    # bench/RESULTS_devices.md) only when no other is present
+    ranked = sorted(pairs, key=lambda pair: _mesa(pair[2]))
     for want in (lambda t: t & kinds == cl.device_type.CPU, lambda t: t & cl.device_type.CPU):
-        for _, _, dev in pairs:
+        for _, _, dev in ranked:
             if want(dev.type):
                 return dev
     return pairs[0][2]
+
+
+def _mesa(device) -> bool:
+    name = f"{device.platform.name} {device.platform.vendor}"
+    return any(m in name for m in ("rusticl", "Clover", "Mesa"))
 
 
 def _safe_devices(platform):

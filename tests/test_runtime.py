@@ -288,3 +288,27 @@ def test_prebuild_builds_in_the_background_and_says_how_many(tmp_path, monkeypat
     later = fresh.prebuild([("noise.cl", build_options(Noise(octaves=3), 2))] * 1)
     later.cancel()
     later.wait()                                  # cancelled or done, never an error
+
+
+def test_default_device_puts_mesa_last(monkeypatch):
+    # rusticl listed first (as when its ICD sorts first) loses to any other CPU device
+    import pyopencl as cl
+
+    from cltex import runtime
+
+    class Platform:
+        def __init__(self, name, vendor):
+            self.name, self.vendor = name, vendor
+
+    class Device:
+        def __init__(self, platform, name):
+            self.platform, self.name, self.type = platform, name, cl.device_type.CPU
+
+    mesa = Platform("rusticl", "Mesa/X.org")
+    pocl = Platform("Portable Computing Language", "The pocl project")
+    devices = {mesa: [Device(mesa, "llvmpipe")], pocl: [Device(pocl, "pthread-cpu")]}
+    monkeypatch.setattr(runtime, "_platforms", lambda: [mesa, pocl])
+    monkeypatch.setattr(runtime, "_safe_devices", lambda p: devices[p])
+    assert runtime._pick_device(None).name == "pthread-cpu"
+    monkeypatch.setattr(runtime, "_platforms", lambda: [mesa])
+    assert runtime._pick_device(None).name == "llvmpipe", "Mesa alone is still chosen"
