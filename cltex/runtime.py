@@ -398,8 +398,11 @@ class Runtime:
         key = (filename, tuple(options), name)
         kern = self._kernels.get(key)
         if kern is None:
-            kern = getattr(self.program(filename, options), name)
-            self._kernels[key] = kern
+            prg = self.program(filename, options)      # built (or waited for) unlocked
+            with self._lock:                           # one kernel object, whoever asks first
+                kern = self._kernels.get(key)
+                if kern is None:
+                    kern = self._kernels[key] = getattr(prg, name)
         return kern
 
     def cached(self, key, make):
