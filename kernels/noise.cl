@@ -533,7 +533,8 @@ __kernel void noise_points(__global const real *points, int n, real f_hi, real f
 #if CLTEX_LANES > 1
     if (f_hi == REAL_C(1.0) && f_lo == REAL_C(0.0)) {
         /* frequency 1 (the default): x f is x, exactly, so the split needs no two-product
-         * (the same values: B = 0 and x f_lo = 0 for every finite x) */
+         * (the same values: B = 0 and x f_lo = 0 for every finite x). Only the split is
+         * branched: one inlined copy of the octave loop (compile time) */
         rx = cltex_split(px, CLTEX_RV(ofx), &cx);
         ry = cltex_split(py, CLTEX_RV(ofy), &cy);
         cx += ocx;
@@ -542,15 +543,15 @@ __kernel void noise_points(__global const real *points, int n, real f_hi, real f
         rz = cltex_split(pz, CLTEX_RV(ofz), &cz);
         cz += ocz;
 #endif
-        cltex_emit(base, n, 0, cx, cy, cz, rx, ry, rz, CLTEX_NOISE_ARGS);
-        return;
-    }
+    } else
 #endif
-    rx = cltex_affine_split(px, f_hi, f_lo, ocx, ofx, &cx);
-    ry = cltex_affine_split(py, f_hi, f_lo, ocy, ofy + CLTEX_CHAIN(rx), &cy);
+    {
+        rx = cltex_affine_split(px, f_hi, f_lo, ocx, ofx, &cx);
+        ry = cltex_affine_split(py, f_hi, f_lo, ocy, ofy + CLTEX_CHAIN(rx), &cy);
 #if CLTEX_DIM == 3
-    rz = cltex_affine_split(pz, f_hi, f_lo, ocz, ofz + CLTEX_CHAIN(ry), &cz);
+        rz = cltex_affine_split(pz, f_hi, f_lo, ocz, ofz + CLTEX_CHAIN(ry), &cz);
 #endif
+    }
     cltex_emit(base, n, 0, cx, cy, cz, rx, ry, rz, CLTEX_NOISE_ARGS);
 }
 
