@@ -7,9 +7,9 @@ the hash lattice at 16 lanes) it
 1. builds the program in a fresh PoCL cache, disassembles PoCL's work-group function
    (objdump) and counts the instructions of the octave loop: the innermost loop, found as
    the backward jump whose body holds the most vector instructions;
-2. times the kernel alone (CPU seconds of the process, all PoCL threads: robust to other
+2. times ``noise_at`` (CPU seconds of the process, all PoCL threads: robust to other
    load on a shared machine) at 1 and 9 octaves and takes the difference / 8: CPU seconds
-   per octave evaluation of 1M points;
+   per octave evaluation of 1M points, the per-call host work cancelled out;
 3. converts that to cycles per loop iteration at the nominal clock (/proc/cpuinfo) and
    compares it with the issue bound: an AVX-512 core issues at most two 512-bit vector
    instructions per cycle (ports 0 and 5), so an iteration of K vector instructions needs
@@ -78,27 +78,16 @@ def loop_instructions(so_path: str) -> int:
 
 
 MEASURE = r"""
-import sys, time, statistics, numpy as np, pyopencl as cl, cltex
-from cltex import noise as nz
-from cltex.runtime import resolve
+import sys, time, statistics, numpy as np, cltex
+from cltex.noise import noise_lanes
 N, lattice, octaves = int(sys.argv[1]), sys.argv[2], int(sys.argv[3])
-rt = resolve(None)
 pts = np.random.default_rng(0).uniform(0, 64, (N, 3)).astype(np.float32)
 noise = cltex.Noise(octaves=octaves, lattice=lattice)
-prog = nz._Program(rt, noise, 3, False, np.float32)
-kern = prog.kernel("noise_points")
-src, out, e1, e2 = rt.to_device(pts), rt.empty(4 * N), rt.empty(4), rt.empty(4)
-args = [src, np.int32(N), np.float32(1), np.float32(0), np.int32(0), np.int32(0), np.int32(0),
-        np.float32(0), np.float32(0), np.float32(0)]
-L = prog.lanes
-def run():
-    kern.set_args(*args, *prog.params(out, e1, e2))
-    cl.enqueue_nd_range_kernel(rt.queue, kern, (N // L,), (4 if L > 1 else 16,))
-    rt.queue.finish()
+run = lambda: cltex.noise_at(pts, noise)
 run(); ts = []
 for _ in range(11):
     t0 = time.process_time(); run(); ts.append(time.process_time() - t0)
-print(statistics.median(ts), L)
+print(statistics.median(ts), noise_lanes(noise))
 """
 
 
@@ -112,7 +101,7 @@ def kernel_case(lattice: str) -> dict:
             secs, lanes = out.stdout.split()[-2:]
             per[octaves] = float(secs)
             sos = [os.path.join(d, f) for d, _, fs in os.walk(tmp + "/pocl") for f in fs
-                   if f == "noise_points.so" and "goffs0" in d and "smallgrid" not in d]
+                   if f == "noise_points.so" and "smallgrid" not in d]
             vec[octaves] = loop_instructions(sos[0]) if sos else 0
     # one octave per iteration (a loop over octaves), or all unrolled in the work-item loop
     per_octave = vec[9] if vec[9] == vec[1] else (vec[9] - vec[1]) / 8

@@ -24,7 +24,7 @@ import numpy as np
 from . import device
 from .checks import MAX_SIDE, array, choice, fail, image_size, number, real_dtype
 from .permutation import permutation
-from .runtime import Runtime, resolve
+from .runtime import Runtime, is_mesa, resolve
 
 FRACTALS = ("fbm", "turbulence", "ridged")
 LATTICES = ("perlin", "hash")
@@ -267,13 +267,11 @@ def noise_lanes(noise: Noise, dtype=np.float32, runtime: Runtime | str | None = 
     import pyopencl as cl
 
     dev = resolve(runtime).device
-    if not dev.type & cl.device_type.CPU:
-        return 1
-    platform = f"{dev.platform.name} {dev.platform.version}"
-    if "rusticl" in platform or "Clover" in platform or "Mesa" in platform:
+    if not dev.type & cl.device_type.CPU or is_mesa(dev):
         return 1
     if noise.lattice == "hash":
         return 16
+    platform = f"{dev.platform.name} {dev.platform.version}"
     llvm = re.search(r"LLVM (\d+)", platform)
     return 16 if "PoCL" in platform and llvm and int(llvm.group(1)) >= 15 else 1
 
@@ -378,18 +376,24 @@ def _check_reach(name: str, reach: float, noise: Noise) -> None:
                    f"for {what}", f"coordinates reaching {reach:.3g} cells")
 
 
-def _check_points(points) -> tuple[np.ndarray, float]:
-    """(points as an array, max |coordinate|); one pass for the minimum and one for the
-    maximum, which also find a NaN or an infinity (they propagate through both)."""
+def _check_points(points) -> np.ndarray:
+    """``points`` as an (N, 2) or (N, 3) numeric array (values are checked by _largest, or
+    by a lanes kernel itself)."""
     arr = array("points", points, ndim=2, kinds="fiu", finite=False)
     if arr.shape[1] not in (2, 3):
         raise fail("points", "shape (N, 2) or (N, 3)", f"shape {arr.shape}")
+    return arr
+
+
+def _largest(arr: np.ndarray) -> float:
+    """max |coordinate|; one pass for the minimum and one for the maximum, which also find
+    a NaN or an infinity (they propagate through both)."""
     if not arr.size:
-        return arr, 0.0
+        return 0.0
     lo, hi = float(arr.min()), float(arr.max())
     if not (math.isfinite(lo) and math.isfinite(hi)):
         raise fail("points", "finite values", "NaN or infinity")
-    return arr, max(-lo, hi)
+    return max(-lo, hi)
 
 
 def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np.float32,
@@ -419,16 +423,13 @@ def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np
     """
     real = real_dtype(dtype)
     rt = resolve(runtime)
-    arr = array("points", points, ndim=2, kinds="fiu", finite=False)
-    n, dim = arr.shape if arr.ndim == 2 else (0, 0)
+    arr = _check_points(points)
+    n, dim = arr.shape
     # float32 points on a lanes kernel are checked by the kernel itself (``bad``)
     lanes = noise_lanes(noise, real, rt)
     on_device = lanes > 1 and arr.dtype == np.float32 and real is np.float32 and n > 0
-    if on_device:
-        if dim not in (2, 3):
-            raise fail("points", "shape (N, 2) or (N, 3)", f"shape {arr.shape}")
-    else:
-        arr, largest = _check_points(arr)
+    if not on_device:
+        largest = _largest(arr)
     band, count = None, None
     if footprint is not None:
         band, count = _band(footprint, n, noise)
@@ -458,9 +459,8 @@ def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np
         if on_device and bad_done().any():
             # a point the kernel flagged: the host check names it (or, at the last ulp of
             # the float32 limit, accepts it: the values stand)
-            _, largest = _check_points(arr)
-            _check_reach("points", largest * noise.frequency + float(np.abs(offset).max()),
-                         noise)
+            _check_reach("points", _largest(arr) * noise.frequency
+                         + float(np.abs(offset).max()), noise)
     else:
         cell, frac = _split64(noise.frequency * arr + offset)
         args = [rt.to_device(cell), rt.to_device(frac.astype(real)), np.int32(n)]

@@ -169,7 +169,7 @@ def _pick_device(spec: str | None):
     # a plain CPU device first: a simulator such as Oclgrind claims every type at once;
     # among CPU devices, Mesa's (rusticl, Clover: 4-30x slower on every kernel measured,
     # bench/RESULTS_devices.md) only when no other is present
-    ranked = sorted(pairs, key=lambda pair: _mesa(pair[2]))
+    ranked = sorted(pairs, key=lambda pair: is_mesa(pair[2]))
     for want in (lambda t: t & kinds == cl.device_type.CPU, lambda t: t & cl.device_type.CPU):
         for _, _, dev in ranked:
             if want(dev.type):
@@ -177,8 +177,10 @@ def _pick_device(spec: str | None):
     return pairs[0][2]
 
 
-def _mesa(device) -> bool:
-    name = f"{device.platform.name} {device.platform.vendor}"
+def is_mesa(device) -> bool:
+    """Whether ``device`` is driven by Mesa (rusticl or Clover): measured 4-30x slower on
+    every cltex kernel than the other CPU implementations (bench/RESULTS_devices.md)."""
+    name = f"{device.platform.name} {device.platform.vendor} {device.platform.version}"
     return any(m in name for m in ("rusticl", "Clover", "Mesa"))
 
 

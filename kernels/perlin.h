@@ -146,7 +146,7 @@ CLTEX_INLINE realv cltex_grad(intv h, realv x, realv y, realv z)
     intv t = CLTEX_NIBBLE(h);
     return CLTEX_PERMUTE(CLTEX_GX, t) * x + CLTEX_PERMUTE(CLTEX_GY, t) * y
          + CLTEX_PERMUTE(CLTEX_GZ, t) * z;
-#endif
+#else
     realv u = CLTEX_RCOND((h & CLTEX_H8) == 0) ? x : y;                        /* h < 8 */
     realv v = CLTEX_RCOND((h & (CLTEX_H8 | CLTEX_H4)) == 0) ? y                 /* h < 4 */
             : (CLTEX_RCOND((h & (CLTEX_H8 | CLTEX_H4 | CLTEX_H1)) == (CLTEX_H8 | CLTEX_H4))
@@ -158,6 +158,7 @@ CLTEX_INLINE realv cltex_grad(intv h, realv x, realv y, realv z)
 #else
     return CLTEX_AS_REAL(CLTEX_AS_BITS(u) ^ (h & CLTEX_H1))
          + (CLTEX_RCOND((h & CLTEX_H2) != 0) ? -v : v);
+#endif
 #endif
 }
 #else
@@ -186,8 +187,7 @@ CLTEX_INLINE void cltex_grad_vec(intv h, realv *gx, realv *gy, realv *gz)
     *gx = CLTEX_PERMUTE(CLTEX_GX, t);
     *gy = CLTEX_PERMUTE(CLTEX_GY, t);
     *gz = CLTEX_PERMUTE(CLTEX_GZ, t);
-    return;
-#endif
+#else
 #ifdef CLTEX_HASH
     /* the index: the top nibble read downwards (see cltex_grad) */
     h = ((h >> 31) & 1) | ((h >> 29) & 2) | ((h >> 27) & 4) | ((h >> 25) & 8);
@@ -202,6 +202,7 @@ CLTEX_INLINE void cltex_grad_vec(intv h, realv *gx, realv *gy, realv *gz)
     *gx = (CLTEX_RCOND(h < 8) ? su : zero) + (CLTEX_RCOND(vx) ? sv : zero);
     *gy = (CLTEX_RCOND(h < 8) ? zero : su) + (CLTEX_RCOND(vy) ? sv : zero);
     *gz = CLTEX_RCOND(vx || vy) ? zero : sv;
+#endif
 }
 
 #define CLTEX_LERP(t, a, b) ((a) + (t) * ((b) - (a)))

@@ -298,7 +298,7 @@ def test_default_device_puts_mesa_last(monkeypatch):
 
     class Platform:
         def __init__(self, name, vendor):
-            self.name, self.vendor = name, vendor
+            self.name, self.vendor, self.version = name, vendor, "OpenCL 3.0"
 
     class Device:
         def __init__(self, platform, name):
