@@ -35,9 +35,10 @@ from .errors import InputError
 from .gbuffer import GBuffer
 from .mesh import Mesh
 from . import raster_attributes
-from .raster_attributes import FOOTPRINT_CHANNELS, Frame, build_kernels, face_ids, stack, to_gbuffer
+from .raster_attributes import FOOTPRINT_CHANNELS, Frame, build_kernels, stack, to_gbuffer
 from .raster_scan import CHUNK, SPAN_WIDTH
-from .raster_visibility import camera_view, uv_view
+from .raster_uv import uv_layout
+from .raster_visibility import camera_view
 from .runtime import resolve
 
 MAX_SUPERSAMPLE = 16       # the largest ``supersample`` factor
@@ -251,37 +252,8 @@ def uv_gbuffer(mesh: Mesh, width: int = 1024, height: int | None = None, *,
                         UV_BYTES_PER_PIXEL * w * h, 12 * w * h)
     if mesh.uv is None:
         raise InputError(f"{mesh.name}: uv_gbuffer needs uvs (use mesh.with_uv first)")
-    view, cover = uv_view(mesh, w, h, chunk=chunk)
-    winner = view.winner
-    inside = winner >= 0
-    frame = stack([view])
-    src = np.where(inside, np.arange(w * h), -1)
-    src = _dilate(src.reshape(h, w), margin).ravel()  # the texel each one copies, or -1
-    ch = raster_attributes.resolve(mesh, frame, src, footprint=True, runtime=runtime)
-    tri = face_ids(np.where(src >= 0, winner[np.maximum(src, 0)], -1), view.face)
-    over = (cover >= 2).reshape(h, w)
-    return to_gbuffer(ch, (h, w)), _hits(ch, tri, w, h, UVHits, inside=inside.reshape(h, w),
-                                         overlap=over, overlap_texels=int(over.sum()))
-
-
-def _dilate(src, steps):
-    """Grow the non-negative entries of an (H, W) index map by ``steps`` texels: each step
-    an empty texel takes the value of its first filled neighbour (edges, then corners)."""
-    h, w = src.shape
-    shifts = [(0, 1), (0, -1), (1, 0), (-1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1)]
-    for _ in range(steps):
-        empty = src < 0
-        if not empty.any() or empty.all():
-            break
-        pad = np.pad(src, 1, constant_values=-1)
-        out = src.copy()
-        todo = empty.copy()
-        for di, dj in shifts:
-            nb = pad[1 + di:1 + di + h, 1 + dj:1 + dj + w]
-            take = todo & (nb >= 0)
-            out[take] = nb[take]
-            todo &= ~take
-        if np.array_equal(out, src):
-            break
-        src = out
-    return src
+    layout = uv_layout(mesh, w, h, margin=margin, chunk=chunk)
+    gb, ch, tri = layout.band(0, h, footprint=True, runtime=runtime)
+    over = layout.overlap.reshape(h, w)
+    return gb, _hits(ch, tri, w, h, UVHits, inside=layout.inside.reshape(h, w),
+                     overlap=over, overlap_texels=layout.overlap_texels)
