@@ -92,7 +92,8 @@ from dataclasses import dataclass
 from . import checks
 from .bake_schema import (ALBEDO_SOURCES, ENV_LAYOUTS, ENVS, KEYS, KINDS, MESH_SUFFIXES,
                           NORMAL_SOURCES, SPACES, Batch, Job, JobSpec, load_batch)
-from .bake_textures import (FLAT_NORMAL, albedo_texture, device_lock, from_tangent_space,
+from .bake_textures import (FLAT_NORMAL, albedo_texture, device_lock, encode_levels,
+                            from_tangent_space,
                             height_texture, job_mesh, normal_texture, tangent_frame,
                             tangent_space, value_encoding)
 from .bake_jobs import Shared, Stopped, bake_job, job_keys, one_line, stop_check
@@ -106,7 +107,7 @@ __all__ = [
     "ALBEDO_SOURCES", "DEFAULT_STRENGTH", "DEFAULT_WORKERS", "ENVS", "ENV_LAYOUTS",
     "FACE_NAMES", "FLAT_NORMAL", "KEYS", "KINDS", "MAX_WORKERS", "MESH_SUFFIXES",
     "NORMAL_SOURCES", "SPACES", "Batch", "BatchInterrupted", "BatchReport", "Job", "JobResult", "JobSpec",
-    "albedo_texture", "bake_job", "device_lock", "from_tangent_space", "height_texture",
+    "albedo_texture", "bake_job", "device_lock", "encode_levels", "from_tangent_space", "height_texture",
     "job_mesh", "load_batch", "normal_texture", "run_batch", "run_jobs", "tangent_frame",
     "tangent_space", "value_encoding",
 ]

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from .bake_schema import Job
-from .bake_textures import (albedo_texture, device_lock, height_texture, job_mesh,
-                            normal_texture, value_encoding)
+from .bake_textures import (albedo_texture, device_lock, encode_levels, height_texture,
+                            job_mesh, normal_texture, value_encoding)
 from .errors import CltexError, InputError
 from .imageio import commit_check
 from .noise import noise_image
@@ -118,12 +118,12 @@ def job_keys(job: Job):
     return (_mesh_key(job), _gbuffer_key(job)) if job.uses_mesh else ()
 
 
-def _write(path: Path, values, bits: int):
+def _write(path: Path, values, bits: int, levels: bool = False):
     from .imageio import write_image
 
     checkpoint()                          # an interrupted batch does not encode the file
     _make_folder(path)
-    return write_image(path, values, bits=bits)
+    return write_image(path, values, bits=bits, levels=levels)
 
 
 def _make_folder(path: Path) -> None:
@@ -146,55 +146,108 @@ def _reading(key: str, read):
 
 def bake_job(job: Job, *, runtime=None, shared: Shared | None = None) -> tuple:
     """Run one job and write its files; returns its notes (warnings). Raises on failure.
-    ``shared`` holds the meshes and uv G-buffers that several jobs of a batch use."""
-    from .raster import uv_gbuffer
-
+    ``shared`` holds the meshes and uv layouts (``raster_uv.UVLayout``) that several jobs
+    of a batch use; mesh bakes run band by band over the layout (``_banded``)."""
     s = job.spec
     shared = shared or Shared(Counter(job_keys(job)))
-    gb, notes = None, []
+    layout, notes = None, []
     if job.uses_mesh:
         mesh = shared.get(_mesh_key(job), lambda: _reading("mesh", lambda: job_mesh(s)))
-        gb, hits = shared.get(_gbuffer_key(job),
-                              lambda: uv_gbuffer(mesh, job.width, job.height, margin=s.margin))
-        if hits.overlap_texels:
-            notes.append(f"{hits.overlap_texels} texels covered by overlapping uv islands")
+        layout = shared.get(_gbuffer_key(job), lambda: _layout(mesh, job, runtime))
+        if layout.overlap_texels:
+            notes.append(f"{layout.overlap_texels} texels covered by overlapping uv islands")
         checkpoint()
-    _BAKERS[s.kind](job, gb, runtime)
+    _BAKERS[s.kind](job, layout, runtime)
     return tuple(notes)
+
+
+# peak bytes per texel of a mesh bake beyond its output: the layout's maps (9), the
+# visibility scan's temporaries of a band, the band's G-buffer (spread over the image)
+BAKE_BYTES_PER_TEXEL = 64
+
+
+def _layout(mesh, job: Job, runtime):
+    from . import device
+    from .raster_uv import uv_layout
+    from .runtime import resolve
+
+    w, h = job.width, job.height
+    if mesh.uv is None:
+        raise InputError(f"{mesh.name}: uv_gbuffer needs uvs (use mesh.with_uv first)")
+    device.check_memory(resolve(runtime), "size", f"a {w} x {h} bake",
+                        BAKE_BYTES_PER_TEXEL * w * h, 0)
+    return uv_layout(mesh, w, h, margin=job.spec.margin)
+
+
+def _banded(layout, runtime, channels: int, dtype, texture, *, halo: int = 0):
+    """The (H, W[, channels]) ``dtype`` texture of ``layout``, band by band: ``texture(gb)``
+    of each band's G-buffer (``UVLayout.band``, ``halo`` more rows each side for texture
+    functions that read neighbours: the bump kernel's fallback reads +-1 rows) cropped
+    to the band's rows. Checks for a stop between bands."""
+    from .raster_uv import band_rows
+
+    w, h = layout.width, layout.height
+    out = np.empty((h, w) + ((channels,) if channels > 1 else ()), dtype)
+    step = band_rows(w)
+    for r0 in range(0, h, step):
+        checkpoint()
+        r1 = min(h, r0 + step)
+        lo, hi = max(0, r0 - halo), min(h, r1 + halo)
+        gb = layout.band(lo, hi, runtime=runtime)[0]
+        out[r0:r1] = texture(gb)[r0 - lo:r1 - lo]
+    return out
 
 
 def _is_png(job: Job) -> bool:
     return job.outputs[0].suffix.lower() == ".png"
 
 
-def _bake_albedo(job: Job, gb, runtime):
-    from .color import linear_to_srgb
+def _png_dtype(bits: int):
+    return np.uint8 if bits == 8 else np.uint16
 
+
+def _bake_albedo(job: Job, layout, runtime):
     s = job.spec
     image = _reading("image", lambda: _read_image(s.image)) if job.source == "image" else None
-    lin = albedo_texture(gb, source=job.source, color=s.color, colors=s.colors,
-                         noise=s.noise, space=s.space, image=image, runtime=runtime)
-    if _is_png(job):
-        _write(job.outputs[0], linear_to_srgb(lin), s.bits or 8)
-    else:
-        _write(job.outputs[0], lin, 8)
+    png, bits = _is_png(job), s.bits or 8
+
+    def texture(gb):
+        lin = albedo_texture(gb, source=job.source, color=s.color, colors=s.colors,
+                             noise=s.noise, space=s.space, image=image, runtime=runtime)
+        return encode_levels(lin, bits, srgb=True, runtime=runtime) if png else lin
+
+    tex = _banded(layout, runtime, 3, _png_dtype(bits) if png else np.float32, texture)
+    _write(job.outputs[0], tex, bits if png else 8, levels=png)
 
 
-def _bake_height(job: Job, gb, runtime):
+def _bake_height(job: Job, layout, runtime):
+    from .imageio import to_unorm
+
     s = job.spec
-    h = height_texture(gb, s.noise, space=s.space, runtime=runtime)
-    _write(job.outputs[0], value_encoding(h, s.noise.pattern) if _is_png(job) else h,
-           s.bits or 16)
+    png, bits = _is_png(job), s.bits or 16
+
+    def texture(gb):
+        h = height_texture(gb, s.noise, space=s.space, runtime=runtime)
+        return to_unorm(value_encoding(h, s.noise.pattern), bits) if png else h
+
+    tex = _banded(layout, runtime, 1, _png_dtype(bits) if png else np.float32, texture)
+    _write(job.outputs[0], tex, bits, levels=png)
 
 
-def _bake_normal(job: Job, gb, runtime):
+def _bake_normal(job: Job, layout, runtime):
     s = job.spec
+    png, bits = _is_png(job), s.bits or 8
     if job.source == "noise":
-        rgb = normal_texture(gb, s.noise, strength=s.strength, space=s.space,
-                             green=s.green, runtime=runtime)
+        def texture(gb):
+            rgb = normal_texture(gb, s.noise, strength=s.strength, space=s.space,
+                                 green=s.green, runtime=runtime)
+            return encode_levels(rgb, bits, runtime=runtime) if png else rgb
+
+        rgb = _banded(layout, runtime, 3, _png_dtype(bits) if png else np.float32,
+                      texture, halo=1)
+        _write(job.outputs[0], rgb, bits, levels=png)
     else:
-        rgb = _normal_from_image(job, runtime)
-    _write(job.outputs[0], rgb, s.bits or 8)
+        _write(job.outputs[0], _normal_from_image(job, runtime), bits)
 
 
 def _bake_noise(job: Job, gb, runtime):

@@ -15,11 +15,13 @@ from . import checks
 from .color import noise_to_unit, srgb_to_linear
 from .scene import PRIMITIVES, NoiseSpec
 
-__all__ = ["ALBEDO_SOURCES", "FLAT_NORMAL", "albedo_texture", "device_lock", "from_tangent_space",
+__all__ = ["ALBEDO_SOURCES", "FLAT_NORMAL", "KERNEL_FILE", "albedo_texture", "device_lock",
+           "encode_levels", "from_tangent_space",
            "height_texture", "job_mesh", "normal_texture", "tangent_frame", "tangent_space",
            "value_encoding"]
 
 FLAT_NORMAL = (0.5, 0.5, 1.0)
+KERNEL_FILE = "bake.cl"            # the tangent-space and level kernels
 ALBEDO_SOURCES = ("constant", "noise", "image")
 
 
@@ -157,21 +159,57 @@ def normal_texture(gbuffer, noise=None, *, strength: float = 0.01, space="positi
     """Tangent-space normal map of a noise height over a uv G-buffer: (H, W, 3) float32 RGB
     in [0, 1], (0.5, 0.5, 1) off the mask. n' = ``bump.perturb_normals`` with
     ``NoiseHeight(noise, space)`` (analytic derivatives, strength in world units per unit of
-    height), RGB = (``tangent_space``(n') + 1) / 2."""
+    height), RGB = (``tangent_space``(n') + 1) / 2, computed on the device in float32
+    (kernels/bake.cl ``bake_tangent_rgb``; ``tangent_space`` is its float64 reference)."""
+    from . import device
     from .bump import NoiseHeight, perturb_normals
+    from .gbuffer_device import device_gbuffer
     from .render import noise_settings
     from .runtime import resolve
 
-    hit = gbuffer.mask > 0.5
-    out = np.broadcast_to(np.asarray(FLAT_NORMAL, np.float32), gbuffer.shape + (3,)).copy()
-    if not hit.any():
+    checks.choice("green", green, ("opengl", "directx"))
+    out = np.empty(gbuffer.shape + (3,), np.float32)
+    if not (gbuffer.mask > 0.5).any():
+        out[:] = FLAT_NORMAL
         return out
     height = NoiseHeight(noise_settings(noise or NoiseSpec()), space=space)
-    with device_lock(runtime):
-        n = perturb_normals(gbuffer, height, strength=strength, scheme="analytic",
-                            runtime=resolve(runtime))
-    c = tangent_space(gbuffer, n, green=green)
-    out[hit] = (0.5 * (c[hit] + 1.0)).astype(np.float32)
+    rt = resolve(runtime)
+    with device_lock(rt):
+        n = perturb_normals(gbuffer, height, strength=strength, scheme="analytic", runtime=rt)
+        planes = np.ascontiguousarray(np.moveaxis(n, -1, 0))   # its (3, H, W) storage
+        dg = device_gbuffer(rt, gbuffer)                        # the one it uploaded
+        nb, ob = device.host_buffer(rt, planes), device.host_buffer(rt, out, write=True)
+        kern = rt.kernel(KERNEL_FILE, "bake_tangent_rgb")
+        npix = out.shape[0] * out.shape[1]
+        device.enqueue(rt, kern, (dg.buf, np.int32(dg.pad), np.int32(npix), nb,
+                                  np.float32(-1.0 if green == "directx" else 1.0), ob), npix, 64)
+        device.read_back(rt, ob, out)
+    return out
+
+
+def encode_levels(values, bits: int = 8, *, srgb: bool = False, runtime=None) -> np.ndarray:
+    """[0, 1] ``values`` (linear where ``srgb``: sRGB-encoded first, ``color.linear_to_srgb``)
+    as PNG levels, ``imageio.to_unorm``: uint8 for 8 bits, on the device in float32
+    (kernels/bake.cl ``bake_levels8``; a level can differ by 1 from the float64 rule where
+    255 f(v) is within float32 rounding of a half), uint16 for 16 bits in NumPy."""
+    from . import device
+    from .color import linear_to_srgb
+    from .imageio import to_unorm
+    from .runtime import resolve
+
+    v = np.asarray(values)
+    if bits != 8:
+        return to_unorm(linear_to_srgb(v) if srgb else v, bits)
+    v = np.ascontiguousarray(v, np.float32)
+    out = np.empty(v.shape, np.uint8)
+    if v.size == 0:
+        return out
+    rt = resolve(runtime)
+    with device_lock(rt):
+        vb, ob = device.host_buffer(rt, v), device.host_buffer(rt, out, write=True)
+        kern = rt.kernel(KERNEL_FILE, "bake_levels8")
+        device.enqueue(rt, kern, (vb, np.int32(v.size), np.int32(bool(srgb)), ob), v.size, 64)
+        device.read_back(rt, ob, out)
     return out
 
 
