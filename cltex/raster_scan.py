@@ -168,17 +168,17 @@ class _Edges:
         return i, BC, self.K[0, tt], self.K[1, tt] * py + self.K[2, tt]
 
 
-def _edges(sx, sy, width, height, depth):
+def _edges(sx, sy, width, height, depth, row0=0):
     """The ``_Edges`` of the triangles with non-zero finite area that touch the image
-    (None if there are none)."""
+    (rows row0 .. row0 + height - 1; None if there are none)."""
     area = (sx[:, 1] - sx[:, 0]) * (sy[:, 2] - sy[:, 0]) - (sx[:, 2] - sx[:, 0]) * (sy[:, 1] - sy[:, 0])
     with np.errstate(invalid="ignore"):
         x0 = np.ceil(np.clip(_min3(sx) - 0.5, -1, width)).astype(np.int64)
         x1 = np.floor(np.clip(_max3(sx) - 0.5, -1, width)).astype(np.int64)
-        y0 = np.ceil(np.clip(_min3(sy) - 0.5, -1, height)).astype(np.int64)
-        y1 = np.floor(np.clip(_max3(sy) - 0.5, -1, height)).astype(np.int64)
-    x0, y0 = np.maximum(x0, 0), np.maximum(y0, 0)
-    x1, y1 = np.minimum(x1, width - 1), np.minimum(y1, height - 1)
+        y0 = np.ceil(np.clip(_min3(sy) - 0.5, row0 - 1, row0 + height)).astype(np.int64)
+        y1 = np.floor(np.clip(_max3(sy) - 0.5, row0 - 1, row0 + height)).astype(np.int64)
+    x0, y0 = np.maximum(x0, 0), np.maximum(y0, row0)
+    x1, y1 = np.minimum(x1, width - 1), np.minimum(y1, row0 + height - 1)
     ok = (area != 0) & np.isfinite(area) & (x1 >= x0) & (y1 >= y0)
     tid = np.flatnonzero(ok)
     if not len(tid):
@@ -246,7 +246,7 @@ class _ZBuffer:
         winner[pix[win]] = tid[t[win]]
 
 
-def _scan_narrow(e: _Edges, small, width, zb: _ZBuffer, chunk, span, tick):
+def _scan_narrow(e: _Edges, small, width, zb: _ZBuffer, chunk, span, tick, row0=0):
     """Triangles ``small`` (narrower than the span width), widest first: per column offset
     dj of their bounding boxes, the rows wider than dj are a prefix of the row list, tested
     as whole arrays. Returns the number of candidates tested."""
@@ -262,7 +262,7 @@ def _scan_narrow(e: _Edges, small, width, zb: _ZBuffer, chunk, span, tick):
         tt, r = _rows(small, nrow[small], r0, min(r0 + step, total))
         i, BC, K0, KB = e.row_setup(tt, r)
         A, tf, xs, wv = e.EA[:, tt], e.tie[:, tt], e.x0[tt], bw[tt]
-        base = i * width
+        base = (i - row0) * width
         c1 = clock()
         parts = []
         for dj in range(int(wv[0])):
@@ -286,7 +286,7 @@ def _scan_narrow(e: _Edges, small, width, zb: _ZBuffer, chunk, span, tick):
     return ncand
 
 
-def _scan_wide(e: _Edges, wide, width, zb: _ZBuffer, chunk, tick):
+def _scan_wide(e: _Edges, wide, width, zb: _ZBuffer, chunk, tick, row0=0):
     """Triangles ``wide``: per row the inside span (``_spans``), in chunks of rows whose
     bounding-box widths add up to ``chunk`` pixels at most (or one row). Returns the
     number of candidates (span pixels)."""
@@ -315,7 +315,7 @@ def _scan_wide(e: _Edges, wide, width, zb: _ZBuffer, chunk, tick):
         j = L[rows] + np.arange(int(m.sum())) - np.repeat(np.cumsum(m) - m, m)
         key = K0[rows] * (j + 0.5) + KB[rows]
         c2 = clock()
-        zb.add(tt[rows], i[rows] * width + j, key)
+        zb.add(tt[rows], (i[rows] - row0) * width + j, key)
         tick["edge_test_s"] += c1 - c0
         tick["candidates_s"] += c2 - c1
         tick["z_resolve_s"] += clock() - c2
@@ -324,7 +324,7 @@ def _scan_wide(e: _Edges, wide, width, zb: _ZBuffer, chunk, tick):
 
 
 def scan(sx, sy, width, height, *, depth=None, chunk=CHUNK, count=False, stats=None,
-         span_width=None):
+         span_width=None, row0=0):
     """Z-buffered coverage of screen triangles (steps 2 and 3 of the module docstring).
 
     sx, sy : (T, 3) screen coordinates in pixels (x right, y down)
@@ -334,19 +334,21 @@ def scan(sx, sy, width, height, *, depth=None, chunk=CHUNK, count=False, stats=N
     stats  : if a dict, seconds per stage and the candidate count are added to it
     span_width : bounding-box width from which rows are scanned by spans (default
              ``SPAN_WIDTH``; both scans give the same pixels)
+    row0   : the image is rows row0 .. row0 + height - 1 of a taller one (a band: the
+             same arithmetic as the whole image's scan, bit for bit)
 
     Returns (winner (H*W,) int64 triangle or -1, coverage count (H*W,) int64 or None).
     """
     HW = width * height
-    e = _edges(sx, sy, width, height, depth) if len(sx) else None
+    e = _edges(sx, sy, width, height, depth, row0) if len(sx) else None
     if e is None:
         return np.full(HW, -1, np.int64), (np.zeros(HW, np.int64) if count else None)
     zb = _ZBuffer(e.tid, HW, chunk, count)
     tick = {"candidates_s": 0.0, "edge_test_s": 0.0, "z_resolve_s": 0.0}
     bw = e.x1 - e.x0 + 1
     span = SPAN_WIDTH if span_width is None else span_width
-    ncand = _scan_narrow(e, np.flatnonzero(bw < span), width, zb, chunk, span, tick)
-    ncand += _scan_wide(e, np.flatnonzero(bw >= span), width, zb, chunk, tick)
+    ncand = _scan_narrow(e, np.flatnonzero(bw < span), width, zb, chunk, span, tick, row0)
+    ncand += _scan_wide(e, np.flatnonzero(bw >= span), width, zb, chunk, tick, row0)
     c2 = time.perf_counter()
     zb.add(flush=True)
     tick["z_resolve_s"] += time.perf_counter() - c2

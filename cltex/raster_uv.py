@@ -2,8 +2,8 @@
 so a bake of any size holds only a few bytes per texel of its own (``UVLayout``).
 
 ``uv_layout(mesh, W, H, margin)`` does the visibility phase band by band (``raster_scan.
-scan`` of the faces that reach the band's rows, their screen y shifted by the band's first
-row: the same coverage and tie rule as one scan of the whole layout) into one (H W,) int32
+scan`` of the faces that reach the band's rows, as those rows of the whole image: the same
+arithmetic, coverage and tie rule as one scan of the whole layout) into one (H W,) int32
 map of winning faces, then the margin: each texel within ``margin`` texels (Chebyshev) of
 an island takes the index of the texel it copies, found by the same repeated 3 x 3
 dilation as before (edge neighbours before diagonal ones) but run only over the texels
@@ -32,8 +32,10 @@ BAND_TEXELS = 1 << 20        # texels per band of a banded bake (about 4 MB per 
 __all__ = ["BAND_TEXELS", "UVLayout", "band_rows", "dilate", "uv_layout"]
 
 
-def band_rows(width: int, texels: int = BAND_TEXELS) -> int:
-    """Rows per band of a ``width``-texel-wide texture: about ``texels`` texels, >= 1."""
+def band_rows(width: int, texels: int | None = None) -> int:
+    """Rows per band of a ``width``-texel-wide texture: about ``texels`` (default
+    ``BAND_TEXELS``, read at the call) texels, >= 1."""
+    texels = BAND_TEXELS if texels is None else texels
     return max(1, int(texels) // max(int(width), 1))
 
 
@@ -85,21 +87,21 @@ class UVLayout:
 
 def _band_scan(sx, sy, w, r0, r1, chunk):
     """(winner (rows W,) int64 face or -1, cover count) of rows r0..r1: the faces whose
-    y range reaches the band, y shifted by r0 (exact: an integer shift)."""
+    y range reaches the band, scanned as rows r0.. of the whole image (``scan(row0=)``)."""
     with np.errstate(invalid="ignore"):      # NaN corners: never selected (scan drops them)
         ylo, yhi = sy.min(1), sy.max(1)
         sel = np.flatnonzero((yhi >= r0) & (ylo <= r1))
     rows = r1 - r0
     if sel.size == 0:
         return np.full(rows * w, -1, np.int64), np.zeros(rows * w, np.int64)
-    win, cover = scan(sx[sel], sy[sel] - r0, w, rows, chunk=chunk, count=True)
+    win, cover = scan(sx[sel], sy[sel], w, rows, chunk=chunk, count=True, row0=r0)
     hit = win >= 0
     win[hit] = sel[win[hit]]                  # back to face indices (order kept: ties alike)
     return win, cover
 
 
 def uv_layout(mesh, width: int, height: int, *, margin: int = 16, chunk: int = CHUNK,
-              band_texels: int = BAND_TEXELS) -> UVLayout:
+              band_texels: int | None = None) -> UVLayout:
     """The ``UVLayout`` of ``mesh`` (with uvs; arguments checked by the caller) in a
     (height, width) texture: visibility in bands of about ``band_texels`` texels, then
     the margin (``dilate``)."""
