@@ -118,12 +118,12 @@ def job_keys(job: Job):
     return (_mesh_key(job), _gbuffer_key(job)) if job.uses_mesh else ()
 
 
-def _write(path: Path, values, bits: int, levels: bool = False):
+def _write(path: Path, values, bits: int):
     from .imageio import write_image
 
     checkpoint()                          # an interrupted batch does not encode the file
     _make_folder(path)
-    return write_image(path, values, bits=bits, levels=levels)
+    return write_image(path, values, bits=bits)
 
 
 def _make_folder(path: Path) -> None:
@@ -179,22 +179,32 @@ def _layout(mesh, job: Job, runtime):
     return uv_layout(mesh, w, h, margin=job.spec.margin)
 
 
-def _banded(layout, runtime, channels: int, dtype, texture, *, halo: int = 0):
+def _banded(layout, runtime, channels: int, dtype, texture, *, halo: int = 0,
+            png: bool = False):
     """The (H, W[, channels]) ``dtype`` texture of ``layout``, band by band: ``texture(gb)``
     of each band's G-buffer (``UVLayout.band``, ``halo`` more rows each side for texture
     functions that read neighbours: the bump kernel's fallback reads +-1 rows) cropped
-    to the band's rows. Checks for a stop between bands."""
+    to the band's rows. ``png``: the bands are PNG levels, encoded as they come on a
+    thread of their own (``imageio.PngStream``, returned in place of the array). Checks
+    for a stop between bands."""
+    from .imageio import PngStream
     from .raster_uv import band_rows
 
     w, h = layout.width, layout.height
-    out = np.empty((h, w) + ((channels,) if channels > 1 else ()), dtype)
+    if png:
+        out = PngStream(w, h, channels, dtype)
+    else:
+        out = np.empty((h, w) + ((channels,) if channels > 1 else ()), dtype)
     step = band_rows(w)
     for r0 in range(0, h, step):
         checkpoint()
         r1 = min(h, r0 + step)
         lo, hi = max(0, r0 - halo), min(h, r1 + halo)
-        gb = layout.band(lo, hi, runtime=runtime)[0]
-        out[r0:r1] = texture(gb)[r0 - lo:r1 - lo]
+        tex = texture(layout.band(lo, hi, runtime=runtime)[0])[r0 - lo:r1 - lo]
+        if png:
+            out.add(np.ascontiguousarray(tex))
+        else:
+            out[r0:r1] = tex
     return out
 
 
@@ -216,8 +226,9 @@ def _bake_albedo(job: Job, layout, runtime):
                              noise=s.noise, space=s.space, image=image, runtime=runtime)
         return encode_levels(lin, bits, srgb=True, runtime=runtime) if png else lin
 
-    tex = _banded(layout, runtime, 3, _png_dtype(bits) if png else np.float32, texture)
-    _write(job.outputs[0], tex, bits if png else 8, levels=png)
+    tex = _banded(layout, runtime, 3, _png_dtype(bits) if png else np.float32, texture,
+                  png=png)
+    _write(job.outputs[0], tex, bits if png else 8)
 
 
 def _bake_height(job: Job, layout, runtime):
@@ -230,8 +241,9 @@ def _bake_height(job: Job, layout, runtime):
         h = height_texture(gb, s.noise, space=s.space, runtime=runtime)
         return to_unorm(value_encoding(h, s.noise.pattern), bits) if png else h
 
-    tex = _banded(layout, runtime, 1, _png_dtype(bits) if png else np.float32, texture)
-    _write(job.outputs[0], tex, bits, levels=png)
+    tex = _banded(layout, runtime, 1, _png_dtype(bits) if png else np.float32, texture,
+                  png=png)
+    _write(job.outputs[0], tex, bits)
 
 
 def _bake_normal(job: Job, layout, runtime):
@@ -244,8 +256,8 @@ def _bake_normal(job: Job, layout, runtime):
             return encode_levels(rgb, bits, runtime=runtime) if png else rgb
 
         rgb = _banded(layout, runtime, 3, _png_dtype(bits) if png else np.float32,
-                      texture, halo=1)
-        _write(job.outputs[0], rgb, bits, levels=png)
+                      texture, halo=1, png=png)
+        _write(job.outputs[0], rgb, bits)
     else:
         _write(job.outputs[0], _normal_from_image(job, runtime), bits)
 

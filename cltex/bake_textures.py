@@ -49,8 +49,22 @@ def job_mesh(spec):
     return meshes.load_mesh(spec.mesh, spec.uv_projection).transformed(transform_matrix(obj))
 
 
+def _hit(gbuffer):
+    """The texels on the mask as an index into the flattened (H W, ...) channels: a slice
+    of all of them where every texel is (no gather: a sphere's layout), else a bool mask.
+    None where none is."""
+    hit = (gbuffer.mask > 0.5).reshape(-1)
+    if hit.all():
+        return slice(None)
+    return hit if hit.any() else None
+
+
+def _flat(a):
+    return a.reshape((-1,) + a.shape[2:])
+
+
 def _points(gbuffer, hit, space):
-    return gbuffer.position[hit] if space == "position" else gbuffer.uv[hit]
+    return _flat(gbuffer.position if space == "position" else gbuffer.uv)[hit]
 
 
 def _image_albedo(image, uv) -> np.ndarray:
@@ -80,20 +94,22 @@ def albedo_texture(gbuffer, *, source="constant", color=(0.8, 0.8, 0.8),
     from .runtime import resolve
     from .scene import MaterialSpec
 
-    hit = gbuffer.mask > 0.5
-    out = np.zeros(gbuffer.shape + (3,), np.float32)
-    if not hit.any():
+    hit = _hit(gbuffer)
+    full = isinstance(hit, slice)
+    out = (np.empty if full else np.zeros)(gbuffer.shape + (3,), np.float32)
+    if hit is None:
         return out
+    flat = _flat(out)
     if source == "constant":
-        out[hit] = np.asarray(color, np.float32)
+        flat[hit] = np.asarray(color, np.float32)
     elif source == "noise":
         mat = MaterialSpec(albedo_noise=noise if noise is not None else NoiseSpec(),
                            albedo_colors=tuple(tuple(c) for c in colors))
         pts = _points(gbuffer, hit, space)
         with device_lock(runtime):
-            out[hit] = material_albedo(mat, pts, resolve(runtime))
+            flat[hit] = material_albedo(mat, pts, resolve(runtime))
     elif source == "image":
-        out[hit] = _image_albedo(image, gbuffer.uv[hit])
+        flat[hit] = _image_albedo(image, _flat(gbuffer.uv)[hit])
     else:
         checks.choice("source", source, ALBEDO_SOURCES)       # raises: not a source
     return out
@@ -106,11 +122,11 @@ def height_texture(gbuffer, noise=None, *, space="position", runtime=None) -> np
     from .render import noise_settings
     from .runtime import resolve
 
-    hit = gbuffer.mask > 0.5
+    hit = _hit(gbuffer)
     out = np.zeros(gbuffer.shape, np.float32)
-    if hit.any():
+    if hit is not None:
         with device_lock(runtime):
-            out[hit] = noise_at(_points(gbuffer, hit, space),
+            out.reshape(-1)[hit] = noise_at(_points(gbuffer, hit, space),
                                 noise_settings(noise or NoiseSpec()), runtime=resolve(runtime))
     return out
 

@@ -253,7 +253,8 @@ def uv_gbuffer(mesh: Mesh, width: int = 1024, height: int | None = None, *,
     if mesh.uv is None:
         raise InputError(f"{mesh.name}: uv_gbuffer needs uvs (use mesh.with_uv first)")
     layout = uv_layout(mesh, w, h, margin=margin, chunk=chunk)
-    gb, ch, tri = layout.band(0, h, footprint=True, runtime=runtime)
+    gb, ch = layout.band(0, h, footprint=True, runtime=runtime)
+    tri = layout.faces(0, h)
     over = layout.overlap.reshape(h, w)
     return gb, _hits(ch, tri, w, h, UVHits, inside=layout.inside.reshape(h, w),
                      overlap=over, overlap_texels=layout.overlap_texels)

@@ -64,9 +64,15 @@ class UVLayout:
         """(H W,) bool texel centre inside a uv triangle (the margin is not)."""
         return self.frame.winner >= 0
 
+    def faces(self, r0: int, r1: int) -> np.ndarray:
+        """(n,) int32 the face each texel of rows r0..r1 takes its attributes from, or -1."""
+        src = self.src[max(0, int(r0)) * self.width:min(self.height, int(r1)) * self.width]
+        win = np.where(src >= 0, self.frame.winner[np.maximum(src, 0)], -1)
+        return face_ids(win, self.frame.face)
+
     def band(self, r0: int, r1: int, *, footprint: bool = False, runtime=None) -> tuple:
         """The attributes of rows r0..r1 (clipped to the image): (GBuffer of (r1 - r0, W),
-        channels dict as ``raster_attributes.resolve``, (n,) int32 face per texel or -1).
+        channels dict as ``raster_attributes.resolve``).
         The launch sees only the rows the band's texels copy from (its rows and ``margin``
         rows on each side), with its row offsets shifted: the same arithmetic, bit for bit,
         as one launch over the whole image."""
@@ -81,8 +87,7 @@ class UVLayout:
         sub = replace(fr, winner=fr.winner[lo * w:hi * w], tri_i=tri_i, height=hi - lo)
         ch = raster_attributes.resolve(self.mesh, sub, pix, footprint=footprint,
                                        runtime=runtime)
-        win = np.where(src >= 0, fr.winner[np.maximum(src, 0)], -1)
-        return to_gbuffer(ch, (r1 - r0, w)), ch, face_ids(win, fr.face)
+        return to_gbuffer(ch, (r1 - r0, w)), ch
 
 
 def _band_scan(sx, sy, w, r0, r1, chunk):

@@ -85,7 +85,8 @@ def test_band_equals_whole_gbuffer():
     whole, hits = uv_gbuffer(mesh, 96, 48, margin=6)
     lay = raster_uv.uv_layout(mesh, 96, 48, margin=6)
     for r0, r1 in [(0, 5), (5, 30), (30, 48), (47, 48)]:
-        gb, _, tri = lay.band(r0, r1)
+        gb, _ = lay.band(r0, r1)
+        tri = lay.faces(r0, r1)
         for k in ("position", "normal", "p_u", "p_v", "uv", "mask", "view_dir"):
             assert np.array_equal(getattr(gb, k), getattr(whole, k)[r0:r1]), (k, r0, r1)
         assert np.array_equal(tri.reshape(r1 - r0, 96), hits.triangle[r0:r1])

@@ -108,3 +108,27 @@ def test_output_checks_before_work(tmp_path):
     with pytest.raises(InputError, match="output folder .* is a file, not a folder"):
         imageio.check_output(tmp_path / "f" / "x.png")
     assert imageio.check_output(tmp_path / "x.png") == tmp_path / "x.png"
+
+
+@pytest.mark.parametrize("shape,dtype", [((37, 23, 3), np.uint8), ((30, 17), np.uint8),
+                                         ((21, 9, 4), np.uint8), ((19, 11), np.uint16)])
+def test_png_stream_in_uneven_bands_reads_back_exactly(tmp_path, shape, dtype):
+    from cltex.imageio import PngStream, read_levels
+
+    rng = np.random.default_rng(len(shape))
+    q = rng.integers(0, np.iinfo(dtype).max + 1, shape, dtype=dtype)
+    q[:5] = q[0]                                   # repeated rows: Up-filtered zeros
+    s = PngStream(shape[1], shape[0], shape[2] if len(shape) == 3 else 1, dtype)
+    for r0, r1 in [(0, 1), (1, 8), (8, 8), (8, 15), (15, shape[0])]:
+        s.add(q[r0:r1])
+    imageio.write_image(tmp_path / "s.png", s)
+    imageio.write_image(tmp_path / "w.png", q, bits=8 * q.dtype.itemsize, levels=True)
+    for name in ("s.png", "w.png"):
+        got, top = read_levels(tmp_path / name)
+        assert top == np.iinfo(dtype).max and np.array_equal(got, q), name
+    s = PngStream(shape[1], shape[0], shape[2] if len(shape) == 3 else 1, dtype)
+    s.add(q[:3])
+    with pytest.raises(InputError, match="rows"):
+        s.data()                                   # rows missing: no file
+    with pytest.raises(InputError, match="rows"):
+        PngStream(4, 4).add(np.zeros((2, 5, 3), np.uint8))
