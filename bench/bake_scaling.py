@@ -9,9 +9,10 @@ alone), PYTHONDONTWRITEBYTECODE unset (as a user's shell has it).
         [--blender-max 4096] [--render-max 4096] [--repeat 1] [--out DIR]
         [--write-jobs DIR]
 
-Writes DIR/bake_scaling.json (default bench/out/) and bench/bake_scaling.png (log-log:
-seconds and peak MB against texels; the dotted lines have slope 1, linear cost), and
-prints a table. ``--write-jobs DIR`` only writes the one-job batch files
+Writes bench/bake_scaling.json and bench/bake_scaling.png (log-log: seconds and peak MB
+against texels; the dotted lines: slope 1, linear cost, and the 8-bit RGB output's own
+size), and prints a table; the baked files go to a temporary folder in DIR (default
+bench/out/, removed after). ``--write-jobs DIR`` only writes the one-job batch files
 (albedo_WxH.toml, normal_WxH.toml) of the production sizes for pairing with hyperfine.
 The median of ``--repeat`` runs is kept (time and memory of that run).
 """
@@ -77,6 +78,7 @@ def main():
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--out", default=str(ROOT / "bench" / "out"))
     ap.add_argument("--chart", default=str(ROOT / "bench" / "bake_scaling.png"))
+    ap.add_argument("--json", default=str(ROOT / "bench" / "bake_scaling.json"))
     ap.add_argument("--write-jobs", default="")
     ap.add_argument("--skip", default="", help="series to leave out: bake,blender,render")
     args = ap.parse_args()
@@ -122,10 +124,10 @@ def main():
     result = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
               "machine": f"{os.cpu_count()} CPUs", "repeat": args.repeat,
               "note": "whole processes, wall seconds and ru_maxrss (os.wait4)", "runs": rows}
-    (out / "bake_scaling.json").write_text(json.dumps(result, indent=1))
+    Path(args.json).write_text(json.dumps(result, indent=1))
     shutil.rmtree(work, ignore_errors=True)
     chart(rows, Path(args.chart))
-    print(f"wrote {out / 'bake_scaling.json'}, {args.chart}")
+    print(f"wrote {args.json}, {args.chart}")
 
 
 def chart(rows, path: Path):

@@ -312,9 +312,6 @@ class PngStream:
             + _png_chunk(b"IDAT", idat) + _png_chunk(b"IEND", b"")
 
 
-_png16_rgb = _png_bytes          # its name when it wrote 16-bit colour only
-
-
 _NATIVE_LOCK = threading.Lock()
 
 
