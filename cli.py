@@ -7,6 +7,8 @@
     cltex envmap convert IN OUT --to latlong --size 512   resample an environment map
     cltex render [scene.toml] -o render.png   render a scene (default: the built-in one)
     cltex bake batch.toml              bake textures for many meshes and sizes
+    cltex bake batch.toml --cluster local:4   ... on a Dask cluster (or --scheduler ADDR)
+    cltex worker tcp://host:8786       a Dask worker for cltex bake, on this machine's device
     cltex study -o study/ [--quick]    speed against accuracy of every method variant
     cltex --version                    the version (``cltex.__version__``)
 
@@ -334,16 +336,58 @@ def _bake_parser(sub) -> None:
     p.add_argument("-q", "--quiet", action="store_true",
                    help="print only errors (failed jobs, on stderr): no per-job lines, no summary")
     _allow_path_flag(p, "the batch")
+    p.add_argument("--skip-up-to-date", action="store_true",
+                   help="skip jobs whose outputs have manifests of the same spec, cltex version "
+                        "and kernels; write manifests beside the others")
+    p.add_argument("--retries", type=int, default=0, metavar="K",
+                   help="run a job that failed for a transient reason (OSError, a lost device) "
+                        "up to K more times")
+    p.add_argument("--fsync", action="store_true",
+                   help="fsync each file and its folder before and after the rename (power-loss safe)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--cluster", metavar="local:N",
+                       help="run on a Dask cluster of N worker processes on this machine")
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="run on a running Dask cluster (tcp://host:8786; workers: cltex worker)")
+    where.add_argument("--scheduler-file", metavar="FILE", help="... whose scheduler file is FILE")
+    p.add_argument("--path-map", action="append", default=[], metavar="FROM=TO",
+                   help="on a cluster: the workers see this machine's folder FROM as TO (repeatable)")
     p.set_defaults(func=cmd_bake)
 
 
+def _worker_parser(sub) -> None:
+    p = sub.add_parser("worker", help="start a Dask worker for `cltex bake --scheduler` (one per "
+                                      "device; needs the cluster extra)")
+    p.add_argument("scheduler", help="the scheduler's address, tcp://host:8786")
+    p.add_argument("--resources", action="append", default=[], metavar="NAME=N",
+                   help="resources this worker offers to jobs that ask for them (GPU=1)")
+    p.add_argument("--nthreads", type=int, default=1, help="jobs at once (default 1: a kernel "
+                                                          "already uses the whole device)")
+    p.add_argument("--name", default=None, help="the worker's name (default: its address)")
+    p.set_defaults(func=cmd_worker)
+
+
+def cmd_worker(args) -> int:
+    from cltex.bake_cluster import serve_worker
+
+    return serve_worker(args.scheduler, device=args.device, resources=args.resources,
+                        nthreads=args.nthreads, name=args.name)
+
+
 def cmd_bake(args) -> int:
+    import os
+
     from cltex.bake import BatchInterrupted, run_batch
 
+    if args.fsync:
+        os.environ["CLTEX_FSYNC"] = "1"           # read by every write, here and on workers
     try:
         report = run_batch(args.batch, skip_existing=args.skip_existing, dry_run=args.dry_run,
                            jobs=args.jobs, progress=not (args.no_progress or args.quiet),
-                           runtime=args.device, allow=tuple(args.allow_path))
+                           runtime=args.device, allow=tuple(args.allow_path),
+                           skip_up_to_date=args.skip_up_to_date, retries=args.retries,
+                           cluster=args.cluster or args.scheduler,
+                           scheduler_file=args.scheduler_file, path_map=tuple(args.path_map))
     except BatchInterrupted as exc:
         print(f"cltex: interrupted\n{exc.report.format()}", file=sys.stderr)
         raise
@@ -392,7 +436,7 @@ def cmd_devices(args) -> int:
 # The subcommands whose arguments need their module's defaults (imported when built)
 _SUBCOMMANDS = {"noise": _noise_parser, "bump": _bump_parser, "normalmap": _normalmap_parser,
                 "envmap": _envmap_parser, "render": _render_parser, "bake": _bake_parser,
-                "study": _study_parser}
+                "worker": _worker_parser, "study": _study_parser}
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:

@@ -34,6 +34,9 @@ A job that sets a key its kind does not read is an error (in ``[defaults]`` it i
     scene         envmap "scene": a scene file ("" the built-in default scene)
     center        envmap "scene": the capture point, world space
     layout        envmap: hcross | vcross | strip | vstrip | faces
+    resources     on a cluster: worker resources the job needs, ``{ GPU = 1 }`` (Dask's
+                  abstract resources, which ``cltex worker --resources`` offers); ignored
+                  by the thread pool
 
 What each kind writes (texels outside the islands and their margin: albedo 0, height 0,
 normal (0.5, 0.5, 1)):
@@ -69,11 +72,22 @@ file is written atomically (``imageio``): whole or not at all, an older file kep
 the new one is complete. Ctrl-C (``KeyboardInterrupt``) stops the batch: jobs not begun
 are cancelled, running ones stop at their next stage and write nothing, and
 ``BatchInterrupted`` carries the report of what finished (``--skip-existing`` resumes).
+``skip_up_to_date`` keeps a manifest beside each output (``cltex.bake_outputs``) and
+re-bakes only the jobs whose spec, cltex's version or kernels changed. ``retries`` re-runs
+a job whose failure is transient (``transient``: an ``OSError`` such as a full or absent
+network disk, a lost device) up to that many times; a deterministic failure (bad input, a
+kernel that does not build) is reported at once.
+
+On a cluster (``cluster=``: ``cltex.bake_cluster``, Dask distributed) the same jobs run as
+tasks on worker processes, which write the outputs themselves; the report and progress
+lines are the same, with each job's worker host, device and attempt.
 
 Where the code is: this module runs batches (``run_batch``, ``run_jobs``,
 ``BatchReport``); ``cltex.bake_jobs`` runs one job (``bake_job``, the bakers per kind);
 ``cltex.bake_schema`` reads batch files (``JobSpec``, ``Job``,
-``Batch``, ``load_batch``); ``cltex.bake_textures`` holds the texture functions
+``Batch``, ``load_batch``); ``cltex.bake_outputs`` the manifests, temporary-file sweep
+and path mapping; ``cltex.bake_cluster`` the Dask runner; ``cltex.bake_textures`` holds the
+texture functions
 (``albedo_texture``, ``height_texture``, ``normal_texture``, ``tangent_space``, ...).
 Every name is importable from ``cltex.bake``.
 """
@@ -89,7 +103,7 @@ from collections import Counter
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 
-from . import checks
+from . import bake_outputs, checks
 from .bake_schema import (ALBEDO_SOURCES, ENV_LAYOUTS, ENVS, KEYS, KINDS, MESH_SUFFIXES,
                           NORMAL_SOURCES, SPACES, Batch, Job, JobSpec, load_batch)
 from .bake_textures import (FLAT_NORMAL, albedo_texture, device_lock, from_tangent_space,
@@ -108,7 +122,7 @@ __all__ = [
     "NORMAL_SOURCES", "SPACES", "Batch", "BatchInterrupted", "BatchReport", "Job", "JobResult", "JobSpec",
     "albedo_texture", "bake_job", "device_lock", "from_tangent_space", "height_texture",
     "job_mesh", "load_batch", "normal_texture", "run_batch", "run_jobs", "tangent_frame",
-    "tangent_space", "value_encoding",
+    "tangent_space", "transient", "value_encoding",
 ]
 
 # Measured on the 2-core machine (PoCL CPU device, warm kernels, other work running: load
@@ -125,19 +139,28 @@ MAX_WORKERS = 16
 class JobResult:
     """The outcome of one job. status: "ok", "failed", "skipped" (outputs existed),
     "planned" (dry run) or "interrupted" (the batch was interrupted before the job was
-    done: it wrote nothing); error: one line for a failure; notes: warnings (uv overlaps)."""
+    done: it wrote nothing); error: one line for a failure; notes: warnings (uv overlaps);
+    host, device: where it ran (on a cluster; "" in the thread pool); attempt: 1, or more
+    when a transient failure was retried."""
 
     job: Job
     status: str
     seconds: float = 0.0
     error: str = ""
     notes: tuple = ()
+    host: str = ""
+    device: str = ""
+    attempt: int = 1
 
     def line(self) -> str:
         extra = f": {self.error}" if self.error else ""
         note = "".join(f" [{n}]" for n in self.notes)
         secs = f" ({self.seconds:.2f} s)" if self.status in ("ok", "failed") else ""
-        return f"{self.status:7s} {self.job.describe()}{secs}{extra}{note}"
+        where = [w for w in (self.host, self.device) if w]
+        if self.attempt > 1:
+            where.append(f"attempt {self.attempt}")
+        at = f" [{', '.join(where)}]" if where else ""
+        return f"{self.status:7s} {self.job.describe()}{secs}{at}{extra}{note}"
 
 
 @dataclass(frozen=True)
@@ -146,14 +169,16 @@ class BatchReport:
 
     source  : str                the batch file
     results : tuple[JobResult]   one per job, in file order
-    workers : int                threads used (0 for a dry run)
+    workers : int                threads used (0 for a dry run; on a cluster its threads)
     seconds : float              wall time of the whole batch
+    cluster : str                "" (the thread pool) or the cluster ("local:2", an address)
     """
 
     source: str
     results: tuple
     workers: int
     seconds: float
+    cluster: str = ""
 
     def _with(self, status):
         return tuple(r for r in self.results if r.status == status)
@@ -194,9 +219,11 @@ class BatchReport:
                     f"would be skipped (dry run: nothing written)")
         stopped = (f"interrupted: {len(self.interrupted)} not done "
                    f"(--skip-existing resumes), " if self.interrupted else "")
+        where = f" on {self.cluster}" if self.cluster else ""
+        rate = len(self.ok) / self.seconds if self.seconds > 0 else 0.0
         return (f"{self.source}: {stopped}{len(self.ok)} baked, {len(self.skipped)} skipped, "
                 f"{len(self.failed)} failed in {self.seconds:.2f} s ({self.workers} "
-                f"worker{'s' if self.workers != 1 else ''})")
+                f"worker{'s' if self.workers != 1 else ''}{where}, {rate:.2f} jobs/s)")
 
     def format(self) -> str:
         """The text the CLI prints: a dry run lists every job; a run lists its failures;
@@ -268,23 +295,65 @@ def _signals_deferred():
             old[caught[0]](caught[0], None)
 
 
-def _runner(shared: Shared, stop: threading.Event, runtime):
+# pyopencl error codes that say the device, not the job, failed: out of resources / host
+# memory, allocation failure, device not available, an invalid queue after a device loss
+# and NVIDIA's -9999 (the context is lost after a fault)
+_TRANSIENT_CL = {-2, -4, -5, -6, -36, -9999}
+
+
+def transient(exc: BaseException) -> bool:
+    """Whether a job's failure may pass on a second try (``retries``): a system error
+    (``OSError``, a ``WriteError`` included: a full or unreachable disk, a timeout) or an
+    OpenCL error of a lost or exhausted device. Bad input, a kernel build error and any
+    other error are deterministic: the same job fails the same way again."""
+    from .errors import DeviceError, InputError, KernelBuildError
+
+    if isinstance(exc, (InputError, KernelBuildError, DeviceError)):
+        return False
+    if isinstance(exc, (OSError, MemoryError)):
+        return True
+    return type(exc).__module__.startswith("pyopencl") and getattr(exc, "code", None) in _TRANSIENT_CL
+
+
+def bake_one(job: Job, *, runtime=None, shared: Shared | None = None, retries: int = 0,
+             digest: str | None = None, check=None) -> JobResult:
+    """Run one job (``bake_job``) as a batch does: its failure is the returned result, a
+    transient one retried up to ``retries`` times; with ``digest`` (``--skip-up-to-date``)
+    its manifests are removed first and written once all its files are. ``check`` raises
+    ``Stopped`` when the job must stop (``stop_check``). The cluster's tasks call it too."""
+    t0 = time.perf_counter()
+    attempt = 1
+    check = check or (lambda: None)
+    while True:
+        try:
+            check()
+            with stop_check(check):
+                if digest:
+                    bake_outputs.remove_manifests(job)
+                notes = bake_job(job, runtime=runtime, shared=shared)
+                if digest:
+                    bake_outputs.write_manifests(job, digest)
+            return JobResult(job, "ok", time.perf_counter() - t0, notes=notes, attempt=attempt)
+        except Stopped:
+            return JobResult(job, "interrupted", time.perf_counter() - t0)
+        except Exception as exc:                  # one job's failure never stops the batch
+            if attempt <= retries and transient(exc):
+                attempt += 1
+                continue
+            return JobResult(job, "failed", time.perf_counter() - t0, one_line(exc),
+                             attempt=attempt)
+
+
+def _runner(shared: Shared, stop: threading.Event, runtime, retries: int, digests: dict):
     """The function a worker runs per job: a ``JobResult``, never an exception."""
     def check():
         if stop.is_set():
             raise Stopped()
 
     def run(job: Job) -> JobResult:
-        t0 = time.perf_counter()
         try:
-            check()
-            with stop_check(check):
-                notes = bake_job(job, runtime=runtime, shared=shared)
-            return JobResult(job, "ok", time.perf_counter() - t0, notes=notes)
-        except Stopped:
-            return JobResult(job, "interrupted", time.perf_counter() - t0)
-        except Exception as exc:                  # one job's failure never stops the batch
-            return JobResult(job, "failed", time.perf_counter() - t0, one_line(exc))
+            return bake_one(job, runtime=runtime, shared=shared, retries=retries,
+                            digest=digests.get(job.index), check=check)
         finally:
             for key in job_keys(job):
                 shared.done(key)
@@ -309,15 +378,28 @@ def _workers(jobs) -> int:
     return workers
 
 
+def _retries(retries) -> int:
+    if isinstance(retries, bool) or not isinstance(retries, int) or not 0 <= retries <= 100:
+        raise checks.fail("retries", "a count of retries 0..100", repr(retries))
+    return retries
+
+
 def run_jobs(batch: Batch, *, skip_existing: bool = False, dry_run: bool = False,
-             jobs: int | None = None, progress: bool = True, runtime=None) -> BatchReport:
+             jobs: int | None = None, progress: bool = True, runtime=None,
+             skip_up_to_date: bool = False, retries: int = 0, cluster=None,
+             scheduler_file=None, path_map=()) -> BatchReport:
     """Run a loaded batch (see ``run_batch``)."""
     start = time.perf_counter()
     workers = _workers(jobs)
+    retries = _retries(retries)
+    pairs = bake_outputs.parse_path_map(path_map)
+    digests = {j.index: bake_outputs.job_hash(j) for j in batch.jobs} if skip_up_to_date else {}
     results: dict = {}
     todo = []
     for job in batch.jobs:
         if skip_existing and all(p.is_file() for p in job.outputs):
+            results[job.index] = JobResult(job, "skipped")
+        elif skip_up_to_date and bake_outputs.up_to_date(job, digests[job.index]):
             results[job.index] = JobResult(job, "skipped")
         elif dry_run:
             results[job.index] = JobResult(job, "planned")
@@ -326,13 +408,14 @@ def run_jobs(batch: Batch, *, skip_existing: bool = False, dry_run: bool = False
     if dry_run:
         return BatchReport(batch.source, tuple(results[j.index] for j in batch.jobs), 0,
                            time.perf_counter() - start)
-    shared = Shared(Counter(k for job in todo for k in job_keys(job)))
+    bake_outputs.sweep_temporaries(todo)   # left by a writer killed in an earlier run
     bar = Progress(len(batch.jobs), enabled=progress, name="cltex bake", unit="job",
                    prefix="cltex bake:")
     for r in results.values():
         _report(bar, r)
     workers = max(1, min(workers, len(todo)))
     stop = threading.Event()
+    where = {"name": ""}
 
     def record(r: JobResult) -> None:
         results[r.job.index] = r
@@ -342,10 +425,20 @@ def run_jobs(batch: Batch, *, skip_existing: bool = False, dry_run: bool = False
     def report() -> BatchReport:
         return BatchReport(batch.source, tuple(results.get(j.index, JobResult(j, "interrupted"))
                                                for j in batch.jobs), workers,
-                           time.perf_counter() - start)
+                           time.perf_counter() - start, where["name"])
 
     try:
-        _execute(_runner(shared, stop, runtime), todo, workers, stop, record)
+        if cluster is not None or scheduler_file is not None:
+            from . import bake_cluster       # imports distributed: only for a cluster
+
+            with bake_cluster.connect(cluster, scheduler_file, runtime=runtime) as session:
+                where["name"], workers = session.name, session.threads
+                session.execute(todo, record, retries=retries, path_map=pairs,
+                                digests=digests)
+        else:
+            shared = Shared(Counter(k for job in todo for k in job_keys(job)))
+            _execute(_runner(shared, stop, runtime, retries, digests), todo, workers, stop,
+                     record)
     except KeyboardInterrupt as exc:
         stop.set()
         raise BatchInterrupted(report()) from exc
@@ -356,16 +449,26 @@ def run_jobs(batch: Batch, *, skip_existing: bool = False, dry_run: bool = False
 
 def run_batch(path, *, skip_existing: bool = False, dry_run: bool = False,
               jobs: int | None = None, progress: bool = True, runtime=None,
-              allow=()) -> BatchReport:
+              allow=(), skip_up_to_date: bool = False, retries: int = 0, cluster=None,
+              scheduler_file=None, path_map=()) -> BatchReport:
     """Bake every job of the batch file at ``path``.
 
     skip_existing : bool   skip a job whose output files all exist (resume a batch)
+    skip_up_to_date : bool skip a job whose outputs exist with manifests of its current
+                           spec, cltex version and kernels; write manifests for the rest
     dry_run : bool         check the file and list the jobs; nothing is computed or written
-    jobs : int or None     worker threads (None: ``DEFAULT_WORKERS``)
+    jobs : int or None     worker threads (None: ``DEFAULT_WORKERS``; not on a cluster)
+    retries : int          times a job whose failure is ``transient`` is run again
     progress : bool        a progress bar on stderr (tqdm if installed, else a line per job)
-    runtime                a ``Runtime``, a device spec or None (the default runtime)
+    runtime                a ``Runtime``, a device spec or None (the default runtime); on a
+                           cluster a device spec for ``local:N`` workers only
     allow : paths          folders the batch may write in besides its own folder and
                            below (``load_batch``; the CLI's ``--allow-path``)
+    cluster                None (a thread pool here), ``"local:N"`` (N worker processes on
+                           this machine), ``"tcp://host:8786"`` (a running Dask scheduler)
+                           or a ``distributed.Client`` (``cltex.bake_cluster``)
+    scheduler_file : path  a Dask scheduler file, instead of ``cluster``
+    path_map : "FROM=TO"s  client path prefixes and what the workers call them
 
     A bad batch file raises ``InputError`` (file, key path, what was expected) before any
     job runs; so does an output outside the allowed folders. A failing job is reported in
@@ -374,5 +477,13 @@ def run_batch(path, *, skip_existing: bool = False, dry_run: bool = False,
     carrying the report of what finished; no partial or temporary file is left.
     """
     _workers(jobs)                       # the arguments before the file
+    _retries(retries)
+    bake_outputs.parse_path_map(path_map)
+    if cluster is not None or scheduler_file is not None:
+        from .bake_cluster import check_cluster
+
+        check_cluster(cluster, scheduler_file)
     return run_jobs(load_batch(path, allow=allow), skip_existing=skip_existing,
-                    dry_run=dry_run, jobs=jobs, progress=progress, runtime=runtime)
+                    dry_run=dry_run, jobs=jobs, progress=progress, runtime=runtime,
+                    skip_up_to_date=skip_up_to_date, retries=retries, cluster=cluster,
+                    scheduler_file=scheduler_file, path_map=path_map)

@@ -74,9 +74,10 @@ class JobSpec:
     scene: str = ""
     center: Vec3 = (0.0, 0.0, 0.75)
     layout: str = "hcross"
+    resources: typing.Any = ()                 # ((name, amount), ...): checked by _resources_of
 
 
-_COMMON = {"kind", "output", "size", "bits"}
+_COMMON = {"kind", "output", "size", "bits", "resources"}
 _MESH = {"mesh", "uv_projection", "translate", "rotate", "scale", "margin"}
 KEYS = {  # the keys each kind reads; a job that sets another one is an error
     "albedo": _COMMON | _MESH | {"source", "color", "colors", "noise", "space", "image"},
@@ -175,6 +176,20 @@ def _size_of(src, path, value):
     return value, value
 
 
+def _resources_of(src, path, value) -> tuple:
+    """``resources``: a table of worker resources a job needs on a cluster, name -> amount
+    (``{ GPU = 1 }``; Dask's abstract resources) -> ((name, amount), ...) sorted."""
+    if not isinstance(value, dict):
+        raise error(src, path, f"expected a table of resource amounts ({{ GPU = 1 }}), got {value!r}")
+    out = []
+    for name, amount in value.items():
+        if isinstance(amount, bool) or not isinstance(amount, (int, float)) \
+                or not 0 < amount < math.inf:
+            raise error(src, f"{path}.{name}", f"expected a positive amount, got {amount!r}")
+        out.append((name, float(amount)))
+    return tuple(sorted(out))
+
+
 def _read_table(src, path, data) -> dict:
     """A [defaults] or [[jobs]] table: key -> converted value (types checked)."""
     if not isinstance(data, dict):
@@ -187,6 +202,8 @@ def _read_table(src, path, data) -> dict:
         if key == "size":
             _size_of(src, where, value)
             out[key] = value
+        elif key == "resources":
+            out[key] = _resources_of(src, where, value)
         elif key == "noise":
             if not isinstance(value, dict):
                 raise error(src, where, f"expected a table, got {value!r}")

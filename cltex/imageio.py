@@ -15,12 +15,15 @@ interrupted or failed write (a full disk, a file-size limit, Ctrl-C) never leave
 half-written file or destroys an older one; the temporary file is removed. The file gets
 the mode a new file of the process gets, 0o666 & ~umask (not mkstemp's 0o600). A write
 that fails for the system's reasons (``OSError``: no space, read-only folder, permission)
-raises ``WriteError`` (a ``CltexError`` and an ``OSError``) naming the file.
+raises ``WriteError`` (a ``CltexError`` and an ``OSError``) naming the file. With
+``CLTEX_FSYNC=1`` in the environment the file and then its folder are fsynced, so a power
+loss cannot leave the new name pointing at unwritten data (slower: off by default).
 """
 
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
 import tempfile
 import threading
@@ -32,7 +35,8 @@ from . import checks
 from .errors import CltexError, InputError, WriteError
 
 __all__ = ["HDR_EXTRA", "PNG_COMPRESS_LEVEL", "READ_FORMATS", "WRITE_FORMATS", "WriteError",
-           "atomic_write", "check_output", "commit_check", "file_mode", "read_image", "read_levels", "to_unorm", "write_image"]
+           "atomic_write", "check_output", "commit_check", "file_mode", "read_image", "read_levels",
+           "temporaries", "to_unorm", "write_image"]
 
 WRITE_FORMATS = (".png", ".tif", ".tiff", ".npy", ".exr", ".hdr")
 # zlib level for PNG output: 1 encodes a 1024x1024 RGB image in 60 ms against 180 ms at
@@ -116,6 +120,22 @@ def check_output(path) -> Path:
     return path
 
 
+def _temp_name(path: Path) -> tuple:
+    return f".{path.name}.", ".tmp" + path.suffix
+
+
+def temporaries(path) -> list:
+    """The temporary files ``atomic_write`` has beside ``path`` (left there by a writer
+    that was killed before its rename), for a batch to sweep at its next start."""
+    path = Path(path)
+    prefix, suffix = _temp_name(path)
+    try:
+        return sorted(p for p in path.parent.glob(f"{glob.escape(prefix)}*{glob.escape(suffix)}")
+                      if p.is_file())
+    except OSError:
+        return []
+
+
 def atomic_write(path, write) -> Path:
     """Call ``write(tmp_path)`` on a temporary file beside ``path``, give it the mode
     ``file_mode()``, then rename it onto ``path``. On any failure the temporary file is
@@ -123,8 +143,8 @@ def atomic_write(path, write) -> Path:
     path = Path(path)
     folder = _output_folder(path)
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix,
-                                   dir=folder)
+        prefix, suffix = _temp_name(path)
+        fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=suffix, dir=folder)
     except OSError as exc:
         raise _write_error(path, exc) from None
     tmp = Path(tmp)
@@ -132,16 +152,30 @@ def atomic_write(path, write) -> Path:
         os.close(fd)
         os.chmod(tmp, file_mode())
         write(tmp)
+        durable = os.environ.get("CLTEX_FSYNC", "0") not in ("", "0")
+        if durable:                       # the bytes on disk before the name points at them
+            _fsync(tmp)
         check = getattr(_COMMIT, "check", None)
         if check is not None:
             check()
         os.replace(tmp, path)
+        if durable:                       # and the rename itself (the folder's entry)
+            _fsync(folder)
     except BaseException as exc:
         tmp.unlink(missing_ok=True)
         if isinstance(exc, OSError) and not isinstance(exc, CltexError):
             raise _write_error(path, exc) from None
         raise
     return path
+
+
+def _fsync(path: Path) -> None:
+    """Flush a file's (or a folder's) data to the disk (``CLTEX_FSYNC=1``: power-loss safe)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def to_unorm(values: np.ndarray, bits: int) -> np.ndarray:
