@@ -408,7 +408,7 @@ def run_jobs(batch: Batch, *, skip_existing: bool = False, dry_run: bool = False
     if dry_run:
         return BatchReport(batch.source, tuple(results[j.index] for j in batch.jobs), 0,
                            time.perf_counter() - start)
-    bake_outputs.sweep_temporaries(todo)   # left by a writer killed in an earlier run
+    bake_outputs.sweep_temporaries(batch.jobs)   # left by a writer killed earlier
     bar = Progress(len(batch.jobs), enabled=progress, name="cltex bake", unit="job",
                    prefix="cltex bake:")
     for r in results.values():

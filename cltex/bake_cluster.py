@@ -372,7 +372,14 @@ def serve_worker(address: str, *, device=None, resources=None, nthreads: int = 1
     async def serve():
         async with distributed.Nanny(value, nthreads=nthreads, resources=resources or None,
                                      env=env, name=name) as nanny:
-            await nanny.finished()
+            stop = asyncio.Event()               # SIGINT / SIGTERM: close the nanny and
+            loop = asyncio.get_running_loop()    # its worker, leave the cluster cleanly
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.add_signal_handler(sig, stop.set)
+            ends = [asyncio.ensure_future(nanny.finished()), asyncio.ensure_future(stop.wait())]
+            await asyncio.wait(ends, return_when=asyncio.FIRST_COMPLETED)
+            for task in ends:
+                task.cancel()
 
     asyncio.run(serve())
     return 0
