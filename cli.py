@@ -336,33 +336,27 @@ def _bake_parser(sub) -> None:
     p.add_argument("-q", "--quiet", action="store_true",
                    help="print only errors (failed jobs, on stderr): no per-job lines, no summary")
     _allow_path_flag(p, "the batch")
-    p.add_argument("--skip-up-to-date", action="store_true",
-                   help="skip jobs whose outputs have manifests of the same spec, cltex version "
-                        "and kernels; write manifests beside the others")
-    p.add_argument("--retries", type=int, default=0, metavar="K",
-                   help="run a job that failed for a transient reason (OSError, a lost device) "
-                        "up to K more times")
-    p.add_argument("--fsync", action="store_true",
-                   help="fsync each file and its folder before and after the rename (power-loss safe)")
-    where = p.add_mutually_exclusive_group()
-    where.add_argument("--cluster", metavar="local:N",
-                       help="run on a Dask cluster of N worker processes on this machine")
-    where.add_argument("--scheduler", metavar="ADDRESS",
-                       help="run on a running Dask cluster (tcp://host:8786; workers: cltex worker)")
-    where.add_argument("--scheduler-file", metavar="FILE", help="... whose scheduler file is FILE")
-    p.add_argument("--path-map", action="append", default=[], metavar="FROM=TO",
-                   help="on a cluster: the workers see this machine's folder FROM as TO (repeatable)")
+    flag = p.add_argument
+    flag("--skip-up-to-date", action="store_true", help="skip jobs whose manifests match their "
+         "spec, cltex version and kernels; write manifests beside the outputs")
+    flag("--retries", type=int, default=0, metavar="K",
+         help="run a job failed for a transient reason (OSError, a lost device) up to K more times")
+    flag("--fsync", action="store_true", help="fsync each file and its folder (power-loss safe)")
+    where = p.add_mutually_exclusive_group().add_argument
+    where("--cluster", metavar="local:N", help="run on a Dask cluster of N processes here")
+    where("--scheduler", metavar="ADDRESS", help="run on a Dask cluster (tcp://host:8786)")
+    where("--scheduler-file", metavar="FILE", help="... whose scheduler file is FILE")
+    flag("--path-map", action="append", default=[], metavar="FROM=TO",
+         help="on a cluster: the workers see this machine's folder FROM as TO (repeatable)")
     p.set_defaults(func=cmd_bake)
 
 
 def _worker_parser(sub) -> None:
-    p = sub.add_parser("worker", help="start a Dask worker for `cltex bake --scheduler` (one per "
-                                      "device; needs the cluster extra)")
+    p = sub.add_parser("worker", help="a Dask worker for `cltex bake --scheduler`, one per device")
     p.add_argument("scheduler", help="the scheduler's address, tcp://host:8786")
     p.add_argument("--resources", action="append", default=[], metavar="NAME=N",
                    help="resources this worker offers to jobs that ask for them (GPU=1)")
-    p.add_argument("--nthreads", type=int, default=1, help="jobs at once (default 1: a kernel "
-                                                          "already uses the whole device)")
+    p.add_argument("--nthreads", type=int, default=1, help="jobs at once (default 1)")
     p.add_argument("--name", default=None, help="the worker's name (default: its address)")
     p.set_defaults(func=cmd_worker)
 

@@ -120,7 +120,7 @@ __all__ = [
     "ALBEDO_SOURCES", "DEFAULT_STRENGTH", "DEFAULT_WORKERS", "ENVS", "ENV_LAYOUTS",
     "FACE_NAMES", "FLAT_NORMAL", "KEYS", "KINDS", "MAX_WORKERS", "MESH_SUFFIXES",
     "NORMAL_SOURCES", "SPACES", "Batch", "BatchInterrupted", "BatchReport", "Job", "JobResult", "JobSpec",
-    "albedo_texture", "bake_job", "device_lock", "from_tangent_space", "height_texture",
+    "albedo_texture", "bake_job", "bake_one", "device_lock", "from_tangent_space", "height_texture",
     "job_mesh", "load_batch", "normal_texture", "run_batch", "run_jobs", "tangent_frame",
     "tangent_space", "transient", "value_encoding",
 ]

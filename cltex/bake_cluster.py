@@ -65,6 +65,11 @@ LOCAL_MAX = 64          # worker processes a "local:N" cluster may start
 GROUP_MAX = 4           # jobs that share a uv G-buffer, run in one task at most
 DEATHS = 3              # worker deaths after which a job is reported failed
 TEST_HOOK = "CLTEX_TEST_BEFORE_RENAME"
+# Dask's nannies start workers with MALLOC_TRIM_THRESHOLD_=65536, which also turns off
+# glibc's dynamic mmap threshold: every array over 128 KiB is then a fresh mmap, zeroed
+# page by page. cltex's jobs allocate many such arrays; measured on a 32-job batch, one
+# worker process: 3.7-6.6 s a batch with it, 1.5-2.4 s without (bench/RESULTS_distributed.md)
+_NANNY = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
 _EXPECTED = (f"local:N (N worker processes on this machine, 1..{LOCAL_MAX}), a scheduler "
              "address tcp://host:port or a distributed.Client")
 
@@ -109,7 +114,8 @@ def local_cluster(n: int, *, env=None, **kwargs):
     """A ``distributed.LocalCluster`` as cltex uses it: ``n`` worker processes of one
     thread on 127.0.0.1, no dashboard, a job failed after ``DEATHS`` worker deaths. PoCL's
     compute units are split between the workers (``POCL_CPU_MAX_CU_COUNT``, unless set);
-    ``env`` adds to the workers' environment; ``kwargs`` go to ``LocalCluster``."""
+    ``env`` adds to the workers' environment; ``kwargs`` go to ``LocalCluster``. The
+    workers keep glibc's malloc defaults (``_NANNY``)."""
     import dask
 
     distributed = _distributed()
@@ -119,7 +125,7 @@ def local_cluster(n: int, *, env=None, **kwargs):
     options = dict(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                    dashboard_address=None, silence_logs=logging.ERROR, env=worker_env)
     options.update(kwargs)
-    with dask.config.set({"distributed.scheduler.allowed-failures": DEATHS - 1}):
+    with dask.config.set({"distributed.scheduler.allowed-failures": DEATHS - 1, **_NANNY}):
         return distributed.LocalCluster(**options)
 
 
@@ -354,6 +360,8 @@ def serve_worker(address: str, *, device=None, resources=None, nthreads: int = 1
     Runs until the scheduler closes or the process is interrupted."""
     import asyncio
 
+    import dask
+
     from .runtime import Runtime
 
     kind, value = parse_cluster(address)
@@ -381,5 +389,6 @@ def serve_worker(address: str, *, device=None, resources=None, nthreads: int = 1
             for task in ends:
                 task.cancel()
 
-    asyncio.run(serve())
+    with dask.config.set(_NANNY):
+        asyncio.run(serve())
     return 0

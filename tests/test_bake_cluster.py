@@ -7,6 +7,7 @@ scratch under tmp_path, PoCL on 1 compute unit each, the session's kernel cache)
 tests of this file run in one xdist worker (``xdist_group``; ``--dist loadgroup``)."""
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -274,6 +275,27 @@ def test_a_job_that_kills_its_worker_fails_after_three_deaths(tmp_path, cluster)
     assert [r.status for r in report.results] == ["failed", "ok", "ok"], report.format()
     assert report.results[0].error == f"worker died {bake_cluster.DEATHS} times"
     assert report.exit_code == 1 and not (tmp_path / "killjob.png").exists()
+
+
+def test_cli_local_cluster_lines_and_summary(tmp_path, capsys):
+    """`cltex bake --cluster local:1`: a cluster of its own, started and closed; per-job
+    lines with host and device, the summary with jobs/s, a failed job's exit status 1."""
+    path = batch(tmp_path, """
+        [[jobs]]
+        kind = "noise"
+        size = 24
+        [[jobs]]
+        kind = "albedo"
+        mesh = "missing.obj"
+        size = 16
+    """)
+    assert cli.main(["bake", str(path), "--cluster", "local:1"]) == 1
+    out, err = capsys.readouterr()
+    ok = [ln for ln in err.splitlines() if " ok " in f" {ln} " and "noise (fbm) 24x24" in ln]
+    assert len(ok) == 1 and re.search(r"\(\d+\.\d\d s\) \[[^,\]]+, [^\]]+\]$", ok[0]), err
+    assert "failed: jobs[1] albedo (constant) of missing 16x16 -> " in out
+    assert "mesh: " in out and "1 baked, 0 skipped, 1 failed in " in out
+    assert "(1 worker on local:1, " in out and " jobs/s)" in out, out
 
 
 # --- without a cluster --------------------------------------------------------------------
