@@ -37,6 +37,9 @@ ROOT = Path(__file__).resolve().parent.parent
 # distributed.py: without this, `import distributed` would import it
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 MODES = ["pool1", "pool1cu1", "pool2", "dask1x1", "dask1x2", "dask2x1"]
+# dask1x1trim: a LocalCluster made as Dask makes it, with its nannies' MALLOC_TRIM_THRESHOLD_
+# (which bake_cluster.local_cluster unsets): `--modes dask1x1 dask1x1trim`
+EXTRA_MODES = ["dask1x1trim"]
 
 
 def batch_text() -> str:
@@ -87,11 +90,18 @@ def one(mode: str, folder: Path) -> dict:
 
         from cltex import bake_cluster
 
-        procs, threads = (int(x) for x in mode[4:].split("x"))
+        procs, threads = (int(x) for x in mode[4:7].split("x"))
         t0 = time.perf_counter()
-        lc = bake_cluster.local_cluster(procs, threads_per_worker=threads,
-                                        env={"POCL_CPU_MAX_CU_COUNT": "1"},
-                                        local_directory=str(folder / "scratch"))
+        options = dict(threads_per_worker=threads, env={"POCL_CPU_MAX_CU_COUNT": "1"},
+                       local_directory=str(folder / "scratch"))
+        if mode.endswith("trim"):
+            import dask
+
+            with dask.config.set({"distributed.scheduler.allowed-failures": 2}):
+                lc = distributed.LocalCluster(n_workers=procs, processes=True, host="127.0.0.1",
+                                              dashboard_address=None, **options)
+        else:
+            lc = bake_cluster.local_cluster(procs, **options)
         client = distributed.Client(lc)
         out["start"] = time.perf_counter() - t0
         times = [run(i, cluster=client) for i in range(3)]
@@ -131,15 +141,17 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--out", default=str(ROOT / "bench" / "distributed.json"))
-    ap.add_argument("--one", choices=MODES, help=argparse.SUPPRESS)
+    ap.add_argument("--modes", nargs="+", choices=MODES + EXTRA_MODES, default=MODES)
+    ap.add_argument("--one", choices=MODES + EXTRA_MODES, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.one:
         with tempfile.TemporaryDirectory() as tmp:
             print(json.dumps(one(args.one, Path(tmp))))
         return 0
-    rows: dict = {m: [] for m in MODES}
+    modes = args.modes
+    rows: dict = {m: [] for m in modes}
     for r in range(args.rounds):
-        for mode in (MODES if r % 2 == 0 else MODES[::-1]):
+        for mode in (modes if r % 2 == 0 else modes[::-1]):
             env = dict(os.environ)
             if mode.endswith("cu1"):                   # the thread pool as one worker sees PoCL
                 env["POCL_CPU_MAX_CU_COUNT"] = "1"
@@ -152,6 +164,10 @@ def main(argv=None) -> int:
     Path(args.out).write_text(json.dumps(rows, indent=1))
     med = {m: {k: statistics.median(x[k] for x in v) for k in v[0] if k != "mode"}
            for m, v in rows.items()}
+    if set(modes) != set(MODES):
+        for m in modes:
+            print(f"{m}: " + ", ".join(f"{k} {v:.2f}" for k, v in med[m].items()))
+        return 0
     base = 32 / med["pool1"]["steady"]
     cbase = 32 / med["dask1x1"]["steady"]
     print(f"32 jobs, {med['pool1']['bytes'] / 1e6:.1f} MB of PNG per batch; medians of "
@@ -159,7 +175,7 @@ def main(argv=None) -> int:
     print("| set-up | workers | start s | first batch s | steady s | jobs/s | efficiency "
           "vs pool 1 | vs cluster 1x1 |")
     print("|---|---|---|---|---|---|---|---|")
-    for m in MODES:
+    for m in modes:
         v = med[m]
         rate = 32 / v["steady"]
         start = f"{v['start']:.2f}" if "start" in v else "-"

@@ -123,7 +123,11 @@ def local_cluster(n: int, *, env=None, **kwargs):
         "POCL_CPU_MAX_CU_COUNT": str(max(1, (os.cpu_count() or 1) // n))}
     worker_env.update(env or {})
     options = dict(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                   dashboard_address=None, silence_logs=logging.ERROR, env=worker_env)
+                   dashboard_address=None, silence_logs=logging.ERROR, env=worker_env,
+                   # no dashboard; the HTTP servers Dask starts anyway (health, metrics)
+                   # on 127.0.0.1 and a free port, not on every interface at 8787
+                   scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                   worker_dashboard_address="127.0.0.1:0")
     options.update(kwargs)
     with dask.config.set({"distributed.scheduler.allowed-failures": DEATHS - 1, **_NANNY}):
         return distributed.LocalCluster(**options)
