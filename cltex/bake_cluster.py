@@ -68,7 +68,7 @@ TEST_HOOK = "CLTEX_TEST_BEFORE_RENAME"
 # Dask's nannies start workers with MALLOC_TRIM_THRESHOLD_=65536, which also turns off
 # glibc's dynamic mmap threshold: every array over 128 KiB is then a fresh mmap, zeroed
 # page by page. cltex's jobs allocate many such arrays; measured on a 32-job batch, one
-# worker process: 3.7-6.6 s a batch with it, 1.5-2.4 s without (bench/RESULTS_distributed.md)
+# worker process: 1.46x the time with it (bench/RESULTS_distributed.md)
 _NANNY = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
 _EXPECTED = (f"local:N (N worker processes on this machine, 1..{LOCAL_MAX}), a scheduler "
              "address tcp://host:port or a distributed.Client")
