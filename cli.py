@@ -354,6 +354,7 @@ def _bake_parser(sub) -> None:
 def _worker_parser(sub) -> None:
     p = sub.add_parser("worker", help="a Dask worker for `cltex bake --scheduler`, one per device")
     p.add_argument("scheduler", help="the scheduler's address, tcp://host:8786")
+    p.add_argument("--device", default=argparse.SUPPRESS, help="its OpenCL device (as cltex --device)")
     p.add_argument("--resources", action="append", default=[], metavar="NAME=N",
                    help="resources this worker offers to jobs that ask for them (GPU=1)")
     p.add_argument("--nthreads", type=int, default=1, help="jobs at once (default 1)")

@@ -320,6 +320,7 @@ def test_cli_errors_are_one_line(tmp_path, capsys, argv, needle):
 @pytest.mark.parametrize("argv, needle", [
     (["--device", "no such device", "worker", "tcp://127.0.0.1:9"], "no such device"),
     (["worker", "127.0.0.1"], "scheduler"),
+    (["worker", "tcp://127.0.0.1:9", "--device", "no such device"], "no such device"),
     (["worker", "tcp://127.0.0.1:9", "--resources", "GPU"], "--resources: expected NAME=AMOUNT"),
 ])
 def test_worker_refuses_to_start(capsys, argv, needle):
@@ -381,3 +382,27 @@ def test_retries_rerun_transient_failures_in_the_thread_pool(tmp_path, monkeypat
     (tmp_path / "noise_fbm_16x16.png").unlink()
     report = bake.run_batch(path, progress=False, jobs=1)
     assert report.results[0].status == "failed" and "Input/output error" in report.results[0].error
+
+
+def test_fsync_flushes_the_file_and_its_folder(tmp_path, monkeypatch):
+    from cltex.imageio import write_image
+
+    synced = []
+    real = os.fsync
+    monkeypatch.setattr(os, "fsync", lambda fd: synced.append(os.readlink(f"/proc/self/fd/{fd}"))
+                        or real(fd))
+    write_image(tmp_path / "a.png", np.zeros((4, 4)))
+    assert synced == []
+    monkeypatch.setenv("CLTEX_FSYNC", "1")
+    write_image(tmp_path / "b.png", np.zeros((4, 4)))
+    assert len(synced) == 2 and synced[0].startswith(str(tmp_path / ".b.png."))
+    assert synced[1] == str(tmp_path)
+
+
+def test_the_thread_pool_does_not_import_distributed(tmp_path):
+    path = batch(tmp_path, '[[jobs]]\nkind = "noise"\nsize = 8\n')
+    code = ("import sys, cli; assert cli.main(['bake', sys.argv[1], '--no-progress']) == 0; "
+            "assert 'distributed' not in sys.modules and 'dask' not in sys.modules")
+    run = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True,
+                         cwd=Path(cli.__file__).parent)
+    assert run.returncode == 0, run.stderr
