@@ -43,6 +43,7 @@ instead, once (while MARKER exists, it does not pause again). Rules are separate
 from __future__ import annotations
 
 import contextlib
+import itertools
 import logging
 import os
 import signal
@@ -197,12 +198,12 @@ class Session:
                                  f"which no worker of the cluster has (workers offer: {have})"))
             else:
                 runnable.append(job)
-        batch = uuid.uuid4().hex[:8]
+        batch, serial = uuid.uuid4().hex[:8], itertools.count()
         tasks: dict = {}
         pending = distributed.as_completed()
 
         def submit(jobs) -> None:
-            key = f"cltex-bake-{batch}-{'-'.join(str(j.index) for j in jobs)}-{len(tasks)}"
+            key = f"cltex-bake-{batch}-{next(serial)}-jobs-{'-'.join(str(j.index) for j in jobs)}"
             fut = self.client.submit(
                 run_group, [map_job(j, path_map) for j in jobs],
                 [digests.get(j.index) for j in jobs], retries, self.fsync, key=key,
