@@ -48,6 +48,7 @@ import numpy as np
 from cltex import device
 from cltex import envmap as E
 from cltex import envmap_device as D
+from cltex import envmap_convert as C
 from cltex import envmap_reference as R
 from cltex.runtime import default_runtime
 
@@ -145,11 +146,11 @@ def latlong_rows(rt, cube, h: int, py360convert):
     fresh_cubes = {st: [] for st in STORAGES}
     for st in STORAGES:
         def kernel(st=st):
-            D.enqueue_remap(rt, cube, "latlong", h, st, "y_up", obuf)
+            C.enqueue_remap(rt, cube, "latlong", h, st, "y_up", obuf)
             rt.queue.finish()
 
         def direct(st=st):
-            D.enqueue_resample(rt, cube, "latlong", h, 1, "seamless", st, "y_up", obuf)
+            C.enqueue_resample(rt, cube, "latlong", h, 1, "seamless", st, "y_up", obuf)
             rt.queue.finish()
 
         def fresh(st=st):               # a new array each call: padding and packing timed

@@ -7,8 +7,10 @@ This module is the public face of the technique: everything below is importable 
 
 * cltex/envmap_maps.py: the ``EnvMap`` type, maps from faces, layouts and images, texel
   directions, the procedural sky and room;
-* cltex/envmap_device.py: ``sample``, ``convert`` (``to_latlong``, ``to_cube``), the
-  device copies of maps and ``release``;
+* cltex/envmap_device.py: ``sample``, the device copies of maps and ``release``;
+* cltex/envmap_convert.py: ``convert`` (``to_latlong``, ``to_cube``);
+* cltex/envmap_directions.py: directions checked and made planar for the kernels;
+* cltex/envmap_pack.py: cubes padded and packed on the device, 8-bit sRGB encoding;
 * cltex/envmap_mip.py: ``mip_pyramid``, ``glossy_pyramid``, ``lod``, ``sample_lod``;
 * cltex/envmap_tables.py: the size-only tables (seamless ring, ``pad_cube``, grids);
 * here: files (``load``, ``save``, ``convert_file``).
@@ -50,9 +52,10 @@ from . import checks, imageio
 from . import envmap_maps as _maps
 from . import envmap_reference as ref
 from .color import linear_to_srgb, srgb_to_linear
-from .envmap_device import (FACES_ON_DEVICE_MIN, MAX_SUPERSAMPLE, convert, encode_srgb8,
-                            faces_on_device, planar_directions, release,
-                            sample, supersample_factor, to_cube, to_latlong, validated_directions)
+from .envmap_convert import MAX_SUPERSAMPLE, convert, supersample_factor, to_cube, to_latlong
+from .envmap_device import release, sample
+from .envmap_directions import planar_directions, validated_directions
+from .envmap_pack import FACES_ON_DEVICE_MIN, encode_srgb8, faces_on_device
 from .envmap_maps import (CUBE_LAYOUTS, FACE_NAMES, FILTERS, IMAGE_LAYOUTS, LATLONG_AXES, LAYOUTS,
                           MIRROR_BALL, PROJECTIONS, STORAGES, SUN_DIRECTION, EnvMap,
                           from_image, from_layout, from_levels, layout_image, procedural,
@@ -70,7 +73,7 @@ def from_faces(faces) -> EnvMap:
     (a list, or one (6, N, N[, C]) array), top row first, as OpenGL takes them
     (``envmap_maps.from_faces``). One (6, N, N, C) float32 array of 1 MB or more, while
     the process has a runtime already, is packed on the device in one pass that also pads
-    the cube for the lookups (``envmap_device.faces_on_device``): the same EnvMap."""
+    the cube for the lookups (``envmap_pack.faces_on_device``): the same EnvMap."""
     if (isinstance(faces, np.ndarray) and faces.nbytes >= FACES_ON_DEVICE_MIN
             and faces.dtype == np.float32 and faces.ndim == 4):
         rt = _runtime_made()
@@ -182,7 +185,7 @@ def save(env: EnvMap, path, layout: str | None = None, *, srgb: bool | None = No
          bits: int = 8, runtime: Runtime | str | None = None) -> list[Path]:
     """Write ``env``; a cube as ``layout`` (default "hcross"; "faces" needs a "{face}"
     template). PNG output is sRGB-encoded (srgb=None), .npy/.tif/.exr/.hdr linear.
-    8-bit sRGB PNGs are encoded on the device (``runtime``; ``envmap_device.encode_srgb8``,
+    8-bit sRGB PNGs are encoded on the device (``runtime``; ``envmap_pack.encode_srgb8``,
     the same bytes as the host's ``linear_to_srgb`` and ``to_unorm``), on the host where
     there is no device. Returns the paths."""
     path = str(path)
@@ -289,7 +292,7 @@ def _device_ahead(src, layout, to: str, size, dst, runtime, **convert_kw):
     if hint is None or not isinstance(size, int):
         return None
     encode = str(dst).lower().endswith(".png")
-    from .envmap_device import prepare_convert
+    from .envmap_convert import prepare_convert
 
     def work():
         try:

@@ -7,7 +7,7 @@ sections 2 and 4): cube faces +X, -X, +Y, -Y, +Z, -Z, each stored top row first 
 unflipped (OpenGL); ``EnvMap.data`` is planar float32 linear radiance, (C, 6, N, N) for a
 cube and (C, H, W) for the 2D maps, C in 1..4. Nothing here touches the device (maps made
 here get page-aligned host memory from ``device.aligned_empty``, which a CPU device reads in
-place): cltex/envmap_device.py samples and converts maps, cltex/envmap.py reads and writes
+place): cltex/envmap_device.py samples maps, cltex/envmap_convert.py converts them, cltex/envmap.py reads and writes
 files.
 """
 
@@ -23,7 +23,7 @@ from .errors import InputError
 
 PROJECTIONS = ref.PROJECTIONS            # cube, latlong, sphere, angular
 FILTERS = ref.FILTERS                    # nearest, bilinear, seamless
-STORAGES = ("float32", "half")           # a cube's texels on the device (envmap_device.device_cube)
+STORAGES = ("float32", "half")           # a cube's texels on the device (envmap_pack.device_cube)
 LATLONG_AXES = tuple(ref.LATLONG_AXES)   # y_up, y_up_mirrored, z_up
 CUBE_LAYOUTS = ("hcross", "vcross", "strip", "vstrip", "faces")
 IMAGE_LAYOUTS = CUBE_LAYOUTS[:4]         # the cube layouts that are one image

@@ -14,7 +14,8 @@ import numpy as np
 
 from . import checks, device
 from . import envmap_reference as ref
-from .envmap_device import KERNEL_FILE, LEVELS_KIND, PYRAMID_KIND, kernel_options, planar_directions
+from .envmap_device import KERNEL_FILE, LEVELS_KIND, PYRAMID_KIND, kernel_options
+from .envmap_directions import planar_directions
 from .envmap_maps import FILTERS, EnvMap, require_cube
 from .envmap_tables import pad_cube
 from .errors import InputError

@@ -77,7 +77,7 @@ FACE_TABLE = np.array([
 def float64_directions(directions, name: str = "directions") -> np.ndarray:
     """(..., 3) directions validated (numeric, finite, non-zero) and returned as an (M, 3)
     float64 copy; InputError naming ``name`` otherwise. The device side's counterpart,
-    which avoids the float64 copy, is ``envmap_device.validated_directions``."""
+    which avoids the float64 copy, is ``envmap_directions.validated_directions``."""
     d = np.asarray(directions)
     if d.dtype.kind not in "fiu":
         raise checks.fail(name, "a numeric (M, 3) array", f"dtype {d.dtype}")

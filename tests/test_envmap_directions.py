@@ -1,7 +1,7 @@
 """Large direction batches (from ``envmap_device.MAPPED_MIN`` rows on) of contiguous
 float32 go to the device as they are and are made planar and checked there
 (``envmap_pack_directions``, issue 12); a batch with a tiny, huge, zero or non-finite row
-is redone on the host's path (``_fill_planar``). Both paths must give the same lookups
+is redone on the host's path (``envmap_directions.fill_planar``). Both paths must give the same lookups
 and the same errors, and nothing the host accepts may reach a lookup unrescaled."""
 
 import numpy as np
@@ -10,17 +10,18 @@ import pytest
 from cltex import device
 from cltex import envmap as E
 from cltex import envmap_device as D
+from cltex import envmap_directions as DR
 from cltex.errors import InputError
 
 RNG = np.random.default_rng(21)
-M = D.MAPPED_MIN + 37                 # past the mapped threshold, not a multiple of a group
+M = DR.MAPPED_MIN + 37                 # past the mapped threshold, not a multiple of a group
 ENV = E.from_faces(RNG.random((6, 8, 8, 3), dtype=np.float32))
 ENVS = {"cube": ENV, "latlong": E.convert(ENV, "latlong", 8), "sphere": E.convert(ENV, "sphere", 8)}
 
 
 def host_only(monkeypatch):
     calls = []
-    monkeypatch.setattr(D, "_pack_directions", lambda *a: calls.append(1) and False)
+    monkeypatch.setattr(DR, "pack_directions", lambda *a: calls.append(1) and False)
     return calls
 
 
@@ -42,8 +43,8 @@ def test_device_path_equals_the_host_path(monkeypatch, projection, special):
     env = ENVS[projection]
     d = batch(special)
     packed = []
-    real = D._pack_directions
-    monkeypatch.setattr(D, "_pack_directions", lambda *a: packed.append(r := real(*a)) or r)
+    real = DR.pack_directions
+    monkeypatch.setattr(DR, "pack_directions", lambda *a: packed.append(r := real(*a)) or r)
     got = E.sample(env, d)
     assert packed == [special is None]              # flagged exactly when a row is special
     monkeypatch.undo()
@@ -69,7 +70,7 @@ def test_device_path_refuses_as_the_host(special, message):
 def test_boundaries_are_the_hosts():
     """The flag's bit tests are the host's bounds: 2^-60 and 2^60 themselves are kept as
     they are (not flagged), the floats just outside are flagged."""
-    lo, hi = np.float32(D.DIRECTION_MIN), np.float32(D.DIRECTION_MAX)
+    lo, hi = np.float32(DR.DIRECTION_MIN), np.float32(DR.DIRECTION_MAX)
     rt = D.resolve(None)
     pack = ("-DCLTEX_CHANNELS=3", "-DCLTEX_STORAGE=0")
     for row, flagged in [([lo, 0, 0], False), ([0, -hi, 0], False), ([0, 0, np.nextafter(lo, 0)], True),
@@ -77,7 +78,7 @@ def test_boundaries_are_the_hosts():
         d = batch(row)
         buf = device.scratch(rt).take(d.nbytes)
         try:
-            assert D._pack_directions(rt, d, buf, pack) is (not flagged), row
+            assert DR.pack_directions(rt, d, buf, pack) is (not flagged), row
         finally:
             device.scratch(rt).give(buf)
 
@@ -86,7 +87,7 @@ def test_non_contiguous_and_other_types_take_the_host_path(monkeypatch):
     d = batch()
     want = E.sample(ENV, d)
     calls = []
-    monkeypatch.setattr(D, "_pack_directions", lambda *a: calls.append(1))
+    monkeypatch.setattr(DR, "pack_directions", lambda *a: calls.append(1))
     wide = np.zeros((M, 4), np.float32)
     wide[:, :3] = d
     assert np.array_equal(E.sample(ENV, wide[:, :3]), want)

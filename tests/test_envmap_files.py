@@ -10,6 +10,8 @@ from PIL import Image
 from cltex import device, imageio
 from cltex import envmap as E
 from cltex import envmap_device as D
+from cltex import envmap_pack as P
+from cltex import envmap_convert as C
 from cltex.color import linear_to_srgb
 from cltex.errors import InputError
 from cltex.imageio import to_unorm
@@ -28,7 +30,7 @@ def test_thresholds_are_the_host_rule(runtime):
     non-decreasing step function of x over every float32 in [0, 1] (all 1.07e9 of them
     checked once, bench/RESULTS_envmap.md); here every 4099th bit pattern of [0, 1] and
     the neighbours of every threshold go through the kernel and the host rule."""
-    t, lo = D.srgb8_tables()
+    t, lo = P.srgb8_tables()
     assert t[0] == -np.inf and t[256] == np.inf and np.all(np.diff(t) > 0)
     k = np.arange(1, 256)
     assert np.array_equal(host_codes(t[1:256]), k)
@@ -38,26 +40,26 @@ def test_thresholds_are_the_host_rule(runtime):
     near = np.concatenate([t[1:256], np.nextafter(t[1:256], np.float32(-1)),
                            np.nextafter(t[1:256], np.float32(2))])
     x = np.concatenate([grid, near]).astype(np.float32)
-    assert np.array_equal(D.encode_srgb8(runtime, x, planar=False), host_codes(x))
+    assert np.array_equal(P.encode_srgb8(runtime, x, planar=False), host_codes(x))
 
 
 def test_encoder_special_values(runtime):
     x = np.array([np.nan, -np.nan, np.inf, -np.inf, -0.0, 0.0, 1e-45, -1e-30, 1.0, 1.5, 3e38,
                   np.nextafter(np.float32(1), np.float32(0))], np.float32)
-    assert np.array_equal(D.encode_srgb8(runtime, x, planar=False), host_codes(x))
+    assert np.array_equal(P.encode_srgb8(runtime, x, planar=False), host_codes(x))
 
 
 @pytest.mark.parametrize("shape", [(1, 5, 7), (2, 3, 3), (3, 33, 66), (4, 1, 130), (3, 6, 4, 4)])
 def test_encoder_planar_layout(runtime, shape):
     """Planar (C, ...) data comes back as (..., C) codes, values of any range."""
     data = (RNG.normal(size=shape) * 0.7 + 0.3).astype(np.float32)
-    got = D.encode_srgb8(runtime, data)
+    got = P.encode_srgb8(runtime, data)
     assert got.shape == shape[1:] + shape[:1] and got.dtype == np.uint8
     assert np.array_equal(got, host_codes(np.moveaxis(data, 0, -1)))
 
 
 def test_encoder_empty(runtime):
-    assert D.encode_srgb8(runtime, np.zeros((3, 0, 4), np.float32)).shape == (0, 4, 3)
+    assert P.encode_srgb8(runtime, np.zeros((3, 0, 4), np.float32)).shape == (0, 4, 3)
 
 
 @pytest.mark.parametrize("layout, env", [
@@ -211,15 +213,15 @@ def test_prepare_convert_builds_what_convert_uses(tmp_path):
     from cltex.runtime import Runtime
 
     rt = Runtime()
-    D.prepare_convert(rt, "cube", 3, 8, "latlong", 8, encode=True)
+    C.prepare_convert(rt, "cube", 3, 8, "latlong", 8, encode=True)
     built = set(rt._programs)
     env = E.EnvMap("cube", RNG.random((3, 6, 8, 8), dtype=np.float32))
     out = E.convert(env, "latlong", 8, runtime=rt)
-    D.encode_srgb8(rt, out.data)
+    P.encode_srgb8(rt, out.data)
     assert set(rt._programs) == built
     rt2 = Runtime()
-    D.prepare_convert(rt2, "cube", 3, 8, "latlong", -1)
-    D.prepare_convert(rt2, "cube", 3, 8, "latlong", 8, filter="bogus")
+    C.prepare_convert(rt2, "cube", 3, 8, "latlong", -1)
+    C.prepare_convert(rt2, "cube", 3, 8, "latlong", 8, filter="bogus")
     assert not rt2._programs
 
 
@@ -247,11 +249,11 @@ def test_faces_packed_on_the_device(runtime, c):
     from cltex.envmap_maps import from_faces as host_from_faces
     from cltex.envmap_tables import pad_cube
 
-    n = int(np.ceil(np.sqrt(D.FACES_ON_DEVICE_MIN / (24 * c)))) + 1
+    n = int(np.ceil(np.sqrt(P.FACES_ON_DEVICE_MIN / (24 * c)))) + 1
     faces = RNG.random((6, n, n, c), dtype=np.float32)
     env, want = E.from_faces(faces), host_from_faces(faces)
     assert np.array_equal(env.data, want.data) and env.data.ctypes.data % device.PAGE == 0
-    buf = device.cache(runtime).get(env.data, D.CUBE_KIND + "float32")
+    buf = device.cache(runtime).get(env.data, P.CUBE_KIND + "float32")
     assert buf is not None
     padded = np.empty((c, 6, n + 2, n + 2), np.float32)
     cl.enqueue_copy(runtime.queue, padded, buf)
@@ -279,9 +281,9 @@ def test_faces_on_the_device_only_where_it_pays(monkeypatch):
         E.from_faces(faces)
     assert calls == []
     rt = D.resolve(None)
-    assert D.faces_on_device(rt, np.ascontiguousarray(big[:, ::2, ::2])) is not None
-    assert D.faces_on_device(rt, big[:, ::2, ::2]) is None         # not C-contiguous
-    assert D.faces_on_device(rt, big[:, :, :255]) is None          # not square
+    assert P.faces_on_device(rt, np.ascontiguousarray(big[:, ::2, ::2])) is not None
+    assert P.faces_on_device(rt, big[:, ::2, ::2]) is None         # not C-contiguous
+    assert P.faces_on_device(rt, big[:, :, :255]) is None          # not square
     monkeypatch.setattr(E, "_runtime_made", lambda: None)
     assert np.array_equal(E.from_faces(big).data, np.moveaxis(big, -1, 0))
     assert calls == []

@@ -11,6 +11,9 @@ import pytest
 from cltex import device
 from cltex import envmap as E
 from cltex import envmap_device as D
+from cltex import envmap_pack as P
+from cltex import envmap_directions as DR
+from cltex import envmap_convert as C
 from cltex import envmap_reference as R
 from cltex.errors import InputError
 from cltex.runtime import Runtime, resolve
@@ -47,7 +50,7 @@ def numpy_half(x):
 @pytest.mark.parametrize("n", [1, 2, 3, 17])
 def test_device_padding_is_pad_cube_bit_for_bit(c, n):
     data = RNG.random((c, 6, n, n), dtype=np.float32) * 4 - 1
-    got = read_padded(D.device_cube(resolve(None), data, "float32"), c, n)
+    got = read_padded(P.device_cube(resolve(None), data, "float32"), c, n)
     assert np.array_equal(got, E.pad_cube(data))
 
 
@@ -55,7 +58,7 @@ def test_device_padding_is_pad_cube_bit_for_bit(c, n):
 @pytest.mark.parametrize("n", [1, 4, 9])
 def test_half_packing_is_numpy_float16_of_the_padded_cube(c, n):
     data = (RNG.random((c, 6, n, n), dtype=np.float32) * 8 - 4).astype(np.float32)
-    lo, hi = as_half(read_words(D.device_cube(resolve(None), data, "half"), c, n))
+    lo, hi = as_half(read_words(P.device_cube(resolve(None), data, "half"), c, n))
     want = numpy_half(E.pad_cube(data))
     for ch in range(c):
         got = (lo if ch % 2 == 0 else hi)[ch // 2]
@@ -72,7 +75,7 @@ def test_half_packing_rounds_to_nearest_even_clamps_and_flushes():
     n = 4
     data = np.zeros((1, 6, n, n), np.float32)
     data.reshape(-1)[:specials.size] = specials
-    lo, _ = as_half(read_words(D.device_cube(resolve(None), data, "half"), 1, n))
+    lo, _ = as_half(read_words(P.device_cube(resolve(None), data, "half"), 1, n))
     got = lo[0][:, 1:-1, 1:-1].reshape(-1)[:specials.size]
     assert np.array_equal(got, numpy_half(specials))
     assert got[1] == 1.0 and got[2] == np.float16(1 + 2 ** -9)      # ties to even
@@ -149,30 +152,30 @@ def test_cached_geometry_conversion_is_the_direct_kernel_bit_for_bit(monkeypatch
     the direct kernel's, to the bit."""
     rt = Runtime()            # a runtime of its own: no footprint table yet
     env = E.EnvMap("cube", RNG.random((3, 6, n, n), dtype=np.float32))
-    assert D.remappable(env, to, 1, "seamless", size)
+    assert C.remappable(env, to, 1, "seamless", size)
     direct = np.empty((3,) + ((6, size, size) if to == "cube" else (size, 2 * size)), np.float32)
     buf = rt.empty(direct.nbytes)
-    D.enqueue_resample(rt, env, to, size, 1, "seamless", storage, axes, buf)
+    C.enqueue_resample(rt, env, to, size, 1, "seamless", storage, axes, buf)
     cl.enqueue_copy(rt.queue, direct, buf)
 
     kernels = []
-    direct_kernel = D.enqueue_resample
-    monkeypatch.setattr(D, "enqueue_resample",
+    direct_kernel = C.enqueue_resample
+    monkeypatch.setattr(C, "enqueue_resample",
                         lambda *a, **kw: kernels.append("direct") or direct_kernel(*a, **kw))
     zeroth = E.convert(env, to, size, supersample=1, storage=storage, latlong_axes=axes,
                        runtime=rt).data
-    assert kernels == ["direct"] and D.remap_table(rt, n, to, size, axes) is None
+    assert kernels == ["direct"] and C.remap_table(rt, n, to, size, axes) is None
 
     def no_direct(*args, **kw):
         raise AssertionError("convert took the direct kernel")
-    monkeypatch.setattr(D, "enqueue_resample", no_direct)
+    monkeypatch.setattr(C, "enqueue_resample", no_direct)
     first = E.convert(env, to, size, supersample=1, storage=storage, latlong_axes=axes,
                       runtime=rt).data                       # the second call builds one
-    table = D.remap_table(rt, n, to, size, axes)
+    table = C.remap_table(rt, n, to, size, axes)
     assert table is not None
     second = E.convert(env, to, size, supersample=1, storage=storage, latlong_axes=axes,
                        runtime=rt).data
-    assert D.remap_table(rt, n, to, size, axes) is table
+    assert C.remap_table(rt, n, to, size, axes) is table
     assert np.array_equal(zeroth, direct) and np.array_equal(first, direct)
     assert np.array_equal(second, direct)
     if storage == "float32" and to == "latlong":       # and the float64 reference
@@ -183,10 +186,10 @@ def test_cached_geometry_conversion_is_the_direct_kernel_bit_for_bit(monkeypatch
 
 def test_large_grids_take_the_direct_kernel():
     env = E.procedural("sky", 8)
-    assert D.remappable(env, "latlong", 1, "seamless", 2048)          # 4096 x 2048: 96 MiB
-    assert not D.remappable(env, "latlong", 1, "seamless", 4096)      # 32 M texels
-    assert not D.remappable(env, "latlong", 2, "seamless", 64)        # supersampled
-    assert not D.remappable(env, "latlong", 1, "bilinear", 64)
+    assert C.remappable(env, "latlong", 1, "seamless", 2048)          # 4096 x 2048: 96 MiB
+    assert not C.remappable(env, "latlong", 1, "seamless", 4096)      # 32 M texels
+    assert not C.remappable(env, "latlong", 2, "seamless", 64)        # supersampled
+    assert not C.remappable(env, "latlong", 1, "bilinear", 64)
 
 
 def test_release_drops_every_device_copy_of_an_environment():
@@ -199,14 +202,14 @@ def test_release_drops_every_device_copy_of_an_environment():
     E.sample(env, dirs, storage="half")
     E.sample_lod(env, dirs, np.full(len(dirs), 0.05))
     E.sample(other, dirs)
-    kinds = (D.CUBE_KIND + "float32", D.CUBE_KIND + "half", D.LEVELS_KIND)
+    kinds = (P.CUBE_KIND + "float32", P.CUBE_KIND + "half", D.LEVELS_KIND)
     owned = lambda: [k for k in kinds if cache.get(env.data, k) is not None]
     levels = cache.get(env.data, D.LEVELS_KIND)
     last = levels[-1].data                 # the pyramid is keyed on the last level
     assert len(owned()) == 3 and cache.get(last, D.PYRAMID_KIND) is not None
     E.release(env)
     assert owned() == [] and cache.get(last, D.PYRAMID_KIND) is None
-    assert cache.get(other.data, D.CUBE_KIND + "float32") is not None   # others stay
+    assert cache.get(other.data, P.CUBE_KIND + "float32") is not None   # others stay
     assert np.array_equal(E.sample(env, dirs), want)                    # and it uploads again
 
 
@@ -228,7 +231,7 @@ def test_device_copies_go_with_their_environment():
     del env, e
     gc.collect()
     assert len(cache) == 3
-    assert cache.get(keep.data, D.CUBE_KIND + "float32") is not None
+    assert cache.get(keep.data, P.CUBE_KIND + "float32") is not None
     assert np.array_equal(E.sample(keep, dirs, runtime=rt), before)
 
 
@@ -236,7 +239,7 @@ def test_large_direction_sets_take_the_mapped_path_with_the_same_lookups():
     """From ``MAPPED_MIN`` directions on, ``sample`` writes them into a pooled device
     buffer instead of a host array: the same lookups, bit for bit, the same checks."""
     env = E.procedural("sky", 16)
-    m = D.MAPPED_MIN + 123
+    m = DR.MAPPED_MIN + 123
     dirs = RNG.normal(size=(m, 3))
     whole = E.sample(env, dirs)
     parts = [E.sample(env, dirs[k:k + 1000]) for k in range(0, m, 1000)]
