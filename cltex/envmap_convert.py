@@ -20,8 +20,8 @@ from . import checks, device
 from . import envmap_reference as ref
 from .envmap_device import KERNEL_FILE, check_storage, kernel_options, source_args, upload
 from .envmap_maps import LATLONG_AXES, PROJECTIONS, STORAGES, EnvMap, require_env
-from .envmap_pack import PACK_FILE, ROW_GROUP, srgb8_tables
-from .envmap_tables import destination_grid, dummy_buffer, ring_entries, trig_tables
+from .envmap_pack import PACK_FILE, ROW_GROUP, planar_cube, srgb8_tables
+from .envmap_tables import destination_grid, dummy_buffer, ring_entries, ring_sources, trig_tables
 from .errors import InputError
 from .runtime import Runtime, resolve
 
@@ -84,33 +84,44 @@ def remappable(env: EnvMap, to: str, k: int, filter: str, size: int) -> bool:
             and filter == "seamless" and w * h * planes <= REMAP_MAX_TEXELS)
 
 
-def _remap_kind(n: int, to: str, size: int, latlong_axes: str) -> str:
+def _remap_kind(n: int, to: str, size: int, latlong_axes: str, storage: str) -> str:
     """The identity-cache kind of a footprint table; its entries are keyed on the runtime."""
-    return f"envmap remap {n} {to} {size} {latlong_axes}"
+    return f"envmap remap {n} {to} {size} {latlong_axes} {storage}"
 
 
-def remap_table(rt: Runtime, n: int, to: str, size: int, latlong_axes: str):
-    """The cached footprint table (idx, wu, wv device buffers) of a cube of face size ``n``
-    on the ``to`` grid of ``size``, or None (see ``enqueue_remap``)."""
-    return device.cache(rt).get(rt, _remap_kind(n, to, size, latlong_axes))
+def remap_table(rt: Runtime, n: int, to: str, size: int, latlong_axes: str,
+                storage: str = "float32"):
+    """The cached footprint table of a cube of face size ``n`` on the ``to`` grid of
+    ``size`` for ``storage``, or None (see ``enqueue_remap``): (idx, wu, wv) device
+    buffers for half storage; (sidx, wu, wv, edges, edge count) for float32."""
+    return device.cache(rt).get(rt, _remap_kind(n, to, size, latlong_axes, storage))
 
 
 def enqueue_remap(rt: Runtime, env: EnvMap, to: str, size: int, storage: str,
                   latlong_axes: str, out) -> None:
     """Enqueue the conversion of a cube into device buffer ``out`` through the footprint
-    table of the destination grid: ``envmap_remap`` when the table is cached, else
-    ``envmap_remap_build``, which converts and fills a new table in one pass; the first
-    conversion onto a grid on ``rt`` takes the direct kernel (``enqueue_resample``), since
-    a one-off (the CLI's) never reads a table back: 43-56 ms against 62-77 ms for the
-    build, 32-41 ms from a table, 2048 x 1024 from 6 x 512^2 RGB on a loaded machine; no
-    wait. Same result as
-    ``enqueue_resample`` with k = 1 and the seamless filter, bit for bit. The table, 12
-    bytes per destination texel (the top-left tap's padded index, int32, and the two
-    weights, float32), is cached per runtime and (face size, grid), like py360convert's
-    remap maps, in the identity cache (keyed on ``rt``), whose eviction bounds them."""
+    table of the destination grid; the same result as ``enqueue_resample`` with k = 1 and
+    the seamless filter, bit for bit. The first conversion onto a grid on ``rt`` takes the
+    direct kernel (``enqueue_resample``), since a one-off (the CLI's) never reads a table
+    back; the second, ``envmap_remap_build``, converts and fills the table in one pass;
+    later ones read it:
+
+    * float32 storage: ``envmap_remap_planar`` reads the cube's own unpadded planar data
+      (``envmap_pack.planar_cube``: nothing to build for a new cube, so a one-off
+      ``to_latlong(from_faces(faces))`` never pads it) through the top-left tap of each
+      footprint inside its face (int32) and the two weights (float32), 12 bytes per
+      texel; then ``envmap_remap_edges`` redoes the texels whose footprint touches the
+      seamless ring (a few per cent: those next to face edges) from a list of their taps'
+      sources (``envmap_tables.ring_sources``: a ring corner is the mean of three);
+    * half storage: ``envmap_remap`` reads the padded half-float cube (``upload``) at the
+      top-left tap's padded index.
+
+    The table is cached per runtime, (face size, grid, storage), like py360convert's remap
+    maps, in the identity cache (keyed on ``rt``), whose eviction bounds them. No wait,
+    except on the build of a float32 table (its edge list is made on the host)."""
     w, h, planes = destination_grid(to, size)
     count = w * h * planes
-    kind = _remap_kind(env.size, to, size, latlong_axes)
+    kind = _remap_kind(env.size, to, size, latlong_axes, storage)
     table = device.cache(rt).get(rt, kind)
     if table is None:
         seen = rt.cached(("cltex.envmap", "remap grids seen"), set)
@@ -118,19 +129,58 @@ def enqueue_remap(rt: Runtime, env: EnvMap, to: str, size: int, storage: str,
             seen.add(kind)        # the direct kernel, without the table's 12 B per texel
             enqueue_resample(rt, env, to, size, 1, "seamless", storage, latlong_axes, out)
             return
+    opts = kernel_options(env, "seamless", np.float32, storage=storage)
+    if table is not None and storage == "float32":
+        sidx, wu, wv, edges, n_edges = table
+        src = planar_cube(rt, env)
+        kern = rt.kernel(KERNEL_FILE, "envmap_remap_planar", opts)
+        device.enqueue(rt, kern, (src, np.int32(env.size), sidx, wu, wv, np.int32(count), out),
+                       (count,), ROW_GROUP)
+        if n_edges:
+            kern = rt.kernel(KERNEL_FILE, "envmap_remap_edges", opts)
+            device.enqueue(rt, kern, (src, np.int32(env.size), edges, wu, wv, np.int32(count),
+                                      out), (n_edges,), ROW_GROUP)
+        return
     src = upload(rt, env, storage)
     if table is not None:
-        opts = kernel_options(env, "seamless", np.float32, storage=storage)
         kern = rt.kernel(KERNEL_FILE, "envmap_remap", opts)
         args = (src, np.int32(env.size), *table, np.int32(count), out)
         device.enqueue(rt, kern, args, (count,), ROW_GROUP)
         return
-    table = tuple(rt.empty(count * 4) for _ in range(3))
+    idx, sidx = device.aligned_empty(count, np.int32), device.aligned_empty(count, np.int32)
+    bufs = [device.host_buffer(rt, a, write=True) for a in (idx, sidx)]
+    wu, wv = rt.empty(count * 4), rt.empty(count * 4)
     opts, grid_args = _destination(rt, env, "seamless", to, size, 1, storage, latlong_axes)
     kern = rt.kernel(KERNEL_FILE, "envmap_remap_build", opts)
-    args = (src, np.int32(env.size), *grid_args, *table, out)
+    args = (src, np.int32(env.size), *grid_args, bufs[0], wu, wv, bufs[1], out)
     device.enqueue(rt, kern, args, (w, h, planes), ROW_GROUP)
-    device.cache(rt).put(rt, kind, table)
+    if storage != "float32":
+        bufs[1].release()
+        device.cache(rt).put(rt, kind, (bufs[0], wu, wv))
+        return
+    for buf, a in zip(bufs, (idx, sidx)):
+        device.read_back(rt, buf, a)
+    bufs[0].release()
+    sbuf, edges, n_edges = _edge_table(rt, env.size, idx, sidx)
+    device.cache(rt).put(rt, kind, (sbuf, wu, wv, edges, n_edges))
+
+
+def _edge_table(rt: Runtime, n: int, idx: np.ndarray, sidx: np.ndarray):
+    """(sidx buffer, edges buffer, edge count) of a float32 remap table from the build's
+    padded top-left taps ``idx`` and unpadded ones ``sidx`` (-1 on the ring): the edges,
+    14 int32 each (kernels/envmap.cl envmap_remap_edges), and ``sidx`` with 0 at them."""
+    at = np.flatnonzero(sidx < 0)
+    a = idx[at].astype(np.int64)
+    np2 = n + 2
+    taps = np.stack([a, a + 1, a + np2, a + np2 + 1], axis=1).reshape(-1)
+    s3, corner = ring_sources(n, taps)
+    ent = np.empty((len(at), 14), np.int32)
+    ent[:, 0] = at
+    ent[:, 1:13] = s3.reshape(len(at), 12)
+    ent[:, 13] = (corner.reshape(len(at), 4) << np.arange(4)).sum(axis=1)
+    sidx[at] = 0
+    sbuf = rt.to_device(sidx)
+    return sbuf, rt.to_device(ent if len(at) else np.zeros((1, 14), np.int32)), len(at)
 
 
 def enqueue_resample(rt: Runtime, env: EnvMap, to: str, size: int, k: int, filter: str,

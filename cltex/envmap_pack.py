@@ -1,6 +1,7 @@
 """Cube maps packed for the device (kernels/envmap_pack.cl, a small program of its own):
 the padded cube the lookups read (``device_cube``, in float32 or half-float storage), the
-one-pass cube from six host faces (``faces_on_device``) and the device's 8-bit sRGB
+unpadded one the conversions' footprint tables read (``planar_cube``), the one-pass cube
+from six host faces (``faces_on_device``) and the device's 8-bit sRGB
 encoding of results (``encode_srgb8``). The lookups and conversions that read these are in
 cltex/envmap_device.py and cltex/envmap_convert.py; the ring tables in
 cltex/envmap_tables.py.
@@ -27,6 +28,7 @@ ROW_GROUP = 128
 # Kinds of the identity-cache entries (``device.cached``) made from an EnvMap's data
 DATA_KIND = "envmap data"            # a 2D map's texels
 CUBE_KIND = "envmap cube "           # + storage: the padded (and packed) cube
+PLANAR_KIND = "envmap cube planar"   # a cube's data as it is (``planar_cube``)
 
 def device_cube(rt: Runtime, data: np.ndarray, storage: str):
     """A new device buffer of the cube ``data`` (C, 6, N, N), padded as ``pad_cube`` pads
@@ -69,13 +71,13 @@ FACES_ON_DEVICE_MIN = 1 << 20     # bytes of faces from which from_faces packs o
 
 
 def faces_on_device(rt: Runtime, faces: np.ndarray) -> EnvMap | None:
-    """``envmap_maps.from_faces(faces)`` for a C-contiguous (6, N, N, C) float32 array with
-    its float32 padded cube made in the same pass (``envmap_pack_faces``; the ring by
-    ``envmap_pack_ring``) and cached for the new EnvMap as ``upload`` caches it: the
-    one-off ``to_latlong(from_faces(faces), ...)`` reads the faces once instead of three
-    times (finiteness check, transposing copy, padding). The same data to the bit; None
-    when a value is not finite (the host path then refuses the faces with its message) or
-    the array is not of that form."""
+    """``envmap_maps.from_faces(faces)`` for a C-contiguous (6, N, N, C) float32 array, made
+    planar and checked in one device pass (``envmap_pack_faces``: 2 threads against
+    NumPy's one for the transposing copy, and the finiteness check on the way). Only the
+    planar data is made, cached as the cube's unpadded device copy (``planar_cube``, which
+    the remap tables of ``envmap_convert`` read); the padded cube waits for a lookup that
+    needs it (``upload``). The same data to the bit; None when a value is not finite (the
+    host path then refuses the faces with its message) or the array is not of that form."""
     import pyopencl as cl
 
     if not (isinstance(faces, np.ndarray) and faces.dtype == np.float32 and faces.ndim == 4
@@ -83,34 +85,36 @@ def faces_on_device(rt: Runtime, faces: np.ndarray) -> EnvMap | None:
             and 1 <= faces.shape[3] <= 4 and faces.flags.c_contiguous):
         return None
     _, n, _, c = faces.shape
-    np2 = n + 2
     data = device.aligned_empty((c, 6, n, n), np.float32)
-    mf = cl.mem_flags                     # written by the first kernel, read by the ring's
+    mf = cl.mem_flags                     # written here, read by the conversions
     out = cl.Buffer(rt.context, mf.READ_WRITE | mf.USE_HOST_PTR, hostbuf=data)
     src = device.host_buffer(rt, faces)
-    dst = padded_buffer(rt, c * 6 * np2 * np2)
     flag = device.scratch(rt).take(4)
     found = np.zeros(1, np.int32)
     try:
         opts = (f"-DCLTEX_CHANNELS={c}", "-DCLTEX_STORAGE=0")
         cl.enqueue_copy(rt.queue, flag, found, is_blocking=False)
         kern = rt.kernel(PACK_FILE, "envmap_pack_faces", opts)
-        device.enqueue(rt, kern, (src, np.int32(n), out, dst, flag), (n, n, 6), ROW_GROUP)
+        device.enqueue(rt, kern, (src, np.int32(n), out, flag), (n, n, 6), ROW_GROUP)
         cl.enqueue_copy(rt.queue, found, flag, is_blocking=True)
         if found[0]:
+            out.release()
             return None
-        ent, count = ring_entries(rt, n, False)
-        ring = rt.kernel(PACK_FILE, "envmap_pack_ring", opts)
-        device.enqueue(rt, ring, (out, np.int32(n), ent, dst), (count,))
         device.read_back(rt, out, data)
     finally:
         rt.queue.finish()
         src.release()
-        out.release()
         device.scratch(rt).give(flag)
     env = EnvMap.unchecked("cube", data)
-    device.cached(rt, env.data, CUBE_KIND + "float32", lambda: dst)
+    device.cached(rt, env.data, PLANAR_KIND, lambda: out)
     return env
+
+
+def planar_cube(rt: Runtime, env: EnvMap):
+    """The device copy of a cube's unpadded planar float32 ``data`` (C, 6, N, N), cached
+    while the array lives: the array's own memory on a CPU device (``host_buffer``, no
+    copy), one copy on others."""
+    return device.cached(rt, env.data, PLANAR_KIND, lambda: device.host_buffer(rt, env.data))
 
 
 # 8-bit sRGB output ------------------------------------------------------------------------

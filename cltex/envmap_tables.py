@@ -66,7 +66,7 @@ def pad_cube(data: np.ndarray) -> np.ndarray:
     return out
 
 
-def _ring_sources(n: int, p: np.ndarray):
+def ring_sources(n: int, p: np.ndarray):
     """(three source indices (M, 3), corner flags (M,) int32) of padded texels ``p``
     (ring or interior) of face size ``n``: an interior texel or an edge texel repeats its
     one source three times, a corner lists the three it averages."""
@@ -100,7 +100,7 @@ def ring_entries(rt: Runtime, n: int, pairs: bool):
             last = (np.arange(6)[:, None] * np2 + np.arange(n) + 1) * np2 + n
             rows = np.concatenate([rows, last.ravel()])
         right = np.minimum(rows + 1, 6 * np2 * np2 - 1)
-        (s_self, c_self), (s_right, c_right) = _ring_sources(n, rows), _ring_sources(n, right)
+        (s_self, c_self), (s_right, c_right) = ring_sources(n, rows), ring_sources(n, right)
         ent = np.empty((len(rows), 8), np.int32)
         ent[:, 0] = rows
         ent[:, 1:4] = s_self

@@ -208,7 +208,8 @@ __kernel void envmap_remap_build(__global const envmap_texel *src, int n, int w,
                                  real d0, real d1, real d2, real d3, real d4, real d5,
                                  real d6, real d7, real d8, __global const real *lon,
                                  __global const real *lat, __global int *idx,
-                                 __global float *wu, __global float *wv, __global float *out)
+                                 __global float *wu, __global float *wv, __global int *sidx,
+                                 __global float *out)
 {
     int ix = get_global_id(0), iy = get_global_id(1), plane = get_global_id(2);
     real x, y, z, fu, fv;
@@ -221,6 +222,10 @@ __kernel void envmap_remap_build(__global const envmap_texel *src, int n, int w,
     idx[o] = a;
     wu[o] = fu;
     wv[o] = fv;
+    /* the top-left tap in the unpadded (6, N, N) planes when all four taps lie inside
+     * the face, else -1 (a footprint on the ring: envmap_remap_edges) */
+    int inside = i0 >= 0 && i0 <= n - 2 && j0 >= 0 && j0 <= n - 2;
+    sidx[o] = inside ? (f * n + j0) * n + i0 : -1;
     envmap_remap_texel(src, n, a, fu, fv, o, count, out);
 }
 
@@ -230,6 +235,56 @@ __kernel void envmap_remap(__global const envmap_texel *src, int n, __global con
 {
     int o = get_global_id(0);
     envmap_remap_texel(src, n, idx[o], wu[o], wv[o], o, count, out);
+}
+
+/* The footprint table read from the unpadded planar (C, 6, N, N) float32 cube (the
+ * EnvMap's own data; no padded copy to build): sidx holds the top-left tap of every
+ * footprint inside its face (edge footprints hold 0 there, and envmap_remap_edges
+ * overwrites their texels afterwards). The same fetch code and values as envmap_remap:
+ * the same bits. Float32 storage only. */
+__kernel void envmap_remap_planar(__global const envmap_texel *src, int n,
+                                  __global const int *sidx, __global const float *wu,
+                                  __global const float *wv, int count, __global float *out)
+{
+    int o = get_global_id(0), s = sidx[o];
+    real acc[ENV_C];
+#pragma unroll
+    for (int c = 0; c < ENV_C; ++c)
+        acc[c] = REAL_C(0.0);
+    envmap_cube_fetch(src, 6 * n * n, s, s + 1, s + n, s + n + 1, wu[o], wv[o], REAL_C(1.0),
+                      acc);
+#pragma unroll
+    for (int c = 0; c < ENV_C; ++c)
+        out[c * count + o] = (float)acc[c];
+}
+
+/* The texels whose footprint touches the seamless ring, after envmap_remap_planar: ent
+ * holds 14 ints per texel, o, then the three source texels (flat in (6, N, N)) of each
+ * tap, top-left, right, below, below right, and flags (bit t: tap t is a ring corner, the
+ * mean of its three; else its first). The ring's values exactly as envmap_pack_ring
+ * writes them, then the fetch of envmap_cube_fetch: the bits of envmap_remap. */
+__kernel void envmap_remap_edges(__global const float *src, int n, __global const int *ent,
+                                 __global const float *wu, __global const float *wv, int count,
+                                 __global float *out)
+{
+    __global const int *q = ent + 14 * get_global_id(0);
+    int o = q[0], flags = q[13], plane = 6 * n * n;
+    real fu = wu[o], fv = wv[o], wgt = REAL_C(1.0);
+#pragma unroll
+    for (int c = 0; c < ENV_C; ++c) {
+        __global const float *p = src + c * plane;
+        float v[4];
+#pragma unroll
+        for (int t = 0; t < 4; ++t) {
+            __global const int *r = q + 1 + 3 * t;
+            v[t] = ((flags >> t) & 1) ? (p[r[0]] + p[r[1]] + p[r[2]]) / 3.0f : p[r[0]];
+        }
+        real acc = REAL_C(0.0);
+        real top = (real)v[0] + fu * ((real)v[1] - (real)v[0]);
+        real bot = (real)v[2] + fu * ((real)v[3] - (real)v[2]);
+        acc += wgt * (top + fv * (bot - top));
+        out[c * count + o] = (float)acc;
+    }
 }
 
 /* Bandwidth baseline for the benchmark: out[k] = in[k]. */

@@ -116,29 +116,25 @@ __kernel void envmap_pack_directions(__global const float *rows, int m, __global
         *flag = 1;
 }
 
-/* A cube from six interleaved faces in one pass (cltex/envmap_device.py faces_on_device):
+/* A cube from six interleaved faces in one pass (cltex/envmap_pack.py faces_on_device):
  * faces is (6, N, N, C) float32 as the caller gave it; texel (i, j) of face f goes to the
- * planar (C, 6, N, N) host data of the new EnvMap and, as envmap_pack_interior writes it,
- * to the padded float32 cube (then envmap_pack_ring fills the ring from the planar data).
- * A value that is not finite (exponent bits all ones) sets *flag: the host then discards
- * both and refuses the faces as it always did. Global size N x N x 6. Float32 storage
- * (CLTEX_STORAGE 0) only. */
+ * planar (C, 6, N, N) host data of the new EnvMap. A value that is not finite (exponent
+ * bits all ones) sets *flag: the host then discards the data and refuses the faces as it
+ * always did. The padded cube is made later, and only for the lookups that read it
+ * (envmap_pack_interior and envmap_pack_ring). Global size N x N x 6. */
 __kernel void envmap_pack_faces(__global const float *faces, int n, __global float *planar,
-                                __global uint *dst, __global int *flag)
+                                __global int *flag)
 {
     int i = get_global_id(0), j = get_global_id(1), f = get_global_id(2);
-    int np2 = n + 2, plane = 6 * n * n;
+    int plane = 6 * n * n;
     int s = (f * n + j) * n + i;
-    int d = (f * np2 + j + 1) * np2 + i + 1;
-    float v[ENV_C];
     uint bad = 0;
 #pragma unroll
     for (int c = 0; c < ENV_C; ++c) {
-        v[c] = faces[s * ENV_C + c];
-        planar[c * plane + s] = v[c];
-        bad |= (as_uint(v[c]) & 0x7f800000u) == 0x7f800000u;
+        float v = faces[s * ENV_C + c];
+        planar[c * plane + s] = v;
+        bad |= (as_uint(v) & 0x7f800000u) == 0x7f800000u;
     }
-    envmap_pack_store(dst, 6 * np2 * np2, d, v, 0.0f);
     if (bad)
         *flag = 1;
 }

@@ -242,9 +242,10 @@ def test_convert_file_with_the_thread_ahead(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("c", [1, 2, 3, 4])
 def test_faces_packed_on_the_device(runtime, c):
-    """One (6, N, N, C) float32 array of 1 MB or more, with a runtime made, is packed on
-    the device: the host path's data to the bit, and the padded cube cached for it is
-    ``pad_cube``'s; the lookups the host path's."""
+    """One (6, N, N, C) float32 array of 1 MB or more, with a runtime made, is made planar
+    on the device: the host path's data to the bit, cached as the cube's unpadded device
+    copy; no padded cube until a lookup needs one (then ``pad_cube``'s); the conversions
+    and lookups the host path's."""
     import pyopencl as cl
     from cltex.envmap_maps import from_faces as host_from_faces
     from cltex.envmap_tables import pad_cube
@@ -253,13 +254,21 @@ def test_faces_packed_on_the_device(runtime, c):
     faces = RNG.random((6, n, n, c), dtype=np.float32)
     env, want = E.from_faces(faces), host_from_faces(faces)
     assert np.array_equal(env.data, want.data) and env.data.ctypes.data % device.PAGE == 0
-    buf = device.cache(runtime).get(env.data, P.CUBE_KIND + "float32")
-    assert buf is not None
+    assert not np.shares_memory(env.data, faces)
+    cache = device.cache(runtime)
+    planar = cache.get(env.data, P.PLANAR_KIND)
+    assert planar is not None and cache.get(env.data, P.CUBE_KIND + "float32") is None
+    copy = np.empty_like(want.data)
+    cl.enqueue_copy(runtime.queue, copy, planar)
+    assert np.array_equal(copy, want.data)
+    for _ in range(3):              # direct kernel, table build, table (planar + edges)
+        assert np.array_equal(E.to_latlong(env, 32).data, E.to_latlong(want, 32).data)
+    dirs = RNG.normal(size=(100, 3))
+    assert np.array_equal(E.sample(env, dirs), E.sample(want, dirs))
+    buf = cache.get(env.data, P.CUBE_KIND + "float32")            # made for the lookups
     padded = np.empty((c, 6, n + 2, n + 2), np.float32)
     cl.enqueue_copy(runtime.queue, padded, buf)
     assert np.array_equal(padded, pad_cube(want.data))
-    assert np.array_equal(E.to_latlong(env, 32).data, E.to_latlong(want, 32).data)
-    assert not np.shares_memory(env.data, faces)
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])

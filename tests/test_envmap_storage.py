@@ -164,18 +164,21 @@ def test_cached_geometry_conversion_is_the_direct_kernel_bit_for_bit(monkeypatch
                         lambda *a, **kw: kernels.append("direct") or direct_kernel(*a, **kw))
     zeroth = E.convert(env, to, size, supersample=1, storage=storage, latlong_axes=axes,
                        runtime=rt).data
-    assert kernels == ["direct"] and C.remap_table(rt, n, to, size, axes) is None
+    assert kernels == ["direct"] and C.remap_table(rt, n, to, size, axes, storage) is None
 
     def no_direct(*args, **kw):
         raise AssertionError("convert took the direct kernel")
     monkeypatch.setattr(C, "enqueue_resample", no_direct)
     first = E.convert(env, to, size, supersample=1, storage=storage, latlong_axes=axes,
                       runtime=rt).data                       # the second call builds one
-    table = C.remap_table(rt, n, to, size, axes)
+    table = C.remap_table(rt, n, to, size, axes, storage)
     assert table is not None
+    if storage == "float32":                  # texels whose footprint is on the ring
+        total = 6 * size * size if to == "cube" else 2 * size * size
+        assert table[4] <= total and (n < 20 or to == "cube" or table[4] > 0)
     second = E.convert(env, to, size, supersample=1, storage=storage, latlong_axes=axes,
                        runtime=rt).data
-    assert C.remap_table(rt, n, to, size, axes) is table
+    assert C.remap_table(rt, n, to, size, axes, storage) is table
     assert np.array_equal(zeroth, direct) and np.array_equal(first, direct)
     assert np.array_equal(second, direct)
     if storage == "float32" and to == "latlong":       # and the float64 reference
