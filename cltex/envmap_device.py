@@ -132,19 +132,19 @@ def sample(env: EnvMap, directions, filter: str = "seamless", *, dtype=np.float3
             f"-DCLTEX_STORAGE={STORAGES.index(storage) if storage in STORAGES else 0}")
     dirs, scratch = directions_on_device(rt, rows, real, pack)
     try:
-        _, out, finish = device.host_result(rt, (env.channels, m), real)
+        _, out, finish = device.host_result(rt, (m, env.channels), real)
         enqueue_sample(rt, env, filter, real, storage, dirs, m, out)
         res = finish()
     finally:
         if scratch:
             device.scratch(rt).give(dirs)
-    return res.T.reshape(shape + (env.channels,))
+    return res.reshape(shape + (env.channels,))
 
 
 def enqueue_sample(rt: Runtime, env: EnvMap, filter: str, real, storage: str, dirs, m: int,
                    out) -> None:
     """Enqueue ``envmap_sample`` of ``m`` planar (3, M) directions of ``real`` (device
-    buffer ``dirs``) into the planar (C, M) device buffer ``out``; no wait. The kernel
+    buffer ``dirs``) into the interleaved (M, C) device buffer ``out``; no wait. The kernel
     ``sample`` runs (and the benchmark times)."""
     kern = rt.kernel(KERNEL_FILE, "envmap_sample", kernel_options(env, filter, real, storage=storage))
     args = (*source_args(rt, env, real, storage), dirs, np.int32(m), out)

@@ -85,10 +85,11 @@ def planar_directions(directions, dtype=np.float32, name: str = "directions") ->
 
 
 def validated_directions(directions, dtype=np.float32, name: str = "directions") -> np.ndarray:
-    """(M, 3) finite, non-zero directions of ``dtype``, validated as the kernels take them
-    (``planar_directions``, whose (3, M) copy this views transposed) without a float64
+    """(M, 3) finite, non-zero directions of ``dtype``, C-contiguous, validated as the
+    kernels take them (``planar_directions``, then transposed back into rows: the rows
+    themselves, or rescaled by a power of two as the kernels get them) without a float64
     copy. Also importable as ``cltex.envmap.check_directions``, its old name."""
-    return planar_directions(directions, dtype, name).T
+    return np.ascontiguousarray(planar_directions(directions, dtype, name).T)
 
 
 

@@ -96,13 +96,17 @@ class EnvMap:
         return self.data.shape[-1] if self.projection == "cube" else self.data.shape[1]
 
     def faces(self) -> np.ndarray:
-        """A cube's faces as (6, N, N, C) (+X..-Z, top row first)."""
+        """A cube's faces as (6, N, N, C) (+X..-Z, top row first): a view of the planar
+        ``data`` (no copy, so not C-contiguous for C > 1). NumPy's operations follow its
+        memory order, so they cost what they cost on a copy (tests/test_api_layout.py);
+        ``np.ascontiguousarray`` gives interleaved texels where a library needs them."""
         if self.projection != "cube":
             raise InputError(f"env: faces() needs a cube map, got a {self.projection} map")
         return np.moveaxis(self.data, 0, -1)
 
     def image(self) -> np.ndarray:
-        """A 2D map as (H, W, C)."""
+        """A 2D map as (H, W, C): a view of the planar ``data`` (no copy, so not
+        C-contiguous for C > 1; see ``faces``)."""
         if self.projection == "cube":
             raise InputError("env: image() needs a 2D map; use faces() or to_layout() for a cube")
         return np.moveaxis(self.data, 0, -1)

@@ -126,7 +126,7 @@ def sample_lod(env: EnvMap, directions, footprint, *, filter: str = "seamless",
     args = (buf, offs, np.int32(cube.size), np.int32(len(levs)), np.float32(bias),
             dbuf, fbuf, np.int32(m), res, lam)
     device.enqueue(rt, kern, args, (m,))
-    out = rt.from_device(res, (cube.channels, m), np.float32).T.reshape(shape + (cube.channels,))
+    out = rt.from_device(res, (m, cube.channels), np.float32).reshape(shape + (cube.channels,))
     if return_lod:
         return out, rt.from_device(lam, (m,), np.float32).reshape(shape)
     return out

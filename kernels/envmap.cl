@@ -31,7 +31,8 @@
  */
 #include "envmap.h"
 
-/* out[c * count + k] = source(dirs[k], dirs[count + k], dirs[2 count + k]). */
+/* out[k * C + c] = source(dirs[k], dirs[count + k], dirs[2 count + k]): directions planar,
+ * results interleaved, the (M, C) array the caller gets (C-contiguous). */
 __kernel void envmap_sample(__global const envmap_texel *src, int n0, int n1, ENVMAP_M_ARGS,
                             __global const real *dirs, int count, __global real *out)
 {
@@ -44,11 +45,11 @@ __kernel void envmap_sample(__global const envmap_texel *src, int n0, int n1, EN
     envmap_lookup(src, n0, n1, ENVMAP_M, x, y, z, REAL_C(1.0), acc);
 #pragma unroll
     for (int c = 0; c < ENV_C; ++c)
-        out[c * count + k] = acc[c];
+        out[k * ENV_C + c] = acc[c];
 }
 
 /* Trilinear lookups in a padded mip pyramid (see envmap_cube_trilinear):
- * out[c * count + k] = cube(dir k, lambda k), lambda from the footprint foot[k] (radians)
+ * out[k * C + c] = cube(dir k, lambda k) (interleaved), lambda from the footprint foot[k] (radians)
  * by envmap_cube_lambda; lam[k] = lambda (for the tests and for callers that want it). */
 __kernel void envmap_sample_lod(__global const envmap_texel *src, __global const int *lv, int n,
                                 int levels, real bias, __global const real *dirs,
@@ -65,7 +66,7 @@ __kernel void envmap_sample_lod(__global const envmap_texel *src, __global const
     envmap_cube_trilinear(src, lv, n, levels, x, y, z, l, REAL_C(1.0), acc);
 #pragma unroll
     for (int c = 0; c < ENV_C; ++c)
-        out[c * count + k] = acc[c];
+        out[k * ENV_C + c] = acc[c];
     lam[k] = l;
 }
 
