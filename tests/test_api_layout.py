@@ -77,9 +77,16 @@ def _aux_images():
     return gbuffer_images(aux)
 
 
+def _capture():
+    from cltex.render import capture_cube, prepare
+
+    return capture_cube(prepare(_scene()), (0.0, 0.0, 0.0), 8)
+
+
 F32, F64 = np.float32, np.float64
 
-# (name, call, [(shape, dtype) of each array returned, in order]); shape None: not checked
+# (name, call, [(shape, dtype) of each array returned, in order]); shape or dtype None: not
+# checked; the list None: any number of arrays
 CASES = [
     # cltex.noise
     ("noise.noise_at", lambda: noise.noise_at(RNG.random((50, 3), dtype=F32)), [((50,), F32)]),
@@ -106,6 +113,8 @@ CASES = [
     # cltex.render
     ("render.render_scene", _render, [(None, F32)]),
     ("render.shade_view", _shade_view, [((12, 20, 3), F32)]),
+    ("render.gbuffer_images", lambda: list(_aux_images().values()), None),
+    ("render.capture_cube", lambda: _capture().data, [((3, 6, 8, 8), F32)]),
     # cltex.bake_textures
     ("bake_textures.albedo_texture", lambda: bake_textures.albedo_texture(_uv_gb()),
      [((16, 32, 3), F32)]),
@@ -194,6 +203,7 @@ def _arrays(result):
                  if c[0] in NOT_OURS else []) for c in CASES])
 def test_results_are_c_contiguous_in_the_documented_shape(name, call, want):
     got = _arrays(call())
+    want = [(None, None)] * len(got) if want is None else want     # None: any number, shape
     assert len(got) == len(want), f"{name}: {len(got)} arrays, expected {len(want)}"
     for k, (arr, (shape, dtype)) in enumerate(zip(got, want)):
         assert arr.flags.c_contiguous, f"{name}[{k}]: strides {arr.strides} for shape {arr.shape}"
