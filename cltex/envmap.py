@@ -72,8 +72,10 @@ def from_faces(faces) -> EnvMap:
     """A cube from six face images, +X, -X, +Y, -Y, +Z, -Z, each (N, N) or (N, N, C)
     (a list, or one (6, N, N[, C]) array), top row first, as OpenGL takes them
     (``envmap_maps.from_faces``). One (6, N, N, C) float32 array of 1 MB or more, while
-    the process has a runtime already, is packed on the device in one pass that also pads
-    the cube for the lookups (``envmap_pack.faces_on_device``): the same EnvMap."""
+    the process has a runtime already, is made planar on the device in one pass that
+    checks it too (``envmap_pack.faces_on_device``): the same EnvMap. Nothing more is
+    built until a call needs it: a conversion through a cached footprint table reads this
+    data as it is; the padded cube waits for the first lookup or direct conversion."""
     if (isinstance(faces, np.ndarray) and faces.nbytes >= FACES_ON_DEVICE_MIN
             and faces.dtype == np.float32 and faces.ndim == 4):
         rt = _runtime_made()

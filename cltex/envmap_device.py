@@ -86,8 +86,8 @@ def upload(rt: Runtime, env: EnvMap, storage: str = "float32"):
 
 
 def release(env: EnvMap) -> None:
-    """Drop the device copies made for ``env`` (padded cubes in either storage, its mip
-    levels and pyramid) on every runtime now, rather than when the cache lets them go
+    """Drop the device copies made for ``env`` (padded cubes in either storage, the
+    unpadded planar copy, its mip levels and pyramid) on every runtime now, rather than when the cache lets them go
     (``device.cached``: when ``env.data`` dies or falls out of the recently used): for
     loops over many environments that want their device memory back at once."""
     if not isinstance(env, EnvMap):
