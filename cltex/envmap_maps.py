@@ -7,7 +7,7 @@ sections 2 and 4): cube faces +X, -X, +Y, -Y, +Z, -Z, each stored top row first 
 unflipped (OpenGL); ``EnvMap.data`` is planar float32 linear radiance, (C, 6, N, N) for a
 cube and (C, H, W) for the 2D maps, C in 1..4. Nothing here touches the device (maps made
 here get page-aligned host memory from ``device.aligned_empty``, which a CPU device reads in
-place): cltex/envmap_device.py samples and converts maps, cltex/envmap.py reads and writes
+place): cltex/envmap_device.py samples maps, cltex/envmap_convert.py converts them, cltex/envmap.py reads and writes
 files.
 """
 
@@ -23,7 +23,7 @@ from .errors import InputError
 
 PROJECTIONS = ref.PROJECTIONS            # cube, latlong, sphere, angular
 FILTERS = ref.FILTERS                    # nearest, bilinear, seamless
-STORAGES = ("float32", "half")           # a cube's texels on the device (envmap_device.device_cube)
+STORAGES = ("float32", "half")           # a cube's texels on the device (envmap_pack.device_cube)
 LATLONG_AXES = tuple(ref.LATLONG_AXES)   # y_up, y_up_mirrored, z_up
 CUBE_LAYOUTS = ("hcross", "vcross", "strip", "vstrip", "faces")
 IMAGE_LAYOUTS = CUBE_LAYOUTS[:4]         # the cube layouts that are one image
@@ -96,13 +96,17 @@ class EnvMap:
         return self.data.shape[-1] if self.projection == "cube" else self.data.shape[1]
 
     def faces(self) -> np.ndarray:
-        """A cube's faces as (6, N, N, C) (+X..-Z, top row first)."""
+        """A cube's faces as (6, N, N, C) (+X..-Z, top row first): a view of the planar
+        ``data`` (no copy, so not C-contiguous for C > 1). NumPy's operations follow its
+        memory order, so they cost what they cost on a copy (tests/test_api_layout.py);
+        ``np.ascontiguousarray`` gives interleaved texels where a library needs them."""
         if self.projection != "cube":
             raise InputError(f"env: faces() needs a cube map, got a {self.projection} map")
         return np.moveaxis(self.data, 0, -1)
 
     def image(self) -> np.ndarray:
-        """A 2D map as (H, W, C)."""
+        """A 2D map as (H, W, C): a view of the planar ``data`` (no copy, so not
+        C-contiguous for C > 1; see ``faces``)."""
         if self.projection == "cube":
             raise InputError("env: image() needs a 2D map; use faces() or to_layout() for a cube")
         return np.moveaxis(self.data, 0, -1)
