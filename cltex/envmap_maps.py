@@ -203,7 +203,7 @@ def _cell(layout: str, face: int) -> tuple[int, int]:
 
 def _face_size(layout: str, h: int, w: int, name: str) -> int:
     cols, rows = _GRID[layout]
-    if w * rows != h * cols or w % cols:
+    if w * rows != h * cols or w % cols or w == 0:
         raise InputError(f"{name}: a {layout} image needs width:height = {cols}:{rows} with "
                          f"whole square faces, got {w}x{h}")
     return w // cols
