@@ -33,15 +33,13 @@ import numpy as np
 
 from . import checks
 from .errors import CltexError, InputError, WriteError
+from .imageio_png import PNG_COMPRESS_LEVEL, PngStream, png_bytes
 
-__all__ = ["HDR_EXTRA", "PNG_COMPRESS_LEVEL", "READ_FORMATS", "WRITE_FORMATS", "WriteError",
-           "atomic_write", "check_output", "commit_check", "file_mode", "read_image", "read_levels",
-           "temporaries", "to_unorm", "write_image"]
+__all__ = ["HDR_EXTRA", "PNG_COMPRESS_LEVEL", "PngStream", "READ_FORMATS", "WRITE_FORMATS",
+           "WriteError", "atomic_write", "check_output", "commit_check", "file_mode", "read_image",
+           "read_levels", "temporaries", "to_unorm", "write_image"]
 
 WRITE_FORMATS = (".png", ".tif", ".tiff", ".npy", ".exr", ".hdr")
-# zlib level for PNG output: 1 encodes a 1024x1024 RGB image in 60 ms against 180 ms at
-# Pillow's default 6, for files about 15% larger (measured on the default render)
-PNG_COMPRESS_LEVEL = 1
 HDR_EXTRA = "pip install 'cltex[hdr]'"
 READ_FORMATS = WRITE_FORMATS + (".jpg", ".jpeg")
 
@@ -189,6 +187,7 @@ def write_image(path, values, *, bits: int = 8, levels: bool = False) -> Path:
     """Write (H, W) or (H, W, C) ``values`` to ``path`` (format from the extension).
 
     PNG takes values in [0, 1] (clipped) and ``bits`` 8 or 16; TIFF and NPY keep floats.
+    ``values`` may be a ``PngStream`` (its rows all added), written as it encoded them.
     ``levels``: ``values`` are a PNG's stored integer levels already (uint8 for 8 bits,
     uint16 for 16; ``to_unorm``'s output), written as they are.
     """
@@ -196,6 +195,11 @@ def write_image(path, values, *, bits: int = 8, levels: bool = False) -> Path:
 
     path = Path(path)
     ext = _suffix(path, WRITE_FORMATS)
+    if isinstance(values, PngStream):
+        if ext != ".png":
+            raise InputError(f"{path}: a PngStream is written as PNG only")
+        data = values.data()
+        return atomic_write(path, lambda tmp: tmp.write_bytes(data))
     arr = np.asarray(values)
     if arr.ndim not in (2, 3) or (arr.ndim == 3 and arr.shape[2] not in (1, 3, 4)):
         raise checks.fail(str(path), "an (H, W) or (H, W, 1|3|4) image", f"shape {arr.shape}")
@@ -224,8 +228,8 @@ def write_image(path, values, *, bits: int = 8, levels: bool = False) -> Path:
     q = arr if levels else to_unorm(arr, bits)
     if bits == 8 or q.ndim == 3:
         # our encoder: 16-bit colour (Pillow writes 16-bit PNGs in gray only), and 8-bit
-        # images, 2-3x faster than Pillow's at the same zlib level (_png_bytes)
-        data = _png_bytes(q)
+        # images, 2-3x faster than Pillow's at the same zlib level (imageio_png.png_bytes)
+        data = png_bytes(q)
     else:                     # uint16 (H, W) -> I;16
         data = _pil_bytes(Image.fromarray(q), format="PNG", compress_level=PNG_COMPRESS_LEVEL)
     return atomic_write(path, lambda tmp: tmp.write_bytes(data))
@@ -240,34 +244,6 @@ def _pil_bytes(img, **options) -> bytes:
     buf = io.BytesIO()
     img.save(buf, **options)
     return buf.getvalue()
-
-
-def _png_bytes(q: np.ndarray) -> bytes:
-    """A PNG of uint8 (H, W), (H, W, 3) or (H, W, 4) levels, or uint16 (H, W, 3|4): gray, RGB
-    or RGBA, every row with filter type 0 (none), one zlib stream at PNG_COMPRESS_LEVEL.
-    Pillow picks a filter per row by trying them, which costs more than it saves at this
-    level: a 2048 x 1024 RGB sky 24 ms and 110 kB against Pillow's 57 ms and 132 kB, a
-    marble 85 ms and 1.48 MB against 217 ms and 1.37 MB, white noise 255 against 508 ms
-    (the same size)."""
-    import struct
-    import zlib
-
-    h, w = q.shape[:2]
-    c = q.shape[2] if q.ndim == 3 else 1
-    color_type = {1: 0, 3: 2, 4: 6}[c]
-    bits = 8 * q.dtype.itemsize
-    raw = np.empty((h, 1 + w * c * q.dtype.itemsize), np.uint8)
-    raw[:, 0] = 0
-    raw[:, 1:] = q.astype(">u2" if bits == 16 else np.uint8, copy=False).reshape(h, -1).view(np.uint8)
-
-    def chunk(tag: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
-
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, bits, color_type, 0, 0, 0)) \
-        + chunk(b"IDAT", zlib.compress(raw.data, PNG_COMPRESS_LEVEL)) + chunk(b"IEND", b"")
-
-
-_png16_rgb = _png_bytes          # its name when it wrote 16-bit colour only
 
 
 _NATIVE_LOCK = threading.Lock()
