@@ -42,6 +42,7 @@ from . import mesh as M
 from . import raster as RA
 from . import reference as NR
 from . import reflect as RF
+from . import study_peers as SP
 from .gbuffer import Camera, GBuffer, camera_rays, sphere_gbuffer, unit_sphere_hits
 from .noise import Noise, noise_at
 from .runtime import Runtime
@@ -73,15 +74,19 @@ def noise_window(n: int, pixel: float = NOISE_PIXEL, sub: int = 1) -> np.ndarray
 
 
 def noise_pixel_means(n: int, sub: int, pixel: float = NOISE_PIXEL,
-                      octaves: int = NOISE_REF_OCTAVES) -> np.ndarray:
-    """(n n,) float64 pixel means of the un-normalised fBm reference over sub x sub
-    subsamples, computed in blocks of rows to bound memory."""
+                      octaves: int = NOISE_REF_OCTAVES, lattice: str = "perlin",
+                      fn=None) -> np.ndarray:
+    """(n n,) float64 pixel means of the un-normalised fBm reference (``lattice``'s, or
+    ``fn((M, 2) float64 points) -> (M,)`` when given) over sub x sub subsamples,
+    computed in blocks of rows to bound memory."""
+    if fn is None:
+        fn = lambda p: NR.fractal(p, octaves=octaves, normalize=False, lattice=lattice)
     pts = noise_window(n, pixel, sub).reshape(n, n * sub * sub, 2)
     out = np.empty((n, n))
     rows = max(1, (1 << 18) // (n * sub * sub))
     for r in range(0, n, rows):
         block = pts[r:r + rows].reshape(-1, 2)
-        v = NR.fractal(block, octaves=octaves, normalize=False)
+        v = fn(block)
         out[r:r + rows] = v.reshape(-1, n, sub * sub).mean(-1)
     return out.reshape(-1)
 
@@ -96,6 +101,11 @@ _NOISE_KINDS = (("point-sampled", "", None, np.float64),
                 ("band-limited (footprint / sqrt 2)", " band/sqrt2", 2 ** -0.5, np.float64))
 
 
+# the hash lattice (FastNoise2-style primes, cltex.reference's "hash"): float32 kernel,
+# these kinds of _NOISE_KINDS
+_HASH_KINDS = ("", " p32", " band/sqrt2")
+
+
 def _noise(sizes: Sizes, rt: Runtime, bar_factory):
     n, s = sizes.noise_pixels, sizes.noise_sub
     points = {np.float64: noise_window(n)}
@@ -103,32 +113,41 @@ def _noise(sizes: Sizes, rt: Runtime, bar_factory):
     foot = np.full(n * n, NOISE_PIXEL)
     tasks = []
     for octaves in sorted(sizes.noise_octaves):
-        for dt in dtypes(rt):
-            for kind, tag, scale, pdt in _NOISE_KINDS:
-                if dt is np.float64 and pdt is np.float32:
-                    continue        # float32 points: a float32-kernel path
-                noise = Noise(octaves=float(octaves), normalize=False)
-                kw = {"footprint": foot * scale} if scale else {}
-                run = (lambda noise=noise, dt=dt, kw=kw, pts=points[pdt]:
-                       noise_at(pts, noise, dtype=dt, runtime=rt, **kw))
-                tasks.append(Task(
-                    f"{octaves:g} oct {_short(dt)}{tag}", (np.dtype(dt).name, kind),
-                    {"octaves": octaves, "dtype": np.dtype(dt).name,
-                     "points": np.dtype(pdt).name,
-                     "footprint": f"{scale:.4g} pixel" if scale else "none",
-                     "pixels": f"{n}x{n}", "cells_per_pixel": NOISE_PIXEL}, run, None))
-    bar = bar_factory("noise", len(tasks), sizes.repeats)
+        for lattice in ("perlin", "hash"):
+            for dt in dtypes(rt) if lattice == "perlin" else (np.float32,):
+                for kind, tag, scale, pdt in _NOISE_KINDS:
+                    if dt is np.float64 and pdt is np.float32:
+                        continue        # float32 points: a float32-kernel path
+                    if lattice == "hash" and tag not in _HASH_KINDS:
+                        continue
+                    noise = Noise(octaves=float(octaves), normalize=False, lattice=lattice)
+                    kw = {"footprint": foot * scale} if scale else {}
+                    run = (lambda noise=noise, dt=dt, kw=kw, pts=points[pdt]:
+                           noise_at(pts, noise, dtype=dt, runtime=rt, **kw))
+                    ltag = " hash" if lattice == "hash" else ""
+                    group = np.dtype(dt).name + (" hash lattice" if ltag else "")
+                    tasks.append(Task(
+                        f"{octaves:g} oct {_short(dt)}{ltag}{tag}", (group, kind),
+                        {"octaves": octaves, "dtype": np.dtype(dt).name, "lattice": lattice,
+                         "points": np.dtype(pdt).name,
+                         "footprint": f"{scale:.4g} pixel" if scale else "none",
+                         "pixels": f"{n}x{n}", "cells_per_pixel": NOISE_PIXEL}, run, None))
+    means = lambda fn: noise_pixel_means(n, s, fn=fn)
+    peers, notes = SP.noise_tasks(points[np.float32], sizes.noise_octaves, means, n,
+                                  NOISE_REF_OCTAVES)
+    bar = bar_factory("noise", len(tasks) + len(peers), sizes.repeats)
     bar.note(f"reference: {NOISE_REF_OCTAVES}-octave float64 fBm, {s}x{s} subsamples "
              f"per pixel of {n}x{n}")
-    ref = noise_pixel_means(n, s)
+    refs = {lat: noise_pixel_means(n, s, lattice=lat) for lat in ("perlin", "hash")}
     for t in tasks:
-        t.error = lambda out: _rms(out - ref)
+        t.error = lambda out, ref=refs[t.params["lattice"]]: _rms(out - ref)
         t.params["ref"] = f"{NOISE_REF_OCTAVES} oct f64 pixel mean {s}x{s}"
-    rows = run_tasks(tasks, "RMS (fBm units)", sizes, bar)
+    rows = run_tasks(tasks + peers, "RMS (fBm units)", sizes, bar)
     bar.close()
     chart = Chart(f"fBm at 1/32 cell per pixel ({n}x{n}): error at the pixel scale",
-                   "time per noise_at call, s",
-                   f"RMS vs {NOISE_REF_OCTAVES}-octave float64 pixel means")
+                   "time per call (noise_at; peers: gen_from_coords, genFromCoords), s",
+                   f"RMS vs {NOISE_REF_OCTAVES}-octave float64 pixel means (each lattice's "
+                   "own)", notes=tuple(notes))
     return rows, chart
 
 
@@ -182,13 +201,14 @@ def _bump(sizes: Sizes, rt: Runtime, bar_factory):
         tasks.append(Task(f"analytic {_short(dt)}", ("analytic", np.dtype(dt).name),
                            {"scheme": "analytic", "height": "UVHeight (host, float64)",
                             "dtype": np.dtype(dt).name, "A": A}, run, err))
-    bar = bar_factory("bump", len(tasks), sizes.repeats)
-    rows = run_tasks(tasks, "deg (RMS)", sizes, bar)
+    peers, notes = SP.bump_tasks(gb, textures, err)
+    bar = bar_factory("bump", len(tasks) + len(peers), sizes.repeats)
+    rows = run_tasks(tasks + peers, "deg (RMS)", sizes, bar)
     bar.close()
     n = sizes.bump_pixels
     chart = Chart(f"bump: d = {A:g} cos(6 pi u) sin^2(pi v) on a {n}x{n} sphere G-buffer",
-                   "time per perturb_normals call, s",
-                   "RMS angle to the exact displaced normal, degrees")
+                   "time per call (perturb_normals; NumPy peer), s",
+                   "RMS angle to the exact displaced normal, degrees", notes=tuple(notes))
     return rows, chart
 
 
@@ -214,9 +234,10 @@ def mirror_sphere_reference(pixels: int, sub: int, camera: Camera = Camera(),
 def _envmap(sizes: Sizes, rt: Runtime, bar_factory):
     P, s = sizes.env_pixels, sizes.env_sub
     gb = sphere_gbuffer(P, P)
-    tasks = []
+    tasks, cubes = [], {}
     for N in sizes.env_sizes:
         cube = E.procedural("room", N, squares=ENV_SQUARES)
+        cubes[N] = cube.faces()
         variants = [("nearest", {"filter": "nearest"}), ("bilinear", {"filter": "bilinear"}),
                     ("seamless", {"filter": "seamless"}),
                     ("seamless half", {"filter": "seamless", "storage": "half"}),
@@ -231,17 +252,19 @@ def _envmap(sizes: Sizes, rt: Runtime, bar_factory):
                                {"method": "trilinear, glossy_pyramid levels", "cube": N},
                                None, None, block=N))
             tasks[-1].run = _prefiltered_run(gb, cube, rt, tasks[-1].params)
-    bar = bar_factory("envmap", len(tasks), sizes.repeats * len(sizes.env_sizes))
-    bar.note(f"reference: {s}x{s} float64 subpixel rays per pixel of {P}x{P}")
     ref, full = mirror_sphere_reference(P, s)
+    err = lambda out: _rms(np.asarray(out, np.float64)[full] - ref[full])
+    peers, notes = SP.envmap_tasks(gb, cubes, err)
+    bar = bar_factory("envmap", len(tasks) + len(peers), sizes.repeats * len(sizes.env_sizes))
+    bar.note(f"reference: {s}x{s} float64 subpixel rays per pixel of {P}x{P}")
     for t in tasks:
-        t.error = lambda out: _rms(np.asarray(out, np.float64)[full] - ref[full])
-    rows = run_tasks(tasks, "RMS linear RGB", sizes, bar)
+        t.error = err
+    rows = run_tasks(tasks + peers, "RMS linear RGB", sizes, bar)
     bar.close()
     chart = Chart(f"mirror sphere in a {ENV_SQUARES}x{ENV_SQUARES}-check room, {P}x{P} "
                    "(label: method, cube face size)",
-                   "time per reflect_shade call, s",
-                   f"RMS vs {s}x{s}-supersampled float64 pixel means")
+                   "time per call (reflect_shade; GL: upload, draw, finish, read back), s",
+                   f"RMS vs {s}x{s}-supersampled float64 pixel means", notes=tuple(notes))
     return rows, chart
 
 

@@ -12,9 +12,19 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CltexError
-from .study_results import FRONT_RTOL, FULL, QUICK, Chart, Measurement, Point, pareto_front
+from .study_results import (FRONT_RTOL, FULL, PEER_SERIES as PEER, QUICK, Chart, Measurement,
+                            Point, pareto_front)
 
-__all__ = ["figure", "map_chart", "pareto_chart", "write_csv"]
+
+def cltex_front(rows) -> list[int]:
+    """Indices into ``rows`` of the Pareto front (``FRONT_RTOL``) of cltex's own variants:
+    the peers are drawn beside the front, not on it."""
+    own = [i for i, r in enumerate(rows) if r.series[1] != PEER]
+    front = pareto_front([rows[i].time_s for i in own], [rows[i].error for i in own],
+                         FRONT_RTOL)
+    return [own[k] for k in front.tolist()]
+
+__all__ = ["cltex_front", "figure", "map_chart", "pareto_chart", "write_csv"]
 
 
 def _params_text(params: dict) -> str:
@@ -23,13 +33,13 @@ def _params_text(params: dict) -> str:
 
 def write_csv(path: Path, rows, chart: Chart) -> None:
     """A study's CSV: ``Measurement`` rows (variant, parameters, time_s, error, error_unit,
-    pareto: 1 on the front with ``FRONT_RTOL``) or ``Point`` rows (variant, parameters,
+    pareto: 1 on the front of cltex's variants with ``FRONT_RTOL``; peers carry peer=...
+    in their parameters) or ``Point`` rows (variant, parameters,
     ``chart.x_name``, error, error_unit)."""
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         if rows and isinstance(rows[0], Measurement):
-            front = set(pareto_front([r.time_s for r in rows], [r.error for r in rows],
-                                     FRONT_RTOL).tolist())
+            front = set(cltex_front(rows))
             w.writerow(["variant", "parameters", "time_s", "error", "error_unit", "pareto"])
             for i, r in enumerate(rows):
                 w.writerow([r.variant, _params_text(r.params), f"{r.time_s:.6g}", f"{r.error:.6g}",
@@ -53,30 +63,38 @@ def figure(width: float, height: float):
 
 
 _MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+_PEER_MARKERS = ("h", "p", "8", "d", ">", "<")
 
 
 def pareto_chart(path: Path, rows: list[Measurement], chart: Chart, quick: bool) -> None:
     """A Pareto study's PNG: error against time (log-log), a curve per series (colour by
     group, marker by kind), the front (``FRONT_RTOL``) drawn as steps and its points
     labelled with their variants."""
-    fig, ax = figure(9, 6)
-    groups = list(dict.fromkeys(r.series[0] for r in rows))
-    kinds = list(dict.fromkeys(r.series[1] for r in rows))
+    fig, ax = figure(10, 7 if chart.notes else 6)
+    groups = list(dict.fromkeys(r.series[0] for r in rows if r.series[1] != PEER))
+    peers = list(dict.fromkeys(r.series[0] for r in rows if r.series[1] == PEER))
+    kinds = list(dict.fromkeys(r.series[1] for r in rows if r.series[1] != PEER))
     from matplotlib import rcParams
     colours = rcParams["axes.prop_cycle"].by_key()["color"]
     for series in dict.fromkeys(r.series for r in rows):
         sel = [r for r in rows if r.series == series]
-        c = colours[groups.index(series[0]) % len(colours)]
-        m = _MARKERS[kinds.index(series[1]) % len(_MARKERS)]
-        ls = "-" if kinds.index(series[1]) == 0 else "--"
-        label = ", ".join(x for x in series if x)
-        ax.plot([r.time_s for r in sel], [r.error for r in sel], marker=m, ls=ls, lw=0.8,
-                ms=5, color=c, alpha=0.8, label=label)
+        if series[1] == PEER:               # peers: grey shades, thick, hollow markers
+            k = peers.index(series[0])
+            style = dict(marker=_PEER_MARKERS[k % len(_PEER_MARKERS)], ls=":", lw=1.6, ms=7,
+                         color=str(0.15 + 0.5 * k / max(1, len(peers) - 1)),
+                         mfc="white", label=f"peer: {series[0]}")
+        else:
+            c = colours[groups.index(series[0]) % len(colours)]
+            m = _MARKERS[kinds.index(series[1]) % len(_MARKERS)]
+            ls = "-" if kinds.index(series[1]) == 0 else "--"
+            style = dict(marker=m, ls=ls, lw=0.8, ms=5, color=c, alpha=0.8,
+                         label=", ".join(x for x in series if x))
+        ax.plot([r.time_s for r in sel], [r.error for r in sel], **style)
     t = np.array([r.time_s for r in rows])
     e = np.array([r.error for r in rows])
-    front = pareto_front(t, e, FRONT_RTOL)
+    front = cltex_front(rows)
     ax.step(t[front], e[front], where="post", color="k", lw=1.5, zorder=3,
-            label=f"Pareto front (steps > {FRONT_RTOL:.0%})")
+            label=f"Pareto front of cltex (steps > {FRONT_RTOL:.0%})")
     ax.scatter(t[front], e[front], s=90, facecolors="none", edgecolors="k", zorder=4)
     ax.set_xscale("log")
     ax.set_yscale("log")
@@ -84,8 +102,12 @@ def pareto_chart(path: Path, rows: list[Measurement], chart: Chart, quick: bool)
     ax.set_ylabel(chart.ylabel)
     ax.set_title(chart.title + ("  (quick)" if quick else ""), fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, ncol=2 if len(groups) * len(kinds) > 8 else 1)
-    fig.tight_layout()                  # final axes geometry, then labels placed in it
+    ax.legend(fontsize=7, ncol=2 if len(groups) * len(kinds) + len(peers) > 8 else 1)
+    if chart.notes:
+        fig.text(0.01, 0.005, "\n".join(chart.notes), fontsize=7, va="bottom", ha="left")
+        fig.tight_layout(rect=(0, 0.025 * (len(chart.notes) + 1), 1, 1))
+    else:
+        fig.tight_layout()              # final axes geometry, then labels placed in it
     _label_points(fig, ax, [(t[i], e[i]) for i in front], [rows[i].variant for i in front])
     fig.savefig(path, dpi=fig.dpi)
 

@@ -27,6 +27,7 @@ from . import envmap as E
 from . import envmap_reference as ER
 from . import reference as NR
 from . import reflect as RF
+from . import study_peers as SP
 from .gbuffer import GBuffer, sphere_frame, sphere_gbuffer
 from .noise import Noise, noise_image
 from .runtime import Runtime
@@ -51,6 +52,7 @@ def _coordinate_errors(center: float, n: int, rt: Runtime):
     naive = NR.fractal(np.stack([X32.ravel(), Y32.ravel()], 1).astype(np.float64),
                        octaves=8, normalize=False)
     out = {"naive float32 positions": np.abs(naive - exact).max()}
+    out.update(SP.noise_coordinate(xs32, xs32, np.stack([X.ravel(), Y.ravel()], 1)))
     for dt in dtypes(rt):
         v = noise_image(_COORD_NOISE, n, extent=n * _COORD_STEP, center=(center, center),
                         band_limit=False, dtype=dt, runtime=rt).ravel()

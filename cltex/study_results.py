@@ -16,7 +16,8 @@ import numpy as np
 from . import checks
 from .runtime import Runtime
 
-__all__ = ["Chart", "FRONT_RTOL", "FULL", "Measurement", "Point", "QUICK", "Sizes", "Task",
+__all__ = ["Chart", "FRONT_RTOL", "FULL", "Measurement", "PEER_SERIES", "Point", "QUICK",
+           "Sizes", "Task",
            "dtypes", "pareto_front", "progress_step", "run_tasks"]
 
 
@@ -70,6 +71,8 @@ FULL = Sizes(
     par_ratios=(0.01, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8))
 
 
+PEER_SERIES = "peer"            # series kind (``Measurement.series[1]``) of a peer's row
+
 # Results -----------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Measurement:
@@ -107,6 +110,7 @@ class Chart:
     ylog: bool = True
     hlines: tuple = ()          # (y, label)
     x_name: str = "x"           # the stability CSV's abscissa column
+    notes: tuple = ()           # lines printed under the chart (the peers, left-off ones)
 
 
 def pareto_front(times, errors, rtol: float = 0.0) -> np.ndarray:

@@ -1,0 +1,304 @@
+"""The peers on the study's charts: what a user could pick instead of cltex, timed on the
+same work as cltex's variants (same points, G-buffers, cube faces; host arrays in and
+out; the repeated case: one warm-up call, then the median of the timed rounds) and
+measured against a float64 reference.
+
+  noise   FastNoiseLite (pyfastnoiselite: 2D Perlin fBm, one thread) and FastNoiseSIMD
+          (pyfastnoisesimd: 3D Perlin fBm at z = 0, its worker threads), frequency 1,
+          lacunarity 2, gain 0.5, integer octave counts, on the float32 points of the
+          noise window. Each is a different noise function from cltex's, so each is
+          measured against the float64 reference of ITS OWN algorithm
+          (``cltex.study_peer_refs``), with the same protocol as cltex's variants: RMS
+          against the 16-octave pixel means over s x s subsamples. Their output is
+          multiplied by sum(gain^i) (both normalise fBm; cltex's study does not).
+  bump    NumPy: central differences of the height array (repeat wrap), sampled
+          bilinearly at the G-buffer's uv, Blinn's perturbation with n = p_u x p_v
+          (oriented like the G-buffer normal) n' = n + s (d_u (n x p_v) - d_v (n x p_u))
+          / |n|, normalised, all in float32 (no degenerate-frame fallback): the formula
+          and scheme of ``bump.perturb_normals(scheme="central")``, against the same
+          exact displaced-sphere normals.
+  envmap  OpenGL on Mesa llvmpipe (moderngl, headless EGL): the cube map as a GL cube
+          texture (uploaded once, as cltex keeps its cube on the device), per call the
+          normal and view-direction planes uploaded as textures, a full-screen fragment
+          shader that samples texture(cube, reflect(-v, n)), glFinish and read back:
+          nearest, bilinear (GL_TEXTURE_CUBE_MAP_SEAMLESS off), seamless, trilinear
+          (mipmaps, seamless), against the same supersampled room.
+
+A peer whose module is not installed (or whose context cannot be made) is left off the
+chart with a note in ``notes``; cltex never needs these modules (they live in the
+benchmark venv, /work/shared/peers/setup.sh).
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+
+from . import study_peer_refs as PR
+from .study_results import PEER_SERIES, Task
+
+__all__ = ["PEER_SERIES", "bump_numpy", "bump_tasks", "envmap_tasks", "noise_coordinate",
+           "noise_tasks", "peer_module"]
+
+
+def peer_module(name: str):
+    """(module, version) or (None, reason): an optional import that never fails."""
+    try:
+        mod = importlib.import_module(name)
+    except Exception as exc:                     # noqa: BLE001 (any import failure)
+        return None, f"{name} not installed ({type(exc).__name__})"
+    top = importlib.import_module(name.split(".")[0])
+    return mod, str(getattr(top, "__version__", "?"))
+
+
+# Noise ---------------------------------------------------------------------------------
+def _fnl(octaves: int):
+    mod, ver = peer_module("pyfastnoiselite.pyfastnoiselite")
+    if mod is None:
+        return None, ver
+    f = mod.FastNoiseLite(PR.FNL_SEED)
+    f.noise_type = mod.NoiseType.NoiseType_Perlin
+    f.frequency = 1.0
+    f.fractal_type = (mod.FractalType.FractalType_FBm if octaves > 1
+                      else mod.FractalType.FractalType_None)
+    f.fractal_octaves = int(octaves)
+    f.fractal_gain = 0.5
+    f.fractal_lacunarity = 2.0
+    amp = PR.fbm_amplitude(octaves)
+    return (lambda c: f.gen_from_coords(c) * np.float32(amp)), f"pyfastnoiselite {ver}"
+
+
+def _fns(octaves: int):
+    mod, ver = peer_module("pyfastnoisesimd")
+    if mod is None:
+        return None, ver
+    n = mod.Noise(seed=PR.FNS_SEED)
+    n.noiseType = mod.NoiseType.PerlinFractal
+    n.frequency = 1.0
+    n.fractal.fractalType = mod.FractalType.FBM
+    n.fractal.octaves = int(octaves)
+    n.fractal.gain = 0.5
+    n.fractal.lacunarity = 2.0
+    amp = PR.fbm_amplitude(octaves)
+    return (lambda c: n.genFromCoords(c) * np.float32(amp)), \
+        f"pyfastnoisesimd {ver}, {n.numWorkers} workers"
+
+
+def _fnl_coords(points32):
+    return np.ascontiguousarray(np.asarray(points32, np.float32).T)
+
+
+def _fns_coords(points32):
+    mod, _ = peer_module("pyfastnoisesimd")
+    p = np.asarray(points32, np.float32)
+    c = mod.empty_coords(len(p))                 # aligned (3, N') float32, N' padded
+    c[:] = 0
+    c[0, :len(p)], c[1, :len(p)] = p[:, 0], p[:, 1]
+    return c
+
+
+# name, algorithm, generator factory, coords layout, float64 reference (points, octaves)
+_NOISE_PEERS = (
+    ("FastNoiseLite", "2D Perlin", _fnl, _fnl_coords, PR.fnl_perlin_fbm),
+    ("FastNoiseSIMD", "3D Perlin at z = 0", _fns, _fns_coords, PR.fns_perlin_fbm),
+)
+
+
+def noise_tasks(points32, octaves, pixel_means, n: int, ref_octaves: int):
+    """(tasks, notes): a ``Task`` per peer and integer octave count on the (N, 2) float32
+    points; ``pixel_means(f)`` gives the (N,) float64 pixel means of f(points64) over the
+    study's subsamples (each peer's error is against its own 16-octave means)."""
+    tasks, notes = [], []
+    ints = sorted({int(o) for o in octaves if float(o).is_integer()})
+    for name, algo, factory, layout, ref in _NOISE_PEERS:
+        gen, ver = factory(1)
+        if gen is None:
+            notes.append(f"{name}: left off, {ver}")
+            continue
+        coords = layout(points32)
+        means = pixel_means(lambda p, ref=ref: ref(p, ref_octaves))
+        err = (lambda out, means=means:
+               float(np.sqrt(np.mean((np.asarray(out[:n * n], np.float64) - means) ** 2))))
+        for k in ints:
+            gen, ver = factory(k)
+            tasks.append(Task(f"{name} {k} oct", (f"{name} ({algo})", PEER_SERIES),
+                              {"peer": ver, "octaves": k, "points": "float32",
+                               "ref": f"own {ref_octaves} oct f64 pixel mean"},
+                              lambda gen=gen, coords=coords: gen(coords), err))
+        notes.append(f"{name} ({ver}): {algo} fBm, error vs its own float64 reference")
+    return tasks, notes
+
+
+def noise_coordinate(xs32, ys32, exact_points, octaves: int = 8) -> dict:
+    """{label: max |error|} of each installed peer's fBm at the float32 grid positions
+    (xs32, ys32 1D float32; the grid meshgrid(xs32, ys32[::-1])) against its own float64
+    reference at the exact (N, 2) float64 points."""
+    X, Y = np.meshgrid(xs32, ys32[::-1])
+    p32 = np.stack([X.ravel(), Y.ravel()], 1).astype(np.float32)
+    out = {}
+    for name, _, factory, layout, ref in _NOISE_PEERS:
+        gen, _ = factory(octaves)
+        if gen is None:
+            continue
+        v = np.asarray(gen(layout(p32))[:len(p32)], np.float64)
+        out[f"{name} (float32 positions, own reference)"] = float(
+            np.abs(v - ref(exact_points, octaves)).max())
+    return out
+
+
+# Bump ----------------------------------------------------------------------------------
+def bump_numpy(gb, height, strength: float = 1.0) -> np.ndarray:
+    """(H, W, 3) float32 perturbed unit normals, plain NumPy in float32 (see the module
+    docstring): central differences, bilinear at uv (texel centres at (c + 1/2)/W,
+    v = 1 - (r + 1/2)/H, repeat wrap), Blinn's formula, normalised; 0 where mask is 0."""
+    f4 = np.float32
+    h = np.asarray(height, f4)
+    Hh, Wh = h.shape
+    du = (np.roll(h, -1, 1) - np.roll(h, 1, 1)) * f4(Wh / 2)       # per unit of u
+    dv = (np.roll(h, 1, 0) - np.roll(h, -1, 0)) * f4(Hh / 2)       # v is up, rows down
+    uv = gb.uv
+    x = uv[..., 0] * f4(Wh) - f4(0.5)
+    y = (f4(1) - uv[..., 1]) * f4(Hh) - f4(0.5)
+    x0, y0 = np.floor(x), np.floor(y)
+    fx, fy = (x - x0)[..., None], (y - y0)[..., None]
+    c0, r0 = x0.astype(np.int64) % Wh, y0.astype(np.int64) % Hh
+    c1, r1 = (c0 + 1) % Wh, (r0 + 1) % Hh
+    g = np.stack([du, dv], -1)
+    top = g[r0, c0] + (g[r0, c1] - g[r0, c0]) * fx
+    bot = g[r1, c0] + (g[r1, c1] - g[r1, c0]) * fx
+    d = top + (bot - top) * fy
+    N, pu, pv = gb.normal, gb.p_u, gb.p_v
+    n = np.cross(pu, pv)                                    # Blinn's n, oriented like N
+    n *= np.where(np.sum(n * N, -1, keepdims=True) < 0, f4(-1), f4(1))
+    inv = f4(strength) / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), f4(1e-30))
+    out = n + inv * (d[..., :1] * np.cross(n, pv) - d[..., 1:] * np.cross(n, pu))
+    out /= np.maximum(np.linalg.norm(out, axis=-1, keepdims=True), f4(1e-30))
+    out *= (gb.mask > 0.5)[..., None]
+    return out.astype(f4, copy=False)
+
+
+def bump_tasks(gb, textures: dict, err):
+    """(tasks, notes): the NumPy peer on each height array of the study."""
+    tasks = [Task(f"NumPy central {w}x{w // 2}", ("NumPy (float32, central)", PEER_SERIES),
+                  {"peer": f"numpy {np.__version__}", "scheme": "central",
+                   "height": f"{w}x{w // 2}", "filter": "bilinear", "dtype": "float32"},
+                  lambda tex=tex: bump_numpy(gb, tex), err)
+             for w, tex in textures.items()]
+    return tasks, [f"NumPy {np.__version__}: float32 central differences + Blinn, bilinear"]
+
+
+# Environment: OpenGL on llvmpipe ---------------------------------------------------------
+_GL_FS = """
+#version 430
+uniform sampler2D nrm;
+uniform sampler2D view;
+uniform samplerCube env;
+out vec4 colour;
+void main() {
+    ivec2 p = ivec2(gl_FragCoord.xy);
+    vec4 n = texelFetch(nrm, p, 0);
+    vec3 v = texelFetch(view, p, 0).xyz;
+    vec3 r = reflect(-v, n.xyz);
+    // every fragment samples (derivatives stay defined across the quad); misses are 0
+    vec3 c = texture(env, r).rgb;
+    colour = vec4(n.w > 0.5 ? c : vec3(0.0), 1.0);
+}
+"""
+_GL_VS = """
+#version 430
+void main() {
+    vec2 p = vec2(float((gl_VertexID & 1) << 2) - 1.0, float((gl_VertexID & 2) << 1) - 1.0);
+    gl_Position = vec4(p, 0.0, 1.0);
+}
+"""
+_SEAMLESS = 0x884F                    # GL_TEXTURE_CUBE_MAP_SEAMLESS
+_GL = {}                              # one context per process, made on first use
+
+
+def _gl():
+    if "ctx" not in _GL:
+        mod, ver = peer_module("moderngl")
+        if mod is None:
+            _GL["ctx"], _GL["note"] = None, ver
+            return _GL
+        try:
+            ctx = mod.create_standalone_context(backend="egl", require=430)
+        except Exception as exc:                 # noqa: BLE001 (no EGL / no Mesa)
+            _GL["ctx"], _GL["note"] = None, f"no EGL context ({exc})"
+            return _GL
+        _GL.update(ctx=ctx, mgl=mod, prog=ctx.program(vertex_shader=_GL_VS,
+                                                     fragment_shader=_GL_FS),
+                   note=f"moderngl {ver}, {ctx.info.get('GL_RENDERER')}")
+    return _GL
+
+
+class GLReflect:
+    """A mirror-reflection lookup in GL: ``__call__()`` uploads the G-buffer's normal (mask
+    in w) and view planes, draws, finishes and returns (H, W, 3) float32 (row 0 on top)."""
+
+    def __init__(self, gb, cube_faces, filter: str):
+        g = _gl()
+        ctx, mgl = g["ctx"], g["mgl"]
+        self.ctx, self.prog, self.filter = ctx, g["prog"], filter
+        self.gb = gb
+        H, W = gb.shape
+        N = cube_faces.shape[1]
+        faces = np.ascontiguousarray(cube_faces, np.float32)          # (6, N, N, 3)
+        self.cube = ctx.texture_cube((N, N), 3, faces.tobytes(), dtype="f4")
+        if filter == "trilinear":
+            self.cube.build_mipmaps()
+            self.cube.filter = (mgl.LINEAR_MIPMAP_LINEAR, mgl.LINEAR)
+        elif filter == "nearest":
+            self.cube.filter = (mgl.NEAREST, mgl.NEAREST)
+        else:
+            self.cube.filter = (mgl.LINEAR, mgl.LINEAR)
+        self.nrm = ctx.texture((W, H), 4, dtype="f4")
+        self.view = ctx.texture((W, H), 3, dtype="f4")
+        for t in (self.nrm, self.view):
+            t.filter = (mgl.NEAREST, mgl.NEAREST)
+        self.fbo = ctx.simple_framebuffer((W, H), components=4, dtype="f4")
+        self.vao = ctx.vertex_array(self.prog, [])
+        self.shape = (H, W)
+
+    def __call__(self):
+        ctx, gb = self.ctx, self.gb
+        # GL's rows go bottom-up: flip the planes in and the image out
+        n4 = np.concatenate([gb.normal, gb.mask[..., None]], -1)[::-1]
+        self.nrm.write(np.ascontiguousarray(n4).tobytes())
+        self.view.write(np.ascontiguousarray(gb.view_dir[::-1]).tobytes())
+        (ctx.disable_direct if self.filter == "bilinear" else ctx.enable_direct)(_SEAMLESS)
+        self.nrm.use(0)
+        self.view.use(1)
+        self.cube.use(2)
+        self.prog["nrm"].value, self.prog["view"].value, self.prog["env"].value = 0, 1, 2
+        self.fbo.use()
+        self.vao.render(vertices=3)
+        ctx.finish()
+        H, W = self.shape
+        raw = np.frombuffer(self.fbo.read(components=4, dtype="f4"), np.float32)
+        return raw.reshape(H, W, 4)[::-1, :, :3]
+
+    def release(self):
+        for obj in (self.cube, self.nrm, self.view, self.fbo, self.vao):
+            obj.release()
+
+
+_GL_FILTERS = ("nearest", "bilinear", "seamless", "trilinear")
+
+
+def envmap_tasks(gb, cubes: dict, err):
+    """(tasks, notes): the GL peer's filters on each cube (``cubes``: N -> (6, N, N, 3)
+    float32 faces), one block per cube as cltex's variants."""
+    g = _gl()
+    if g["ctx"] is None:
+        return [], [f"OpenGL (llvmpipe): left off, {g['note']}"]
+    tasks = []
+    for N, faces in cubes.items():
+        for f in _GL_FILTERS:
+            run = GLReflect(gb, faces, f)
+            tasks.append(Task(f"GL {f} {N}", (f"OpenGL llvmpipe {f}", PEER_SERIES),
+                              {"peer": g["note"], "method": f, "cube": N}, run, err,
+                              block=N))
+    return tasks, [f"OpenGL: {g['note']}, texture(samplerCube, reflect(-v, n)) "
+                   "in a fragment shader"]
