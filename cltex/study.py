@@ -49,7 +49,7 @@ __all__ = [
     "solid_normal",
 ]
 
-TECHNIQUES = ("noise", "bump", "envmap", "gbuffer")
+TECHNIQUES = ("noise", "bump", "envmap", "envmap_latlong", "gbuffer")
 MAPS = ("noise_coordinate", "bump_amplitude", "bump_latitude", "envmap_parallax")
 ALL = TECHNIQUES + MAPS
 _STUDIES = {**STUDIES, **MAP_STUDIES}         # name -> (sizes, runtime, bars) -> (rows, chart)

@@ -38,6 +38,7 @@ import numpy as np
 
 from . import bump as B
 from . import envmap as E
+from . import envmap_reference as ER
 from . import mesh as M
 from . import raster as RA
 from . import reference as NR
@@ -50,6 +51,7 @@ from .study_results import Chart, Sizes, Task, dtypes, run_tasks
 
 __all__ = ["BUMP_AMPLITUDE", "ENV_SQUARES", "NOISE_PIXEL", "NOISE_REF_OCTAVES", "STUDIES",
            "box_average", "bump_height", "checker_shade", "displaced_normal", "height_array",
+           "latlong_reference",
            "mirror_sphere_reference", "noise_pixel_means", "noise_window"]
 
 
@@ -139,6 +141,8 @@ def _noise(sizes: Sizes, rt: Runtime, bar_factory):
     bar.note(f"reference: {NOISE_REF_OCTAVES}-octave float64 fBm, {s}x{s} subsamples "
              f"per pixel of {n}x{n}")
     refs = {lat: noise_pixel_means(n, s, lattice=lat) for lat in ("perlin", "hash")}
+    notes = [f"cltex {lat} lattice: RMS of its pixel means {_rms(r):.3g}"
+             for lat, r in refs.items()] + notes
     for t in tasks:
         t.error = lambda out, ref=refs[t.params["lattice"]]: _rms(out - ref)
         t.params["ref"] = f"{NOISE_REF_OCTAVES} oct f64 pixel mean {s}x{s}"
@@ -282,6 +286,62 @@ def _prefiltered_run(gb, cube, rt, params):
     return run
 
 
+def latlong_reference(height: int, sub: int, squares: int = ENV_SQUARES,
+                      endpoints: bool = False) -> np.ndarray:
+    """(H, 2H, 3) float64: the checkered room's (``envmap.room_radiance``) mean over sub x
+    sub stratified (u, v) subsamples of each texel of an H x 2H lat-long ("y_up"), texel
+    (i, j) centred at ((j + 1/2) / W, (i + 1/2) / H); ``endpoints``: at (j / (W - 1),
+    i / (H - 1)) instead (py360convert's grid: linspace(-pi, pi, W) and (pi/2, -pi/2, H))."""
+    W, off = 2 * height, (np.arange(sub) + 0.5) / sub - 0.5
+    cu, cv = ((np.arange(W) / (W - 1), np.arange(height) / (height - 1)) if endpoints else
+              ((np.arange(W) + 0.5) / W, (np.arange(height) + 0.5) / height))
+    out = np.empty((height, W, 3))
+    u = (cu[:, None] + off[None] / W).reshape(-1)
+    for i in range(height):
+        v = cv[i] + off / height
+        U, V = np.meshgrid(u, v)                       # (sub, W sub)
+        col = E.room_radiance(ER.latlong_direction(U, V), squares)
+        out[i] = col.reshape(sub, W, sub, 3).mean(axis=(0, 2))
+    return out
+
+
+def _envmap_latlong(sizes: Sizes, rt: Runtime, bar_factory):
+    H, s = sizes.env_pixels, sizes.env_sub
+    tasks, cubes = [], {}
+    for N in sizes.env_sizes:
+        faces = np.ascontiguousarray(E.procedural("room", N, squares=ENV_SQUARES).faces())
+        faces.setflags(write=False)
+        cubes[N] = faces
+        for name, f, k in (("nearest", "nearest", 1), ("bilinear", "bilinear", 1),
+                           ("seamless", "seamless", 1), ("seamless auto-k", "seamless", None)):
+            run = (lambda faces=faces, f=f, k=k: E.to_latlong(
+                E.from_faces(faces), H, filter=f, supersample=k, runtime=rt).image())
+            tasks.append(Task(f"{name} {N}", (name, ""), {"filter": f, "cube": N,
+                                                          "supersample": k or "auto"},
+                              run, None, block=N))
+    bar_total = len(tasks)
+    ref = latlong_reference(H, s)
+    err = lambda out: _rms(np.asarray(out, np.float64) - ref)
+    peers, notes = SP.latlong_tasks(cubes, H, err)
+    bar = bar_factory("envmap_latlong", bar_total + len(peers),
+                      sizes.repeats * len(sizes.env_sizes))
+    for t in tasks:
+        t.error = err
+    rows = run_tasks(tasks + peers, "RMS linear RGB", sizes, bar)
+    bar.close()
+    own = [t for t in peers if t.label.startswith("py360 bilinear")]
+    if own:                                 # how much of its error is its grid's
+        ref_own = latlong_reference(H, s, endpoints=True)
+        notes.append(f"{own[-1].label}: RMS {err(own[-1].run()):.3g} vs texel centres, "
+                     f"{_rms(np.asarray(own[-1].run(), np.float64) - ref_own):.3g} vs the "
+                     "room on its own grid (texel j at -pi + 2 pi j / (W - 1))")
+    chart = Chart(f"cube -> {H}x{2 * H} lat-long of a {ENV_SQUARES}x{ENV_SQUARES}-check room "
+                  "from host faces (label: method, cube face size)",
+                  "time per call (to_latlong(from_faces(faces)); py360convert.c2e; GL), s",
+                  f"RMS vs {s}x{s}-subsampled float64 texel means", notes=tuple(notes))
+    return rows, chart
+
+
 # Mesh G-buffer -----------------------------------------------------------------------------
 _LIGHT = np.array([0.4, -0.7, 0.6]) / np.linalg.norm([0.4, -0.7, 0.6])
 
@@ -337,4 +397,4 @@ def _short(dtype) -> str:
 
 
 STUDIES = {"noise": _noise, "bump": _bump, "envmap": _envmap,
-           "gbuffer": _gbuffer}
+           "envmap_latlong": _envmap_latlong, "gbuffer": _gbuffer}

@@ -70,7 +70,7 @@ def pareto_chart(path: Path, rows: list[Measurement], chart: Chart, quick: bool)
     """A Pareto study's PNG: error against time (log-log), a curve per series (colour by
     group, marker by kind), the front (``FRONT_RTOL``) drawn as steps and its points
     labelled with their variants."""
-    fig, ax = figure(10, 7 if chart.notes else 6)
+    fig, ax = figure(12, 6 + 0.15 * len(chart.notes))
     groups = list(dict.fromkeys(r.series[0] for r in rows if r.series[1] != PEER))
     peers = list(dict.fromkeys(r.series[0] for r in rows if r.series[1] == PEER))
     kinds = list(dict.fromkeys(r.series[1] for r in rows if r.series[1] != PEER))
@@ -102,12 +102,12 @@ def pareto_chart(path: Path, rows: list[Measurement], chart: Chart, quick: bool)
     ax.set_ylabel(chart.ylabel)
     ax.set_title(chart.title + ("  (quick)" if quick else ""), fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, ncol=2 if len(groups) * len(kinds) + len(peers) > 8 else 1)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    bottom = 0.0
     if chart.notes:
         fig.text(0.01, 0.005, "\n".join(chart.notes), fontsize=7, va="bottom", ha="left")
-        fig.tight_layout(rect=(0, 0.025 * (len(chart.notes) + 1), 1, 1))
-    else:
-        fig.tight_layout()              # final axes geometry, then labels placed in it
+        bottom = (len(chart.notes) * 0.13 + 0.1) / fig.get_figheight()
+    fig.tight_layout(rect=(0, bottom, 1, 1))  # final axes geometry, then labels placed in it
     _label_points(fig, ax, [(t[i], e[i]) for i in front], [rows[i].variant for i in front])
     fig.savefig(path, dpi=fig.dpi)
 

@@ -11,8 +11,9 @@ measured against a float64 reference.
           (``cltex.study_peer_refs``), with the same protocol as cltex's variants: RMS
           against the 16-octave pixel means over s x s subsamples. Their output is
           multiplied by sum(gain^i) (both normalise fBm; cltex's study does not).
-  bump    NumPy: central differences of the height array (repeat wrap), sampled
-          bilinearly at the G-buffer's uv, Blinn's perturbation with n = p_u x p_v
+  bump    NumPy: central differences of bilinear height samples a texel either side of
+          the G-buffer's uv (repeat wrap; as cltex, so the cost does not grow with the
+          height array), Blinn's perturbation with n = p_u x p_v
           (oriented like the G-buffer normal) n' = n + s (d_u (n x p_v) - d_v (n x p_u))
           / |n|, normalised, all in float32 (no degenerate-frame fallback): the formula
           and scheme of ``bump.perturb_normals(scheme="central")``, against the same
@@ -23,6 +24,8 @@ measured against a float64 reference.
           shader that samples texture(cube, reflect(-v, n)), glFinish and read back:
           nearest, bilinear (GL_TEXTURE_CUBE_MAP_SEAMLESS off), seamless, trilinear
           (mipmaps, seamless), against the same supersampled room.
+  envmap_latlong  py360convert.c2e and GL (``latlong_tasks``): cube -> H x 2H lat-long
+          from host faces, against the room's float64 pixel means.
 
 A peer whose module is not installed (or whose context cannot be made) is left off the
 chart with a note in ``notes``; cltex never needs these modules (they live in the
@@ -38,8 +41,8 @@ import numpy as np
 from . import study_peer_refs as PR
 from .study_results import PEER_SERIES, Task
 
-__all__ = ["PEER_SERIES", "bump_numpy", "bump_tasks", "envmap_tasks", "noise_coordinate",
-           "noise_tasks", "peer_module"]
+__all__ = ["GLLatLong", "GLReflect", "NOISE_PEERS", "bump_numpy", "bump_tasks", "envmap_tasks",
+           "gl_context", "latlong_tasks", "noise_coordinate", "noise_tasks", "peer_module"]
 
 
 def peer_module(name: str):
@@ -48,8 +51,12 @@ def peer_module(name: str):
         mod = importlib.import_module(name)
     except Exception as exc:                     # noqa: BLE001 (any import failure)
         return None, f"{name} not installed ({type(exc).__name__})"
-    top = importlib.import_module(name.split(".")[0])
-    return mod, str(getattr(top, "__version__", "?"))
+    top = name.split(".")[0]
+    try:
+        from importlib.metadata import version
+        return mod, version(top)
+    except Exception:                            # noqa: BLE001 (no metadata)
+        return mod, str(getattr(importlib.import_module(top), "__version__", "?"))
 
 
 # Noise ---------------------------------------------------------------------------------
@@ -98,8 +105,9 @@ def _fns_coords(points32):
     return c
 
 
-# name, algorithm, generator factory, coords layout, float64 reference (points, octaves)
-_NOISE_PEERS = (
+# the noise peers: (name, algorithm, generator factory (octaves) -> (gen or None, version or
+# reason), coords layout (N, 2) float32 -> the peer's input, float64 reference (points, octaves))
+NOISE_PEERS = (
     ("FastNoiseLite", "2D Perlin", _fnl, _fnl_coords, PR.fnl_perlin_fbm),
     ("FastNoiseSIMD", "3D Perlin at z = 0", _fns, _fns_coords, PR.fns_perlin_fbm),
 )
@@ -111,7 +119,7 @@ def noise_tasks(points32, octaves, pixel_means, n: int, ref_octaves: int):
     study's subsamples (each peer's error is against its own 16-octave means)."""
     tasks, notes = [], []
     ints = sorted({int(o) for o in octaves if float(o).is_integer()})
-    for name, algo, factory, layout, ref in _NOISE_PEERS:
+    for name, algo, factory, layout, ref in NOISE_PEERS:
         gen, ver = factory(1)
         if gen is None:
             notes.append(f"{name}: left off, {ver}")
@@ -126,7 +134,9 @@ def noise_tasks(points32, octaves, pixel_means, n: int, ref_octaves: int):
                               {"peer": ver, "octaves": k, "points": "float32",
                                "ref": f"own {ref_octaves} oct f64 pixel mean"},
                               lambda gen=gen, coords=coords: gen(coords), err))
-        notes.append(f"{name} ({ver}): {algo} fBm, error vs its own float64 reference")
+        sig = float(np.sqrt(np.mean(means ** 2)))
+        notes.append(f"{name} ({ver}): {algo} fBm, error vs its own float64 reference "
+                     f"(RMS of its pixel means {sig:.3g})")
     return tasks, notes
 
 
@@ -137,7 +147,7 @@ def noise_coordinate(xs32, ys32, exact_points, octaves: int = 8) -> dict:
     X, Y = np.meshgrid(xs32, ys32[::-1])
     p32 = np.stack([X.ravel(), Y.ravel()], 1).astype(np.float32)
     out = {}
-    for name, _, factory, layout, ref in _NOISE_PEERS:
+    for name, _, factory, layout, ref in NOISE_PEERS:
         gen, _ = factory(octaves)
         if gen is None:
             continue
@@ -150,24 +160,27 @@ def noise_coordinate(xs32, ys32, exact_points, octaves: int = 8) -> dict:
 # Bump ----------------------------------------------------------------------------------
 def bump_numpy(gb, height, strength: float = 1.0) -> np.ndarray:
     """(H, W, 3) float32 perturbed unit normals, plain NumPy in float32 (see the module
-    docstring): central differences, bilinear at uv (texel centres at (c + 1/2)/W,
-    v = 1 - (r + 1/2)/H, repeat wrap), Blinn's formula, normalised; 0 where mask is 0."""
+    docstring): central differences of bilinear samples a texel either side of uv (texel
+    centres at u = (c + 1/2)/W, v = 1 - (r + 1/2)/H, repeat wrap), Blinn's formula,
+    normalised; 0 where mask is 0."""
     f4 = np.float32
     h = np.asarray(height, f4)
     Hh, Wh = h.shape
-    du = (np.roll(h, -1, 1) - np.roll(h, 1, 1)) * f4(Wh / 2)       # per unit of u
-    dv = (np.roll(h, 1, 0) - np.roll(h, -1, 0)) * f4(Hh / 2)       # v is up, rows down
-    uv = gb.uv
-    x = uv[..., 0] * f4(Wh) - f4(0.5)
-    y = (f4(1) - uv[..., 1]) * f4(Hh) - f4(0.5)
-    x0, y0 = np.floor(x), np.floor(y)
-    fx, fy = (x - x0)[..., None], (y - y0)[..., None]
-    c0, r0 = x0.astype(np.int64) % Wh, y0.astype(np.int64) % Hh
-    c1, r1 = (c0 + 1) % Wh, (r0 + 1) % Hh
-    g = np.stack([du, dv], -1)
-    top = g[r0, c0] + (g[r0, c1] - g[r0, c0]) * fx
-    bot = g[r1, c0] + (g[r1, c1] - g[r1, c0]) * fx
-    d = top + (bot - top) * fy
+    u, v = gb.uv[..., 0], gb.uv[..., 1]
+
+    def bilinear(du, dv):                   # the height at (u + du / W, v + dv / H)
+        x = (u + f4(du / Wh)) * f4(Wh) - f4(0.5)
+        y = (f4(1) - v - f4(dv / Hh)) * f4(Hh) - f4(0.5)
+        x0, y0 = np.floor(x), np.floor(y)
+        fx, fy = x - x0, y - y0
+        c0, r0 = x0.astype(np.int64) % Wh, y0.astype(np.int64) % Hh
+        c1, r1 = (c0 + 1) % Wh, (r0 + 1) % Hh
+        top = h[r0, c0] + (h[r0, c1] - h[r0, c0]) * fx
+        bot = h[r1, c0] + (h[r1, c1] - h[r1, c0]) * fx
+        return top + (bot - top) * fy
+
+    d = np.stack([(bilinear(1, 0) - bilinear(-1, 0)) * f4(Wh / 2),
+                  (bilinear(0, 1) - bilinear(0, -1)) * f4(Hh / 2)], -1)
     N, pu, pv = gb.normal, gb.p_u, gb.p_v
     n = np.cross(pu, pv)                                    # Blinn's n, oriented like N
     n *= np.where(np.sum(n * N, -1, keepdims=True) < 0, f4(-1), f4(1))
@@ -216,7 +229,8 @@ _SEAMLESS = 0x884F                    # GL_TEXTURE_CUBE_MAP_SEAMLESS
 _GL = {}                              # one context per process, made on first use
 
 
-def _gl():
+def gl_context() -> dict:
+    """The process's GL peer state: {"ctx": moderngl context or None, "note": why/what}."""
     if "ctx" not in _GL:
         mod, ver = peer_module("moderngl")
         if mod is None:
@@ -238,7 +252,7 @@ class GLReflect:
     in w) and view planes, draws, finishes and returns (H, W, 3) float32 (row 0 on top)."""
 
     def __init__(self, gb, cube_faces, filter: str):
-        g = _gl()
+        g = gl_context()
         ctx, mgl = g["ctx"], g["mgl"]
         self.ctx, self.prog, self.filter = ctx, g["prog"], filter
         self.gb = gb
@@ -290,7 +304,7 @@ _GL_FILTERS = ("nearest", "bilinear", "seamless", "trilinear")
 def envmap_tasks(gb, cubes: dict, err):
     """(tasks, notes): the GL peer's filters on each cube (``cubes``: N -> (6, N, N, 3)
     float32 faces), one block per cube as cltex's variants."""
-    g = _gl()
+    g = gl_context()
     if g["ctx"] is None:
         return [], [f"OpenGL (llvmpipe): left off, {g['note']}"]
     tasks = []
@@ -302,3 +316,89 @@ def envmap_tasks(gb, cubes: dict, err):
                               block=N))
     return tasks, [f"OpenGL: {g['note']}, texture(samplerCube, reflect(-v, n)) "
                    "in a fragment shader"]
+
+
+# Cube -> lat-long conversion: py360convert and OpenGL -------------------------------------
+def latlong_tasks(cubes: dict, height: int, err):
+    """(tasks, notes): py360convert.c2e (nearest, bilinear) on each cube's "dice" image
+    (cltex's hcross layout: the image a user of the peer has; made outside the timing)
+    and a GL fragment shader per lat-long texel (nearest, bilinear, seamless; the faces
+    uploaded per call, as ``envmap.from_faces`` uploads them), H x 2H from host faces."""
+    from .envmap_maps import layout_image
+    tasks, notes = [], []
+    p3, ver = peer_module("py360convert")
+    if p3 is None:
+        notes.append(f"py360convert: left off, {ver}")
+    else:
+        cv2, _ = peer_module("cv2")
+        notes.append(f"py360convert {ver}" + (" (remap by OpenCV)" if cv2 else "") +
+                     ": c2e(dice, H, 2H); its sampler is cached across calls (lru_cache)")
+        for N, faces in cubes.items():
+            dice = np.ascontiguousarray(layout_image(faces, "hcross"))
+            for mode in ("nearest", "bilinear"):
+                tasks.append(Task(f"py360 {mode} {N}", (f"py360convert c2e {mode}", PEER_SERIES),
+                                  {"peer": f"py360convert {ver}", "mode": mode, "cube": N},
+                                  lambda d=dice, m=mode: p3.c2e(d, height, 2 * height, mode=m,
+                                                                cube_format="dice"),
+                                  err, block=N))
+    g = gl_context()
+    if g["ctx"] is None:
+        notes.append(f"OpenGL (llvmpipe): left off, {g['note']}")
+        return tasks, notes
+    for N, faces in cubes.items():
+        for f in ("nearest", "bilinear", "seamless"):
+            tasks.append(Task(f"GL {f} {N}", (f"OpenGL llvmpipe {f}", PEER_SERIES),
+                              {"peer": g["note"], "method": f, "cube": N},
+                              GLLatLong(faces, height, f), err, block=N))
+    notes.append(f"OpenGL: {g['note']}, texture(samplerCube, direction of the texel centre)")
+    return tasks, notes
+
+
+_GL_LL_FS = """
+#version 430
+uniform samplerCube env;
+uniform vec2 size;
+out vec4 colour;
+void main() {
+    // cltex's y_up lat-long (u right, v down from the top row; GL's rows go bottom-up)
+    float u = gl_FragCoord.x / size.x, v = 1.0 - gl_FragCoord.y / size.y;
+    float phi = 6.283185307179586 * (u - 0.5), lat = 3.141592653589793 * (0.5 - v);
+    vec3 d = vec3(cos(lat) * sin(phi), sin(lat), cos(lat) * cos(phi));
+    colour = vec4(textureLod(env, d, 0.0).rgb, 1.0);
+}
+"""
+
+
+class GLLatLong:
+    """Cube -> lat-long in GL: ``__call__()`` uploads the (6, N, N, 3) host faces, draws
+    H x 2H, finishes and returns (H, 2H, 3) float32 (row 0 on top)."""
+
+    def __init__(self, faces, height: int, filter: str):
+        g = gl_context()
+        ctx, mgl = g["ctx"], g["mgl"]
+        if "ll_prog" not in g:
+            g["ll_prog"] = ctx.program(vertex_shader=_GL_VS, fragment_shader=_GL_LL_FS)
+        self.ctx, self.prog, self.filter = ctx, g["ll_prog"], filter
+        self.faces = np.ascontiguousarray(faces, np.float32)
+        N = self.faces.shape[1]
+        self.cube = ctx.texture_cube((N, N), 3, None, dtype="f4")
+        near = filter == "nearest"
+        self.cube.filter = (mgl.NEAREST, mgl.NEAREST) if near else (mgl.LINEAR, mgl.LINEAR)
+        self.shape = (height, 2 * height)
+        self.fbo = ctx.simple_framebuffer((2 * height, height), components=4, dtype="f4")
+        self.vao = ctx.vertex_array(self.prog, [])
+
+    def __call__(self):
+        ctx = self.ctx
+        for f in range(6):
+            self.cube.write(f, self.faces[f].tobytes())
+        (ctx.disable_direct if self.filter == "bilinear" else ctx.enable_direct)(_SEAMLESS)
+        self.cube.use(0)
+        self.prog["env"].value = 0
+        self.prog["size"].value = (float(self.shape[1]), float(self.shape[0]))
+        self.fbo.use()
+        self.vao.render(vertices=3)
+        ctx.finish()
+        H, W = self.shape
+        raw = np.frombuffer(self.fbo.read(components=4, dtype="f4"), np.float32)
+        return raw.reshape(H, W, 4)[::-1, :, :3]

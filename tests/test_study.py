@@ -18,8 +18,8 @@ import pytest
 from cltex import study as S
 from cltex.errors import InputError
 
-SUBSET = ["noise", "bump", "gbuffer", "noise_coordinate", "bump_amplitude", "bump_latitude",
-          "envmap_parallax"]
+SUBSET = ["noise", "bump", "envmap_latlong", "gbuffer", "noise_coordinate", "bump_amplitude",
+          "bump_latitude", "envmap_parallax"]
 
 
 def read(path):
@@ -29,6 +29,11 @@ def read(path):
 
 def params(row):
     return dict(kv.split("=", 1) for kv in row["parameters"].split("; "))
+
+
+def own(rows):
+    """cltex's rows of a Pareto study's CSV (peers carry peer=... in their parameters)."""
+    return [r for r in rows if "peer" not in params(r)]
 
 
 def curves(rows, key, x):
@@ -111,9 +116,11 @@ def test_run_study_writes_a_csv_and_a_png_per_study(quick):
             assert cols == ["variant", "parameters", "time_s", "error", "error_unit", "pareto"]
             assert all(float(r["time_s"]) > 0 for r in rows)
             assert len({r["variant"] for r in rows}) == len(rows)
-            flagged = [i for i, r in enumerate(rows) if r["pareto"] == "1"]
-            t = [float(r["time_s"]) for r in rows]
-            e = [float(r["error"]) for r in rows]
+            mine = own(rows)                    # the front is cltex's; peers are never on it
+            assert all(r["pareto"] == "0" for r in rows if r not in mine)
+            flagged = [i for i, r in enumerate(mine) if r["pareto"] == "1"]
+            t = [float(r["time_s"]) for r in mine]
+            e = [float(r["error"]) for r in mine]
             assert sorted(flagged) == sorted(S.pareto_front(t, e, S.FRONT_RTOL).tolist())
         else:
             assert cols[:2] == ["variant", "parameters"] and cols[3:] == ["error", "error_unit"]
@@ -142,9 +149,12 @@ def test_progress_without_tqdm_prints_a_line_per_variant(monkeypatch, capsys, ru
 def test_noise_error_falls_with_octaves_up_to_the_footprint(quick):
     rows = read(quick[0] / "study_noise.csv")
     by = defaultdict(dict)
-    for r in rows:
+    for r in own(rows):
         p = params(r)
-        by[(p["dtype"], p["footprint"], p["points"])][float(p["octaves"])] = float(r["error"])
+        by[(p["lattice"], p["dtype"], p["footprint"], p["points"])][float(p["octaves"])] = \
+            float(r["error"])
+    hash_point, hash_band = (by[("hash", "float32", f, "float64")] for f in ("none", "0.7071 pixel"))
+    by = {k[1:]: v for k, v in by.items() if k[0] == "perlin"}
     point, band = by[("float32", "none", "float64")], by[("float32", "1 pixel", "float64")]
     limit = 1 + np.log2(1 / (2 * S.NOISE_PIXEL))                # 5 octaves at 1/32 cell/pixel
     whole = sorted(o for o in point if o == int(o) and o <= limit)
@@ -161,12 +171,29 @@ def test_noise_error_falls_with_octaves_up_to_the_footprint(quick):
     if ("float64", "none", "float64") in by:                     # same sums, other precision
         f64 = by[("float64", "none", "float64")]
         assert all(f64[o] == pytest.approx(point[o], rel=1e-3) for o in point)
+    # the hash lattice against its own reference: the same fall, the same band limit
+    herrs = [hash_point[o] for o in whole]
+    assert all(a > b for a, b in zip(herrs, herrs[1:])), herrs
+    assert hash_band[top] < hash_point[top] and hash_band[top] < 1.5 * min(herrs)
+
+
+def test_latlong_error_falls_with_cube_size_and_supersampling(quick):
+    rows = own(read(quick[0] / "study_envmap_latlong.csv"))
+    err = {(params(r)["filter"], params(r)["supersample"], int(params(r)["cube"])):
+           float(r["error"]) for r in rows}
+    sizes = sorted({k[2] for k in err})
+    seamless = [err[("seamless", "1", n)] for n in sizes]
+    assert all(a > b for a, b in zip(seamless, seamless[1:])), seamless
+    assert all(err[("nearest", "1", n)] > err[("seamless", "1", n)] for n in sizes)
+    # a cube larger than the lat-long's texels aliases at one lookup per texel; the
+    # solid-angle supersampling averages it away
+    assert err[("seamless", "auto", sizes[-1])] < 0.6 * err[("seamless", "1", sizes[-1])]
 
 
 def test_bump_error_falls_with_height_resolution(quick):
     rows = read(quick[0] / "study_bump.csv")
     by = defaultdict(dict)
-    for r in rows:
+    for r in own(rows):
         p = params(r)
         if p["scheme"] != "analytic":
             by[(p["scheme"], p["dtype"])][int(p["height"].split("x")[0])] = float(r["error"])
@@ -178,7 +205,7 @@ def test_bump_error_falls_with_height_resolution(quick):
         else:                                                    # down to the formula floor
             assert all(b <= a * 1.01 for a, b in zip(e, e[1:])), (scheme, dtype, e)
             assert e[-1] < 0.2 * e[0]
-    analytic = [float(r["error"]) for r in rows if params(r)["scheme"] == "analytic"]
+    analytic = [float(r["error"]) for r in own(rows) if params(r)["scheme"] == "analytic"]
     assert max(analytic) <= min(by[("central", "float32")].values()) * 1.01
 
 
@@ -240,3 +267,85 @@ def test_envmap_parallax_thresholds(quick):
     assert all(e < 0.02 for e in box.values())                   # the filtering floor
     assert all(far[r] > 0.04 for r in far if r >= 0.1)
     assert all(far[r] > 3 * box[r] for r in far if r >= 0.1)
+
+
+# The peers' adapters and references (cltex.study_peers, cltex.study_peer_refs) ---------------
+def test_latlong_reference_is_the_room_at_texel_centres():
+    from cltex import envmap as E
+    from cltex import envmap_reference as ER
+    from cltex.study_cases import ENV_SQUARES, latlong_reference
+    H = 6
+    ref = latlong_reference(H, 1)
+    u, v = np.meshgrid((np.arange(2 * H) + 0.5) / (2 * H), (np.arange(H) + 0.5) / H)
+    want = E.room_radiance(ER.latlong_direction(u, v), ENV_SQUARES).reshape(H, 2 * H, 3)
+    np.testing.assert_allclose(ref, want, rtol=0, atol=1e-12)
+    # endpoints: column 0 at u = 0 and the last at u = 1 (the seam, -Z, both)
+    ends = latlong_reference(H, 1, endpoints=True)
+    np.testing.assert_allclose(ends[:, 0], ends[:, -1], atol=1e-12)
+
+
+def test_numpy_bump_peer_is_blinn_central_in_float32():
+    from cltex import bump as B
+    from cltex.gbuffer import sphere_gbuffer
+    from cltex.study_peers import bump_numpy
+    f = S.bump_height(0.002)
+    gb = sphere_gbuffer(40, 40)
+    tex = S.height_array(f, 128)
+    H, W = tex.shape
+    u, v = gb.uv[..., 0].astype(np.float64), gb.uv[..., 1].astype(np.float64)
+    d, du, dv = B.derivatives_reference(tex.astype(np.float64), u, v, scheme="central")
+    want = B.perturb_reference(gb, d, du, dv, strength=1.0)
+    got = bump_numpy(gb, tex)
+    assert got.dtype == np.float32 and got.shape == gb.normal.shape
+    m = gb.mask > 0.5
+    assert np.all(got[~m] == 0)
+    assert B.angle_deg(got[m], want[m]).max() < 2e-3          # float32 rounding, degrees
+
+
+def _peer(name):
+    from cltex.study_peers import peer_module
+    mod, why = peer_module(name)
+    if mod is None:
+        pytest.skip(why)
+    return mod
+
+
+@pytest.mark.parametrize("name", ["FastNoiseLite", "FastNoiseSIMD"])
+def test_peer_noise_references_match_the_peers(name):
+    """Each float64 reference reproduces its peer's float32 output near the origin (where
+    float32 positions are exact to 1e-7 cells), so the study's peer errors are the
+    peers' own: 1-octave and 5-octave fBm, 4000 points."""
+    from cltex import study_peer_refs as PR
+    from cltex import study_peers as SP
+    _peer("pyfastnoiselite.pyfastnoiselite" if name == "FastNoiseLite" else "pyfastnoisesimd")
+    peer = {p[0]: p for p in SP.NOISE_PEERS}[name]
+    _, _, factory, layout, ref = peer
+    pts = (np.random.default_rng(3).random((4000, 2)) * 9).astype(np.float32)
+    for octaves in (1, 5):
+        gen, _ = factory(octaves)
+        out = np.asarray(gen(layout(pts))[:len(pts)], np.float64)
+        want = ref(pts.astype(np.float64), octaves)
+        assert np.abs(out - want).max() < 1e-5, (name, octaves)
+        assert want.std() > 0.1                                   # not a flat function
+    assert PR.fbm_amplitude(5) == pytest.approx(1.9375)
+
+
+def test_gl_reflect_peer_matches_the_float64_sampler():
+    """The GL peer's seamless cube lookups agree with cltex's float64 reference sampler
+    (GL's bilinear weights are 8-bit fixed point on llvmpipe: a few 1e-3)."""
+    _peer("moderngl")
+    from cltex import envmap as E
+    from cltex import envmap_reference as ER
+    from cltex.gbuffer import sphere_gbuffer
+    from cltex.study_peers import GLReflect, gl_context
+    if gl_context()["ctx"] is None:
+        pytest.skip(gl_context()["note"])
+    gb = sphere_gbuffer(32, 32)
+    cube = E.procedural("room", 16, squares=5)
+    got = GLReflect(gb, cube.faces(), "seamless")()
+    m = gb.mask > 0.5
+    n, v = gb.normal[m].astype(np.float64), gb.view_dir[m].astype(np.float64)
+    r = 2 * np.sum(n * v, -1, keepdims=True) * n - v
+    want = ER.sample_cube(cube.data, r, "seamless")
+    assert np.abs(got[m] - want).max() < 0.02
+    assert np.all(got[~m] == 0)
