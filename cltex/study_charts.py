@@ -108,18 +108,23 @@ def pareto_chart(path: Path, rows: list[Measurement], chart: Chart, quick: bool)
         fig.text(0.01, 0.005, "\n".join(chart.notes), fontsize=7, va="bottom", ha="left")
         bottom = (len(chart.notes) * 0.13 + 0.1) / fig.get_figheight()
     fig.tight_layout(rect=(0, bottom, 1, 1))  # final axes geometry, then labels placed in it
-    _label_points(fig, ax, [(t[i], e[i]) for i in front], [rows[i].variant for i in front])
+    # the front's points, then each peer's most accurate point (grey)
+    best = [min((i for i, r in enumerate(rows) if r.series == sr), key=lambda i: (e[i], t[i]))
+            for sr in dict.fromkeys(r.series for r in rows if r.series[1] == PEER)]
+    _label_points(fig, ax, [(t[i], e[i]) for i in front + best],
+                  [rows[i].variant for i in front + best],
+                  colours=["k"] * len(front) + ["0.35"] * len(best))
     fig.savefig(path, dpi=fig.dpi)
 
 
-def _label_points(fig, ax, points, labels, fontsize=7):
+def _label_points(fig, ax, points, labels, fontsize=7, colours=None):
     """Annotate points with labels (to the right of the point, or to its left near the
     axes' right edge), each moved up or down in steps until its box (estimated from the
     text length) overlaps no label placed before."""
     placed = []
     scale = 72.0 / fig.dpi                              # display pixels -> points
     right = ax.get_window_extent().x1 * scale
-    for (x, y), text in zip(points, labels):
+    for k, ((x, y), text) in enumerate(zip(points, labels)):
         X, Y = (v * scale for v in ax.transData.transform((x, y)))
         w, h = 0.6 * fontsize * len(text), 1.2 * fontsize
         dx = 6 if X + 6 + w < right else -6 - w
@@ -131,6 +136,7 @@ def _label_points(fig, ax, points, labels, fontsize=7):
         placed.append(box)
         ax.annotate(text, (x, y), xytext=(dx if dx > 0 else -6, dy), textcoords="offset points",
                     ha="left" if dx > 0 else "right", fontsize=fontsize, zorder=5,
+                    color=colours[k] if colours else "k",
                     arrowprops={"arrowstyle": "-", "lw": 0.4, "color": "0.4"}
                     if abs(dy) > 13 else None)
 

@@ -76,7 +76,8 @@ def _noise_coordinate(sizes: Sizes, rt: Runtime, bar_factory):
     bar.close()
     chart = Chart(f"8-octave fBm, {n}x{n} window at 1/32 cell per pixel",
                    "|coordinate| of the window centre (noise cells)",
-                   "max |error| vs float64 reference", hlines=((1e-4, "1e-4 target"),),
+                   "max |error| vs float64 reference (each function's own)",
+                   hlines=((1e-4, "1e-4 target"),),
                    x_name="coordinate")
     return points, chart
 
