@@ -4,10 +4,13 @@ independent float64 reference, and stability maps of where the techniques fail.
     from cltex.study import run_study
     run_study("study", quick=True)        # a CSV and a PNG per technique, under a minute
 
-Pareto studies (``TECHNIQUES``: noise, bump, envmap, gbuffer; ``cltex.study_cases`` says
-what each measures): one CSV (variant, parameters, time_s, error, error_unit, pareto: 1
-on the front) and one chart (error against time, log-log, the Pareto front marked and
-labelled) each. Stability maps (``MAPS``: noise_coordinate, bump_amplitude,
+Pareto studies (``TECHNIQUES``: noise, bump, envmap, envmap_latlong, gbuffer;
+``cltex.study_cases`` says what each measures): one CSV (variant, parameters, time_s,
+error, error_unit, pareto: 1 on cltex's front) and one chart (error against time, log-log,
+the Pareto front marked and labelled) each. The peers (``cltex.study_peers``: FastNoiseLite,
+FastNoiseSIMD, NumPy, py360convert, OpenGL on llvmpipe) run on the same work in the same
+rounds whenever their modules import, and are drawn beside the front (peer=... in their
+CSV parameters); a missing one is left off with a note on the chart. Stability maps (``MAPS``: noise_coordinate, bump_amplitude,
 bump_latitude, envmap_parallax; ``cltex.study_maps``): one CSV (variant, parameters, x,
 error, error_unit) and one chart each.
 

@@ -11,17 +11,25 @@ Pareto front marked and labelled) each.
            the pixel size, and the pixel size / sqrt 2: half an octave more). Error: RMS
            against the pixel means of the 16-octave float64 reference
            (``reference.fractal``) over s x s stratified subsamples per pixel: what the
-           pixel should show, not the 16-octave value at its centre.
+           pixel should show, not the 16-octave value at its centre. The hash lattice
+           (float32 kernel) against its own 16-octave reference, and the noise peers
+           against theirs (``cltex.study_peers``).
   bump     ``perturb_normals`` on a sphere G-buffer, height d = A cos(6 pi u) sin^2(pi v),
            each scheme by height-array resolution (bilinear) by float32/float64, and the
            analytic derivative. Error: RMS angle (degrees) to the exact normal of the
            displaced sphere (1 + d) p, computed in float64 (poles excluded: |z| < 0.999).
+           Peer: NumPy float32 central differences.
   envmap   a mirror sphere reflecting a checkered room cube map (5 x 5 checks per wall,
            not aligned with any power-of-two texel grid): nearest, bilinear, seamless,
            trilinear (lod_bias 0 and -1) and, in full runs, glossy-prefiltered levels, by
            cube size. Error: RMS linear RGB against the pixel means of the analytic room
            along the reflected rays of s x s subpixel rays (float64 ray-sphere hits),
-           over the pixels whose subsamples all hit.
+           over the pixels whose subsamples all hit. Peer: GL on llvmpipe.
+  envmap_latlong  cube -> H x 2H lat-long from host faces, ``to_latlong(from_faces(f))``:
+           nearest, bilinear, seamless (one lookup per texel) and seamless with the
+           default supersampling, by cube size. Error: RMS against the room's float64
+           mean over s x s (u, v) subsamples per texel (``latlong_reference``). Peers:
+           py360convert.c2e, GL.
   gbuffer  ``rasterize(supersample=k)`` of a uv sphere, shaded (uv checker x Lambert) and
            box-averaged (``downsample``), against the same at k_ref (16 or more). Error:
            RMS of the shaded value; time: ``rasterize`` alone.

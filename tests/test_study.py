@@ -349,3 +349,20 @@ def test_gl_reflect_peer_matches_the_float64_sampler():
     want = ER.sample_cube(cube.data, r, "seamless")
     assert np.abs(got[m] - want).max() < 0.02
     assert np.all(got[~m] == 0)
+
+
+def test_peers_are_drawn_beside_the_front_not_on_it(tmp_path):
+    """A peer row (series kind PEER_SERIES) that beats every cltex variant is still not on
+    the CSV's front, and the chart with it and its note is written."""
+    from cltex.study_charts import cltex_front, pareto_chart, write_csv
+    from cltex.study_results import PEER_SERIES, Chart, Measurement
+    rows = [Measurement("a", ("cltex", ""), {"k": 1}, 2e-3, 0.1, "u"),
+            Measurement("b", ("cltex", ""), {"k": 2}, 4e-3, 0.05, "u"),
+            Measurement("c", ("cltex", ""), {"k": 3}, 5e-3, 0.2, "u"),
+            Measurement("peer 1", ("Peer", PEER_SERIES), {"peer": "x 1.0"}, 1e-3, 0.01, "u")]
+    assert cltex_front(rows) == [0, 1]
+    chart = Chart("t", "time", "error", notes=("Peer: x 1.0",))
+    write_csv(tmp_path / "s.csv", rows, chart)
+    assert [r["pareto"] for r in read(tmp_path / "s.csv")] == ["1", "1", "0", "0"]
+    pareto_chart(tmp_path / "s.png", rows, chart, quick=True)
+    assert (tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"
