@@ -10,9 +10,10 @@ error, error_unit, pareto: 1 on cltex's front) and one chart (error against time
 the Pareto front marked and labelled) each. The peers (``cltex.study_peers``: FastNoiseLite,
 FastNoiseSIMD, NumPy, py360convert, OpenGL on llvmpipe) run on the same work in the same
 rounds whenever their modules import, and are drawn beside the front (peer=... in their
-CSV parameters); a missing one is left off with a note on the chart. Stability maps (``MAPS``: noise_coordinate, bump_amplitude,
-bump_latitude, envmap_parallax; ``cltex.study_maps``): one CSV (variant, parameters, x,
-error, error_unit) and one chart each.
+CSV parameters); a missing one is left off with a note on the chart. Stability maps
+(``MAPS``: noise_coordinate, bump_amplitude, bump_latitude, envmap_parallax;
+``cltex.study_maps``): one CSV (variant, parameters, x, error, error_unit) and one chart
+each.
 
 Times are the median of ``repeats`` calls after one warm-up call (kernel builds, uploads,
 caches), all in one run, the variants timed in turn round by round (so that other jobs on a

@@ -153,7 +153,8 @@ def test_noise_error_falls_with_octaves_up_to_the_footprint(quick):
         p = params(r)
         by[(p["lattice"], p["dtype"], p["footprint"], p["points"])][float(p["octaves"])] = \
             float(r["error"])
-    hash_point, hash_band = (by[("hash", "float32", f, "float64")] for f in ("none", "0.7071 pixel"))
+    hash_point, hash_band = (by[("hash", "float32", f, "float64")]
+                             for f in ("none", "0.7071 pixel"))
     by = {k[1:]: v for k, v in by.items() if k[0] == "perlin"}
     point, band = by[("float32", "none", "float64")], by[("float32", "1 pixel", "float64")]
     limit = 1 + np.log2(1 / (2 * S.NOISE_PIXEL))                # 5 octaves at 1/32 cell/pixel

@@ -68,7 +68,8 @@ def measure(rounds: int, folder: Path) -> None:
 
 
 def main(folder):
-    out = ["| chart | peer variant | time | error | cltex variant | time | error | cltex time / peer's |",
+    out = ["| chart | peer variant | time | error | cltex variant | time | error "
+           "| cltex time / peer's |",
            "|---|---|---:|---:|---|---:|---:|---:|"]
     cache = {}
     for study, peer, mine in PAIRS:
