@@ -4,12 +4,16 @@ independent float64 reference, and stability maps of where the techniques fail.
     from cltex.study import run_study
     run_study("study", quick=True)        # a CSV and a PNG per technique, under a minute
 
-Pareto studies (``TECHNIQUES``: noise, bump, envmap, gbuffer; ``cltex.study_cases`` says
-what each measures): one CSV (variant, parameters, time_s, error, error_unit, pareto: 1
-on the front) and one chart (error against time, log-log, the Pareto front marked and
-labelled) each. Stability maps (``MAPS``: noise_coordinate, bump_amplitude,
-bump_latitude, envmap_parallax; ``cltex.study_maps``): one CSV (variant, parameters, x,
-error, error_unit) and one chart each.
+Pareto studies (``TECHNIQUES``: noise, bump, envmap, envmap_latlong, gbuffer;
+``cltex.study_cases`` says what each measures): one CSV (variant, parameters, time_s,
+error, error_unit, pareto: 1 on cltex's front) and one chart (error against time, log-log,
+the Pareto front marked and labelled) each. The peers (``cltex.study_peers``: FastNoiseLite,
+FastNoiseSIMD, NumPy, py360convert, OpenGL on llvmpipe) run on the same work in the same
+rounds whenever their modules import, and are drawn beside the front (peer=... in their
+CSV parameters); a missing one is left off with a note on the chart. Stability maps
+(``MAPS``: noise_coordinate, bump_amplitude, bump_latitude, envmap_parallax;
+``cltex.study_maps``): one CSV (variant, parameters, x, error, error_unit) and one chart
+each.
 
 Times are the median of ``repeats`` calls after one warm-up call (kernel builds, uploads,
 caches), all in one run, the variants timed in turn round by round (so that other jobs on a
@@ -49,7 +53,7 @@ __all__ = [
     "solid_normal",
 ]
 
-TECHNIQUES = ("noise", "bump", "envmap", "gbuffer")
+TECHNIQUES = ("noise", "bump", "envmap", "envmap_latlong", "gbuffer")
 MAPS = ("noise_coordinate", "bump_amplitude", "bump_latitude", "envmap_parallax")
 ALL = TECHNIQUES + MAPS
 _STUDIES = {**STUDIES, **MAP_STUDIES}         # name -> (sizes, runtime, bars) -> (rows, chart)

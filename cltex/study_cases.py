@@ -11,17 +11,25 @@ Pareto front marked and labelled) each.
            the pixel size, and the pixel size / sqrt 2: half an octave more). Error: RMS
            against the pixel means of the 16-octave float64 reference
            (``reference.fractal``) over s x s stratified subsamples per pixel: what the
-           pixel should show, not the 16-octave value at its centre.
+           pixel should show, not the 16-octave value at its centre. The hash lattice
+           (float32 kernel) against its own 16-octave reference, and the noise peers
+           against theirs (``cltex.study_peers``).
   bump     ``perturb_normals`` on a sphere G-buffer, height d = A cos(6 pi u) sin^2(pi v),
            each scheme by height-array resolution (bilinear) by float32/float64, and the
            analytic derivative. Error: RMS angle (degrees) to the exact normal of the
            displaced sphere (1 + d) p, computed in float64 (poles excluded: |z| < 0.999).
+           Peer: NumPy float32 central differences.
   envmap   a mirror sphere reflecting a checkered room cube map (5 x 5 checks per wall,
            not aligned with any power-of-two texel grid): nearest, bilinear, seamless,
            trilinear (lod_bias 0 and -1) and, in full runs, glossy-prefiltered levels, by
            cube size. Error: RMS linear RGB against the pixel means of the analytic room
            along the reflected rays of s x s subpixel rays (float64 ray-sphere hits),
-           over the pixels whose subsamples all hit.
+           over the pixels whose subsamples all hit. Peer: GL on llvmpipe.
+  envmap_latlong  cube -> H x 2H lat-long from host faces, ``to_latlong(from_faces(f))``:
+           nearest, bilinear, seamless (one lookup per texel) and seamless with the
+           default supersampling, by cube size. Error: RMS against the room's float64
+           mean over s x s (u, v) subsamples per texel (``latlong_reference``). Peers:
+           py360convert.c2e, GL.
   gbuffer  ``rasterize(supersample=k)`` of a uv sphere, shaded (uv checker x Lambert) and
            box-averaged (``downsample``), against the same at k_ref (16 or more). Error:
            RMS of the shaded value; time: ``rasterize`` alone.
@@ -38,10 +46,12 @@ import numpy as np
 
 from . import bump as B
 from . import envmap as E
+from . import envmap_reference as ER
 from . import mesh as M
 from . import raster as RA
 from . import reference as NR
 from . import reflect as RF
+from . import study_peers as SP
 from .gbuffer import Camera, GBuffer, camera_rays, sphere_gbuffer, unit_sphere_hits
 from .noise import Noise, noise_at
 from .runtime import Runtime
@@ -49,6 +59,7 @@ from .study_results import Chart, Sizes, Task, dtypes, run_tasks
 
 __all__ = ["BUMP_AMPLITUDE", "ENV_SQUARES", "NOISE_PIXEL", "NOISE_REF_OCTAVES", "STUDIES",
            "box_average", "bump_height", "checker_shade", "displaced_normal", "height_array",
+           "latlong_reference",
            "mirror_sphere_reference", "noise_pixel_means", "noise_window"]
 
 
@@ -73,15 +84,19 @@ def noise_window(n: int, pixel: float = NOISE_PIXEL, sub: int = 1) -> np.ndarray
 
 
 def noise_pixel_means(n: int, sub: int, pixel: float = NOISE_PIXEL,
-                      octaves: int = NOISE_REF_OCTAVES) -> np.ndarray:
-    """(n n,) float64 pixel means of the un-normalised fBm reference over sub x sub
-    subsamples, computed in blocks of rows to bound memory."""
+                      octaves: int = NOISE_REF_OCTAVES, lattice: str = "perlin",
+                      fn=None) -> np.ndarray:
+    """(n n,) float64 pixel means of the un-normalised fBm reference (``lattice``'s, or
+    ``fn((M, 2) float64 points) -> (M,)`` when given) over sub x sub subsamples,
+    computed in blocks of rows to bound memory."""
+    if fn is None:
+        fn = lambda p: NR.fractal(p, octaves=octaves, normalize=False, lattice=lattice)
     pts = noise_window(n, pixel, sub).reshape(n, n * sub * sub, 2)
     out = np.empty((n, n))
     rows = max(1, (1 << 18) // (n * sub * sub))
     for r in range(0, n, rows):
         block = pts[r:r + rows].reshape(-1, 2)
-        v = NR.fractal(block, octaves=octaves, normalize=False)
+        v = fn(block)
         out[r:r + rows] = v.reshape(-1, n, sub * sub).mean(-1)
     return out.reshape(-1)
 
@@ -96,6 +111,11 @@ _NOISE_KINDS = (("point-sampled", "", None, np.float64),
                 ("band-limited (footprint / sqrt 2)", " band/sqrt2", 2 ** -0.5, np.float64))
 
 
+# the hash lattice (FastNoise2-style primes, cltex.reference's "hash"): float32 kernel,
+# these kinds of _NOISE_KINDS
+_HASH_KINDS = ("", " p32", " band/sqrt2")
+
+
 def _noise(sizes: Sizes, rt: Runtime, bar_factory):
     n, s = sizes.noise_pixels, sizes.noise_sub
     points = {np.float64: noise_window(n)}
@@ -103,32 +123,43 @@ def _noise(sizes: Sizes, rt: Runtime, bar_factory):
     foot = np.full(n * n, NOISE_PIXEL)
     tasks = []
     for octaves in sorted(sizes.noise_octaves):
-        for dt in dtypes(rt):
-            for kind, tag, scale, pdt in _NOISE_KINDS:
-                if dt is np.float64 and pdt is np.float32:
-                    continue        # float32 points: a float32-kernel path
-                noise = Noise(octaves=float(octaves), normalize=False)
-                kw = {"footprint": foot * scale} if scale else {}
-                run = (lambda noise=noise, dt=dt, kw=kw, pts=points[pdt]:
-                       noise_at(pts, noise, dtype=dt, runtime=rt, **kw))
-                tasks.append(Task(
-                    f"{octaves:g} oct {_short(dt)}{tag}", (np.dtype(dt).name, kind),
-                    {"octaves": octaves, "dtype": np.dtype(dt).name,
-                     "points": np.dtype(pdt).name,
-                     "footprint": f"{scale:.4g} pixel" if scale else "none",
-                     "pixels": f"{n}x{n}", "cells_per_pixel": NOISE_PIXEL}, run, None))
-    bar = bar_factory("noise", len(tasks), sizes.repeats)
+        for lattice in ("perlin", "hash"):
+            for dt in dtypes(rt) if lattice == "perlin" else (np.float32,):
+                for kind, tag, scale, pdt in _NOISE_KINDS:
+                    if dt is np.float64 and pdt is np.float32:
+                        continue        # float32 points: a float32-kernel path
+                    if lattice == "hash" and tag not in _HASH_KINDS:
+                        continue
+                    noise = Noise(octaves=float(octaves), normalize=False, lattice=lattice)
+                    kw = {"footprint": foot * scale} if scale else {}
+                    run = (lambda noise=noise, dt=dt, kw=kw, pts=points[pdt]:
+                           noise_at(pts, noise, dtype=dt, runtime=rt, **kw))
+                    ltag = " hash" if lattice == "hash" else ""
+                    group = np.dtype(dt).name + (" hash lattice" if ltag else "")
+                    tasks.append(Task(
+                        f"{octaves:g} oct {_short(dt)}{ltag}{tag}", (group, kind),
+                        {"octaves": octaves, "dtype": np.dtype(dt).name, "lattice": lattice,
+                         "points": np.dtype(pdt).name,
+                         "footprint": f"{scale:.4g} pixel" if scale else "none",
+                         "pixels": f"{n}x{n}", "cells_per_pixel": NOISE_PIXEL}, run, None))
+    means = lambda fn: noise_pixel_means(n, s, fn=fn)
+    peers, notes = SP.noise_tasks(points[np.float32], sizes.noise_octaves, means, n,
+                                  NOISE_REF_OCTAVES)
+    bar = bar_factory("noise", len(tasks) + len(peers), sizes.repeats)
     bar.note(f"reference: {NOISE_REF_OCTAVES}-octave float64 fBm, {s}x{s} subsamples "
              f"per pixel of {n}x{n}")
-    ref = noise_pixel_means(n, s)
+    refs = {lat: noise_pixel_means(n, s, lattice=lat) for lat in ("perlin", "hash")}
+    notes = [f"cltex {lat} lattice: RMS of its pixel means {_rms(r):.3g}"
+             for lat, r in refs.items()] + notes
     for t in tasks:
-        t.error = lambda out: _rms(out - ref)
+        t.error = lambda out, ref=refs[t.params["lattice"]]: _rms(out - ref)
         t.params["ref"] = f"{NOISE_REF_OCTAVES} oct f64 pixel mean {s}x{s}"
-    rows = run_tasks(tasks, "RMS (fBm units)", sizes, bar)
+    rows = run_tasks(tasks + peers, "RMS (fBm units)", sizes, bar)
     bar.close()
     chart = Chart(f"fBm at 1/32 cell per pixel ({n}x{n}): error at the pixel scale",
-                   "time per noise_at call, s",
-                   f"RMS vs {NOISE_REF_OCTAVES}-octave float64 pixel means")
+                   "time per call (noise_at; peers: gen_from_coords, genFromCoords), s",
+                   f"RMS vs {NOISE_REF_OCTAVES}-octave float64 pixel means (each lattice's "
+                   "own)", notes=tuple(notes))
     return rows, chart
 
 
@@ -182,13 +213,14 @@ def _bump(sizes: Sizes, rt: Runtime, bar_factory):
         tasks.append(Task(f"analytic {_short(dt)}", ("analytic", np.dtype(dt).name),
                            {"scheme": "analytic", "height": "UVHeight (host, float64)",
                             "dtype": np.dtype(dt).name, "A": A}, run, err))
-    bar = bar_factory("bump", len(tasks), sizes.repeats)
-    rows = run_tasks(tasks, "deg (RMS)", sizes, bar)
+    peers, notes = SP.bump_tasks(gb, textures, err)
+    bar = bar_factory("bump", len(tasks) + len(peers), sizes.repeats)
+    rows = run_tasks(tasks + peers, "deg (RMS)", sizes, bar)
     bar.close()
     n = sizes.bump_pixels
     chart = Chart(f"bump: d = {A:g} cos(6 pi u) sin^2(pi v) on a {n}x{n} sphere G-buffer",
-                   "time per perturb_normals call, s",
-                   "RMS angle to the exact displaced normal, degrees")
+                   "time per call (perturb_normals; NumPy peer), s",
+                   "RMS angle to the exact displaced normal, degrees", notes=tuple(notes))
     return rows, chart
 
 
@@ -214,9 +246,10 @@ def mirror_sphere_reference(pixels: int, sub: int, camera: Camera = Camera(),
 def _envmap(sizes: Sizes, rt: Runtime, bar_factory):
     P, s = sizes.env_pixels, sizes.env_sub
     gb = sphere_gbuffer(P, P)
-    tasks = []
+    tasks, cubes = [], {}
     for N in sizes.env_sizes:
         cube = E.procedural("room", N, squares=ENV_SQUARES)
+        cubes[N] = cube.faces()
         variants = [("nearest", {"filter": "nearest"}), ("bilinear", {"filter": "bilinear"}),
                     ("seamless", {"filter": "seamless"}),
                     ("seamless half", {"filter": "seamless", "storage": "half"}),
@@ -231,17 +264,19 @@ def _envmap(sizes: Sizes, rt: Runtime, bar_factory):
                                {"method": "trilinear, glossy_pyramid levels", "cube": N},
                                None, None, block=N))
             tasks[-1].run = _prefiltered_run(gb, cube, rt, tasks[-1].params)
-    bar = bar_factory("envmap", len(tasks), sizes.repeats * len(sizes.env_sizes))
-    bar.note(f"reference: {s}x{s} float64 subpixel rays per pixel of {P}x{P}")
     ref, full = mirror_sphere_reference(P, s)
+    err = lambda out: _rms(np.asarray(out, np.float64)[full] - ref[full])
+    peers, notes = SP.envmap_tasks(gb, cubes, err)
+    bar = bar_factory("envmap", len(tasks) + len(peers), sizes.repeats * len(sizes.env_sizes))
+    bar.note(f"reference: {s}x{s} float64 subpixel rays per pixel of {P}x{P}")
     for t in tasks:
-        t.error = lambda out: _rms(np.asarray(out, np.float64)[full] - ref[full])
-    rows = run_tasks(tasks, "RMS linear RGB", sizes, bar)
+        t.error = err
+    rows = run_tasks(tasks + peers, "RMS linear RGB", sizes, bar)
     bar.close()
     chart = Chart(f"mirror sphere in a {ENV_SQUARES}x{ENV_SQUARES}-check room, {P}x{P} "
                    "(label: method, cube face size)",
-                   "time per reflect_shade call, s",
-                   f"RMS vs {s}x{s}-supersampled float64 pixel means")
+                   "time per call (reflect_shade; GL: upload, draw, finish, read back), s",
+                   f"RMS vs {s}x{s}-supersampled float64 pixel means", notes=tuple(notes))
     return rows, chart
 
 
@@ -257,6 +292,62 @@ def _prefiltered_run(gb, cube, rt, params):
             params["build_s"] = round(time.perf_counter() - t0, 4)
         return RF.reflect_shade(gb, None, cube, levels=state["levels"], runtime=rt)
     return run
+
+
+def latlong_reference(height: int, sub: int, squares: int = ENV_SQUARES,
+                      endpoints: bool = False) -> np.ndarray:
+    """(H, 2H, 3) float64: the checkered room's (``envmap.room_radiance``) mean over sub x
+    sub stratified (u, v) subsamples of each texel of an H x 2H lat-long ("y_up"), texel
+    (i, j) centred at ((j + 1/2) / W, (i + 1/2) / H); ``endpoints``: at (j / (W - 1),
+    i / (H - 1)) instead (py360convert's grid: linspace(-pi, pi, W) and (pi/2, -pi/2, H))."""
+    W, off = 2 * height, (np.arange(sub) + 0.5) / sub - 0.5
+    cu, cv = ((np.arange(W) / (W - 1), np.arange(height) / (height - 1)) if endpoints else
+              ((np.arange(W) + 0.5) / W, (np.arange(height) + 0.5) / height))
+    out = np.empty((height, W, 3))
+    u = (cu[:, None] + off[None] / W).reshape(-1)
+    for i in range(height):
+        v = cv[i] + off / height
+        U, V = np.meshgrid(u, v)                       # (sub, W sub)
+        col = E.room_radiance(ER.latlong_direction(U, V), squares)
+        out[i] = col.reshape(sub, W, sub, 3).mean(axis=(0, 2))
+    return out
+
+
+def _envmap_latlong(sizes: Sizes, rt: Runtime, bar_factory):
+    H, s = sizes.env_pixels, sizes.env_sub
+    tasks, cubes = [], {}
+    for N in sizes.env_sizes:
+        faces = np.ascontiguousarray(E.procedural("room", N, squares=ENV_SQUARES).faces())
+        faces.setflags(write=False)
+        cubes[N] = faces
+        for name, f, k in (("nearest", "nearest", 1), ("bilinear", "bilinear", 1),
+                           ("seamless", "seamless", 1), ("seamless auto-k", "seamless", None)):
+            run = (lambda faces=faces, f=f, k=k: E.to_latlong(
+                E.from_faces(faces), H, filter=f, supersample=k, runtime=rt).image())
+            tasks.append(Task(f"{name} {N}", (name, ""), {"filter": f, "cube": N,
+                                                          "supersample": k or "auto"},
+                              run, None, block=N))
+    bar_total = len(tasks)
+    ref = latlong_reference(H, s)
+    err = lambda out: _rms(np.asarray(out, np.float64) - ref)
+    peers, notes = SP.latlong_tasks(cubes, H, err)
+    bar = bar_factory("envmap_latlong", bar_total + len(peers),
+                      sizes.repeats * len(sizes.env_sizes))
+    for t in tasks:
+        t.error = err
+    rows = run_tasks(tasks + peers, "RMS linear RGB", sizes, bar)
+    bar.close()
+    own = [t for t in peers if t.label.startswith("py360 bilinear")]
+    if own:                                 # how much of its error is its grid's
+        ref_own = latlong_reference(H, s, endpoints=True)
+        notes.append(f"{own[-1].label}: RMS {err(own[-1].run()):.3g} vs texel centres, "
+                     f"{_rms(np.asarray(own[-1].run(), np.float64) - ref_own):.3g} vs the "
+                     "room on its own grid (texel j at -pi + 2 pi j / (W - 1))")
+    chart = Chart(f"cube -> {H}x{2 * H} lat-long of a {ENV_SQUARES}x{ENV_SQUARES}-check room "
+                  "from host faces (label: method, cube face size)",
+                  "time per call (to_latlong(from_faces(faces)); py360convert.c2e; GL), s",
+                  f"RMS vs {s}x{s}-subsampled float64 texel means", notes=tuple(notes))
+    return rows, chart
 
 
 # Mesh G-buffer -----------------------------------------------------------------------------
@@ -314,4 +405,4 @@ def _short(dtype) -> str:
 
 
 STUDIES = {"noise": _noise, "bump": _bump, "envmap": _envmap,
-           "gbuffer": _gbuffer}
+           "envmap_latlong": _envmap_latlong, "gbuffer": _gbuffer}
