@@ -433,6 +433,12 @@ def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np
     band, count = None, None
     if footprint is not None:
         band, count = _band(footprint, n, noise)
+        if band is not None and noise.pattern not in FRACTALS:
+            # marble and wood map the sum through sin / fract: the faded octaves' mean
+            # must enter the sum in the kernel (per point), not the result after it, so
+            # every octave runs; a point's value then does not depend on the others'
+            # footprints (the renderer shades in bands)
+            count = int(math.ceil(noise.octaves))
         band = None if band is None else band.astype(real)   # the kernel reads real[]
     prog = _Program(rt, noise, dim, gradient, real, band_limit=band is not None, count=count)
     if n == 0:

@@ -53,10 +53,12 @@ from .scene import Scene
 __all__ = ["ENV_FROM_WORLD", "MIRROR_THRESHOLD", "DEFAULT_MATERIAL", "CLOSED_PRIMITIVES",
            "Prepared", "noise_settings", "material_albedo", "transform_matrix", "object_mesh",
            "environment", "prepare", "prepare_meshes", "scene_mesh", "SceneMesh", "shade_view",
-           "capture_size", "capture_cube", "render_scene", "gbuffer_images"]
+           "capture_size", "capture_cube", "render_scene", "gbuffer_images", "band_rows",
+           "BAND_PIXELS"]
 
 ENV_FROM_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 BYTES_PER_PIXEL = 400      # peak memory of a render per (supersampled) pixel (364 at 2048^2)
+BAND_PIXELS = 1 << 20      # canvas pixels shaded per band by render_scene (1024^2: one band)
 
 # OpenGL cube faces as (forward, up) in environment space (docs/conventions.md section 2):
 # texel (s, t) of face +X looks along (1, -(2t - 1), -(2s - 1)), so s runs along -Z and
@@ -174,14 +176,18 @@ def _bumped_normals(prep, mat, mesh, canvas: _Canvas, i, pix, runtime):
 
     The bump kernel falls back to screen-space differences with hit neighbours where the
     uv frame degenerates (the sphere's poles), so it needs the object's pixels in their
-    image layout: the G-buffer of the object's bounding box in the canvas, mask 1 on the
-    object only. Pixels outside the box are not the object's either, so the result equals
-    that of the whole frame with the object's mask."""
+    image layout: the G-buffer of the bounding box of ``pix`` in the canvas grown by one
+    row above and below (the kernel's stencil: the neighbours one pixel away), mask 1 on
+    the object only. Pixels outside the box are not neighbours of ``pix`` or not the
+    object's, so the result equals that of the whole frame with the object's mask: a
+    band of the frame (``_shade``) gets the normals the whole frame would."""
     from .bump import perturb_normals
 
     W = canvas.frame.width
     rows, cols = np.divmod(pix, W)
-    r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols.min()), int(cols.max()) + 1
+    p0, p1 = int(rows[0]), int(rows[-1]) + 1
+    r0, r1 = max(p0 - 1, 0), min(p1 + 1, canvas.frame.height)
+    c0, c1 = int(cols.min()), int(cols.max()) + 1
     box = (np.arange(r0, r1)[:, None] * W + np.arange(c0, c1)[None, :]).ravel()
     items = np.where(canvas.obj[box] == i, box, -1).astype(np.int32)
     ch = raster.attributes(mesh, canvas.frame, items, runtime=runtime)
@@ -190,7 +196,8 @@ def _bumped_normals(prep, mat, mesh, canvas: _Canvas, i, pix, runtime):
     height, scheme = render_material.bump_source(mat, image)
     n = perturb_normals(gb, height, scheme=scheme, strength=mat.bump_strength,
                         face_viewer=True, runtime=runtime)
-    return n.reshape(-1, 3)[items >= 0]
+    keep = items.reshape(r1 - r0, c1 - c0)[p0 - r0:p1 - r0] >= 0   # exactly ``pix``
+    return n[p0 - r0:p1 - r0][keep]
 
 
 def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime):
@@ -223,65 +230,105 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime):
     return normals, color
 
 
-def _skybox(prep: Prepared, canvas: _Canvas, out, runtime) -> None:
-    """The environment along the camera rays of the canvas pixels nothing hit, into
-    ``out`` (H W, 3)."""
+def _skybox(prep: Prepared, canvas: _Canvas, out, runtime, r0: int = 0, r1=None) -> None:
+    """The environment along the camera rays of the canvas pixels nothing hit in canvas
+    rows [r0, r1) (default all), into ``out`` ((r1 - r0) W, 3)."""
     W, height, obj = canvas.width, canvas.height, canvas.obj
+    r1 = _canvas_rows(canvas) if r1 is None else r1
     miss, dirs = [], []
     for cam, r in zip(canvas.cameras, canvas.rows):
-        seg = slice(int(r) * W, (int(r) + height) * W)
-        local = np.flatnonzero(obj[seg] < 0) if obj is not None else np.arange(height * W)
-        miss.append(local + int(r) * W)
+        a, b = max(int(r), r0), min(int(r) + height, r1)    # the view's rows in the band
+        if a >= b:
+            continue
+        seg = slice(a * W, b * W)
+        local = np.flatnonzero(obj[seg] < 0) if obj is not None else np.arange((b - a) * W)
+        miss.append(local + (a - r0) * W)
         # environment-space directions, float32, not normalised (the lookup needs neither)
-        dirs.append(ray_directions(cam, W, height, pixels=local, frame=ENV_FROM_WORLD,
-                                   normalize=False, dtype=np.float32))
-    miss = np.concatenate(miss)
+        dirs.append(ray_directions(cam, W, height, pixels=local + (a - int(r)) * W,
+                                   frame=ENV_FROM_WORLD, normalize=False, dtype=np.float32))
+    miss = np.concatenate(miss) if miss else np.zeros(0, np.int64)
     if len(miss):
         out[miss] = envmap.sample(prep.env, np.concatenate(dirs), "seamless", runtime=runtime)[:, :3]
 
 
+def _canvas_rows(canvas: _Canvas) -> int:
+    """The number of canvas rows (the views' heights plus the gaps between them)."""
+    if canvas.frame is not None:
+        return canvas.frame.height
+    return int(canvas.rows[-1]) + canvas.height if len(canvas.rows) else 0
+
+
+def band_rows(width: int, supersample: int = 1, pixels: int | None = None) -> int:
+    """Rows of a ``width``-pixel canvas shaded per band: about ``pixels`` (default
+    ``BAND_PIXELS``) canvas pixels, a multiple of ``supersample`` (a band resolves to
+    whole output rows), at least one output row."""
+    k = max(int(supersample), 1)
+    px = BAND_PIXELS if pixels is None else int(pixels)
+    return max(px // max(int(width), 1) // k, 1) * k
+
+
 def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings=None,
-           aux: dict | None = None) -> list:
-    """Linear RGB (height, width, 3) per camera of ``canvas``: attributes, then per object
-    bump, albedo, shading and reflection, then the skybox where nothing was hit."""
+           aux: dict | None = None, rows_per_band: int | None = None, sink=None) -> list:
+    """Linear RGB of ``canvas``, band by band of ``rows_per_band`` canvas rows (default:
+    one band): attributes, then per object bump, albedo, shading and reflection, then the
+    skybox where nothing was hit. Every pass is per pixel (the bump pass sees its
+    neighbours: ``_bumped_normals``), so bands give the image the whole canvas would.
+
+    ``sink``: if given, ``sink(r0, r1, rgb)`` receives each band's ((r1 - r0) W, 3)
+    float32 linear RGB of canvas rows [r0, r1) (a view starts at canvas row 0: one view)
+    and nothing is returned; else (height, width, 3) per camera of the canvas."""
     clock = time.perf_counter
-    t0 = clock()
     frame, obj, lists, rows = canvas.frame, canvas.obj, canvas.lists, canvas.rows
     W, height = canvas.width, canvas.height
-    if frame is None:
-        out = np.zeros((len(canvas.cameras) * height * W, 3), np.float32)
-    else:
-        mesh = scene_mesh(prep).mesh
-        items = np.concatenate([p for _, p in lists]) if lists else np.zeros(0, np.int32)
-        # the footprint channels only when a noise albedo will read them
-        want_fp = any(prep.materials[i].albedo_noise is not None and not prep.materials[i].albedo_image
-                      for i, _ in lists)
-        ch = raster.attributes(mesh, frame, items, footprint=want_fp, runtime=runtime)
-        out = np.zeros((frame.winner.size, 3), np.float32)
-    t1 = clock()
+    total = _canvas_rows(canvas)
+    step = total if rows_per_band is None else max(int(rows_per_band), 1)
+    mesh = scene_mesh(prep).mesh if frame is not None else None
+    # the footprint channels only when a noise albedo will read them
+    want_fp = any(prep.materials[i].albedo_noise is not None and not prep.materials[i].albedo_image
+                  for i, _ in lists)
+    whole = None if sink is not None else np.zeros((total * W, 3), np.float32)
     normals_of = {}
-    a = 0
-    for i, pix in lists:
-        b = a + len(pix)
-        normals_of[i], out[pix] = _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes,
-                                                runtime)
-        a = b
-    if prep.scene.environment.background:
-        _skybox(prep, canvas, out, runtime)
-    t2 = clock()
+    t_attr = t_shade = 0.0
+    for r0 in range(0, max(total, 1), step):
+        r1 = min(r0 + step, total)
+        lo, hi = r0 * W, r1 * W
+        t0 = clock()
+        band = [(i, p[np.searchsorted(p, lo):np.searchsorted(p, hi)]) for i, p in lists]
+        band = [(i, p) for i, p in band if len(p)]
+        if band:
+            items = np.concatenate([p for _, p in band])
+            ch = raster.attributes(mesh, frame, items, footprint=want_fp, runtime=runtime)
+        out = np.zeros(((r1 - r0) * W, 3), np.float32) if whole is None else whole[lo:hi]
+        t1 = clock()
+        a = 0
+        for i, pix in band:
+            b = a + len(pix)
+            normals, out[pix - lo] = _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes,
+                                                   runtime)
+            if aux is not None:
+                normals_of.setdefault(i, []).append(normals)
+            a = b
+        if prep.scene.environment.background:
+            _skybox(prep, canvas, out, runtime, r0, r1)
+        if sink is not None:
+            sink(r0, r1, out)
+        t2 = clock()
+        t_attr, t_shade = t_attr + t1 - t0, t_shade + t2 - t1
     if aux is not None:
         if frame is None:
             raise InputError("aux: the view has no objects to show G-buffer channels of")
         gb = raster.to_gbuffer(raster.attributes(mesh, frame, runtime=runtime), (frame.height, W))
         normals = np.array(gb.normal).reshape(-1, 3)
         for i, pix in lists:
-            normals[pix] = normals_of[i]
+            normals[pix] = np.concatenate(normals_of[i])
         aux.update(gbuffer=gb, normals=normals.reshape(gb.shape + (3,)),
                    object=obj.reshape(gb.shape))
     if timings is not None:
-        timings["gbuffer"] = timings.get("gbuffer", 0.0) + canvas.seconds + t1 - t0
-        timings["shading"] = timings.get("shading", 0.0) + t2 - t1
-    return [out[int(r) * W:(int(r) + height) * W].reshape(height, W, 3) for r in rows]
+        timings["gbuffer"] = timings.get("gbuffer", 0.0) + canvas.seconds + t_attr
+        timings["shading"] = timings.get("shading", 0.0) + t_shade
+    if sink is not None:
+        return []
+    return [whole[int(r) * W:(int(r) + height) * W].reshape(height, W, 3) for r in rows]
 
 
 def _supersample(k) -> int:
@@ -351,9 +398,15 @@ def capture_cube(prep: Prepared, center, size: int, *, exclude=(), runtime=None,
 
 
 def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
-                 prepared: Prepared | None = None, aux: dict | None = None) -> np.ndarray:
+                 prepared: Prepared | None = None, aux: dict | None = None,
+                 band_pixels: int | None = None) -> np.ndarray:
     """The scene's camera view: (H, W, 3) float32 sRGB in [0, 1]. ``aux``: see shade_view
     (at the supersampled resolution).
+
+    The main view is shaded in horizontal bands of about ``band_pixels`` supersampled
+    pixels (default ``BAND_PIXELS``; ``band_rows``), each resolved and sRGB-encoded into
+    the output as it is done: the per-pixel buffers (G-buffer channels, normals, colours)
+    are a band's, not a frame's, and the image is the same (``_shade``).
 
     Pipelined: the programs the render runs start compiling at once, one thread per core
     (``Runtime.prebuild``: a first run only; later runs load cached binaries), and one
@@ -362,7 +415,6 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
     cube capture on the main thread."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from .color import linear_to_srgb
     from .runtime import resolve
 
     rt = resolve(runtime)
@@ -376,19 +428,37 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
     # every program the render runs, compiled in parallel beside the work below on a first
     # run (a file environment's lookups are compiled where used: not known until read)
     builds = rt.prebuild(programs(prep, rt, prep.env or environment_standin(scene)))
+    out = np.empty((h // k, w // k, 3), np.float32)
+    rows = band_rows(w, k, band_pixels)
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="cltex-render") as pool:
         try:
-            linear = _render_main(prep, scene, camera, w, h, pool, rt, timings, aux)
+            _render_main(prep, scene, camera, w, h, pool, rt, timings, aux,
+                         _Resolve(out, w, k), rows)
         finally:
             builds.cancel()        # the ones not started (an error, or a wrong guess)
-    if k > 1:
-        linear = raster.downsample(linear, k)
-    return linear_to_srgb(linear).astype(np.float32)
+    return out
 
 
-def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux):
-    """render_scene's linear (h, w, 3) image: the main view's visibility on ``pool``'s
-    worker, the environment and the mirrors' cube captures here, then the main view."""
+class _Resolve:
+    """``_shade``'s sink for the main view: each band of linear canvas rows box-averaged
+    (``supersample``) and sRGB-encoded (``color.linear_to_srgb``) into its output rows."""
+
+    def __init__(self, out: np.ndarray, width: int, k: int):
+        self.out, self.width, self.k = out, width, k
+
+    def __call__(self, r0: int, r1: int, rgb: np.ndarray) -> None:
+        from .color import linear_to_srgb
+
+        lin = rgb.reshape(r1 - r0, self.width, 3)
+        if self.k > 1:
+            lin = raster.downsample(lin, self.k)
+        self.out[r0 // self.k:r1 // self.k] = linear_to_srgb(lin)
+
+
+def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows):
+    """render_scene's main view into ``sink`` band by band (``rows`` canvas rows each):
+    its visibility on ``pool``'s worker, the environment and the mirrors' cube captures
+    here, then the main view."""
     main = pool.submit(_visibility, prep, [camera], w, h)
     if prep.env is None:
         prep.env = environment(scene)
@@ -398,7 +468,8 @@ def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux):
             size = capture_size(prep.meshes[i], camera, h, scene.environment.size)
             cubes[i] = capture_cube(prep, obj.translate, size,
                                     exclude=(i,), runtime=rt, timings=timings)
-    return _shade(prep, main.result(), cubes=cubes, runtime=rt, timings=timings, aux=aux)[0]
+    _shade(prep, main.result(), cubes=cubes, runtime=rt, timings=timings, aux=aux,
+           rows_per_band=rows, sink=sink)
 
 
 def gbuffer_images(aux: dict) -> dict:
