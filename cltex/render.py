@@ -99,13 +99,6 @@ def _env_vectors(a: np.ndarray) -> np.ndarray:
     return out
 
 
-def _to_env_space(gb: GBuffer) -> GBuffer:
-    """The G-buffer's vectors rotated into the environment's frame (+Y up)."""
-    return replace(gb, position=_env_vectors(gb.position), normal=_env_vectors(gb.normal),
-                   p_u=_env_vectors(gb.p_u), p_v=_env_vectors(gb.p_v),
-                   view_dir=_env_vectors(gb.view_dir))
-
-
 def _cull_faces(sm: SceneMesh, eye, near: float):
     """(F,) bool: the faces whose back faces may be culled seen from ``eye``, those of
     closed objects whose bounding box (grown by ``near``) the eye is outside of (False
@@ -224,7 +217,10 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime):
                   ks=mat.specular, shininess=mat.shininess, srgb=False, runtime=runtime)[0]
     if mat.reflectivity > 0:
         env = (cubes or {}).get(i, prep.env)
-        mirror = reflect_shade(_to_env_space(sub), _env_vectors(normals)[None], env,
+        # the lookup reads the mask, view_dir and the given normals (position only for a
+        # box projection, not used here): only those two are rotated into the frame
+        env_sub = replace(sub, view_dir=_env_vectors(sub.view_dir))
+        mirror = reflect_shade(env_sub, _env_vectors(normals)[None], env,
                                reflectivity=mat.reflectivity, ior=mat.ior, runtime=runtime)
         color = (1 - mat.reflectivity) * color + mirror[0, :, :3]
     return normals, color
@@ -428,12 +424,12 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
     # every program the render runs, compiled in parallel beside the work below on a first
     # run (a file environment's lookups are compiled where used: not known until read)
     builds = rt.prebuild(programs(prep, rt, prep.env or environment_standin(scene)))
-    out = np.empty((h // k, w // k, 3), np.float32)
+    out = device.aligned_empty((h // k, w // k, 3), np.float32)   # the kernel writes in place
     rows = band_rows(w, k, band_pixels)
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="cltex-render") as pool:
         try:
             _render_main(prep, scene, camera, w, h, pool, rt, timings, aux,
-                         _Resolve(out, w, k), rows)
+                         _Resolve(out, w, k, rt, prep.lights), rows)
         finally:
             builds.cancel()        # the ones not started (an error, or a wrong guess)
     return out
@@ -441,18 +437,28 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
 
 class _Resolve:
     """``_shade``'s sink for the main view: each band of linear canvas rows box-averaged
-    (``supersample``) and sRGB-encoded (``color.linear_to_srgb``) into its output rows."""
+    (``supersample``) and sRGB-encoded into its output rows by kernels/shade.cl's
+    ``srgb_encode`` (color.h's curve in float32: within 2e-7 of ``color.linear_to_srgb``),
+    built with the options of the per-pixel shading program the render already loads."""
 
-    def __init__(self, out: np.ndarray, width: int, k: int):
-        self.out, self.width, self.k = out, width, k
+    def __init__(self, out: np.ndarray, width: int, k: int, rt, lights):
+        from .shade import shade_options
+
+        self.out, self.width, self.k, self.rt = out, width, k, rt
+        self.options = shade_options(lights, 1, srgb=False)
 
     def __call__(self, r0: int, r1: int, rgb: np.ndarray) -> None:
-        from .color import linear_to_srgb
-
         lin = rgb.reshape(r1 - r0, self.width, 3)
         if self.k > 1:
             lin = raster.downsample(lin, self.k)
-        self.out[r0 // self.k:r1 // self.k] = linear_to_srgb(lin)
+        lin = np.ascontiguousarray(lin, np.float32)
+        dst = self.out[r0 // self.k:r1 // self.k]
+        rt = self.rt
+        src = device.host_buffer(rt, lin)
+        buf = device.host_buffer(rt, dst, write=True)
+        device.enqueue(rt, rt.kernel("shade.cl", "srgb_encode", self.options), (src, buf),
+                       lin.size, group=64)
+        device.read_back(rt, buf, dst)
 
 
 def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows):

@@ -138,3 +138,11 @@ __kernel void bump_shade_fix(__global const float *g, __global const float *hd, 
     cltex_shade_pixel(g + pad, npix, i, nx, ny, nz, CLTEX_SHADE_ARGS, out);
 }
 #endif
+
+/* IEC 61966-2-1 encode (color.h) of linear values src into dst, one value per work-item:
+ * the renderer's output, band by band (cltex/render.py). */
+__kernel void srgb_encode(__global const float *src, __global float *dst)
+{
+    int i = get_global_id(0);
+    dst[i] = cltex_linear_to_srgb(src[i]);
+}
