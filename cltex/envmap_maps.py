@@ -315,24 +315,34 @@ SUN_DIRECTION = (0.35, 0.45, 0.82)
 def sky_radiance(directions, sun=SUN_DIRECTION, sun_radius_deg: float = 3.0,
                  sun_intensity: float = 50.0) -> np.ndarray:
     """(M, 3) linear RGB of a sky: a zenith-to-horizon blue gradient above, a brown ground
-    below (+Y up), and a sun disc with a smooth one-degree edge of ``sun_intensity``."""
+    below (+Y up), and a sun disc with a smooth one-degree edge of ``sun_intensity``.
+
+    With y the unit direction's height, up = sqrt(clip(y, 0, 1)) and the soft horizon line
+    b = clip(20 y + 1/2, 0, 1): ground (1 - b) + (horizon + (zenith - horizon) up) b, plus
+    the disc. Computed from the two scalars per direction (y and the cosine to the sun),
+    channel by channel, not on (M, 3) temporaries."""
     d = ref.float64_directions(directions)
-    d = d / np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
-    y = d[:, 1:2]
-    zenith, horizon = np.array([0.10, 0.25, 0.65]), np.array([0.70, 0.80, 0.95])
-    ground = np.array([0.20, 0.15, 0.10])
+    inv = 1.0 / np.sqrt(np.einsum("ij,ij->i", d, d))
+    y = d[:, 1] * inv
+    zenith, horizon = (0.10, 0.25, 0.65), (0.70, 0.80, 0.95)
+    ground = (0.20, 0.15, 0.10)
     up = np.sqrt(np.clip(y, 0, 1))
-    sky = horizon + (zenith - horizon) * up
     blend = np.clip(y * 20 + 0.5, 0, 1)           # soft horizon line
-    rgb = ground * (1 - blend) + sky * blend
+    rgb = np.empty((len(d), 3))
+    t = np.empty_like(y)
+    for c in range(3):
+        np.multiply(up, zenith[c] - horizon[c], out=t)
+        t += horizon[c] - ground[c]
+        t *= blend
+        np.add(t, ground[c], out=rgb[:, c])
     s = np.asarray(sun, np.float64) / np.linalg.norm(sun)
-    cos_ang = np.clip(d @ s, -1, 1)
+    cos_ang = (d[:, 0] * s[0] + d[:, 1] * s[1] + d[:, 2] * s[2]) * inv   # (M, 3) @ (3,): 10x slower
     # the disc (and its edge) only where the angle is under radius + 0.5 degrees: arccos
-    # of those few texels alone, the rest get exactly 0 as before
+    # of those few texels alone, the rest get exactly 0
     near = np.flatnonzero(cos_ang > np.cos(np.radians(sun_radius_deg + 0.5)))
-    disc = np.zeros((len(d), 1))
-    disc[near, 0] = np.clip(sun_radius_deg + 0.5 - np.degrees(np.arccos(cos_ang[near])), 0, 1)
-    return rgb + disc * sun_intensity * np.array([1.0, 0.95, 0.85])
+    disc = np.clip(sun_radius_deg + 0.5 - np.degrees(np.arccos(np.clip(cos_ang[near], -1, 1))), 0, 1)
+    rgb[near] += disc[:, None] * sun_intensity * np.array([1.0, 0.95, 0.85])
+    return rgb
 
 
 def room_radiance(directions, squares: int = 4) -> np.ndarray:
