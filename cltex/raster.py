@@ -154,14 +154,15 @@ def visibility(mesh: Mesh, cameras, width: int, height: int | None = None, *,
                           "cameras that differ") from None
 
 
-def attributes(mesh: Mesh, frame: Frame, pixels=None, *, footprint: bool = False,
+def attributes(mesh: Mesh, frame: Frame, pixels=None, *, footprint: bool | str = False,
                runtime=None) -> dict:
     """The attribute phase (kernels/gbuffer.cl) of ``frame`` (``visibility`` of ``mesh``).
 
     pixels    : (N,) canvas pixel indices (row * frame.width + column), -1 for a miss;
                 default every canvas pixel (``frame.items()``)
     footprint : also the ``MeshHits`` channels bary, face_normal, duv_dx, duv_dy, dp_dx,
-                dp_dy
+                dp_dy; "width": only the pixel's world-space width max(|dp_dx|, |dp_dy|)
+                as channel "footprint" (N,)
     runtime   : the OpenCL runtime (or device spec) of the kernel
 
     Returns name -> (N, C) float32 (N for depth and mask), 0 at misses: the ``GBuffer``

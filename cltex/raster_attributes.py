@@ -32,18 +32,22 @@ from .runtime import resolve as resolve_runtime
 KERNEL_FILE = "gbuffer.cl"
 GROUP = 16                 # work-group size of the attribute launch
 FOOTPRINT_OPTIONS = ("-DGB_FOOTPRINT",)   # the program that also writes FOOTPRINT_CHANNELS
+WIDTH_OPTIONS = ("-DGB_WIDTH",)           # ... and the one that also writes WIDTH_CHANNELS
 # channels the kernel writes, with their widths: the G-buffer's, then the footprint's
 GBUFFER_CHANNELS = (("position", 3), ("normal", 3), ("p_u", 3), ("p_v", 3), ("uv", 2),
                     ("depth", 1), ("view_dir", 3), ("mask", 1))
 FOOTPRINT_CHANNELS = (("bary", 3), ("face_normal", 3), ("duv_dx", 2), ("duv_dy", 2),
                       ("dp_dx", 3), ("dp_dy", 3))
+# the pixel's world-space width max(|dp_dx|, |dp_dy|) alone (a noise albedo's band limit)
+WIDTH_CHANNELS = (("footprint", 1),)
 # per-pixel channel layout of the packed NumPy reference output (channel-first)
 _LAYOUT = {"position": (0, 3), "normal": (3, 6), "uv": (6, 8), "p_u": (8, 11),
            "p_v": (11, 14), "bary": (14, 17), "face_normal": (17, 20), "duv_dx": (20, 22),
            "duv_dy": (22, 24), "dp_dx": (24, 27), "dp_dy": (27, 30)}
 _WIDTH = 30
 
-__all__ = ["KERNEL_FILE", "GROUP", "FOOTPRINT_OPTIONS", "GBUFFER_CHANNELS", "FOOTPRINT_CHANNELS", "Frame", "stack",
+__all__ = ["KERNEL_FILE", "GROUP", "FOOTPRINT_OPTIONS", "GBUFFER_CHANNELS", "FOOTPRINT_CHANNELS",
+           "WIDTH_OPTIONS", "WIDTH_CHANNELS", "Frame", "stack",
            "face_ids", "build_kernels", "resolve", "resolve_reference", "to_gbuffer"]
 
 
@@ -147,7 +151,15 @@ def _corner_buffer(rt, mesh):
 # --------------------------------------------------------------------------- the launch
 
 def _channels(footprint):
+    if footprint == "width":
+        return GBUFFER_CHANNELS + WIDTH_CHANNELS
     return GBUFFER_CHANNELS + (FOOTPRINT_CHANNELS if footprint else ())
+
+
+def _options(footprint) -> tuple:
+    if footprint == "width":
+        return WIDTH_OPTIONS
+    return FOOTPRINT_OPTIONS if footprint else ()
 
 
 def _empty_channels(n, footprint):
@@ -165,7 +177,8 @@ def resolve(mesh, frame: Frame, pix, *, footprint=False, runtime=None) -> dict:
     indices of ``frame`` (made from ``mesh``), -1 for a miss (every channel 0).
 
     Returns name -> (N, C) float32 (N for depth and mask): the channels of
-    ``GBUFFER_CHANNELS``, and ``FOOTPRINT_CHANNELS`` if ``footprint``."""
+    ``GBUFFER_CHANNELS``, and ``FOOTPRINT_CHANNELS`` if ``footprint`` is true, or only
+    ``WIDTH_CHANNELS`` if it is "width"."""
     pix = np.ascontiguousarray(pix, np.int32)
     n = len(pix)
     T = frame.tri_q.shape[1]
@@ -173,7 +186,7 @@ def resolve(mesh, frame: Frame, pix, *, footprint=False, runtime=None) -> dict:
         return _empty_channels(n, footprint)
     rt = resolve_runtime(runtime)
     view = frame.views[0]
-    kern = rt.kernel(KERNEL_FILE, "gbuffer_resolve", FOOTPRINT_OPTIONS if footprint else ())
+    kern = rt.kernel(KERNEL_FILE, "gbuffer_resolve", _options(footprint))
     # outputs in NumPy's own memory, written in place (CL_MEM_USE_HOST_PTR): they become
     # the caller's G-buffer; page-aligned pooled arrays (device.host_result) were measured
     # 60 ms slower per 1024^2 rasterize here (140 MB prefaulted on one thread)

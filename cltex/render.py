@@ -58,7 +58,7 @@ __all__ = ["ENV_FROM_WORLD", "MIRROR_THRESHOLD", "DEFAULT_MATERIAL", "CLOSED_PRI
 
 ENV_FROM_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 BYTES_PER_PIXEL = 400      # peak memory of a render per (supersampled) pixel (364 at 2048^2)
-BAND_PIXELS = 1 << 20      # canvas pixels shaded per band by render_scene (1024^2: one band)
+BAND_PIXELS = 1 << 18      # canvas pixels shaded per band by render_scene (fewer fresh pages)
 
 # OpenGL cube faces as (forward, up) in environment space (docs/conventions.md section 2):
 # texel (s, t) of face +X looks along (1, -(2t - 1), -(2s - 1)), so s runs along -Z and
@@ -208,9 +208,8 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime):
     fp, image = None, None
     if mat.albedo_image:
         image = _image(prep, render_material.load_albedo_image, mat.albedo_image)
-    elif mat.albedo_noise is not None and "dp_dx" in ch:
-        fp = np.maximum(np.linalg.norm(ch["dp_dx"][a:b], axis=1),
-                        np.linalg.norm(ch["dp_dy"][a:b], axis=1))
+    elif mat.albedo_noise is not None and "footprint" in ch:
+        fp = ch["footprint"][a:b]           # max(|dp_dx|, |dp_dy|), from the kernel
     albedo = render_material.material_albedo(mat, sub.position[0], runtime, footprint=fp,
                                              uv=sub.uv[0], image=image)
     color = shade(sub, normals[None], lights=prep.lights, albedo=albedo[None],
@@ -279,7 +278,7 @@ def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings
     total = _canvas_rows(canvas)
     step = total if rows_per_band is None else max(int(rows_per_band), 1)
     mesh = scene_mesh(prep).mesh if frame is not None else None
-    # the footprint channels only when a noise albedo will read them
+    # the pixels' width only when a noise albedo will read it
     want_fp = any(prep.materials[i].albedo_noise is not None and not prep.materials[i].albedo_image
                   for i, _ in lists)
     whole = None if sink is not None else np.zeros((total * W, 3), np.float32)
@@ -293,7 +292,8 @@ def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings
         band = [(i, p) for i, p in band if len(p)]
         if band:
             items = np.concatenate([p for _, p in band])
-            ch = raster.attributes(mesh, frame, items, footprint=want_fp, runtime=runtime)
+            ch = raster.attributes(mesh, frame, items, footprint="width" if want_fp else False,
+                                   runtime=runtime)
         out = np.zeros(((r1 - r0) * W, 3), np.float32) if whole is None else whole[lo:hi]
         t1 = clock()
         a = 0

@@ -171,7 +171,7 @@ def programs(prep: Prepared, runtime, env=None) -> list:
     gb = raster_attributes.KERNEL_FILE
     mats = list(dict.fromkeys(prep.materials))
     noisy = [m for m in mats if m.albedo_noise is not None and not m.albedo_image]
-    out = [(gb, ())] + [(gb, raster_attributes.FOOTPRINT_OPTIONS)] * bool(noisy)
+    out = [(gb, ())] + [(gb, raster_attributes.WIDTH_OPTIONS)] * bool(noisy)
     for mat in mats:
         if has_bump(mat):
             if mat.bump_image:

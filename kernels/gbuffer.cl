@@ -17,7 +17,9 @@
  * Output: one buffer per channel, interleaved within it (position[3 k + c]): the
  * (H, W, C) arrays of cltex.gbuffer.GBuffer, written in place (no transposes on the host).
  *
- * Build options: GB_FOOTPRINT also writes bary, face_normal, duv_dx, duv_dy, dp_dx, dp_dy.
+ * Build options: GB_FOOTPRINT also writes bary, face_normal, duv_dx, duv_dy, dp_dx, dp_dy;
+ * GB_WIDTH (without GB_FOOTPRINT) only the pixel's world-space width
+ * max(|dp_dx|, |dp_dy|) (a noise albedo's band limit: cltex/render.py).
  * Vectorisation (PoCL's work-item loop, see common.h): no bounds checks (the host launches
  * exactly n items: a multiple of 16 plus a tail at an offset), no builtin calls
  * (gb_rsqrt), scalar code; loads from planes F apart, so SLP finds nothing to pair.
@@ -52,6 +54,9 @@ __kernel void gbuffer_resolve(
 #ifdef GB_FOOTPRINT
     , __global float *o_bary, __global float *o_fn, __global float *o_duvx,
     __global float *o_duvy, __global float *o_dpx, __global float *o_dpy
+#endif
+#ifdef GB_WIDTH
+    , __global float *o_width
 #endif
     )
 {
@@ -112,10 +117,22 @@ __kernel void gbuffer_resolve(
     GB_PUT3(o_view, hit ? vwx : z, hit ? vwy : z, hit ? vwz : z)
     o_mask[k] = hit ? 1.0f : z;
 
-#ifdef GB_FOOTPRINT
+#if defined(GB_FOOTPRINT) || defined(GB_WIDTH)
     float sa = a0 + a1 + a2, sb = b0 + b1 + b2;
     float x0 = (a0 - w0 * sa) * inv, x1 = (a1 - w1 * sa) * inv, x2 = (a2 - w2 * sa) * inv;
     float y0 = (b0 - w0 * sb) * inv, y1 = (b1 - w1 * sb) * inv, y2 = (b2 - w2 * sb) * inv;
+#endif
+#ifdef GB_WIDTH
+    {
+        float ax = GB_MIX(x0, x1, x2, 0), ay = GB_MIX(x0, x1, x2, 1), az = GB_MIX(x0, x1, x2, 2);
+        float bx = GB_MIX(y0, y1, y2, 0), by = GB_MIX(y0, y1, y2, 1), bz = GB_MIX(y0, y1, y2, 2);
+        float la = ax * ax + ay * ay + az * az, lb = bx * bx + by * by + bz * bz;
+        float m2 = la > lb ? la : lb;
+        int some = hit & (m2 > 0.0f);
+        o_width[k] = some ? m2 * gb_rsqrt(some ? m2 : 1.0f) : z;
+    }
+#endif
+#ifdef GB_FOOTPRINT
     GB_PUT3(o_bary, hit ? w0 : z, hit ? w1 : z, hit ? w2 : z)
     GB_PUT3(o_fn, hit ? gx : z, hit ? gy : z, hit ? gz : z)
     GB_PUT2(o_duvx, hit ? GB_MIX(x0, x1, x2, 6) : z, hit ? GB_MIX(x0, x1, x2, 7) : z)
