@@ -148,7 +148,13 @@ def to_unorm(values: np.ndarray, bits: int) -> np.ndarray:
     """[0, 1] floats to unsigned integers of ``bits`` bits, rounded to nearest, clipped."""
     top = (1 << bits) - 1
     dtype = np.uint8 if bits == 8 else np.uint16
-    return np.clip(np.rint(np.asarray(values, np.float64) * top), 0, top).astype(dtype)
+    v = np.asarray(values)
+    out = np.empty(v.shape, dtype)
+    flat, dst = v.reshape(-1), out.reshape(-1)
+    step = 1 << 18       # float64 temporaries of 2 MB at a time, not of the whole image
+    for i in range(0, flat.size, step):
+        dst[i:i + step] = np.clip(np.rint(np.asarray(flat[i:i + step], np.float64) * top), 0, top)
+    return out
 
 
 def write_image(path, values, *, bits: int = 8, levels: bool = False) -> Path:
