@@ -8,6 +8,7 @@ import pytest
 from cltex import envmap, raster
 from cltex.camera import Camera, pixel_rays
 from cltex.render import ENV_FROM_WORLD, _FACE_AXES, capture_cube, prepare, render_scene, shade_view
+from cltex.render import band_rows as render_band_rows
 from cltex.render_prepare import scene_mesh
 from cltex.scene import (CameraSpec, EnvironmentSpec, MaterialSpec, NoiseSpec, ObjectSpec, Scene,
                          default_scene)
@@ -341,3 +342,24 @@ def test_prebuild_list_is_what_a_render_builds(variant, monkeypatch):
     render_scene(scene, runtime=rt, prepared=prep)
     assert len(want) == len(set(want))
     assert set(rt._programs) == set(want)
+
+
+@pytest.mark.parametrize("supersample", [1, 2])
+def test_bands_give_the_whole_frame_image(runtime, supersample):
+    """The main view shaded in bands (render_scene's band_pixels) is bit-identical to one
+    band of the whole frame: every pass is per pixel (the bump pass's box grows by its
+    one-pixel stencil, which the screen-space fallback of degenerate uv frames reads; the
+    default scene's spheres have none). Bands of one output row and of 7 rows cut through
+    both spheres and the floor's band-limited marble; with noise whose octave count
+    depended on the batch's finest pixel (before the fix) both differed on the floor."""
+    scene = replace(small(default_scene(), 80), output=replace(default_scene().output,
+                                                              supersample=supersample))
+    w = 80 * supersample
+    assert render_band_rows(w, supersample, w * w) == w        # one band
+    whole = render_scene(scene, runtime=runtime, band_pixels=w * w)
+    for px in (w, 7 * w):
+        rows = render_band_rows(w, supersample, px)
+        assert rows % supersample == 0 and 0 < rows < w
+        banded = render_scene(scene, runtime=runtime, band_pixels=px)
+        np.testing.assert_array_equal(banded, whole, err_msg=f"bands of {rows} rows")
+
