@@ -120,7 +120,7 @@ class Mesh:
         the area times the outward normal. Its sign against a view vector says whether a
         face is seen from the front (``cltex.raster``'s back-face culling)."""
         t = self.vertices[self.faces]
-        cross = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        cross = _cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
         cross.setflags(write=False)
         return cross
 
@@ -175,9 +175,21 @@ def smooth_normals(vertices, faces) -> np.ndarray:
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
     t = v[f]
-    cross = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])  # length = 2 * area: area weight
+    cross = _cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])  # length = 2 * area: area weight
     acc = _scatter_add(f, cross, len(v))
     return _normalize_or(acc, np.array([0.0, 0.0, 1.0]))
+
+
+def _cross(a, b):
+    """np.cross of (..., 3) arrays, the same products and differences in the same order
+    (bit-identical), 2-4x faster: column arithmetic instead of np.cross's axis moves."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(np.shape(a), np.shape(b)))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
 
 
 def _scatter_add(index, values, size):
@@ -208,9 +220,9 @@ def tangents(mesh: Mesh) -> Tangents:
     safe = np.where(degenerate, 1.0, det)[:, None]
     dpdu = (duv2[:, 1:2] * e1 - duv1[:, 1:2] * e2) / safe
     dpdv = (duv1[:, 0:1] * e2 - duv2[:, 0:1] * e1) / safe
-    cross = np.cross(e1, e2)
+    cross = _cross(e1, e2)
     area = 0.5 * np.linalg.norm(cross, axis=1)
-    mirrored = ~degenerate & (np.einsum("ij,ij->i", np.cross(dpdu, dpdv), cross) < 0)
+    mirrored = ~degenerate & (np.einsum("ij,ij->i", _cross(dpdu, dpdv), cross) < 0)
     degenerate |= area <= 0
     w = np.where(degenerate, 0.0, area)[:, None]
 
@@ -232,8 +244,8 @@ def tangents(mesh: Mesh) -> Tangents:
     pv = pv - np.sum(pv * nc, -1, keepdims=True) * nc
     # fallback frame: any unit vector perpendicular to n, then n x it
     ref = np.where(np.abs(nc[..., 0:1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
-    fu = _normalize_or(np.cross(ref, nc), np.array([1.0, 0.0, 0.0]))
-    fv = np.cross(nc, fu)
+    fu = _normalize_or(_cross(ref, nc), np.array([1.0, 0.0, 0.0]))
+    fv = _cross(nc, fu)
     pu = np.where(ok[..., None], pu, fu)
     pv = np.where(ok[..., None], pv, fv)
     return Tangents(pu, pv, degenerate, mirrored)
@@ -264,7 +276,7 @@ def project_uv(vertices, faces, projection: str = "spherical"):
     d = v - c
     if projection == "box":
         t = v[f]
-        fn = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        fn = _cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
         axis = np.argmax(np.abs(fn), axis=1)
         neg = fn[np.arange(len(f)), axis] < 0
         group = axis + 3 * neg  # 0..5: +x +y +z -x -y -z

@@ -57,7 +57,7 @@ __all__ = ["ENV_FROM_WORLD", "MIRROR_THRESHOLD", "DEFAULT_MATERIAL", "CLOSED_PRI
            "BAND_PIXELS"]
 
 ENV_FROM_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
-BYTES_PER_PIXEL = 400      # peak memory of a render per (supersampled) pixel (364 at 2048^2)
+BYTES_PER_PIXEL = 96       # peak memory of a render per (supersampled) pixel, bands (69 at 4096^2)
 BAND_PIXELS = 1 << 18      # canvas pixels shaded per band by render_scene (fewer fresh pages)
 
 # OpenGL cube faces as (forward, up) in environment space (docs/conventions.md section 2):

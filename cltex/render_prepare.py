@@ -9,6 +9,7 @@ tangents and the rasteriser's device tables are made once for every view.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import threading
@@ -47,16 +48,20 @@ def transform_matrix(obj: ObjectSpec) -> np.ndarray:
 
 def object_mesh(obj: ObjectSpec) -> meshes.Mesh:
     """The object's mesh in world space (a primitive of unit size, or a mesh file)."""
-    if obj.mesh in PRIMITIVES:
-        base = {"sphere": lambda: meshes.uv_sphere(segments=96, rings=48),
-                "icosphere": lambda: meshes.ico_sphere(subdivisions=4),
-                "torus": lambda: meshes.torus(),
-                "plane": lambda: meshes.plane(),
-                "box": lambda: meshes.box(),
-                "cylinder": lambda: meshes.cylinder()}[obj.mesh]()
-    else:
-        base = meshes.load_mesh(obj.mesh)
+    base = _primitive(obj.mesh) if obj.mesh in PRIMITIVES else meshes.load_mesh(obj.mesh)
     return base.transformed(transform_matrix(obj))
+
+
+@functools.lru_cache(maxsize=len(PRIMITIVES))
+def _primitive(name: str) -> meshes.Mesh:
+    """A primitive of unit size, made once per process (a Mesh is frozen, its arrays
+    read-only): the default scene's two spheres share one (a uv sphere costs ~30 ms)."""
+    return {"sphere": lambda: meshes.uv_sphere(segments=96, rings=48),
+            "icosphere": lambda: meshes.ico_sphere(subdivisions=4),
+            "torus": lambda: meshes.torus(),
+            "plane": lambda: meshes.plane(),
+            "box": lambda: meshes.box(),
+            "cylinder": lambda: meshes.cylinder()}[name]()
 
 
 def environment(scene: Scene) -> envmap.EnvMap:
