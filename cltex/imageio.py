@@ -164,8 +164,6 @@ def write_image(path, values, *, bits: int = 8, levels: bool = False) -> Path:
     ``levels``: ``values`` are a PNG's stored integer levels already (uint8 for 8 bits,
     uint16 for 16; ``to_unorm``'s output), written as they are.
     """
-    from PIL import Image
-
     path = Path(path)
     ext = _suffix(path, WRITE_FORMATS)
     arr = np.asarray(values)
@@ -186,6 +184,8 @@ def write_image(path, values, *, bits: int = 8, levels: bool = False) -> Path:
     if ext == ".hdr":
         return atomic_write(path, lambda tmp: _write_hdr(tmp, np.asarray(arr, np.float32), path))
     if ext in (".tif", ".tiff"):
+        from PIL import Image      # here, not above: 8-bit PNGs need no Pillow (28 ms to import)
+
         if arr.ndim != 2:
             raise InputError(f"{path}: float TIFF output takes one channel, got shape {arr.shape}")
         data = _pil_bytes(Image.fromarray(np.ascontiguousarray(arr, np.float32), mode="F"),
@@ -199,6 +199,8 @@ def write_image(path, values, *, bits: int = 8, levels: bool = False) -> Path:
         # images, 2-3x faster than Pillow's at the same zlib level (_png_bytes)
         data = _png_bytes(q)
     else:                     # uint16 (H, W) -> I;16
+        from PIL import Image
+
         data = _pil_bytes(Image.fromarray(q), format="PNG", compress_level=PNG_COMPRESS_LEVEL)
     return atomic_write(path, lambda tmp: tmp.write_bytes(data))
 
