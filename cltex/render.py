@@ -59,6 +59,7 @@ __all__ = ["ENV_FROM_WORLD", "MIRROR_THRESHOLD", "DEFAULT_MATERIAL", "CLOSED_PRI
 ENV_FROM_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 BYTES_PER_PIXEL = 96       # peak memory of a render per (supersampled) pixel, bands (69 at 4096^2)
 BAND_PIXELS = 1 << 18      # canvas pixels shaded per band by render_scene (fewer fresh pages)
+SHADE_THREADS = 2          # bands of the main view shaded at a time
 
 # OpenGL cube faces as (forward, up) in environment space (docs/conventions.md section 2):
 # texel (s, t) of face +X looks along (1, -(2t - 1), -(2s - 1)), so s runs along -Z and
@@ -282,9 +283,8 @@ def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings
     want_fp = any(prep.materials[i].albedo_noise is not None and not prep.materials[i].albedo_image
                   for i, _ in lists)
     whole = None if sink is not None else np.zeros((total * W, 3), np.float32)
-    normals_of = {}
-    t_attr = t_shade = 0.0
-    for r0 in range(0, max(total, 1), step):
+
+    def one_band(r0):
         r1 = min(r0 + step, total)
         lo, hi = r0 * W, r1 * W
         t0 = clock()
@@ -296,27 +296,37 @@ def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings
                                    runtime=runtime)
         out = np.zeros(((r1 - r0) * W, 3), np.float32) if whole is None else whole[lo:hi]
         t1 = clock()
-        a = 0
+        a, normals_of = 0, {}
         for i, pix in band:
             b = a + len(pix)
-            normals, out[pix - lo] = _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes,
-                                                   runtime)
-            if aux is not None:
-                normals_of.setdefault(i, []).append(normals)
+            normals_of[i], out[pix - lo] = _shade_object(prep, canvas, i, pix, ch, a, b, mesh,
+                                                         cubes, runtime)
             a = b
         if prep.scene.environment.background:
             _skybox(prep, canvas, out, runtime, r0, r1)
         if sink is not None:
             sink(r0, r1, out)
-        t2 = clock()
-        t_attr, t_shade = t_attr + t1 - t0, t_shade + t2 - t1
+        return normals_of, t1 - t0, clock() - t1
+
+    starts = list(range(0, max(total, 1), step))
+    if sink is not None and len(starts) > 1 and SHADE_THREADS > 1:
+        # two bands at a time: one band's NumPy (which releases the GIL) beside the other's
+        # kernels; bands write disjoint rows, the runtime serialises its launches
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(SHADE_THREADS, thread_name_prefix="cltex-band") as pool:
+            done = list(pool.map(one_band, starts))
+    else:
+        done = [one_band(r0) for r0 in starts]
+    t_attr = sum(d[1] for d in done)
+    t_shade = sum(d[2] for d in done)
     if aux is not None:
         if frame is None:
             raise InputError("aux: the view has no objects to show G-buffer channels of")
         gb = raster.to_gbuffer(raster.attributes(mesh, frame, runtime=runtime), (frame.height, W))
         normals = np.array(gb.normal).reshape(-1, 3)
         for i, pix in lists:
-            normals[pix] = np.concatenate(normals_of[i])
+            normals[pix] = np.concatenate([d[0][i] for d in done if i in d[0]])
         aux.update(gbuffer=gb, normals=normals.reshape(gb.shape + (3,)),
                    object=obj.reshape(gb.shape))
     if timings is not None:
