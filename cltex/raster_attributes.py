@@ -121,7 +121,17 @@ def stack(views, gap: int = 1) -> Frame:
             tri_q[3 * j] = Q[:, 0, j]
             tri_q[3 * j + 1] = Q[:, 1, j]
             tri_q[3 * j + 2] = Q[:, 0, j] * (ox + 0.5) + Q[:, 1, j] * (oy + 0.5) + Q[:, 2, j]
+    for a in (winner, tri_i, tri_q):
+        a.setflags(write=False)       # frozen: their device copies are cached (_frame_buffers)
     return Frame(winner, tri_i, tri_q, tri_i[2].astype(np.int64), w, H, rows, base, tuple(views))
+
+
+def _frame_buffers(rt, frame: Frame):
+    """The device buffers of ``frame``'s winner, tri_i and tri_q, made once per frame and
+    runtime (``device.cached``; the arrays are read-only): a frame resolved band by band
+    uploads its canvas-sized winner table once, not per band."""
+    return device.cached(rt, frame, "raster.frame",
+                         lambda: [rt.to_device(a) for a in (frame.winner, frame.tri_i, frame.tri_q)])
 
 
 # ----------------------------------------------------------------------- corner tables
@@ -194,7 +204,7 @@ def resolve(mesh, frame: Frame, pix, *, footprint=False, runtime=None) -> dict:
     bufs = [device.host_buffer(rt, a, write=True) for a in out.values()]
     f32 = np.float32
     # every buffer stays referenced until the queue drains (set_args keeps no reference)
-    ins = [rt.to_device(a) for a in (pix, frame.winner, frame.tri_i, frame.tri_q)]
+    ins = [rt.to_device(pix)] + _frame_buffers(rt, frame)
     args = (ins[0], ins[1], np.int32(frame.width), ins[2], ins[3], np.int32(T),
             _corner_buffer(rt, mesh), np.int32(len(mesh.faces)), np.int32(view.mode),
             *map(f32, view.eye), *map(f32, view.fwd), *bufs)

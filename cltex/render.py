@@ -34,6 +34,7 @@ directions are mapped with ``ENV_FROM_WORLD`` (world +Z -> environment +Y).
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from dataclasses import dataclass, replace
@@ -436,12 +437,21 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
     builds = rt.prebuild(programs(prep, rt, prep.env or environment_standin(scene)))
     out = device.aligned_empty((h // k, w // k, 3), np.float32)   # the kernel writes in place
     rows = band_rows(w, k, band_pixels)
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="cltex-render") as pool:
-        try:
-            _render_main(prep, scene, camera, w, h, pool, rt, timings, aux,
-                         _Resolve(out, w, k, rt, prep.lights), rows)
-        finally:
-            builds.cancel()        # the ones not started (an error, or a wrong guess)
+    # no cyclic garbage collection while rendering: the render makes no reference cycles,
+    # and a full collection walks every object of numpy, pyopencl and cltex (~30 ms a
+    # render); reference counting frees everything as before
+    collect = gc.isenabled()
+    gc.disable()
+    try:
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="cltex-render") as pool:
+            try:
+                _render_main(prep, scene, camera, w, h, pool, rt, timings, aux,
+                             _Resolve(out, w, k, rt, prep.lights), rows)
+            finally:
+                builds.cancel()        # the ones not started (an error, or a wrong guess)
+    finally:
+        if collect:
+            gc.enable()
     return out
 
 
