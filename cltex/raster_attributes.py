@@ -20,7 +20,7 @@ its outputs in place into host arrays (``device.host_buffer``, ``device.read_bac
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -62,7 +62,8 @@ class Frame:
     face   : (T,) int64 the original face of each raster triangle
     width, height : the canvas size (height: the views' heights plus the gaps)
     rows   : (V,) int64 first canvas row of each view;  base : (V,) first raster triangle
-    views  : the stacked ``raster_visibility.View`` objects
+    views  : the stacked ``raster_visibility.View`` objects, their ``winner`` None (the
+             canvas ``winner`` above holds it)
     """
 
     winner: np.ndarray
@@ -123,7 +124,10 @@ def stack(views, gap: int = 1) -> Frame:
             tri_q[3 * j + 2] = Q[:, 0, j] * (ox + 0.5) + Q[:, 1, j] * (oy + 0.5) + Q[:, 2, j]
     for a in (winner, tri_i, tri_q):
         a.setflags(write=False)       # frozen: their device copies are cached (_frame_buffers)
-    return Frame(winner, tri_i, tri_q, tri_i[2].astype(np.int64), w, H, rows, base, tuple(views))
+    # the views are kept without their int64 winner tables: the frame's int32 one holds
+    # them (8 bytes a pixel less while a frame is shaded)
+    kept = tuple(replace(v, winner=None) for v in views)
+    return Frame(winner, tri_i, tri_q, tri_i[2].astype(np.int64), w, H, rows, base, kept)
 
 
 def _frame_buffers(rt, frame: Frame):
