@@ -60,7 +60,9 @@ __all__ = ["ENV_FROM_WORLD", "MIRROR_THRESHOLD", "DEFAULT_MATERIAL", "CLOSED_PRI
 ENV_FROM_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 BYTES_PER_PIXEL = 96       # peak memory of a render per (supersampled) pixel, bands (69 at 4096^2)
 BAND_PIXELS = 1 << 18      # canvas pixels shaded per band by render_scene (fewer fresh pages)
-SHADE_THREADS = 2          # bands of the main view shaded at a time
+SHADE_THREADS = 2          # bands of the main view shaded at a time, up to ...
+THREADED_PIXELS = 1 << 22  # ... this many canvas pixels; above, one (a band in flight costs
+                           # ~600 bytes a band pixel: 4096^2 peaks at 65 B/px with two, 56 one)
 
 # OpenGL cube faces as (forward, up) in environment space (docs/conventions.md section 2):
 # texel (s, t) of face +X looks along (1, -(2t - 1), -(2s - 1)), so s runs along -Z and
@@ -310,7 +312,7 @@ def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings
         return normals_of, t1 - t0, clock() - t1
 
     starts = list(range(0, max(total, 1), step))
-    if sink is not None and len(starts) > 1 and SHADE_THREADS > 1:
+    if sink is not None and len(starts) > 1 and SHADE_THREADS > 1 and total * W <= THREADED_PIXELS:
         # two bands at a time: one band's NumPy (which releases the GIL) beside the other's
         # kernels; bands write disjoint rows, the runtime serialises its launches
         from concurrent.futures import ThreadPoolExecutor
