@@ -111,7 +111,7 @@ def startup() -> float:
 def breakdown(size: int) -> None:
     import pyopencl as cl
 
-    from cltex import bump, color, envmap, imageio, raster, render, render_material, runtime, shade
+    from cltex import bump, envmap, imageio, raster, render, render_material, runtime, shade
     from cltex.scene import default_scene
     from dataclasses import replace
 
@@ -164,7 +164,8 @@ def breakdown(size: int) -> None:
     from cltex import reflect
     wrap(reflect, "reflect_shade", "reflect (environment kernel)")
     wrap(envmap, "sample", "skybox (envmap.sample)")
-    wrap(color, "linear_to_srgb", "sRGB encode (NumPy)")
+    # the sRGB encode is a kernel per band since 2026-12-16 (shade.cl srgb_encode): in the
+    # kernels' device time, no host stage of its own
     wrap(imageio, "write_image", "PNG encode + write")
 
     sc = default_scene()
