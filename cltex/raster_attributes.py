@@ -131,11 +131,14 @@ def stack(views, gap: int = 1) -> Frame:
 
 
 def _frame_buffers(rt, frame: Frame):
-    """The device buffers of ``frame``'s winner, tri_i and tri_q, made once per frame and
-    runtime (``device.cached``; the arrays are read-only): a frame resolved band by band
-    uploads its canvas-sized winner table once, not per band."""
+    """The device buffers of ``frame``'s winner, tri_i and tri_q: their own memory wrapped
+    (``device.host_buffer``: no copy on a CPU device; the arrays are read-only, and each
+    buffer holds its array), kept per frame and runtime (``device.cached``): a frame
+    resolved band by band copies its canvas-sized winner table at most once, not per band
+    (nor again when the band G-buffers' entries push it out of the cache)."""
     return device.cached(rt, frame, "raster.frame",
-                         lambda: [rt.to_device(a) for a in (frame.winner, frame.tri_i, frame.tri_q)])
+                         lambda: [device.host_buffer(rt, a)
+                                  for a in (frame.winner, frame.tri_i, frame.tri_q)])
 
 
 # ----------------------------------------------------------------------- corner tables
