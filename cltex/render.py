@@ -55,11 +55,12 @@ __all__ = ["ENV_FROM_WORLD", "MIRROR_THRESHOLD", "DEFAULT_MATERIAL", "CLOSED_PRI
            "Prepared", "noise_settings", "material_albedo", "transform_matrix", "object_mesh",
            "environment", "prepare", "prepare_meshes", "scene_mesh", "SceneMesh", "shade_view",
            "capture_size", "capture_cube", "render_scene", "gbuffer_images", "band_rows",
-           "BAND_PIXELS"]
+           "BAND_PIXELS", "MAX_BANDS"]
 
 ENV_FROM_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 BYTES_PER_PIXEL = 96       # peak memory of a render per (supersampled) pixel, bands (69 at 4096^2)
 BAND_PIXELS = 1 << 18      # canvas pixels shaded per band by render_scene (fewer fresh pages)
+MAX_BANDS = 64             # ... unless a frame needs more: then larger bands
 SHADE_THREADS = 2          # bands of the main view shaded at a time, up to ...
 THREADED_PIXELS = 1 << 22  # ... this many canvas pixels; above, one (a band in flight costs
                            # ~600 bytes a band pixel: 4096^2 peaks at 65 B/px with two, 56 one)
@@ -413,7 +414,8 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
     (at the supersampled resolution).
 
     The main view is shaded in horizontal bands of about ``band_pixels`` supersampled
-    pixels (default ``BAND_PIXELS``; ``band_rows``), each resolved and sRGB-encoded into
+    pixels (default ``BAND_PIXELS``, or 1 / ``MAX_BANDS`` of the frame if that is more;
+    ``band_rows``), each resolved and sRGB-encoded into
     the output as it is done: the per-pixel buffers (G-buffer channels, normals, colours)
     are a band's, not a frame's, and the image is the same (``_shade``).
 
@@ -438,7 +440,10 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
     # run (a file environment's lookups are compiled where used: not known until read)
     builds = rt.prebuild(programs(prep, rt, prep.env or environment_standin(scene)))
     out = device.aligned_empty((h // k, w // k, 3), np.float32)   # the kernel writes in place
-    rows = band_rows(w, k, band_pixels)
+    # bands of BAND_PIXELS, or larger where a frame would need more than MAX_BANDS of them
+    # (each band has fixed costs: 8192^2 in 256 bands took 104 s, in 64 bands 46 s)
+    rows = band_rows(w, k, band_pixels if band_pixels is not None
+                     else max(BAND_PIXELS, w * h // MAX_BANDS))
     # no cyclic garbage collection while rendering: the render makes no reference cycles,
     # and a full collection walks every object of numpy, pyopencl and cltex (~30 ms a
     # render); reference counting frees everything as before
