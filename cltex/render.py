@@ -58,7 +58,7 @@ __all__ = ["ENV_FROM_WORLD", "MIRROR_THRESHOLD", "DEFAULT_MATERIAL", "CLOSED_PRI
            "BAND_PIXELS", "MAX_BANDS"]
 
 ENV_FROM_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
-BYTES_PER_PIXEL = 96       # peak memory of a render per (supersampled) pixel, bands (69 at 4096^2)
+BYTES_PER_PIXEL = 96       # peak memory of a render per (supersampled) pixel, bands (67 at 4096^2, 63 at 8192^2)
 BAND_PIXELS = 1 << 18      # canvas pixels shaded per band by render_scene (fewer fresh pages)
 MAX_BANDS = 64             # ... unless a frame needs more: then larger bands
 SHADE_THREADS = 2          # bands of the main view shaded at a time, up to ...
