@@ -180,7 +180,13 @@ def to_unorm(values: np.ndarray, bits: int) -> np.ndarray:
     """[0, 1] floats to unsigned integers of ``bits`` bits, rounded to nearest, clipped."""
     top = (1 << bits) - 1
     dtype = np.uint8 if bits == 8 else np.uint16
-    return np.clip(np.rint(np.asarray(values, np.float64) * top), 0, top).astype(dtype)
+    v = np.asarray(values)
+    out = np.empty(v.shape, dtype)
+    flat, dst = v.reshape(-1), out.reshape(-1)
+    step = 1 << 18       # float64 temporaries of 2 MB at a time, not of the whole image
+    for i in range(0, flat.size, step):
+        dst[i:i + step] = np.clip(np.rint(np.asarray(flat[i:i + step], np.float64) * top), 0, top)
+    return out
 
 
 def write_image(path, values, *, bits: int = 8, levels: bool = False) -> Path:
@@ -191,8 +197,6 @@ def write_image(path, values, *, bits: int = 8, levels: bool = False) -> Path:
     ``levels``: ``values`` are a PNG's stored integer levels already (uint8 for 8 bits,
     uint16 for 16; ``to_unorm``'s output), written as they are.
     """
-    from PIL import Image
-
     path = Path(path)
     ext = _suffix(path, WRITE_FORMATS)
     if isinstance(values, PngStream):
@@ -218,6 +222,8 @@ def write_image(path, values, *, bits: int = 8, levels: bool = False) -> Path:
     if ext == ".hdr":
         return atomic_write(path, lambda tmp: _write_hdr(tmp, np.asarray(arr, np.float32), path))
     if ext in (".tif", ".tiff"):
+        from PIL import Image      # here, not above: 8-bit PNGs need no Pillow (28 ms to import)
+
         if arr.ndim != 2:
             raise InputError(f"{path}: float TIFF output takes one channel, got shape {arr.shape}")
         data = _pil_bytes(Image.fromarray(np.ascontiguousarray(arr, np.float32), mode="F"),
@@ -231,6 +237,8 @@ def write_image(path, values, *, bits: int = 8, levels: bool = False) -> Path:
         # images, 2-3x faster than Pillow's at the same zlib level (imageio_png.png_bytes)
         data = png_bytes(q)
     else:                     # uint16 (H, W) -> I;16
+        from PIL import Image
+
         data = _pil_bytes(Image.fromarray(q), format="PNG", compress_level=PNG_COMPRESS_LEVEL)
     return atomic_write(path, lambda tmp: tmp.write_bytes(data))
 

@@ -20,7 +20,7 @@ its outputs in place into host arrays (``device.host_buffer``, ``device.read_bac
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -32,18 +32,22 @@ from .runtime import resolve as resolve_runtime
 KERNEL_FILE = "gbuffer.cl"
 GROUP = 16                 # work-group size of the attribute launch
 FOOTPRINT_OPTIONS = ("-DGB_FOOTPRINT",)   # the program that also writes FOOTPRINT_CHANNELS
+WIDTH_OPTIONS = ("-DGB_WIDTH",)           # ... and the one that also writes WIDTH_CHANNELS
 # channels the kernel writes, with their widths: the G-buffer's, then the footprint's
 GBUFFER_CHANNELS = (("position", 3), ("normal", 3), ("p_u", 3), ("p_v", 3), ("uv", 2),
                     ("depth", 1), ("view_dir", 3), ("mask", 1))
 FOOTPRINT_CHANNELS = (("bary", 3), ("face_normal", 3), ("duv_dx", 2), ("duv_dy", 2),
                       ("dp_dx", 3), ("dp_dy", 3))
+# the pixel's world-space width max(|dp_dx|, |dp_dy|) alone (a noise albedo's band limit)
+WIDTH_CHANNELS = (("footprint", 1),)
 # per-pixel channel layout of the packed NumPy reference output (channel-first)
 _LAYOUT = {"position": (0, 3), "normal": (3, 6), "uv": (6, 8), "p_u": (8, 11),
            "p_v": (11, 14), "bary": (14, 17), "face_normal": (17, 20), "duv_dx": (20, 22),
            "duv_dy": (22, 24), "dp_dx": (24, 27), "dp_dy": (27, 30)}
 _WIDTH = 30
 
-__all__ = ["KERNEL_FILE", "GROUP", "FOOTPRINT_OPTIONS", "GBUFFER_CHANNELS", "FOOTPRINT_CHANNELS", "Frame", "stack",
+__all__ = ["KERNEL_FILE", "GROUP", "FOOTPRINT_OPTIONS", "GBUFFER_CHANNELS", "FOOTPRINT_CHANNELS",
+           "WIDTH_OPTIONS", "WIDTH_CHANNELS", "Frame", "stack",
            "face_ids", "build_kernels", "resolve", "resolve_reference", "to_gbuffer"]
 
 
@@ -58,7 +62,8 @@ class Frame:
     face   : (T,) int64 the original face of each raster triangle
     width, height : the canvas size (height: the views' heights plus the gaps)
     rows   : (V,) int64 first canvas row of each view;  base : (V,) first raster triangle
-    views  : the stacked ``raster_visibility.View`` objects
+    views  : the stacked ``raster_visibility.View`` objects, their ``winner`` None (the
+             canvas ``winner`` above holds it)
     """
 
     winner: np.ndarray
@@ -117,7 +122,23 @@ def stack(views, gap: int = 1) -> Frame:
             tri_q[3 * j] = Q[:, 0, j]
             tri_q[3 * j + 1] = Q[:, 1, j]
             tri_q[3 * j + 2] = Q[:, 0, j] * (ox + 0.5) + Q[:, 1, j] * (oy + 0.5) + Q[:, 2, j]
-    return Frame(winner, tri_i, tri_q, tri_i[2].astype(np.int64), w, H, rows, base, tuple(views))
+    for a in (winner, tri_i, tri_q):
+        a.setflags(write=False)       # frozen: their device copies are cached (_frame_buffers)
+    # the views are kept without their int64 winner tables: the frame's int32 one holds
+    # them (8 bytes a pixel less while a frame is shaded)
+    kept = tuple(replace(v, winner=None) for v in views)
+    return Frame(winner, tri_i, tri_q, tri_i[2].astype(np.int64), w, H, rows, base, kept)
+
+
+def _frame_buffers(rt, frame: Frame):
+    """The device buffers of ``frame``'s winner, tri_i and tri_q: their own memory wrapped
+    (``device.host_buffer``: no copy on a CPU device; the arrays are read-only, and each
+    buffer holds its array), kept per frame and runtime (``device.cached``): a frame
+    resolved band by band copies its canvas-sized winner table at most once, not per band
+    (nor again when the band G-buffers' entries push it out of the cache)."""
+    return device.cached(rt, frame, "raster.frame",
+                         lambda: [device.host_buffer(rt, a)
+                                  for a in (frame.winner, frame.tri_i, frame.tri_q)])
 
 
 # ----------------------------------------------------------------------- corner tables
@@ -147,7 +168,15 @@ def _corner_buffer(rt, mesh):
 # --------------------------------------------------------------------------- the launch
 
 def _channels(footprint):
+    if footprint == "width":
+        return GBUFFER_CHANNELS + WIDTH_CHANNELS
     return GBUFFER_CHANNELS + (FOOTPRINT_CHANNELS if footprint else ())
+
+
+def _options(footprint) -> tuple:
+    if footprint == "width":
+        return WIDTH_OPTIONS
+    return FOOTPRINT_OPTIONS if footprint else ()
 
 
 def _empty_channels(n, footprint):
@@ -165,7 +194,8 @@ def resolve(mesh, frame: Frame, pix, *, footprint=False, runtime=None) -> dict:
     indices of ``frame`` (made from ``mesh``), -1 for a miss (every channel 0).
 
     Returns name -> (N, C) float32 (N for depth and mask): the channels of
-    ``GBUFFER_CHANNELS``, and ``FOOTPRINT_CHANNELS`` if ``footprint``."""
+    ``GBUFFER_CHANNELS``, and ``FOOTPRINT_CHANNELS`` if ``footprint`` is true, or only
+    ``WIDTH_CHANNELS`` if it is "width"."""
     pix = np.ascontiguousarray(pix, np.int32)
     n = len(pix)
     T = frame.tri_q.shape[1]
@@ -173,7 +203,7 @@ def resolve(mesh, frame: Frame, pix, *, footprint=False, runtime=None) -> dict:
         return _empty_channels(n, footprint)
     rt = resolve_runtime(runtime)
     view = frame.views[0]
-    kern = rt.kernel(KERNEL_FILE, "gbuffer_resolve", FOOTPRINT_OPTIONS if footprint else ())
+    kern = rt.kernel(KERNEL_FILE, "gbuffer_resolve", _options(footprint))
     # outputs in NumPy's own memory, written in place (CL_MEM_USE_HOST_PTR): they become
     # the caller's G-buffer; page-aligned pooled arrays (device.host_result) were measured
     # 60 ms slower per 1024^2 rasterize here (140 MB prefaulted on one thread)
@@ -181,7 +211,7 @@ def resolve(mesh, frame: Frame, pix, *, footprint=False, runtime=None) -> dict:
     bufs = [device.host_buffer(rt, a, write=True) for a in out.values()]
     f32 = np.float32
     # every buffer stays referenced until the queue drains (set_args keeps no reference)
-    ins = [rt.to_device(a) for a in (pix, frame.winner, frame.tri_i, frame.tri_q)]
+    ins = [rt.to_device(pix)] + _frame_buffers(rt, frame)
     args = (ins[0], ins[1], np.int32(frame.width), ins[2], ins[3], np.int32(T),
             _corner_buffer(rt, mesh), np.int32(len(mesh.faces)), np.int32(view.mode),
             *map(f32, view.eye), *map(f32, view.fwd), *bufs)

@@ -34,6 +34,7 @@ directions are mapped with ``ENV_FROM_WORLD`` (world +Z -> environment +Y).
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from dataclasses import dataclass, replace
@@ -53,10 +54,16 @@ from .scene import Scene
 __all__ = ["ENV_FROM_WORLD", "MIRROR_THRESHOLD", "DEFAULT_MATERIAL", "CLOSED_PRIMITIVES",
            "Prepared", "noise_settings", "material_albedo", "transform_matrix", "object_mesh",
            "environment", "prepare", "prepare_meshes", "scene_mesh", "SceneMesh", "shade_view",
-           "capture_size", "capture_cube", "render_scene", "gbuffer_images"]
+           "capture_size", "capture_cube", "render_scene", "gbuffer_images", "band_rows",
+           "BAND_PIXELS", "MAX_BANDS"]
 
 ENV_FROM_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
-BYTES_PER_PIXEL = 400      # peak memory of a render per (supersampled) pixel (364 at 2048^2)
+BYTES_PER_PIXEL = 96       # peak memory of a render per (supersampled) pixel, bands (67 at 4096^2, 63 at 8192^2)
+BAND_PIXELS = 1 << 18      # canvas pixels shaded per band by render_scene (fewer fresh pages)
+MAX_BANDS = 64             # ... unless a frame needs more: then larger bands
+SHADE_THREADS = 2          # bands of the main view shaded at a time, up to ...
+THREADED_PIXELS = 1 << 22  # ... this many canvas pixels; above, one (a band in flight costs
+                           # ~600 bytes a band pixel: 4096^2 peaks at 65 B/px with two, 56 one)
 
 # OpenGL cube faces as (forward, up) in environment space (docs/conventions.md section 2):
 # texel (s, t) of face +X looks along (1, -(2t - 1), -(2s - 1)), so s runs along -Z and
@@ -95,13 +102,6 @@ def _env_vectors(a: np.ndarray) -> np.ndarray:
     for k in range(3):
         np.multiply(a[..., perm[k]], sign[k], out=out[..., k])
     return out
-
-
-def _to_env_space(gb: GBuffer) -> GBuffer:
-    """The G-buffer's vectors rotated into the environment's frame (+Y up)."""
-    return replace(gb, position=_env_vectors(gb.position), normal=_env_vectors(gb.normal),
-                   p_u=_env_vectors(gb.p_u), p_v=_env_vectors(gb.p_v),
-                   view_dir=_env_vectors(gb.view_dir))
 
 
 def _cull_faces(sm: SceneMesh, eye, near: float):
@@ -174,14 +174,18 @@ def _bumped_normals(prep, mat, mesh, canvas: _Canvas, i, pix, runtime):
 
     The bump kernel falls back to screen-space differences with hit neighbours where the
     uv frame degenerates (the sphere's poles), so it needs the object's pixels in their
-    image layout: the G-buffer of the object's bounding box in the canvas, mask 1 on the
-    object only. Pixels outside the box are not the object's either, so the result equals
-    that of the whole frame with the object's mask."""
+    image layout: the G-buffer of the bounding box of ``pix`` in the canvas grown by one
+    row above and below (the kernel's stencil: the neighbours one pixel away), mask 1 on
+    the object only. Pixels outside the box are not neighbours of ``pix`` or not the
+    object's, so the result equals that of the whole frame with the object's mask: a
+    band of the frame (``_shade``) gets the normals the whole frame would."""
     from .bump import perturb_normals
 
     W = canvas.frame.width
     rows, cols = np.divmod(pix, W)
-    r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols.min()), int(cols.max()) + 1
+    p0, p1 = int(rows[0]), int(rows[-1]) + 1
+    r0, r1 = max(p0 - 1, 0), min(p1 + 1, canvas.frame.height)
+    c0, c1 = int(cols.min()), int(cols.max()) + 1
     box = (np.arange(r0, r1)[:, None] * W + np.arange(c0, c1)[None, :]).ravel()
     items = np.where(canvas.obj[box] == i, box, -1).astype(np.int32)
     ch = raster.attributes(mesh, canvas.frame, items, runtime=runtime)
@@ -190,7 +194,8 @@ def _bumped_normals(prep, mat, mesh, canvas: _Canvas, i, pix, runtime):
     height, scheme = render_material.bump_source(mat, image)
     n = perturb_normals(gb, height, scheme=scheme, strength=mat.bump_strength,
                         face_viewer=True, runtime=runtime)
-    return n.reshape(-1, 3)[items >= 0]
+    keep = items.reshape(r1 - r0, c1 - c0)[p0 - r0:p1 - r0] >= 0   # exactly ``pix``
+    return n[p0 - r0:p1 - r0][keep]
 
 
 def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime):
@@ -208,80 +213,132 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime):
     fp, image = None, None
     if mat.albedo_image:
         image = _image(prep, render_material.load_albedo_image, mat.albedo_image)
-    elif mat.albedo_noise is not None and "dp_dx" in ch:
-        fp = np.maximum(np.linalg.norm(ch["dp_dx"][a:b], axis=1),
-                        np.linalg.norm(ch["dp_dy"][a:b], axis=1))
+    elif mat.albedo_noise is not None and "footprint" in ch:
+        fp = ch["footprint"][a:b]           # max(|dp_dx|, |dp_dy|), from the kernel
     albedo = render_material.material_albedo(mat, sub.position[0], runtime, footprint=fp,
                                              uv=sub.uv[0], image=image)
     color = shade(sub, normals[None], lights=prep.lights, albedo=albedo[None],
                   ks=mat.specular, shininess=mat.shininess, srgb=False, runtime=runtime)[0]
     if mat.reflectivity > 0:
         env = (cubes or {}).get(i, prep.env)
-        mirror = reflect_shade(_to_env_space(sub), _env_vectors(normals)[None], env,
+        # the lookup reads the mask, view_dir and the given normals (position only for a
+        # box projection, not used here): only those two are rotated into the frame
+        env_sub = replace(sub, view_dir=_env_vectors(sub.view_dir))
+        mirror = reflect_shade(env_sub, _env_vectors(normals)[None], env,
                                reflectivity=mat.reflectivity, ior=mat.ior, runtime=runtime)
         color = (1 - mat.reflectivity) * color + mirror[0, :, :3]
     return normals, color
 
 
-def _skybox(prep: Prepared, canvas: _Canvas, out, runtime) -> None:
-    """The environment along the camera rays of the canvas pixels nothing hit, into
-    ``out`` (H W, 3)."""
+def _skybox(prep: Prepared, canvas: _Canvas, out, runtime, r0: int = 0, r1=None) -> None:
+    """The environment along the camera rays of the canvas pixels nothing hit in canvas
+    rows [r0, r1) (default all), into ``out`` ((r1 - r0) W, 3)."""
     W, height, obj = canvas.width, canvas.height, canvas.obj
+    r1 = _canvas_rows(canvas) if r1 is None else r1
     miss, dirs = [], []
     for cam, r in zip(canvas.cameras, canvas.rows):
-        seg = slice(int(r) * W, (int(r) + height) * W)
-        local = np.flatnonzero(obj[seg] < 0) if obj is not None else np.arange(height * W)
-        miss.append(local + int(r) * W)
+        a, b = max(int(r), r0), min(int(r) + height, r1)    # the view's rows in the band
+        if a >= b:
+            continue
+        seg = slice(a * W, b * W)
+        local = np.flatnonzero(obj[seg] < 0) if obj is not None else np.arange((b - a) * W)
+        miss.append(local + (a - r0) * W)
         # environment-space directions, float32, not normalised (the lookup needs neither)
-        dirs.append(ray_directions(cam, W, height, pixels=local, frame=ENV_FROM_WORLD,
-                                   normalize=False, dtype=np.float32))
-    miss = np.concatenate(miss)
+        dirs.append(ray_directions(cam, W, height, pixels=local + (a - int(r)) * W,
+                                   frame=ENV_FROM_WORLD, normalize=False, dtype=np.float32))
+    miss = np.concatenate(miss) if miss else np.zeros(0, np.int64)
     if len(miss):
         out[miss] = envmap.sample(prep.env, np.concatenate(dirs), "seamless", runtime=runtime)[:, :3]
 
 
+def _canvas_rows(canvas: _Canvas) -> int:
+    """The number of canvas rows (the views' heights plus the gaps between them)."""
+    if canvas.frame is not None:
+        return canvas.frame.height
+    return int(canvas.rows[-1]) + canvas.height if len(canvas.rows) else 0
+
+
+def band_rows(width: int, supersample: int = 1, pixels: int | None = None) -> int:
+    """Rows of a ``width``-pixel canvas shaded per band: about ``pixels`` (default
+    ``BAND_PIXELS``) canvas pixels, a multiple of ``supersample`` (a band resolves to
+    whole output rows), at least one output row."""
+    k = max(int(supersample), 1)
+    px = BAND_PIXELS if pixels is None else int(pixels)
+    return max(px // max(int(width), 1) // k, 1) * k
+
+
 def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings=None,
-           aux: dict | None = None) -> list:
-    """Linear RGB (height, width, 3) per camera of ``canvas``: attributes, then per object
-    bump, albedo, shading and reflection, then the skybox where nothing was hit."""
+           aux: dict | None = None, rows_per_band: int | None = None, sink=None) -> list:
+    """Linear RGB of ``canvas``, band by band of ``rows_per_band`` canvas rows (default:
+    one band): attributes, then per object bump, albedo, shading and reflection, then the
+    skybox where nothing was hit. Every pass is per pixel (the bump pass sees its
+    neighbours: ``_bumped_normals``), so bands give the image the whole canvas would.
+
+    ``sink``: if given, ``sink(r0, r1, rgb)`` receives each band's ((r1 - r0) W, 3)
+    float32 linear RGB of canvas rows [r0, r1) (a view starts at canvas row 0: one view)
+    and nothing is returned; else (height, width, 3) per camera of the canvas."""
     clock = time.perf_counter
-    t0 = clock()
     frame, obj, lists, rows = canvas.frame, canvas.obj, canvas.lists, canvas.rows
     W, height = canvas.width, canvas.height
-    if frame is None:
-        out = np.zeros((len(canvas.cameras) * height * W, 3), np.float32)
+    total = _canvas_rows(canvas)
+    step = total if rows_per_band is None else max(int(rows_per_band), 1)
+    mesh = scene_mesh(prep).mesh if frame is not None else None
+    # the pixels' width only when a noise albedo will read it
+    want_fp = any(prep.materials[i].albedo_noise is not None and not prep.materials[i].albedo_image
+                  for i, _ in lists)
+    whole = None if sink is not None else np.zeros((total * W, 3), np.float32)
+
+    def one_band(r0):
+        r1 = min(r0 + step, total)
+        lo, hi = r0 * W, r1 * W
+        t0 = clock()
+        band = [(i, p[np.searchsorted(p, lo):np.searchsorted(p, hi)]) for i, p in lists]
+        band = [(i, p) for i, p in band if len(p)]
+        if band:
+            items = np.concatenate([p for _, p in band])
+            ch = raster.attributes(mesh, frame, items, footprint="width" if want_fp else False,
+                                   runtime=runtime)
+        out = np.zeros(((r1 - r0) * W, 3), np.float32) if whole is None else whole[lo:hi]
+        t1 = clock()
+        a, normals_of = 0, {}
+        for i, pix in band:
+            b = a + len(pix)
+            normals_of[i], out[pix - lo] = _shade_object(prep, canvas, i, pix, ch, a, b, mesh,
+                                                         cubes, runtime)
+            a = b
+        if prep.scene.environment.background:
+            _skybox(prep, canvas, out, runtime, r0, r1)
+        if sink is not None:
+            sink(r0, r1, out)
+        return normals_of, t1 - t0, clock() - t1
+
+    starts = list(range(0, max(total, 1), step))
+    if sink is not None and len(starts) > 1 and SHADE_THREADS > 1 and total * W <= THREADED_PIXELS:
+        # two bands at a time: one band's NumPy (which releases the GIL) beside the other's
+        # kernels; bands write disjoint rows, the runtime serialises its launches
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(SHADE_THREADS, thread_name_prefix="cltex-band") as pool:
+            done = list(pool.map(one_band, starts))
     else:
-        mesh = scene_mesh(prep).mesh
-        items = np.concatenate([p for _, p in lists]) if lists else np.zeros(0, np.int32)
-        # the footprint channels only when a noise albedo will read them
-        want_fp = any(prep.materials[i].albedo_noise is not None and not prep.materials[i].albedo_image
-                      for i, _ in lists)
-        ch = raster.attributes(mesh, frame, items, footprint=want_fp, runtime=runtime)
-        out = np.zeros((frame.winner.size, 3), np.float32)
-    t1 = clock()
-    normals_of = {}
-    a = 0
-    for i, pix in lists:
-        b = a + len(pix)
-        normals_of[i], out[pix] = _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes,
-                                                runtime)
-        a = b
-    if prep.scene.environment.background:
-        _skybox(prep, canvas, out, runtime)
-    t2 = clock()
+        done = [one_band(r0) for r0 in starts]
+    t_attr = sum(d[1] for d in done)
+    t_shade = sum(d[2] for d in done)
     if aux is not None:
         if frame is None:
             raise InputError("aux: the view has no objects to show G-buffer channels of")
         gb = raster.to_gbuffer(raster.attributes(mesh, frame, runtime=runtime), (frame.height, W))
         normals = np.array(gb.normal).reshape(-1, 3)
         for i, pix in lists:
-            normals[pix] = normals_of[i]
+            normals[pix] = np.concatenate([d[0][i] for d in done if i in d[0]])
         aux.update(gbuffer=gb, normals=normals.reshape(gb.shape + (3,)),
                    object=obj.reshape(gb.shape))
     if timings is not None:
-        timings["gbuffer"] = timings.get("gbuffer", 0.0) + canvas.seconds + t1 - t0
-        timings["shading"] = timings.get("shading", 0.0) + t2 - t1
-    return [out[int(r) * W:(int(r) + height) * W].reshape(height, W, 3) for r in rows]
+        timings["gbuffer"] = timings.get("gbuffer", 0.0) + canvas.seconds + t_attr
+        timings["shading"] = timings.get("shading", 0.0) + t_shade
+    if sink is not None:
+        return []
+    return [whole[int(r) * W:(int(r) + height) * W].reshape(height, W, 3) for r in rows]
 
 
 def _supersample(k) -> int:
@@ -351,9 +408,16 @@ def capture_cube(prep: Prepared, center, size: int, *, exclude=(), runtime=None,
 
 
 def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
-                 prepared: Prepared | None = None, aux: dict | None = None) -> np.ndarray:
+                 prepared: Prepared | None = None, aux: dict | None = None,
+                 band_pixels: int | None = None) -> np.ndarray:
     """The scene's camera view: (H, W, 3) float32 sRGB in [0, 1]. ``aux``: see shade_view
     (at the supersampled resolution).
+
+    The main view is shaded in horizontal bands of about ``band_pixels`` supersampled
+    pixels (default ``BAND_PIXELS``, or 1 / ``MAX_BANDS`` of the frame if that is more;
+    ``band_rows``), each resolved and sRGB-encoded into
+    the output as it is done: the per-pixel buffers (G-buffer channels, normals, colours)
+    are a band's, not a frame's, and the image is the same (``_shade``).
 
     Pipelined: the programs the render runs start compiling at once, one thread per core
     (``Runtime.prebuild``: a first run only; later runs load cached binaries), and one
@@ -362,7 +426,6 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
     cube capture on the main thread."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from .color import linear_to_srgb
     from .runtime import resolve
 
     rt = resolve(runtime)
@@ -376,19 +439,59 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
     # every program the render runs, compiled in parallel beside the work below on a first
     # run (a file environment's lookups are compiled where used: not known until read)
     builds = rt.prebuild(programs(prep, rt, prep.env or environment_standin(scene)))
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="cltex-render") as pool:
-        try:
-            linear = _render_main(prep, scene, camera, w, h, pool, rt, timings, aux)
-        finally:
-            builds.cancel()        # the ones not started (an error, or a wrong guess)
-    if k > 1:
-        linear = raster.downsample(linear, k)
-    return linear_to_srgb(linear).astype(np.float32)
+    out = device.aligned_empty((h // k, w // k, 3), np.float32)   # the kernel writes in place
+    # bands of BAND_PIXELS, or larger where a frame would need more than MAX_BANDS of them
+    # (each band has fixed costs: 8192^2 in 256 bands took 104 s, in 64 bands 46 s)
+    rows = band_rows(w, k, band_pixels if band_pixels is not None
+                     else max(BAND_PIXELS, w * h // MAX_BANDS))
+    # no cyclic garbage collection while rendering: the render makes no reference cycles,
+    # and a full collection walks every object of numpy, pyopencl and cltex (~30 ms a
+    # render); reference counting frees everything as before
+    collect = gc.isenabled()
+    gc.disable()
+    try:
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="cltex-render") as pool:
+            try:
+                _render_main(prep, scene, camera, w, h, pool, rt, timings, aux,
+                             _Resolve(out, w, k, rt, prep.lights), rows)
+            finally:
+                builds.cancel()        # the ones not started (an error, or a wrong guess)
+    finally:
+        if collect:
+            gc.enable()
+    return out
 
 
-def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux):
-    """render_scene's linear (h, w, 3) image: the main view's visibility on ``pool``'s
-    worker, the environment and the mirrors' cube captures here, then the main view."""
+class _Resolve:
+    """``_shade``'s sink for the main view: each band of linear canvas rows box-averaged
+    (``supersample``) and sRGB-encoded into its output rows by kernels/shade.cl's
+    ``srgb_encode`` (color.h's curve in float32: within 2e-7 of ``color.linear_to_srgb``),
+    built with the options of the per-pixel shading program the render already loads."""
+
+    def __init__(self, out: np.ndarray, width: int, k: int, rt, lights):
+        from .shade import shade_options
+
+        self.out, self.width, self.k, self.rt = out, width, k, rt
+        self.options = shade_options(lights, 1, srgb=False)
+
+    def __call__(self, r0: int, r1: int, rgb: np.ndarray) -> None:
+        lin = rgb.reshape(r1 - r0, self.width, 3)
+        if self.k > 1:
+            lin = raster.downsample(lin, self.k)
+        lin = np.ascontiguousarray(lin, np.float32)
+        dst = self.out[r0 // self.k:r1 // self.k]
+        rt = self.rt
+        src = device.host_buffer(rt, lin)
+        buf = device.host_buffer(rt, dst, write=True)
+        device.enqueue(rt, rt.kernel("shade.cl", "srgb_encode", self.options), (src, buf),
+                       lin.size, group=64)
+        device.read_back(rt, buf, dst)
+
+
+def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows):
+    """render_scene's main view into ``sink`` band by band (``rows`` canvas rows each):
+    its visibility on ``pool``'s worker, the environment and the mirrors' cube captures
+    here, then the main view."""
     main = pool.submit(_visibility, prep, [camera], w, h)
     if prep.env is None:
         prep.env = environment(scene)
@@ -398,7 +501,8 @@ def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux):
             size = capture_size(prep.meshes[i], camera, h, scene.environment.size)
             cubes[i] = capture_cube(prep, obj.translate, size,
                                     exclude=(i,), runtime=rt, timings=timings)
-    return _shade(prep, main.result(), cubes=cubes, runtime=rt, timings=timings, aux=aux)[0]
+    _shade(prep, main.result(), cubes=cubes, runtime=rt, timings=timings, aux=aux,
+           rows_per_band=rows, sink=sink)
 
 
 def gbuffer_images(aux: dict) -> dict:
