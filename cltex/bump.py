@@ -45,6 +45,7 @@ from .bump_reference import (angle_deg, derivatives_reference, displaced_sphere_
                              sphere_test_height, wrap_index)
 from .checks import choice, fail, number, real_dtype
 from .device import HOST_POOL_BYTES, SCRATCH_BYTES, host_result, map_for_write, scratch
+from .device_layout import pixel_result
 from .gbuffer import GBuffer
 from .gbuffer_device import (GPLANES, GROUP, PLANES, DeviceGBuffer, device_gbuffer,
                              pack_gbuffer, run_fix, texture_buffer)
@@ -152,10 +153,10 @@ def perturb_normals(gbuffer: GBuffer, height, *, strength: float = DEFAULT_STREN
     device.check_memory(rt, "gbuffer", f"bump mapping a {W} x {H} G-buffer",
                         (GPLANES + 6) * H * W * isz, GPLANES * H * W * isz)
     dg = device_gbuffer(rt, gbuffer, real)
-    arr, out, finish = host_result(rt, (3, H, W), real)
+    out, finish = pixel_result(rt, 3, (H, W), real)
     perturb_on_device(rt, gbuffer, dg, height, strength=strength, scheme=scheme,
                       filter=filter, wrap=wrap, face_viewer=face_viewer, real=real, out=out)
-    return np.moveaxis(finish(), 0, -1)
+    return finish()
 
 
 def perturb_on_device(rt: Runtime, gbuffer: GBuffer, dg, height, *, strength, scheme, filter,

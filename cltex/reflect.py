@@ -43,6 +43,7 @@ from .envmap_device import check_storage, kernel_options, source_args
 from .envmap_maps import require_env
 from .envmap_mip import device_pyramid
 from .envmap_tables import dummy_buffer
+from .device_layout import pixel_result
 from .errors import InputError
 from .gbuffer import Camera, GBuffer, camera_rays
 from .runtime import Runtime, resolve
@@ -171,7 +172,7 @@ def reflect_shade(gbuffer: GBuffer, normals, env: E.EnvMap, *, reflectivity: flo
     else:
         src_args = source_args(rt, env, np.float32, storage)
         lv, nlev = rt.to_device(np.zeros(1, np.int32)), 1
-    out = rt.empty(env.channels * h * w * 4)
+    out, finish = pixel_result(rt, env.channels, (h, w), np.float32)
     boxargs = (box.args() if box is not None else [0.0] * 9)
     bufs = [planar(n), planar(gbuffer.view_dir),
             planar(gbuffer.position) if box is not None else dummy,
@@ -180,8 +181,7 @@ def reflect_shade(gbuffer: GBuffer, normals, env: E.EnvMap, *, reflectivity: flo
             np.int32(w), np.int32(h), np.float32(r), np.float32(i),
             *[np.float32(v) for v in boxargs], out)
     device.enqueue(rt, kern, args, (w, h))
-    res = rt.from_device(out, (env.channels, h, w), np.float32)
-    return np.moveaxis(res, 0, -1)
+    return finish()
 
 
 def skybox(env: E.EnvMap, directions, *, width: int | None = None, height: int | None = None,

@@ -21,6 +21,7 @@ import numpy as np
 from . import device
 from .bump import DEFAULT_STRENGTH, NoiseHeight, check_bump_options, run_bump_pass
 from .checks import choice, fail, number
+from .device_layout import pixel_result
 from .color import linear_to_srgb, noise_to_unit, srgb_to_linear
 from .gbuffer import Camera, GBuffer, sphere_gbuffer
 from .gbuffer_device import GROUP, device_gbuffer
@@ -208,10 +209,10 @@ def shade(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8
             np.copyto(arr.reshape(3, H, W), np.moveaxis(n, -1, 0), casting="unsafe")
         finally:
             release()
-        res, out, finish = device.host_result(rt, (3, H, W), np.float32)
+        out, finish = pixel_result(rt, 3, (H, W), np.float32)
         shade_on_device(rt, gbuffer, dg, nrm, lights=lights, albedo=albedo, ambient=ambient,
                         ks=ks, shininess=shininess, background=background, srgb=srgb, out=out)
-        return np.moveaxis(finish(), 0, -1)
+        return finish()
     finally:
         pool.give(nrm)
 
@@ -256,12 +257,12 @@ def render(gbuffer: GBuffer, height, *, strength: float = DEFAULT_STRENGTH, sche
     rt = resolve(runtime)
     H, W = gbuffer.shape
     dg = device_gbuffer(rt, gbuffer)
-    res, out, finish = device.host_result(rt, (3, H, W), np.float32)
+    out, finish = pixel_result(rt, 3, (H, W), np.float32)
     bump_shade_on_device(rt, gbuffer, dg, height, strength=strength, scheme=scheme,
                          filter=filter, wrap=wrap, face_viewer=face_viewer, out=out,
                          lights=lights, albedo=albedo, ambient=ambient, ks=ks,
                          shininess=shininess, background=background, srgb=srgb)
-    return np.moveaxis(finish(), 0, -1)
+    return finish()
 
 
 ORANGE = (0.80, 0.20, 0.012)   # linear RGB of orange peel (sRGB about (0.91, 0.48, 0.10))

@@ -176,18 +176,7 @@ CASES = [
 ]
 
 # Failures in modules this file's author does not own: (case name, reason naming the module)
-NOT_OURS = {
-    "bump.perturb_normals": "cltex.bump: perturb_normals returns an (H, W, 3) view of planar "
-                            "(3, H, W) storage (normal_map was fixed; this one not yet)",
-    "shade.shade": "cltex.shade: shade returns an (H, W, 3) view of planar (3, H, W) storage",
-    "shade.render": "cltex.shade: render returns an (H, W, 3) view of planar (3, H, W) storage",
-    "shade.render_bump_sphere": "cltex.shade: render_bump_sphere returns shade.render's "
-                                "(H, W, 3) view of planar storage",
-    "reflect.reflect_shade": "cltex.reflect: reflect_shade returns an (H, W, C) view of planar "
-                             "(C, H, W) storage",
-    "reflect.render_demo": "cltex.reflect: render_demo stacks reflect_shade's views into a "
-                           "non-contiguous (2H, W, 3) result",
-}
+NOT_OURS: dict = {}   # every module's results are C-contiguous now
 
 
 def _arrays(result):

@@ -1,0 +1,49 @@
+"""Results in the layout NumPy uses at full speed: kernels that work on planar (C, H, W)
+storage (one plane per channel: what their vector loads want) hand the caller an
+interleaved, C-contiguous (H, W, C) array, interleaved on the device
+(``kernels/layout.cl``) instead of returned as a strided view of the planes, on which the
+first NumPy operation costs several times the kernel (issue 12, item 4).
+
+    planes, finish = pixel_result(rt, channels, (H, W), dtype)
+    ... enqueue kernels that write (channels, H, W) planes into ``planes`` ...
+    return finish()          # (H, W, channels) C-contiguous host array, same values
+
+``planes`` is a pooled scratch buffer (``device.scratch``), returned to the pool by
+``finish``; the result is written straight into a new page-aligned host array
+(``device.host_result``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import device
+
+__all__ = ["pixel_result"]
+
+_FILE = "layout.cl"
+
+
+def pixel_result(rt, channels: int, shape, dtype=np.float32):
+    """(planes buffer, finish) for a (channels, *shape) planar kernel result that the
+    caller receives as a C-contiguous (*shape, channels) array of ``dtype`` (float32 or
+    float64). ``finish()`` interleaves on the device, reads back and returns the array."""
+    dtype = np.dtype(dtype)
+    if dtype not in (np.float32, np.float64) or not 1 <= channels <= 4:
+        raise ValueError(f"pixel_result: float32/float64 and 1..4 channels, got {dtype}, {channels}")
+    n = int(np.prod(shape))
+    pool = device.scratch(rt)
+    planes = pool.take(max(1, channels * n) * dtype.itemsize)
+    arr, out, read = device.host_result(rt, (*shape, channels), dtype)
+
+    def finish() -> np.ndarray:
+        try:
+            if n:
+                opts = (f"-DCLTEX_CHANNELS={channels}",) + (("-DCLTEX_FP64",) if dtype == np.float64 else ())
+                kern = rt.kernel(_FILE, "planes_to_pixels", opts)
+                device.enqueue(rt, kern, (planes, out, np.int32(n)), n, group=64)
+            return read()
+        finally:
+            pool.give(planes)
+
+    return planes, finish
