@@ -19,9 +19,16 @@ import numpy as np
 
 from . import device
 
-__all__ = ["pixel_result"]
+__all__ = ["pixel_result", "program"]
 
 _FILE = "layout.cl"
+
+
+def program(channels: int, dtype=np.float32) -> tuple:
+    """(file, options) of the interleave program ``pixel_result`` builds for ``channels``
+    of ``dtype``: for prebuild lists (``render_prepare.programs``)."""
+    fp64 = ("-DCLTEX_FP64",) if np.dtype(dtype) == np.float64 else ()
+    return _FILE, (f"-DCLTEX_CHANNELS={int(channels)}",) + fp64
 
 
 def pixel_result(rt, channels: int, shape, dtype=np.float32):
@@ -39,8 +46,8 @@ def pixel_result(rt, channels: int, shape, dtype=np.float32):
     def finish() -> np.ndarray:
         try:
             if n:
-                opts = (f"-DCLTEX_CHANNELS={channels}",) + (("-DCLTEX_FP64",) if dtype == np.float64 else ())
-                kern = rt.kernel(_FILE, "planes_to_pixels", opts)
+                kern = rt.kernel(*program(channels, dtype)[:1], "planes_to_pixels",
+                                 program(channels, dtype)[1])
                 device.enqueue(rt, kern, (planes, out, np.int32(n)), n, group=64)
             return read()
         finally:
