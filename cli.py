@@ -65,7 +65,7 @@ def _pattern_defaults(field: str) -> str:
 
 
 def _noise_parser(sub) -> None:
-    from cltex.noise import PATTERNS, defaults, noise_image
+    from cltex.noise import LATTICES, PATTERNS, defaults, noise_image
 
     d = defaults()
     img = {k: v.default for k, v in inspect.signature(noise_image).parameters.items()}
@@ -82,6 +82,9 @@ def _noise_parser(sub) -> None:
     p.add_argument("--frequency", type=float, default=d["frequency"], help="noise cells per domain unit")
     p.add_argument("--offset", type=float, nargs=3, default=d["offset"], metavar=("X", "Y", "Z"))
     p.add_argument("--seed", type=int, default=d["seed"], help="0 is Perlin's permutation")
+    p.add_argument("--lattice", choices=LATTICES, default=d["lattice"],
+                   help="gradient lattice: Perlin's permutation table, or the hash lattice "
+                        "(FastNoise2's primes: faster, the same statistics, other values)")
     p.add_argument("--period", type=int, default=d["period"], help="lattice cells after which the noise repeats")
     p.add_argument("--tileable", action="store_true",
                    help="set the period to the image's extent in cells, so the image tiles")
@@ -136,7 +139,8 @@ def cmd_noise(args) -> int:
     check_output(args.output)
     noise = Noise(pattern=args.pattern, octaves=args.octaves, lacunarity=args.lacunarity,
                   gain=args.gain, frequency=args.frequency, offset=tuple(args.offset),
-                  seed=args.seed, period=_tileable_period(args), normalize=args.normalize,
+                  seed=args.seed, lattice=args.lattice, period=_tileable_period(args),
+                  normalize=args.normalize,
                   ridge_offset=args.ridge_offset, pattern_frequency=args.pattern_frequency,
                   distortion=args.distortion)
     start = time.perf_counter()

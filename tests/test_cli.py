@@ -37,6 +37,17 @@ def test_noise_npy_matches_api(tmp_path, capsys):
     np.testing.assert_array_equal(np.load(out), expected)
 
 
+def test_noise_lattice_flag_matches_api(tmp_path, capsys):
+    """--lattice hash gives the API's hash-lattice image, and differs from the table's."""
+    import cltex
+
+    out = tmp_path / "h.npy"
+    assert run(capsys, "noise", "-o", str(out), "--size", "40", "--octaves", "3", "--lattice", "hash")[0] == 0
+    expected = cltex.noise_image(cltex.Noise(octaves=3, lattice="hash"), 40)
+    np.testing.assert_array_equal(np.load(out), expected)
+    assert np.abs(expected - cltex.noise_image(cltex.Noise(octaves=3), 40)).max() > 0.1
+
+
 def test_noise_float_tiff(tmp_path, capsys):
     out = tmp_path / "n.tif"
     assert run(capsys, "noise", "-o", str(out), "--size", "32", "--pattern", "ridged")[0] == 0
