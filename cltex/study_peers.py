@@ -247,6 +247,17 @@ def gl_context() -> dict:
     return _GL
 
 
+def _draw(ctx, fbo, vao, shape):
+    """Draw the full-screen triangle into ``fbo``, finish, and read it back as (H, W, 3)
+    float32 with row 0 on top (GL's rows go bottom-up)."""
+    fbo.use()
+    vao.render(vertices=3)
+    ctx.finish()
+    H, W = shape
+    raw = np.frombuffer(fbo.read(components=4, dtype="f4"), np.float32)
+    return raw.reshape(H, W, 4)[::-1, :, :3]
+
+
 class GLReflect:
     """A mirror-reflection lookup in GL: ``__call__()`` uploads the G-buffer's normal (mask
     in w) and view planes, draws, finishes and returns (H, W, 3) float32 (row 0 on top)."""
@@ -286,12 +297,7 @@ class GLReflect:
         self.view.use(1)
         self.cube.use(2)
         self.prog["nrm"].value, self.prog["view"].value, self.prog["env"].value = 0, 1, 2
-        self.fbo.use()
-        self.vao.render(vertices=3)
-        ctx.finish()
-        H, W = self.shape
-        raw = np.frombuffer(self.fbo.read(components=4, dtype="f4"), np.float32)
-        return raw.reshape(H, W, 4)[::-1, :, :3]
+        return _draw(ctx, self.fbo, self.vao, self.shape)
 
     def release(self):
         for obj in (self.cube, self.nrm, self.view, self.fbo, self.vao):
@@ -396,9 +402,4 @@ class GLLatLong:
         self.cube.use(0)
         self.prog["env"].value = 0
         self.prog["size"].value = (float(self.shape[1]), float(self.shape[0]))
-        self.fbo.use()
-        self.vao.render(vertices=3)
-        ctx.finish()
-        H, W = self.shape
-        raw = np.frombuffer(self.fbo.read(components=4, dtype="f4"), np.float32)
-        return raw.reshape(H, W, 4)[::-1, :, :3]
+        return _draw(ctx, self.fbo, self.vao, self.shape)
