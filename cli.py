@@ -306,13 +306,22 @@ def cmd_render(args) -> int:
         raise checks.fail("--gbuffer", "a folder", repr(args.gbuffer))
     scene = override(scene, width=args.size, supersample=args.supersample)
     timings, aux = {}, ({} if args.gbuffer else None)
+    # a PNG is encoded as the bands finish (its rows' levels compressed on a thread of
+    # their own, beside the shading of the bands below), not after the whole frame
+    stream, rows = None, None
+    if out.suffix.lower() == ".png":
+        from cltex.imageio import PngStream, to_unorm
+
+        cam = scene.camera
+        stream = PngStream(cam.width, cam.height or cam.width, 3)
+        rows = lambda r0, r1, img: stream.add(to_unorm(img, 8))   # noqa: E731
     try:
-        rgb = render_scene(scene, runtime=args.device, timings=timings, aux=aux)
+        rgb = render_scene(scene, runtime=args.device, timings=timings, aux=aux, rows=rows)
     except InputError as exc:                     # a file the scene reads: name its key
         raise at_input_key(scene, exc) from None
     t_encode = time.perf_counter()
-    path = write_image(out, rgb)
-    timings["encode"] = time.perf_counter() - t_encode
+    path = write_image(out, rgb if stream is None else stream)
+    timings["encode"] = time.perf_counter() - t_encode   # what is left of it after the render
     if aux is not None:
         for name, img in gbuffer_images(aux).items():
             write_image(Path(args.gbuffer) / f"{name}.png", img)

@@ -46,6 +46,7 @@ from .camera import Camera, OrthoCamera, ray_directions
 from .errors import InputError
 from .gbuffer import GBuffer
 from .render_material import material_albedo, noise_settings
+from .render_output import BandOutput
 from .render_prepare import (CLOSED_PRIMITIVES, DEFAULT_MATERIAL, MIRROR_THRESHOLD, Prepared,
                              SceneMesh, environment, environment_standin, object_mesh, prepare,
                              prepare_meshes, programs, scene_mesh, transform_matrix)
@@ -409,9 +410,11 @@ def capture_cube(prep: Prepared, center, size: int, *, exclude=(), runtime=None,
 
 def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
                  prepared: Prepared | None = None, aux: dict | None = None,
-                 band_pixels: int | None = None) -> np.ndarray:
+                 band_pixels: int | None = None, rows=None) -> np.ndarray:
     """The scene's camera view: (H, W, 3) float32 sRGB in [0, 1]. ``aux``: see shade_view
-    (at the supersampled resolution).
+    (at the supersampled resolution). ``rows``: if given, ``rows(r0, r1, image[r0:r1])``
+    receives each run of finished output rows, top to bottom, while the rest is still
+    being rendered (``render_output.BandOutput``; ``cltex render`` encodes its PNG there).
 
     The main view is shaded in horizontal bands of about ``band_pixels`` supersampled
     pixels (default ``BAND_PIXELS``, or 1 / ``MAX_BANDS`` of the frame if that is more;
@@ -442,7 +445,7 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
     out = device.aligned_empty((h // k, w // k, 3), np.float32)   # the kernel writes in place
     # bands of BAND_PIXELS, or larger where a frame would need more than MAX_BANDS of them
     # (each band has fixed costs: 8192^2 in 256 bands took 104 s, in 64 bands 46 s)
-    rows = band_rows(w, k, band_pixels if band_pixels is not None
+    band = band_rows(w, k, band_pixels if band_pixels is not None
                      else max(BAND_PIXELS, w * h // MAX_BANDS))
     # no cyclic garbage collection while rendering: the render makes no reference cycles,
     # and a full collection walks every object of numpy, pyopencl and cltex (~30 ms a
@@ -453,39 +456,13 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
         with ThreadPoolExecutor(max_workers=1, thread_name_prefix="cltex-render") as pool:
             try:
                 _render_main(prep, scene, camera, w, h, pool, rt, timings, aux,
-                             _Resolve(out, w, k, rt, prep.lights), rows)
+                             BandOutput(out, w, k, rt, prep.lights, rows), band)
             finally:
                 builds.cancel()        # the ones not started (an error, or a wrong guess)
     finally:
         if collect:
             gc.enable()
     return out
-
-
-class _Resolve:
-    """``_shade``'s sink for the main view: each band of linear canvas rows box-averaged
-    (``supersample``) and sRGB-encoded into its output rows by kernels/shade.cl's
-    ``srgb_encode`` (color.h's curve in float32: within 2e-7 of ``color.linear_to_srgb``),
-    built with the options of the per-pixel shading program the render already loads."""
-
-    def __init__(self, out: np.ndarray, width: int, k: int, rt, lights):
-        from .shade import shade_options
-
-        self.out, self.width, self.k, self.rt = out, width, k, rt
-        self.options = shade_options(lights, 1, srgb=False)
-
-    def __call__(self, r0: int, r1: int, rgb: np.ndarray) -> None:
-        lin = rgb.reshape(r1 - r0, self.width, 3)
-        if self.k > 1:
-            lin = raster.downsample(lin, self.k)
-        lin = np.ascontiguousarray(lin, np.float32)
-        dst = self.out[r0 // self.k:r1 // self.k]
-        rt = self.rt
-        src = device.host_buffer(rt, lin)
-        buf = device.host_buffer(rt, dst, write=True)
-        device.enqueue(rt, rt.kernel("shade.cl", "srgb_encode", self.options), (src, buf),
-                       lin.size, group=64)
-        device.read_back(rt, buf, dst)
 
 
 def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows):
