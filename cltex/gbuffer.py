@@ -33,6 +33,10 @@ __all__ = ["GBuffer", "Camera", "camera_rays", "MAX_SIDE", "sphere_frame", "unit
            "sphere_gbuffer", "plane_gbuffer"]
 
 
+_CHANNELS = {"position": 3, "normal": 3, "p_u": 3, "p_v": 3, "uv": 2, "depth": 0,
+             "view_dir": 3, "mask": 0}   # name -> trailing channels (0: an (H, W) plane)
+
+
 @dataclass(frozen=True)
 class GBuffer:
     """Surface attributes per pixel, planar float32 arrays (see the module docstring).
@@ -56,20 +60,37 @@ class GBuffer:
     view_dir: np.ndarray
 
     def __post_init__(self):
+        self._check(finite=True)
+
+    def _check(self, finite: bool) -> None:
         shape = np.shape(self.mask)
         if len(shape) != 2:
             raise InputError(f"mask: expected shape (H, W), got {shape}")
-        want = {"position": 3, "normal": 3, "p_u": 3, "p_v": 3, "uv": 2, "depth": 0,
-                "view_dir": 3, "mask": 0}
-        for name, c in want.items():
+        for name, c in _CHANNELS.items():
             arr = np.ascontiguousarray(getattr(self, name), dtype=np.float32)
             expect = shape + ((c,) if c else ())
             if arr.shape != expect:
                 raise InputError(f"{name}: expected shape {expect}, got {arr.shape}")
-            if not np.all(np.isfinite(arr)):
+            if finite and not np.all(np.isfinite(arr)):
                 raise InputError(f"{name}: expected finite values, found NaN or infinity")
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
+
+    @classmethod
+    def from_kernel(cls, **channels) -> "GBuffer":
+        """A GBuffer of channels written by cltex's attribute kernel (kernels/gbuffer.cl,
+        ``raster_attributes.to_gbuffer``), or of such a GBuffer's channels with others the
+        renderer computed from them: shapes, dtype and layout are checked as by the
+        constructor, but not the scan for NaN and infinity (a pass over every channel of
+        every call; the renderer makes several G-buffers per object and band). The kernel
+        only interpolates over triangles the scan kept (finite, non-degenerate screen
+        coefficients) and writes 0 on a miss; inputs from elsewhere go through the
+        constructor."""
+        self = object.__new__(cls)
+        for name in _CHANNELS:
+            object.__setattr__(self, name, channels[name])
+        self._check(finite=False)
+        return self
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -56,7 +56,8 @@ def uv_sphere(radius: float = 1.0, segments: int = 64, rings: int = 32) -> Mesh:
 
 
 def _compact(v, f, uv, n, name):
-    used = np.unique(f)
+    # the used vertices, sorted (np.unique's result without its import of numpy.ma)
+    used = np.flatnonzero(np.bincount(np.ravel(f), minlength=len(v)))
     remap = np.full(len(v), -1, np.int64)
     remap[used] = np.arange(len(used))
     return Mesh(v[used], remap[f], None if uv is None else uv[used],

@@ -231,9 +231,10 @@ def to_gbuffer(channels: dict, shape, items=slice(None)) -> GBuffer:
         a = channels[k][items]
         return a.reshape(shape + a.shape[1:])
 
-    return GBuffer(position=img("position"), normal=img("normal"), p_u=img("p_u"),
-                   p_v=img("p_v"), uv=img("uv"), depth=img("depth"), mask=img("mask"),
-                   view_dir=img("view_dir"))
+    # the kernel's own output: shapes checked, not rescanned for NaN (GBuffer.from_kernel)
+    return GBuffer.from_kernel(position=img("position"), normal=img("normal"), p_u=img("p_u"),
+                               p_v=img("p_v"), uv=img("uv"), depth=img("depth"),
+                               mask=img("mask"), view_dir=img("view_dir"))
 
 
 # ------------------------------------------------------------------ the float64 reference

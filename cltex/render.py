@@ -37,7 +37,7 @@ from __future__ import annotations
 import gc
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -224,7 +224,7 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime):
         env = (cubes or {}).get(i, prep.env)
         # the lookup reads the mask, view_dir and the given normals (position only for a
         # box projection, not used here): only those two are rotated into the frame
-        env_sub = replace(sub, view_dir=_env_vectors(sub.view_dir))
+        env_sub = GBuffer.from_kernel(**{**vars(sub), "view_dir": _env_vectors(sub.view_dir)})
         mirror = reflect_shade(env_sub, _env_vectors(normals)[None], env,
                                reflectivity=mat.reflectivity, ior=mat.ior, runtime=runtime)
         color = (1 - mat.reflectivity) * color + mirror[0, :, :3]
