@@ -63,6 +63,7 @@ BYTES_PER_PIXEL = 96       # peak memory of a render per (supersampled) pixel, b
 BAND_PIXELS = 1 << 18      # canvas pixels shaded per band by render_scene (fewer fresh pages)
 MAX_BANDS = 64             # ... unless a frame needs more: then larger bands
 SHADE_THREADS = 2          # bands of the main view shaded at a time, up to ...
+EARLY_PIXELS = 1 << 22     # frames up to this many pixels start their visibility at once
 THREADED_PIXELS = 1 << 22  # ... this many canvas pixels; above, one (a band in flight costs
                            # ~600 bytes a band pixel: 4096^2 peaks at 65 B/px with two, 56 one)
 
@@ -431,22 +432,11 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
 
     from .runtime import resolve
 
-    rt = resolve(runtime)
     cam = scene.camera
     camera = Camera(eye=cam.eye, target=cam.target, up=cam.up, fov=cam.fov)
     k = _supersample(scene.output.supersample)
     w, h = cam.width * k, (cam.height or cam.width) * k
-    device.check_memory(rt, "camera.width", f"a {w} x {h} render (supersampled)",
-                        BYTES_PER_PIXEL * w * h, 16 * w * h)
     prep = prepared or prepare_meshes(scene)
-    # every program the render runs, compiled in parallel beside the work below on a first
-    # run (a file environment's lookups are compiled where used: not known until read)
-    builds = rt.prebuild(programs(prep, rt, prep.env or environment_standin(scene)))
-    out = device.aligned_empty((h // k, w // k, 3), np.float32)   # the kernel writes in place
-    # bands of BAND_PIXELS, or larger where a frame would need more than MAX_BANDS of them
-    # (each band has fixed costs: 8192^2 in 256 bands took 104 s, in 64 bands 46 s)
-    band = band_rows(w, k, band_pixels if band_pixels is not None
-                     else max(BAND_PIXELS, w * h // MAX_BANDS))
     # no cyclic garbage collection while rendering: the render makes no reference cycles,
     # and a full collection walks every object of numpy, pyopencl and cltex (~30 ms a
     # render); reference counting frees everything as before
@@ -454,9 +444,26 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
     gc.disable()
     try:
         with ThreadPoolExecutor(max_workers=1, thread_name_prefix="cltex-render") as pool:
+            # a frame of up to EARLY_PIXELS starts its visibility (NumPy only, ~20 bytes a
+            # pixel) before the runtime exists, beside pyopencl's import and the context;
+            # a larger one after the memory check below
+            main = (pool.submit(_visibility, prep, [camera], w, h)
+                    if w * h <= EARLY_PIXELS else None)
+            rt = resolve(runtime)
+            device.check_memory(rt, "camera.width", f"a {w} x {h} render (supersampled)",
+                                BYTES_PER_PIXEL * w * h, 16 * w * h)
+            # every program the render runs, compiled in parallel beside the work below on
+            # a first run (a file environment's lookups are compiled where used: not known
+            # until read)
+            builds = rt.prebuild(programs(prep, rt, prep.env or environment_standin(scene)))
+            out = device.aligned_empty((h // k, w // k, 3), np.float32)   # written in place
+            # bands of BAND_PIXELS, or larger where a frame would need more than MAX_BANDS
+            # of them (fixed costs per band: 8192^2 in 256 bands took 104 s, in 64 46 s)
+            band = band_rows(w, k, band_pixels if band_pixels is not None
+                             else max(BAND_PIXELS, w * h // MAX_BANDS))
             try:
                 _render_main(prep, scene, camera, w, h, pool, rt, timings, aux,
-                             BandOutput(out, w, k, rt, prep.lights, rows), band)
+                             BandOutput(out, w, k, rt, prep.lights, rows), band, main)
             finally:
                 builds.cancel()        # the ones not started (an error, or a wrong guess)
     finally:
@@ -465,11 +472,12 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
     return out
 
 
-def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows):
+def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows, main=None):
     """render_scene's main view into ``sink`` band by band (``rows`` canvas rows each):
-    its visibility on ``pool``'s worker, the environment and the mirrors' cube captures
-    here, then the main view."""
-    main = pool.submit(_visibility, prep, [camera], w, h)
+    its visibility on ``pool``'s worker (``main``, if already submitted), the environment
+    and the mirrors' cube captures here, then the main view."""
+    if main is None:
+        main = pool.submit(_visibility, prep, [camera], w, h)
     if prep.env is None:
         prep.env = environment(scene)
     cubes = {}
