@@ -363,3 +363,34 @@ def test_bands_give_the_whole_frame_image(runtime, supersample):
         banded = render_scene(scene, runtime=runtime, band_pixels=px)
         np.testing.assert_array_equal(banded, whole, err_msg=f"bands of {rows} rows")
 
+
+
+def test_rows_callback_gets_every_output_row_once_in_order(runtime):
+    """render_scene's ``rows`` (cltex render encodes its PNG there) receives runs of
+    finished output rows top to bottom, together the whole image, each run's values as
+    the returned image has them: bands of 3 output rows at supersample 2 on two threads
+    (the bands may finish out of order; BandOutput hands a run on once all above it are)."""
+    scene = replace(small(default_scene(), 40), output=replace(default_scene().output,
+                                                              supersample=2))
+    got = []
+    img = render_scene(scene, runtime=runtime, band_pixels=80 * 6,
+                       rows=lambda r0, r1, a: got.append((r0, r1, np.array(a))))
+    assert [g[0] for g in got] == [0] + [g[1] for g in got[:-1]] and got[-1][1] == 40
+    for r0, r1, a in got:
+        np.testing.assert_array_equal(a, img[r0:r1])
+
+
+def test_kernel_gbuffer_checks_shapes_not_values():
+    """GBuffer.from_kernel (the renderer's G-buffers from the attribute kernel) keeps the
+    constructor's shape and layout checks; only the NaN scan is left to the constructor."""
+    from cltex.errors import InputError
+    from cltex.gbuffer import GBuffer
+
+    z3, z2, z1 = np.zeros((2, 3, 3)), np.zeros((2, 3, 2)), np.zeros((2, 3))
+    ch = dict(position=z3, normal=z3, p_u=z3, p_v=z3, uv=z2, depth=z1, mask=z1, view_dir=z3)
+    g = GBuffer.from_kernel(**ch)
+    assert g.shape == (2, 3) and g.uv.dtype == np.float32 and not g.uv.flags.writeable
+    with pytest.raises(InputError, match="uv: expected shape"):
+        GBuffer.from_kernel(**{**ch, "uv": z3})
+    with pytest.raises(InputError, match="finite"):
+        GBuffer(**{**ch, "depth": np.full((2, 3), np.nan)})
