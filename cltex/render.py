@@ -37,7 +37,7 @@ from __future__ import annotations
 import gc
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -46,6 +46,7 @@ from .camera import Camera, OrthoCamera, ray_directions
 from .errors import InputError
 from .gbuffer import GBuffer
 from .render_material import material_albedo, noise_settings
+from .render_output import BandOutput
 from .render_prepare import (CLOSED_PRIMITIVES, DEFAULT_MATERIAL, MIRROR_THRESHOLD, Prepared,
                              SceneMesh, environment, environment_standin, object_mesh, prepare,
                              prepare_meshes, programs, scene_mesh, transform_matrix)
@@ -62,6 +63,7 @@ BYTES_PER_PIXEL = 96       # peak memory of a render per (supersampled) pixel, b
 BAND_PIXELS = 1 << 18      # canvas pixels shaded per band by render_scene (fewer fresh pages)
 MAX_BANDS = 64             # ... unless a frame needs more: then larger bands
 SHADE_THREADS = 2          # bands of the main view shaded at a time, up to ...
+EARLY_PIXELS = 1 << 22     # frames up to this many pixels start their visibility at once
 THREADED_PIXELS = 1 << 22  # ... this many canvas pixels; above, one (a band in flight costs
                            # ~600 bytes a band pixel: 4096^2 peaks at 65 B/px with two, 56 one)
 
@@ -223,7 +225,7 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime):
         env = (cubes or {}).get(i, prep.env)
         # the lookup reads the mask, view_dir and the given normals (position only for a
         # box projection, not used here): only those two are rotated into the frame
-        env_sub = replace(sub, view_dir=_env_vectors(sub.view_dir))
+        env_sub = GBuffer.from_kernel(**{**vars(sub), "view_dir": _env_vectors(sub.view_dir)})
         mirror = reflect_shade(env_sub, _env_vectors(normals)[None], env,
                                reflectivity=mat.reflectivity, ior=mat.ior, runtime=runtime)
         color = (1 - mat.reflectivity) * color + mirror[0, :, :3]
@@ -409,9 +411,11 @@ def capture_cube(prep: Prepared, center, size: int, *, exclude=(), runtime=None,
 
 def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
                  prepared: Prepared | None = None, aux: dict | None = None,
-                 band_pixels: int | None = None) -> np.ndarray:
+                 band_pixels: int | None = None, rows=None) -> np.ndarray:
     """The scene's camera view: (H, W, 3) float32 sRGB in [0, 1]. ``aux``: see shade_view
-    (at the supersampled resolution).
+    (at the supersampled resolution). ``rows``: if given, ``rows(r0, r1, image[r0:r1])``
+    receives each run of finished output rows, top to bottom, while the rest is still
+    being rendered (``render_output.BandOutput``; ``cltex render`` encodes its PNG there).
 
     The main view is shaded in horizontal bands of about ``band_pixels`` supersampled
     pixels (default ``BAND_PIXELS``, or 1 / ``MAX_BANDS`` of the frame if that is more;
@@ -428,22 +432,11 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
 
     from .runtime import resolve
 
-    rt = resolve(runtime)
     cam = scene.camera
     camera = Camera(eye=cam.eye, target=cam.target, up=cam.up, fov=cam.fov)
     k = _supersample(scene.output.supersample)
     w, h = cam.width * k, (cam.height or cam.width) * k
-    device.check_memory(rt, "camera.width", f"a {w} x {h} render (supersampled)",
-                        BYTES_PER_PIXEL * w * h, 16 * w * h)
     prep = prepared or prepare_meshes(scene)
-    # every program the render runs, compiled in parallel beside the work below on a first
-    # run (a file environment's lookups are compiled where used: not known until read)
-    builds = rt.prebuild(programs(prep, rt, prep.env or environment_standin(scene)))
-    out = device.aligned_empty((h // k, w // k, 3), np.float32)   # the kernel writes in place
-    # bands of BAND_PIXELS, or larger where a frame would need more than MAX_BANDS of them
-    # (each band has fixed costs: 8192^2 in 256 bands took 104 s, in 64 bands 46 s)
-    rows = band_rows(w, k, band_pixels if band_pixels is not None
-                     else max(BAND_PIXELS, w * h // MAX_BANDS))
     # no cyclic garbage collection while rendering: the render makes no reference cycles,
     # and a full collection walks every object of numpy, pyopencl and cltex (~30 ms a
     # render); reference counting frees everything as before
@@ -451,9 +444,26 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
     gc.disable()
     try:
         with ThreadPoolExecutor(max_workers=1, thread_name_prefix="cltex-render") as pool:
+            # a frame of up to EARLY_PIXELS starts its visibility (NumPy only, ~20 bytes a
+            # pixel) before the runtime exists, beside pyopencl's import and the context;
+            # a larger one after the memory check below
+            main = (pool.submit(_visibility, prep, [camera], w, h)
+                    if w * h <= EARLY_PIXELS else None)
+            rt = resolve(runtime)
+            device.check_memory(rt, "camera.width", f"a {w} x {h} render (supersampled)",
+                                BYTES_PER_PIXEL * w * h, 16 * w * h)
+            # every program the render runs, compiled in parallel beside the work below on
+            # a first run (a file environment's lookups are compiled where used: not known
+            # until read)
+            builds = rt.prebuild(programs(prep, rt, prep.env or environment_standin(scene)))
+            out = device.aligned_empty((h // k, w // k, 3), np.float32)   # written in place
+            # bands of BAND_PIXELS, or larger where a frame would need more than MAX_BANDS
+            # of them (fixed costs per band: 8192^2 in 256 bands took 104 s, in 64 46 s)
+            band = band_rows(w, k, band_pixels if band_pixels is not None
+                             else max(BAND_PIXELS, w * h // MAX_BANDS))
             try:
                 _render_main(prep, scene, camera, w, h, pool, rt, timings, aux,
-                             _Resolve(out, w, k, rt, prep.lights), rows)
+                             BandOutput(out, w, k, rt, prep.lights, rows), band, main)
             finally:
                 builds.cancel()        # the ones not started (an error, or a wrong guess)
     finally:
@@ -462,37 +472,12 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
     return out
 
 
-class _Resolve:
-    """``_shade``'s sink for the main view: each band of linear canvas rows box-averaged
-    (``supersample``) and sRGB-encoded into its output rows by kernels/shade.cl's
-    ``srgb_encode`` (color.h's curve in float32: within 2e-7 of ``color.linear_to_srgb``),
-    built with the options of the per-pixel shading program the render already loads."""
-
-    def __init__(self, out: np.ndarray, width: int, k: int, rt, lights):
-        from .shade import shade_options
-
-        self.out, self.width, self.k, self.rt = out, width, k, rt
-        self.options = shade_options(lights, 1, srgb=False)
-
-    def __call__(self, r0: int, r1: int, rgb: np.ndarray) -> None:
-        lin = rgb.reshape(r1 - r0, self.width, 3)
-        if self.k > 1:
-            lin = raster.downsample(lin, self.k)
-        lin = np.ascontiguousarray(lin, np.float32)
-        dst = self.out[r0 // self.k:r1 // self.k]
-        rt = self.rt
-        src = device.host_buffer(rt, lin)
-        buf = device.host_buffer(rt, dst, write=True)
-        device.enqueue(rt, rt.kernel("shade.cl", "srgb_encode", self.options), (src, buf),
-                       lin.size, group=64)
-        device.read_back(rt, buf, dst)
-
-
-def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows):
+def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows, main=None):
     """render_scene's main view into ``sink`` band by band (``rows`` canvas rows each):
-    its visibility on ``pool``'s worker, the environment and the mirrors' cube captures
-    here, then the main view."""
-    main = pool.submit(_visibility, prep, [camera], w, h)
+    its visibility on ``pool``'s worker (``main``, if already submitted), the environment
+    and the mirrors' cube captures here, then the main view."""
+    if main is None:
+        main = pool.submit(_visibility, prep, [camera], w, h)
     if prep.env is None:
         prep.env = environment(scene)
     cubes = {}
