@@ -1,7 +1,8 @@
-"""Every cltex command as a user runs it, the whole process, paired in one hyperfine run
-with the peer a user would pick instead (issue 12, item 1). Warm kernel caches (each pair
-gets hyperfine's warm-up runs); Python's bytecode cache is allowed (PYTHONDONTWRITEBYTECODE
-is unset for the runs).
+"""Every cltex command as a user runs it, the whole process, paired with the peer a user
+would pick instead (issue 12, item 1): interleaved rounds, each side once per round in
+alternating order, wall clock and the child's user + system CPU, medians. Warm kernel caches
+(warm-up rounds first); Python's bytecode cache is allowed (PYTHONDONTWRITEBYTECODE is unset
+for the runs).
 
     python bench/whole_process.py [--runs N] [--only render,envmap,...] [--json FILE]
 
@@ -22,10 +23,12 @@ Prints one line per pair (medians, ratio) and a Markdown table.
 import argparse
 import json
 import os
+import shlex
 import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -40,16 +43,29 @@ def median(v):
     return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
 
 
-def hyperfine(cmds: dict, runs: int, cwd: Path, warmup: int = 2) -> dict:
-    out = cwd / "hf.json"
-    args = ["hyperfine", "-N", "--warmup", str(warmup), "-r", str(runs), "--export-json", str(out)]
-    for name, cmd in cmds.items():
-        args += ["-n", name, cmd]
+def paired(cmds: dict, runs: int, cwd: Path, warmup: int = 2) -> dict:
+    """Interleaved rounds (each command once per round, the order alternating), so load
+    drift on a shared machine hits both sides alike, which hyperfine's back-to-back blocks
+    do not: {name: (median wall s, median user+sys CPU s)}."""
     env = dict(os.environ)
     env.pop("PYTHONDONTWRITEBYTECODE", None)
-    subprocess.run(args, cwd=cwd, env=env, check=True, stdout=subprocess.DEVNULL)
-    res = json.loads(out.read_text())["results"]
-    return {r["command"]: median(r["times"]) for r in res}
+    names = list(cmds)
+    wall = {k: [] for k in names}
+    cpu = {k: [] for k in names}
+    for r in range(warmup + runs):
+        for k in (names if r % 2 == 0 else names[::-1]):
+            t0 = time.perf_counter()
+            p = subprocess.Popen(shlex.split(cmds[k]), cwd=cwd, env=env,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+            _, status, ru = os.wait4(p.pid, 0)
+            dt = time.perf_counter() - t0
+            if os.waitstatus_to_exitcode(status) != 0:
+                raise SystemExit(f"{k}: `{cmds[k]}` failed: {p.stderr.read().decode()[-400:]}")
+            p.stderr.close()
+            if r >= warmup:
+                wall[k].append(dt)
+                cpu[k].append(ru.ru_utime + ru.ru_stime)
+    return {k: (median(wall[k]), median(cpu[k])) for k in names}
 
 
 def have(python: str, module: str) -> bool:
@@ -113,21 +129,26 @@ def main() -> int:
                 note = f"peer not installed ({peer[1]} in {peer[0]})"
             # Blender takes seconds per run: fewer runs for the bake pairs
             runs = max(3, a.runs // 3) if name.startswith("bake") else a.runs
-            m = hyperfine(cmds, runs, work, warmup=1 if name.startswith("bake") else 2)
+            res = paired(cmds, runs, work, warmup=1 if name.startswith("bake") else 2)
+            m = {k: v[0] for k, v in res.items()}
+            c = {k: v[1] for k, v in res.items()}
             ratio = m["cltex"] / m["peer"] if "peer" in m else None
             rows.append({"command": name, "cltex_s": m["cltex"], "peer_s": m.get("peer"),
-                         "ratio": ratio, "note": note, "runs": runs})
-            print(f"{name:12s} cltex {m['cltex']:.3f} s" +
-                  (f"  peer {m['peer']:.3f} s  cltex/peer {ratio:.2f}" if ratio else f"  ({note})"),
-                  flush=True)
+                         "ratio": ratio, "cltex_cpu_s": c["cltex"], "peer_cpu_s": c.get("peer"),
+                         "note": note, "runs": runs})
+            print(f"{name:12s} cltex {m['cltex']:.3f} s (CPU {c['cltex']:.3f})" +
+                  (f"  peer {m['peer']:.3f} s (CPU {c['peer']:.3f})  cltex/peer {ratio:.2f}"
+                   if ratio else f"  ({note})"), flush=True)
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    print("\n| command (whole process, warm, median) | cltex | peer | cltex / peer |")
+    print("\n| command (whole process, warm, median of interleaved runs) | cltex: wall (CPU) | "
+          "peer: wall (CPU) | cltex / peer, wall |")
     print("|---|---:|---:|---:|")
     for r in rows:
-        peer = f"{r['peer_s']:.3f} s" if r["peer_s"] else r["note"]
+        peer = f"{r['peer_s']:.3f} s ({r['peer_cpu_s']:.2f})" if r["peer_s"] else r["note"]
         ratio = f"{r['ratio']:.2f}" if r["ratio"] else "-"
-        print(f"| {r['command']} ({r['runs']} runs) | {r['cltex_s']:.3f} s | {peer} | {ratio} |")
+        print(f"| {r['command']} ({r['runs']} runs) | {r['cltex_s']:.3f} s ({r['cltex_cpu_s']:.2f}) "
+              f"| {peer} | {ratio} |")
     if a.json:
         Path(a.json).write_text(json.dumps(rows, indent=1))
     return 0
