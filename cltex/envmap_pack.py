@@ -106,14 +106,29 @@ def faces_on_device(rt: Runtime, faces: np.ndarray) -> EnvMap | None:
         src.release()
         device.scratch(rt).give(flag)
     env = EnvMap.unchecked("cube", data)
-    device.cached(rt, env.data, PLANAR_KIND, lambda: out)
+    if zero_copy(rt):
+        out.release()         # planar_cube wraps the array again at no cost (see there)
+    else:
+        device.cached(rt, env.data, PLANAR_KIND, lambda: out)
     return env
 
 
+def zero_copy(rt: Runtime) -> bool:
+    """Whether ``device.host_buffer`` on ``rt`` is the array's own memory (a CPU device)."""
+    import pyopencl as cl
+
+    return bool(rt.device.type & cl.device_type.CPU)
+
+
 def planar_cube(rt: Runtime, env: EnvMap):
-    """The device copy of a cube's unpadded planar float32 ``data`` (C, 6, N, N), cached
-    while the array lives: the array's own memory on a CPU device (``host_buffer``, no
-    copy), one copy on others."""
+    """The device copy of a cube's unpadded planar float32 ``data`` (C, 6, N, N): on a CPU
+    device the array's own memory (``host_buffer``, no copy), a new buffer each call and
+    not cached, since a cached buffer holds its array and so would keep every one-off
+    cube's memory from the recycling pool (``device.host_array``) until the cache evicts
+    it: 6 ms of fresh pages per 19 MB cube here; on other devices one copy, cached while
+    the array lives."""
+    if zero_copy(rt):
+        return device.host_buffer(rt, env.data)
     return device.cached(rt, env.data, PLANAR_KIND, lambda: device.host_buffer(rt, env.data))
 
 

@@ -243,8 +243,8 @@ def test_convert_file_with_the_thread_ahead(tmp_path, monkeypatch):
 @pytest.mark.parametrize("c", [1, 2, 3, 4])
 def test_faces_packed_on_the_device(runtime, c):
     """One (6, N, N, C) float32 array of 1 MB or more, with a runtime made, is made planar
-    on the device: the host path's data to the bit, cached as the cube's unpadded device
-    copy; no padded cube until a lookup needs one (then ``pad_cube``'s); the conversions
+    on the device: the host path's data to the bit, the cube's unpadded device copy
+    (``planar_cube``); no padded cube until a lookup needs one (then ``pad_cube``'s); the conversions
     and lookups the host path's."""
     import pyopencl as cl
     from cltex.envmap_maps import from_faces as host_from_faces
@@ -256,8 +256,11 @@ def test_faces_packed_on_the_device(runtime, c):
     assert np.array_equal(env.data, want.data) and env.data.ctypes.data % device.PAGE == 0
     assert not np.shares_memory(env.data, faces)
     cache = device.cache(runtime)
-    planar = cache.get(env.data, P.PLANAR_KIND)
-    assert planar is not None and cache.get(env.data, P.CUBE_KIND + "float32") is None
+    assert cache.get(env.data, P.CUBE_KIND + "float32") is None
+    # a CPU device reads the array itself, uncached (a cached buffer would hold the array,
+    # keeping its memory from the recycling pool); other devices cache one copy
+    assert (cache.get(env.data, P.PLANAR_KIND) is None) == P.zero_copy(runtime)
+    planar = P.planar_cube(runtime, env)
     copy = np.empty_like(want.data)
     cl.enqueue_copy(runtime.queue, copy, planar)
     assert np.array_equal(copy, want.data)
