@@ -2,12 +2,16 @@
 (issue 12, item 3): the contenders alternate within each round, so a burst of load from
 the machine's other tenants hits all of them; medians of the rounds.
 
-    python bench/envmap_oneoff.py [ROUNDS]          (default 11)
+    python bench/envmap_oneoff.py [ROUNDS] [--pair]   (default 11 rounds)
+
+--pair: only the one-off call and c2e, alternating (a user's loop of one-off conversions:
+each round's cube dies before the next is made, so its memory is reused).
 
 Cases, 6 x 512^2 RGB float32 faces made on the host (not timed), a 2048 x 1024 lat-long:
   first      envmap.to_latlong(envmap.from_faces(faces), 1024) as the process's first
              cltex call (runtime, programs, tables), and c2e's first call (its maps)
   one-off    the same with new faces every call (nothing of them pre-built)
+  from_faces envmap.from_faces(new faces) alone (its part of one-off)
   kept       to_latlong of one EnvMap kept across calls
   c2e        py360convert.c2e(list(faces), 1024, 2048, "bilinear", "list"), new faces
   sample     envmap.sample of 1M and 2M random float32 directions: "kept" on one EnvMap,
@@ -33,7 +37,9 @@ import py360convert
 
 from cltex import envmap
 
-ROUNDS = int(sys.argv[1]) if len(sys.argv) > 1 else 11
+ARGS = [a for a in sys.argv[1:] if a != "--pair"]
+ROUNDS = int(ARGS[0]) if ARGS else 11
+PAIR = "--pair" in sys.argv
 RNG = np.random.default_rng(0)
 N, H = 512, 1024
 
@@ -63,6 +69,7 @@ def main():
     envmap.to_latlong(kept, H)
     cases = {
         "one-off": lambda f: envmap.to_latlong(envmap.from_faces(f), H),
+        "from_faces": envmap.from_faces,
         "kept": lambda f: envmap.to_latlong(kept, H),
         "c2e": c2e,
         "sample 1M kept": lambda f: envmap.sample(kept, dirs[1 << 20]),
@@ -70,6 +77,8 @@ def main():
         "sample 2M kept": lambda f: envmap.sample(kept, dirs[1 << 21]),
         "sample 2M fresh": lambda f: envmap.sample(envmap.from_faces(f), dirs[1 << 21]),
     }
+    if PAIR:
+        cases = {k: cases[k] for k in ("one-off", "c2e")}
     times = {k: [] for k in cases}
     for _ in range(ROUNDS):
         for name, case in cases.items():
