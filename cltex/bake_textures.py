@@ -191,8 +191,9 @@ def normal_texture(gbuffer, noise=None, *, strength: float = 0.01, space="positi
     height = NoiseHeight(noise_settings(noise or NoiseSpec()), space=space)
     rt = resolve(runtime)
     with device_lock(rt):
-        n = perturb_normals(gbuffer, height, strength=strength, scheme="analytic", runtime=rt)
-        planes = np.ascontiguousarray(np.moveaxis(n, -1, 0))   # its (3, H, W) storage
+        n = perturb_normals(gbuffer, height, strength=strength, scheme="analytic", runtime=rt,
+                            planar=True)
+        planes = np.ascontiguousarray(np.moveaxis(n, -1, 0))   # its (3, H, W) storage: no copy
         dg = device_gbuffer(rt, gbuffer)                        # the one it uploaded
         nb, ob = device.host_buffer(rt, planes), device.host_buffer(rt, out, write=True)
         kern = rt.kernel(KERNEL_FILE, "bake_tangent_rgb")

@@ -127,8 +127,10 @@ def height_planes(rt: Runtime, dg: DeviceGBuffer, gbuffer: GBuffer, height, sche
 def perturb_normals(gbuffer: GBuffer, height, *, strength: float = DEFAULT_STRENGTH,
                     scheme: str = "central", filter: str = "bilinear", wrap: str = "repeat",
                     face_viewer: bool = False, dtype=np.float32,
-                    runtime: Runtime | str | None = None) -> np.ndarray:
-    """Bump-mapped unit normals n' per pixel of ``gbuffer``: (H, W, 3) ``dtype``, 0 on a miss.
+                    runtime: Runtime | str | None = None, planar: bool = False) -> np.ndarray:
+    """Bump-mapped unit normals n' per pixel of ``gbuffer``: (H, W, 3) ``dtype``, 0 on a miss
+    (C-contiguous; ``planar=True``: the (H, W, 3) view of (3, H, W) planes, no interleave
+    pass, for pipelines that read a channel at a time).
 
     height : (H', W') array (sampled at the G-buffer's uv with ``filter`` and ``wrap``), or
         an analytic source (``NoiseHeight``, ``UVHeight``) for ``scheme="analytic"``.
@@ -153,7 +155,7 @@ def perturb_normals(gbuffer: GBuffer, height, *, strength: float = DEFAULT_STREN
     device.check_memory(rt, "gbuffer", f"bump mapping a {W} x {H} G-buffer",
                         (GPLANES + 6) * H * W * isz, GPLANES * H * W * isz)
     dg = device_gbuffer(rt, gbuffer, real)
-    out, finish = pixel_result(rt, 3, (H, W), real)
+    out, finish = pixel_result(rt, 3, (H, W), real, planar=planar)
     perturb_on_device(rt, gbuffer, dg, height, strength=strength, scheme=scheme,
                       filter=filter, wrap=wrap, face_viewer=face_viewer, real=real, out=out)
     return finish()

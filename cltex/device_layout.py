@@ -31,13 +31,19 @@ def program(channels: int, dtype=np.float32) -> tuple:
     return _FILE, (f"-DCLTEX_CHANNELS={int(channels)}",) + fp64
 
 
-def pixel_result(rt, channels: int, shape, dtype=np.float32):
+def pixel_result(rt, channels: int, shape, dtype=np.float32, planar: bool = False):
     """(planes buffer, finish) for a (channels, *shape) planar kernel result that the
     caller receives as a C-contiguous (*shape, channels) array of ``dtype`` (float32 or
-    float64). ``finish()`` interleaves on the device, reads back and returns the array."""
+    float64). ``finish()`` interleaves on the device, reads back and returns the array.
+    ``planar=True``: no interleave pass; ``finish()`` returns the (*shape, channels) view of
+    the planes read back as they are (for pipelines that keep planes, such as the renderer,
+    whose next steps read a channel at a time)."""
     dtype = np.dtype(dtype)
     if dtype not in (np.float32, np.float64) or not 1 <= channels <= 4:
         raise ValueError(f"pixel_result: float32/float64 and 1..4 channels, got {dtype}, {channels}")
+    if planar:
+        _, buf, read = device.host_result(rt, (channels, *shape), dtype)
+        return buf, lambda: np.moveaxis(read(), 0, -1)
     n = int(np.prod(shape))
     pool = device.scratch(rt)
     planes = pool.take(max(1, channels * n) * dtype.itemsize)

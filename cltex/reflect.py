@@ -137,8 +137,10 @@ def _check_lookups(env, filter, box, mip, levels, storage) -> bool:
 def reflect_shade(gbuffer: GBuffer, normals, env: E.EnvMap, *, reflectivity: float = 1.0,
                   ior: float = 0.0, filter: str = "seamless", background=None,
                   box: Box | None = None, mip: bool = False, levels=None, lod_bias: float = 0.0,
-                  storage: str = "float32", runtime: Runtime | str | None = None) -> np.ndarray:
-    """Environment colour per pixel, (H, W, C) float32 linear radiance (C = env.channels).
+                  storage: str = "float32", runtime: Runtime | str | None = None,
+                  planar: bool = False) -> np.ndarray:
+    """Environment colour per pixel, (H, W, C) float32 linear radiance (C = env.channels),
+    C-contiguous (``planar=True``: the view of (C, H, W) planes, no interleave pass).
 
     gbuffer : GBuffer (mask, view_dir, and position when ``box`` is given)
     normals : (H, W, 3) shading normals (bumped ones, any length), or None for gbuffer.normal
@@ -164,7 +166,7 @@ def reflect_shade(gbuffer: GBuffer, normals, env: E.EnvMap, *, reflectivity: flo
     opts += ["-DREFLECT_SKY"] * (bg is not None) + ["-DREFLECT_LOD"] * mip
     kern = rt.kernel(_FILE, "reflect_shade", tuple(opts))
     dummy = dummy_buffer(rt)
-    planar = lambda a: rt.to_device(np.ascontiguousarray(np.moveaxis(np.asarray(a, np.float32), -1, 0)))
+    planes = lambda a: rt.to_device(np.ascontiguousarray(np.moveaxis(np.asarray(a, np.float32), -1, 0)))
     if mip:
         levs, (src, lv) = device_pyramid(rt, env, levels)
         src_args = [src, np.int32(env.size), np.int32(env.size), *[np.float32(0)] * 9]
@@ -172,11 +174,11 @@ def reflect_shade(gbuffer: GBuffer, normals, env: E.EnvMap, *, reflectivity: flo
     else:
         src_args = source_args(rt, env, np.float32, storage)
         lv, nlev = rt.to_device(np.zeros(1, np.int32)), 1
-    out, finish = pixel_result(rt, env.channels, (h, w), np.float32)
+    out, finish = pixel_result(rt, env.channels, (h, w), np.float32, planar=planar)
     boxargs = (box.args() if box is not None else [0.0] * 9)
-    bufs = [planar(n), planar(gbuffer.view_dir),
-            planar(gbuffer.position) if box is not None else dummy,
-            rt.to_device(gbuffer.mask), planar(bg) if bg is not None else dummy]
+    bufs = [planes(n), planes(gbuffer.view_dir),
+            planes(gbuffer.position) if box is not None else dummy,
+            rt.to_device(gbuffer.mask), planes(bg) if bg is not None else dummy]
     args = (*src_args, lv, np.int32(nlev), np.float32(lod_bias), *bufs,
             np.int32(w), np.int32(h), np.float32(r), np.float32(i),
             *[np.float32(v) for v in boxargs], out)

@@ -195,7 +195,7 @@ def _bumped_normals(prep, mat, mesh, canvas: _Canvas, i, pix, runtime):
     image = _image(prep, render_material.load_bump_image, mat.bump_image) if mat.bump_image else None
     height, scheme = render_material.bump_source(mat, image)
     n = perturb_normals(gb, height, scheme=scheme, strength=mat.bump_strength,
-                        face_viewer=True, runtime=runtime)
+                        face_viewer=True, runtime=runtime, planar=True)
     keep = items.reshape(r1 - r0, c1 - c0)[p0 - r0:p1 - r0] >= 0   # exactly ``pix``
     return n[p0 - r0:p1 - r0][keep]
 
@@ -220,14 +220,16 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime):
     albedo = render_material.material_albedo(mat, sub.position[0], runtime, footprint=fp,
                                              uv=sub.uv[0], image=image)
     color = shade(sub, normals[None], lights=prep.lights, albedo=albedo[None],
-                  ks=mat.specular, shininess=mat.shininess, srgb=False, runtime=runtime)[0]
+                  ks=mat.specular, shininess=mat.shininess, srgb=False, runtime=runtime,
+                  planar=True)[0]
     if mat.reflectivity > 0:
         env = (cubes or {}).get(i, prep.env)
         # the lookup reads the mask, view_dir and the given normals (position only for a
         # box projection, not used here): only those two are rotated into the frame
         env_sub = GBuffer.from_kernel(**{**vars(sub), "view_dir": _env_vectors(sub.view_dir)})
         mirror = reflect_shade(env_sub, _env_vectors(normals)[None], env,
-                               reflectivity=mat.reflectivity, ior=mat.ior, runtime=runtime)
+                               reflectivity=mat.reflectivity, ior=mat.ior, runtime=runtime,
+                               planar=True)
         color = (1 - mat.reflectivity) * color + mirror[0, :, :3]
     return normals, color
 

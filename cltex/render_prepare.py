@@ -167,7 +167,7 @@ def programs(prep: Prepared, runtime, env=None) -> list:
     not exist yet): only its projection and channel count are read; None leaves the
     environment's lookups out. tests/test_render.py checks the list against what a
     render builds."""
-    from . import bump_height, device_layout, envmap_device, gbuffer_device, raster_attributes, shade
+    from . import bump_height, envmap_device, gbuffer_device, raster_attributes, shade
     from .noise import build_options as noise_options
     from .render_material import (BUMP_IMAGE_SCHEME, IMAGE_FILTER, IMAGE_WRAP, has_bump,
                                   noise_settings)
@@ -192,7 +192,6 @@ def programs(prep: Prepared, runtime, env=None) -> list:
             out.append(("noise.cl", noise_options(noise_settings(mat.albedo_noise), 3,
                                                   band_limit=True, runtime=runtime)))
     out.append(("shade.cl", shade.shade_options(prep.lights, 1, srgb=False)))
-    out.append(device_layout.program(3))    # shade's and perturb_normals' (H, W, 3) results
     if env is not None:
         if env.projection == "cube":   # its upload (envmap_device.device_cube)
             out.append(("envmap_pack.cl", (f"-DCLTEX_CHANNELS={env.channels}", "-DCLTEX_STORAGE=0")))
@@ -204,7 +203,6 @@ def programs(prep: Prepared, runtime, env=None) -> list:
                 src = _CUBE_STANDIN if cube else env
                 out.append(("reflect.cl", envmap_device.kernel_options(src, "seamless", f32)
                             + ("-DREFLECT_GLASS",) * (mat.ior > 0)))
-                out.append(device_layout.program(src.channels))
         if prep.scene.environment.background:
             out.append(("envmap.cl", look))         # the skybox (render._skybox)
     return list(dict.fromkeys(out))

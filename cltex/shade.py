@@ -189,10 +189,11 @@ def bump_shade_on_device(rt, gbuffer: GBuffer, dg, height, *, strength, scheme, 
 def shade(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8),
           ambient=(0.03, 0.03, 0.03), ks: float = 0.3, shininess: float = 40.0,
           background=(0.0, 0.0, 0.0), srgb: bool = True,
-          runtime: Runtime | str | None = None) -> np.ndarray:
+          runtime: Runtime | str | None = None, planar: bool = False) -> np.ndarray:
     """Shade ``gbuffer`` with (H, W, 3) unit ``normals`` (e.g. from ``perturb_normals``):
     (H, W, 3) float32, sRGB-encoded in [0, 1] (linear if ``srgb=False``); misses get
-    ``background`` (taken as already encoded)."""
+    ``background`` (taken as already encoded). C-contiguous; ``planar=True``: the view of
+    (3, H, W) planes, no interleave pass (``device_layout.pixel_result``)."""
     if not isinstance(gbuffer, GBuffer):
         raise fail("gbuffer", "a GBuffer", type(gbuffer).__name__)
     n = np.asarray(normals)
@@ -209,7 +210,7 @@ def shade(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8
             np.copyto(arr.reshape(3, H, W), np.moveaxis(n, -1, 0), casting="unsafe")
         finally:
             release()
-        out, finish = pixel_result(rt, 3, (H, W), np.float32)
+        out, finish = pixel_result(rt, 3, (H, W), np.float32, planar=planar)
         shade_on_device(rt, gbuffer, dg, nrm, lights=lights, albedo=albedo, ambient=ambient,
                         ks=ks, shininess=shininess, background=background, srgb=srgb, out=out)
         return finish()

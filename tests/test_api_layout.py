@@ -240,3 +240,22 @@ def test_envmap_views_are_documented_and_fast():
     view_op, copy_op, convert = _fastest_ms([lambda: 2 * img - 1, lambda: 2 * copy - 1,
                                              lambda: envmap.to_latlong(src, 512)])
     assert view_op <= 1.5 * max(copy_op, convert), (view_op, copy_op, convert)
+
+
+def test_planar_results_are_the_same_values_without_the_interleave():
+    """``planar=True`` (the renderer's and the bake's call) returns the (H, W, C) view of
+    the (C, H, W) planes: equal to the C-contiguous result, bit for bit."""
+    from cltex import bump, reflect, shade
+    from cltex.gbuffer import sphere_gbuffer
+
+    gb = sphere_gbuffer(24, 16)
+    h = np.random.default_rng(3).random((16, 16)).astype(np.float32)
+    env = envmap.procedural("sky", 8)
+    calls = [lambda **k: bump.perturb_normals(gb, h, **k),
+             lambda **k: shade.shade(gb, gb.normal, **k),
+             lambda **k: reflect.reflect_shade(gb, None, env, **k)]
+    for call in calls:
+        pix, pla = call(), call(planar=True)
+        assert pix.flags.c_contiguous and not pla.flags.c_contiguous
+        assert np.moveaxis(pla, -1, 0).flags.c_contiguous
+        np.testing.assert_array_equal(pix, pla)
