@@ -19,14 +19,13 @@ import numpy as np
 
 from . import device
 
-__all__ = ["pixel_result", "program"]
+__all__ = ["pixel_result"]
 
 _FILE = "layout.cl"
 
 
-def program(channels: int, dtype=np.float32) -> tuple:
-    """(file, options) of the interleave program ``pixel_result`` builds for ``channels``
-    of ``dtype``: for prebuild lists (``render_prepare.programs``)."""
+def _program(channels: int, dtype) -> tuple:
+    """(file, options) of the interleave program for ``channels`` of ``dtype``."""
     fp64 = ("-DCLTEX_FP64",) if np.dtype(dtype) == np.float64 else ()
     return _FILE, (f"-DCLTEX_CHANNELS={int(channels)}",) + fp64
 
@@ -52,8 +51,8 @@ def pixel_result(rt, channels: int, shape, dtype=np.float32, planar: bool = Fals
     def finish() -> np.ndarray:
         try:
             if n:
-                kern = rt.kernel(*program(channels, dtype)[:1], "planes_to_pixels",
-                                 program(channels, dtype)[1])
+                file, options = _program(channels, dtype)
+                kern = rt.kernel(file, "planes_to_pixels", options)
                 device.enqueue(rt, kern, (planes, out, np.int32(n)), n, group=64)
             return read()
         finally:
