@@ -296,7 +296,7 @@ def _hook(job):
     from .imageio import temporaries
 
     def check():
-        if not any(temporaries(o) for o in job.outputs):
+        if not temporaries(*job.outputs):
             return                              # not inside a write
         for what, arg in active:
             if what == "kill":
@@ -312,13 +312,26 @@ def _hook(job):
 
 def run_group(jobs, digests, retries: int = 0, fsync: bool = False) -> list:
     """(A task, run on a worker.) Bake ``jobs`` in turn, sharing their meshes and uv
-    G-buffers; one dict of ``JobResult`` fields per job (not the job itself)."""
+    G-buffers; one dict of ``JobResult`` fields per job (not the job itself).
+    ``fsync``: CLTEX_FSYNC=1 while the task runs, put back as it was after it (a long-lived
+    worker serves later batches that did not ask for it)."""
+    before = os.environ.get("CLTEX_FSYNC")
+    if fsync:                                   # this task's batch only: restored below
+        os.environ["CLTEX_FSYNC"] = "1"
+    try:
+        return _run_group(jobs, digests, retries)
+    finally:
+        if before is None:
+            os.environ.pop("CLTEX_FSYNC", None)
+        else:
+            os.environ["CLTEX_FSYNC"] = before
+
+
+def _run_group(jobs, digests, retries: int) -> list:
     from .bake import bake_one
     from .bake_jobs import Shared, job_keys
     from .runtime import default_runtime
 
-    if fsync:
-        os.environ["CLTEX_FSYNC"] = "1"
     host = socket.gethostname()
     try:
         device = default_runtime().device.name.strip()

@@ -96,15 +96,14 @@ def sweep_temporaries(jobs) -> int:
     """Remove the temporary files a killed writer left beside the outputs (and manifests)
     of ``jobs``; returns how many. Two batches writing the same outputs at once are not
     supported (a temporary of the other one would be removed and its write retried)."""
+    outs = [out for job in jobs for out in job.outputs]
     removed = 0
-    for job in jobs:
-        for out in job.outputs:
-            for tmp in temporaries(out) + temporaries(manifest_path(out)):
-                try:
-                    tmp.unlink()
-                    removed += 1
-                except OSError:
-                    pass
+    for tmp in temporaries(*outs, *map(manifest_path, outs)):
+        try:
+            tmp.unlink()
+            removed += 1
+        except OSError:
+            pass
     return removed
 
 

@@ -23,7 +23,6 @@ loss cannot leave the new name pointing at unwritten data (slower: off by defaul
 from __future__ import annotations
 
 import contextlib
-import glob
 import os
 import tempfile
 import threading
@@ -122,16 +121,24 @@ def _temp_name(path: Path) -> tuple:
     return f".{path.name}.", ".tmp" + path.suffix
 
 
-def temporaries(path) -> list:
-    """The temporary files ``atomic_write`` has beside ``path`` (left there by a writer
-    that was killed before its rename), for a batch to sweep at its next start."""
-    path = Path(path)
-    prefix, suffix = _temp_name(path)
-    try:
-        return sorted(p for p in path.parent.glob(f"{glob.escape(prefix)}*{glob.escape(suffix)}")
-                      if p.is_file())
-    except OSError:
-        return []
+def temporaries(*paths) -> list:
+    """The temporary files ``atomic_write`` has beside each of ``paths`` (left there by a
+    writer that was killed before its rename), for a batch to sweep at its next start.
+    Each folder is listed once, however many of the paths it holds."""
+    by_folder: dict = {}
+    for path in map(Path, paths):
+        by_folder.setdefault(path.parent, []).append(_temp_name(path))
+    found = []
+    for folder, names in by_folder.items():
+        try:
+            with os.scandir(folder) as it:
+                found += [folder / e.name for e in it
+                          if any(e.name.startswith(p) and e.name.endswith(x) and
+                                 len(e.name) > len(p) + len(x) - 1 for p, x in names)
+                          and e.is_file()]
+        except OSError:
+            pass
+    return sorted(found)
 
 
 def atomic_write(path, write) -> Path:

@@ -18,7 +18,7 @@ channels of its texels only.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -72,20 +72,13 @@ class UVLayout:
 
     def band(self, r0: int, r1: int, *, footprint: bool = False, runtime=None) -> tuple:
         """The attributes of rows r0..r1 (clipped to the image): (GBuffer of (r1 - r0, W),
-        channels dict as ``raster_attributes.resolve``).
-        The launch sees only the rows the band's texels copy from (its rows and ``margin``
-        rows on each side), with its row offsets shifted: the same arithmetic, bit for bit,
-        as one launch over the whole image."""
+        channels dict as ``raster_attributes.resolve``): the band's texels resolved on the
+        whole frame (its tables are wrapped once per frame and runtime), the same arithmetic,
+        bit for bit, as one launch over the whole image."""
         w, h = self.width, self.height
         r0, r1 = max(0, int(r0)), min(h, int(r1))
-        lo, hi = max(0, r0 - self.margin), min(h, r1 + self.margin)
-        src = self.src[r0 * w:r1 * w]
-        pix = np.where(src >= 0, src - lo * w, -1).astype(np.int32)
-        fr = self.frame
-        tri_i = fr.tri_i.copy()
-        tri_i[1] -= lo
-        sub = replace(fr, winner=fr.winner[lo * w:hi * w], tri_i=tri_i, height=hi - lo)
-        ch = raster_attributes.resolve(self.mesh, sub, pix, footprint=footprint,
+        pix = self.src[r0 * w:r1 * w]           # int32 texel indices of the frame, or -1
+        ch = raster_attributes.resolve(self.mesh, self.frame, pix, footprint=footprint,
                                        runtime=runtime)
         return to_gbuffer(ch, (r1 - r0, w)), ch
 

@@ -6,7 +6,7 @@ Projection (``camera_view``, conventions of ``cltex.camera``): a camera-space po
     x = W/2 (1 + x_c / (z_c s W/H)),   y = H/2 (1 - y_c / (z_c s)),    s = tan(fov/2),
 
 the inverse of ``camera.ray_directions``; orthographic drops the 1/z_c and s is
-height/2. UV space (``uv_view``): x = u W, y = (1 - v) H, so row 0 is v = 1.
+height/2. UV space (``raster_uv.uv_layout``): x = u W, y = (1 - v) H, so row 0 is v = 1.
 
 Steps:
 1. transform to camera space; clip triangles crossing the near plane z_c = near (a clipped
@@ -32,7 +32,7 @@ from .raster_scan import CHUNK, lambda_coeffs, origins, scan
 
 PERSPECTIVE, ORTHOGRAPHIC, UV = 0, 1, 2   # View.mode (kernels/gbuffer.cl's ``mode``)
 
-__all__ = ["PERSPECTIVE", "ORTHOGRAPHIC", "UV", "View", "camera_view", "uv_view"]
+__all__ = ["PERSPECTIVE", "ORTHOGRAPHIC", "UV", "View", "camera_view"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -176,17 +176,3 @@ def camera_view(mesh, camera, w, h, *, near, cull_backfaces=False, faces=None, c
         timings.update(transform_clip_s=t_clip - t_start, raster_s=clock() - t_clip,
                        triangles=len(face), **stats)
     return View(winner, face, Q, ox, oy, w, h, ORTHOGRAPHIC if ortho else PERSPECTIVE, eye, fwd)
-
-
-def uv_view(mesh, w, h, *, chunk=CHUNK):
-    """The visibility phase of ``mesh``'s uv layout in a (h, w) texture (the mesh has uvs;
-    both windings are filled, no depth: the lowest face index wins where islands
-    overlap). Returns (View, coverage count (h w,) int64)."""
-    uvc = mesh.uv[mesh.faces]
-    sx = uvc[..., 0] * w
-    sy = (1 - uvc[..., 1]) * h
-    winner, cover = scan(sx, sy, w, h, chunk=chunk, count=True)
-    ox, oy = origins(sx, sy, w, h)
-    view = View(winner, np.arange(len(mesh.faces)), lambda_coeffs(sx, sy), ox, oy, w, h, UV,
-                np.zeros(3), np.zeros(3))
-    return view, cover

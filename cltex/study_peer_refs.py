@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .reference import fade
+
 __all__ = ["FNL_SEED", "FNS_SEED", "fbm_amplitude", "fnl_perlin", "fnl_perlin_fbm",
            "fns_perlin", "fns_perlin_fbm"]
 
@@ -52,10 +54,6 @@ def _mul32(a, b):
     return _i32(lo + hi)
 
 
-def _quintic(t):
-    return t * t * t * (t * (t * 6 - 15) + 10)
-
-
 def fbm_amplitude(octaves: int, gain: float = 0.5) -> float:
     """sum_{i < octaves} gain^i: the peers' fBm divides by this."""
     return float(sum(gain ** i for i in range(int(octaves))))
@@ -68,7 +66,7 @@ def fnl_perlin(x, y, seed: int = FNL_SEED):
     fx, fy = np.floor(x), np.floor(y)
     xd0, yd0 = x - fx, y - fy
     xd1, yd1 = xd0 - 1, yd0 - 1
-    xs, ys = _quintic(xd0), _quintic(yd0)
+    xs, ys = fade(xd0), fade(yd0)
     x0 = _mul32(fx.astype(np.int64), _FNL_PRIMES[0])
     y0 = _mul32(fy.astype(np.int64), _FNL_PRIMES[1])
     x1, y1 = _i32(x0 + _FNL_PRIMES[0]), _i32(y0 + _FNL_PRIMES[1])
@@ -102,7 +100,7 @@ def fns_perlin(x, y, z, seed: int = FNS_SEED):
     f = [np.floor(a) for a in c]
     d0 = [a - b for a, b in zip(c, f)]
     d1 = [a - 1 for a in d0]
-    s = [_quintic(a) for a in d0]
+    s = [fade(a) for a in d0]
     i0 = [_mul32(b.astype(np.int64), p) for b, p in zip(f, _FNS_PRIMES)]
     i1 = [_i32(a + p) for a, p in zip(i0, _FNS_PRIMES)]
 

@@ -406,3 +406,19 @@ def test_the_thread_pool_does_not_import_distributed(tmp_path):
     run = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True,
                          cwd=Path(cli.__file__).parent)
     assert run.returncode == 0, run.stderr
+
+
+def test_run_group_fsync_is_for_its_own_task_only(monkeypatch):
+    """A task of a batch with --fsync sets CLTEX_FSYNC while it runs and puts it back, so a
+    long-lived worker does not fsync later batches that did not ask for it."""
+    from cltex import bake_cluster
+
+    monkeypatch.delenv("CLTEX_FSYNC", raising=False)
+    seen = []
+    monkeypatch.setattr(bake_cluster, "_run_group",
+                        lambda jobs, digests, retries: seen.append(os.environ.get("CLTEX_FSYNC")) or [])
+    assert bake_cluster.run_group([], [], fsync=True) == []
+    assert seen == ["1"] and "CLTEX_FSYNC" not in os.environ
+    monkeypatch.setenv("CLTEX_FSYNC", "1")
+    bake_cluster.run_group([], [], fsync=False)
+    assert os.environ["CLTEX_FSYNC"] == "1"

@@ -500,11 +500,10 @@ def test_attribute_kernel_matches_float64_reference(scene, tmp_path, runtime):
 
 def test_uv_space_kernel_matches_reference(runtime):
     from cltex import raster
-    from cltex.raster_attributes import resolve_reference, stack
-    from cltex.raster_visibility import uv_view
+    from cltex.raster_attributes import resolve_reference
+    from cltex.raster_uv import uv_layout
     mesh = M.torus(major_segments=24, minor_segments=12)
-    view, _ = uv_view(mesh, 64, 64)
-    frame = stack([view])
+    frame = uv_layout(mesh, 64, 64, margin=0).frame
     items = frame.items()
     got = raster.attributes(mesh, frame, items, footprint=True, runtime=runtime)
     ref = resolve_reference(mesh, frame, items)
