@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import checks, device, envmap, raster, render_material
+from . import checks, device, envmap, raster, render_light, render_material
 from .camera import Camera, OrthoCamera, ray_directions
 from .errors import InputError
 from .gbuffer import GBuffer
@@ -49,7 +49,8 @@ from .render_material import material_albedo, noise_settings
 from .render_output import BandOutput
 from .render_prepare import (CLOSED_PRIMITIVES, DEFAULT_MATERIAL, MIRROR_THRESHOLD, Prepared,
                              SceneMesh, environment, environment_standin, object_mesh, prepare,
-                             prepare_meshes, programs, scene_mesh, transform_matrix)
+                             prepare_meshes, programs, scene_mesh, shade_build_options,
+                             transform_matrix)
 from .scene import Scene
 
 __all__ = ["ENV_FROM_WORLD", "MIRROR_THRESHOLD", "DEFAULT_MATERIAL", "CLOSED_PRIMITIVES",
@@ -200,9 +201,10 @@ def _bumped_normals(prep, mat, mesh, canvas: _Canvas, i, pix, runtime):
     return n[p0 - r0:p1 - r0][keep]
 
 
-def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime):
-    """(shading normals (N, 3), linear RGB (N, 3)) of object ``i`` at its canvas pixels
-    ``pix``, items a..b - 1 of the resolved channels ``ch``."""
+def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=None):
+    """(shading normals (N, 3), linear RGB (N, 3), visibility (N, L) or None) of object
+    ``i`` at its canvas pixels ``pix``, items a..b - 1 of the resolved channels ``ch``;
+    ``shadows`` the lights' maps (``render_light.shadow_maps``)."""
     from .reflect import reflect_shade
     from .shade import shade
 
@@ -219,9 +221,10 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime):
         fp = ch["footprint"][a:b]           # max(|dp_dx|, |dp_dy|), from the kernel
     albedo = render_material.material_albedo(mat, sub.position[0], runtime, footprint=fp,
                                              uv=sub.uv[0], image=image)
+    vis = render_light.visibility(shadows, sub.position[0], sub.normal[0], runtime=runtime)
     color = shade(sub, normals[None], lights=prep.lights, albedo=albedo[None],
                   ks=mat.specular, shininess=mat.shininess, srgb=False, runtime=runtime,
-                  planar=True)[0]
+                  planar=True, visibility=None if vis is None else vis[None])[0]
     if mat.reflectivity > 0:
         env = (cubes or {}).get(i, prep.env)
         # the lookup reads the mask, view_dir and the given normals (position only for a
@@ -231,7 +234,7 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime):
                                reflectivity=mat.reflectivity, ior=mat.ior, runtime=runtime,
                                planar=True)
         color = (1 - mat.reflectivity) * color + mirror[0, :, :3]
-    return normals, color
+    return normals, color, vis
 
 
 def _skybox(prep: Prepared, canvas: _Canvas, out, runtime, r0: int = 0, r1=None) -> None:
@@ -272,7 +275,8 @@ def band_rows(width: int, supersample: int = 1, pixels: int | None = None) -> in
 
 
 def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings=None,
-           aux: dict | None = None, rows_per_band: int | None = None, sink=None) -> list:
+           aux: dict | None = None, rows_per_band: int | None = None, sink=None,
+           shadows=None) -> list:
     """Linear RGB of ``canvas``, band by band of ``rows_per_band`` canvas rows (default:
     one band): attributes, then per object bump, albedo, shading and reflection, then the
     skybox where nothing was hit. Every pass is per pixel (the bump pass sees its
@@ -307,8 +311,9 @@ def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings
         a, normals_of = 0, {}
         for i, pix in band:
             b = a + len(pix)
-            normals_of[i], out[pix - lo] = _shade_object(prep, canvas, i, pix, ch, a, b, mesh,
-                                                         cubes, runtime)
+            n_i, out[pix - lo], v_i = _shade_object(prep, canvas, i, pix, ch, a, b, mesh,
+                                                    cubes, runtime, shadows)
+            normals_of[i] = (n_i, v_i)
             a = b
         if prep.scene.environment.background:
             _skybox(prep, canvas, out, runtime, r0, r1)
@@ -333,10 +338,14 @@ def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings
             raise InputError("aux: the view has no objects to show G-buffer channels of")
         gb = raster.to_gbuffer(raster.attributes(mesh, frame, runtime=runtime), (frame.height, W))
         normals = np.array(gb.normal).reshape(-1, 3)
+        vis = np.ones((normals.shape[0], len(prep.lights)), np.float32)
         for i, pix in lists:
-            normals[pix] = np.concatenate([d[0][i] for d in done if i in d[0]])
+            parts = [d[0][i] for d in done if i in d[0]]
+            normals[pix] = np.concatenate([p[0] for p in parts])
+            if parts[0][1] is not None:
+                vis[pix] = np.concatenate([p[1] for p in parts])
         aux.update(gbuffer=gb, normals=normals.reshape(gb.shape + (3,)),
-                   object=obj.reshape(gb.shape))
+                   object=obj.reshape(gb.shape), shadow=vis.reshape(gb.shape + (len(prep.lights),)))
     if timings is not None:
         timings["gbuffer"] = timings.get("gbuffer", 0.0) + canvas.seconds + t_attr
         timings["shading"] = timings.get("shading", 0.0) + t_shade
@@ -350,14 +359,16 @@ def _supersample(k) -> int:
 
 
 def shade_view(prep: Prepared, camera, width: int, height: int, *, exclude=(), cubes=None,
-               supersample: int = 1, runtime=None, timings=None, aux: dict | None = None) -> np.ndarray:
+               supersample: int = 1, runtime=None, timings=None, aux: dict | None = None,
+               shadows=None) -> np.ndarray:
     """Linear RGB (height, width, 3) of the prepared scene seen by ``camera``, without the
     objects whose indices are in ``exclude``; ``cubes`` maps an object index to the cube
     map its reflections use (default: the scene's environment). ``aux``, if a dict, receives
     the G-buffer, the shading normals (H, W, 3) and the object id per pixel."""
     k = _supersample(supersample)
     canvas = _visibility(prep, [camera], width * k, height * k, exclude)
-    out = _shade(prep, canvas, cubes=cubes, runtime=runtime, timings=timings, aux=aux)[0]
+    out = _shade(prep, canvas, cubes=cubes, runtime=runtime, timings=timings, aux=aux,
+                 shadows=shadows)[0]
     return raster.downsample(out, k) if k > 1 else out
 
 
@@ -397,15 +408,19 @@ def capture_cube(prep: Prepared, center, size: int, *, exclude=(), runtime=None,
     """The first pass of the two-pass method: the scene (minus ``exclude``) and its
     environment rendered from ``center`` into an OpenGL cube map with six 90-degree views
     (``_cube_cameras``), shaded together as one canvas. Kept in ``prep.cache``: a static
-    scene is captured once however many views are rendered of it."""
+    scene is captured once however many views are rendered of it. Shadows: the lights'
+    maps fitted to the six views (``render_light.shadow_maps``)."""
     center = np.asarray(center, np.float64)
     key = ("cube", tuple(center.tolist()), int(size), tuple(sorted(set(exclude))),
            tuple(prep.objects), tuple(prep.materials), tuple(id(m) for m in prep.meshes),
-           id(prep.env), prep.lights, prep.scene.environment)
+           id(prep.env), prep.lights, prep.scene.environment,
+           tuple(l.shadow for l in prep.scene.lights))
     cube = prep.cache.get(key)
     if cube is None:
         canvas = _visibility(prep, _cube_cameras(center), size, size, exclude)
-        faces = _shade(prep, canvas, runtime=runtime, timings=timings)
+        maps = render_light.shadow_maps(prep, scene_mesh(prep), canvas, runtime=runtime,
+                                        timings=timings)
+        faces = _shade(prep, canvas, runtime=runtime, timings=timings, shadows=maps)
         cube = envmap.from_faces(np.stack([img[::-1] for img in faces]))
         prep.cache[key] = cube
     return cube
@@ -465,7 +480,7 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
                              else max(BAND_PIXELS, w * h // MAX_BANDS))
             try:
                 _render_main(prep, scene, camera, w, h, pool, rt, timings, aux,
-                             BandOutput(out, w, k, rt, prep.lights, rows), band, main)
+                             BandOutput(out, w, k, rt, shade_build_options(prep), rows), band, main)
             finally:
                 builds.cancel()        # the ones not started (an error, or a wrong guess)
     finally:
@@ -482,14 +497,19 @@ def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows, 
         main = pool.submit(_visibility, prep, [camera], w, h)
     if prep.env is None:
         prep.env = environment(scene)
+    # the lights' shadow maps, fitted to what the main view sees: on the worker after the
+    # main view's visibility, beside the mirrors' captures here
+    maps = pool.submit(lambda: render_light.shadow_maps(prep, scene_mesh(prep), main.result(),
+                                                        runtime=rt, timings=timings))
     cubes = {}
     for i, (obj, mat) in enumerate(zip(prep.objects, prep.materials)):
         if mat.reflectivity >= MIRROR_THRESHOLD and len(prep.objects) > 1:
             size = capture_size(prep.meshes[i], camera, h, scene.environment.size)
-            cubes[i] = capture_cube(prep, obj.translate, size,
-                                    exclude=(i,), runtime=rt, timings=timings)
+            cubes[i] = capture_cube(prep, obj.translate, size, exclude=(i,), runtime=rt,
+                                    timings=timings)
+    maps = maps.result()
     _shade(prep, main.result(), cubes=cubes, runtime=rt, timings=timings, aux=aux,
-           rows_per_band=rows, sink=sink)
+           rows_per_band=rows, sink=sink, shadows=maps)
 
 
 def gbuffer_images(aux: dict) -> dict:

@@ -27,11 +27,9 @@ class BandOutput:
     band is handed on once every band above it is), on the thread that finished the
     last of them; those rows of ``out`` do not change afterwards."""
 
-    def __init__(self, out: np.ndarray, width: int, k: int, rt, lights, rows=None):
-        from .shade import shade_options
-
+    def __init__(self, out: np.ndarray, width: int, k: int, rt, options: tuple, rows=None):
         self.out, self.width, self.k, self.rt = out, width, k, rt
-        self.options = shade_options(lights, 1, srgb=False)
+        self.options = tuple(options)      # render_prepare.shade_build_options
         self.rows = rows
         self._lock = threading.Lock()
         self._done = {}          # first output row -> end, of bands finished out of order

@@ -167,7 +167,7 @@ def programs(prep: Prepared, runtime, env=None) -> list:
     not exist yet): only its projection and channel count are read; None leaves the
     environment's lookups out. tests/test_render.py checks the list against what a
     render builds."""
-    from . import bump_height, envmap_device, gbuffer_device, raster_attributes, shade
+    from . import bump_height, envmap_device, gbuffer_device, raster_attributes, render_light, shadow
     from .noise import build_options as noise_options
     from .render_material import (BUMP_IMAGE_SCHEME, IMAGE_FILTER, IMAGE_WRAP, has_bump,
                                   noise_settings)
@@ -191,7 +191,12 @@ def programs(prep: Prepared, runtime, env=None) -> list:
         if mat in noisy:   # band-limited to the pixel footprint (render._shade_object)
             out.append(("noise.cl", noise_options(noise_settings(mat.albedo_noise), 3,
                                                   band_limit=True, runtime=runtime)))
-    out.append(("shade.cl", shade.shade_options(prep.lights, 1, srgb=False)))
+    shadowed = [(l, s) for l, s in zip(prep.lights, render_light.specs(prep)) if s.filter != "off"]
+    if shadowed:          # shadow maps (render_light.shadow_maps) and their lookups
+        out.append((shadow.KERNEL_FILE, ()))
+        for l, s in shadowed:
+            out.append((shadow.KERNEL_FILE, shadow.kernel_options(s, l.kind == "point")))
+    out.append(("shade.cl", shade_build_options(prep)))
     if env is not None:
         if env.projection == "cube":   # its upload (envmap_device.device_cube)
             out.append(("envmap_pack.cl", (f"-DCLTEX_CHANNELS={env.channels}", "-DCLTEX_STORAGE=0")))
@@ -206,6 +211,17 @@ def programs(prep: Prepared, runtime, env=None) -> list:
         if prep.scene.environment.background:
             out.append(("envmap.cl", look))         # the skybox (render._skybox)
     return list(dict.fromkeys(out))
+
+
+def shade_build_options(prep: Prepared) -> tuple:
+    """The options of the render's shading program (kernels/shade.cl, per-pixel albedo,
+    linear out, every light's visibility read when any light casts shadows); the
+    output's sRGB pass is built with the same (one program, not two)."""
+    from . import render_light, shade
+
+    cast = any(s.filter != "off" for s in render_light.specs(prep))
+    return shade.shade_options(prep.lights, 1, srgb=False,
+                               shadowed=(1 << len(prep.lights)) - 1 if cast else 0)
 
 
 def environment_standin(scene: Scene):

@@ -6,8 +6,11 @@ the file, the key's path and what was expected, e.g.
 ``scene.toml: objects[1].scale: expected a number or 3 numbers, got 'big'``.
 
     [camera]            eye, target, up, fov (degrees), width, height
-    [environment]       kind = "sky" | "room" | "file"; file, layout, size, background
-    [[lights]]          kind = "directional" | "point"; vector, color
+    [environment]       kind = "sky" | "room" | "file"; file, layout, size, background,
+                        lighting = "ibl" | "none", sun = "extract" | "off"
+    [[lights]]          kind = "directional" | "point"; vector, color,
+                        shadow = { filter, size, kernel, bias, slope_bias, normal_offset,
+                                   light_size }   (``ShadowSpec``)
     [materials.NAME]    albedo, albedo_noise, albedo_colors, albedo_image, bump_noise,
                         bump_image, bump_strength, specular, shininess, reflectivity, ior
     [[objects]]         mesh (primitive name or file), material, translate, rotate, scale
@@ -50,6 +53,28 @@ class EnvironmentSpec:
     layout: str = ""         # "" guesses from the image's aspect
     size: int = 256          # cube face size the environment is resampled to
     background: bool = True  # show the environment where no object is hit (skybox)
+    lighting: str = "ibl"    # "ibl": it lights the scene (diffuse irradiance, glossy specular)
+                             # "none": a constant ambient 0.03 instead
+    sun: str = "off"         # "extract": its brightest region becomes a directional light
+                             # that casts shadows, the rest lights by IBL
+
+
+SHADOW_FILTERS = ("off", "hard", "pcf", "pcss")
+
+
+@dataclass(frozen=True)
+class ShadowSpec:
+    """A light's shadow map (``cltex.shadow``). Bias and offsets are in texels of the map
+    at the shaded point, so they hold at any map size."""
+
+    filter: str = "pcf"          # off | hard | pcf (kernel x kernel taps) | pcss (soft)
+    size: int = 0                # texels a side (a cube: a face); 0: sized by the scene
+    kernel: int = 3              # PCF taps a side, one texel apart
+    bias: float = 1.0            # constant depth bias
+    slope_bias: float = 1.0      # times tan of the light's angle of incidence (at most 10)
+    normal_offset: float = 1.0   # the point moved along its normal by this, times sin
+    light_size: float = -1.0     # pcss: a sun's angular diameter (degrees) or a point
+                                 # light's radius (world units); < 0: 0.53 deg / 0.05
 
 
 @dataclass(frozen=True)
@@ -57,6 +82,7 @@ class LightSpec:
     kind: str = "directional"
     vector: Vec3 = (-0.5, -0.8, 0.9)
     color: Vec3 = (1.35, 1.3, 1.2)
+    shadow: ShadowSpec = ShadowSpec()
 
 
 @dataclass(frozen=True)
@@ -158,9 +184,14 @@ def check_scene(scene: Scene) -> Scene:
         raise error(src, "environment.file", "expected an image path for kind = \"file\"")
     if not 4 <= env.size <= 4096:
         raise error(src, "environment.size", f"expected 4..4096, got {env.size}")
+    if env.lighting not in ("ibl", "none"):
+        raise error(src, "environment.lighting", f"expected ibl or none, got {env.lighting!r}")
+    if env.sun not in ("extract", "off"):
+        raise error(src, "environment.sun", f"expected extract or off, got {env.sun!r}")
     for i, light in enumerate(scene.lights):
         if light.kind not in ("directional", "point"):
             raise error(src, f"lights[{i}].kind", f"expected directional or point, got {light.kind!r}")
+        check_shadow(src, f"lights[{i}].shadow", light.shadow)
     for name, mat in scene.materials.items():
         for key in ("bump_strength", "specular", "shininess", "ior"):
             if getattr(mat, key) < 0:
@@ -177,6 +208,23 @@ def check_scene(scene: Scene) -> Scene:
     if not 1 <= scene.output.supersample <= 8:
         raise error(src, "output.supersample", f"expected 1..8, got {scene.output.supersample}")
     return scene
+
+
+def check_shadow(src: str, key: str, spec: ShadowSpec) -> ShadowSpec:
+    """``spec`` if its values are in range, else an ``InputError`` at ``key``."""
+    if spec.filter not in SHADOW_FILTERS:
+        raise error(src, f"{key}.filter", f"expected {', '.join(SHADOW_FILTERS)}, got {spec.filter!r}")
+    if spec.size != 0 and not 16 <= spec.size <= 8192:
+        raise error(src, f"{key}.size", f"expected 0 (sized by the scene) or 16..8192 texels, got {spec.size}")
+    if not 1 <= spec.kernel <= 9:
+        raise error(src, f"{key}.kernel", f"expected 1..9 taps a side, got {spec.kernel}")
+    for name in ("bias", "slope_bias", "normal_offset"):
+        v = getattr(spec, name)
+        if not 0 <= v <= 100:
+            raise error(src, f"{key}.{name}", f"expected 0..100 texels, got {v}")
+    if spec.light_size > 45 or spec.light_size != spec.light_size:
+        raise error(src, f"{key}.light_size", f"expected < 0 (the default) or 0..45, got {spec.light_size}")
+    return spec
 
 
 def override(scene: Scene, *, width: int | None = None,

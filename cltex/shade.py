@@ -125,45 +125,63 @@ def _albedo_mode(albedo, gbuffer, rt):
     return 2, planes, np.zeros(3), arr.shape[1], arr.shape[0]
 
 
-def shade_options(lights, albedo_mode: int, srgb: bool) -> tuple:
+def shade_options(lights, albedo_mode: int, srgb: bool, shadowed: int = 0) -> tuple:
     """The build options of the shade kernel (kernels/shade.cl) for ``lights`` (Light
-    objects), albedo mode 0 constant | 1 per-pixel | 2 texture, and sRGB or linear output."""
+    objects), albedo mode 0 constant | 1 per-pixel | 2 texture, and sRGB or linear output;
+    ``shadowed``: bit l set, light l's term is scaled by its visibility plane."""
     lights = _lights(lights)
     points = sum(1 << k for k, l in enumerate(lights) if l.kind == "point")
     opts = [f"-DCLTEX_LIGHTS={len(lights)}", f"-DCLTEX_POINT_LIGHTS={points}",
             f"-DCLTEX_ALBEDO={albedo_mode}"]
+    if shadowed:
+        opts.append(f"-DCLTEX_SHADOWED={int(shadowed)}")
     if not srgb:
         opts.append("-DCLTEX_LINEAR_OUT")
     return tuple(opts)
 
 
+def _visibility_planes(visibility, shape, count):
+    """(shadowed bits, (L, H, W) float32 planes or None) of a (H, W, L) visibility."""
+    if visibility is None:
+        return 0, None
+    v = np.asarray(visibility)
+    if v.shape != shape + (count,) or v.dtype.kind not in "fiu" or not np.all(np.isfinite(v)):
+        raise fail("visibility", f"finite values of shape {shape + (count,)} (one plane per light)",
+                   f"shape {v.shape}")
+    return (1 << count) - 1, np.ascontiguousarray(np.moveaxis(np.clip(v, 0, 1), -1, 0), np.float32)
+
+
 def _shade_setup(rt, gbuffer: GBuffer, *, lights, albedo, ambient, ks, shininess, background,
-                 srgb):
+                 srgb, visibility=None):
     """Validated shading arguments: (build options, [albedo buffer, tw, th, light buffer,
-    float32 scalars...] for CLTEX_SHADE_PARAMS, host arrays to hold until the queue drains)."""
+    visibility buffer, float32 scalars...] for CLTEX_SHADE_PARAMS, host arrays to hold
+    until the queue drains)."""
     lights = _lights(lights)
+    shadowed, vis = _visibility_planes(visibility, gbuffer.shape, len(lights))
     ambient = _rgb("ambient", ambient)
     background = _rgb("background", background)
     ks = number("ks", ks, 0.0)
     shininess = number("shininess", shininess, 0.0)
     mode, planes, const, tw, th = _albedo_mode(albedo, gbuffer, rt)
-    opts = shade_options(lights, mode, srgb)
+    opts = shade_options(lights, mode, srgb, shadowed)
     host = planes if planes is not None else np.zeros(1, np.float32)
     alb = device.host_buffer(rt, host)                                          # no copy
     lb = rt.to_device(np.asarray([v for l in lights for v in l.packed()], np.float32))
+    vb = rt.to_device(vis if vis is not None else np.ones(1, np.float32))
     f = np.float32
-    args = [alb, np.int32(tw), np.int32(th), lb, *map(f, const), *map(f, ambient), f(ks),
+    args = [alb, np.int32(tw), np.int32(th), lb, vb, *map(f, const), *map(f, ambient), f(ks),
             f(shininess), *map(f, background)]
-    return opts, args, host
+    return opts, args, (host, vis)
 
 
 def shade_on_device(rt, gbuffer: GBuffer, dg, nrm, *, lights, albedo, ambient, ks, shininess,
-                    background, srgb, out=None):
+                    background, srgb, out=None, visibility=None):
     """Run the shading kernel on device buffers (``dg`` the ``device_gbuffer``, ``nrm`` the
     (3, H, W) normals); writes the (3, H, W) float32 colours into ``out`` (a new buffer if
     None) and returns it, the queue drained. Validates its own arguments."""
     opts, args, host = _shade_setup(rt, gbuffer, lights=lights, albedo=albedo, ambient=ambient,
-                                    ks=ks, shininess=shininess, background=background, srgb=srgb)
+                                    ks=ks, shininess=shininess, background=background, srgb=srgb,
+                                    visibility=visibility)
     H, W = gbuffer.shape
     if out is None:
         out = rt.empty(3 * H * W * 4)
@@ -189,11 +207,14 @@ def bump_shade_on_device(rt, gbuffer: GBuffer, dg, height, *, strength, scheme, 
 def shade(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8),
           ambient=(0.03, 0.03, 0.03), ks: float = 0.3, shininess: float = 40.0,
           background=(0.0, 0.0, 0.0), srgb: bool = True,
-          runtime: Runtime | str | None = None, planar: bool = False) -> np.ndarray:
+          runtime: Runtime | str | None = None, planar: bool = False,
+          visibility=None) -> np.ndarray:
     """Shade ``gbuffer`` with (H, W, 3) unit ``normals`` (e.g. from ``perturb_normals``):
     (H, W, 3) float32, sRGB-encoded in [0, 1] (linear if ``srgb=False``); misses get
     ``background`` (taken as already encoded). C-contiguous; ``planar=True``: the view of
-    (3, H, W) planes, no interleave pass (``device_layout.pixel_result``)."""
+    (3, H, W) planes, no interleave pass (``device_layout.pixel_result``).
+    ``visibility``: (H, W, L) in [0, 1], light l's term times plane l (its shadow,
+    ``cltex.shadow.lookup``); None: every light unshadowed."""
     if not isinstance(gbuffer, GBuffer):
         raise fail("gbuffer", "a GBuffer", type(gbuffer).__name__)
     n = np.asarray(normals)
@@ -212,7 +233,8 @@ def shade(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8
             release()
         out, finish = pixel_result(rt, 3, (H, W), np.float32, planar=planar)
         shade_on_device(rt, gbuffer, dg, nrm, lights=lights, albedo=albedo, ambient=ambient,
-                        ks=ks, shininess=shininess, background=background, srgb=srgb, out=out)
+                        ks=ks, shininess=shininess, background=background, srgb=srgb, out=out,
+                        visibility=visibility)
         return finish()
     finally:
         pool.give(nrm)
@@ -220,14 +242,16 @@ def shade(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8
 
 def shade_reference(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8),
                     ambient=(0.03, 0.03, 0.03), ks: float = 0.3, shininess: float = 40.0,
-                    background=(0.0, 0.0, 0.0), srgb: bool = True, dtype=np.float64):
+                    background=(0.0, 0.0, 0.0), srgb: bool = True, dtype=np.float64,
+                    visibility=None):
     """The same shading in vectorised NumPy (constant or per-pixel albedo)."""
     lights = _lights(lights)
+    vis = None if visibility is None else np.asarray(visibility, dtype)
     f = lambda a: np.asarray(a, dtype)
     P, V, n = f(gbuffer.position), f(gbuffer.view_dir), f(normals)
     alb = np.broadcast_to(f(albedo), P.shape)
     c = alb * f(ambient)
-    for l in lights:
+    for li, l in enumerate(lights):
         vec, col = f(l.vector), f(l.color)
         if l.kind == "point":
             L = vec - P
@@ -241,6 +265,8 @@ def shade_reference(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8
         ndl = np.maximum(np.sum(n * L, -1, keepdims=True), 0)
         ndh = np.maximum(np.sum(n * Hh, -1, keepdims=True), 0)
         spec = np.where(ndl > 0, ks * ndh ** dtype(shininess), 0)
+        if vis is not None:
+            E = E * np.clip(vis[..., li, None], 0, 1)
         c = c + E * (alb * ndl + spec)
     if srgb:
         c = linear_to_srgb(c).astype(dtype)

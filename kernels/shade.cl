@@ -10,6 +10,8 @@
  * set: light l is a point light; directional ones skip the per-pixel normalisation),
  * CLTEX_FACE_VIEWER (bump_shade, see bump.cl), CLTEX_ALBEDO 0 constant |
  * 1 planar per-pixel buffer (linear RGB) | 2 sRGB texture sampled at uv (bilinear, repeat),
+ * CLTEX_SHADOWED (bit l set: light l's term is multiplied by plane l of `vis`, its
+ * visibility from cltex/shadow.py's lookup, 1 lit, 0 in shadow),
  * CLTEX_LINEAR_OUT, CLTEX_BUMP_SHADE (the bump_shade kernels, which include bump.cl: a
  * program of the plain shade kernel compiles none of bump.cl's kernels). Lights: 8 floats each: type (0 directional, 1 point), x, y, z
  * (direction towards the light, unit; or position), r, g, b, unused.
@@ -36,13 +38,17 @@
 #ifndef CLTEX_POINT_LIGHTS
 #define CLTEX_POINT_LIGHTS 0        /* bit l set: light l is a point light */
 #endif
+#ifndef CLTEX_SHADOWED
+#define CLTEX_SHADOWED 0            /* bit l set: light l's term times its visibility plane */
+#endif
 
 #define CLTEX_SHADE_PARAMS                                                                 \
     __global const float *alb, int tw, int th, __constant const float *lights,             \
+    __global const float *vis,                     /* CLTEX_LIGHTS planes of visibility */ \
     float ar, float ag, float ab,                          /* constant albedo (linear) */  \
     float amb_r, float amb_g, float amb_b, float ks, float shininess,                      \
     float bg_r, float bg_g, float bg_b
-#define CLTEX_SHADE_ARGS alb, tw, th, lights, ar, ag, ab, amb_r, amb_g, amb_b, ks, shininess, \
+#define CLTEX_SHADE_ARGS alb, tw, th, lights, vis, ar, ag, ab, amb_r, amb_g, amb_b, ks, shininess, \
     bg_r, bg_g, bg_b
 
 /* The shaded colour of pixel i (g already offset by its pad) with unit normal n. */
@@ -79,6 +85,8 @@ CLTEX_INLINE void cltex_shade_pixel(__global const float *g, int npix, int i,
             lx *= inv; ly *= inv; lz *= inv;
             fall = inv * inv;                                   /* inverse square */
         }
+        if ((CLTEX_SHADOWED >> l) & 1)                          /* a constant per build */
+            fall *= vis[l * npix + i];
         float hx = lx + vx, hy = ly + vy, hz = lz + vz;
         float hl = hx * hx + hy * hy + hz * hz;
         float hk = cltex_rsqrt(hl > 1e-30f ? hl : 1e-30f);

@@ -47,7 +47,9 @@ def test_two_pass_cube_sees_the_other_objects():
     assert r > 2 * b and r > g, f"orange sphere expected towards it, got {r, g, b}"
     up = look((0, 0, 1))
     assert up[2] > up[0], f"blue sky expected straight up, got {up}"
-    down = look((0, 0, -1))
+    # below, towards the light (the sphere's own shadow lies straight down and away)
+    light = np.asarray(scene.lights[0].vector, float)
+    down = look((light[0], light[1], -abs(light[2])))
     assert abs(down[0] - down[2]) < 0.5 * max(down.max(), 1e-6), f"grey marble floor below, got {down}"
 
 
@@ -104,8 +106,11 @@ def test_capture_canvas_matches_face_by_face(runtime):
     chrome = next(i for i, o in enumerate(scene.objects) if o.material == "chrome")
     c = np.array(scene.objects[chrome].translate)
     cube = capture_cube(prep, c, 24, exclude=(chrome,), runtime=runtime)
+    maps = next(v for k, v in prep.cache.items() if k[0] == "shadows")   # fitted to the canvas
+    assert any(m is not None for m in maps)
     for face, cam in enumerate(_cube_cameras(c)):
-        img = shade_view(prep, cam, 24, 24, exclude=(chrome,), runtime=runtime)[::-1]
+        img = shade_view(prep, cam, 24, 24, exclude=(chrome,), runtime=runtime,
+                         shadows=maps)[::-1]
         np.testing.assert_allclose(np.moveaxis(cube.data[:, face], 0, -1), img, atol=1e-5,
                                    err_msg=f"face {face}")
 

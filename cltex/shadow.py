@@ -1,0 +1,175 @@
+"""Shadow maps (Williams 1978): the scene's depth seen from a light, looked up per pixel.
+
+Like the two-pass environment map, which renders colour from an object's centre and
+reads it along each pixel's reflected ray, a shadow map renders depth from the light once
+(the NumPy rasteriser, ``cltex.raster.visibility``, then ``shadow_depth`` in
+kernels/shadow.cl) and each shaded point compares its own depth from the light with it
+(``shadow_lookup``): nearer than the map, lit; farther, something is in between.
+
+* A directional light gets one orthographic map along its direction; a point light a
+  cube of six 90-degree perspective faces at its position (+X, -X, +Y, -Y, +Z, -Z, world
+  axes), stacked one row apart in one canvas as the mirror's capture is.
+* Filters (``ShadowSpec.filter``): "hard" (the nearest texel), "pcf" (percentage-closer
+  filtering: ``kernel`` x ``kernel`` bilinear compares one texel apart, Reeves et al.
+  1987), "pcss" (Fernando 2005: a blocker search gives the blockers' mean depth z_b, the
+  penumbra's half width is (z_r - z_b) tan(a / 2) for a sun of angular diameter a, or
+  R (z_r - z_b) / z_b for a point light of radius R, and PCF filters over it).
+* Bias, in texels of the map at the point (t its world size), with c = n . L:
+  depth bias t (bias + slope_bias min(tan(acos c), 10)), and the point moved by
+  t normal_offset sin(acos c) along its normal first (normal offset): what keeps a lit
+  surface from shadowing itself (acne) without detaching shadows from their casters
+  (peter-panning). ``cltex.shadow_fit`` decides where the map looks and how large it is.
+
+``build`` makes a map for a ``shadow_fit.Plan``; ``lookup`` returns the visibility of
+points. The render (cltex/render.py) multiplies each light's term by it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import checks, device, raster
+from .camera import Camera, OrthoCamera
+from .runtime import resolve
+from .scene import SHADOW_FILTERS, ShadowSpec
+
+__all__ = ["SHADOW_FILTERS", "ShadowSpec", "ShadowMap", "build", "lookup", "kernel_options",
+           "KERNEL_FILE", "FAR", "PARAMS", "cube_cameras"]
+
+KERNEL_FILE = "shadow.cl"
+FAR = 3.0e38            # a texel nothing covers (kernels/shadow.cl CLTEX_SHADOW_FAR)
+PARAMS = 66             # floats of a map's constant parameters (``_params``)
+PCSS_MAX_RADIUS = 16.0  # texels: the largest blocker search and penumbra filter
+
+
+@dataclass(frozen=True, eq=False)
+class ShadowMap:
+    """A light's depth map on the device.
+
+    cube   : False: one orthographic map (directional light); True: six faces
+    width, height : texels of a face (a cube's faces are square)
+    depth  : device buffer, (height, width) float32, or the six faces one row apart
+    params : (PARAMS,) float32, what ``lookup`` passes to the kernel
+    spec   : the ShadowSpec (filter, kernel, bias, ...)
+    casters : (K,) int the objects drawn into it;  seconds : time to build it
+    """
+
+    cube: bool
+    width: int
+    height: int
+    depth: object
+    params: np.ndarray
+    spec: ShadowSpec
+    casters: tuple
+    seconds: float
+
+
+def kernel_options(spec: ShadowSpec, cube: bool) -> tuple:
+    """Build options of ``shadow_lookup`` for ``spec`` (kernels/shadow.cl's header)."""
+    filt = {"hard": 0, "pcf": 1, "pcss": 2}[spec.filter]
+    return (f"-DCLTEX_SHADOW_CUBE={int(bool(cube))}", f"-DCLTEX_SHADOW_FILTER={filt}",
+            f"-DCLTEX_SHADOW_TAPS={int(spec.kernel)}")
+
+
+def cube_cameras(position) -> list:
+    """The six 90-degree cameras of a point light's depth cube at ``position``: forward
+    +X, -X, +Y, -Y, +Z, -Z (world), the order the lookup selects a face by the major axis."""
+    p = np.asarray(position, np.float64)
+    axes = np.eye(3)
+    cams = []
+    for k in range(6):
+        fwd = axes[k // 2] * (1 - 2 * (k % 2))
+        up = axes[2] if k < 4 else axes[1]
+        cams.append(Camera(eye=tuple(p), target=tuple(p + fwd), up=tuple(up), fov=90.0))
+    return cams
+
+
+def _depth_planes(mesh, frame, cameras, perspective: bool) -> np.ndarray:
+    """(3, T) float32 (A, B, C) per raster triangle: depth (orthographic) or 1 / depth
+    (perspective) = A dx + B dy + C, (dx, dy) relative to the origin pixel's centre."""
+    q = frame.tri_q.astype(np.float64).reshape(3, 3, -1)      # corner j: (a_j, b_j, c_j)
+    if perspective:                                            # sum_j q_j = 1 / depth
+        return q.sum(axis=0).astype(np.float32)
+    views = np.repeat(np.arange(len(frame.base)),
+                      np.diff(np.append(frame.base, frame.tri_q.shape[1])))
+    eyes = np.array([c.basis()[0] for c in cameras])[views]
+    fwds = np.array([c.basis()[1] for c in cameras])[views]
+    corners = mesh.vertices[mesh.faces[frame.face]]            # (T, 3 corners, 3)
+    z = np.einsum("tjc,tc->tj", corners - eyes[:, None, :], fwds)   # camera depth per corner
+    return np.einsum("jkt,tj->kt", q, z).astype(np.float32)
+
+
+def _params(cameras, width: int, height: int, spec: ShadowSpec, light_size: float,
+            zmin: float) -> np.ndarray:
+    """The lookup's constants (kernels/shadow.cl ``shadow_lookup``: P)."""
+    p = np.zeros(PARAMS, np.float64)
+    p[0:3] = cameras[0].basis()[0]
+    for f, cam in enumerate(cameras):
+        _, fwd, right, up = cam.basis()
+        p[4 + 9 * f: 13 + 9 * f] = np.concatenate([right, up, fwd])
+    if isinstance(cameras[0], OrthoCamera):
+        s = cameras[0].half_height()
+        p[58], p[59] = s * width / height, s
+    p[60], p[61], p[62] = spec.bias, spec.slope_bias, spec.normal_offset
+    p[63], p[64], p[65] = light_size, zmin, PCSS_MAX_RADIUS
+    return p.astype(np.float32)
+
+
+def build(mesh, cameras, width: int, height: int, spec: ShadowSpec, *, faces=None,
+          cull=False, light_size: float = 0.0, zmin: float = 1e-3, casters=(),
+          runtime=None) -> ShadowMap:
+    """The depth map of ``mesh`` (its ``faces``, default all) seen by ``cameras``: one
+    ``OrthoCamera`` (a directional light) or six ``cube_cameras`` (a point light), each
+    view ``width`` x ``height`` texels. ``light_size``: for PCSS, tan of half the sun's
+    angular diameter (directional) or the light's radius (point); ``zmin`` the nearest
+    caster's depth (PCSS's search bound); ``cull`` as ``raster.visibility``'s
+    ``cull_backfaces`` (a closed caster's faces turned from the light are hidden behind
+    its lit ones: culled, the map is drawn from half the triangles)."""
+    t0 = time.perf_counter()
+    cameras = list(cameras)
+    cube = len(cameras) == 6
+    if not (cube or (len(cameras) == 1 and isinstance(cameras[0], OrthoCamera))):
+        raise checks.fail("cameras", "one OrthoCamera or six cube_cameras", f"{len(cameras)}")
+    rt = resolve(runtime)
+    w, h = checks.image_size(width, height)
+    frame = raster.visibility(mesh, cameras, w, h, faces=faces, cull_backfaces=cull)
+    planes = _depth_planes(mesh, frame, cameras, cube)
+    ntri = planes.shape[1]
+    n = frame.winner.size
+    depth = rt.empty(4 * n)
+    origin = frame.tri_i[:2] if ntri else np.zeros((2, 1), np.int32)
+    plane = planes if ntri else np.zeros((3, 1), np.float32)
+    bufs = [rt.to_device(np.ascontiguousarray(a)) for a in (frame.winner, origin, plane)]
+    device.enqueue(rt, rt.kernel(KERNEL_FILE, "shadow_depth"),
+                   (*bufs, np.int32(ntri), np.int32(w), np.int32(int(cube)), depth), n)
+    rt.queue.finish()
+    return ShadowMap(cube, w, h, depth, _params(cameras, w, h, spec, light_size, zmin), spec,
+                     tuple(casters), time.perf_counter() - t0)
+
+
+def lookup(smap: ShadowMap, positions, normals, *, runtime=None) -> np.ndarray:
+    """(N,) float32 visibility in [0, 1] (1 lit) of world ``positions`` (N, 3) with unit
+    ``normals`` (N, 3; the surface's, for the bias and the normal offset) from ``smap``."""
+    pos = checks.array("positions", positions, ndim=2, kinds="f")
+    nrm = checks.array("normals", normals, ndim=2, kinds="f")
+    if pos.shape[1:] != (3,) or nrm.shape != pos.shape:
+        raise checks.fail("positions, normals", "two (N, 3) arrays",
+                          f"shapes {pos.shape} and {nrm.shape}")
+    rt = resolve(runtime)
+    n = len(pos)
+    if n == 0:
+        return np.ones(0, np.float32)
+    planes = np.empty((6, n), np.float32)
+    planes[:3] = pos.T
+    planes[3:] = nrm.T
+    pb = rt.to_device(planes[:3])
+    nb = rt.to_device(planes[3:])
+    pr = rt.to_device(smap.params)
+    out = rt.empty(4 * n)
+    kern = rt.kernel(KERNEL_FILE, "shadow_lookup", kernel_options(smap.spec, smap.cube))
+    device.enqueue(rt, kern, (pb, nb, np.int32(n), smap.depth, np.int32(smap.width),
+                              np.int32(smap.height), pr, out), n)
+    return rt.from_device(out, (n,), np.float32)

@@ -1,0 +1,239 @@
+/* shadow.cl: shadow maps (Williams 1978): depth from the light, looked up per pixel.
+ *
+ * shadow_depth: the map's depth per texel from the raster triangle that won it
+ * (cltex.raster.visibility from the light): d = A dx + B dy + C with (dx, dy) the texel
+ * centre relative to the triangle's origin pixel centre; orthographic maps store d,
+ * perspective ones (the six faces of a point light's cube) 1 / d affine, so the depth is
+ * 1 / (A dx + B dy + C). A texel no triangle won holds CLTEX_SHADOW_FAR (lit).
+ *
+ * shadow_lookup: the visibility in [0, 1] of n points (3 planes of positions, 3 of unit
+ * normals) from the map, per build options:
+ *   CLTEX_SHADOW_CUBE    0: one orthographic map (a directional light), 1: a cube of six
+ *                        90-degree perspective faces stacked one row apart (a point light)
+ *   CLTEX_SHADOW_FILTER  0 hard (the nearest texel), 1 PCF (CLTEX_SHADOW_TAPS^2 bilinear
+ *                        compares one texel apart), 2 PCSS (a blocker search, then PCF
+ *                        over the penumbra the blockers' mean depth gives)
+ * Params (__constant floats): see cltex/shadow.py ``_params`` (the one place that packs
+ * them). Bias in light-space depth, with t the map texel's world size at the point and
+ * c = n . L (L towards the light): t (bias + slope_bias min(tan(acos c), 10)); the point
+ * is first moved by t normal_offset sin(acos c) along n (normal offset). Every fetch is
+ * clamped into the map: no host input reads outside it; taps that fall off an
+ * orthographic map count as lit (nothing is drawn there).
+ */
+#include "common.h"
+
+#define CLTEX_SHADOW_FAR 3.0e38f
+
+#ifndef CLTEX_SHADOW_CUBE
+#define CLTEX_SHADOW_CUBE 0
+#endif
+#ifndef CLTEX_SHADOW_FILTER
+#define CLTEX_SHADOW_FILTER 1
+#endif
+#ifndef CLTEX_SHADOW_TAPS
+#define CLTEX_SHADOW_TAPS 3
+#endif
+#define CLTEX_PCSS_SEARCH 5       /* blocker search: 5 x 5 texel fetches */
+#define CLTEX_PCSS_TAPS 6         /* penumbra filter: 6 x 6 bilinear compares */
+
+__kernel void shadow_depth(__global const int *winner, __global const int *origin,
+                           __global const float *plane, int ntri, int w, int perspective,
+                           __global float *depth)
+{
+    int i = get_global_id(0);
+    int t = winner[i];
+    float d = CLTEX_SHADOW_FAR;
+    if (t >= 0 && t < ntri) {
+        float dx = (float)(i % w - origin[t]), dy = (float)(i / w - origin[ntri + t]);
+        float z = plane[t] * dx + plane[ntri + t] * dy + plane[2 * ntri + t];
+        d = perspective ? (z > 0.0f ? 1.0f / z : CLTEX_SHADOW_FAR) : z;
+    }
+    depth[i] = d;
+}
+
+/* 1 where the texel (x, y) (clamped) of the map at row offset `row0` is not nearer the
+ * light than z (z already biased), else 0. Off an orthographic map: lit. */
+CLTEX_INLINE float cltex_shadow_test(__global const float *depth, int w, int h, int row0,
+                                     int x, int y, float z)
+{
+#if CLTEX_SHADOW_CUBE == 0
+    if (x < 0 || y < 0 || x >= w || y >= h)
+        return 1.0f;
+#endif
+    x = clamp(x, 0, w - 1);
+    y = clamp(y, 0, h - 1);
+    return depth[(row0 + y) * w + x] >= z ? 1.0f : 0.0f;
+}
+
+CLTEX_INLINE float cltex_shadow_depth_at(__global const float *depth, int w, int h, int row0,
+                                         int x, int y)
+{
+#if CLTEX_SHADOW_CUBE == 0
+    if (x < 0 || y < 0 || x >= w || y >= h)
+        return CLTEX_SHADOW_FAR;
+#endif
+    x = clamp(x, 0, w - 1);
+    y = clamp(y, 0, h - 1);
+    return depth[(row0 + y) * w + x];
+}
+
+/* The bilinearly weighted compare of the four texels around (x, y) (texel units, centres
+ * at i + 1/2): GL's LINEAR depth-compare filtering. */
+CLTEX_INLINE float cltex_shadow_bilinear(__global const float *depth, int w, int h, int row0,
+                                         float x, float y, float z)
+{
+    float fx0 = floor(x - 0.5f), fy0 = floor(y - 0.5f);
+    float fx = x - 0.5f - fx0, fy = y - 0.5f - fy0;
+    int x0 = (int)fx0, y0 = (int)fy0;
+    float a = cltex_shadow_test(depth, w, h, row0, x0, y0, z);
+    float b = cltex_shadow_test(depth, w, h, row0, x0 + 1, y0, z);
+    float c = cltex_shadow_test(depth, w, h, row0, x0, y0 + 1, z);
+    float d = cltex_shadow_test(depth, w, h, row0, x0 + 1, y0 + 1, z);
+    return mix(mix(a, b, fx), mix(c, d, fx), fy);
+}
+
+/* PCF: taps x taps bilinear compares spread `spacing` texels apart around (x, y). */
+CLTEX_INLINE float cltex_shadow_pcf(__global const float *depth, int w, int h, int row0,
+                                    float x, float y, float z, int taps, float spacing)
+{
+    float sum = 0.0f, mid = 0.5f * (float)(taps - 1);
+    for (int j = 0; j < taps; ++j)
+        for (int i = 0; i < taps; ++i)
+            sum += cltex_shadow_bilinear(depth, w, h, row0, x + ((float)i - mid) * spacing,
+                                         y + ((float)j - mid) * spacing, z);
+    return sum / (float)(taps * taps);
+}
+
+/* The same for spacing 1, read once per texel: taps bilinear compares one texel apart
+ * cover taps + 1 texels a side, with weights (1 - f, 1, ..., 1, f) along each axis (f the
+ * fraction of the first tap), so (taps + 1)^2 fetches, not 4 taps^2. */
+CLTEX_INLINE float cltex_shadow_pcf1(__global const float *depth, int w, int h, int row0,
+                                     float x, float y, float z)
+{
+    float mid = 0.5f * (float)(CLTEX_SHADOW_TAPS - 1);
+    float fx0 = floor(x - mid - 0.5f), fy0 = floor(y - mid - 0.5f);
+    float fx = x - mid - 0.5f - fx0, fy = y - mid - 0.5f - fy0;
+    int x0 = (int)fx0, y0 = (int)fy0;
+    float sum = 0.0f;
+    for (int j = 0; j <= CLTEX_SHADOW_TAPS; ++j) {
+        float wy = j == 0 ? 1.0f - fy : (j == CLTEX_SHADOW_TAPS ? fy : 1.0f);
+        float row = 0.0f;
+        for (int i = 0; i <= CLTEX_SHADOW_TAPS; ++i) {
+            float wx = i == 0 ? 1.0f - fx : (i == CLTEX_SHADOW_TAPS ? fx : 1.0f);
+            row += wx * cltex_shadow_test(depth, w, h, row0, x0 + i, y0 + j, z);
+        }
+        sum += wy * row;
+    }
+    return sum / (float)(CLTEX_SHADOW_TAPS * CLTEX_SHADOW_TAPS);
+}
+
+/* P: 0-2 eye (ortho: the map's origin; cube: the light), 3 light kind unused,
+ *    4-57 six faces' (right, up, forward) (ortho: face 0 only), 58 half width, 59 half
+ *    height (ortho, world units), 60 bias, 61 slope_bias, 62 normal_offset, 63 light size
+ *    (ortho: tan of half the angular diameter; cube: the light's radius), 64 nearest
+ *    caster depth (PCSS's search bound), 65 max filter radius in texels. */
+__kernel void shadow_lookup(__global const float *pos, __global const float *nrm, int n,
+                            __global const float *depth, int w, int h,
+                            __constant const float *P, __global float *vis)
+{
+    int i = get_global_id(0);
+    if (i >= n)
+        return;
+    float px = pos[i], py = pos[n + i], pz = pos[2 * n + i];
+    float nx = nrm[i], ny = nrm[n + i], nz = nrm[2 * n + i];
+    float ex = P[0], ey = P[1], ez = P[2];
+    int face = 0, row0 = 0;
+    float lx, ly, lz;                                   /* towards the light, unit */
+#if CLTEX_SHADOW_CUBE
+    {
+        float vx = px - ex, vy = py - ey, vz = pz - ez;
+        float ax = fabs(vx), ay = fabs(vy), az = fabs(vz);
+        face = (ax >= ay && ax >= az) ? (vx >= 0.0f ? 0 : 1)
+             : (ay >= az ? (vy >= 0.0f ? 2 : 3) : (vz >= 0.0f ? 4 : 5));
+        float len = sqrt(vx * vx + vy * vy + vz * vz);
+        float inv = len > 1e-30f ? 1.0f / len : 0.0f;
+        lx = -vx * inv; ly = -vy * inv; lz = -vz * inv;
+        row0 = face * (h + 1);
+    }
+#else
+    lx = -P[10]; ly = -P[11]; lz = -P[12];
+#endif
+    __constant const float *B = P + 4 + 9 * face;
+    float c = nx * lx + ny * ly + nz * lz;
+    if (c < 0.0f) {                 /* two-sided: the side facing the light */
+        c = -c; nx = -nx; ny = -ny; nz = -nz;
+    }
+    c = c > 0.05f ? c : 0.05f;
+    float s = sqrt(1.0f - c * c);
+    float tan_t = fmin(s / c, 10.0f);
+    /* the texel's world size at the point, before the offset */
+    float dx0 = px - ex, dy0 = py - ey, dz0 = pz - ez;
+    float z0 = dx0 * B[6] + dy0 * B[7] + dz0 * B[8];
+#if CLTEX_SHADOW_CUBE
+    float texel = 2.0f * z0 / (float)w;
+#else
+    float texel = 2.0f * P[58] / (float)w;
+#endif
+    float off = texel * P[62] * s;
+    px += nx * off; py += ny * off; pz += nz * off;
+    float qx = px - ex, qy = py - ey, qz = pz - ez;
+    float xc = qx * B[0] + qy * B[1] + qz * B[2];
+    float yc = qx * B[3] + qy * B[4] + qz * B[5];
+    float zc = qx * B[6] + qy * B[7] + qz * B[8];
+#if CLTEX_SHADOW_CUBE
+    float zz = zc > 1e-30f ? zc : 1e-30f;
+    float x = 0.5f * (float)w * (1.0f + xc / zz);
+    float y = 0.5f * (float)h * (1.0f - yc / zz);
+#else
+    float x = 0.5f * (float)w * (1.0f + xc / P[58]);
+    float y = 0.5f * (float)h * (1.0f - yc / P[59]);
+#endif
+    float z = zc - texel * (P[60] + P[61] * tan_t);
+    float v;
+#if CLTEX_SHADOW_CUBE == 0
+    if (x < -P[65] - 2.0f || y < -P[65] - 2.0f || x > (float)w + P[65] + 2.0f
+        || y > (float)h + P[65] + 2.0f) {          /* off the map with every tap: lit */
+        vis[i] = 1.0f;
+        return;
+    }
+#endif
+#if CLTEX_SHADOW_FILTER == 0
+    v = cltex_shadow_test(depth, w, h, row0, (int)floor(x), (int)floor(y), z);
+#elif CLTEX_SHADOW_FILTER == 1
+    v = cltex_shadow_pcf1(depth, w, h, row0, x, y, z);
+#else
+    {
+        /* blocker search over the region the light's extent can reach from the point */
+        float zmin = P[64], rmax = P[65];
+#if CLTEX_SHADOW_CUBE
+        float search = P[63] * (zc - zmin) / fmax(zmin, 1e-6f) / texel;
+#else
+        float search = P[63] * (zc - zmin) / texel;
+#endif
+        search = clamp(search, 1.0f, rmax);
+        float sum = 0.0f, count = 0.0f;
+        float mid = 0.5f * (float)(CLTEX_PCSS_SEARCH - 1);
+        for (int j = 0; j < CLTEX_PCSS_SEARCH; ++j)
+            for (int k = 0; k < CLTEX_PCSS_SEARCH; ++k) {
+                float d = cltex_shadow_depth_at(depth, w, h, row0,
+                    (int)floor(x + ((float)k - mid) / mid * search),
+                    (int)floor(y + ((float)j - mid) / mid * search));
+                if (d < z) { sum += d; count += 1.0f; }
+            }
+        if (count == 0.0f) {
+            v = 1.0f;
+        } else {
+            float zb = sum / count;
+#if CLTEX_SHADOW_CUBE
+            float pen = P[63] * (zc - zb) / fmax(zb, 1e-6f) / texel;
+#else
+            float pen = P[63] * (zc - zb) / texel;
+#endif
+            pen = clamp(pen, 0.5f, rmax);
+            v = cltex_shadow_pcf(depth, w, h, row0, x, y, z, CLTEX_PCSS_TAPS,
+                                 2.0f * pen / (float)CLTEX_PCSS_TAPS);
+        }
+    }
+#endif
+    vis[i] = v;
+}

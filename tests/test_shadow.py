@@ -1,0 +1,206 @@
+"""Shadow maps (cltex/shadow.py, shadow_fit.py, kernels/shadow.cl) against closed forms.
+
+Geometry whose shadows are known exactly: a horizontal square under a vertical sun
+(its shadow is the square), a sphere under a point light (a point is shadowed iff the
+segment to the light meets the sphere), and penumbra widths that follow PCSS's model.
+The float64 ray-cast comparison on the default scene is tests/test_shadow_stability.py.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from cltex import mesh as meshes
+from cltex import render, render_light, shadow, shadow_fit
+from cltex.camera import OrthoCamera
+from cltex.errors import InputError
+from cltex.mesh_primitives import plane, uv_sphere
+from cltex.scene import Scene, ShadowSpec, default_scene, load_scene
+from cltex.shade import Light, shade, shade_reference
+from cltex.gbuffer import sphere_gbuffer
+
+
+def _square_map(spec, height=1.0, size=256, runtime=None):
+    """A unit square at z = height over the floor, seen straight down by the light."""
+    sq = plane((1.0, 1.0), center=(0.0, 0.0, height))
+    cam = OrthoCamera(eye=(0.0, 0.0, height + 1.0), target=(0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0),
+                      height=4.0)
+    return shadow.build(sq, [cam], size, size, spec, light_size=np.tan(np.radians(2.0) / 2),
+                        zmin=1.0, runtime=runtime)
+
+
+def _floor_points(n=201, extent=1.5):
+    x, y = np.meshgrid(np.linspace(-extent, extent, n), np.linspace(-extent, extent, n))
+    pts = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], 1).astype(np.float32)
+    up = np.tile(np.float32([0, 0, 1]), (len(pts), 1))
+    return pts, up
+
+
+@pytest.mark.parametrize("filt", ["hard", "pcf", "pcss"])
+def test_square_casts_its_own_shape_under_a_vertical_sun(filt, runtime):
+    """Floor points under the square are shadowed, the rest lit, except within the
+    filter's reach of the edge (pcf: 2 texels of 4 / 256; pcss: the penumbra of a 2-degree
+    sun from 1 unit, tan(1 deg) = 0.0175, plus its filter)."""
+    spec = ShadowSpec(filter=filt)
+    smap = _square_map(spec, runtime=runtime)
+    pts, up = _floor_points()
+    vis = shadow.lookup(smap, pts, up, runtime=runtime)
+    edge = np.maximum(np.abs(pts[:, 0]), np.abs(pts[:, 1])) - 0.5   # signed distance to the square
+    texel = 4.0 / 256
+    reach = {"hard": 1.0 * texel, "pcf": 2.5 * texel, "pcss": 0.0175 + 3 * texel}[filt]
+    inside, outside = edge < -reach, edge > reach
+    assert inside.sum() > 1000 and outside.sum() > 1000
+    assert vis[inside].max() == 0.0, vis[inside].max()
+    assert vis[outside].min() == 1.0, vis[outside].min()
+    assert np.all((vis >= 0) & (vis <= 1))
+
+
+def test_pcss_penumbra_grows_with_the_distance_to_the_blocker(runtime):
+    """PCSS's penumbra is (receiver - blocker) tan(a / 2) each side: from twice as high,
+    the partly lit band across the edge is about twice as wide (within 30%: the band is
+    measured in 0.0075-unit steps and the filter's taps add a texel)."""
+    pts = np.stack([np.linspace(0.3, 0.7, 801), np.zeros(801), np.zeros(801)], 1).astype(np.float32)
+    up = np.tile(np.float32([0, 0, 1]), (len(pts), 1))
+    widths = []
+    for h in (1.0, 2.0):
+        smap = _square_map(ShadowSpec(filter="pcss"), height=h, size=1024, runtime=runtime)
+        # the sun's size is given as tan(1 deg): the light_size of _square_map
+        v = shadow.lookup(smap, pts, up, runtime=runtime)
+        part = pts[(v > 0.05) & (v < 0.95), 0]
+        widths.append(part.max() - part.min())
+        want = 2 * h * np.tan(np.radians(1.0))
+        assert 0.5 * want < widths[-1] < 1.6 * want, (h, widths[-1], want)
+    assert 1.4 < widths[1] / widths[0] < 2.6, widths
+
+
+def test_point_light_cube_matches_the_segment_test(runtime):
+    """A sphere of radius 0.5 at (0, 0, 1) under a point light at (0.2, 0, 2.5): a floor
+    point is shadowed iff its segment to the light meets the sphere; agreement away
+    from the boundary (0.05 units of the shadow's edge), PCF on a 512 cube."""
+    ball = uv_sphere(0.5, 128, 64)
+    ball = meshes.Mesh(ball.vertices + [0.0, 0.0, 1.0], ball.faces, ball.uv, None, "ball")
+    light = np.array([0.2, 0.0, 2.5])
+    smap = shadow.build(ball, shadow.cube_cameras(light), 512, 512, ShadowSpec(filter="pcf"),
+                        runtime=runtime)
+    pts, up = _floor_points(161, 2.5)
+    vis = shadow.lookup(smap, pts, up, runtime=runtime)
+    d = light - pts.astype(np.float64)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    oc = pts - np.array([0.0, 0.0, 1.0])
+    b = np.einsum("ij,ij->i", oc, d)
+    miss = b * b - (np.einsum("ij,ij->i", oc, oc) - 0.25)   # > 0: the line meets the sphere
+    # distance of the line from the centre, minus the radius: the margin to the edge
+    margin = np.sqrt(np.maximum(np.einsum("ij,ij->i", oc, oc) - b * b, 0)) - 0.5
+    shadowed = (miss > 0) & (margin < -0.05 * 0.3)
+    lit = margin > 0.05 * 0.3
+    assert shadowed.sum() > 200 and lit.sum() > 1000
+    assert vis[shadowed].max() == 0.0
+    assert vis[lit].min() == 1.0
+
+
+def test_lookup_off_the_map_is_lit_and_stays_in_bounds(runtime):
+    """Points far outside an orthographic map, or behind the light, read nothing out of
+    bounds (the kernel clamps every fetch) and are lit."""
+    smap = _square_map(ShadowSpec(), runtime=runtime)
+    pts = np.float32([[100, 0, 0], [-1e6, 3e5, 0], [0, 0, 50], [0.2, 0.2, -1e4]])
+    up = np.tile(np.float32([0, 0, 1]), (4, 1))
+    vis = shadow.lookup(smap, pts, up, runtime=runtime)
+    np.testing.assert_array_equal(vis, [1, 1, 1, 0])   # the last is under the square
+    with pytest.raises(InputError, match="positions"):
+        shadow.lookup(smap, np.float32([[np.nan, 0, 0]]), up[:1], runtime=runtime)
+
+
+def test_shade_multiplies_each_light_by_its_visibility(runtime):
+    """shade(visibility=...) equals the float64 reference with the same planes."""
+    gb = sphere_gbuffer(48)
+    n = gb.normal
+    lights = (Light("directional", (-0.5, -0.8, 0.9), (1.2, 1.1, 1.0)),
+              Light("point", (1.0, -2.0, 2.0), (3.0, 3.0, 3.0)))
+    rng = np.random.default_rng(3)
+    vis = rng.uniform(0, 1, gb.shape + (2,)).astype(np.float32)
+    got = shade(gb, n, lights=lights, visibility=vis, runtime=runtime, srgb=False)
+    want = shade_reference(gb, n, lights=lights, visibility=vis, srgb=False)
+    np.testing.assert_allclose(got, want, atol=2e-5)
+    with pytest.raises(InputError, match="visibility"):
+        shade(gb, n, lights=lights, visibility=vis[..., :1], runtime=runtime)
+
+
+def _small(scene, w=160):
+    return replace(scene, camera=replace(scene.camera, width=w))
+
+
+def test_default_scene_shadows_fall_under_both_spheres(runtime):
+    """Each sphere (radius r, resting on the floor) casts an ellipse whose centre lies
+    r / tan(elevation) from its contact point away from the light, r wide across: the
+    floor beside that centre, 0.5 r across, is in shadow; the floor 1.2 units towards
+    the light from the contact is lit."""
+    scene = _small(default_scene(), 200)
+    aux = {}
+    render.render_scene(scene, runtime=runtime, aux=aux)
+    vis, obj, pos = aux["shadow"][..., 0], aux["object"], aux["gbuffer"].position
+    floor = obj == 2
+    light = np.asarray(render.prepare(scene).lights[0].vector)
+    ground = light[:2] / np.linalg.norm(light[:2])
+    across = np.array([-ground[1], ground[0]])       # the side the camera sees
+    tan_e = light[2] / np.linalg.norm(light[:2])
+    for i in (0, 1):
+        c = np.asarray(scene.objects[i].translate)
+        r = c[2]
+        centre = c[:2] - ground * r / tan_e
+        behind = floor & (np.linalg.norm(pos[..., :2] - centre - 0.5 * r * across, axis=-1) < 0.15)
+        ahead = floor & (np.linalg.norm(pos[..., :2] - c[:2] - 1.2 * ground, axis=-1) < 0.25)
+        assert behind.sum() >= 5 and ahead.sum() >= 5, (i, behind.sum(), ahead.sum())
+        assert vis[behind].max() < 0.05, (i, vis[behind].max())
+        assert vis[ahead].min() > 0.95, (i, vis[ahead].min())
+
+
+def test_shadows_off_and_no_caster_give_no_map(runtime):
+    """filter = "off" on every light: no map, no visibility read (the image is the
+    unshadowed one); a floor alone casts on nothing: its light gets no map."""
+    scene = _small(default_scene(), 96)
+    off = replace(scene, lights=tuple(replace(l, shadow=ShadowSpec(filter="off")) for l in scene.lights))
+    prep = render.prepare(off)
+    aux = {}
+    render.render_scene(off, runtime=runtime, prepared=prep, aux=aux)
+    assert not [k for k in prep.cache if k[0] == "shadows" and prep.cache[k]]
+    assert aux["shadow"].min() == 1.0
+    lone = replace(scene, objects=scene.objects[2:])
+    prep = render.prepare(lone)
+    render.render_scene(lone, runtime=runtime, prepared=prep)
+    maps = [v for k, v in prep.cache.items() if k[0] == "shadows"]
+    assert maps and all(m is None for m in maps[0])
+
+
+def test_map_size_follows_the_receivers_on_screen(runtime):
+    """Sized by the scene: twice the camera width, about twice the texels a side (the
+    texel is the receivers' median pixel size); an explicit size is kept."""
+    sizes = []
+    for w in (128, 256):
+        scene = _small(default_scene(), w)
+        prep = render.prepare(scene)
+        render.render_scene(scene, runtime=runtime, prepared=prep)
+        key = next(k for k in prep.cache if k[0] == "shadows" and k[2] == w)
+        sizes.append(prep.cache[key][0].width)
+    assert 1.6 < sizes[1] / sizes[0] < 2.4, sizes
+    scene = _small(default_scene(), 128)
+    fixed = replace(scene, lights=tuple(replace(l, shadow=ShadowSpec(size=300)) for l in scene.lights))
+    prep = render.prepare(fixed)
+    render.render_scene(fixed, runtime=runtime, prepared=prep)
+    m = next(v for k, v in prep.cache.items() if k[0] == "shadows" and k[2] == 128)[0]
+    assert max(m.width, m.height) == 300
+
+
+def test_scene_file_shadow_keys(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text('[[lights]]\nvector = [0, 0, 1]\nshadow = { filter = "pcss", size = 512, light_size = 2.0 }\n')
+    s = load_scene(f).lights[0].shadow
+    assert (s.filter, s.size, s.light_size) == ("pcss", 512, 2.0)
+    for body, key in [('shadow = { filter = "soft" }', "lights[0].shadow.filter"),
+                      ('shadow = { size = 8 }', "lights[0].shadow.size"),
+                      ('shadow = { kernel = 0 }', "lights[0].shadow.kernel"),
+                      ('shadow = { bias = -1 }', "lights[0].shadow.bias"),
+                      ('shadow = { blur = 1 }', "lights[0].shadow")]:
+        f.write_text(f"[[lights]]\n{body}\n")
+        with pytest.raises(InputError, match=f"s.toml: {key}".replace("[", r"\[").replace("]", r"\]")):
+            load_scene(f)
