@@ -26,7 +26,7 @@ import numpy as np
 from . import checks, device
 from . import envmap_reference as ref
 from .envmap_maps import EnvMap, require_env
-from .ibl_reference import (MAX_ORDER, check_coefs, check_frame, check_normals, check_order,
+from .ibl_reference import (CHUNK, MAX_ORDER, check_coefs, check_frame, check_normals, check_order,
                             convolve_nodes, cosine_lobe, disc_to_cube, binned_nodes,
                             irradiance_reference, luminance, project_nodes, sh_basis,
                             texel_nodes)
@@ -61,7 +61,11 @@ def sh_irradiance(coefs, normals) -> np.ndarray:
     c, order = check_coefs(coefs)
     n = check_normals(normals)
     a = np.array([cosine_lobe(l) for l in range(order + 1) for _ in range(2 * l + 1)])
-    return sh_basis(order, n).T @ (c * a[:, None])
+    ca = c * a[:, None]
+    out = np.empty((len(n), c.shape[1]))
+    for s in range(0, len(n), CHUNK):
+        out[s:s + CHUNK] = sh_basis(order, n[s:s + CHUNK]).T @ ca
+    return out
 
 
 def irradiance_cube(env: EnvMap, size: int, frame=None) -> EnvMap:
@@ -204,7 +208,7 @@ def _dilate(env: EnvMap, mask: np.ndarray) -> np.ndarray:
     return out
 
 
-def extract_sun(env: EnvMap, frame=None, *, fraction: float = 0.02, contrast: float = 20.0,
+def extract_sun(env: EnvMap, frame=None, *, fraction: float = 0.02, contrast: float = 4.0,
                 min_peak_ratio: float = 50.0, max_solid_angle: float = 0.05):
     """(Sun, remainder EnvMap), or (None, env) when the probe has no distinct sun.
 
