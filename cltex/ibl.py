@@ -208,8 +208,23 @@ def _dilate(env: EnvMap, mask: np.ndarray) -> np.ndarray:
     return out
 
 
+def _descend(env: EnvMap, core: np.ndarray, y: np.ndarray, floor: float, steps: int) -> np.ndarray:
+    """``core`` grown by up to ``steps`` texels into neighbours that are no brighter than
+    the texel they are reached from and at least ``floor``: a sun's falling rim."""
+    mask = core.copy()
+    front = np.flatnonzero(core)
+    for _ in range(steps):
+        nb = _neighbours(env, front)                          # (4, K)
+        ok = (y[nb] <= y[front][None]) & (y[nb] >= floor) & ~mask[nb]
+        front = np.unique(nb[ok])
+        if not len(front):
+            break
+        mask[front] = True
+    return mask
+
+
 def extract_sun(env: EnvMap, frame=None, *, fraction: float = 0.02, contrast: float = 4.0,
-                min_peak_ratio: float = 50.0, max_solid_angle: float = 0.05):
+                rim: int = 2, min_peak_ratio: float = 50.0, max_solid_angle: float = 0.05):
     """(Sun, remainder EnvMap), or (None, env) when the probe has no distinct sun.
 
     Rule, on the texels' Rec. 709 luminance Y (sphere and angular maps: on
@@ -217,9 +232,11 @@ def extract_sun(env: EnvMap, frame=None, *, fraction: float = 0.02, contrast: fl
 
     * distinct sun: the peak texel's Y >= ``min_peak_ratio`` x the median Y (a sunless
       sky's brightest texel is 2-5x its median; a sun in a real probe is 10^3-10^5x);
-    * region: the texels 4-connected to the peak (across cube face edges, lat-long seam
-      and poles) with Y >= T = max(``fraction`` x peak, ``contrast`` x median): what is far
-      above the sky, including a disc's soft edge down to 2% of the peak;
+    * region: the core, the texels 4-connected to the peak (across cube face edges,
+      lat-long seam and poles) with Y >= max(``fraction`` x peak, ``contrast`` x median),
+      what is far above the sky; then its rim, up to ``rim`` texels more outwards while Y
+      falls and stays >= ``contrast`` x median (a soft edge below 2% of a very bright peak
+      would otherwise stay in the remainder and ring there);
     * the region must be small (solid angle <= ``max_solid_angle`` sr, a disc of 14.5
       degrees), else it is a bright part of the sky, not a sun: (None, env);
     * fill: the solid-angle-weighted mean of the ring 2 to 3 texels outside the region
@@ -232,6 +249,7 @@ def extract_sun(env: EnvMap, frame=None, *, fraction: float = 0.02, contrast: fl
     f = check_frame(frame)
     fraction = checks.number("fraction", fraction, 0, 1, lo_open=True)
     contrast = checks.number("contrast", contrast, 0)
+    rim = checks.integer("rim", rim, 0, 64)
     min_peak_ratio = checks.number("min_peak_ratio", min_peak_ratio, 1)
     max_solid_angle = checks.number("max_solid_angle", max_solid_angle, 0, 4 * math.pi, lo_open=True)
     env = disc_to_cube(env0)
@@ -243,7 +261,7 @@ def extract_sun(env: EnvMap, frame=None, *, fraction: float = 0.02, contrast: fl
     if not y[peak] > 0 or ratio < min_peak_ratio:
         return None, env0
     thresh = max(fraction * y[peak], contrast * median)
-    region = _grow(env, np.array([peak]), y >= thresh)
+    region = _descend(env, _grow(env, np.array([peak]), y >= thresh), y, contrast * median, rim)
     if omega[region].sum() > max_solid_angle:
         return None, env0
     inner = _dilate(env, _dilate(env, region))

@@ -200,6 +200,15 @@ def irradiance_reference(env: EnvMap, normals, frame=None) -> np.ndarray:
     return convolve_nodes(dirs, values.astype(np.float64) * omega[:, None], n @ f.T)
 
 
+@lru_cache(maxsize=4)
+def _bins(projection: str, size: int, axes: str, bins: int) -> np.ndarray:
+    """The flat texel index of a bins^2 cube holding each texel centre of the grid."""
+    face, row, col = ref.cube_texel(_nodes(projection, size, axes)[0], bins)
+    b = (face * bins + row) * bins + col
+    b.setflags(write=False)
+    return b
+
+
 def binned_nodes(env: EnvMap, bins: int):
     """The texels of ``env`` gathered into the texels of a ``bins``^2 cube: (dirs (K, 3),
     omega_values (K, C)): each bin's integral of L dOmega exactly, at the unit direction of
@@ -208,8 +217,7 @@ def binned_nodes(env: EnvMap, bins: int):
     dirs, omega, values = texel_nodes(env)
     if env.projection == "cube" and env.size <= bins:
         return dirs, values.astype(np.float64) * omega[:, None]
-    face, row, col = ref.cube_texel(dirs, bins)
-    b = (face * bins + row) * bins + col
+    b = _bins(env.projection, env.size, env.latlong_axes, bins)
     k = 6 * bins * bins
     ov = np.stack([np.bincount(b, values[:, c] * omega, k) for c in range(values.shape[1])], 1)
     y = np.maximum(luminance(values), 0) * omega + 1e-12 * omega

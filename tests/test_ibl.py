@@ -129,6 +129,19 @@ def test_sh9_sun_crossing():
     assert sh9_error(E.procedural("sky", 64, sun_intensity=25.0), NORMALS) > 0.03
 
 
+def test_extract_sun_restores_sh9():
+    """With the sun 18% of the probe's energy (sun_intensity 100, 128^2 cube), SH9 misses
+    by 14%; extracting the sun first and adding it as a directional light brings it back
+    within 3% (measured 2.6%, the sunless sky's own error)."""
+    env = E.procedural("sky", 128, sun_intensity=100.0)
+    assert sh9_error(env, NORMALS) > 0.1
+    sun, rest = ibl.extract_sun(env, ENV_FROM_WORLD)
+    ref = ibl.irradiance_reference(env, NORMALS, ENV_FROM_WORLD)
+    light = np.maximum(NORMALS @ np.array(sun.direction), 0)[:, None] * np.array(sun.color)
+    sh = np.maximum(ibl.sh_irradiance(ibl.sh_project(rest, 2, ENV_FROM_WORLD), NORMALS), 0) + light
+    assert rel(sh, ref) < 0.03
+
+
 def test_higher_order_helps_on_sun():
     """With the default sun, more bands lower the error (order 2 > 4 > 8, mean relative)."""
     env = E.procedural("sky", 64)
