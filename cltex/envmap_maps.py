@@ -313,11 +313,18 @@ def texel_directions(projection: str, size: int, latlong_axes: str = "y_up") -> 
 
 
 # Procedural environments (float64 functions of direction, so tests have exact values) ----
-SUN_DIRECTION = (0.35, 0.45, 0.82)
+# The sun where the default scene's light was before its sky lit it: world (-0.5, -0.8,
+# 0.9), upper left behind the camera, 44 degrees up (environment frame: +Y up). Its disc
+# (0.0086 sr) gives a surface facing it an irradiance of 3.9, a directional light of
+# colour 3.9 / pi = 1.24 (render_light): on the floor 4-5x the sky's light, a clear day's
+# ratio. The sky's colours are those of a clear sky at that exposure.
+SUN_DIRECTION = (-0.5, 0.9, 0.8)
+SUN_INTENSITY = 450.0
+SKY_ZENITH, SKY_HORIZON, SKY_GROUND = (0.05, 0.125, 0.325), (0.35, 0.40, 0.475), (0.10, 0.075, 0.05)
 
 
 def sky_radiance(directions, sun=SUN_DIRECTION, sun_radius_deg: float = 3.0,
-                 sun_intensity: float = 50.0) -> np.ndarray:
+                 sun_intensity: float = SUN_INTENSITY) -> np.ndarray:
     """(M, 3) linear RGB of a sky: a zenith-to-horizon blue gradient above, a brown ground
     below (+Y up), and a sun disc with a smooth one-degree edge of ``sun_intensity``.
 
@@ -328,8 +335,7 @@ def sky_radiance(directions, sun=SUN_DIRECTION, sun_radius_deg: float = 3.0,
     d = ref.float64_directions(directions)
     inv = 1.0 / np.sqrt(np.einsum("ij,ij->i", d, d))
     y = d[:, 1] * inv
-    zenith, horizon = (0.10, 0.25, 0.65), (0.70, 0.80, 0.95)
-    ground = (0.20, 0.15, 0.10)
+    zenith, horizon, ground = SKY_ZENITH, SKY_HORIZON, SKY_GROUND
     up = np.sqrt(np.clip(y, 0, 1))
     blend = np.clip(y * 20 + 0.5, 0, 1)           # soft horizon line
     rgb = np.empty((len(d), 3))

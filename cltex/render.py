@@ -47,7 +47,8 @@ from .errors import InputError
 from .gbuffer import GBuffer
 from .render_material import material_albedo, noise_settings
 from .render_output import BandOutput
-from .render_prepare import (CLOSED_PRIMITIVES, DEFAULT_MATERIAL, MIRROR_THRESHOLD, Prepared,
+from .render_prepare import (CLOSED_PRIMITIVES, DEFAULT_MATERIAL, ENV_FROM_WORLD, MIRROR_THRESHOLD,
+                             Prepared,
                              SceneMesh, environment, environment_standin, object_mesh, prepare,
                              prepare_meshes, programs, scene_mesh, shade_build_options,
                              transform_matrix)
@@ -59,7 +60,6 @@ __all__ = ["ENV_FROM_WORLD", "MIRROR_THRESHOLD", "DEFAULT_MATERIAL", "CLOSED_PRI
            "capture_size", "capture_cube", "render_scene", "gbuffer_images", "band_rows",
            "BAND_PIXELS", "MAX_BANDS"]
 
-ENV_FROM_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 BYTES_PER_PIXEL = 96       # peak memory of a render per (supersampled) pixel, bands (67 at 4096^2, 63 at 8192^2)
 BAND_PIXELS = 1 << 18      # canvas pixels shaded per band by render_scene (fewer fresh pages)
 MAX_BANDS = 64             # ... unless a frame needs more: then larger bands
@@ -224,15 +224,22 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=
     vis = render_light.visibility(shadows, sub.position[0], sub.normal[0], runtime=runtime)
     color = shade(sub, normals[None], lights=prep.lights, albedo=albedo[None],
                   ks=mat.specular, shininess=mat.shininess, srgb=False, runtime=runtime,
-                  planar=True, visibility=None if vis is None else vis[None])[0]
-    if mat.reflectivity > 0:
-        env = (cubes or {}).get(i, prep.env)
-        # the lookup reads the mask, view_dir and the given normals (position only for a
+                  planar=True, visibility=None if vis is None else vis[None],
+                  irradiance=prep.irradiance)[0]
+    glossy = prep.lighting_env is not None and mat.specular > 0
+    if mat.reflectivity > 0 or glossy:
+        # the lookups read the mask, view_dir and the given normals (position only for a
         # box projection, not used here): only those two are rotated into the frame
         env_sub = GBuffer.from_kernel(**{**vars(sub), "view_dir": _env_vectors(sub.view_dir)})
-        mirror = reflect_shade(env_sub, _env_vectors(normals)[None], env,
-                               reflectivity=mat.reflectivity, ior=mat.ior, runtime=runtime,
-                               planar=True)
+        env_n = _env_vectors(normals)[None]
+    if glossy:     # the environment's specular light: its Phong-lobe mean along r
+        level, factor = render_light.glossy(prep, mat.shininess)
+        spec = reflect_shade(env_sub, env_n, level, reflectivity=1.0, runtime=runtime, planar=True)
+        color += (mat.specular * factor) * spec[0, :, :3]
+    if mat.reflectivity > 0:
+        env = (cubes or {}).get(i, prep.env)
+        mirror = reflect_shade(env_sub, env_n, env, reflectivity=mat.reflectivity, ior=mat.ior,
+                               runtime=runtime, planar=True)
         color = (1 - mat.reflectivity) * color + mirror[0, :, :3]
     return normals, color, vis
 
@@ -286,6 +293,8 @@ def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings
     float32 linear RGB of canvas rows [r0, r1) (a view starts at canvas row 0: one view)
     and nothing is returned; else (height, width, 3) per camera of the canvas."""
     clock = time.perf_counter
+    if prep.env is not None:
+        render_light.environment_lighting(prep)   # done once per environment
     frame, obj, lists, rows = canvas.frame, canvas.obj, canvas.lists, canvas.rows
     W, height = canvas.width, canvas.height
     total = _canvas_rows(canvas)
@@ -480,7 +489,8 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
                              else max(BAND_PIXELS, w * h // MAX_BANDS))
             try:
                 _render_main(prep, scene, camera, w, h, pool, rt, timings, aux,
-                             BandOutput(out, w, k, rt, shade_build_options(prep), rows), band, main)
+                             BandOutput(out, w, k, rt, shade_build_options(prep), rows,
+                                        scene.camera.exposure), band, main)
             finally:
                 builds.cancel()        # the ones not started (an error, or a wrong guess)
     finally:
@@ -497,6 +507,7 @@ def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows, 
         main = pool.submit(_visibility, prep, [camera], w, h)
     if prep.env is None:
         prep.env = environment(scene)
+    render_light.environment_lighting(prep)       # its sun (a light), irradiance, glossy
     # the lights' shadow maps, fitted to what the main view sees: on the worker after the
     # main view's visibility, beside the mirrors' captures here
     maps = pool.submit(lambda: render_light.shadow_maps(prep, scene_mesh(prep), main.result(),

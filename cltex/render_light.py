@@ -1,4 +1,6 @@
-"""The light a render shades with: its lights' shadow maps, fitted to the view.
+"""The light a render shades with: its lights' shadow maps, fitted to the view, and the
+environment's light (its sun as a directional light, its diffuse irradiance, its glossy
+specular).
 
 ``shadow_maps`` makes one map per light whose ``shadow.filter`` is not "off" and which has
 a caster in view (``cltex.shadow_fit``), from the main view's visibility phase, kept in
@@ -10,21 +12,35 @@ light's term. ``specs`` pairs each of the prepared scene's lights with its Shado
 
 from __future__ import annotations
 
+import math
 import time
+
+from dataclasses import replace
 
 import numpy as np
 
 from . import shadow, shadow_fit
 from .scene import ShadowSpec
 
-__all__ = ["specs", "shadow_maps", "visibility"]
+__all__ = ["specs", "shadow_maps", "visibility", "environment_lighting", "glossy",
+           "GLOSSY_MAX", "GLOSSY_SOURCE"]
 
 
 def specs(prep) -> tuple:
-    """The ShadowSpec of each of ``prep.lights`` (scene lights first, in order)."""
+    """The ShadowSpec of each of ``prep.lights``: the scene's lights' own, the extracted
+    sun's ``environment.sun_shadow`` (its light_size, if not given, the sun's measured
+    angular diameter), ``ShadowSpec()`` for any other light added to ``prep.lights``."""
     given = tuple(l.shadow for l in prep.scene.lights)
-    extra = len(prep.lights) - len(given)
-    return given + (ShadowSpec(),) * max(extra, 0)
+    out = []
+    for k, light in enumerate(prep.lights):
+        if prep.sun is not None and light is prep.sun[0]:
+            spec = prep.scene.environment.sun_shadow
+            if spec.light_size < 0:
+                spec = replace(spec, light_size=float(prep.sun[1]))
+            out.append(spec)
+        else:
+            out.append(given[k] if k < len(given) else ShadowSpec())
+    return tuple(out)
 
 
 def shadow_maps(prep, sm, canvas, *, runtime=None, timings: dict | None = None) -> tuple:
@@ -35,6 +51,8 @@ def shadow_maps(prep, sm, canvas, *, runtime=None, timings: dict | None = None) 
     closed objects' faces turned from the light are culled)."""
     mesh, face_object = sm.mesh, sm.face_object
     t0 = time.perf_counter()
+    if prep.env is not None:
+        environment_lighting(prep)        # the sun is one of the lights
     want = specs(prep)
     if not any(s.filter != "off" for s in want):
         return ()
@@ -69,3 +87,82 @@ def visibility(maps, positions, normals, *, runtime=None):
         if m is not None:
             out[:, l] = shadow.lookup(m, positions, normals, runtime=runtime)
     return out
+
+
+# Image-based lighting ------------------------------------------------------------------
+GLOSSY_MAX = 16       # face size of the largest prefiltered glossy level
+GLOSSY_SOURCE = 32    # ... prefiltered from the environment's box level of this size
+
+
+def environment_lighting(prep) -> None:
+    """Image-based lighting of ``prep`` once ``prep.env`` exists, per ``[environment]``:
+
+    * sun = "extract": the environment's sun (``ibl.extract_sun``) becomes a directional
+      ``Light`` of colour E / pi (E the irradiance its disc gives) appended to
+      ``prep.lights`` (``prep.sun`` = (light, its angular diameter in degrees)), casting
+      ``environment.sun_shadow``; the rest of the environment lights. No sun found and
+      the scene has no [[lights]]: a default ``LightSpec`` light stands in;
+    * lighting = "ibl": ``prep.irradiance``, the SH9 coefficients (world frame) of that
+      environment's diffuse light (``ibl.irradiance_sh9``), which the shading uses as
+      its ambient term, and ``prep.lighting_env`` the environment its glossy specular
+      reads (``glossy``); "none": neither (a constant ambient).
+
+    Idempotent (a second render of ``prep`` changes nothing); what it computes is kept in
+    ``prep.cache`` by the environment's identity."""
+    from . import ibl
+    from .render_prepare import ENV_FROM_WORLD
+    from .scene import LightSpec
+    from .shade import Light
+    from .shadow_fit import DEFAULT_SUN_DEGREES
+
+    spec = prep.scene.environment
+    key = ("lighting", id(prep.env), spec.lighting, spec.sun)
+    got = prep.cache.get(key)
+    if got is None:
+        sun, rest = None, prep.env
+        if spec.sun == "extract":
+            found, rest = ibl.extract_sun(prep.env, ENV_FROM_WORLD)
+            if found is not None:    # a light's colour is irradiance / pi (shade.Light)
+                color = tuple(float(c) / math.pi for c in found.color[:3])
+                sun = (Light("directional", found.direction, color), found.angular_diameter)
+            elif not prep.scene.lights:       # no sun, no lights: the one default light
+                d = LightSpec()
+                sun = (Light(d.kind, d.vector, d.color), DEFAULT_SUN_DEGREES)
+        coefs = ibl.irradiance_sh9(rest, ENV_FROM_WORLD) if spec.lighting == "ibl" else None
+        got = prep.cache[key] = (sun, rest, coefs)
+    sun, rest, coefs = got
+    old = prep.sun[0] if prep.sun else None
+    lights = tuple(l for l in prep.lights if l is not old)
+    prep.sun = sun
+    prep.lights = lights + ((sun[0],) if sun else ())
+    prep.irradiance = coefs
+    prep.lighting_env = rest if coefs is not None else None
+
+
+def glossy(prep, shininess: float):
+    """(EnvMap, factor): the environment's specular light for a Blinn-Phong exponent s,
+    ``factor`` x the cube looked up along the reflected ray (times the material's ks).
+    Every direction w of the environment is a light of colour L(w) dw / pi (shade.Light's
+    convention); Blinn-Phong's (n . h)^s is close to a Phong lobe (r . w)^e with e = s / 4,
+    whose integral over the sphere is 2 pi / (e + 1); so the light gathered is
+    (1 / pi) 2 pi / (e + 1) times the lobe-weighted mean of the environment: factor =
+    8 / (s + 4), with the cube that mean
+    (``envmap_reference.phong_prefilter``, normalised), of face size sqrt(s) rounded up
+    to a power of two (a texel per lobe width, at most ``GLOSSY_MAX``), from the box
+    level of ``GLOSSY_SOURCE``. Cached per environment and exponent."""
+    from . import envmap_reference as ref
+    from .envmap import EnvMap, mip_pyramid
+
+    env = prep.lighting_env
+    s = max(float(shininess), 0.0)
+    n = int(min(GLOSSY_MAX, 2 ** max(math.ceil(math.log2(max(math.sqrt(s), 1.0))), 0)))
+    key = ("glossy", id(env), n, s)
+    got = prep.cache.get(key)
+    if got is None:
+        pyr = prep.cache.get(("box levels", id(env)))
+        if pyr is None:
+            pyr = prep.cache[("box levels", id(env))] = mip_pyramid(env)
+        src = next((lev for lev in pyr if lev.size <= max(GLOSSY_SOURCE, 2 * n)), pyr[-1])
+        data = ref.phong_prefilter(src.data, s / 4, n).astype(np.float32)
+        got = prep.cache[key] = (EnvMap("cube", data), 8 / (s + 4))
+    return got

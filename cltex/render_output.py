@@ -18,7 +18,8 @@ __all__ = ["BandOutput"]
 class BandOutput:
     """``render._shade``'s sink for the main view: ``self(r0, r1, rgb)`` takes the linear
     RGB ((r1 - r0) W, 3) of canvas rows [r0, r1), box-averages it (``k`` supersampling) and
-    sRGB-encodes it into its output rows of ``out`` by kernels/shade.cl's ``srgb_encode``
+    sRGB-encodes it (times 2^``exposure``) into its output rows of ``out`` by
+    kernels/shade.cl's ``srgb_encode``
     (color.h's curve in float32: within 2e-7 of ``color.linear_to_srgb``), built with the
     options of the per-pixel shading program the render already loads.
 
@@ -27,8 +28,10 @@ class BandOutput:
     band is handed on once every band above it is), on the thread that finished the
     last of them; those rows of ``out`` do not change afterwards."""
 
-    def __init__(self, out: np.ndarray, width: int, k: int, rt, options: tuple, rows=None):
+    def __init__(self, out: np.ndarray, width: int, k: int, rt, options: tuple, rows=None,
+                 exposure: float = 0.0):
         self.out, self.width, self.k, self.rt = out, width, k, rt
+        self.gain = np.float32(2.0 ** float(exposure))    # the camera's exposure, EV
         self.options = tuple(options)      # render_prepare.shade_build_options
         self.rows = rows
         self._lock = threading.Lock()
@@ -45,7 +48,7 @@ class BandOutput:
         rt = self.rt
         src = device.host_buffer(rt, lin)
         buf = device.host_buffer(rt, dst, write=True)
-        device.enqueue(rt, rt.kernel("shade.cl", "srgb_encode", self.options), (src, buf),
+        device.enqueue(rt, rt.kernel("shade.cl", "srgb_encode", self.options), (src, buf, self.gain),
                        lin.size, group=64)
         device.read_back(rt, buf, dst)
         if self.rows is not None:

@@ -64,6 +64,11 @@ def _primitive(name: str) -> meshes.Mesh:
             "cylinder": lambda: meshes.cylinder()}[name]()
 
 
+# World space is right-handed with +Z up, environment maps OpenGL's +Y up: a world
+# direction w is the environment's ENV_FROM_WORLD @ w (world +Z -> environment +Y)
+ENV_FROM_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
 def environment(scene: Scene) -> envmap.EnvMap:
     """The scene's environment map: the file it names, or the procedural sky or room."""
     spec = scene.environment
@@ -72,7 +77,9 @@ def environment(scene: Scene) -> envmap.EnvMap:
     return envmap.procedural(spec.kind, spec.size)
 
 
-def _lights(scene: Scene):
+def scene_lights(scene: Scene) -> tuple:
+    """The scene's [[lights]] as ``shade.Light`` objects (an extracted sun comes later:
+    ``render_light.environment_lighting``)."""
     from .shade import Light
 
     return tuple(Light(l.kind, l.vector, l.color) for l in scene.lights)
@@ -92,6 +99,12 @@ class Prepared:
     env: envmap.EnvMap
     lights: tuple
     cache: dict = field(default_factory=dict, repr=False, compare=False)
+    # image-based lighting (render_light.environment_lighting, once the environment is
+    # made): the SH9 coefficients of its diffuse light, the environment it lights with
+    # (the sun taken out when extracted), and the extracted sun's Light
+    irradiance: object = field(default=None, repr=False, compare=False)
+    lighting_env: object = field(default=None, repr=False, compare=False)
+    sun: object = field(default=None, repr=False, compare=False)
 
 
 def prepare(scene: Scene) -> Prepared:
@@ -121,7 +134,7 @@ def prepare_meshes(scene: Scene) -> Prepared:
         meshes = [object_mesh(o) for o in scene.objects]
     except InputError as exc:
         raise at_input_key(scene, exc) from None
-    return Prepared(scene, list(scene.objects), meshes, mats, None, _lights(scene))
+    return Prepared(scene, list(scene.objects), meshes, mats, None, scene_lights(scene))
 
 
 @dataclass(frozen=True, eq=False)
@@ -191,7 +204,7 @@ def programs(prep: Prepared, runtime, env=None) -> list:
         if mat in noisy:   # band-limited to the pixel footprint (render._shade_object)
             out.append(("noise.cl", noise_options(noise_settings(mat.albedo_noise), 3,
                                                   band_limit=True, runtime=runtime)))
-    shadowed = [(l, s) for l, s in zip(prep.lights, render_light.specs(prep)) if s.filter != "off"]
+    shadowed = [(l, s) for l, s in expected_lights(prep) if s.filter != "off"]
     if shadowed:          # shadow maps (render_light.shadow_maps) and their lookups
         out.append((shadow.KERNEL_FILE, ()))
         for l, s in shadowed:
@@ -208,6 +221,9 @@ def programs(prep: Prepared, runtime, env=None) -> list:
                 src = _CUBE_STANDIN if cube else env
                 out.append(("reflect.cl", envmap_device.kernel_options(src, "seamless", f32)
                             + ("-DREFLECT_GLASS",) * (mat.ior > 0)))
+        if prep.scene.environment.lighting == "ibl" and any(m.specular > 0 for m in mats):
+            # glossy specular (render_light.glossy): lookups in 3-channel cubes
+            out.append(("reflect.cl", envmap_device.kernel_options(_CUBE_STANDIN, "seamless", f32)))
         if prep.scene.environment.background:
             out.append(("envmap.cl", look))         # the skybox (render._skybox)
     return list(dict.fromkeys(out))
@@ -217,11 +233,29 @@ def shade_build_options(prep: Prepared) -> tuple:
     """The options of the render's shading program (kernels/shade.cl, per-pixel albedo,
     linear out, every light's visibility read when any light casts shadows); the
     output's sRGB pass is built with the same (one program, not two)."""
+    from . import shade
+
+    pairs = expected_lights(prep)
+    lights = tuple(l for l, _ in pairs)
+    cast = any(s.filter != "off" for _, s in pairs)
+    return shade.shade_options(lights, 1, srgb=False,
+                               shadowed=(1 << len(lights)) - 1 if cast else 0,
+                               sh=prep.scene.environment.lighting == "ibl")
+
+
+def expected_lights(prep: Prepared) -> tuple:
+    """((Light, ShadowSpec),) of the render of ``prep``: its lights, and before its
+    environment's sun is extracted (``render_light.environment_lighting``) a directional
+    stand-in for it, as ``programs`` needs before the environment exists (a guess: an
+    environment without a sun, or a scene that gets the default light instead, builds
+    what it uses where it is used)."""
     from . import render_light, shade
 
-    cast = any(s.filter != "off" for s in render_light.specs(prep))
-    return shade.shade_options(prep.lights, 1, srgb=False,
-                               shadowed=(1 << len(prep.lights)) - 1 if cast else 0)
+    pairs = tuple(zip(prep.lights, render_light.specs(prep)))
+    env = prep.scene.environment
+    if env.sun == "extract" and prep.sun is None and not any(k[0] == "lighting" for k in prep.cache):
+        pairs += ((shade.Light(), env.sun_shadow),)      # the sun to come
+    return pairs
 
 
 def environment_standin(scene: Scene):

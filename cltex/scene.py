@@ -5,9 +5,9 @@ default scene. An unknown key, a wrong type or a bad value is an ``InputError`` 
 the file, the key's path and what was expected, e.g.
 ``scene.toml: objects[1].scale: expected a number or 3 numbers, got 'big'``.
 
-    [camera]            eye, target, up, fov (degrees), width, height
+    [camera]            eye, target, up, fov (degrees), width, height, exposure (EV)
     [environment]       kind = "sky" | "room" | "file"; file, layout, size, background,
-                        lighting = "ibl" | "none", sun = "extract" | "off"
+                        lighting = "ibl" | "none", sun = "extract" | "off", sun_shadow
     [[lights]]          kind = "directional" | "point"; vector, color,
                         shadow = { filter, size, kernel, bias, slope_bias, normal_offset,
                                    light_size }   (``ShadowSpec``)
@@ -15,6 +15,13 @@ the file, the key's path and what was expected, e.g.
                         bump_image, bump_strength, specular, shininess, reflectivity, ior
     [[objects]]         mesh (primitive name or file), material, translate, rotate, scale
     [output]            path, supersample
+
+Light: a scene without [[lights]] is lit by its environment (``environment.sun =
+"extract"``, the default): the environment's sun, extracted as a directional light,
+casts the shadows and the rest lights by IBL; an environment with no distinct sun (the
+room, an overcast probe) gets one default ``LightSpec`` instead. With [[lights]], the
+sun (if extracted) is added to them; ``sun = "off"`` leaves it in the IBL, and
+``lighting = "none"`` replaces IBL by a constant ambient 0.03.
 
 Relative paths in a scene file (meshes, images, ``output.path``) are taken relative to the
 scene file's folder. The file may write only there and below (``output_path``: a render
@@ -44,19 +51,7 @@ class CameraSpec:
     fov: float = 38.0
     width: int = 1024
     height: int = 0          # 0: same as width
-
-
-@dataclass(frozen=True)
-class EnvironmentSpec:
-    kind: str = "sky"        # sky | room | file
-    file: str = ""           # for kind = "file": an image (cross, strip, lat-long, ...)
-    layout: str = ""         # "" guesses from the image's aspect
-    size: int = 256          # cube face size the environment is resampled to
-    background: bool = True  # show the environment where no object is hit (skybox)
-    lighting: str = "ibl"    # "ibl": it lights the scene (diffuse irradiance, glossy specular)
-                             # "none": a constant ambient 0.03 instead
-    sun: str = "off"         # "extract": its brightest region becomes a directional light
-                             # that casts shadows, the rest lights by IBL
+    exposure: float = 0.0    # EV stops: the linear image times 2^exposure before encoding
 
 
 SHADOW_FILTERS = ("off", "hard", "pcf", "pcss")
@@ -75,6 +70,21 @@ class ShadowSpec:
     normal_offset: float = 1.0   # the point moved along its normal by this, times sin
     light_size: float = -1.0     # pcss: a sun's angular diameter (degrees) or a point
                                  # light's radius (world units); < 0: 0.53 deg / 0.05
+
+
+@dataclass(frozen=True)
+class EnvironmentSpec:
+    kind: str = "sky"        # sky | room | file
+    file: str = ""           # for kind = "file": an image (cross, strip, lat-long, ...)
+    layout: str = ""         # "" guesses from the image's aspect
+    size: int = 256          # cube face size the environment is resampled to
+    background: bool = True  # show the environment where no object is hit (skybox)
+    lighting: str = "ibl"    # "ibl": it lights the scene (diffuse irradiance, glossy specular)
+                             # "none": a constant ambient 0.03 instead
+    sun: str = "extract"     # "extract": its brightest region becomes a directional light
+                             # that casts shadows, the rest lights by IBL; "off": it
+                             # stays in the IBL (only [[lights]] cast shadows)
+    sun_shadow: ShadowSpec = ShadowSpec()   # the extracted sun's shadow
 
 
 @dataclass(frozen=True)
@@ -132,7 +142,7 @@ class OutputSpec:
 class Scene:
     camera: CameraSpec = CameraSpec()
     environment: EnvironmentSpec = EnvironmentSpec()
-    lights: typing.Tuple[LightSpec, ...] = (LightSpec(),)
+    lights: typing.Tuple[LightSpec, ...] = ()   # none: the environment's sun (module doc)
     materials: typing.Dict[str, MaterialSpec] = field(default_factory=dict)
     objects: typing.Tuple[ObjectSpec, ...] = ()
     output: OutputSpec = OutputSpec()
@@ -142,7 +152,10 @@ class Scene:
 def default_scene() -> Scene:
     """The built-in scene that shows the three techniques together: an orange-peel
     bump-mapped sphere with a noise albedo, a chrome sphere reflecting the environment,
-    a marble floor, and the environment as the background. Its noise is on the hash
+    a marble floor, and the environment as the background. It is lit by its sky alone:
+    the sky's sun, extracted as a directional light, casts the shadows, and the rest of
+    the sky lights every surface (image-based lighting), so what the mirror shows is what
+    lights the scene. Its noise is on the hash
     lattice (``Noise(lattice="hash")``): the same statistics as Perlin's table, and
     kernels that run 2.5x faster and compile 2-3x faster (a fresh machine's first render)."""
     return Scene(
@@ -177,6 +190,8 @@ def check_scene(scene: Scene) -> Scene:
         raise error(src, "camera.width", f"expected 1..16384 pixels, got {cam.width} x {cam.height}")
     if not 0 < cam.fov < 180:
         raise error(src, "camera.fov", f"expected degrees in (0, 180), got {cam.fov}")
+    if not -20 <= cam.exposure <= 20:
+        raise error(src, "camera.exposure", f"expected -20..20 EV stops, got {cam.exposure}")
     env = scene.environment
     if env.kind not in ("sky", "room", "file"):
         raise error(src, "environment.kind", f"expected sky, room or file, got {env.kind!r}")
@@ -188,6 +203,7 @@ def check_scene(scene: Scene) -> Scene:
         raise error(src, "environment.lighting", f"expected ibl or none, got {env.lighting!r}")
     if env.sun not in ("extract", "off"):
         raise error(src, "environment.sun", f"expected extract or off, got {env.sun!r}")
+    check_shadow(src, "environment.sun_shadow", env.sun_shadow)
     for i, light in enumerate(scene.lights):
         if light.kind not in ("directional", "point"):
             raise error(src, f"lights[{i}].kind", f"expected directional or point, got {light.kind!r}")

@@ -1,6 +1,11 @@
 """Per-pixel shading with bumped normals: Lambert + Blinn-Phong, linear light, sRGB out.
 
-    c = albedo * ambient + sum_l E_l (albedo max(n . L, 0) + ks [n . L > 0] max(n . H, 0)^shininess)
+    c = albedo * ambient + sum_l E_l V_l (albedo max(n . L, 0) + ks [n . L > 0] max(n . H, 0)^shininess)
+
+with V_l the light's visibility (its shadow, ``visibility``; 1 without), and ``ambient``
+either a constant or, given ``irradiance`` (an environment's SH9 coefficients,
+``cltex.ibl``), the environment's diffuse light E(n) / pi at the normal (image-based
+lighting: Lambert's albedo / pi times the cosine-weighted irradiance E).
 
 L the unit direction towards light l, H = normalize(L + V), V the G-buffer's view_dir,
 E_l the light's colour (directional) or colour / distance^2 (point). Colours are linear
@@ -18,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import device
+from . import device, ibl
 from .bump import DEFAULT_STRENGTH, NoiseHeight, check_bump_options, run_bump_pass
 from .checks import choice, fail, number
 from .device_layout import pixel_result
@@ -41,7 +46,10 @@ _FILE = "shade.cl"
 @dataclass(frozen=True)
 class Light:
     """kind "directional": ``vector`` is the direction towards the light (normalised here);
-    kind "point": ``vector`` is its position. ``color`` is linear RGB radiance."""
+    kind "point": ``vector`` is its position. ``color`` is linear RGB: the radiance a
+    white Lambertian surface facing the light reflects, i.e. the irradiance it receives
+    over pi (a point light's at unit distance), so that a white surface under an
+    environment of radiance L and under lights of colour L dw / pi looks the same."""
 
     kind: str = "directional"
     vector: tuple = (-0.6, -0.9, 0.8)
@@ -93,8 +101,8 @@ class NoiseAlbedo:
 
 def _lights(lights):
     lights = (lights,) if isinstance(lights, Light) else tuple(lights)
-    if not lights or not all(isinstance(l, Light) for l in lights):
-        raise fail("lights", "one or more Light objects", repr(lights))
+    if not all(isinstance(l, Light) for l in lights):
+        raise fail("lights", "Light objects (none: ambient or irradiance alone)", repr(lights))
     if len(lights) > 16:
         raise fail("lights", "at most 16", str(len(lights)))
     return lights
@@ -125,16 +133,20 @@ def _albedo_mode(albedo, gbuffer, rt):
     return 2, planes, np.zeros(3), arr.shape[1], arr.shape[0]
 
 
-def shade_options(lights, albedo_mode: int, srgb: bool, shadowed: int = 0) -> tuple:
+def shade_options(lights, albedo_mode: int, srgb: bool, shadowed: int = 0,
+                  sh: bool = False) -> tuple:
     """The build options of the shade kernel (kernels/shade.cl) for ``lights`` (Light
     objects), albedo mode 0 constant | 1 per-pixel | 2 texture, and sRGB or linear output;
-    ``shadowed``: bit l set, light l's term is scaled by its visibility plane."""
+    ``shadowed``: bit l set, light l's term is scaled by its visibility plane; ``sh``: the
+    ambient term is SH9 irradiance (image-based lighting)."""
     lights = _lights(lights)
     points = sum(1 << k for k, l in enumerate(lights) if l.kind == "point")
     opts = [f"-DCLTEX_LIGHTS={len(lights)}", f"-DCLTEX_POINT_LIGHTS={points}",
             f"-DCLTEX_ALBEDO={albedo_mode}"]
     if shadowed:
         opts.append(f"-DCLTEX_SHADOWED={int(shadowed)}")
+    if sh:
+        opts.append("-DCLTEX_AMBIENT_SH")
     if not srgb:
         opts.append("-DCLTEX_LINEAR_OUT")
     return tuple(opts)
@@ -152,7 +164,7 @@ def _visibility_planes(visibility, shape, count):
 
 
 def _shade_setup(rt, gbuffer: GBuffer, *, lights, albedo, ambient, ks, shininess, background,
-                 srgb, visibility=None):
+                 srgb, visibility=None, irradiance=None):
     """Validated shading arguments: (build options, [albedo buffer, tw, th, light buffer,
     visibility buffer, float32 scalars...] for CLTEX_SHADE_PARAMS, host arrays to hold
     until the queue drains)."""
@@ -163,10 +175,13 @@ def _shade_setup(rt, gbuffer: GBuffer, *, lights, albedo, ambient, ks, shininess
     ks = number("ks", ks, 0.0)
     shininess = number("shininess", shininess, 0.0)
     mode, planes, const, tw, th = _albedo_mode(albedo, gbuffer, rt)
-    opts = shade_options(lights, mode, srgb, shadowed)
+    sh = None if irradiance is None else ibl.sh9_constants(irradiance, 1 / np.pi)
+    opts = shade_options(lights, mode, srgb, shadowed, sh is not None)
     host = planes if planes is not None else np.zeros(1, np.float32)
     alb = device.host_buffer(rt, host)                                          # no copy
-    lb = rt.to_device(np.asarray([v for l in lights for v in l.packed()], np.float32))
+    packed = np.asarray([v for l in lights for v in l.packed()], np.float32).reshape(-1)
+    lb = rt.to_device(np.concatenate([packed] + ([sh] if sh is not None else [])
+                                     + [np.zeros(8, np.float32)] * (not lights and sh is None)))
     vb = rt.to_device(vis if vis is not None else np.ones(1, np.float32))
     f = np.float32
     args = [alb, np.int32(tw), np.int32(th), lb, vb, *map(f, const), *map(f, ambient), f(ks),
@@ -175,13 +190,13 @@ def _shade_setup(rt, gbuffer: GBuffer, *, lights, albedo, ambient, ks, shininess
 
 
 def shade_on_device(rt, gbuffer: GBuffer, dg, nrm, *, lights, albedo, ambient, ks, shininess,
-                    background, srgb, out=None, visibility=None):
+                    background, srgb, out=None, visibility=None, irradiance=None):
     """Run the shading kernel on device buffers (``dg`` the ``device_gbuffer``, ``nrm`` the
     (3, H, W) normals); writes the (3, H, W) float32 colours into ``out`` (a new buffer if
     None) and returns it, the queue drained. Validates its own arguments."""
     opts, args, host = _shade_setup(rt, gbuffer, lights=lights, albedo=albedo, ambient=ambient,
                                     ks=ks, shininess=shininess, background=background, srgb=srgb,
-                                    visibility=visibility)
+                                    visibility=visibility, irradiance=irradiance)
     H, W = gbuffer.shape
     if out is None:
         out = rt.empty(3 * H * W * 4)
@@ -208,13 +223,15 @@ def shade(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8
           ambient=(0.03, 0.03, 0.03), ks: float = 0.3, shininess: float = 40.0,
           background=(0.0, 0.0, 0.0), srgb: bool = True,
           runtime: Runtime | str | None = None, planar: bool = False,
-          visibility=None) -> np.ndarray:
+          visibility=None, irradiance=None) -> np.ndarray:
     """Shade ``gbuffer`` with (H, W, 3) unit ``normals`` (e.g. from ``perturb_normals``):
     (H, W, 3) float32, sRGB-encoded in [0, 1] (linear if ``srgb=False``); misses get
     ``background`` (taken as already encoded). C-contiguous; ``planar=True``: the view of
     (3, H, W) planes, no interleave pass (``device_layout.pixel_result``).
     ``visibility``: (H, W, L) in [0, 1], light l's term times plane l (its shadow,
-    ``cltex.shadow.lookup``); None: every light unshadowed."""
+    ``cltex.shadow.lookup``); None: every light unshadowed. ``irradiance``: (9, C) SH
+    coefficients of an environment's radiance in the world frame (``ibl.sh_project`` /
+    ``ibl.irradiance_sh9``): the ambient term becomes albedo E(n) / pi."""
     if not isinstance(gbuffer, GBuffer):
         raise fail("gbuffer", "a GBuffer", type(gbuffer).__name__)
     n = np.asarray(normals)
@@ -234,7 +251,7 @@ def shade(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8
         out, finish = pixel_result(rt, 3, (H, W), np.float32, planar=planar)
         shade_on_device(rt, gbuffer, dg, nrm, lights=lights, albedo=albedo, ambient=ambient,
                         ks=ks, shininess=shininess, background=background, srgb=srgb, out=out,
-                        visibility=visibility)
+                        visibility=visibility, irradiance=irradiance)
         return finish()
     finally:
         pool.give(nrm)
@@ -243,14 +260,22 @@ def shade(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8
 def shade_reference(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8),
                     ambient=(0.03, 0.03, 0.03), ks: float = 0.3, shininess: float = 40.0,
                     background=(0.0, 0.0, 0.0), srgb: bool = True, dtype=np.float64,
-                    visibility=None):
+                    visibility=None, irradiance=None):
     """The same shading in vectorised NumPy (constant or per-pixel albedo)."""
     lights = _lights(lights)
     vis = None if visibility is None else np.asarray(visibility, dtype)
     f = lambda a: np.asarray(a, dtype)
     P, V, n = f(gbuffer.position), f(gbuffer.view_dir), f(normals)
     alb = np.broadcast_to(f(albedo), P.shape)
-    c = alb * f(ambient)
+    if irradiance is None:
+        c = alb * f(ambient)
+    else:
+        nn = n.reshape(-1, 3).astype(np.float64)
+        nn = nn / np.maximum(np.linalg.norm(nn, axis=1, keepdims=True), 1e-300)
+        nn[~np.isfinite(nn).all(1) | (np.abs(nn).sum(1) == 0)] = (0, 0, 1)   # misses
+        e = ibl.sh_irradiance(irradiance, nn)
+        e = np.repeat(e, 3, 1) if e.shape[1] == 1 else e[:, :3]
+        c = alb * np.maximum(e, 0).reshape(n.shape).astype(dtype) / np.pi
     for li, l in enumerate(lights):
         vec, col = f(l.vector), f(l.color)
         if l.kind == "point":

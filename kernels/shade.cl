@@ -10,6 +10,8 @@
  * set: light l is a point light; directional ones skip the per-pixel normalisation),
  * CLTEX_FACE_VIEWER (bump_shade, see bump.cl), CLTEX_ALBEDO 0 constant |
  * 1 planar per-pixel buffer (linear RGB) | 2 sRGB texture sampled at uv (bilinear, repeat),
+ * CLTEX_AMBIENT_SH (the ambient term is the environment's diffuse light, albedo E(n) / pi,
+ * E the SH9 irradiance of kernels/ibl.h from 27 constants after the lights),
  * CLTEX_SHADOWED (bit l set: light l's term is multiplied by plane l of `vis`, its
  * visibility from cltex/shadow.py's lookup, 1 lit, 0 in shadow),
  * CLTEX_LINEAR_OUT, CLTEX_BUMP_SHADE (the bump_shade kernels, which include bump.cl: a
@@ -27,6 +29,9 @@
 #include "bump.cl"
 #else
 #include "color.h"
+#endif
+#ifdef CLTEX_AMBIENT_SH
+#include "ibl.h"
 #endif
 
 #ifndef CLTEX_LIGHTS
@@ -73,7 +78,15 @@ CLTEX_INLINE void cltex_shade_pixel(__global const float *g, int npix, int i,
         ab = cltex_srgb_to_linear(cltex_bilinear_fetch(alb + 2 * plane, o00, o01, o10, o11, fx, fy, ag));
     }
 #endif
+#ifdef CLTEX_AMBIENT_SH
+    /* the environment's irradiance at n (SH9, kernels/ibl.h), already divided by pi: the
+     * 27 constants follow the lights in `lights` */
+    float er, eg, eb;
+    cltex_sh9_irradiance(lights + 8 * CLTEX_LIGHTS, nx, ny, nz, &er, &eg, &eb);
+    float cr = ar * er, cg = ag * eg, cb = ab * eb;
+#else
     float cr = ar * amb_r, cg = ag * amb_g, cb = ab * amb_b;
+#endif
 #pragma unroll
     for (int l = 0; l < CLTEX_LIGHTS; ++l) {
         __constant const float *L = lights + 8 * l;
@@ -147,10 +160,11 @@ __kernel void bump_shade_fix(__global const float *g, __global const float *hd, 
 }
 #endif
 
-/* IEC 61966-2-1 encode (color.h) of linear values src into dst, one value per work-item:
- * the renderer's output, band by band (cltex/render.py). */
-__kernel void srgb_encode(__global const float *src, __global float *dst)
+/* IEC 61966-2-1 encode (color.h) of linear values src times `gain` (the camera's
+ * exposure, 2^EV) into dst, one value per work-item: the renderer's output, band by band
+ * (cltex/render_output.py). */
+__kernel void srgb_encode(__global const float *src, __global float *dst, float gain)
 {
     int i = get_global_id(0);
-    dst[i] = cltex_linear_to_srgb(src[i]);
+    dst[i] = cltex_linear_to_srgb(src[i] * gain);
 }

@@ -162,7 +162,7 @@ def test_envmap_convert_round_trip(tmp_path, capsys):
     import cltex.envmap as envmap
 
     src = tmp_path / "sky.npy"
-    np.save(src, envmap.to_layout(envmap.procedural("sky", 32), "hcross"))
+    np.save(src, envmap.to_layout(envmap.procedural("sky", 32, sun_intensity=50.0), "hcross"))
     ll = tmp_path / "sky_ll.npy"
     back = tmp_path / "sky_cross.npy"
     assert run(capsys, "envmap", "convert", str(src), str(ll), "--to", "latlong", "--size", "64")[0] == 0
@@ -234,7 +234,7 @@ def test_envmap_convert_half_storage(tmp_path, capsys):
     import cltex.envmap as envmap
 
     src = tmp_path / "sky.npy"
-    np.save(src, envmap.to_layout(envmap.procedural("sky", 32), "hcross"))
+    np.save(src, envmap.to_layout(envmap.procedural("sky", 32, sun_intensity=50.0), "hcross"))
     full, half = tmp_path / "f.npy", tmp_path / "h.npy"
     assert run(capsys, "envmap", "convert", str(src), str(full), "--to", "latlong", "--size", "32")[0] == 0
     assert run(capsys, "envmap", "convert", str(src), str(half), "--to", "latlong", "--size", "32",

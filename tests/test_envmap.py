@@ -409,8 +409,8 @@ def test_procedural_environments_as_documented():
     ``sun_radius_deg``, fading over the next degree (half at radius + 0.5). The room: the
     unit box's walls in checks of ``squares`` (parity of the check indices), each wall
     its tint, the other checks 0.08."""
-    zenith, horizon = np.array([.10, .25, .65]), np.array([.70, .80, .95])
-    ground = np.array([.2, .15, .1])
+    zenith, horizon = np.array([.05, .125, .325]), np.array([.35, .40, .475])
+    ground = np.array([.1, .075, .05])
     y, low = 0.05, 0.01                 # blend = clip(20 y + 1/2, 0, 1): 1 at y, 0.7 at low
     d = np.array([(0, 1.0, 0), (0, -1.0, 0), (1.0, 0, 0), (np.sqrt(1 - y * y), y, 0),
                   (np.sqrt(1 - low * low), low, 0)])
@@ -427,7 +427,8 @@ def test_procedural_environments_as_documented():
     extra = E.sky_radiance(dirs, sun_intensity=8.0) - base
     np.testing.assert_allclose(extra / (8.0 * np.array([1.0, 0.95, 0.85])),
                                np.repeat([[1.0], [1.0], [0.25], [0.0], [0.0]], 3, 1), atol=1e-9)
-    np.testing.assert_allclose(E.sky_radiance(dirs[:1])[0] - base[0], 50 * np.array([1.0, 0.95, 0.85]))
+    np.testing.assert_allclose(E.sky_radiance(dirs[:1])[0] - base[0],
+                               E.SUN_INTENSITY * np.array([1.0, 0.95, 0.85]))
     small = E.sky_radiance(dirs, sun_radius_deg=1.0, sun_intensity=8.0) - base
     assert small[1:].max() == 0 and small[0, 0] == pytest.approx(8.0)
     other = E.sky_radiance(np.array([[0, 1.0, 0]]), sun=(0, 1, 0), sun_intensity=2.0)

@@ -122,11 +122,12 @@ def test_sh9_smooth_probe_within_3_percent():
 
 
 def test_sh9_sun_crossing():
-    """The stability point: SH9's max error crosses 3% between sun_intensity 20 and 25 on
-    the procedural sky (64^2 cube; measured 2.7% at 20, 3.2% at 24, crossing at 22.3:
-    the sun's share of the energy crosses 7.0% there, bench/RESULTS_ibl.md)."""
-    assert sh9_error(E.procedural("sky", 64, sun_intensity=20.0), NORMALS) < 0.03
-    assert sh9_error(E.procedural("sky", 64, sun_intensity=25.0), NORMALS) > 0.03
+    """The stability point: SH9's max error crosses 3% between sun_intensity 15 and 17 on
+    the procedural sky (64^2 cube, the sky of SKY_ZENITH / SKY_HORIZON; measured 2.8% at
+    15, 3.2% at 17, crossing at 16.0; bench/RESULTS_ibl.md has the sweep against the sun's
+    share of the energy)."""
+    assert sh9_error(E.procedural("sky", 64, sun_intensity=15.0), NORMALS) < 0.03
+    assert sh9_error(E.procedural("sky", 64, sun_intensity=17.0), NORMALS) > 0.03
 
 
 def test_extract_sun_restores_sh9():
@@ -183,7 +184,7 @@ def test_irradiance_cube_matches_reference():
     full reference at the same directions: within 0.3% on the 128^2 sky with its sun; the
     seamless bilinear lookup between the texels of a 16^2 cube within 2% (measured 1.3%;
     8^2: 4.6%, 32^2: 0.34%; SH9: 7%)."""
-    env = E.procedural("sky", 128)
+    env = E.procedural("sky", 128, sun_intensity=50.0)
     cube = ibl.irradiance_cube(env, 8, ENV_FROM_WORLD)
     t = E.texel_directions("cube", 8).reshape(-1, 3)
     assert rel(cube.data.reshape(3, -1).T, ibl.irradiance_reference(env, t, ENV_FROM_WORLD)) < 3e-3
@@ -263,9 +264,11 @@ def test_extract_sun_procedural(projection, size, sun):
     """The sky's sun (the lat-long case on the seam at -Z, so the region crosses it; 64 x 128
     samples the 3-degree disc too coarsely for 5%: 9% off): its direction within 0.5 degree (world = frame.T env), solid angle within 10% of the disc's
     8.69e-3 sr, and IBL(remainder) + the sun as a light within 2% of IBL(original) for
-    upward normals (measured 0.6%); the sun's colour is 50 x disc x (1, 0.95, 0.85) (5%;
+    upward normals (measured 1.2%) at sun_intensity 50 (the split's error is the disc's
+    part seen past the terminator, proportional to the sun: 3.4% at 150, 9.5% at the
+    default 450); the sun's colour is 50 x disc x (1, 0.95, 0.85) (5%;
     measured 2-3%)."""
-    env = env_of(lambda d: E.sky_radiance(d, sun=sun), projection, size)
+    env = env_of(lambda d: E.sky_radiance(d, sun=sun, sun_intensity=50.0), projection, size)
     s, rest = ibl.extract_sun(env, ENV_FROM_WORLD)
     assert s is not None
     want = ENV_FROM_WORLD.T @ (np.array(sun) / np.linalg.norm(sun))

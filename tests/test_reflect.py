@@ -122,7 +122,7 @@ def test_sphere_gbuffer_against_the_float64_reference(ior, env):
     steps by up to 50 per texel, so the float32 direction (rounding ~1e-7 rad) moves the
     bilinear result by up to ~1e-4 there."""
     g = sphere_gbuffer(96)
-    e = E.procedural("sky", 48, env)
+    e = E.procedural("sky", 48, env, sun_intensity=50.0)
     kw = dict(ior=ior, reflectivity=0.9, background=Camera())
     got = RF.reflect_shade(g, None, e, **kw)
     want = RF.reflect_shade_reference(g, None, e, **kw)

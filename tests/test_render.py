@@ -10,7 +10,7 @@ from cltex.camera import Camera, pixel_rays
 from cltex.render import ENV_FROM_WORLD, _FACE_AXES, capture_cube, prepare, render_scene, shade_view
 from cltex.render import band_rows as render_band_rows
 from cltex.render_prepare import scene_mesh
-from cltex.scene import (CameraSpec, EnvironmentSpec, MaterialSpec, NoiseSpec, ObjectSpec, Scene,
+from cltex.scene import (CameraSpec, EnvironmentSpec, LightSpec, MaterialSpec, NoiseSpec, ObjectSpec, Scene,
                          default_scene)
 
 
@@ -48,7 +48,7 @@ def test_two_pass_cube_sees_the_other_objects():
     up = look((0, 0, 1))
     assert up[2] > up[0], f"blue sky expected straight up, got {up}"
     # below, towards the light (the sphere's own shadow lies straight down and away)
-    light = np.asarray(scene.lights[0].vector, float)
+    light = np.asarray(prep.lights[-1].vector, float)     # the sky's sun
     down = look((light[0], light[1], -abs(light[2])))
     assert abs(down[0] - down[2]) < 0.5 * max(down.max(), 1e-6), f"grey marble floor below, got {down}"
 
@@ -197,8 +197,11 @@ _TEX = (1024, 512)   # the baked textures: 2 x 1 like the sphere's uv layout
 
 def _sphere_scene(mat, width=160):
     obj = ObjectSpec(mesh="sphere", material="m", scale=0.9)
+    # one light and a constant ambient, no environment light: the lighting these tests
+    # derive their tolerances from
     return Scene(camera=CameraSpec(eye=(0.3, -3.2, 1.1), target=(0, 0, 0), fov=38, width=width),
-                 environment=EnvironmentSpec(size=16), materials={"m": mat}, objects=(obj,))
+                 environment=EnvironmentSpec(size=16, lighting="none", sun="off"),
+                 lights=(LightSpec(),), materials={"m": mat}, objects=(obj,))
 
 
 def _linear_view(scene, runtime):

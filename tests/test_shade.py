@@ -160,7 +160,7 @@ def test_shade_bad_input():
     with pytest.raises(InputError, match="light vector"):
         S.Light("directional", (0, 0, 0))
     with pytest.raises(InputError, match="lights"):
-        S.shade(gb, gb.normal, lights=())
+        S.shade(gb, gb.normal, lights=("sun",))
 
 
 def test_render_bump_sphere():

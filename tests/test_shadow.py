@@ -137,10 +137,11 @@ def test_default_scene_shadows_fall_under_both_spheres(runtime):
     the light from the contact is lit."""
     scene = _small(default_scene(), 200)
     aux = {}
-    render.render_scene(scene, runtime=runtime, aux=aux)
+    prep = render.prepare(scene)
+    render.render_scene(scene, runtime=runtime, prepared=prep, aux=aux)
     vis, obj, pos = aux["shadow"][..., 0], aux["object"], aux["gbuffer"].position
     floor = obj == 2
-    light = np.asarray(render.prepare(scene).lights[0].vector)
+    light = np.asarray(prep.lights[0].vector)           # the sky's sun (no [[lights]])
     ground = light[:2] / np.linalg.norm(light[:2])
     across = np.array([-ground[1], ground[0]])       # the side the camera sees
     tan_e = light[2] / np.linalg.norm(light[:2])
@@ -159,7 +160,7 @@ def test_shadows_off_and_no_caster_give_no_map(runtime):
     """filter = "off" on every light: no map, no visibility read (the image is the
     unshadowed one); a floor alone casts on nothing: its light gets no map."""
     scene = _small(default_scene(), 96)
-    off = replace(scene, lights=tuple(replace(l, shadow=ShadowSpec(filter="off")) for l in scene.lights))
+    off = replace(scene, environment=replace(scene.environment, sun_shadow=ShadowSpec(filter="off")))
     prep = render.prepare(off)
     aux = {}
     render.render_scene(off, runtime=runtime, prepared=prep, aux=aux)
@@ -184,7 +185,7 @@ def test_map_size_follows_the_receivers_on_screen(runtime):
         sizes.append(prep.cache[key][0].width)
     assert 1.6 < sizes[1] / sizes[0] < 2.4, sizes
     scene = _small(default_scene(), 128)
-    fixed = replace(scene, lights=tuple(replace(l, shadow=ShadowSpec(size=300)) for l in scene.lights))
+    fixed = replace(scene, environment=replace(scene.environment, sun_shadow=ShadowSpec(size=300)))
     prep = render.prepare(fixed)
     render.render_scene(fixed, runtime=runtime, prepared=prep)
     m = next(v for k, v in prep.cache.items() if k[0] == "shadows" and k[2] == 128)[0]
