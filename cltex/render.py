@@ -201,7 +201,8 @@ def _bumped_normals(prep, mat, mesh, canvas: _Canvas, i, pix, runtime):
     return n[p0 - r0:p1 - r0][keep]
 
 
-def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=None):
+def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=None,
+                  timings=None):
     """(shading normals (N, 3), linear RGB (N, 3), visibility (N, L) or None) of object
     ``i`` at its canvas pixels ``pix``, items a..b - 1 of the resolved channels ``ch``;
     ``shadows`` the lights' maps (``render_light.shadow_maps``)."""
@@ -233,7 +234,8 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=
         env_sub = GBuffer.from_kernel(**{**vars(sub), "view_dir": _env_vectors(sub.view_dir)})
         env_n = _env_vectors(normals)[None]
     if glossy:     # the environment's specular light: its Phong-lobe mean along r
-        level, factor = render_light.glossy(prep, mat.shininess)
+        level, factor = render_light.glossy(prep, mat.shininess, runtime=runtime,
+                                            timings=timings)
         spec = reflect_shade(env_sub, env_n, level, reflectivity=1.0, runtime=runtime, planar=True)
         color += (mat.specular * factor) * spec[0, :, :3]
     if mat.reflectivity > 0:
@@ -321,7 +323,7 @@ def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings
         for i, pix in band:
             b = a + len(pix)
             n_i, out[pix - lo], v_i = _shade_object(prep, canvas, i, pix, ch, a, b, mesh,
-                                                    cubes, runtime, shadows)
+                                                    cubes, runtime, shadows, timings)
             normals_of[i] = (n_i, v_i)
             a = b
         if prep.scene.environment.background:
@@ -507,7 +509,7 @@ def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows, 
         main = pool.submit(_visibility, prep, [camera], w, h)
     if prep.env is None:
         prep.env = environment(scene)
-    render_light.environment_lighting(prep)       # its sun (a light), irradiance, glossy
+    render_light.environment_lighting(prep, timings)   # its sun (a light), irradiance
     # the lights' shadow maps, fitted to what the main view sees: on the worker after the
     # main view's visibility, beside the mirrors' captures here
     maps = pool.submit(lambda: render_light.shadow_maps(prep, scene_mesh(prep), main.result(),

@@ -23,7 +23,7 @@ from . import shadow, shadow_fit
 from .scene import ShadowSpec
 
 __all__ = ["specs", "shadow_maps", "visibility", "environment_lighting", "glossy",
-           "GLOSSY_MAX", "GLOSSY_SOURCE"]
+           "GLOSSY_MAX", "LIGHTING_SIZE"]
 
 
 def specs(prep) -> tuple:
@@ -91,10 +91,41 @@ def visibility(maps, positions, normals, *, runtime=None):
 
 # Image-based lighting ------------------------------------------------------------------
 GLOSSY_MAX = 16       # face size of the largest prefiltered glossy level
-GLOSSY_SOURCE = 32    # ... prefiltered from the environment's box level of this size
+LIGHTING_SIZE = 64    # the cube the environment lights from (sun, SH9, glossy levels)
 
 
-def environment_lighting(prep) -> None:
+def _block_mean(cube, size: int):
+    """The cube ``cube`` reduced to faces of ``size`` by the mean of each k x k block
+    (k = N / size, a power of two): radiance averaged, so a small bright sun keeps its
+    energy (a point-sampled resize could miss it)."""
+    from .envmap import EnvMap
+
+    n, c = cube.size, cube.channels
+    k = max(n // size, 1)
+    if k == 1:
+        return cube
+    d = cube.data.reshape(c, 6, n // k, k, n // k, k)
+    return EnvMap("cube", np.ascontiguousarray(d.mean(axis=(3, 5)), np.float32))
+
+
+def _lighting_sources(env, extract: bool, runtime=None):
+    """(ibl.Sun or None, the LIGHTING_SIZE cube that lights): a cube is block-averaged
+    first, then its sun extracted; another projection has its sun extracted at its own
+    resolution, then the remainder resampled to the cube (``envmap.to_cube``)."""
+    from . import ibl
+    from .envmap import to_cube
+    from .render_prepare import ENV_FROM_WORLD
+
+    if env.projection == "cube":
+        small = _block_mean(env, min(LIGHTING_SIZE, env.size))
+        return ibl.extract_sun(small, ENV_FROM_WORLD) if extract else (None, small)
+    found, rest = ibl.extract_sun(env, ENV_FROM_WORLD) if extract else (None, env)
+    if rest.projection != "cube":
+        rest = to_cube(rest, LIGHTING_SIZE, runtime=runtime)
+    return found, rest
+
+
+def environment_lighting(prep, timings: dict | None = None) -> None:
     """Image-based lighting of ``prep`` once ``prep.env`` exists, per ``[environment]``:
 
     * sun = "extract": the environment's sun (``ibl.extract_sun``) becomes a directional
@@ -108,7 +139,8 @@ def environment_lighting(prep) -> None:
       reads (``glossy``); "none": neither (a constant ambient).
 
     Idempotent (a second render of ``prep`` changes nothing); what it computes is kept in
-    ``prep.cache`` by the environment's identity."""
+    ``prep.cache`` by the environment's identity. ``timings["lighting"]`` gets the time
+    it took when it computed anything."""
     from . import ibl
     from .render_prepare import ENV_FROM_WORLD
     from .scene import LightSpec
@@ -119,9 +151,10 @@ def environment_lighting(prep) -> None:
     key = ("lighting", id(prep.env), spec.lighting, spec.sun)
     got = prep.cache.get(key)
     if got is None:
-        sun, rest = None, prep.env
+        t0 = time.perf_counter()
+        sun = None
+        found, rest = _lighting_sources(prep.env, spec.sun == "extract")
         if spec.sun == "extract":
-            found, rest = ibl.extract_sun(prep.env, ENV_FROM_WORLD)
             if found is not None:    # a light's colour is irradiance / pi (shade.Light)
                 color = tuple(float(c) / math.pi for c in found.color[:3])
                 sun = (Light("directional", found.direction, color), found.angular_diameter)
@@ -130,6 +163,8 @@ def environment_lighting(prep) -> None:
                 sun = (Light(d.kind, d.vector, d.color), DEFAULT_SUN_DEGREES)
         coefs = ibl.irradiance_sh9(rest, ENV_FROM_WORLD) if spec.lighting == "ibl" else None
         got = prep.cache[key] = (sun, rest, coefs)
+        if timings is not None:
+            timings["lighting"] = timings.get("lighting", 0.0) + time.perf_counter() - t0
     sun, rest, coefs = got
     old = prep.sun[0] if prep.sun else None
     lights = tuple(l for l in prep.lights if l is not old)
@@ -139,7 +174,7 @@ def environment_lighting(prep) -> None:
     prep.lighting_env = rest if coefs is not None else None
 
 
-def glossy(prep, shininess: float):
+def glossy(prep, shininess: float, *, runtime=None, timings: dict | None = None):
     """(EnvMap, factor): the environment's specular light for a Blinn-Phong exponent s,
     ``factor`` x the cube looked up along the reflected ray (times the material's ks).
     Every direction w of the environment is a light of colour L(w) dw / pi (shade.Light's
@@ -148,21 +183,21 @@ def glossy(prep, shininess: float):
     (1 / pi) 2 pi / (e + 1) times the lobe-weighted mean of the environment: factor =
     8 / (s + 4), with the cube that mean
     (``envmap_reference.phong_prefilter``, normalised), of face size sqrt(s) rounded up
-    to a power of two (a texel per lobe width, at most ``GLOSSY_MAX``), from the box
-    level of ``GLOSSY_SOURCE``. Cached per environment and exponent."""
-    from . import envmap_reference as ref
-    from .envmap import EnvMap, mip_pyramid
+    to a power of two (a texel per lobe width, at most ``GLOSSY_MAX``), convolved on the
+    device (``envmap_mip.phong_level``) from the lighting cube averaged to that size (the
+    source texel as wide as the output's: a few % of quadrature error, a lobe no narrower
+    than a texel). Cached per environment and exponent."""
+    from .envmap_mip import phong_level
 
     env = prep.lighting_env
     s = max(float(shininess), 0.0)
-    n = int(min(GLOSSY_MAX, 2 ** max(math.ceil(math.log2(max(math.sqrt(s), 1.0))), 0)))
+    n = int(min(GLOSSY_MAX, env.size, 2 ** max(math.ceil(math.log2(max(math.sqrt(s), 1.0))), 0)))
     key = ("glossy", id(env), n, s)
     got = prep.cache.get(key)
     if got is None:
-        pyr = prep.cache.get(("box levels", id(env)))
-        if pyr is None:
-            pyr = prep.cache[("box levels", id(env))] = mip_pyramid(env)
-        src = next((lev for lev in pyr if lev.size <= max(GLOSSY_SOURCE, 2 * n)), pyr[-1])
-        data = ref.phong_prefilter(src.data, s / 4, n).astype(np.float32)
-        got = prep.cache[key] = (EnvMap("cube", data), 8 / (s + 4))
+        t0 = time.perf_counter()
+        got = prep.cache[key] = (phong_level(_block_mean(env, n), s / 4, n, runtime=runtime),
+                                 8 / (s + 4))
+        if timings is not None:
+            timings["lighting"] = timings.get("lighting", 0.0) + time.perf_counter() - t0
     return got

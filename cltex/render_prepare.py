@@ -206,7 +206,6 @@ def programs(prep: Prepared, runtime, env=None) -> list:
                                                   band_limit=True, runtime=runtime)))
     shadowed = [(l, s) for l, s in expected_lights(prep) if s.filter != "off"]
     if shadowed:          # shadow maps (render_light.shadow_maps) and their lookups
-        out.append((shadow.KERNEL_FILE, ()))
         for l, s in shadowed:
             out.append((shadow.KERNEL_FILE, shadow.kernel_options(s, l.kind == "point")))
     out.append(("shade.cl", shade_build_options(prep)))

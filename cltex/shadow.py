@@ -142,8 +142,8 @@ def build(mesh, cameras, width: int, height: int, spec: ShadowSpec, *, faces=Non
     depth = rt.empty(4 * n)
     origin = frame.tri_i[:2] if ntri else np.zeros((2, 1), np.int32)
     plane = planes if ntri else np.zeros((3, 1), np.float32)
-    bufs = [rt.to_device(np.ascontiguousarray(a)) for a in (frame.winner, origin, plane)]
-    device.enqueue(rt, rt.kernel(KERNEL_FILE, "shadow_depth"),
+    bufs = [device.host_buffer(rt, np.ascontiguousarray(a)) for a in (frame.winner, origin, plane)]
+    device.enqueue(rt, rt.kernel(KERNEL_FILE, "shadow_depth", kernel_options(spec, cube)),
                    (*bufs, np.int32(ntri), np.int32(w), np.int32(int(cube)), depth), n)
     rt.queue.finish()
     return ShadowMap(cube, w, h, depth, _params(cameras, w, h, spec, light_size, zmin), spec,
@@ -162,14 +162,16 @@ def lookup(smap: ShadowMap, positions, normals, *, runtime=None) -> np.ndarray:
     n = len(pos)
     if n == 0:
         return np.ones(0, np.float32)
-    planes = np.empty((6, n), np.float32)
-    planes[:3] = pos.T
-    planes[3:] = nrm.T
-    pb = rt.to_device(planes[:3])
-    nb = rt.to_device(planes[3:])
-    pr = rt.to_device(smap.params)
-    out = rt.empty(4 * n)
+    pos = np.ascontiguousarray(pos, np.float32)      # (N, 3) as the G-buffer gives them
+    nrm = np.ascontiguousarray(nrm, np.float32)
+    out, buf, finish = device.host_result(rt, (n,), np.float32)
     kern = rt.kernel(KERNEL_FILE, "shadow_lookup", kernel_options(smap.spec, smap.cube))
-    device.enqueue(rt, kern, (pb, nb, np.int32(n), smap.depth, np.int32(smap.width),
-                              np.int32(smap.height), pr, out), n)
-    return rt.from_device(out, (n,), np.float32)
+    device.enqueue(rt, kern, (device.host_buffer(rt, pos), device.host_buffer(rt, nrm),
+                              np.int32(n), smap.depth, np.int32(smap.width),
+                              np.int32(smap.height), _params_buffer(rt, smap), buf), n)
+    return finish()
+
+
+def _params_buffer(rt, smap: ShadowMap):
+    """The map's parameters on the device, made once per map and runtime."""
+    return device.cached(rt, smap.params, "shadow.params", lambda: rt.to_device(smap.params))

@@ -6,8 +6,8 @@
  * perspective ones (the six faces of a point light's cube) 1 / d affine, so the depth is
  * 1 / (A dx + B dy + C). A texel no triangle won holds CLTEX_SHADOW_FAR (lit).
  *
- * shadow_lookup: the visibility in [0, 1] of n points (3 planes of positions, 3 of unit
- * normals) from the map, per build options:
+ * shadow_lookup: the visibility in [0, 1] of n points ((n, 3) positions and unit normals,
+ * interleaved, as the G-buffer's channels come) from the map, per build options:
  *   CLTEX_SHADOW_CUBE    0: one orthographic map (a directional light), 1: a cube of six
  *                        90-degree perspective faces stacked one row apart (a point light)
  *   CLTEX_SHADOW_FILTER  0 hard (the nearest texel), 1 PCF (CLTEX_SHADOW_TAPS^2 bilinear
@@ -139,8 +139,8 @@ __kernel void shadow_lookup(__global const float *pos, __global const float *nrm
     int i = get_global_id(0);
     if (i >= n)
         return;
-    float px = pos[i], py = pos[n + i], pz = pos[2 * n + i];
-    float nx = nrm[i], ny = nrm[n + i], nz = nrm[2 * n + i];
+    float px = pos[3 * i], py = pos[3 * i + 1], pz = pos[3 * i + 2];
+    float nx = nrm[3 * i], ny = nrm[3 * i + 1], nz = nrm[3 * i + 2];
     float ex = P[0], ey = P[1], ez = P[2];
     int face = 0, row0 = 0;
     float lx, ly, lz;                                   /* towards the light, unit */
