@@ -57,7 +57,8 @@ from .envmap_device import release, sample
 from .envmap_directions import planar_directions, validated_directions
 from .envmap_pack import FACES_ON_DEVICE_MIN, encode_srgb8, faces_on_device
 from .envmap_maps import (CUBE_LAYOUTS, FACE_NAMES, FILTERS, IMAGE_LAYOUTS, LATLONG_AXES, LAYOUTS,
-                          MIRROR_BALL, PROJECTIONS, STORAGES, SUN_DIRECTION, SUN_INTENSITY, EnvMap,
+                          MIRROR_BALL, PROJECTIONS, STORAGES, SKY_GROUND, SKY_HORIZON, SKY_ZENITH,
+                          SUN_DIRECTION, SUN_INTENSITY, EnvMap,
                           from_image, from_layout, from_levels, layout_image, procedural,
                           room_radiance, sky_radiance, texel_directions, to_layout)
 from .envmap_mip import glossy_pyramid, lod, mip_pyramid, sample_lod
@@ -98,7 +99,8 @@ CONVERT_TARGETS = ("cube", "cross", "vcross", "strip", "vstrip", "latlong", "sph
 
 __all__ = [
     "CONVERT_TARGETS", "CUBE_LAYOUTS", "FACE_NAMES", "FILTERS", "LATLONG_AXES", "LAYOUTS",
-    "LDR_SUFFIXES", "MAX_SUPERSAMPLE", "MIRROR_BALL", "PROJECTIONS", "STORAGES", "SUN_DIRECTION", "SUN_INTENSITY",
+    "LDR_SUFFIXES", "MAX_SUPERSAMPLE", "MIRROR_BALL", "PROJECTIONS", "STORAGES", "SKY_GROUND",
+    "SKY_HORIZON", "SKY_ZENITH", "SUN_DIRECTION", "SUN_INTENSITY",
     "EnvMap", "check_directions", "convert", "convert_file", "from_faces", "from_image",
     "from_layout", "glossy_pyramid", "linear_to_srgb", "load", "lod", "mip_pyramid", "pad_cube",
     "planar_directions", "procedural", "release", "room_radiance", "sample", "sample_lod", "save",

@@ -320,7 +320,7 @@ def texel_directions(projection: str, size: int, latlong_axes: str = "y_up") -> 
 # ratio. The sky's colours are those of a clear sky at that exposure.
 SUN_DIRECTION = (-0.5, 0.9, 0.8)
 SUN_INTENSITY = 450.0
-SKY_ZENITH, SKY_HORIZON, SKY_GROUND = (0.05, 0.125, 0.325), (0.35, 0.40, 0.475), (0.10, 0.075, 0.05)
+SKY_ZENITH, SKY_HORIZON, SKY_GROUND = (0.03, 0.11, 0.42), (0.28, 0.40, 0.62), (0.10, 0.075, 0.05)
 
 
 def sky_radiance(directions, sun=SUN_DIRECTION, sun_radius_deg: float = 3.0,

@@ -409,8 +409,8 @@ def test_procedural_environments_as_documented():
     ``sun_radius_deg``, fading over the next degree (half at radius + 0.5). The room: the
     unit box's walls in checks of ``squares`` (parity of the check indices), each wall
     its tint, the other checks 0.08."""
-    zenith, horizon = np.array([.05, .125, .325]), np.array([.35, .40, .475])
-    ground = np.array([.1, .075, .05])
+    zenith, horizon = np.array(E.SKY_ZENITH), np.array(E.SKY_HORIZON)
+    ground = np.array(E.SKY_GROUND)
     y, low = 0.05, 0.01                 # blend = clip(20 y + 1/2, 0, 1): 1 at y, 0.7 at low
     d = np.array([(0, 1.0, 0), (0, -1.0, 0), (1.0, 0, 0), (np.sqrt(1 - y * y), y, 0),
                   (np.sqrt(1 - low * low), low, 0)])

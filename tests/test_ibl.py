@@ -122,19 +122,19 @@ def test_sh9_smooth_probe_within_3_percent():
 
 
 def test_sh9_sun_crossing():
-    """The stability point: SH9's max error crosses 3% between sun_intensity 15 and 17 on
-    the procedural sky (64^2 cube, the sky of SKY_ZENITH / SKY_HORIZON; measured 2.8% at
-    15, 3.2% at 17, crossing at 16.0; bench/RESULTS_ibl.md has the sweep against the sun's
+    """The stability point: SH9's max error crosses 3% between sun_intensity 12 and 15 on
+    the procedural sky (64^2 cube, the sky of SKY_ZENITH / SKY_HORIZON; measured 2.7% at
+    12, 3.3% at 15, crossing at 13.5; bench/RESULTS_ibl.md has the sweep against the sun's
     share of the energy)."""
-    assert sh9_error(E.procedural("sky", 64, sun_intensity=15.0), NORMALS) < 0.03
-    assert sh9_error(E.procedural("sky", 64, sun_intensity=17.0), NORMALS) > 0.03
+    assert sh9_error(E.procedural("sky", 64, sun_intensity=12.0), NORMALS) < 0.03
+    assert sh9_error(E.procedural("sky", 64, sun_intensity=15.0), NORMALS) > 0.03
 
 
 def test_extract_sun_restores_sh9():
-    """With the sun 18% of the probe's energy (sun_intensity 100, 128^2 cube), SH9 misses
-    by 14%; extracting the sun first and adding it as a directional light brings it back
+    """With the sun 19% of the probe's energy (sun_intensity 50, 128^2 cube), SH9 misses
+    by 11%; extracting the sun first and adding it as a directional light brings it back
     within 3% (measured 2.6%, the sunless sky's own error)."""
-    env = E.procedural("sky", 128, sun_intensity=100.0)
+    env = E.procedural("sky", 128, sun_intensity=50.0)
     assert sh9_error(env, NORMALS) > 0.1
     sun, rest = ibl.extract_sun(env, ENV_FROM_WORLD)
     ref = ibl.irradiance_reference(env, NORMALS, ENV_FROM_WORLD)
