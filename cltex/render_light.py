@@ -109,23 +109,22 @@ def _block_mean(cube, size: int):
 
 
 def _lighting_sources(env, extract: bool, runtime=None):
-    """(ibl.Sun or None, the LIGHTING_SIZE cube that lights): a cube is block-averaged
-    first, then its sun extracted; another projection has its sun extracted at its own
-    resolution, then the remainder resampled to the cube (``envmap.to_cube``)."""
+    """(ibl.Sun or None, the LIGHTING_SIZE cube that lights): another projection is first
+    resampled to a cube of 4 LIGHTING_SIZE (``envmap.to_cube``, supersampled: a small sun
+    keeps its energy, StinsonBeach's within 0.3%), a cube is block-averaged to
+    LIGHTING_SIZE, then its sun is extracted (StinsonBeach's within 0.25 degree of the
+    full-resolution lat-long's)."""
     from . import ibl
     from .envmap import to_cube
     from .render_prepare import ENV_FROM_WORLD
 
-    if env.projection == "cube":
-        small = _block_mean(env, min(LIGHTING_SIZE, env.size))
-        return ibl.extract_sun(small, ENV_FROM_WORLD) if extract else (None, small)
-    found, rest = ibl.extract_sun(env, ENV_FROM_WORLD) if extract else (None, env)
-    if rest.projection != "cube":
-        rest = to_cube(rest, LIGHTING_SIZE, runtime=runtime)
-    return found, rest
+    if env.projection != "cube":
+        env = to_cube(env, 4 * LIGHTING_SIZE, runtime=runtime)
+    small = _block_mean(env, min(LIGHTING_SIZE, env.size))
+    return ibl.extract_sun(small, ENV_FROM_WORLD) if extract else (None, small)
 
 
-def environment_lighting(prep, timings: dict | None = None) -> None:
+def environment_lighting(prep, timings: dict | None = None, runtime=None) -> None:
     """Image-based lighting of ``prep`` once ``prep.env`` exists, per ``[environment]``:
 
     * sun = "extract": the environment's sun (``ibl.extract_sun``) becomes a directional
@@ -153,7 +152,7 @@ def environment_lighting(prep, timings: dict | None = None) -> None:
     if got is None:
         t0 = time.perf_counter()
         sun = None
-        found, rest = _lighting_sources(prep.env, spec.sun == "extract")
+        found, rest = _lighting_sources(prep.env, spec.sun == "extract", runtime)
         if spec.sun == "extract":
             if found is not None:    # a light's colour is irradiance / pi (shade.Light)
                 color = tuple(float(c) / math.pi for c in found.color[:3])
