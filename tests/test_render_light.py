@@ -10,6 +10,7 @@ environment's sun in whole renders, against closed forms and properties.
 """
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -150,3 +151,42 @@ def test_timings_report_shadows_and_lighting(runtime):
     tm = {}
     render.render_scene(scene, runtime=runtime, timings=tm)
     assert tm["shadows"] > 0 and tm["lighting"] > 0
+
+
+_BPY = "/work/bpy-venv/lib/python3.11/site-packages/bpy/lib/usd/hdx/resources/textures/StinsonBeach.hdr"
+_PROBE = next((p for p in (Path(__file__).parent.parent / "examples" / "StinsonBeach.hdr", Path(_BPY))
+               if p.is_file()), None)
+
+
+@pytest.mark.skipif(_PROBE is None, reason="StinsonBeach.hdr (in the bpy wheel) not here")
+def test_probe_scene_light_agrees_with_its_mirror(runtime):
+    """examples/probe.toml with the real probe: the extracted sun is what the mirror
+    shows (the chrome sphere's brightest pixel within 2 pixels of where the reflected ray
+    meets the sun's direction) and what casts the shadow (the floor 0.6 units from the
+    orange's contact away from the sun is dark; 1.1 units across from there, past the
+    shadow's half width r = 0.75 and its penumbra, lit)."""
+    scene = load_scene(Path(__file__).parent.parent / "examples" / "probe.toml")
+    scene = replace(scene, camera=replace(scene.camera, width=200),
+                    environment=replace(scene.environment, file=str(_PROBE)))
+    prep = render.prepare(scene)
+    aux = {}
+    img = render.render_scene(scene, runtime=runtime, prepared=prep, aux=aux)
+    assert prep.sun is not None
+    sun = np.asarray(prep.sun[0].vector)
+    gb, obj = aux["gbuffer"], aux["object"]
+    chrome = obj == 1
+    n, v = aux["normals"][chrome], gb.view_dir[chrome]
+    r = 2 * np.sum(n * v, -1, keepdims=True) * n - v
+    ys, xs = np.nonzero(chrome)
+    k, b = np.argmax(r @ sun), np.argmax(img[chrome].sum(-1))
+    assert np.hypot(xs[k] - xs[b], ys[k] - ys[b]) <= 2, ((xs[k], ys[k]), (xs[b], ys[b]))
+    vis, pos = aux["shadow"][..., 0], gb.position
+    floor = obj == 2
+    c = np.asarray(scene.objects[0].translate)[:2]
+    g = sun[:2] / np.linalg.norm(sun[:2])
+    away = floor & (np.linalg.norm(pos[..., :2] - (c - 0.6 * g), axis=-1) < 0.15)
+    side = [floor & (np.linalg.norm(pos[..., :2] - (c - 0.6 * g + k * 1.1 * np.array([-g[1], g[0]])),
+                                    axis=-1) < 0.2) for k in (1, -1)]
+    past = max(side, key=np.sum)                      # the side the camera sees more of
+    assert away.sum() >= 3 and past.sum() >= 3, (away.sum(), past.sum())
+    assert vis[away].max() < 0.1 and vis[past].min() > 0.9
