@@ -2,6 +2,7 @@
 error against the sun's share of the probe's energy.
 
     .venv/bin/python bench/ibl.py            # -> docs/study_ibl.png, docs/study_ibl_sun.png
+    .venv/bin/python bench/ibl.py --suns     # extract_sun on every real probe here (a table)
 
 Error: max and mean relative |E - E_ref| / E_ref over a Fibonacci grid of GRID normals and
 the RGB channels, E_ref = ibl.irradiance_reference (every texel, float64), world frame
@@ -257,7 +258,42 @@ def charts(err, tim, sweep):
     plt.close(fig)
 
 
+def real_suns() -> int:
+    """``--suns``: extract_sun on every real probe here: where the sun is (world frame of
+    cltex render: elevation above the +Z horizon, azimuth atan2(y, x)), its size and share,
+    the split's exactness and SH9's max error before and after (1000 normals)."""
+    grid = fibonacci(1000)
+    paths = [STINSON] + sorted((BPY / "5.0/datafiles/studiolights/world").glob("*.exr"))
+    print("probe | peak/median | elevation, azimuth deg | diameter deg | sun share | "
+          "split error (of max E) | SH9 max err before | after")
+    for path in paths:
+        if not path.is_file():
+            continue
+        env = E.load(path)
+        _, omega, values = texel_nodes(env)
+        total = float(luminance(values) @ omega)
+        ref = ibl.irradiance_reference(env, grid, F)
+        sh = np.maximum(ibl.sh_irradiance(ibl.sh_project(env, 2, F), grid), 0)
+        before = float((np.abs(sh - ref) / ref).max())
+        sun, rest = ibl.extract_sun(env, F)
+        if sun is None:
+            print(f"{path.name} | - | no sun | | | | {before * 100:.1f}% |")
+            continue
+        d = np.array(sun.direction)
+        light = np.maximum(grid @ d, 0)[:, None] * np.array(sun.color)
+        split = ibl.irradiance_reference(rest, grid, F) + light
+        after = np.maximum(ibl.sh_irradiance(ibl.sh_project(rest, 2, F), grid), 0) + light
+        share = float(luminance(np.array([sun.color]))[0] / total)
+        print(f"{path.name} | {sun.peak_ratio:.0f} | {math.degrees(math.asin(d[2])):.1f}, "
+              f"{math.degrees(math.atan2(d[1], d[0])):.1f} | {sun.angular_diameter:.2f} | "
+              f"{share * 100:.1f}% | {np.abs(split - ref).max() / ref.max() * 100:.3f}% | "
+              f"{before * 100:.1f}% | {(np.abs(after - ref) / ref).max() * 100:.1f}%")
+    return 0
+
+
 def main() -> int:
+    if "--suns" in sys.argv[1:]:
+        return real_suns()
     grid = fibonacci(GRID)
     envs = probes()
     err = errors(envs, grid)

@@ -124,7 +124,8 @@ def test_sh9_smooth_probe_within_3_percent():
 def test_sh9_sun_crossing():
     """The stability point: SH9's max error crosses 3% between sun_intensity 20 and 25 on
     the procedural sky (64^2 cube; measured 2.7% at 20, 3.2% at 24, crossing at 22.3:
-    the sun's share of the energy crosses 7.0% there, bench/RESULTS_ibl.md)."""
+    the sun is 4.9% of the probe's energy there; 4.4% at 20, 5.4% at 25;
+    bench/RESULTS_ibl.md)."""
     assert sh9_error(E.procedural("sky", 64, sun_intensity=20.0), NORMALS) < 0.03
     assert sh9_error(E.procedural("sky", 64, sun_intensity=25.0), NORMALS) > 0.03
 
@@ -294,7 +295,7 @@ def test_extract_sun_stinson_beach():
     (atan2(y, x) in cltex render's world, +Z up; lat-long column 373, row 109 of 1024 x 512:
     left of the image centre, halfway up the sky: not low), within 1 degree; 0.4-0.7 degrees
     across (the real sun: 0.53); sun + remainder within 0.5% of the original's irradiance
-    (of the largest E); SH9 after the split within 5% (97% before)."""
+    (of the largest E); SH9 after the split within 3% (measured 1.5%; 97% before)."""
     env = E.load(STINSON)
     s, rest = ibl.extract_sun(env, ENV_FROM_WORLD)
     d = np.array(s.direction)
@@ -307,7 +308,7 @@ def test_extract_sun_stinson_beach():
     split = ibl.irradiance_reference(rest, n, ENV_FROM_WORLD) + light
     assert np.abs(split - ref).max() < 5e-3 * ref.max()
     sh = np.maximum(ibl.sh_irradiance(ibl.sh_project(rest, 2, ENV_FROM_WORLD), n), 0) + light
-    assert rel(sh, ref) < 0.05
+    assert rel(sh, ref) < 0.03
     assert sh9_error(env, n) > 0.5
 
 
