@@ -266,6 +266,8 @@ def extract_sun(env: EnvMap, frame=None, *, fraction: float = 0.02, contrast: fl
         return None, env0
     inner = _dilate(env, _dilate(env, region))
     ring = _dilate(env, inner) & ~inner
+    if not ring.any():                                   # a map too small to have a sky
+        return None, env0
     wring = omega[ring]
     fill = (values[ring].astype(np.float64) * wring[:, None]).sum(0) / wring.sum()
     excess = values[region].astype(np.float64) - fill

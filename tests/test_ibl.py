@@ -178,6 +178,17 @@ def test_disc_maps_through_cube():
     assert np.abs(c1 - c2).max() < 0.01 * np.abs(c1[0]).max()
 
 
+def test_extract_sun_disc_map():
+    """A sphere map's sun is found on its cube (128^2 for the 256 disc), which is the
+    remainder: direction within 0.5 degree, solid angle within 10% of the disc's."""
+    sph = E.procedural("sky", 256, "sphere")
+    s, rest = ibl.extract_sun(sph, ENV_FROM_WORLD)
+    want = ENV_FROM_WORLD.T @ (np.array(E.SUN_DIRECTION) / np.linalg.norm(E.SUN_DIRECTION))
+    assert angle_deg(s.direction, want) < 0.5
+    assert abs(s.solid_angle / disc_solid_angle() - 1) < 0.10
+    assert rest.projection == "cube" and rest.size == 128
+
+
 # The exact convolution's cube ---------------------------------------------------------------
 def test_irradiance_cube_matches_reference():
     """irradiance_cube's texels (the source gathered into a 64^2 cube's bins) against the
