@@ -5,13 +5,23 @@ default scene. An unknown key, a wrong type or a bad value is an ``InputError`` 
 the file, the key's path and what was expected, e.g.
 ``scene.toml: objects[1].scale: expected a number or 3 numbers, got 'big'``.
 
-    [camera]            eye, target, up, fov (degrees), width, height
-    [environment]       kind = "sky" | "room" | "file"; file, layout, size, background
-    [[lights]]          kind = "directional" | "point"; vector, color
+    [camera]            eye, target, up, fov (degrees), width, height, exposure (EV)
+    [environment]       kind = "sky" | "room" | "file"; file, layout, size, background,
+                        lighting = "ibl" | "none", sun = "extract" | "off", sun_shadow
+    [[lights]]          kind = "directional" | "point"; vector, color,
+                        shadow = { filter, size, kernel, bias, slope_bias, normal_offset,
+                                   light_size }   (``ShadowSpec``)
     [materials.NAME]    albedo, albedo_noise, albedo_colors, albedo_image, bump_noise,
                         bump_image, bump_strength, specular, shininess, reflectivity, ior
     [[objects]]         mesh (primitive name or file), material, translate, rotate, scale
     [output]            path, supersample
+
+Light: a scene without [[lights]] is lit by its environment (``environment.sun =
+"extract"``, the default): the environment's sun, extracted as a directional light,
+casts the shadows and the rest lights by IBL; an environment with no distinct sun (the
+room, an overcast probe) gets one default ``LightSpec`` instead. With [[lights]], the
+sun (if extracted) is added to them; ``sun = "off"`` leaves it in the IBL, and
+``lighting = "none"`` replaces IBL by a constant ambient 0.03.
 
 Relative paths in a scene file (meshes, images, ``output.path``) are taken relative to the
 scene file's folder. The file may write only there and below (``output_path``: a render
@@ -41,6 +51,25 @@ class CameraSpec:
     fov: float = 38.0
     width: int = 1024
     height: int = 0          # 0: same as width
+    exposure: float = 0.0    # EV stops: the linear image times 2^exposure before encoding
+
+
+SHADOW_FILTERS = ("off", "hard", "pcf", "pcss")
+
+
+@dataclass(frozen=True)
+class ShadowSpec:
+    """A light's shadow map (``cltex.shadow``). Bias and offsets are in texels of the map
+    at the shaded point, so they hold at any map size."""
+
+    filter: str = "pcf"          # off | hard | pcf (kernel x kernel taps) | pcss (soft)
+    size: int = 0                # texels a side (a cube: a face); 0: sized by the scene
+    kernel: int = 3              # PCF taps a side, one texel apart
+    bias: float = 1.0            # constant depth bias
+    slope_bias: float = 1.0      # times tan of the light's angle of incidence (at most 10)
+    normal_offset: float = 1.0   # the point moved along its normal by this, times sin
+    light_size: float = -1.0     # pcss: a sun's angular diameter (degrees) or a point
+                                 # light's radius (world units); < 0: 0.53 deg / 0.05
 
 
 @dataclass(frozen=True)
@@ -50,6 +79,12 @@ class EnvironmentSpec:
     layout: str = ""         # "" guesses from the image's aspect
     size: int = 256          # cube face size the environment is resampled to
     background: bool = True  # show the environment where no object is hit (skybox)
+    lighting: str = "ibl"    # "ibl": it lights the scene (diffuse irradiance, glossy specular)
+                             # "none": a constant ambient 0.03 instead
+    sun: str = "extract"     # "extract": its brightest region becomes a directional light
+                             # that casts shadows, the rest lights by IBL; "off": it
+                             # stays in the IBL (only [[lights]] cast shadows)
+    sun_shadow: ShadowSpec = ShadowSpec()   # the extracted sun's shadow
 
 
 @dataclass(frozen=True)
@@ -57,6 +92,7 @@ class LightSpec:
     kind: str = "directional"
     vector: Vec3 = (-0.5, -0.8, 0.9)
     color: Vec3 = (1.35, 1.3, 1.2)
+    shadow: ShadowSpec = ShadowSpec()
 
 
 @dataclass(frozen=True)
@@ -106,7 +142,7 @@ class OutputSpec:
 class Scene:
     camera: CameraSpec = CameraSpec()
     environment: EnvironmentSpec = EnvironmentSpec()
-    lights: typing.Tuple[LightSpec, ...] = (LightSpec(),)
+    lights: typing.Tuple[LightSpec, ...] = ()   # none: the environment's sun (module doc)
     materials: typing.Dict[str, MaterialSpec] = field(default_factory=dict)
     objects: typing.Tuple[ObjectSpec, ...] = ()
     output: OutputSpec = OutputSpec()
@@ -116,7 +152,10 @@ class Scene:
 def default_scene() -> Scene:
     """The built-in scene that shows the three techniques together: an orange-peel
     bump-mapped sphere with a noise albedo, a chrome sphere reflecting the environment,
-    a marble floor, and the environment as the background. Its noise is on the hash
+    a marble floor, and the environment as the background. It is lit by its sky alone:
+    the sky's sun, extracted as a directional light, casts the shadows, and the rest of
+    the sky lights every surface (image-based lighting), so what the mirror shows is what
+    lights the scene. Its noise is on the hash
     lattice (``Noise(lattice="hash")``): the same statistics as Perlin's table, and
     kernels that run 2.5x faster and compile 2-3x faster (a fresh machine's first render)."""
     return Scene(
@@ -151,6 +190,8 @@ def check_scene(scene: Scene) -> Scene:
         raise error(src, "camera.width", f"expected 1..16384 pixels, got {cam.width} x {cam.height}")
     if not 0 < cam.fov < 180:
         raise error(src, "camera.fov", f"expected degrees in (0, 180), got {cam.fov}")
+    if not -20 <= cam.exposure <= 20:
+        raise error(src, "camera.exposure", f"expected -20..20 EV stops, got {cam.exposure}")
     env = scene.environment
     if env.kind not in ("sky", "room", "file"):
         raise error(src, "environment.kind", f"expected sky, room or file, got {env.kind!r}")
@@ -158,9 +199,15 @@ def check_scene(scene: Scene) -> Scene:
         raise error(src, "environment.file", "expected an image path for kind = \"file\"")
     if not 4 <= env.size <= 4096:
         raise error(src, "environment.size", f"expected 4..4096, got {env.size}")
+    if env.lighting not in ("ibl", "none"):
+        raise error(src, "environment.lighting", f"expected ibl or none, got {env.lighting!r}")
+    if env.sun not in ("extract", "off"):
+        raise error(src, "environment.sun", f"expected extract or off, got {env.sun!r}")
+    check_shadow(src, "environment.sun_shadow", env.sun_shadow)
     for i, light in enumerate(scene.lights):
         if light.kind not in ("directional", "point"):
             raise error(src, f"lights[{i}].kind", f"expected directional or point, got {light.kind!r}")
+        check_shadow(src, f"lights[{i}].shadow", light.shadow)
     for name, mat in scene.materials.items():
         for key in ("bump_strength", "specular", "shininess", "ior"):
             if getattr(mat, key) < 0:
@@ -177,6 +224,23 @@ def check_scene(scene: Scene) -> Scene:
     if not 1 <= scene.output.supersample <= 8:
         raise error(src, "output.supersample", f"expected 1..8, got {scene.output.supersample}")
     return scene
+
+
+def check_shadow(src: str, key: str, spec: ShadowSpec) -> ShadowSpec:
+    """``spec`` if its values are in range, else an ``InputError`` at ``key``."""
+    if spec.filter not in SHADOW_FILTERS:
+        raise error(src, f"{key}.filter", f"expected {', '.join(SHADOW_FILTERS)}, got {spec.filter!r}")
+    if spec.size != 0 and not 16 <= spec.size <= 8192:
+        raise error(src, f"{key}.size", f"expected 0 (sized by the scene) or 16..8192 texels, got {spec.size}")
+    if not 1 <= spec.kernel <= 9:
+        raise error(src, f"{key}.kernel", f"expected 1..9 taps a side, got {spec.kernel}")
+    for name in ("bias", "slope_bias", "normal_offset"):
+        v = getattr(spec, name)
+        if not 0 <= v <= 100:
+            raise error(src, f"{key}.{name}", f"expected 0..100 texels, got {v}")
+    if spec.light_size > 45 or spec.light_size != spec.light_size:
+        raise error(src, f"{key}.light_size", f"expected < 0 (the default) or 0..45, got {spec.light_size}")
+    return spec
 
 
 def override(scene: Scene, *, width: int | None = None,
