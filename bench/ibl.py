@@ -83,7 +83,7 @@ def probes():
         out["StinsonBeach.hdr"] = E.load(STINSON)
     if STUDIO.is_file():
         out["courtyard.exr (Blender)"] = E.load(STUDIO)
-    out["procedural sky 128^2"] = E.procedural("sky", 128)
+    out[f"procedural sky 128^2 (sun {E.SUN_INTENSITY:g})"] = E.procedural("sky", 128)
     return out
 
 

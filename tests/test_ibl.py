@@ -115,8 +115,8 @@ def test_basis_orthonormal():
 # SH9 accuracy and where it fails ---------------------------------------------------------
 def test_sh9_smooth_probe_within_3_percent():
     """The issue's done-line: on the sunless procedural sky SH9 is within 3% of the
-    integrated reference (measured 2.6% at 64^2, 1000 normals), and the bright default sun
-    (sun_intensity 50) takes it far past (7%)."""
+    integrated reference (measured 2.6% at 64^2), and the bright default sun
+    (SUN_INTENSITY 450) takes it far past (80%)."""
     assert sh9_error(E.procedural("sky", 64, sun_intensity=0.0), NORMALS) < 0.03
     assert sh9_error(E.procedural("sky", 64), NORMALS) > 0.05
 
@@ -131,11 +131,11 @@ def test_sh9_sun_crossing():
 
 
 def test_extract_sun_restores_sh9():
-    """With the sun 18% of the probe's energy (sun_intensity 100, 128^2 cube), SH9 misses
-    by 14%; extracting the sun first and adding it as a directional light brings it back
-    within 3% (measured 2.6%, the sunless sky's own error)."""
-    env = E.procedural("sky", 128, sun_intensity=100.0)
-    assert sh9_error(env, NORMALS) > 0.1
+    """With the sun 18% of the probe's energy (sun_intensity 50, 128^2 cube), SH9 misses
+    by 9.7%; extracting the sun first and adding it as a directional light brings it back
+    within 3% (measured 2.4%; at 100, a 31% share: 19% and 2.8%)."""
+    env = E.procedural("sky", 128, sun_intensity=50.0)
+    assert sh9_error(env, NORMALS) > 0.08
     sun, rest = ibl.extract_sun(env, ENV_FROM_WORLD)
     ref = ibl.irradiance_reference(env, NORMALS, ENV_FROM_WORLD)
     light = np.maximum(NORMALS @ np.array(sun.direction), 0)[:, None] * np.array(sun.color)
@@ -194,7 +194,7 @@ def test_irradiance_cube_matches_reference():
     """irradiance_cube's texels (the source gathered into a 64^2 cube's bins) against the
     full reference at the same directions: within 0.3% on the 128^2 sky with its sun; the
     seamless bilinear lookup between the texels of a 16^2 cube within 2% (measured 1.3%;
-    8^2: 4.6%, 32^2: 0.34%; SH9: 7%)."""
+    8^2: 4.6%, 32^2: 0.34%; SH9: 9.7%)."""
     env = E.procedural("sky", 128, sun_intensity=50.0)
     cube = ibl.irradiance_cube(env, 8, ENV_FROM_WORLD)
     t = E.texel_directions("cube", 8).reshape(-1, 3)
