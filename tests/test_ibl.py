@@ -115,8 +115,8 @@ def test_basis_orthonormal():
 # SH9 accuracy and where it fails ---------------------------------------------------------
 def test_sh9_smooth_probe_within_3_percent():
     """The issue's done-line: on the sunless procedural sky SH9 is within 3% of the
-    integrated reference (measured 2.6% at 64^2, 1000 normals), and the bright default sun
-    (sun_intensity 50) takes it far past (7%)."""
+    integrated reference (measured 2.6% at 64^2), and the bright default sun
+    (SUN_INTENSITY 450) takes it far past (80%)."""
     assert sh9_error(E.procedural("sky", 64, sun_intensity=0.0), NORMALS) < 0.03
     assert sh9_error(E.procedural("sky", 64), NORMALS) > 0.05
 
@@ -178,12 +178,23 @@ def test_disc_maps_through_cube():
     assert np.abs(c1 - c2).max() < 0.01 * np.abs(c1[0]).max()
 
 
+def test_extract_sun_disc_map():
+    """A sphere map's sun is found on its cube (128^2 for the 256 disc), which is the
+    remainder: direction within 0.5 degree, solid angle within 10% of the disc's."""
+    sph = E.procedural("sky", 256, "sphere")
+    s, rest = ibl.extract_sun(sph, ENV_FROM_WORLD)
+    want = ENV_FROM_WORLD.T @ (np.array(E.SUN_DIRECTION) / np.linalg.norm(E.SUN_DIRECTION))
+    assert angle_deg(s.direction, want) < 0.5
+    assert abs(s.solid_angle / disc_solid_angle() - 1) < 0.10
+    assert rest.projection == "cube" and rest.size == 128
+
+
 # The exact convolution's cube ---------------------------------------------------------------
 def test_irradiance_cube_matches_reference():
     """irradiance_cube's texels (the source gathered into a 64^2 cube's bins) against the
     full reference at the same directions: within 0.3% on the 128^2 sky with its sun; the
     seamless bilinear lookup between the texels of a 16^2 cube within 2% (measured 1.3%;
-    8^2: 4.6%, 32^2: 0.34%; SH9: 7%)."""
+    8^2: 4.6%, 32^2: 0.34%; SH9: 9.7%)."""
     env = E.procedural("sky", 128, sun_intensity=50.0)
     cube = ibl.irradiance_cube(env, 8, ENV_FROM_WORLD)
     t = E.texel_directions("cube", 8).reshape(-1, 3)
@@ -297,7 +308,7 @@ def test_extract_sun_stinson_beach():
     (atan2(y, x) in cltex render's world, +Z up; lat-long column 373, row 109 of 1024 x 512:
     left of the image centre, halfway up the sky: not low), within 1 degree; 0.4-0.7 degrees
     across (the real sun: 0.53); sun + remainder within 0.5% of the original's irradiance
-    (of the largest E); SH9 after the split within 5% (97% before)."""
+    (of the largest E); SH9 after the split within 3% (measured 1.5%; 97% before)."""
     env = E.load(STINSON)
     s, rest = ibl.extract_sun(env, ENV_FROM_WORLD)
     d = np.array(s.direction)
@@ -310,7 +321,7 @@ def test_extract_sun_stinson_beach():
     split = ibl.irradiance_reference(rest, n, ENV_FROM_WORLD) + light
     assert np.abs(split - ref).max() < 5e-3 * ref.max()
     sh = np.maximum(ibl.sh_irradiance(ibl.sh_project(rest, 2, ENV_FROM_WORLD), n), 0) + light
-    assert rel(sh, ref) < 0.05
+    assert rel(sh, ref) < 0.03
     assert sh9_error(env, n) > 0.5
 
 
