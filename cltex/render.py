@@ -222,7 +222,8 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=
         fp = ch["footprint"][a:b]           # max(|dp_dx|, |dp_dy|), from the kernel
     albedo = render_material.material_albedo(mat, sub.position[0], runtime, footprint=fp,
                                              uv=sub.uv[0], image=image)
-    vis = render_light.visibility(shadows, sub.position[0], sub.normal[0], runtime=runtime)
+    vis = render_light.visibility(shadows, sub.position[0], sub.normal[0], runtime=runtime,
+                                  closed=bool(scene_mesh(prep).closed[i]))
     color = shade(sub, normals[None], lights=prep.lights, albedo=albedo[None],
                   ks=mat.specular, shininess=mat.shininess, srgb=False, runtime=runtime,
                   planar=True, visibility=None if vis is None else vis[None],

@@ -76,21 +76,22 @@ def shadow_maps(prep, sm, canvas, *, runtime=None, timings: dict | None = None) 
     return got
 
 
-def visibility(maps, positions, normals, *, runtime=None):
+def visibility(maps, positions, normals, *, closed: bool = False, runtime=None):
     """(N, L) float32 visibility of world ``positions`` with ``normals`` (N, 3) from each
     light's map (1 where a light has none: no caster in view), or None for ``maps`` ()
-    (no light casts shadows)."""
+    (no light casts shadows). ``closed``: see ``shadow.lookup``."""
     if not maps:
         return None
     out = np.ones((len(positions), len(maps)), np.float32)
     for l, m in enumerate(maps):
         if m is not None:
-            out[:, l] = shadow.lookup(m, positions, normals, runtime=runtime)
+            out[:, l] = shadow.lookup(m, positions, normals, closed=closed, runtime=runtime)
     return out
 
 
 # Image-based lighting ------------------------------------------------------------------
-GLOSSY_MAX = 16       # face size of the largest prefiltered glossy level
+GLOSSY_MAX = 8        # face size of the largest prefiltered glossy level (the lighting
+                      # cube has its sun taken out: what remains is smooth)
 LIGHTING_SIZE = 64    # the cube the environment lights from (sun, SH9, glossy levels)
 
 
@@ -182,11 +183,13 @@ def glossy(prep, shininess: float, *, runtime=None, timings: dict | None = None)
     (1 / pi) 2 pi / (e + 1) times the lobe-weighted mean of the environment: factor =
     8 / (s + 4), with the cube that mean
     (``envmap_reference.phong_prefilter``, normalised), of face size sqrt(s) rounded up
-    to a power of two (a texel per lobe width, at most ``GLOSSY_MAX``), convolved on the
-    device (``envmap_mip.phong_level``) from the lighting cube averaged to that size (the
-    source texel as wide as the output's: a few % of quadrature error, a lobe no narrower
-    than a texel). Cached per environment and exponent."""
-    from .envmap_mip import phong_level
+    to a power of two (a texel per lobe width, at most ``GLOSSY_MAX``), convolved in
+    float64 on the host (``envmap_reference.phong_prefilter``: at most 384 x 384 texel
+    pairs, a few ms, less than a kernel's first launch) from the lighting cube averaged to
+    that size (the source texel as wide as the output's). Cached per environment and
+    exponent."""
+    from . import envmap_reference as ref
+    from .envmap import EnvMap
 
     env = prep.lighting_env
     s = max(float(shininess), 0.0)
@@ -195,8 +198,8 @@ def glossy(prep, shininess: float, *, runtime=None, timings: dict | None = None)
     got = prep.cache.get(key)
     if got is None:
         t0 = time.perf_counter()
-        got = prep.cache[key] = (phong_level(_block_mean(env, n), s / 4, n, runtime=runtime),
-                                 8 / (s + 4))
+        data = ref.phong_prefilter(_block_mean(env, n).data, s / 4, n).astype(np.float32)
+        got = prep.cache[key] = (EnvMap("cube", data), 8 / (s + 4))
         if timings is not None:
             timings["lighting"] = timings.get("lighting", 0.0) + time.perf_counter() - t0
     return got

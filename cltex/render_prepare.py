@@ -180,7 +180,7 @@ def programs(prep: Prepared, runtime, env=None) -> list:
     not exist yet): only its projection and channel count are read; None leaves the
     environment's lookups out. tests/test_render.py checks the list against what a
     render builds."""
-    from . import (bump_height, envmap_device, envmap_mip, gbuffer_device, raster_attributes,
+    from . import (bump_height, envmap_device, gbuffer_device, raster_attributes,
                    render_light, shadow)
     from .noise import build_options as noise_options
     from .render_material import (BUMP_IMAGE_SCHEME, IMAGE_FILTER, IMAGE_WRAP, has_bump,
@@ -222,8 +222,7 @@ def programs(prep: Prepared, runtime, env=None) -> list:
                 out.append(("reflect.cl", envmap_device.kernel_options(src, "seamless", f32)
                             + ("-DREFLECT_GLASS",) * (mat.ior > 0)))
         if prep.scene.environment.lighting == "ibl" and any(m.specular > 0 for m in mats):
-            # glossy specular (render_light.glossy): its levels, then lookups in them
-            out.append((envmap_mip.GLOSSY_FILE, (f"-DCLTEX_CHANNELS={env.channels}",)))
+            # glossy specular (render_light.glossy): lookups in its levels
             glossy = envmap.EnvMap.unchecked("cube", np.zeros((env.channels, 6, 1, 1), np.float32))
             out.append(("reflect.cl", envmap_device.kernel_options(glossy, "seamless", f32)))
         if prep.scene.environment.background:

@@ -2,9 +2,9 @@
 
 Like the two-pass environment map, which renders colour from an object's centre and
 reads it along each pixel's reflected ray, a shadow map renders depth from the light once
-(the NumPy rasteriser, ``cltex.raster.visibility``, then ``shadow_depth`` in
-kernels/shadow.cl) and each shaded point compares its own depth from the light with it
-(``shadow_lookup``): nearer than the map, lit; farther, something is in between.
+(the NumPy rasteriser, ``cltex.raster.visibility``, then each texel's depth from its
+triangle's plane, ``depth_texels``) and each shaded point compares its own depth from the
+light with it (``shadow_lookup`` in kernels/shadow.cl): nearer than the map, lit; farther, something is in between.
 
 * A directional light gets one orthographic map along its direction; a point light a
   cube of six 90-degree perspective faces at its position (+X, -X, +Y, -Y, +Z, -Z, world
@@ -37,7 +37,7 @@ from .runtime import resolve
 from .scene import SHADOW_FILTERS, ShadowSpec
 
 __all__ = ["SHADOW_FILTERS", "ShadowSpec", "ShadowMap", "build", "lookup", "kernel_options",
-           "KERNEL_FILE", "FAR", "PARAMS", "cube_cameras"]
+           "KERNEL_FILE", "FAR", "PARAMS", "cube_cameras", "depth_texels"]
 
 KERNEL_FILE = "shadow.cl"
 FAR = 3.0e38            # a texel nothing covers (kernels/shadow.cl CLTEX_SHADOW_FAR)
@@ -136,23 +136,39 @@ def build(mesh, cameras, width: int, height: int, spec: ShadowSpec, *, faces=Non
     rt = resolve(runtime)
     w, h = checks.image_size(width, height)
     frame = raster.visibility(mesh, cameras, w, h, faces=faces, cull_backfaces=cull)
-    planes = _depth_planes(mesh, frame, cameras, cube)
-    ntri = planes.shape[1]
-    n = frame.winner.size
-    depth = rt.empty(4 * n)
-    origin = frame.tri_i[:2] if ntri else np.zeros((2, 1), np.int32)
-    plane = planes if ntri else np.zeros((3, 1), np.float32)
-    bufs = [device.host_buffer(rt, np.ascontiguousarray(a)) for a in (frame.winner, origin, plane)]
-    device.enqueue(rt, rt.kernel(KERNEL_FILE, "shadow_depth", kernel_options(spec, cube)),
-                   (*bufs, np.int32(ntri), np.int32(w), np.int32(int(cube)), depth), n)
-    rt.queue.finish()
+    depth = rt.to_device(depth_texels(frame, _depth_planes(mesh, frame, cameras, cube), cube))
     return ShadowMap(cube, w, h, depth, _params(cameras, w, h, spec, light_size, zmin), spec,
                      tuple(casters), time.perf_counter() - t0)
 
 
-def lookup(smap: ShadowMap, positions, normals, *, runtime=None) -> np.ndarray:
+def depth_texels(frame, planes: np.ndarray, perspective: bool) -> np.ndarray:
+    """(H W,) float32 depth of each canvas texel of ``frame`` from the plane (A, B, C) of
+    the raster triangle that won it (``_depth_planes``): A dx + B dy + C, or its inverse
+    in perspective, with (dx, dy) the texel centre relative to the triangle's origin
+    pixel; FAR where no triangle won (and where a perspective plane is not positive).
+    NumPy over the covered texels (a kernel's first launch costs more than this)."""
+    out = np.full(frame.winner.size, np.float32(FAR), np.float32)
+    hit = np.flatnonzero(frame.winner >= 0)
+    if not len(hit):
+        return out
+    t = frame.winner[hit]
+    rows, cols = np.divmod(hit, frame.width)
+    dx = (cols - frame.tri_i[0, t]).astype(np.float32)
+    dy = (rows - frame.tri_i[1, t]).astype(np.float32)
+    z = planes[0, t] * dx + planes[1, t] * dy + planes[2, t]
+    if perspective:
+        with np.errstate(divide="ignore"):
+            z = np.where(z > 0, np.float32(1) / z, np.float32(FAR))
+    out[hit] = z
+    return out
+
+
+def lookup(smap: ShadowMap, positions, normals, *, closed: bool = False,
+           runtime=None) -> np.ndarray:
     """(N,) float32 visibility in [0, 1] (1 lit) of world ``positions`` (N, 3) with unit
-    ``normals`` (N, 3; the surface's, for the bias and the normal offset) from ``smap``."""
+    ``normals`` (N, 3; the surface's, for the bias and the normal offset) from ``smap``.
+    ``closed``: the points lie on a closed surface (outward normals), so those turned from
+    the light are in shadow without a lookup; else a surface is lit from either side."""
     pos = checks.array("positions", positions, ndim=2, kinds="f")
     nrm = checks.array("normals", normals, ndim=2, kinds="f")
     if pos.shape[1:] != (3,) or nrm.shape != pos.shape:
@@ -167,7 +183,8 @@ def lookup(smap: ShadowMap, positions, normals, *, runtime=None) -> np.ndarray:
     out, buf, finish = device.host_result(rt, (n,), np.float32)
     kern = rt.kernel(KERNEL_FILE, "shadow_lookup", kernel_options(smap.spec, smap.cube))
     device.enqueue(rt, kern, (device.host_buffer(rt, pos), device.host_buffer(rt, nrm),
-                              np.int32(n), smap.depth, np.int32(smap.width),
+                              np.int32(n), np.int32(bool(closed)), smap.depth,
+                              np.int32(smap.width),
                               np.int32(smap.height), _params_buffer(rt, smap), buf), n)
     return finish()
 

@@ -29,7 +29,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import raster
 from .camera import OrthoCamera
 from .scene import ShadowSpec
 from .shadow import PCSS_MAX_RADIUS, cube_cameras
@@ -76,8 +75,10 @@ def receiver_samples(mesh, frame, obj, camera, height: int, *, runtime=None,
                      samples: int = SAMPLES) -> Samples:
     """Every ``stride``-th hit pixel in rows and columns of the canvas ``frame``
     (``raster.visibility`` of ``mesh`` by cameras like ``camera``, each view ``height``
-    pixels high; ``obj`` its object per pixel), about ``samples`` of them: positions from
-    the attribute kernel."""
+    pixels high; ``obj`` its object per pixel), about ``samples`` of them. Positions and
+    depths from the frame's barycentric planes on the host (float64, a few thousand
+    points: no kernel launch): b_j = q_j / sum_i q_i, depth = 1 / sum_i q_i in
+    perspective (``raster_attributes``' formulas)."""
     W, H = frame.width, int(height)
     hit = np.flatnonzero(obj >= 0)
     stride = max(1, int(math.sqrt(len(hit) / max(samples, 1))))
@@ -85,13 +86,19 @@ def receiver_samples(mesh, frame, obj, camera, height: int, *, runtime=None,
     pick = hit[(rows % stride == 0) & (cols % stride == 0)]
     if not len(pick):
         pick = hit[:1]
-    ch = raster.attributes(mesh, frame, pick.astype(np.int32), runtime=runtime)
-    pos = ch["position"].astype(np.float64)
-    depth = ch["depth"].astype(np.float64)
+    t = frame.winner[pick].astype(np.int64)
+    r, c = np.divmod(pick, W)
+    dx = (c - frame.tri_i[0, t]).astype(np.float64)
+    dy = (r - frame.tri_i[1, t]).astype(np.float64)
+    tq = frame.tri_q[:, t].astype(np.float64)
+    q = np.stack([tq[3 * j] * dx + tq[3 * j + 1] * dy + tq[3 * j + 2] for j in range(3)], 1)
+    total = q.sum(axis=1)
+    corners = mesh.vertices[mesh.faces[frame.face[t]]]              # (M, 3 corners, 3)
+    pos = np.einsum("mj,mjc->mc", q / total[:, None], corners)
     if isinstance(camera, OrthoCamera):
         pixel = np.full(len(pick), 2 * camera.half_height() / H)
     else:
-        pixel = depth * 2 * camera.half_height() / H
+        pixel = (1.0 / total) * 2 * camera.half_height() / H
     return Samples(pos, obj[pick], pixel, stride)
 
 

@@ -1,13 +1,14 @@
 /* shadow.cl: shadow maps (Williams 1978): depth from the light, looked up per pixel.
  *
- * shadow_depth: the map's depth per texel from the raster triangle that won it
- * (cltex.raster.visibility from the light): d = A dx + B dy + C with (dx, dy) the texel
- * centre relative to the triangle's origin pixel centre; orthographic maps store d,
- * perspective ones (the six faces of a point light's cube) 1 / d affine, so the depth is
- * 1 / (A dx + B dy + C). A texel no triangle won holds CLTEX_SHADOW_FAR (lit).
+ * The map's depth per texel comes from the host (cltex/shadow.py ``depth_texels``:
+ * orthographic maps d = A dx + B dy + C per raster triangle, perspective ones, the six
+ * faces of a point light's cube, 1 / d affine); a texel no triangle won holds
+ * CLTEX_SHADOW_FAR (lit).
  *
  * shadow_lookup: the visibility in [0, 1] of n points ((n, 3) positions and unit normals,
- * interleaved, as the G-buffer's channels come) from the map, per build options:
+ * interleaved, as the G-buffer's channels come) from the map (`closed`: the points lie
+ * on a closed surface, whose side turned from the light is in its own shadow; else
+ * surfaces are two-sided), per build options:
  *   CLTEX_SHADOW_CUBE    0: one orthographic map (a directional light), 1: a cube of six
  *                        90-degree perspective faces stacked one row apart (a point light)
  *   CLTEX_SHADOW_FILTER  0 hard (the nearest texel), 1 PCF (CLTEX_SHADOW_TAPS^2 bilinear
@@ -35,21 +36,6 @@
 #endif
 #define CLTEX_PCSS_SEARCH 5       /* blocker search: 5 x 5 texel fetches */
 #define CLTEX_PCSS_TAPS 6         /* penumbra filter: 6 x 6 bilinear compares */
-
-__kernel void shadow_depth(__global const int *winner, __global const int *origin,
-                           __global const float *plane, int ntri, int w, int perspective,
-                           __global float *depth)
-{
-    int i = get_global_id(0);
-    int t = winner[i];
-    float d = CLTEX_SHADOW_FAR;
-    if (t >= 0 && t < ntri) {
-        float dx = (float)(i % w - origin[t]), dy = (float)(i / w - origin[ntri + t]);
-        float z = plane[t] * dx + plane[ntri + t] * dy + plane[2 * ntri + t];
-        d = perspective ? (z > 0.0f ? 1.0f / z : CLTEX_SHADOW_FAR) : z;
-    }
-    depth[i] = d;
-}
 
 /* 1 where the texel (x, y) (clamped) of the map at row offset `row0` is not nearer the
  * light than z (z already biased), else 0. Off an orthographic map: lit. */
@@ -133,7 +119,7 @@ CLTEX_INLINE float cltex_shadow_pcf1(__global const float *depth, int w, int h, 
  *    (ortho: tan of half the angular diameter; cube: the light's radius), 64 nearest
  *    caster depth (PCSS's search bound), 65 max filter radius in texels. */
 __kernel void shadow_lookup(__global const float *pos, __global const float *nrm, int n,
-                            __global const float *depth, int w, int h,
+                            int closed, __global const float *depth, int w, int h,
                             __constant const float *P, __global float *vis)
 {
     int i = get_global_id(0);
@@ -160,8 +146,12 @@ __kernel void shadow_lookup(__global const float *pos, __global const float *nrm
 #endif
     __constant const float *B = P + 4 + 9 * face;
     float c = nx * lx + ny * ly + nz * lz;
-    if (c < 0.0f) {                 /* two-sided: the side facing the light */
-        c = -c; nx = -nx; ny = -ny; nz = -nz;
+    if (c < 0.0f) {
+        if (closed) {               /* a closed surface's far side: its own body is between */
+            vis[i] = 0.0f;
+            return;
+        }
+        c = -c; nx = -nx; ny = -ny; nz = -nz;   /* an open one is two-sided */
     }
     c = c > 0.05f ? c : 0.05f;
     float s = sqrt(1.0f - c * c);
