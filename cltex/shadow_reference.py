@@ -30,7 +30,12 @@ a point light (its disc facing the point; rays end on the sphere's near side).
 Speed: a bounding-volume hierarchy built in NumPy (triangles sorted along a Morton curve,
 leaves of ``LEAF`` triangles, ``BRANCH`` children per node), traversed breadth first for
 all rays of a chunk at once (pairs of ray and node), ``CHUNK`` rays at a time so memory
-stays bounded.
+stays bounded; the floor's big triangles have a hierarchy of their own. An extended light
+walks it once per point with the cone of its samples (bounding spheres), then tests every
+sample ray against only the triangles found: a point whose cone meets nothing is lit
+without a ray. On the default scene (18050 triangles) at 512 x 512, one core: about 1e5
+points/s for ``ray_visibility``, 1.4e4 points/s (64 rays each) for ``area_visibility``
+(bench/shadow.py measures it).
 """
 
 from __future__ import annotations
@@ -108,7 +113,11 @@ class _Hierarchy:
         self.e1 = t[:, 1] - t[:, 0]
         self.e2 = t[:, 2] - t[:, 0]
         # |e1 x e2|: the perpendicular distance of a hit is t |det| / this
-        self.area2 = np.linalg.norm(np.cross(self.e1, self.e2), axis=1)
+        cross = np.cross(self.e1, self.e2)
+        self.area2 = np.linalg.norm(cross, axis=1)
+        self.normal = cross / np.where(self.area2 > 0, self.area2, 1.0)[:, None]
+        self.centre = t.mean(1)                                   # bounding spheres
+        self.radius = np.linalg.norm(t - self.centre[:, None], axis=2).max(1)
         pad = 1e-9 * scale   # boxes a hair larger than their triangles: no slab test misses
         box_lo = t.min(1).reshape(nleaf, LEAF, 3).min(1) - pad
         box_hi = t.max(1).reshape(nleaf, LEAF, 3).max(1) + pad
@@ -124,6 +133,36 @@ class _Hierarchy:
                 break
             box_lo = box_lo.reshape(-1, BRANCH, 3).min(1)
             box_hi = box_hi.reshape(-1, BRANCH, 3).max(1)
+
+    def cone_pairs(self, P, W, sin_a, reach, tau):
+        """(point, triangle) index pairs that a ray of the cone from P[i] around the unit
+        W[i] of half-angle asin(sin_a[i]) (up to distance reach[i]) may hit: nodes by their
+        boxes' bounding spheres, triangles by theirs. A triangle whose plane passes within
+        ``tau`` of P[i] while the whole cone lies on one side of it (|n . W| > sin_a)
+        is left out: every hit on it would be the point's own surface (t |n . D| <= tau)."""
+        cos_a = np.sqrt(1 - sin_a * sin_a)
+        pt = np.arange(len(P))
+        node = np.zeros(len(P), np.int64)
+        for level in range(len(self.levels) - 1, -1, -1):
+            lo, hi = self.levels[level]
+            real = node < self.counts[level]
+            pt, node = pt[real], node[real]
+            keep = _cone_meets_sphere(P[pt], W[pt], sin_a[pt], cos_a[pt], reach[pt],
+                                      (lo[node] + hi[node]) / 2,
+                                      np.linalg.norm(hi[node] - lo[node], axis=1) / 2)
+            pt, node = pt[keep], node[keep]
+            k = BRANCH if level > 0 else LEAF
+            pt = np.repeat(pt, k)
+            node = (node[:, None] * k + np.arange(k)).ravel()
+        keep = _cone_meets_sphere(P[pt], W[pt], sin_a[pt], cos_a[pt], reach[pt],
+                                  self.centre[node], self.radius[node])
+        pt, node = pt[keep], node[keep]
+        n = self.normal[node]
+        own = ((np.abs(np.einsum("ij,ij->i", n, P[pt] - self.p0[node])) <= tau)
+               & (np.abs(np.einsum("ij,ij->i", n, W[pt])) > sin_a[pt]))
+        pt, node = pt[~own], node[~own]
+        order = np.unique(pt * len(self.p0) + node)     # duplicates of the padding, once
+        return order // len(self.p0), order % len(self.p0)
 
     def occluded(self, O, D, tmax, tau):
         """(n,) bool: the ray O + t D (D unit) hits a triangle at t in (0, tmax) whose
@@ -158,6 +197,22 @@ class _Hierarchy:
         out = np.zeros(n, bool)
         out[ray[hit]] = True
         return out
+
+
+def _cone_meets_sphere(p, w, sin_a, cos_a, reach, c, rho):
+    """(m,) bool, conservative: the cone from p around unit w of half-angle a, cut at
+    distance ``reach``, may meet the ball (c, rho): p inside it, or the angle between w
+    and c - p at most a + asin(rho / |c - p|), and the ball within reach."""
+    v = c - p
+    d = np.linalg.norm(v, axis=1)
+    inside = d <= rho
+    sd = np.where(inside, 1.0, d)
+    sin_b = np.minimum(rho / sd, 1.0)
+    cos_b = np.sqrt(1 - sin_b * sin_b)
+    # angle <= a + b as cosines: a <= 45 and b <= 90 degrees, so a + b < 180 (acos monotone)
+    cos_ab = cos_a * cos_b - sin_a * sin_b
+    cos_v = np.einsum("ij,ij->i", v, w) / sd
+    return inside | ((cos_v >= cos_ab - 1e-12) & (d - rho <= reach))
 
 
 def _moller_trumbore(o, d, p0, e1, e2, area2, tmax, tau):
@@ -279,20 +334,20 @@ def area_visibility(vertices, faces, points, light, size, samples: int = 64, see
         p = pts[a:a + block]
         k = len(p)
         if kind == "directional":
-            w = np.broadcast_to(vec, p.shape)
-            cos_a = np.full(k, math.cos(math.radians(size) / 2))
+            w = np.ascontiguousarray(np.broadcast_to(vec, p.shape))
+            sin_a = np.full(k, math.sin(math.radians(size) / 2))
             dist = np.full(k, np.inf)
         else:
             w = vec - p
             dist = np.linalg.norm(w, axis=1)
-            inside = dist <= size
             w = w / np.where(dist > 0, dist, 1.0)[:, None]
-            cos_a = np.where(inside, 1.0, np.sqrt(np.maximum(1 - (size / np.where(inside, 1, dist)) ** 2, 0)))
+            sin_a = np.minimum(size / np.where(dist > 0, dist, 1.0), 1.0)
+        cos_a = np.sqrt(1 - sin_a * sin_a)
         jit = rng.random((k, n_s, 2))
         r, phi = _concentric((cell[None, :, 0] + jit[..., 0]) / m, (cell[None, :, 1] + jit[..., 1]) / m)
         cos_t = 1 - r * r * (1 - cos_a)[:, None]
         sin_t = np.sqrt(np.maximum(1 - cos_t * cos_t, 0))
-        t, s = _onb(np.ascontiguousarray(w))
+        t, s = _onb(w)
         D = (cos_t[..., None] * w[:, None] + (sin_t * np.cos(phi))[..., None] * t[:, None]
              + (sin_t * np.sin(phi))[..., None] * s[:, None])
         if kind == "directional":
@@ -300,9 +355,20 @@ def area_visibility(vertices, faces, points, light, size, samples: int = 64, see
         else:   # the near side of the light's sphere along each ray
             d = dist[:, None]
             tmax = np.maximum(d * cos_t - np.sqrt(np.maximum(size * size - (d * sin_t) ** 2, 0)), 0)
-        O = np.repeat(p, n_s, axis=0)
-        blocked = bvh.occluded(O, D.reshape(-1, 3), tmax.ravel(), tau).reshape(k, n_s)
-        out[a:a + k] = 1.0 - blocked.mean(1)
+        blocked = np.zeros((k, n_s), bool)
+        for part in bvh.parts:
+            # the triangles each point's cone may meet, then every sample ray against those
+            pt, tri = part.cone_pairs(p, w, sin_a, dist, tau)
+            step = max(1, 4 * CHUNK // n_s)
+            for c in range(0, len(pt), step):
+                ps = np.repeat(pt[c:c + step], n_s)
+                ss = np.tile(np.arange(n_s), len(pt[c:c + step]))
+                tr = np.repeat(tri[c:c + step], n_s)
+                hit = _moller_trumbore(p[ps], D[ps, ss], part.p0[tr], part.e1[tr], part.e2[tr],
+                                       part.area2[tr], tmax[ps, ss], tau)
+                blocked[ps[hit], ss[hit]] = True
+        vis = 1.0 - blocked.mean(1)
+        out[a:a + k] = np.where(dist <= size, 1.0, vis)   # inside the light: all of it
     return out
 
 

@@ -188,7 +188,8 @@ def _brute(v, f, O, D, tmax):
 def test_the_hierarchy_finds_what_testing_every_triangle_finds():
     """A soup of 300 random triangles (sizes from 0.01 to 1.5 units, so leaves of very
     different size share a tree) and 3000 random points: ray_visibility equals a plain
-    loop over all triangles, for both light kinds."""
+    loop over all triangles, for both light kinds; so does area_visibility's walk of
+    the cones (bounding spheres, not boxes) with a zero-size light."""
     rng = np.random.default_rng(5)
     c = rng.uniform(-3, 3, (300, 1, 3))
     size = np.exp(rng.uniform(math.log(0.01), math.log(1.5), (300, 1, 1)))
@@ -201,6 +202,9 @@ def test_the_hierarchy_finds_what_testing_every_triangle_finds():
         got = ray_visibility(v, f, pts, light, offset=0.0)
         assert (want != got).sum() <= 2     # rays that graze an edge to within rounding
         assert 0.2 < got.mean() < 0.95
+        # the cone walk of area_visibility, with a cone of one ray, finds the same hits
+        cone = area_visibility(v, f, pts, light, 0.0, samples=1, offset=0.0)
+        np.testing.assert_array_equal(cone == 1, got)
 
 
 # --- soft shadows ---------------------------------------------------------------------
