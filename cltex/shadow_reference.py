@@ -46,7 +46,7 @@ import numpy as np
 
 from .checks import array, fail, integer, number
 
-__all__ = ["ray_visibility", "area_visibility", "penumbra_band", "light_rays",
+__all__ = ["ray_visibility", "area_visibility", "penumbra_band", "disagreement", "light_rays",
            "scene_scale", "LEAF", "BRANCH", "CHUNK", "DEFAULT_OFFSET"]
 
 LEAF = 2           # triangles per leaf (2, 4, 8, 16: 98k, 90k, 61k, 38k points/s on the default scene)
@@ -423,3 +423,29 @@ def penumbra_band(visible, radius_px: float, mask=None) -> np.ndarray:
             ok = (y >= 0) & (y < H) & (x >= 0) & (x < W)
             band[y[ok], x[ok]] = True
     return band & mask
+
+
+def disagreement(shadow, reference, receivers, band=None) -> dict:
+    """Where a shadow map's visibility ``shadow`` (H, W) float (1 lit, 0 shadowed; lit
+    means >= 0.5) disagrees with the reference (H, W) (bool, or float thresholded at
+    0.5), over the ``receivers`` (H, W) bool outside ``band`` (H, W) bool (or none).
+    Returns counts: ``pixels`` (receivers outside the band), ``wrong``, ``acne``
+    (reference lit, map shadowed), ``leak`` (reference shadowed, map lit: where it is
+    next to a contact, peter-panning), ``lit`` and ``shadowed`` (the reference's), and
+    the fractions ``wrong_frac`` (of pixels), ``acne_frac`` (of lit), ``leak_frac``
+    (of shadowed)."""
+    vis = array("shadow", shadow, ndim=2, kinds="fiub")
+    ref = array("reference", reference, ndim=2, kinds="fiub")
+    rec = array("receivers", receivers, ndim=2, kinds="b")
+    for name, a in (("reference", ref), ("receivers", rec)) + ((("band", band),) if band is not None else ()):
+        if np.shape(a) != vis.shape:
+            raise fail(name, f"shape {vis.shape} (the shadow's)", f"shape {np.shape(a)}")
+    sel = rec & ~np.asarray(band, bool) if band is not None else rec
+    lit_ref = ref if ref.dtype.kind == "b" else ref >= 0.5
+    lit_map = vis if vis.dtype.kind == "b" else vis >= 0.5
+    acne = int((sel & lit_ref & ~lit_map).sum())
+    leak = int((sel & ~lit_ref & lit_map).sum())
+    n, lit = int(sel.sum()), int((sel & lit_ref).sum())
+    return {"pixels": n, "wrong": acne + leak, "acne": acne, "leak": leak, "lit": lit,
+            "shadowed": n - lit, "wrong_frac": (acne + leak) / max(n, 1),
+            "acne_frac": acne / max(lit, 1), "leak_frac": leak / max(n - lit, 1)}

@@ -15,7 +15,7 @@ import pytest
 from cltex import mesh as meshes
 from cltex.errors import InputError
 from cltex.shade import Light
-from cltex.shadow_reference import (area_visibility, light_rays, penumbra_band,
+from cltex.shadow_reference import (area_visibility, disagreement, light_rays, penumbra_band,
                                     ray_visibility, scene_scale)
 
 
@@ -362,3 +362,22 @@ def test_bad_input_is_one_line_naming_the_field(call, field):
 def test_scene_scale_is_the_bounding_box_diagonal():
     v, _ = _floor(size=3.0)
     assert scene_scale(v) == pytest.approx(math.hypot(3.0, 3.0))
+
+
+def test_disagreement_counts_acne_and_leaks_outside_the_band():
+    ref = np.zeros((10, 10), bool)
+    ref[:, 5:] = True
+    shadow = ref.astype(np.float32)
+    shadow[0, 7] = 0.2          # acne
+    shadow[1, 2] = 0.9          # leak
+    shadow[5, 5] = 0.0          # acne, but in the band
+    rec = np.ones((10, 10), bool)
+    rec[9] = False              # not a receiver
+    shadow[9, 0] = 1.0
+    band = penumbra_band(ref, 0.5, rec)
+    d = disagreement(shadow, ref, rec, band)
+    assert (d["acne"], d["leak"], d["wrong"], d["pixels"]) == (1, 1, 2, 9 * 8)
+    assert d["acne_frac"] == pytest.approx(1 / 36) and d["wrong_frac"] == pytest.approx(2 / 72)
+    assert disagreement(ref.astype(float), ref, rec)["wrong"] == 0
+    with pytest.raises(InputError, match="^band:"):
+        disagreement(shadow, ref, rec, band[:5])
