@@ -1,0 +1,385 @@
+"""Issue 15's shadow study: the shadow maps against the float64 ray-cast reference.
+
+Every figure renders the default scene (two spheres on a 120 x 120 floor) with one
+directional light of the default light's azimuth, through ``cltex.render.render_scene``
+with ``aux``: ``aux["shadow"][..., 0]`` is the map's visibility per pixel, compared with
+``cltex.shadow_reference`` at the G-buffer's positions (``aux["gbuffer"].position``).
+Receivers: every pixel that shows an object. Wrong pixels: the map's lit (>= 0.5) differs
+from the reference's, outside the penumbra band (``penumbra_band``, ``--band`` pixels
+round the reference's boundaries).
+
+1. docs/study_shadow.png: wrong receiver pixels (%) and penumbra error (mean |map - area
+   reference| over the band of the soft reference, for a sun of ``--light-size``
+   degrees) against render time, per filter x map size, with the Pareto fronts.
+   Time: the whole ``render_scene`` call from the scene, a fresh ``prepare_meshes`` each
+   call (kernels built, a warm-up call first), median of ``--repeat``; the map's own
+   pass where render_scene's ``timings`` reports it (``timings["shadow"]``).
+2. docs/study_shadow_stability.png: acne (floor pixels lit in the reference that the map
+   shadows, % of lit floor pixels outside a 1 px band) and peter-panning (floor pixels
+   within a sphere radius of a contact point, shadowed in the reference and lit by the
+   map, % of those) over bias parameter x light elevation, 2 degrees to overhead.
+3. docs/study_shadow_aliasing.png: wrong pixels against map size at grazing light.
+4. docs/study_shadow_views.png: reference, map and their disagreement, default light and
+   grazing light, to look at.
+
+    python bench/shadow.py [--quick] [--width 512] [--out docs] [--json bench/shadow.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cltex import render, scene as S
+from cltex.shade import Light
+from cltex.shadow_reference import area_visibility, disagreement, penumbra_band, ray_visibility
+from cltex.study_charts import figure
+from cltex.study_results import pareto_front
+
+DEFAULT = S.LightSpec().vector
+AZIMUTH = math.atan2(DEFAULT[1], DEFAULT[0])
+ELEVATION = math.degrees(math.atan2(DEFAULT[2], math.hypot(DEFAULT[0], DEFAULT[1])))
+FILTERS = ("hard", "pcf", "pcss")
+
+
+def light_vector(elevation_deg: float) -> tuple:
+    e = math.radians(elevation_deg)
+    return (math.cos(e) * math.cos(AZIMUTH), math.cos(e) * math.sin(AZIMUTH), math.sin(e))
+
+
+def shadow_scene(width: int, elevation: float | None = None, **shadow) -> S.Scene:
+    """The default scene at width x width with its one light at ``elevation`` degrees
+    (None: the default light) and ``shadow`` settings (``cltex.scene.ShadowSpec``)."""
+    base = S.default_scene()
+    cam = dataclasses.replace(base.camera, width=width, height=width)
+    light = S.LightSpec()
+    if elevation is not None:
+        light = dataclasses.replace(light, vector=light_vector(elevation))
+    light = dataclasses.replace(light, shadow=dataclasses.replace(S.ShadowSpec(), **shadow))
+    return dataclasses.replace(base, camera=cam, lights=(light,))
+
+
+def render_map(scene: S.Scene):
+    """(visibility (H, W) float, seconds of the render_scene call, its timings dict, aux)."""
+    prep = render.prepare_meshes(scene)
+    aux, timings = {}, {}
+    t0 = time.perf_counter()
+    render.render_scene(scene, prepared=prep, aux=aux, timings=timings)
+    dt = time.perf_counter() - t0
+    return np.asarray(aux["shadow"][..., 0], np.float64), dt, timings, aux
+
+
+@dataclasses.dataclass
+class View:
+    """The reference of one light over one camera view."""
+
+    hard: np.ndarray          # (H, W) bool, ray_visibility (False off the receivers)
+    receivers: np.ndarray     # (H, W) bool
+    floor: np.ndarray         # (H, W) bool
+    contact: np.ndarray       # (H, W) bool: floor within a sphere radius of a contact point
+    band: np.ndarray          # (H, W) bool, penumbra_band(hard, --band)
+    band1: np.ndarray         # (H, W) bool, penumbra_band(hard, 1)
+    position: np.ndarray      # (H, W, 3) float64
+    seconds: float            # ray_visibility's
+    soft: np.ndarray | None = None
+    soft_seconds: float = 0.0
+
+
+def reference_view(scene: S.Scene, aux: dict, band_px: float) -> View:
+    prep = render.prepare_meshes(scene)
+    mesh = render.scene_mesh(prep).mesh
+    gb = aux["gbuffer"]
+    rec = np.asarray(gb.mask) > 0.5
+    pos = np.asarray(gb.position, np.float64)
+    l = scene.lights[0]
+    light = Light(l.kind, l.vector, l.color)
+    t0 = time.perf_counter()
+    hard = np.zeros(rec.shape, bool)
+    hard[rec] = ray_visibility(mesh.vertices, mesh.faces, pos[rec], light)
+    dt = time.perf_counter() - t0
+    obj = np.asarray(aux["object"])
+    floor_ids = [i for i, o in enumerate(scene.objects) if o.mesh == "plane"]
+    floor = rec & np.isin(obj, floor_ids)
+    contact = np.zeros(rec.shape, bool)
+    for i, o in enumerate(scene.objects):
+        if o.mesh in ("sphere", "icosphere"):
+            m = prep.meshes[i]
+            low = m.vertices[np.argmin(m.vertices[:, 2])]
+            radius = float(np.max(m.vertices[:, 0]) - np.min(m.vertices[:, 0])) / 2
+            contact |= floor & (np.linalg.norm(pos - low, axis=-1) < radius)
+    return View(hard, rec, floor, contact, penumbra_band(hard, band_px, rec),
+                penumbra_band(hard, 1.0, rec), pos, dt)
+
+
+def soft_reference(view: View, scene: S.Scene, size_deg: float, samples: int) -> None:
+    prep = render.prepare_meshes(scene)
+    mesh = render.scene_mesh(prep).mesh
+    l = scene.lights[0]
+    t0 = time.perf_counter()
+    soft = np.zeros(view.receivers.shape)
+    soft[view.receivers] = area_visibility(mesh.vertices, mesh.faces, view.position[view.receivers],
+                                           Light(l.kind, l.vector, l.color), size_deg, samples)
+    view.soft, view.soft_seconds = soft, time.perf_counter() - t0
+
+
+def penumbra_error(vis: np.ndarray, view: View) -> float:
+    """Mean |map - soft reference| over the receivers within 2 px of the soft
+    reference's penumbra (its partial pixels and lit / shadowed edges)."""
+    band = penumbra_band(view.soft, 2.0, view.receivers)
+    return float(np.abs(vis - view.soft)[band].mean()) if band.any() else 0.0
+
+
+def timed(scene: S.Scene, repeat: int):
+    """A warm-up render, then ``repeat`` more: (last visibility, median seconds, median
+    timings["shadow"] or None, aux)."""
+    render_map(scene)
+    runs = [render_map(scene) for _ in range(repeat)]
+    shadow_s = [r[2].get("shadow") for r in runs]
+    return (runs[-1][0], statistics.median(r[1] for r in runs),
+            statistics.median(shadow_s) if all(s is not None for s in shadow_s) else None,
+            runs[-1][3])
+
+
+# --- 1. error against time ------------------------------------------------------------
+
+def pareto_study(args, rows: list) -> View:
+    sizes = (256, 1024, 4096) if args.quick else (256, 512, 1024, 2048, 4096)
+    off = shadow_scene(args.width, filter="off")
+    _, t_off, _, aux = timed(off, args.repeat)
+    view = reference_view(off, aux, args.band)
+    soft_reference(view, off, args.light_size, args.samples)
+    n = view.receivers.sum()
+    print(f"reference: {n} receiver pixels, ray_visibility {view.seconds:.2f} s "
+          f"({n / view.seconds:.3g} points/s), area_visibility x{args.samples} "
+          f"{view.soft_seconds:.2f} s ({n / view.soft_seconds:.3g} points/s); "
+          f"render with shadows off {t_off:.3f} s", flush=True)
+    rows.append(dict(study="pareto", filter="off", size=0, time_s=t_off, shadow_s=None,
+                     ref_points=int(n), ray_s=view.seconds, area_s=view.soft_seconds))
+    for flt in FILTERS:
+        for size in sizes:
+            extra = {"light_size": args.light_size} if flt == "pcss" else {}
+            sc = shadow_scene(args.width, filter=flt, size=size, **extra)
+            vis, t, t_shadow, _ = timed(sc, args.repeat)
+            d = disagreement(vis, view.hard, view.receivers, view.band)
+            pe = penumbra_error(vis, view)
+            rows.append(dict(study="pareto", filter=flt, size=size, time_s=t, shadow_s=t_shadow,
+                             wrong_frac=d["wrong_frac"], acne=d["acne"], leak=d["leak"],
+                             penumbra_error=pe))
+            print(f"{flt:5s} {size:5d}: render {t:.3f} s"
+                  + (f" (shadow pass {t_shadow:.3f} s)" if t_shadow is not None else "")
+                  + f", wrong {100 * d['wrong_frac']:.3f}% ({d['acne']} acne, {d['leak']} leak)"
+                  f", penumbra error {pe:.4f}", flush=True)
+    return view
+
+
+def pareto_chart(path: Path, rows: list, args) -> None:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(13, 5.5), dpi=100)
+    axes = fig.subplots(1, 2)
+    data = [r for r in rows if r["study"] == "pareto" and r["filter"] != "off"]
+    t_off = next(r["time_s"] for r in rows if r["study"] == "pareto" and r["filter"] == "off")
+    for ax, key, label in ((axes[0], "wrong_frac", "wrong receiver pixels outside the band (%)"),
+                           (axes[1], "penumbra_error", f"penumbra error vs a {args.light_size} deg sun "
+                                                       "(mean |v - v_ref|)")):
+        scale = 100.0 if key == "wrong_frac" else 1.0
+        for flt, marker in zip(FILTERS, "os^"):
+            sel = [r for r in data if r["filter"] == flt]
+            ax.plot([r["time_s"] for r in sel], [scale * r[key] for r in sel], marker=marker,
+                    label=flt)
+            for r in sel:
+                ax.annotate(str(r["size"]), (r["time_s"], scale * r[key]), fontsize=7,
+                            xytext=(3, 3), textcoords="offset points")
+        t = np.array([r["time_s"] for r in data])
+        e = np.array([scale * r[key] for r in data])
+        front = pareto_front(t, np.maximum(e, 1e-6 * scale))
+        ax.step(t[front], e[front], where="post", color="k", lw=1, ls="--", label="Pareto front")
+        ax.axvline(t_off, color="grey", lw=0.8, ls=":", label=f"shadows off ({t_off:.2f} s)")
+        ax.set_xlabel("render_scene, whole call, repeated (s)")
+        ax.set_ylabel(label)
+        ax.set_yscale("symlog", linthresh=0.01 * scale if key == "wrong_frac" else 0.001)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"Shadow maps vs the float64 ray cast: default scene {args.width}^2, band "
+                 f"{args.band} px; labels: map size (texels)")
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+# --- 2. stability --------------------------------------------------------------------
+
+def stability_study(args, rows: list) -> None:
+    elevations = (2, 5, 15, 45, 90) if args.quick else (2, 3, 5, 8, 12, 20, 35, 60, 90)
+    values = (0.0, 0.5, 1.0, 2.0, 4.0, 8.0)
+    axes = [a for a in ("slope_bias", "normal_offset", "bias") if a in
+            {f.name for f in dataclasses.fields(S.ShadowSpec)}]
+    for e in elevations:
+        off = shadow_scene(args.stab_width, e, filter="off")
+        _, _, _, aux = render_map(off)
+        view = reference_view(off, aux, 1.0)
+        for axis in axes:
+            for v in values:
+                others = {a: 0.0 for a in axes if a != axis}
+                sc = shadow_scene(args.stab_width, e, filter=args.stab_filter, size=args.stab_size,
+                                  **{axis: v}, **others)
+                vis, t, timings, _ = render_map(sc)
+                fl = disagreement(vis, view.hard, view.floor, view.band1)
+                ct = disagreement(vis, view.hard, view.contact, None)
+                rows.append(dict(study="stability", elevation=e, axis=axis, value=v,
+                                 acne_frac=fl["acne_frac"], acne=fl["acne"], lit=fl["lit"],
+                                 panning_frac=ct["leak_frac"], panning=ct["leak"],
+                                 contact_shadowed=ct["shadowed"]))
+            print(f"elevation {e:4.1f}: {axis} " + ", ".join(
+                f"{r['value']}: acne {100 * r['acne_frac']:.2f}% pp {100 * r['panning_frac']:.1f}%"
+                for r in rows[-len(values):]), flush=True)
+
+
+def stability_chart(path: Path, rows: list, args) -> None:
+    from matplotlib.figure import Figure
+
+    data = [r for r in rows if r["study"] == "stability"]
+    axes_names = list(dict.fromkeys(r["axis"] for r in data))
+    elevations = sorted({r["elevation"] for r in data})
+    values = sorted({r["value"] for r in data})
+    fig = Figure(figsize=(5.2 * len(axes_names), 8), dpi=100)
+    grid = fig.subplots(2, len(axes_names), squeeze=False)
+    for j, axis in enumerate(axes_names):
+        for i, (key, title) in enumerate((("acne_frac", "acne: lit floor shadowed (%)"),
+                                          ("panning_frac", "peter-panning: contact shadow lit (%)"))):
+            img = np.full((len(elevations), len(values)), np.nan)
+            for r in data:
+                if r["axis"] == axis:
+                    img[elevations.index(r["elevation"]), values.index(r["value"])] = 100 * r[key]
+            ax = grid[i, j]
+            im = ax.imshow(img, origin="lower", aspect="auto", cmap="magma", vmin=0,
+                           vmax=max(np.nanmax(img), 1.0))
+            for (a, b), val in np.ndenumerate(img):
+                ax.text(b, a, f"{val:.1f}" if val < 10 else f"{val:.0f}", ha="center",
+                        va="center", fontsize=7, color="w" if val < 0.6 * np.nanmax(img) else "k")
+            ax.set_xticks(range(len(values)), [f"{v:g}" for v in values])
+            ax.set_yticks(range(len(elevations)), [f"{e:g}" for e in elevations])
+            ax.set_xlabel(f"{axis} (others 0)")
+            ax.set_ylabel("light elevation (deg)")
+            ax.set_title(title, fontsize=9)
+            fig.colorbar(im, ax=ax, fraction=0.046)
+    fig.suptitle(f"Shadow-map stability: filter {args.stab_filter}, map {args.stab_size} texels, "
+                 f"default scene {args.stab_width}^2 against the ray cast")
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+# --- 3. aliasing ----------------------------------------------------------------------
+
+def aliasing_study(args, rows: list) -> dict:
+    sizes = (256, 1024, 4096) if args.quick else (256, 512, 1024, 2048, 4096)
+    views = {}
+    for e in args.grazing:
+        off = shadow_scene(args.width, e, filter="off")
+        _, _, _, aux = render_map(off)
+        view = reference_view(off, aux, args.band)
+        views[e] = view
+        for flt in ("hard", "pcf"):
+            for size in sizes:
+                vis, t, _, _ = render_map(shadow_scene(args.width, e, filter=flt, size=size))
+                d = disagreement(vis, view.hard, view.receivers, view.band)
+                rows.append(dict(study="aliasing", elevation=e, filter=flt, size=size,
+                                 wrong_frac=d["wrong_frac"], acne=d["acne"], leak=d["leak"]))
+                print(f"grazing {e} deg {flt} {size}: wrong {100 * d['wrong_frac']:.3f}% "
+                      f"({d['acne']} acne, {d['leak']} leak)", flush=True)
+    return views
+
+
+def aliasing_chart(path: Path, rows: list, args) -> None:
+    fig, ax = figure(7, 5)
+    data = [r for r in rows if r["study"] == "aliasing"]
+    for e in args.grazing:
+        for flt, ls in (("hard", "-"), ("pcf", "--")):
+            sel = [r for r in data if r["elevation"] == e and r["filter"] == flt]
+            ax.plot([r["size"] for r in sel], [100 * r["wrong_frac"] for r in sel], ls=ls,
+                    marker="o", label=f"{flt}, elevation {e} deg")
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("symlog", linthresh=0.01)
+    ax.set_xlabel("shadow map size (texels per side)")
+    ax.set_ylabel(f"wrong receiver pixels outside a {args.band} px band (%)")
+    ax.set_title(f"Aliasing at grazing light, default scene {args.width}^2")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def views_chart(path: Path, panels: list) -> None:
+    """Rows of (title, reference, map, receivers, floor, band): reference, map (spheres
+    drawn at 70% so that they stand out from the floor), disagreement (red: acne, blue:
+    leak, grey: band)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(12, 4 * len(panels)), dpi=100)
+    grid = fig.subplots(len(panels), 3, squeeze=False)
+    for k, (title, ref, vis, rec, floor, band) in enumerate(panels):
+        tint = np.where(floor, 1.0, 0.7) * rec
+        diff = np.ones(ref.shape + (3,)) * rec[..., None] * 0.85
+        diff[band & rec] = 0.6
+        diff[rec & ~band & ref & (vis < 0.5)] = (1, 0, 0)
+        diff[rec & ~band & ~ref & (vis >= 0.5)] = (0, 0.3, 1)
+        for ax, img, name in zip(grid[k], (ref * tint, vis * tint, diff),
+                                 ("ray-cast reference", "shadow map", "red acne / blue leak / grey band")):
+            ax.imshow(img, cmap="gray", vmin=0, vmax=1, interpolation="nearest")
+            ax.set_title(f"{title}: {name}", fontsize=9)
+            ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--width", type=int, default=512)
+    ap.add_argument("--band", type=float, default=2.0, help="penumbra band radius (pixels)")
+    ap.add_argument("--light-size", type=float, default=2.0, help="pcss sun diameter (degrees)")
+    ap.add_argument("--samples", type=int, default=64)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--stab-width", type=int, default=256)
+    ap.add_argument("--stab-size", type=int, default=0, help="map size (0: the default)")
+    ap.add_argument("--stab-filter", default="hard")
+    ap.add_argument("--grazing", type=float, nargs="+", default=[3.0])
+    ap.add_argument("--only", choices=("pareto", "stability", "aliasing"), nargs="+",
+                    default=["pareto", "stability", "aliasing"])
+    ap.add_argument("--out", default="docs")
+    ap.add_argument("--json", default="bench/shadow.json")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    rows: list = []
+    panels = []
+    if "pareto" in args.only:
+        view = pareto_study(args, rows)
+        pareto_chart(out / "study_shadow.png", rows, args)
+        vis, _, _, _ = render_map(shadow_scene(args.width))
+        panels.append((f"default light ({ELEVATION:.0f} deg), defaults", view.hard, vis,
+                       view.receivers, view.floor, view.band))
+    if "stability" in args.only:
+        stability_study(args, rows)
+        stability_chart(out / "study_shadow_stability.png", rows, args)
+    if "aliasing" in args.only:
+        views = aliasing_study(args, rows)
+        aliasing_chart(out / "study_shadow_aliasing.png", rows, args)
+        e = args.grazing[0]
+        vis, _, _, _ = render_map(shadow_scene(args.width, e))
+        v = views[e]
+        panels.append((f"grazing ({e:g} deg), defaults", v.hard, vis, v.receivers, v.floor, v.band))
+    if panels:
+        views_chart(out / "study_shadow_views.png", panels)
+    Path(args.json).write_text(json.dumps({"args": vars(args), "rows": rows}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
