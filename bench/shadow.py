@@ -4,7 +4,8 @@ Every figure renders the default scene (two spheres on a 120 x 120 floor) with o
 directional light of the default light's azimuth, through ``cltex.render.render_scene``
 with ``aux``: ``aux["shadow"][..., 0]`` is the map's visibility per pixel, compared with
 ``cltex.shadow_reference`` at the G-buffer's positions (``aux["gbuffer"].position``).
-Receivers: every pixel that shows an object. Wrong pixels: the map's lit (>= 0.5) differs
+Receivers: the pixels that show an object facing the light (G-buffer normal . L > 0: a
+pixel turned away gets no light, whatever its shadow says). Wrong pixels: the map's lit (>= 0.5) differs
 from the reference's, outside the penumbra band (``penumbra_band``, ``--band`` pixels
 round the reference's boundaries).
 
@@ -13,16 +14,20 @@ round the reference's boundaries).
    degrees) against render time, per filter x map size, with the Pareto fronts.
    Time: the whole ``render_scene`` call from the scene, a fresh ``prepare_meshes`` each
    call (kernels built, a warm-up call first), median of ``--repeat``; the map's own
-   pass where render_scene's ``timings`` reports it (``timings["shadow"]``).
-2. docs/study_shadow_stability.png: acne (floor pixels lit in the reference that the map
-   shadows, % of lit floor pixels outside a 1 px band) and peter-panning (floor pixels
-   within a sphere radius of a contact point, shadowed in the reference and lit by the
-   map, % of those) over bias parameter x light elevation, 2 degrees to overhead.
+   build where render_scene's ``timings`` reports it (``timings["shadows"]``).
+2. docs/study_shadow_stability.png: acne (receiver pixels lit in the reference that the
+   map shadows, % of the lit ones outside a 1 px band) and peter-panning (floor pixels
+   within ``CONTACT`` sphere radii of a contact point, shadowed in the reference and lit
+   by the map, % of those) over bias parameter (the other two 0) x light elevation,
+   2 degrees to overhead; and the defaults at each elevation.
 3. docs/study_shadow_aliasing.png: wrong pixels against map size at grazing light.
 4. docs/study_shadow_views.png: reference, map and their disagreement, default light and
    grazing light, to look at.
 
+0. the reference's own speed (points/s), first call and repeated.
+
     python bench/shadow.py [--quick] [--width 512] [--out docs] [--json bench/shadow.json]
+                           [--only reference pareto stability aliasing]
 """
 
 from __future__ import annotations
@@ -40,7 +45,8 @@ import numpy as np
 
 from cltex import render, scene as S
 from cltex.shade import Light
-from cltex.shadow_reference import area_visibility, disagreement, penumbra_band, ray_visibility
+from cltex.shadow_reference import (area_visibility, disagreement, light_rays, penumbra_band,
+                                    ray_visibility)
 from cltex.study_charts import figure
 from cltex.study_results import pareto_front
 
@@ -48,6 +54,7 @@ DEFAULT = S.LightSpec().vector
 AZIMUTH = math.atan2(DEFAULT[1], DEFAULT[0])
 ELEVATION = math.degrees(math.atan2(DEFAULT[2], math.hypot(DEFAULT[0], DEFAULT[1])))
 FILTERS = ("hard", "pcf", "pcss")
+CONTACT = 1.5       # "near the contact": floor within 1.5 sphere radii of a contact point
 
 
 def light_vector(elevation_deg: float) -> tuple:
@@ -63,7 +70,8 @@ def shadow_scene(width: int, elevation: float | None = None, **shadow) -> S.Scen
     light = S.LightSpec()
     if elevation is not None:
         light = dataclasses.replace(light, vector=light_vector(elevation))
-    light = dataclasses.replace(light, shadow=dataclasses.replace(S.ShadowSpec(), **shadow))
+    if shadow:
+        light = dataclasses.replace(light, shadow=dataclasses.replace(S.ShadowSpec(), **shadow))
     return dataclasses.replace(base, camera=cam, lights=(light,))
 
 
@@ -81,8 +89,9 @@ def render_map(scene: S.Scene):
 class View:
     """The reference of one light over one camera view."""
 
-    hard: np.ndarray          # (H, W) bool, ray_visibility (False off the receivers)
-    receivers: np.ndarray     # (H, W) bool
+    hard: np.ndarray          # (H, W) bool, ray_visibility (False off the objects)
+    receivers: np.ndarray     # (H, W) bool: objects facing the light
+    objects: np.ndarray       # (H, W) bool: every pixel that shows an object
     floor: np.ndarray         # (H, W) bool
     contact: np.ndarray       # (H, W) bool: floor within a sphere radius of a contact point
     band: np.ndarray          # (H, W) bool, penumbra_band(hard, --band)
@@ -97,14 +106,17 @@ def reference_view(scene: S.Scene, aux: dict, band_px: float) -> View:
     prep = render.prepare_meshes(scene)
     mesh = render.scene_mesh(prep).mesh
     gb = aux["gbuffer"]
-    rec = np.asarray(gb.mask) > 0.5
+    objects = np.asarray(gb.mask) > 0.5
     pos = np.asarray(gb.position, np.float64)
     l = scene.lights[0]
     light = Light(l.kind, l.vector, l.color)
     t0 = time.perf_counter()
-    hard = np.zeros(rec.shape, bool)
-    hard[rec] = ray_visibility(mesh.vertices, mesh.faces, pos[rec], light)
+    hard = np.zeros(objects.shape, bool)
+    hard[objects] = ray_visibility(mesh.vertices, mesh.faces, pos[objects], light)
     dt = time.perf_counter() - t0
+    D = np.zeros(pos.shape)
+    D[objects] = light_rays(pos[objects], light)[0]
+    rec = objects & (np.einsum("hwc,hwc->hw", np.asarray(gb.normal, np.float64), D) > 0)
     obj = np.asarray(aux["object"])
     floor_ids = [i for i, o in enumerate(scene.objects) if o.mesh == "plane"]
     floor = rec & np.isin(obj, floor_ids)
@@ -114,8 +126,8 @@ def reference_view(scene: S.Scene, aux: dict, band_px: float) -> View:
             m = prep.meshes[i]
             low = m.vertices[np.argmin(m.vertices[:, 2])]
             radius = float(np.max(m.vertices[:, 0]) - np.min(m.vertices[:, 0])) / 2
-            contact |= floor & (np.linalg.norm(pos - low, axis=-1) < radius)
-    return View(hard, rec, floor, contact, penumbra_band(hard, band_px, rec),
+            contact |= floor & (np.linalg.norm(pos - low, axis=-1) < CONTACT * radius)
+    return View(hard, rec, objects, floor, contact, penumbra_band(hard, band_px, rec),
                 penumbra_band(hard, 1.0, rec), pos, dt)
 
 
@@ -124,8 +136,8 @@ def soft_reference(view: View, scene: S.Scene, size_deg: float, samples: int) ->
     mesh = render.scene_mesh(prep).mesh
     l = scene.lights[0]
     t0 = time.perf_counter()
-    soft = np.zeros(view.receivers.shape)
-    soft[view.receivers] = area_visibility(mesh.vertices, mesh.faces, view.position[view.receivers],
+    soft = np.zeros(view.objects.shape)
+    soft[view.objects] = area_visibility(mesh.vertices, mesh.faces, view.position[view.objects],
                                            Light(l.kind, l.vector, l.color), size_deg, samples)
     view.soft, view.soft_seconds = soft, time.perf_counter() - t0
 
@@ -139,13 +151,47 @@ def penumbra_error(vis: np.ndarray, view: View) -> float:
 
 def timed(scene: S.Scene, repeat: int):
     """A warm-up render, then ``repeat`` more: (last visibility, median seconds, median
-    timings["shadow"] or None, aux)."""
+    timings["shadows"] (the maps' build) or None, aux)."""
     render_map(scene)
     runs = [render_map(scene) for _ in range(repeat)]
-    shadow_s = [r[2].get("shadow") for r in runs]
+    shadow_s = [r[2].get("shadows") for r in runs]
     return (runs[-1][0], statistics.median(r[1] for r in runs),
             statistics.median(shadow_s) if all(s is not None for s in shadow_s) else None,
             runs[-1][3])
+
+
+# --- 0. the reference's own speed -------------------------------------------------------
+
+def reference_speed(args, rows: list) -> None:
+    """ray_visibility and area_visibility on the default scene's receivers at --width:
+    host arrays in, host arrays out (the hierarchy is built inside every call); the first
+    call in this process, then the median of --repeat more."""
+    sc = shadow_scene(args.width)
+    aux: dict = {}
+    render.render_scene(sc, aux=aux)
+    prep = render.prepare_meshes(sc)
+    mesh = render.scene_mesh(prep).mesh
+    rec = np.asarray(aux["gbuffer"].mask) > 0.5
+    pts = np.asarray(aux["gbuffer"].position)[rec]
+    l = sc.lights[0]
+    light = Light(l.kind, l.vector, l.color)
+    for name, call, reps in (
+            ("ray_visibility", lambda: ray_visibility(mesh.vertices, mesh.faces, pts, light), args.repeat),
+            (f"area_visibility x{args.samples}", lambda: area_visibility(
+                mesh.vertices, mesh.faces, pts, light, args.light_size, args.samples), 1)):
+        t0 = time.perf_counter()
+        call()
+        first = time.perf_counter() - t0
+        again = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            call()
+            again.append(time.perf_counter() - t0)
+        rep = statistics.median(again)
+        rows.append(dict(study="reference", call=name, points=len(pts), triangles=len(mesh.faces),
+                         first_s=first, repeated_s=rep, points_per_s=len(pts) / rep))
+        print(f"{name}: {len(pts)} points, {len(mesh.faces)} triangles: first call {first:.2f} s, "
+              f"repeated {rep:.2f} s (median of {reps}): {len(pts) / rep:.3g} points/s", flush=True)
 
 
 # --- 1. error against time ------------------------------------------------------------
@@ -156,8 +202,8 @@ def pareto_study(args, rows: list) -> View:
     _, t_off, _, aux = timed(off, args.repeat)
     view = reference_view(off, aux, args.band)
     soft_reference(view, off, args.light_size, args.samples)
-    n = view.receivers.sum()
-    print(f"reference: {n} receiver pixels, ray_visibility {view.seconds:.2f} s "
+    n = view.objects.sum()
+    print(f"reference: {n} object pixels ({view.receivers.sum()} facing the light), ray_visibility {view.seconds:.2f} s "
           f"({n / view.seconds:.3g} points/s), area_visibility x{args.samples} "
           f"{view.soft_seconds:.2f} s ({n / view.soft_seconds:.3g} points/s); "
           f"render with shadows off {t_off:.3f} s", flush=True)
@@ -225,16 +271,29 @@ def stability_study(args, rows: list) -> None:
         off = shadow_scene(args.stab_width, e, filter="off")
         _, _, _, aux = render_map(off)
         view = reference_view(off, aux, 1.0)
+        for flt in ("hard", "pcf"):      # the default settings, for the tests to pin
+            vis, _, _, _ = render_map(shadow_scene(args.stab_width, e, filter=flt))
+            d = disagreement(vis, view.hard, view.receivers, view.band)
+            fl = disagreement(vis, view.hard, view.floor, view.band1)
+            ct = disagreement(vis, view.hard, view.contact, None)
+            rows.append(dict(study="defaults", elevation=e, filter=flt, wrong_frac=d["wrong_frac"],
+                             acne=d["acne"], leak=d["leak"], floor_acne=fl["acne"],
+                             floor_acne_frac=fl["acne_frac"], panning_frac=ct["leak_frac"]))
+            print(f"elevation {e:4.1f} defaults {flt}: wrong {100 * d['wrong_frac']:.3f}% "
+                  f"({d['acne']} acne, {d['leak']} leak), floor acne {fl['acne']}, "
+                  f"contact leak {100 * ct['leak_frac']:.1f}%", flush=True)
         for axis in axes:
             for v in values:
                 others = {a: 0.0 for a in axes if a != axis}
                 sc = shadow_scene(args.stab_width, e, filter=args.stab_filter, size=args.stab_size,
                                   **{axis: v}, **others)
                 vis, t, timings, _ = render_map(sc)
+                rc = disagreement(vis, view.hard, view.receivers, view.band1)
                 fl = disagreement(vis, view.hard, view.floor, view.band1)
                 ct = disagreement(vis, view.hard, view.contact, None)
                 rows.append(dict(study="stability", elevation=e, axis=axis, value=v,
-                                 acne_frac=fl["acne_frac"], acne=fl["acne"], lit=fl["lit"],
+                                 acne_frac=rc["acne_frac"], acne=rc["acne"], lit=rc["lit"],
+                                 floor_acne=fl["acne"], floor_acne_frac=fl["acne_frac"],
                                  panning_frac=ct["leak_frac"], panning=ct["leak"],
                                  contact_shadowed=ct["shadowed"]))
             print(f"elevation {e:4.1f}: {axis} " + ", ".join(
@@ -252,7 +311,7 @@ def stability_chart(path: Path, rows: list, args) -> None:
     fig = Figure(figsize=(5.2 * len(axes_names), 8), dpi=100)
     grid = fig.subplots(2, len(axes_names), squeeze=False)
     for j, axis in enumerate(axes_names):
-        for i, (key, title) in enumerate((("acne_frac", "acne: lit floor shadowed (%)"),
+        for i, (key, title) in enumerate((("acne_frac", "acne: lit receivers shadowed (%)"),
                                           ("panning_frac", "peter-panning: contact shadow lit (%)"))):
             img = np.full((len(elevations), len(values)), np.nan)
             for r in data:
@@ -270,7 +329,8 @@ def stability_chart(path: Path, rows: list, args) -> None:
             ax.set_ylabel("light elevation (deg)")
             ax.set_title(title, fontsize=9)
             fig.colorbar(im, ax=ax, fraction=0.046)
-    fig.suptitle(f"Shadow-map stability: filter {args.stab_filter}, map {args.stab_size} texels, "
+    size = f"{args.stab_size} texels" if args.stab_size else "sized by the scene"
+    fig.suptitle(f"Shadow-map stability: filter {args.stab_filter}, map {size}, "
                  f"default scene {args.stab_width}^2 against the ray cast")
     fig.tight_layout()
     fig.savefig(path)
@@ -290,25 +350,35 @@ def aliasing_study(args, rows: list) -> dict:
             for size in sizes:
                 vis, t, _, _ = render_map(shadow_scene(args.width, e, filter=flt, size=size))
                 d = disagreement(vis, view.hard, view.receivers, view.band)
+                a = disagreement(vis, view.hard, view.receivers, None)
                 rows.append(dict(study="aliasing", elevation=e, filter=flt, size=size,
-                                 wrong_frac=d["wrong_frac"], acne=d["acne"], leak=d["leak"]))
+                                 wrong_frac=d["wrong_frac"], acne=d["acne"], leak=d["leak"],
+                                 wrong_all_frac=a["wrong_frac"], wrong_all=a["wrong"]))
                 print(f"grazing {e} deg {flt} {size}: wrong {100 * d['wrong_frac']:.3f}% "
-                      f"({d['acne']} acne, {d['leak']} leak)", flush=True)
+                      f"({d['acne']} acne, {d['leak']} leak) outside the band, "
+                      f"{100 * a['wrong_frac']:.3f}% with it", flush=True)
     return views
 
 
 def aliasing_chart(path: Path, rows: list, args) -> None:
     fig, ax = figure(7, 5)
     data = [r for r in rows if r["study"] == "aliasing"]
+    from matplotlib import rcParams
+    colours = rcParams["axes.prop_cycle"].by_key()["color"]
+    k = 0
     for e in args.grazing:
-        for flt, ls in (("hard", "-"), ("pcf", "--")):
+        for flt, marker in (("hard", "o"), ("pcf", "s")):
             sel = [r for r in data if r["elevation"] == e and r["filter"] == flt]
-            ax.plot([r["size"] for r in sel], [100 * r["wrong_frac"] for r in sel], ls=ls,
-                    marker="o", label=f"{flt}, elevation {e} deg")
+            c = colours[k % len(colours)]
+            k += 1
+            ax.plot([r["size"] for r in sel], [100 * r["wrong_frac"] for r in sel], ls="-",
+                    marker=marker, color=c, label=f"{flt}, {e:g} deg: outside the band")
+            ax.plot([r["size"] for r in sel], [100 * r["wrong_all_frac"] for r in sel], ls="--",
+                    marker=marker, color=c, mfc="none", label=f"{flt}, {e:g} deg: all receivers")
     ax.set_xscale("log", base=2)
     ax.set_yscale("symlog", linthresh=0.01)
     ax.set_xlabel("shadow map size (texels per side)")
-    ax.set_ylabel(f"wrong receiver pixels outside a {args.band} px band (%)")
+    ax.set_ylabel(f"wrong receiver pixels (%): outside a {args.band} px band / all")
     ax.set_title(f"Aliasing at grazing light, default scene {args.width}^2")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
@@ -317,20 +387,22 @@ def aliasing_chart(path: Path, rows: list, args) -> None:
 
 
 def views_chart(path: Path, panels: list) -> None:
-    """Rows of (title, reference, map, receivers, floor, band): reference, map (spheres
-    drawn at 70% so that they stand out from the floor), disagreement (red: acne, blue:
-    leak, grey: band)."""
+    """Rows of (title, View, map visibility): the reference, the map (spheres drawn at
+    70% so that they stand out from the floor; objects turned from the light dark grey),
+    their disagreement over the receivers (red: acne, blue: leak, mid grey: band)."""
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(12, 4 * len(panels)), dpi=100)
     grid = fig.subplots(len(panels), 3, squeeze=False)
-    for k, (title, ref, vis, rec, floor, band) in enumerate(panels):
-        tint = np.where(floor, 1.0, 0.7) * rec
-        diff = np.ones(ref.shape + (3,)) * rec[..., None] * 0.85
+    for k, (title, v, vis) in enumerate(panels):
+        rec, band, ref = v.receivers, v.band, v.hard
+        tint = np.where(v.floor, 1.0, 0.7) * rec + 0.25 * (v.objects & ~rec)
+        diff = np.where(rec, 0.85, 0.0) + 0.25 * (v.objects & ~rec)
+        diff = np.repeat(diff[..., None], 3, -1)
         diff[band & rec] = 0.6
         diff[rec & ~band & ref & (vis < 0.5)] = (1, 0, 0)
         diff[rec & ~band & ~ref & (vis >= 0.5)] = (0, 0.3, 1)
-        for ax, img, name in zip(grid[k], (ref * tint, vis * tint, diff),
+        for ax, img, name in zip(grid[k], (np.where(rec, ref * tint, tint), np.where(rec, vis * tint, tint), diff),
                                  ("ray-cast reference", "shadow map", "red acne / blue leak / grey band")):
             ax.imshow(img, cmap="gray", vmin=0, vmax=1, interpolation="nearest")
             ax.set_title(f"{title}: {name}", fontsize=9)
@@ -350,21 +422,22 @@ def main(argv=None) -> int:
     ap.add_argument("--stab-width", type=int, default=256)
     ap.add_argument("--stab-size", type=int, default=0, help="map size (0: the default)")
     ap.add_argument("--stab-filter", default="hard")
-    ap.add_argument("--grazing", type=float, nargs="+", default=[3.0])
-    ap.add_argument("--only", choices=("pareto", "stability", "aliasing"), nargs="+",
-                    default=["pareto", "stability", "aliasing"])
+    ap.add_argument("--grazing", type=float, nargs="+", default=[2.0, 5.0])
+    ap.add_argument("--only", choices=("reference", "pareto", "stability", "aliasing"), nargs="+",
+                    default=["reference", "pareto", "stability", "aliasing"])
     ap.add_argument("--out", default="docs")
     ap.add_argument("--json", default="bench/shadow.json")
     args = ap.parse_args(argv)
     out = Path(args.out)
     rows: list = []
     panels = []
+    if "reference" in args.only:
+        reference_speed(args, rows)
     if "pareto" in args.only:
         view = pareto_study(args, rows)
         pareto_chart(out / "study_shadow.png", rows, args)
         vis, _, _, _ = render_map(shadow_scene(args.width))
-        panels.append((f"default light ({ELEVATION:.0f} deg), defaults", view.hard, vis,
-                       view.receivers, view.floor, view.band))
+        panels.append((f"default light ({ELEVATION:.0f} deg), defaults", view, vis))
     if "stability" in args.only:
         stability_study(args, rows)
         stability_chart(out / "study_shadow_stability.png", rows, args)
@@ -374,7 +447,7 @@ def main(argv=None) -> int:
         e = args.grazing[0]
         vis, _, _, _ = render_map(shadow_scene(args.width, e))
         v = views[e]
-        panels.append((f"grazing ({e:g} deg), defaults", v.hard, vis, v.receivers, v.floor, v.band))
+        panels.append((f"grazing ({e:g} deg), defaults", v, vis))
     if panels:
         views_chart(out / "study_shadow_views.png", panels)
     Path(args.json).write_text(json.dumps({"args": vars(args), "rows": rows}, indent=1))
