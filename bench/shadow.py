@@ -82,6 +82,10 @@ def render_map(scene: S.Scene):
     t0 = time.perf_counter()
     render.render_scene(scene, prepared=prep, aux=aux, timings=timings)
     dt = time.perf_counter() - t0
+    # the maps' sizes (texels), main view's and mirror captures', from the prepared cache
+    timings["map_sizes"] = sorted({(m.width, m.height) for k, v in prep.cache.items()
+                                   if isinstance(k, tuple) and k and k[0] == "shadows"
+                                   for m in v if m is not None})
     return np.asarray(aux["shadow"][..., 0], np.float64), dt, timings, aux
 
 
@@ -149,17 +153,6 @@ def penumbra_error(vis: np.ndarray, view: View) -> float:
     return float(np.abs(vis - view.soft)[band].mean()) if band.any() else 0.0
 
 
-def timed(scene: S.Scene, repeat: int):
-    """A warm-up render, then ``repeat`` more: (last visibility, median seconds, median
-    timings["shadows"] (the maps' build) or None, aux)."""
-    render_map(scene)
-    runs = [render_map(scene) for _ in range(repeat)]
-    shadow_s = [r[2].get("shadows") for r in runs]
-    return (runs[-1][0], statistics.median(r[1] for r in runs),
-            statistics.median(shadow_s) if all(s is not None for s in shadow_s) else None,
-            runs[-1][3])
-
-
 # --- 0. the reference's own speed -------------------------------------------------------
 
 def reference_speed(args, rows: list) -> None:
@@ -197,65 +190,98 @@ def reference_speed(args, rows: list) -> None:
 # --- 1. error against time ------------------------------------------------------------
 
 def pareto_study(args, rows: list) -> View:
+    """Errors per variant once (renders are deterministic), then the timings round-robin:
+    ``--repeat`` rounds, each timing every variant once (so the shared machine's load
+    falls on all of them alike), after one warm-up round; the median per variant."""
     sizes = (256, 1024, 4096) if args.quick else (256, 512, 1024, 2048, 4096)
     off = shadow_scene(args.width, filter="off")
-    _, t_off, _, aux = timed(off, args.repeat)
+    _, _, _, aux = render_map(off)
     view = reference_view(off, aux, args.band)
     soft_reference(view, off, args.light_size, args.samples)
     n = view.objects.sum()
-    print(f"reference: {n} object pixels ({view.receivers.sum()} facing the light), ray_visibility {view.seconds:.2f} s "
-          f"({n / view.seconds:.3g} points/s), area_visibility x{args.samples} "
-          f"{view.soft_seconds:.2f} s ({n / view.soft_seconds:.3g} points/s); "
-          f"render with shadows off {t_off:.3f} s", flush=True)
-    rows.append(dict(study="pareto", filter="off", size=0, time_s=t_off, shadow_s=None,
-                     ref_points=int(n), ray_s=view.seconds, area_s=view.soft_seconds))
+    print(f"reference: {n} object pixels ({view.receivers.sum()} facing the light), ray_visibility "
+          f"{view.seconds:.2f} s ({n / view.seconds:.3g} points/s), area_visibility x{args.samples} "
+          f"{view.soft_seconds:.2f} s ({n / view.soft_seconds:.3g} points/s)", flush=True)
+    variants = [("off", 0, off)]
     for flt in FILTERS:
-        for size in sizes:
+        for size in (0,) + sizes:            # 0: sized by the scene (the default)
             extra = {"light_size": args.light_size} if flt == "pcss" else {}
-            sc = shadow_scene(args.width, filter=flt, size=size, **extra)
-            vis, t, t_shadow, _ = timed(sc, args.repeat)
+            variants.append((flt, size, shadow_scene(args.width, filter=flt, size=size, **extra)))
+    times = {k: [] for k in range(len(variants))}
+    shadow_s = {k: [] for k in range(len(variants))}
+    for r in range(args.repeat + 1):
+        for k, (_, _, sc) in enumerate(variants):
+            _, t, timings, _ = render_map(sc)
+            if r:                                   # round 0 is the warm-up
+                times[k].append(t)
+                shadow_s[k].append(timings.get("shadows"))
+    for k, (flt, size, sc) in enumerate(variants):
+        t = statistics.median(times[k])
+        ts = shadow_s[k]
+        t_shadow = statistics.median(ts) if all(x is not None for x in ts) else None
+        row = dict(study="pareto", filter=flt, size=size, time_s=t, shadow_s=t_shadow,
+                   times=times[k])
+        if flt == "off":
+            row.update(ref_points=int(n), ray_s=view.seconds, area_s=view.soft_seconds)
+            print(f"off: render {t:.3f} s", flush=True)
+        else:
+            vis, _, timings, _ = render_map(sc)
+            row["map_sizes"] = timings["map_sizes"]
             d = disagreement(vis, view.hard, view.receivers, view.band)
+            a = disagreement(vis, view.hard, view.receivers, None)
             pe = penumbra_error(vis, view)
-            rows.append(dict(study="pareto", filter=flt, size=size, time_s=t, shadow_s=t_shadow,
-                             wrong_frac=d["wrong_frac"], acne=d["acne"], leak=d["leak"],
-                             penumbra_error=pe))
-            print(f"{flt:5s} {size:5d}: render {t:.3f} s"
-                  + (f" (shadow pass {t_shadow:.3f} s)" if t_shadow is not None else "")
-                  + f", wrong {100 * d['wrong_frac']:.3f}% ({d['acne']} acne, {d['leak']} leak)"
-                  f", penumbra error {pe:.4f}", flush=True)
+            row.update(wrong_frac=d["wrong_frac"], wrong=d["wrong"], acne=d["acne"], leak=d["leak"],
+                       wrong_all_frac=a["wrong_frac"], wrong_all=a["wrong"], penumbra_error=pe)
+            print(f"{flt:5s} {size or 'auto':>5}: maps {timings['map_sizes']}, render {t:.3f} s"
+                  + (f" (maps' build {t_shadow:.3f} s)" if t_shadow is not None else "")
+                  + f", wrong outside the band {d['wrong']} ({d['acne']} acne, {d['leak']} leak)"
+                  f", wrong with it {100 * a['wrong_frac']:.3f}%, penumbra error {pe:.4f}", flush=True)
+        rows.append(row)
     return view
+
+
+FLOOR_PCT = 1e-4    # charts on a log axis draw 0% here
 
 
 def pareto_chart(path: Path, rows: list, args) -> None:
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(13, 5.5), dpi=100)
+    fig = Figure(figsize=(13, 5.8), dpi=100)
     axes = fig.subplots(1, 2)
     data = [r for r in rows if r["study"] == "pareto" and r["filter"] != "off"]
     t_off = next(r["time_s"] for r in rows if r["study"] == "pareto" and r["filter"] == "off")
-    for ax, key, label in ((axes[0], "wrong_frac", "wrong receiver pixels outside the band (%)"),
-                           (axes[1], "penumbra_error", f"penumbra error vs a {args.light_size} deg sun "
-                                                       "(mean |v - v_ref|)")):
-        scale = 100.0 if key == "wrong_frac" else 1.0
+    outside = max(r["wrong"] for r in data)
+    for ax, key, label in ((axes[0], "wrong_all_frac", "wrong receiver pixels, band included (%)"),
+                           (axes[1], "penumbra_error", f"penumbra error vs a {args.light_size:g} deg sun "
+                                                       "(mean |v - v_ref| over its band)")):
+        scale = 100.0 if key == "wrong_all_frac" else 1.0
         for flt, marker in zip(FILTERS, "os^"):
-            sel = [r for r in data if r["filter"] == flt]
-            ax.plot([r["time_s"] for r in sel], [scale * r[key] for r in sel], marker=marker,
-                    label=flt)
-            for r in sel:
-                ax.annotate(str(r["size"]), (r["time_s"], scale * r[key]), fontsize=7,
+            sel = [r for r in data if r["filter"] == flt and r["size"]]
+            line, = ax.plot([r["time_s"] for r in sel], [max(scale * r[key], FLOOR_PCT) for r in sel],
+                            marker=marker, label=flt)
+            auto = [r for r in data if r["filter"] == flt and not r["size"]]
+            ax.plot([r["time_s"] for r in auto], [max(scale * r[key], FLOOR_PCT) for r in auto],
+                    marker="*", ms=14, ls="none", color=line.get_color(), mec="k",
+                    label=f"{flt}, sized by the scene (default)")
+            for r in sel + auto:
+                size = r["size"] or "auto " + "/".join(str(max(s)) for s in r["map_sizes"])
+                ax.annotate(str(size), (r["time_s"], max(scale * r[key], FLOOR_PCT)), fontsize=7,
                             xytext=(3, 3), textcoords="offset points")
         t = np.array([r["time_s"] for r in data])
-        e = np.array([scale * r[key] for r in data])
-        front = pareto_front(t, np.maximum(e, 1e-6 * scale))
+        e = np.array([max(scale * r[key], FLOOR_PCT) for r in data])
+        front = pareto_front(t, e)
         ax.step(t[front], e[front], where="post", color="k", lw=1, ls="--", label="Pareto front")
         ax.axvline(t_off, color="grey", lw=0.8, ls=":", label=f"shadows off ({t_off:.2f} s)")
-        ax.set_xlabel("render_scene, whole call, repeated (s)")
+        ax.set_xlabel("render_scene, whole call from the scene, repeated (median, s)")
         ax.set_ylabel(label)
-        ax.set_yscale("symlog", linthresh=0.01 * scale if key == "wrong_frac" else 0.001)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle(f"Shadow maps vs the float64 ray cast: default scene {args.width}^2, band "
-                 f"{args.band} px; labels: map size (texels)")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7)
+    axes[0].set_title(f"outside the {args.band:g} px band: at most {outside} wrong pixel(s) for "
+                      "every variant", fontsize=9)
+    fig.suptitle(f"Shadow maps vs the float64 ray cast: default scene {args.width}^2; labels: map "
+                 "size (texels a side)")
     fig.tight_layout()
     fig.savefig(path)
 
@@ -371,15 +397,15 @@ def aliasing_chart(path: Path, rows: list, args) -> None:
             sel = [r for r in data if r["elevation"] == e and r["filter"] == flt]
             c = colours[k % len(colours)]
             k += 1
-            ax.plot([r["size"] for r in sel], [100 * r["wrong_frac"] for r in sel], ls="-",
-                    marker=marker, color=c, label=f"{flt}, {e:g} deg: outside the band")
-            ax.plot([r["size"] for r in sel], [100 * r["wrong_all_frac"] for r in sel], ls="--",
+            ax.plot([r["size"] for r in sel], [max(100 * r["wrong_frac"], FLOOR_PCT) for r in sel],
+                    ls="-", marker=marker, color=c, label=f"{flt}, {e:g} deg: outside the band")
+            ax.plot([r["size"] for r in sel], [max(100 * r["wrong_all_frac"], FLOOR_PCT) for r in sel], ls="--",
                     marker=marker, color=c, mfc="none", label=f"{flt}, {e:g} deg: all receivers")
     ax.set_xscale("log", base=2)
-    ax.set_yscale("symlog", linthresh=0.01)
+    ax.set_yscale("log")
     ax.set_xlabel("shadow map size (texels per side)")
     ax.set_ylabel(f"wrong receiver pixels (%): outside a {args.band} px band / all")
-    ax.set_title(f"Aliasing at grazing light, default scene {args.width}^2")
+    ax.set_title(f"Aliasing at grazing light, default scene {args.width}^2 (0 drawn at {FLOOR_PCT:g}%)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -418,7 +444,7 @@ def main(argv=None) -> int:
     ap.add_argument("--band", type=float, default=2.0, help="penumbra band radius (pixels)")
     ap.add_argument("--light-size", type=float, default=2.0, help="pcss sun diameter (degrees)")
     ap.add_argument("--samples", type=int, default=64)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--stab-width", type=int, default=256)
     ap.add_argument("--stab-size", type=int, default=0, help="map size (0: the default)")
     ap.add_argument("--stab-filter", default="hard")
