@@ -24,10 +24,11 @@ round the reference's boundaries).
 4. docs/study_shadow_views.png: reference, map and their disagreement, default light and
    grazing light, to look at.
 
-0. the reference's own speed (points/s), first call and repeated.
+0. the reference's own speed (points/s), first call and repeated; render_scene's first
+   call after import (a fresh process per run) with shadows off and the default PCF.
 
-    python bench/shadow.py [--quick] [--width 512] [--out docs] [--json bench/shadow.json]
-                           [--only reference pareto stability aliasing]
+    python bench/shadow.py [--quick] [--width 512] [--out docs] [--json rows.json]
+                           [--only reference one_off pareto stability aliasing]
 """
 
 from __future__ import annotations
@@ -185,6 +186,38 @@ def reference_speed(args, rows: list) -> None:
                          first_s=first, repeated_s=rep, points_per_s=len(pts) / rep))
         print(f"{name}: {len(pts)} points, {len(mesh.faces)} triangles: first call {first:.2f} s, "
               f"repeated {rep:.2f} s (median of {reps}): {len(pts) / rep:.3g} points/s", flush=True)
+
+
+_ONE_OFF = """
+import dataclasses, sys, time
+from cltex import render, scene as S
+base = S.default_scene()
+light = dataclasses.replace(S.LightSpec(), shadow=dataclasses.replace(S.ShadowSpec(), filter=sys.argv[1]))
+sc = dataclasses.replace(base, camera=dataclasses.replace(base.camera, width=int(sys.argv[2]),
+                         height=int(sys.argv[2])), lights=(light,))
+t0 = time.perf_counter()
+render.render_scene(sc)
+print(time.perf_counter() - t0)
+"""
+
+
+def one_off(args, rows: list) -> None:
+    """render_scene's first call after import, in a fresh process per run (the kernel
+    binaries cached on disk from earlier runs, as on a user's second day), shadows off
+    and the default PCF, alternated, ``--repeat`` runs each."""
+    import subprocess
+
+    got = {"off": [], "pcf": []}
+    for _ in range(args.repeat):
+        for flt in got:
+            out = subprocess.run([sys.executable, "-c", _ONE_OFF, flt, str(args.width)],
+                                 capture_output=True, text=True, check=True)
+            got[flt].append(float(out.stdout.split()[-1]))
+    for flt, ts in got.items():
+        rows.append(dict(study="one_off", filter=flt, first_call_s=statistics.median(ts), runs=ts))
+        print(f"one-off render_scene {args.width}^2, shadows {flt}: first call after import "
+              f"{statistics.median(ts):.2f} s (median of {len(ts)}: {', '.join(f'{t:.2f}' for t in ts)})",
+              flush=True)
 
 
 # --- 1. error against time ------------------------------------------------------------
@@ -449,16 +482,18 @@ def main(argv=None) -> int:
     ap.add_argument("--stab-size", type=int, default=0, help="map size (0: the default)")
     ap.add_argument("--stab-filter", default="hard")
     ap.add_argument("--grazing", type=float, nargs="+", default=[2.0, 5.0])
-    ap.add_argument("--only", choices=("reference", "pareto", "stability", "aliasing"), nargs="+",
-                    default=["reference", "pareto", "stability", "aliasing"])
+    ap.add_argument("--only", choices=("reference", "one_off", "pareto", "stability", "aliasing"),
+                    nargs="+", default=["reference", "one_off", "pareto", "stability", "aliasing"])
     ap.add_argument("--out", default="docs")
-    ap.add_argument("--json", default="bench/shadow.json")
+    ap.add_argument("--json", default="", help="also write every row here")
     args = ap.parse_args(argv)
     out = Path(args.out)
     rows: list = []
     panels = []
     if "reference" in args.only:
         reference_speed(args, rows)
+    if "one_off" in args.only:
+        one_off(args, rows)
     if "pareto" in args.only:
         view = pareto_study(args, rows)
         pareto_chart(out / "study_shadow.png", rows, args)
@@ -476,7 +511,8 @@ def main(argv=None) -> int:
         panels.append((f"grazing ({e:g} deg), defaults", v, vis))
     if panels:
         views_chart(out / "study_shadow_views.png", panels)
-    Path(args.json).write_text(json.dumps({"args": vars(args), "rows": rows}, indent=1))
+    if args.json:
+        Path(args.json).write_text(json.dumps({"args": vars(args), "rows": rows}, indent=1))
     return 0
 
 
