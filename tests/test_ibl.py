@@ -115,25 +115,26 @@ def test_basis_orthonormal():
 # SH9 accuracy and where it fails ---------------------------------------------------------
 def test_sh9_smooth_probe_within_3_percent():
     """The issue's done-line: on the sunless procedural sky SH9 is within 3% of the
-    integrated reference (measured 2.6% at 64^2, 1000 normals), and the bright default sun
-    (sun_intensity 50) takes it far past (7%)."""
+    integrated reference (measured 2.6% at 64^2), and the bright default sun
+    (SUN_INTENSITY 450) takes it far past (80%)."""
     assert sh9_error(E.procedural("sky", 64, sun_intensity=0.0), NORMALS) < 0.03
     assert sh9_error(E.procedural("sky", 64), NORMALS) > 0.05
 
 
 def test_sh9_sun_crossing():
-    """The stability point: SH9's max error crosses 3% between sun_intensity 20 and 25 on
-    the procedural sky (64^2 cube; measured 2.7% at 20, 3.2% at 24, crossing at 22.3:
-    the sun's share of the energy crosses 7.0% there, bench/RESULTS_ibl.md)."""
-    assert sh9_error(E.procedural("sky", 64, sun_intensity=20.0), NORMALS) < 0.03
-    assert sh9_error(E.procedural("sky", 64, sun_intensity=25.0), NORMALS) > 0.03
+    """The stability point: SH9's max error crosses 3% between sun_intensity 12 and 15 on
+    the procedural sky (64^2 cube, the sky of SKY_ZENITH / SKY_HORIZON; measured 2.7% at
+    12, 3.3% at 15, crossing at 13.5; bench/RESULTS_ibl.md has the sweep against the sun's
+    share of the energy)."""
+    assert sh9_error(E.procedural("sky", 64, sun_intensity=12.0), NORMALS) < 0.03
+    assert sh9_error(E.procedural("sky", 64, sun_intensity=15.0), NORMALS) > 0.03
 
 
 def test_extract_sun_restores_sh9():
-    """With the sun 18% of the probe's energy (sun_intensity 100, 128^2 cube), SH9 misses
-    by 14%; extracting the sun first and adding it as a directional light brings it back
+    """With the sun 19% of the probe's energy (sun_intensity 50, 128^2 cube), SH9 misses
+    by 11%; extracting the sun first and adding it as a directional light brings it back
     within 3% (measured 2.6%, the sunless sky's own error)."""
-    env = E.procedural("sky", 128, sun_intensity=100.0)
+    env = E.procedural("sky", 128, sun_intensity=50.0)
     assert sh9_error(env, NORMALS) > 0.1
     sun, rest = ibl.extract_sun(env, ENV_FROM_WORLD)
     ref = ibl.irradiance_reference(env, NORMALS, ENV_FROM_WORLD)
@@ -177,13 +178,24 @@ def test_disc_maps_through_cube():
     assert np.abs(c1 - c2).max() < 0.01 * np.abs(c1[0]).max()
 
 
+def test_extract_sun_disc_map():
+    """A sphere map's sun is found on its cube (128^2 for the 256 disc), which is the
+    remainder: direction within 0.5 degree, solid angle within 10% of the disc's."""
+    sph = E.procedural("sky", 256, "sphere")
+    s, rest = ibl.extract_sun(sph, ENV_FROM_WORLD)
+    want = ENV_FROM_WORLD.T @ (np.array(E.SUN_DIRECTION) / np.linalg.norm(E.SUN_DIRECTION))
+    assert angle_deg(s.direction, want) < 0.5
+    assert abs(s.solid_angle / disc_solid_angle() - 1) < 0.10
+    assert rest.projection == "cube" and rest.size == 128
+
+
 # The exact convolution's cube ---------------------------------------------------------------
 def test_irradiance_cube_matches_reference():
     """irradiance_cube's texels (the source gathered into a 64^2 cube's bins) against the
     full reference at the same directions: within 0.3% on the 128^2 sky with its sun; the
     seamless bilinear lookup between the texels of a 16^2 cube within 2% (measured 1.3%;
-    8^2: 4.6%, 32^2: 0.34%; SH9: 7%)."""
-    env = E.procedural("sky", 128)
+    8^2: 4.6%, 32^2: 0.34%; SH9: 9.7%)."""
+    env = E.procedural("sky", 128, sun_intensity=50.0)
     cube = ibl.irradiance_cube(env, 8, ENV_FROM_WORLD)
     t = E.texel_directions("cube", 8).reshape(-1, 3)
     assert rel(cube.data.reshape(3, -1).T, ibl.irradiance_reference(env, t, ENV_FROM_WORLD)) < 3e-3
@@ -263,9 +275,11 @@ def test_extract_sun_procedural(projection, size, sun):
     """The sky's sun (the lat-long case on the seam at -Z, so the region crosses it; 64 x 128
     samples the 3-degree disc too coarsely for 5%: 9% off): its direction within 0.5 degree (world = frame.T env), solid angle within 10% of the disc's
     8.69e-3 sr, and IBL(remainder) + the sun as a light within 2% of IBL(original) for
-    upward normals (measured 0.6%); the sun's colour is 50 x disc x (1, 0.95, 0.85) (5%;
+    upward normals (measured 1.2%) at sun_intensity 50 (the split's error is the disc's
+    part seen past the terminator, proportional to the sun: 3.4% at 150, 9.5% at the
+    default 450); the sun's colour is 50 x disc x (1, 0.95, 0.85) (5%;
     measured 2-3%)."""
-    env = env_of(lambda d: E.sky_radiance(d, sun=sun), projection, size)
+    env = env_of(lambda d: E.sky_radiance(d, sun=sun, sun_intensity=50.0), projection, size)
     s, rest = ibl.extract_sun(env, ENV_FROM_WORLD)
     assert s is not None
     want = ENV_FROM_WORLD.T @ (np.array(sun) / np.linalg.norm(sun))
@@ -294,7 +308,7 @@ def test_extract_sun_stinson_beach():
     (atan2(y, x) in cltex render's world, +Z up; lat-long column 373, row 109 of 1024 x 512:
     left of the image centre, halfway up the sky: not low), within 1 degree; 0.4-0.7 degrees
     across (the real sun: 0.53); sun + remainder within 0.5% of the original's irradiance
-    (of the largest E); SH9 after the split within 5% (97% before)."""
+    (of the largest E); SH9 after the split within 3% (measured 1.5%; 97% before)."""
     env = E.load(STINSON)
     s, rest = ibl.extract_sun(env, ENV_FROM_WORLD)
     d = np.array(s.direction)
@@ -307,7 +321,7 @@ def test_extract_sun_stinson_beach():
     split = ibl.irradiance_reference(rest, n, ENV_FROM_WORLD) + light
     assert np.abs(split - ref).max() < 5e-3 * ref.max()
     sh = np.maximum(ibl.sh_irradiance(ibl.sh_project(rest, 2, ENV_FROM_WORLD), n), 0) + light
-    assert rel(sh, ref) < 0.05
+    assert rel(sh, ref) < 0.03
     assert sh9_error(env, n) > 0.5
 
 
