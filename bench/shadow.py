@@ -1,7 +1,8 @@
 """Issue 15's shadow study: the shadow maps against the float64 ray-cast reference.
 
 Every figure renders the default scene (two spheres on a 120 x 120 floor) with one
-directional light of the default light's azimuth, through ``cltex.render.render_scene``
+directional light of the default light's azimuth (``environment.sun = "off"``: the sky's
+extracted sun, a second shadow-casting light since the IBL merge, is left in the sky), through ``cltex.render.render_scene``
 with ``aux``: ``aux["shadow"][..., 0]`` is the map's visibility per pixel, compared with
 ``cltex.shadow_reference`` at the G-buffer's positions (``aux["gbuffer"].position``).
 Receivers: the pixels that show an object facing the light (G-buffer normal . L > 0: a
@@ -65,9 +66,13 @@ def light_vector(elevation_deg: float) -> tuple:
 
 def shadow_scene(width: int, elevation: float | None = None, **shadow) -> S.Scene:
     """The default scene at width x width with its one light at ``elevation`` degrees
-    (None: the default light) and ``shadow`` settings (``cltex.scene.ShadowSpec``)."""
+    (None: the default light) and ``shadow`` settings (``cltex.scene.ShadowSpec``), and
+    ``environment.sun = "off"``."""
     base = S.default_scene()
     cam = dataclasses.replace(base.camera, width=width, height=width)
+    # the sky's extracted sun (a second light, casting a map of its own) off: the study
+    # varies the scene light's map alone; its sky light stays (IBL)
+    base = dataclasses.replace(base, environment=dataclasses.replace(base.environment, sun="off"))
     light = S.LightSpec()
     if elevation is not None:
         light = dataclasses.replace(light, vector=light_vector(elevation))
@@ -194,7 +199,8 @@ from cltex import render, scene as S
 base = S.default_scene()
 light = dataclasses.replace(S.LightSpec(), shadow=dataclasses.replace(S.ShadowSpec(), filter=sys.argv[1]))
 sc = dataclasses.replace(base, camera=dataclasses.replace(base.camera, width=int(sys.argv[2]),
-                         height=int(sys.argv[2])), lights=(light,))
+                         height=int(sys.argv[2])), lights=(light,),
+                         environment=dataclasses.replace(base.environment, sun="off"))
 t0 = time.perf_counter()
 render.render_scene(sc)
 print(time.perf_counter() - t0)

@@ -32,8 +32,10 @@ def _scene(elevation=None, **shadow):
                                                    math.cos(e) * math.sin(AZIMUTH), math.sin(e)))
     if shadow:
         light = dataclasses.replace(light, shadow=dataclasses.replace(light.shadow, **shadow))
+    # the sky's extracted sun (a second light with a map of its own) stays in the sky
+    env = dataclasses.replace(base.environment, sun="off")
     return dataclasses.replace(base, camera=dataclasses.replace(base.camera, width=WIDTH, height=WIDTH),
-                               lights=(light,))
+                               lights=(light,), environment=env)
 
 
 def _render(scene):
@@ -150,7 +152,7 @@ def test_a_large_slope_bias_at_grazing_light_detaches_the_contact_shadow():
 
 def test_shadows_off_leave_everything_lit():
     _, aux = _render(_scene(filter="off"))
-    assert np.all(aux["shadow"] == 1)
+    assert aux["shadow"].shape == (WIDTH, WIDTH, 1) and np.all(aux["shadow"] == 1)
 
 
 def test_pcss_follows_the_penumbra_of_a_2_degree_sun():
