@@ -46,9 +46,9 @@ from .camera import Camera, OrthoCamera, ray_directions
 from .errors import InputError
 from .gbuffer import GBuffer
 from .render_material import material_albedo, noise_settings
-from .render_output import BandOutput
+from .render_output import BandOutput, gbuffer_images
 from .render_prepare import (CLOSED_PRIMITIVES, DEFAULT_MATERIAL, ENV_FROM_WORLD, MIRROR_THRESHOLD,
-                             Prepared,
+                             Prepared, env_vectors,
                              SceneMesh, environment, environment_standin, object_mesh, prepare,
                              prepare_meshes, programs, scene_mesh, shade_build_options,
                              transform_matrix)
@@ -78,33 +78,6 @@ _FACE_AXES = (
 )
 
 
-
-
-def _signed_permutation(m):
-    """(perm, sign) with m @ v == sign * v[perm] when ``m`` is a signed permutation, else None."""
-    m = np.asarray(m)
-    perm = np.argmax(np.abs(m), axis=1)
-    sign = m[np.arange(3), perm]
-    if np.array_equal(np.abs(sign), np.ones(3)) and np.count_nonzero(m) == 3:
-        return perm, sign.astype(np.float32)
-    return None
-
-
-_ENV_PERM = _signed_permutation(ENV_FROM_WORLD)
-
-
-def _env_vectors(a: np.ndarray) -> np.ndarray:
-    """(..., 3) world vectors in the environment's frame, float32: ENV_FROM_WORLD is a
-    signed permutation (x, y, z) -> (x, z, -y), so columns are copied, not multiplied
-    (a float32 (N, 3) @ (3, 3) product runs far below memory speed in NumPy)."""
-    a = np.asarray(a, np.float32)
-    if _ENV_PERM is None:  # pragma: no cover - a general ENV_FROM_WORLD
-        return np.ascontiguousarray(a @ ENV_FROM_WORLD.T.astype(np.float32))
-    perm, sign = _ENV_PERM
-    out = np.empty(a.shape, np.float32)
-    for k in range(3):
-        np.multiply(a[..., perm[k]], sign[k], out=out[..., k])
-    return out
 
 
 def _cull_faces(sm: SceneMesh, eye, near: float):
@@ -232,8 +205,8 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=
     if mat.reflectivity > 0 or glossy:
         # the lookups read the mask, view_dir and the given normals (position only for a
         # box projection, not used here): only those two are rotated into the frame
-        env_sub = GBuffer.from_kernel(**{**vars(sub), "view_dir": _env_vectors(sub.view_dir)})
-        env_n = _env_vectors(normals)[None]
+        env_sub = GBuffer.from_kernel(**{**vars(sub), "view_dir": env_vectors(sub.view_dir)})
+        env_n = env_vectors(normals)[None]
     if glossy:     # the environment's specular light: its Phong-lobe mean along r
         level, factor = render_light.glossy(prep, mat.shininess, runtime=runtime,
                                             timings=timings)
@@ -524,18 +497,3 @@ def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows, 
     maps = maps.result()
     _shade(prep, main.result(), cubes=cubes, runtime=rt, timings=timings, aux=aux,
            rows_per_band=rows, sink=sink, shadows=maps)
-
-
-def gbuffer_images(aux: dict) -> dict:
-    """Viewable images of a render's G-buffer: name -> (H, W[, 3]) float in [0, 1]."""
-    gb, normals = aux["gbuffer"], aux["normals"]
-    hit = gb.mask > 0.5
-    depth = gb.depth
-    lo, hi = (float(depth[hit].min()), float(depth[hit].max())) if hit.any() else (0.0, 1.0)
-    d = np.where(hit, 1 - (depth - lo) / max(hi - lo, 1e-12), 0.0)
-    uv = np.concatenate([np.mod(gb.uv, 1.0), np.zeros(gb.shape + (1,))], -1) * hit[..., None]
-    return {"mask": gb.mask, "depth": d, "uv": uv,
-            "normal": (gb.normal + 1) / 2 * hit[..., None],
-            "bumped_normal": (normals + 1) / 2 * hit[..., None],
-            "position": np.clip(gb.position / (2 * max(np.abs(gb.position[hit]).max(), 1e-12)) + 0.5, 0, 1)
-            * hit[..., None] if hit.any() else gb.position}

@@ -12,7 +12,7 @@ import numpy as np
 
 from . import device, raster
 
-__all__ = ["BandOutput"]
+__all__ = ["BandOutput", "gbuffer_images"]
 
 
 class BandOutput:
@@ -63,3 +63,18 @@ class BandOutput:
             if end > start:
                 self._next = end
                 self.rows(start, end, self.out[start:end])
+
+
+def gbuffer_images(aux: dict) -> dict:
+    """Viewable images of a render's G-buffer: name -> (H, W[, 3]) float in [0, 1]."""
+    gb, normals = aux["gbuffer"], aux["normals"]
+    hit = gb.mask > 0.5
+    depth = gb.depth
+    lo, hi = (float(depth[hit].min()), float(depth[hit].max())) if hit.any() else (0.0, 1.0)
+    d = np.where(hit, 1 - (depth - lo) / max(hi - lo, 1e-12), 0.0)
+    uv = np.concatenate([np.mod(gb.uv, 1.0), np.zeros(gb.shape + (1,))], -1) * hit[..., None]
+    return {"mask": gb.mask, "depth": d, "uv": uv,
+            "normal": (gb.normal + 1) / 2 * hit[..., None],
+            "bumped_normal": (normals + 1) / 2 * hit[..., None],
+            "position": np.clip(gb.position / (2 * max(np.abs(gb.position[hit]).max(), 1e-12)) + 0.5, 0, 1)
+            * hit[..., None] if hit.any() else gb.position}

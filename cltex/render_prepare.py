@@ -69,6 +69,33 @@ def _primitive(name: str) -> meshes.Mesh:
 ENV_FROM_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 
 
+def _signed_permutation(m):
+    """(perm, sign) with m @ v == sign * v[perm] when ``m`` is a signed permutation, else None."""
+    m = np.asarray(m)
+    perm = np.argmax(np.abs(m), axis=1)
+    sign = m[np.arange(3), perm]
+    if np.array_equal(np.abs(sign), np.ones(3)) and np.count_nonzero(m) == 3:
+        return perm, sign.astype(np.float32)
+    return None
+
+
+_ENV_PERM = _signed_permutation(ENV_FROM_WORLD)
+
+
+def env_vectors(a: np.ndarray) -> np.ndarray:
+    """(..., 3) world vectors in the environment's frame, float32: ENV_FROM_WORLD is a
+    signed permutation (x, y, z) -> (x, z, -y), so columns are copied, not multiplied
+    (a float32 (N, 3) @ (3, 3) product runs far below memory speed in NumPy)."""
+    a = np.asarray(a, np.float32)
+    if _ENV_PERM is None:  # pragma: no cover - a general ENV_FROM_WORLD
+        return np.ascontiguousarray(a @ ENV_FROM_WORLD.T.astype(np.float32))
+    perm, sign = _ENV_PERM
+    out = np.empty(a.shape, np.float32)
+    for k in range(3):
+        np.multiply(a[..., perm[k]], sign[k], out=out[..., k])
+    return out
+
+
 def environment(scene: Scene) -> envmap.EnvMap:
     """The scene's environment map: the file it names, or the procedural sky or room."""
     spec = scene.environment
