@@ -16,7 +16,7 @@ from . import checks, device
 from . import envmap_reference as ref
 from .envmap_device import KERNEL_FILE, LEVELS_KIND, PYRAMID_KIND, kernel_options
 from .envmap_directions import planar_directions
-from .envmap_maps import FILTERS, EnvMap, require_cube, texel_directions
+from .envmap_maps import FILTERS, EnvMap, require_cube
 from .envmap_tables import pad_cube
 from .errors import InputError
 from .runtime import Runtime, resolve
@@ -156,30 +156,3 @@ def glossy_pyramid(env: EnvMap, exponents=None, *, max_size: int = 32) -> list[E
         out.append(EnvMap("cube", ref.phong_prefilter(src.data, float(exponents[l]),
                                                       box[l].size).astype(np.float32)))
     return out
-
-
-GLOSSY_FILE = "envmap_glossy.cl"
-
-
-def phong_level(env: EnvMap, exponent: float, size: int, *, runtime=None) -> EnvMap:
-    """A ``size``^2 cube of the Phong lobe convolution max(d . w, 0)^exponent of the cube
-    ``env`` (normalised: the lobe-weighted mean; ``envmap_reference.phong_prefilter``'s
-    formula, float32, on the device: kernels/envmap_glossy.cl, one output texel per
-    work-item over every source texel). What ``glossy_pyramid`` makes on the host."""
-    cube = require_cube(env)
-    exponent = checks.number("exponent", exponent, 0)
-    size = checks.integer("size", size, 1, 1024)
-    rt = resolve(runtime)
-    n, c = cube.size, cube.channels
-    sdir = np.empty((6 * n * n, 4), np.float32)
-    sdir[:, :3] = texel_directions("cube", n).reshape(-1, 3)
-    sdir[:, 3] = np.tile(ref.cube_texel_solid_angle(n).reshape(-1), 6)
-    ddir = np.ascontiguousarray(texel_directions("cube", size).reshape(-1, 3), np.float32)
-    ndst = len(ddir)
-    src = np.ascontiguousarray(cube.data.reshape(c, -1), np.float32)
-    out = rt.empty(4 * c * ndst)
-    kern = rt.kernel(GLOSSY_FILE, "phong_level", (f"-DCLTEX_CHANNELS={c}",))
-    device.enqueue(rt, kern, (rt.to_device(src), rt.to_device(sdir), np.int32(len(sdir)),
-                              rt.to_device(ddir), np.int32(ndst), np.float32(exponent), out),
-                   ndst)
-    return EnvMap("cube", rt.from_device(out, (c, 6, size, size), np.float32))

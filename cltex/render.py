@@ -208,10 +208,12 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=
         env_sub = GBuffer.from_kernel(**{**vars(sub), "view_dir": env_vectors(sub.view_dir)})
         env_n = env_vectors(normals)[None]
     if glossy:     # the environment's specular light: its Phong-lobe mean along r
-        level, factor = render_light.glossy(prep, mat.shininess, runtime=runtime,
-                                            timings=timings)
+        level, table = render_light.glossy(prep, mat.shininess, runtime=runtime,
+                                           timings=timings)
         spec = reflect_shade(env_sub, env_n, level, reflectivity=1.0, runtime=runtime, planar=True)
-        color += (mat.specular * factor) * spec[0, :, :3]
+        mu = np.einsum("ij,ij->i", normals, sub.view_dir[0])
+        k = mat.specular * np.interp(mu, render_light.SPECULAR_MU, table).astype(np.float32)
+        color += k[:, None] * spec[0, :, :3]
     if mat.reflectivity > 0:
         env = (cubes or {}).get(i, prep.env)
         mirror = reflect_shade(env_sub, env_n, env, reflectivity=mat.reflectivity, ior=mat.ior,

@@ -13,6 +13,7 @@ light's term. ``specs`` pairs each of the prepared scene's lights with its Shado
 from __future__ import annotations
 
 import math
+import threading
 import time
 
 from dataclasses import replace
@@ -23,7 +24,7 @@ from . import shadow, shadow_fit
 from .scene import ShadowSpec
 
 __all__ = ["specs", "shadow_maps", "visibility", "environment_lighting", "glossy",
-           "GLOSSY_MAX", "LIGHTING_SIZE"]
+           "specular_factor", "SPECULAR_MU", "GLOSSY_MAX", "LIGHTING_SIZE"]
 
 
 def specs(prep) -> tuple:
@@ -62,6 +63,9 @@ def shadow_maps(prep, sm, canvas, *, runtime=None, timings: dict | None = None) 
            tuple(prep.objects), tuple(id(m) for m in prep.meshes))
     got = prep.cache.get(key)
     if got is None:
+        if len(canvas.cameras) == 1:        # a new view: the last view's maps go
+            for k in [k for k in list(prep.cache) if k[0] == "shadows" and len(k[1]) == 1]:
+                prep.cache.pop(k, None)
         samples = shadow_fit.receiver_samples(mesh, canvas.frame, canvas.obj, canvas.cameras[0],
                                               canvas.height, runtime=runtime)
         maps = []
@@ -69,11 +73,30 @@ def shadow_maps(prep, sm, canvas, *, runtime=None, timings: dict | None = None) 
             p = shadow_fit.plan(prep, face_object, light, spec, samples)
             maps.append(None if p is None else shadow.build(
                 mesh, p.cameras, p.width, p.height, spec, faces=p.faces,
-                cull=sm.closed[face_object], light_size=p.light_size, zmin=p.zmin, casters=p.casters, runtime=runtime))
+                cull=_cullable(sm, light)[face_object], light_size=p.light_size, zmin=p.zmin, casters=p.casters, runtime=runtime))
         got = prep.cache[key] = tuple(maps)
-    if timings is not None:
-        timings["shadows"] = timings.get("shadows", 0.0) + time.perf_counter() - t0
+    _add_time(timings, "shadows", time.perf_counter() - t0)
     return got
+
+
+_LOCK = threading.Lock()       # timings from two threads; one glossy level made once
+
+
+def _add_time(timings, name: str, seconds: float) -> None:
+    if timings is not None:
+        with _LOCK:
+            timings[name] = timings.get(name, 0.0) + seconds
+
+
+def _cullable(sm, light) -> np.ndarray:
+    """(objects,) bool: the closed objects whose faces turned from ``light`` may be culled
+    from its map: all of them for a directional light; for a point light those whose
+    bounding box it is outside (from inside, every face is turned away)."""
+    if light.kind == "directional":
+        return sm.closed
+    p = np.asarray(light.vector, np.float64)
+    outside = np.any((p < sm.lo) | (p > sm.hi), axis=1)
+    return sm.closed & outside
 
 
 def visibility(maps, positions, normals, *, closed: bool = False, runtime=None):
@@ -163,8 +186,7 @@ def environment_lighting(prep, timings: dict | None = None, runtime=None) -> Non
                 sun = (Light(d.kind, d.vector, d.color), DEFAULT_SUN_DEGREES)
         coefs = ibl.irradiance_sh9(rest, ENV_FROM_WORLD) if spec.lighting == "ibl" else None
         got = prep.cache[key] = (sun, rest, coefs)
-        if timings is not None:
-            timings["lighting"] = timings.get("lighting", 0.0) + time.perf_counter() - t0
+        _add_time(timings, "lighting", time.perf_counter() - t0)
     sun, rest, coefs = got
     old = prep.sun[0] if prep.sun else None
     lights = tuple(l for l in prep.lights if l is not old)
@@ -174,20 +196,48 @@ def environment_lighting(prep, timings: dict | None = None, runtime=None) -> Non
     prep.lighting_env = rest if coefs is not None else None
 
 
+SPECULAR_MU = np.linspace(0.0, 1.0, 33)   # n . v of specular_factor's table
+
+
+def specular_factor(shininess: float, mu) -> np.ndarray:
+    """(1 / pi) times the integral over the hemisphere of directions w (n . w > 0) of
+    Blinn-Phong's (n . h)^s, h = normalize(v + w), for n . v = ``mu`` (an array): the
+    specular light an environment of radiance 1 gives (every direction a light of colour
+    dw / pi, shade.Light's convention). Integrated over h around n, where the lobe is:
+    dw = 4 (v . h) dh, h up to the angle where cos^s falls under 1e-6, 96 x 192 nodes
+    (midpoint rule). About 8 / (s + 4) at mu = 1, falling towards grazing views."""
+    s = max(float(shininess), 0.0)
+    mu = np.clip(np.asarray(mu, np.float64), 0.0, 1.0)
+    top = math.pi / 2 if s < 1e-3 else min(math.pi / 2, math.acos(1e-6 ** (1.0 / s)))
+    nt, nphi = 96, 192
+    th = (np.arange(nt) + 0.5) / nt * top
+    ph = (np.arange(nphi) + 0.5) / nphi * 2 * math.pi
+    st, ct = np.sin(th)[:, None], np.cos(th)[:, None]
+    hx, hy, hz = st * np.cos(ph)[None], st * np.sin(ph)[None], np.broadcast_to(ct, (nt, nphi))
+    dh = (st * (top / nt) * (2 * math.pi / nphi))          # solid angle of each h node
+    lobe = ct ** s * dh
+    out = np.empty(mu.shape)
+    for k, m in np.ndenumerate(mu):
+        vx = math.sqrt(max(1.0 - m * m, 0.0))
+        vh = hx * vx + hz * m                               # v = (vx, 0, m)
+        wz = 2 * vh * hz - m                                # n . w, w the reflection of v
+        out[k] = float(np.sum(np.where((vh > 0) & (wz > 0), 4 * vh * lobe, 0.0))) / math.pi
+    return out
+
+
 def glossy(prep, shininess: float, *, runtime=None, timings: dict | None = None):
-    """(EnvMap, factor): the environment's specular light for a Blinn-Phong exponent s,
-    ``factor`` x the cube looked up along the reflected ray (times the material's ks).
-    Every direction w of the environment is a light of colour L(w) dw / pi (shade.Light's
-    convention); Blinn-Phong's (n . h)^s is close to a Phong lobe (r . w)^e with e = s / 4,
-    whose integral over the sphere is 2 pi / (e + 1); so the light gathered is
-    (1 / pi) 2 pi / (e + 1) times the lobe-weighted mean of the environment: factor =
-    8 / (s + 4), with the cube that mean
-    (``envmap_reference.phong_prefilter``, normalised), of face size sqrt(s) rounded up
-    to a power of two (a texel per lobe width, at most ``GLOSSY_MAX``), convolved in
-    float64 on the host (``envmap_reference.phong_prefilter``: at most 384 x 384 texel
-    pairs, a few ms, less than a kernel's first launch) from the lighting cube averaged to
-    that size (the source texel as wide as the output's). Cached per environment and
-    exponent."""
+    """(EnvMap, table): the environment's specular light for a Blinn-Phong exponent s:
+    ``np.interp(n . v, SPECULAR_MU, table)`` x the cube looked up along the reflected ray
+    (times the material's ks). The energy is exact (``specular_factor``: the integral of
+    the kernel's own (n . h)^s over the environment's directions, per view angle: at
+    grazing views it falls, at s = 120 and 80 degrees to 1/6 of its value head-on); its
+    distribution is approximated by a Phong lobe (r . w)^e around the reflected ray with
+    e = s / 4 (Blinn-Phong's half-vector lobe seen head-on): the cube is the lobe-weighted
+    mean of the environment (``envmap_reference.phong_prefilter``, normalised), of face
+    size sqrt(s) rounded up to a power of two (a texel per lobe width, at most
+    ``GLOSSY_MAX``), convolved in float64 on the host (at most 384 x 384 texel pairs, a
+    few ms) from the lighting cube averaged to that size. Cached per environment and
+    exponent; made once when two threads ask together."""
     from . import envmap_reference as ref
     from .envmap import EnvMap
 
@@ -197,9 +247,14 @@ def glossy(prep, shininess: float, *, runtime=None, timings: dict | None = None)
     key = ("glossy", id(env), n, s)
     got = prep.cache.get(key)
     if got is None:
-        t0 = time.perf_counter()
-        data = ref.phong_prefilter(_block_mean(env, n).data, s / 4, n).astype(np.float32)
-        got = prep.cache[key] = (EnvMap("cube", data), 8 / (s + 4))
-        if timings is not None:
-            timings["lighting"] = timings.get("lighting", 0.0) + time.perf_counter() - t0
+        with _GLOSSY_LOCK:
+            got = prep.cache.get(key)
+            if got is None:
+                t0 = time.perf_counter()
+                data = ref.phong_prefilter(_block_mean(env, n).data, s / 4, n).astype(np.float32)
+                got = prep.cache[key] = (EnvMap("cube", data), specular_factor(s, SPECULAR_MU))
+                _add_time(timings, "lighting", time.perf_counter() - t0)
     return got
+
+
+_GLOSSY_LOCK = threading.Lock()

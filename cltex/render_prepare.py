@@ -281,7 +281,7 @@ def expected_lights(prep: Prepared) -> tuple:
 
     pairs = tuple(zip(prep.lights, render_light.specs(prep)))
     env = prep.scene.environment
-    if env.sun == "extract" and prep.sun is None and not any(k[0] == "lighting" for k in prep.cache):
+    if env.sun == "extract" and prep.sun is None and not any(k[0] == "lighting" for k in list(prep.cache)):
         pairs += ((shade.Light(), env.sun_shadow),)      # the sun to come
     return pairs
 

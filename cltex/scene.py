@@ -207,6 +207,10 @@ def check_scene(scene: Scene) -> Scene:
     for i, light in enumerate(scene.lights):
         if light.kind not in ("directional", "point"):
             raise error(src, f"lights[{i}].kind", f"expected directional or point, got {light.kind!r}")
+        if light.kind == "directional" and not any(light.vector):
+            raise error(src, f"lights[{i}].vector", "expected a non-zero direction towards the light, got [0, 0, 0]")
+        if min(light.color) < 0:
+            raise error(src, f"lights[{i}].color", f"expected 3 numbers >= 0, got {list(light.color)}")
         check_shadow(src, f"lights[{i}].shadow", light.shadow)
     for name, mat in scene.materials.items():
         for key in ("bump_strength", "specular", "shininess", "ior"):
@@ -230,8 +234,9 @@ def check_shadow(src: str, key: str, spec: ShadowSpec) -> ShadowSpec:
     """``spec`` if its values are in range, else an ``InputError`` at ``key``."""
     if spec.filter not in SHADOW_FILTERS:
         raise error(src, f"{key}.filter", f"expected {', '.join(SHADOW_FILTERS)}, got {spec.filter!r}")
-    if spec.size != 0 and not 16 <= spec.size <= 8192:
-        raise error(src, f"{key}.size", f"expected 0 (sized by the scene) or 16..8192 texels, got {spec.size}")
+    if spec.size != 0 and not 64 <= spec.size <= 8192:
+        # at least 64: a map keeps up to 18 texels a side for its filter's reach (PCSS)
+        raise error(src, f"{key}.size", f"expected 0 (sized by the scene) or 64..8192 texels, got {spec.size}")
     if not 1 <= spec.kernel <= 9:
         raise error(src, f"{key}.kernel", f"expected 1..9 taps a side, got {spec.kernel}")
     for name in ("bias", "slope_bias", "normal_offset"):

@@ -43,6 +43,7 @@ KERNEL_FILE = "shadow.cl"
 FAR = 3.0e38            # a texel nothing covers (kernels/shadow.cl CLTEX_SHADOW_FAR)
 PARAMS = 66             # floats of a map's constant parameters (``_params``)
 PCSS_MAX_RADIUS = 16.0  # texels: the largest blocker search and penumbra filter
+BYTES_PER_TEXEL = 24    # peak memory of a map's build per texel (measured ~20 on the host)
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,6 +136,10 @@ def build(mesh, cameras, width: int, height: int, spec: ShadowSpec, *, faces=Non
         raise checks.fail("cameras", "one OrthoCamera or six cube_cameras", f"{len(cameras)}")
     rt = resolve(runtime)
     w, h = checks.image_size(width, height)
+    texels = w * (6 * h + 5 if cube else h)
+    # the rasteriser's tables and the depth: ~24 bytes a texel on the host, 4 on the device
+    device.check_memory(rt, "shadow.size", f"a {w} x {h}{' cube' if cube else ''} shadow map",
+                        BYTES_PER_TEXEL * texels, 4 * texels)
     frame = raster.visibility(mesh, cameras, w, h, faces=faces, cull_backfaces=cull)
     depth = rt.to_device(depth_texels(frame, _depth_planes(mesh, frame, cameras, cube), cube))
     return ShadowMap(cube, w, h, depth, _params(cameras, w, h, spec, light_size, zmin), spec,
@@ -174,6 +179,7 @@ def lookup(smap: ShadowMap, positions, normals, *, closed: bool = False,
     if pos.shape[1:] != (3,) or nrm.shape != pos.shape:
         raise checks.fail("positions, normals", "two (N, 3) arrays",
                           f"shapes {pos.shape} and {nrm.shape}")
+    _check_map(smap)
     rt = resolve(runtime)
     n = len(pos)
     if n == 0:
@@ -187,6 +193,23 @@ def lookup(smap: ShadowMap, positions, normals, *, closed: bool = False,
                               np.int32(smap.width),
                               np.int32(smap.height), _params_buffer(rt, smap), buf), n)
     return finish()
+
+
+def _check_map(smap: ShadowMap) -> None:
+    """``smap`` if its buffers hold what the kernel reads: the depth buffer at least
+    width x height texels (a cube: six faces one row apart), PARAMS parameters (a
+    ShadowMap is public and may be built by hand)."""
+    if not isinstance(smap, ShadowMap):
+        raise checks.fail("smap", "a ShadowMap (shadow.build)", type(smap).__name__)
+    w = checks.integer("smap.width", smap.width, 1)
+    h = checks.integer("smap.height", smap.height, 1)
+    texels = w * (6 * h + 5 if smap.cube else h)
+    if getattr(smap.depth, "size", 0) < 4 * texels:
+        raise checks.fail("smap.depth", f"a buffer of {4 * texels} bytes or more",
+                          f"{getattr(smap.depth, 'size', 0)} bytes")
+    p = np.asarray(smap.params)
+    if p.shape != (PARAMS,) or p.dtype != np.float32:
+        raise checks.fail("smap.params", f"{PARAMS} float32 values", f"shape {p.shape}, {p.dtype}")
 
 
 def _params_buffer(rt, smap: ShadowMap):

@@ -153,7 +153,7 @@ __kernel void shadow_lookup(__global const float *pos, __global const float *nrm
         }
         c = -c; nx = -nx; ny = -ny; nz = -nz;   /* an open one is two-sided */
     }
-    c = c > 0.05f ? c : 0.05f;
+    c = clamp(c, 0.05f, 1.0f);                  /* float32 n . L can exceed 1 */
     float s = sqrt(1.0f - c * c);
     float tan_t = fmin(s / c, 10.0f);
     /* the texel's world size at the point, before the offset */

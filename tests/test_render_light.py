@@ -15,8 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cltex import envmap, envmap_mip, render, render_light
-from cltex import envmap_reference as ref
+from cltex import envmap, render, render_light
 from cltex.color import srgb_to_linear
 from cltex.scene import (CameraSpec, EnvironmentSpec, LightSpec, MaterialSpec, ObjectSpec, Scene,
                          ShadowSpec, default_scene, load_scene)
@@ -131,19 +130,41 @@ def test_second_render_reuses_the_lighting(runtime):
     assert prep.irradiance is first[1]
 
 
-def test_glossy_level_is_the_phong_prefilter(runtime):
-    """envmap_mip.phong_level (the device) equals envmap_reference.phong_prefilter
-    (float64) within 1e-5 of the largest value; glossy's factor is 8 / (s + 4)."""
-    env = envmap.procedural("sky", 16, sun_intensity=50.0)
-    for e, n in ((10.0, 8), (30.0, 16), (1.0, 4)):
-        got = envmap_mip.phong_level(env, e, n, runtime=runtime).data
-        want = ref.phong_prefilter(env.data, e, n)
-        assert np.abs(got - want).max() < 1e-5 * np.abs(want).max(), (e, n)
-    scene = replace(default_scene(), camera=replace(default_scene().camera, width=32))
-    prep = render.prepare(scene)
-    render.render_scene(scene, runtime=runtime, prepared=prep)
-    level, factor = render_light.glossy(prep, 40.0, runtime=runtime)
-    assert level.size == 8 and factor == pytest.approx(8 / 44)
+def test_specular_factor_against_monte_carlo():
+    """render_light.specular_factor (midpoint rule over the half vector) against a Monte
+    Carlo estimate over the hemisphere of w (2e6 uniform directions, seeded): (2 pi / pi)
+    mean((n . h)^s), within 3% (the estimate's own error at s = 120: ~1%); and near
+    8 / (s + 4) head-on (15%), falling at grazing views."""
+    rng = np.random.default_rng(7)
+    u = rng.random((2_000_000, 2))
+    z = u[:, 0]
+    r = np.sqrt(1 - z * z)
+    w = np.stack([r * np.cos(2 * np.pi * u[:, 1]), r * np.sin(2 * np.pi * u[:, 1]), z], 1)
+    for s, mu in ((10.0, 1.0), (40.0, 0.5), (120.0, 0.17)):
+        v = np.array([np.sqrt(1 - mu * mu), 0.0, mu])
+        h = w + v
+        h /= np.linalg.norm(h, axis=1, keepdims=True)
+        mc = 2 * np.mean(h[:, 2] ** s)
+        got = render_light.specular_factor(s, [mu])[0]
+        assert abs(got / mc - 1) < 0.03, (s, mu, got, mc)
+    for s in (10.0, 40.0, 120.0):
+        f = render_light.specular_factor(s, [1.0, 0.5, 0.17])
+        assert abs(f[0] / (8 / (s + 4)) - 1) < 0.15 and f[0] > f[1] > f[2]
+
+
+def test_glossy_specular_of_a_uniform_environment(tmp_path, runtime):
+    """A black sphere with ks = 1, s = 40 and no lights in a uniform environment of
+    radiance 0.5: every pixel shows 0.5 x specular_factor(40, n . v) (the prefiltered
+    cube of a uniform environment is uniform), within 1% + 2e-4."""
+    scene = replace(_sphere_in(tmp_path, np.full((3, 6, 32, 32), 0.5), sun="off"), lights=(),
+                    materials={"m": MaterialSpec(albedo=(0.0, 0.0, 0.0), specular=1.0, shininess=40.0)})
+    aux = {}
+    img = render.render_scene(scene, runtime=runtime, aux=aux)
+    lin = srgb_to_linear(img.astype(np.float64))
+    hit = aux["gbuffer"].mask > 0.5
+    mu = np.sum(aux["normals"] * aux["gbuffer"].view_dir, -1)[hit]
+    want = 0.5 * render_light.specular_factor(40.0, mu)
+    assert np.all(np.abs(lin[hit] - want[:, None]) <= 0.01 * want[:, None] + 2e-4)
 
 
 def test_timings_report_shadows_and_lighting(runtime):

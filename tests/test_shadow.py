@@ -16,7 +16,7 @@ from cltex import render, render_light, shadow, shadow_fit
 from cltex.camera import OrthoCamera
 from cltex.errors import InputError
 from cltex.mesh_primitives import plane, uv_sphere
-from cltex.scene import Scene, ShadowSpec, default_scene, load_scene
+from cltex.scene import LightSpec, Scene, ShadowSpec, default_scene, load_scene
 from cltex.shade import Light, shade, shade_reference
 from cltex.gbuffer import sphere_gbuffer
 
@@ -199,9 +199,100 @@ def test_scene_file_shadow_keys(tmp_path):
     assert (s.filter, s.size, s.light_size) == ("pcss", 512, 2.0)
     for body, key in [('shadow = { filter = "soft" }', "lights[0].shadow.filter"),
                       ('shadow = { size = 8 }', "lights[0].shadow.size"),
+                      ('shadow = { size = 32 }', "lights[0].shadow.size"),
+                      ('vector = [0, 0, 0]', "lights[0].vector"),
+                      ('color = [1, -1, 1]', "lights[0].color"),
                       ('shadow = { kernel = 0 }', "lights[0].shadow.kernel"),
                       ('shadow = { bias = -1 }', "lights[0].shadow.bias"),
                       ('shadow = { blur = 1 }', "lights[0].shadow")]:
         f.write_text(f"[[lights]]\n{body}\n")
         with pytest.raises(InputError, match=f"s.toml: {key}".replace("[", r"\[").replace("]", r"\]")):
             load_scene(f)
+
+
+def test_normal_along_the_light_gives_finite_visibility(runtime):
+    """float32 n . L can round past 1 where the normal is the light's direction; the
+    kernel clamps it (sqrt(1 - c^2) was NaN: a false shadow with "hard", NaN with "pcf").
+    A map of the square from 30 random light directions per filter, floor points on the
+    light's side of it with their normal exactly the light's direction: all finite and lit."""
+    rng = np.random.default_rng(5)
+    sq = plane((1.0, 1.0), center=(0.0, 0.0, 1.0))
+    for filt in ("hard", "pcf"):
+        bad = 0
+        for _ in range(30):
+            L = rng.normal(size=3)
+            L[2] = abs(L[2]) + 0.3
+            L /= np.linalg.norm(L)
+            up = (0.0, 0.0, 1.0) if abs(L[2]) < 0.99 else (0.0, 1.0, 0.0)
+            cam = OrthoCamera(eye=tuple(3 * L), target=(0.0, 0.0, 0.0), up=up, height=6.0)
+            smap = shadow.build(sq, [cam], 128, 128, ShadowSpec(filter=filt), runtime=runtime)
+            _, fwd, _, _ = cam.basis()
+            n = np.tile(-fwd, (64, 1)).astype(np.float32)      # the light's direction
+            g = L[:2] / np.linalg.norm(L[:2])           # towards the light: no shadow there
+            pts = np.zeros((64, 3), np.float32)
+            pts[:, :2] = 2.0 * g + rng.uniform(-0.2, 0.2, (64, 2))
+            vis = shadow.lookup(smap, pts, n, runtime=runtime)
+            bad += int(np.sum(~np.isfinite(vis) | (vis != 1.0)))
+        assert bad == 0, (filt, bad)
+
+
+def test_point_light_cube_all_faces_against_the_ray_cast(runtime):
+    """Every face of a point light's cube: the light at (0, 0, 1.2) inside a box room of
+    half size 3, a ball of radius 0.4 beside it on each axis; receivers on all six walls
+    (the room's inside), PCF on 256^2 faces against the float64 ray cast
+    (shadow_reference.ray_visibility) away from the shadows' edges (segments passing
+    within 0.05 of a ball's surface left out)."""
+    from cltex.shadow_reference import ray_visibility
+
+    light = np.array([0.0, 0.0, 1.2])
+    balls = [light + 1.3 * np.eye(3)[k // 2] * (1 - 2 * (k % 2)) for k in range(6)]
+    parts = []
+    for c in balls:
+        b = uv_sphere(0.4, 48, 24)
+        parts.append(meshes.Mesh(b.vertices + c, b.faces, b.uv, None, "ball"))
+    scene = meshes.concatenate(parts)
+    rng = np.random.default_rng(11)
+    pts, nrm = [], []
+    for k in range(6):                           # the walls, normals facing inwards
+        p = rng.uniform(-2.9, 2.9, (1500, 3))
+        axis, sign = k // 2, 1 - 2 * (k % 2)
+        p[:, axis] = sign * 3.0 + (light[axis] if axis == 2 else 0.0)
+        n = np.zeros((1500, 3))
+        n[:, axis] = -sign
+        pts.append(p)
+        nrm.append(n)
+    pts, nrm = np.vstack(pts), np.vstack(nrm)
+    smap = shadow.build(scene, shadow.cube_cameras(light), 256, 256, ShadowSpec(filter="pcf"),
+                        runtime=runtime)
+    vis = shadow.lookup(smap, pts.astype(np.float32), nrm.astype(np.float32), runtime=runtime)
+    from cltex.shade import Light as _Light
+    ref = ray_visibility(scene.vertices, scene.faces, pts, _Light("point", tuple(light)))
+    d = pts - light
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    clear = np.ones(len(pts), bool)
+    for c in balls:
+        oc = c - light
+        t = d @ oc
+        miss = np.sqrt(np.maximum(oc @ oc - t * t, 0))
+        clear &= (np.abs(miss - 0.4) > 0.05) | (t < 0)
+    assert (~ref[clear]).sum() > 300 and ref[clear].sum() > 3000
+    wrong = np.abs(vis[clear] - ref[clear]) > 0.5
+    assert wrong.sum() <= 0.002 * clear.sum(), (wrong.sum(), clear.sum())
+
+
+def test_point_light_inside_a_closed_caster(runtime):
+    """A point light inside a sphere resting on the floor: every face of the sphere is
+    turned from it, so culling them all left an empty map (the floor lit around it); only
+    objects the light is outside of are culled: the floor is dark, but for the contact's
+    neighbourhood (0.3 units across), where the sphere is within the bias of the floor."""
+    base = default_scene()
+    scene = replace(base, camera=replace(base.camera, width=64),
+                    environment=replace(base.environment, sun="off", lighting="none"),
+                                    lights=(LightSpec(kind="point", vector=(-1.05, 0.0, 0.75), color=(2.0, 2.0, 2.0)),),
+                    objects=(base.objects[0], base.objects[2]))
+    aux = {}
+    render.render_scene(scene, runtime=runtime, aux=aux)
+    pos = aux["gbuffer"].position
+    floor = (aux["object"] == 1) & (np.hypot(pos[..., 0] + 1.05, pos[..., 1]) > 0.3)
+    assert floor.sum() > 500
+    assert aux["shadow"][..., 0][floor].max() < 0.05
