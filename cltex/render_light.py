@@ -176,7 +176,10 @@ def environment_lighting(prep, timings: dict | None = None, runtime=None) -> Non
     if got is None:
         t0 = time.perf_counter()
         sun = None
-        found, rest = _lighting_sources(prep.env, spec.sun == "extract", runtime)
+        if spec.sun == "off" and spec.lighting == "none":
+            found, rest = None, prep.env        # nothing lights from the environment
+        else:
+            found, rest = _lighting_sources(prep.env, spec.sun == "extract", runtime)
         if spec.sun == "extract":
             if found is not None:    # a light's colour is irradiance / pi (shade.Light)
                 color = tuple(float(c) / math.pi for c in found.color[:3])
