@@ -64,7 +64,10 @@ def light_vector(elevation_deg: float) -> tuple:
     return (math.cos(e) * math.cos(AZIMUTH), math.cos(e) * math.sin(AZIMUTH), math.sin(e))
 
 
-def shadow_scene(width: int, elevation: float | None = None, **shadow) -> S.Scene:
+POINT_LIGHT = (0.3, -1.2, 2.6)      # the point-light study's light: above, between the spheres
+
+
+def shadow_scene(width: int, elevation: float | None = None, point=None, **shadow) -> S.Scene:
     """The default scene at width x width with its one light at ``elevation`` degrees
     (None: the default light) and ``shadow`` settings (``cltex.scene.ShadowSpec``), and
     ``environment.sun = "off"``."""
@@ -76,6 +79,8 @@ def shadow_scene(width: int, elevation: float | None = None, **shadow) -> S.Scen
     light = S.LightSpec()
     if elevation is not None:
         light = dataclasses.replace(light, vector=light_vector(elevation))
+    if point is not None:                  # a point light at ``point`` (its cube map)
+        light = dataclasses.replace(light, kind="point", vector=tuple(point), color=(6.0, 6.0, 6.0))
     if shadow:
         light = dataclasses.replace(light, shadow=dataclasses.replace(S.ShadowSpec(), **shadow))
     return dataclasses.replace(base, camera=cam, lights=(light,))
@@ -425,6 +430,53 @@ def aliasing_study(args, rows: list) -> dict:
     return views
 
 
+def point_study(args, rows: list) -> None:
+    """A point light's depth cube (POINT_LIGHT) against the ray cast: wrong receiver
+    pixels outside the band and with it, per filter and face size (0: sized by the
+    scene), against the render_scene call's time (median of --repeat)."""
+    off = shadow_scene(args.width, point=POINT_LIGHT, filter="off")
+    _, _, _, aux = render_map(off)
+    view = reference_view(off, aux, args.band)
+    for flt in ("hard", "pcf", "pcss"):
+        for size in (0, 128, 256, 512, 1024):
+            sc = shadow_scene(args.width, point=POINT_LIGHT, filter=flt, size=size)
+            times = []
+            for _ in range(max(args.repeat // 2, 1)):
+                vis, t, tm, _ = render_map(sc)
+                times.append(t)
+            d = disagreement(vis, view.hard, view.receivers, view.band)
+            a = disagreement(vis, view.hard, view.receivers, None)
+            rows.append(dict(study="point", filter=flt, size=size, seconds=float(np.median(times)),
+                             maps=tm["map_sizes"], wrong=d["wrong"], wrong_frac=d["wrong_frac"],
+                             wrong_all_frac=a["wrong_frac"], receivers=int(view.receivers.sum())))
+            print(f"point {flt} {size or 'auto'} {tm['map_sizes']}: wrong {d['wrong']} "
+                  f"({100 * d['wrong_frac']:.3f}%) outside the band, {100 * a['wrong_frac']:.3f}% "
+                  f"with it, {np.median(times):.3f} s", flush=True)
+
+
+def point_chart(path: Path, rows: list, args) -> None:
+    fig, ax = figure(7, 5)
+    data = [r for r in rows if r["study"] == "point"]
+    for flt, mk in (("hard", "o"), ("pcf", "s"), ("pcss", "^")):
+        rs = sorted([r for r in data if r["filter"] == flt], key=lambda r: r["seconds"])
+        ax.plot([r["seconds"] for r in rs], [100 * r["wrong_all_frac"] for r in rs], mk + "-",
+                label=f"{flt} (band included)")
+        for r in rs:
+            ax.annotate(str(r["size"] or "auto"), (r["seconds"], 100 * r["wrong_all_frac"]),
+                        fontsize=7, xytext=(3, 3), textcoords="offset points")
+    worst = max((r["wrong"] for r in data), default=0)
+    ax.set_title(f"point light {POINT_LIGHT}: depth cube vs the float64 ray cast, {args.width}^2\n"
+                 f"outside the {args.band:g} px band: at most {worst} wrong pixel(s) for every variant",
+                 fontsize=9)
+    ax.set_xlabel("render_scene, whole call from the scene, repeated (median, s)")
+    ax.set_ylabel("wrong receiver pixels, band included (%)")
+    ax.set_xscale("log")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
 def aliasing_chart(path: Path, rows: list, args) -> None:
     fig, ax = figure(7, 5)
     data = [r for r in rows if r["study"] == "aliasing"]
@@ -488,8 +540,10 @@ def main(argv=None) -> int:
     ap.add_argument("--stab-size", type=int, default=0, help="map size (0: the default)")
     ap.add_argument("--stab-filter", default="hard")
     ap.add_argument("--grazing", type=float, nargs="+", default=[2.0, 5.0])
-    ap.add_argument("--only", choices=("reference", "one_off", "pareto", "stability", "aliasing"),
-                    nargs="+", default=["reference", "one_off", "pareto", "stability", "aliasing"])
+    ap.add_argument("--only", choices=("reference", "one_off", "pareto", "stability", "aliasing",
+                                       "point"),
+                    nargs="+", default=["reference", "one_off", "pareto", "stability", "aliasing",
+                                        "point"])
     ap.add_argument("--out", default="docs")
     ap.add_argument("--json", default="", help="also write every row here")
     args = ap.parse_args(argv)
@@ -515,6 +569,9 @@ def main(argv=None) -> int:
         vis, _, _, _ = render_map(shadow_scene(args.width, e))
         v = views[e]
         panels.append((f"grazing ({e:g} deg), defaults", v, vis))
+    if "point" in args.only:
+        point_study(args, rows)
+        point_chart(out / "study_shadow_point.png", rows, args)
     if panels:
         views_chart(out / "study_shadow_views.png", panels)
     if args.json:
