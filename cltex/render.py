@@ -84,8 +84,7 @@ def _cull_faces(sm: SceneMesh, eye, near: float):
     """(F,) bool: the faces whose back faces may be culled seen from ``eye``, those of
     closed objects whose bounding box (grown by ``near``) the eye is outside of (False
     if there are none)."""
-    outside = np.any((eye < sm.lo - near) | (eye > sm.hi + near), axis=1)
-    cull = sm.closed & outside
+    cull = sm.closed_outside(eye, near)
     return cull[sm.face_object] if cull.any() else False
 
 

@@ -20,7 +20,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from . import shadow, shadow_fit
+from . import raster, shadow, shadow_fit
 from .scene import ShadowSpec
 
 __all__ = ["specs", "shadow_maps", "visibility", "environment_lighting", "glossy",
@@ -94,9 +94,7 @@ def _cullable(sm, light) -> np.ndarray:
     bounding box it is outside (from inside, every face is turned away)."""
     if light.kind == "directional":
         return sm.closed
-    p = np.asarray(light.vector, np.float64)
-    outside = np.any((p < sm.lo) | (p > sm.hi), axis=1)
-    return sm.closed & outside
+    return sm.closed_outside(light.vector, raster.near_distance(sm.mesh))
 
 
 def visibility(maps, positions, normals, *, closed: bool = False, runtime=None):

@@ -176,6 +176,13 @@ class SceneMesh:
     lo: np.ndarray
     hi: np.ndarray
 
+    def closed_outside(self, point, margin: float = 0.0) -> np.ndarray:
+        """(objects,) bool: the closed objects whose bounding box (grown by ``margin``)
+        ``point`` is outside of: seen from there, their faces turned away are hidden behind
+        their others and may be culled (from inside, every face is turned away)."""
+        p = np.asarray(point, np.float64)
+        return self.closed & np.any((p < self.lo - margin) | (p > self.hi + margin), axis=1)
+
 
 _SCENE_MESH_LOCK = threading.Lock()
 
