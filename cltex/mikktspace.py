@@ -17,6 +17,16 @@ implementation's default (``genTangSpaceDefault``: angular threshold 180 degrees
    corner at the same welded vertex; a corner with no tangent to be had (an isolated
    triangle of zero uv area) gets the reference's default (1, 0, 0).
 
+Reading and baking a map (``frames_at``, ``to_world``, ``from_world``; kernels/mikktspace.h
+is the same in float32). At a point of face f with barycentrics b, the frame is the
+*unnormalised* interpolation the reference's notes prescribe for the pixel shader:
+vT = sum b_k T_k, vN = sum b_k N_k (the mesh's vertex normals), s = the sign of
+sum b_k s_k, vB = s (vN x vT); a tangent-space value c reads as
+n = normalize(c.x vT + c.y vB + c.z vN) (``to_world``). A baker must write the exact
+inverse, c = normalize(M^-1 n) with M = [vT vB vN] (``from_world``), so that an engine
+that reads the map this way gets back the baked normal exactly (Blender's baker writes
+M^T n instead, the same where the frame is orthonormal).
+
 Sign convention (glTF's tangent.w, Blender's ``bitangent_sign``): bitangent =
 sign x (normal x tangent), sign +1 for orientation-preserving triangles, -1 for mirrored
 uvs. Tested against Blender 5.0's own tangents (``MeshLoop.tangent``, which calls
@@ -30,7 +40,10 @@ import numpy as np
 
 from . import checks
 
-__all__ = ["corner_tangents", "mesh_corner_tangents"]
+__all__ = ["corner_tangents", "mesh_corner_tangents", "corner_frames", "frames_at",
+           "to_world", "from_world", "FRAME_WIDTH"]
+
+FRAME_WIDTH = 7      # floats per corner of ``corner_frames``: vN xyz, T xyz, sign
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -139,3 +152,46 @@ def mesh_corner_tangents(mesh) -> np.ndarray:
     c = mesh.faces.reshape(-1)
     t, s = corner_tangents(mesh.vertices[c], mesh.normals[c], mesh.uv[c])
     return np.concatenate([t, s[:, None]], 1).reshape(len(mesh.faces), 3, 4)
+
+
+def corner_frames(mesh) -> np.ndarray:
+    """(F, 3, ``FRAME_WIDTH``) float64 per face corner: the vertex normal (the one the
+    tangents were built on), the MikkTSpace tangent, the bitangent sign: the table
+    ``frames_at`` and kernels/mikktspace.h interpolate."""
+    tan = mesh_corner_tangents(mesh)
+    return np.concatenate([mesh.normals[mesh.faces], tan], -1)
+
+
+def frames_at(table, faces, bary) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The unnormalised frame (vT (n, 3), s (n,) +-1, vN (n, 3)), float64, at points of
+    ``faces`` (n,) with barycentrics ``bary`` (n, 3), from a ``corner_frames`` table."""
+    c = np.asarray(table, np.float64)[np.asarray(faces)]            # (n, 3, 7)
+    b = np.asarray(bary, np.float64)[..., None]
+    v = np.sum(c * b, axis=1)
+    return v[:, 3:6], np.where(v[:, 6] < 0, -1.0, 1.0), v[:, :3]
+
+
+def _basis(T, s, N):
+    B = s[:, None] * np.cross(N, T)
+    return np.stack([T, B, N], -1)                  # (n, 3, 3): columns vT, vB, vN
+
+
+def to_world(c, T, s, N) -> np.ndarray:
+    """Tangent-space values ``c`` (n, 3) as unit world-space normals: normalize(c.x vT +
+    c.y vB + c.z vN), vB = s (vN x vT) (how glTF, Blender and cltex's renderer read a map)."""
+    n = np.einsum("nij,nj->ni", _basis(T, s, N), np.asarray(c, np.float64))
+    return _unit(n)
+
+
+def from_world(n, T, s, N) -> np.ndarray:
+    """The tangent-space value (n, 3), unit, that ``to_world`` reads back as the unit
+    world-space normal ``n``: normalize(M^-1 n), M = [vT vB vN]. Where M is singular
+    (no tangent frame: a degenerate triangle) the value is (0, 0, 1)."""
+    M = _basis(T, s, N)
+    det = np.linalg.det(M)
+    ok = np.abs(det) > 1e-12
+    c = np.zeros((len(M), 3))
+    c[:, 2] = 1.0
+    if ok.any():
+        c[ok] = np.linalg.solve(M[ok], np.asarray(n, np.float64)[ok][..., None])[..., 0]
+    return _unit(c)
