@@ -110,7 +110,7 @@ from .bake_textures import (FLAT_NORMAL, albedo_texture, device_lock, encode_lev
                             from_tangent_space,
                             height_texture, job_mesh, normal_texture, tangent_frame,
                             tangent_space, value_encoding)
-from .bake_jobs import Shared, Stopped, bake_job, job_keys, one_line, stop_check
+from .bake_jobs import Shared, Stopped, bake_job, jitter, job_keys, one_line, stop_check
 from .bump import DEFAULT_STRENGTH
 from .envmap import FACE_NAMES
 from .errors import InputError  # noqa: F401  (importable here as before)
@@ -123,7 +123,7 @@ __all__ = [
     "NORMAL_SOURCES", "SPACES", "Batch", "BatchInterrupted", "BatchReport", "Job", "JobResult", "JobSpec",
     "albedo_texture", "bake_job", "bake_one", "device_lock", "encode_levels",
     "from_tangent_space", "height_texture",
-    "job_mesh", "load_batch", "normal_texture", "run_batch", "run_jobs", "tangent_frame",
+    "jitter", "job_mesh", "load_batch", "normal_texture", "run_batch", "run_jobs", "tangent_frame",
     "tangent_space", "transient", "value_encoding",
 ]
 

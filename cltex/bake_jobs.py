@@ -25,7 +25,7 @@ from .errors import CltexError, InputError
 from .imageio import commit_check
 from .noise import noise_image
 
-__all__ = ["Shared", "Stopped", "bake_job", "checkpoint", "job_keys", "one_line", "stop_check"]
+__all__ = ["BAKE_BYTES_PER_TEXEL", "Shared", "Stopped", "bake_job", "checkpoint", "jitter", "job_keys", "one_line", "stop_check"]
 
 
 class Stopped(Exception):
@@ -113,9 +113,28 @@ def _gbuffer_key(job: Job):
     return ("uv", _mesh_key(job), job.width, job.height, job.spec.margin)
 
 
+def _high_key(job: Job):
+    s = job.spec
+    return ("mesh", s.high, s.uv_projection, s.translate, s.rotate, s.scale)
+
+
+def _caster_key(job: Job):
+    """The ray caster a job casts against: its transfer (high, cage, reach), or for an
+    ``ao`` job without ``high`` the target mesh itself."""
+    s = job.spec
+    return ("caster", _mesh_key(job), s.high, s.cage, s.extrusion, s.max_ray_distance)
+
+
 def job_keys(job: Job):
-    """The keys of the shared values (mesh, uv G-buffer) a job uses."""
-    return (_mesh_key(job), _gbuffer_key(job)) if job.uses_mesh else ()
+    """The keys of the shared values (meshes, uv G-buffer, ray caster) a job uses."""
+    if not job.uses_mesh:
+        return ()
+    keys = (_mesh_key(job), _gbuffer_key(job))
+    if job.spec.high:
+        keys += (_high_key(job),)
+    if job.spec.high or job.spec.kind == "ao":
+        keys += (_caster_key(job),)
+    return keys
 
 
 def _write(path: Path, values, bits: int):
@@ -123,7 +142,8 @@ def _write(path: Path, values, bits: int):
 
     checkpoint()                          # an interrupted batch does not encode the file
     _make_folder(path)
-    return write_image(path, values, bits=bits)
+    levels = isinstance(values, np.ndarray) and values.dtype.kind in "ui"  # PNG levels
+    return write_image(path, values, bits=bits, levels=levels)
 
 
 def _make_folder(path: Path) -> None:
@@ -157,7 +177,10 @@ def bake_job(job: Job, *, runtime=None, shared: Shared | None = None) -> tuple:
         if layout.overlap_texels:
             notes.append(f"{layout.overlap_texels} texels covered by overlapping uv islands")
         checkpoint()
-    _BAKERS[s.kind](job, layout, runtime)
+    if layout is not None and (s.high or s.kind == "ao"):
+        notes += _bake_transfer(job, mesh, layout, runtime, shared)
+    else:
+        _BAKERS[s.kind](job, layout, runtime)
     return tuple(notes)
 
 
@@ -166,7 +189,11 @@ def bake_job(job: Job, *, runtime=None, shared: Shared | None = None) -> tuple:
 BAKE_BYTES_PER_TEXEL = 64
 
 
-def _layout(mesh, job: Job, runtime):
+def _layout(mesh, job: Job, runtime, shift=(0.0, 0.0)):
+    """The job's ``UVLayout``; ``shift`` (texels, x right, y down) samples every texel at
+    its centre + shift: the mesh's uvs moved by (-shift_x / W, +shift_y / H)."""
+    from dataclasses import replace
+
     from . import device
     from .raster_uv import uv_layout
     from .runtime import resolve
@@ -176,7 +203,44 @@ def _layout(mesh, job: Job, runtime):
         raise InputError(f"{mesh.name}: uv_gbuffer needs uvs (use mesh.with_uv first)")
     device.check_memory(resolve(runtime), "size", f"a {w} x {h} bake",
                         BAKE_BYTES_PER_TEXEL * w * h, 0)
-    return uv_layout(mesh, w, h, margin=job.spec.margin)
+    if shift != (0.0, 0.0):
+        mesh = replace(mesh, uv=mesh.uv + np.array([-shift[0] / w, shift[1] / h]))
+    kw = {} if job.spec.margin_type == "extend" else {"margin_type": job.spec.margin_type}
+    return uv_layout(mesh, w, h, margin=job.spec.margin, **kw)
+
+
+def jitter(k: int, seed: int = 0) -> np.ndarray:
+    """(k k, 2) sample offsets in texels from the texel centre, x right and y down: one
+    uniformly random point in each cell of a k x k grid over the texel (stratified
+    jitter, deterministic per ``seed``); k = 1: the centre."""
+    if k <= 1:
+        return np.zeros((1, 2))
+    rng = np.random.default_rng(seed)
+    a, b = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
+    cells = np.stack([a.reshape(-1), b.reshape(-1)], -1)
+    return (cells + rng.random(cells.shape)) / k - 0.5
+
+
+def _layouts(job: Job, layout, runtime):
+    """The layouts of the job's samples: ``layout`` itself for one sample per texel, else
+    one per ``jitter`` offset (made one at a time: a layout is about 9 bytes a texel)."""
+    k = job.spec.supersample
+    if k <= 1:
+        yield layout, (0.0, 0.0)
+        return
+    for dx, dy in jitter(k):
+        checkpoint()
+        yield _layout(layout.mesh, job, runtime, (float(dx), float(dy))), (dx, dy)
+
+
+def _unshifted(gb, shift, w, h):
+    """A band G-buffer of a shifted layout with its uvs moved back to the mesh's own."""
+    from dataclasses import replace
+
+    if shift == (0.0, 0.0):
+        return gb
+    uv = gb.uv + np.array([shift[0] / w, -shift[1] / h], np.float32)
+    return replace(gb, uv=uv)
 
 
 def _banded(layout, runtime, channels: int, dtype, texture, *, halo: int = 0,
@@ -208,6 +272,31 @@ def _banded(layout, runtime, channels: int, dtype, texture, *, halo: int = 0,
     return out
 
 
+def _sampled(job: Job, layout, runtime, channels: int, value, encode, bits: int, *,
+             halo: int = 0, unit: bool = False):
+    """A mesh bake's texture: ``value(gb)`` (float32 per band G-buffer) encoded by
+    ``encode`` (or None: kept as float32), band by band. With ``supersample`` k > 1 the
+    mean of the k x k jittered samples (``jitter``), decoded normals (``unit``: values
+    (c + 1) / 2 of unit vectors) renormalised before encoding."""
+    png = encode is not None
+    if job.spec.supersample <= 1:
+        tex = (lambda gb: encode(value(gb))) if png else value
+        return _banded(layout, runtime, channels, _png_dtype(bits) if png else np.float32,
+                       tex, halo=halo, png=png)
+    acc = None
+    for lay, shift in _layouts(job, layout, runtime):
+        v = _banded(lay, runtime, channels, np.float32,
+                    lambda gb: value(_unshifted(gb, shift, lay.width, lay.height)), halo=halo)
+        acc = v if acc is None else acc + v
+    acc /= job.spec.supersample ** 2
+    if unit:
+        c = 2.0 * acc - 1.0
+        ln = np.linalg.norm(c, axis=-1, keepdims=True)
+        acc = (0.5 * (np.divide(c, ln, out=np.zeros_like(c), where=ln > 0) + 1.0)) \
+            .astype(np.float32)
+    return encode(acc) if png else acc
+
+
 def _is_png(job: Job) -> bool:
     return job.outputs[0].suffix.lower() == ".png"
 
@@ -219,47 +308,195 @@ def _png_dtype(bits: int):
 def _bake_albedo(job: Job, layout, runtime):
     s = job.spec
     image = _reading("image", lambda: _read_image(s.image)) if job.source == "image" else None
-    png, bits = _is_png(job), s.bits or 8
+    bits = s.bits or 8
 
-    def texture(gb):
-        lin = albedo_texture(gb, source=job.source, color=s.color, colors=s.colors,
-                             noise=s.noise, space=s.space, image=image, runtime=runtime)
-        return encode_levels(lin, bits, srgb=True, runtime=runtime) if png else lin
+    def value(gb):
+        return albedo_texture(gb, source=job.source, color=s.color, colors=s.colors,
+                              noise=s.noise, space=s.space, image=image, runtime=runtime)
 
-    tex = _banded(layout, runtime, 3, _png_dtype(bits) if png else np.float32, texture,
-                  png=png)
-    _write(job.outputs[0], tex, bits if png else 8)
+    encode = (lambda v: encode_levels(v, bits, srgb=True, runtime=runtime)) \
+        if _is_png(job) else None
+    _write(job.outputs[0], _sampled(job, layout, runtime, 3, value, encode, bits), bits)
 
 
 def _bake_height(job: Job, layout, runtime):
     from .imageio import to_unorm
 
     s = job.spec
-    png, bits = _is_png(job), s.bits or 16
+    bits = s.bits or 16
 
-    def texture(gb):
-        h = height_texture(gb, s.noise, space=s.space, runtime=runtime)
-        return to_unorm(value_encoding(h, s.noise.pattern), bits) if png else h
+    def value(gb):
+        return height_texture(gb, s.noise, space=s.space, runtime=runtime)
 
-    tex = _banded(layout, runtime, 1, _png_dtype(bits) if png else np.float32, texture,
-                  png=png)
-    _write(job.outputs[0], tex, bits)
+    encode = (lambda v: to_unorm(value_encoding(v, s.noise.pattern), bits)) \
+        if _is_png(job) else None
+    _write(job.outputs[0], _sampled(job, layout, runtime, 1, value, encode, bits), bits)
 
 
 def _bake_normal(job: Job, layout, runtime):
     s = job.spec
-    png, bits = _is_png(job), s.bits or 8
+    bits = s.bits or 8
     if job.source == "noise":
-        def texture(gb):
-            rgb = normal_texture(gb, s.noise, strength=s.strength, space=s.space,
-                                 green=s.green, runtime=runtime)
-            return encode_levels(rgb, bits, runtime=runtime) if png else rgb
+        def value(gb):
+            return normal_texture(gb, s.noise, strength=s.strength, space=s.space,
+                                  green=s.green, runtime=runtime)
 
-        rgb = _banded(layout, runtime, 3, _png_dtype(bits) if png else np.float32,
-                      texture, halo=1, png=png)
-        _write(job.outputs[0], rgb, bits)
+        encode = (lambda v: encode_levels(v, bits, runtime=runtime)) if _is_png(job) else None
+        _write(job.outputs[0], _sampled(job, layout, runtime, 3, value, encode, bits,
+                                        halo=1, unit=True), bits)
     else:
         _write(job.outputs[0], _normal_from_image(job, runtime), bits)
+
+
+def _caster(job: Job, mesh, shared: Shared):
+    """(the job's ``bake_transfer.Transfer``, or None for an ``ao`` job without ``high``;
+    the ``raycast.RayCaster`` its rays meet), shared by the jobs with the same meshes."""
+    from dataclasses import replace
+
+    from .bake_transfer import transfer
+    from .raycast import RayCaster
+
+    s = job.spec
+
+    def make():
+        if not s.high:
+            return None, RayCaster(mesh.vertices, mesh.faces)
+        high = shared.get(_high_key(job), lambda: _reading(
+            "high", lambda: job_mesh(replace(s, mesh=s.high, uv_projection="keep"))))
+        cage = _reading("cage", lambda: job_mesh(replace(s, mesh=s.cage, uv_projection="keep"))) \
+            if s.cage else None
+        tr = transfer(high, mesh, extrusion=s.extrusion, max_ray_distance=s.max_ray_distance,
+                      cage=cage)
+        return tr, tr.caster
+
+    return shared.get(_caster_key(job), make)
+
+
+def _transfer_values(job: Job, tr, caster, runtime):
+    """(channels, background, values(hits, ch, sel) -> (n, C) float32) of a transfer job:
+    what each texel's ray hit bakes into (module ``cltex.bake_transfer``)."""
+    from . import bake_transfer as bt
+    from .noise import noise_at
+    from .raycast import ambient_occlusion
+    from .render import material_albedo, noise_settings, transform_matrix
+    from .runtime import resolve
+    from .scene import MaterialSpec, ObjectSpec
+
+    s, rt = job.spec, resolve(runtime)
+    if s.kind == "normal":
+        m = transform_matrix(ObjectSpec(translate=s.translate, rotate=s.rotate, scale=s.scale))
+        flat = (0.5, 0.5, 1.0) if s.normal_space == "tangent" else (0.0, 0.0, 0.0)
+        return 3, flat, lambda hits, ch, sel: bt.normal_rgb(
+            tr, hits, space=s.normal_space, swizzle=s.swizzle, green=s.green,
+            object_matrix=m, runtime=rt)
+    if s.kind == "ao":
+        def ao(hits, ch, sel):
+            if tr is None:
+                p, n = ch["position"][sel], ch["normal"][sel]
+            else:
+                p, n = bt.high_points(tr, hits), bt.high_normals(tr, hits)
+            return ambient_occlusion(caster, p, n, s.rays, distance=s.ao_distance or None)[:, None]
+        return 1, (1.0,), ao
+    if s.kind == "height" and job.source == "high":
+        return 1, (0.0,), lambda hits, ch, sel: hits.distance[:, None]
+    if s.kind == "height":
+        cfg = noise_settings(s.noise)
+        return 1, (0.0,), lambda hits, ch, sel: noise_at(
+            bt.high_points(tr, hits), cfg, runtime=rt)[:, None]
+    mat = MaterialSpec(albedo_noise=s.noise, albedo_colors=tuple(tuple(c) for c in s.colors))
+    return 3, (0.0, 0.0, 0.0), lambda hits, ch, sel: material_albedo(
+        mat, bt.high_points(tr, hits).astype(np.float32), rt)
+
+
+def _transfer_pass(job: Job, lay, tr, runtime, channels, background, values):
+    """One sample per texel of a transfer bake over layout ``lay``: ((H W, C) float32
+    values, (H W,) bool island texels whose ray missed). Rays are cast from the island
+    texels (``extend``: the margin is then filled from them) or from every texel of the
+    islands and their margin (``adjacent_faces``: a margin texel has a point of its own
+    across the seam); misses are filled as the margin is (``bake_transfer.fill``)."""
+    from .bake_transfer import cast, fill
+    from .raster_uv import band_rows
+
+    w, h = lay.width, lay.height
+    keep = lay.src >= 0
+    cast_on = lay.inside if job.spec.margin_type == "extend" else keep
+    out = np.empty((h * w, channels), np.float32)
+    out[:] = background
+    valid = np.zeros(h * w, bool)
+    missed = np.zeros(h * w, bool)
+    step = band_rows(w)
+    for r0 in range(0, h, step):
+        checkpoint()
+        r1 = min(h, r0 + step)
+        sel = np.flatnonzero(cast_on[r0 * w:r1 * w])
+        if not sel.size:
+            continue
+        ch = lay.band(r0, r1, footprint=True, runtime=runtime)[1]
+        faces = lay.faces(r0, r1)[sel]
+        if tr is None:
+            ok, hits = np.ones(sel.size, bool), None
+        else:
+            hits = cast(tr, ch["position"][sel], ch["normal"][sel], faces, ch["bary"][sel])
+            ok = hits.hit
+        idx = r0 * w + sel
+        with device_lock(runtime):
+            out[idx] = values(hits, ch, sel)
+        valid[idx] = ok
+        missed[idx] = ~ok & lay.inside[idx]
+    fill(out.reshape(h, w, channels), valid.reshape(h, w), job.spec.margin, keep.reshape(h, w))
+    out[~keep] = background
+    return out, missed
+
+
+def _bake_transfer(job: Job, mesh, layout, runtime, shared: Shared) -> list:
+    """A bake that casts rays: from the target's texels onto ``high`` (normal, height,
+    albedo, ao), or an ``ao`` job's hemisphere rays against the target itself. Returns
+    its notes (the texels whose ray missed, a PNG height's scale)."""
+    from .imageio import to_unorm
+
+    s = job.spec
+    tr, caster = _caster(job, mesh, shared)
+    channels, background, values = _transfer_values(job, tr, caster, runtime)
+    acc, missed, n = None, None, 0
+    for lay, shift in _layouts(job, layout, runtime):
+        v, m = _transfer_pass(job, lay, tr, runtime, channels, background, values)
+        acc = v if acc is None else acc + v
+        missed = m if missed is None else missed | m
+        n += 1
+    acc /= n
+    w, h = layout.width, layout.height
+    notes = []
+    if tr is not None:
+        count = int(np.count_nonzero(missed))
+        if count:
+            reach = "unlimited" if not np.isfinite(tr.max_distance) else f"{tr.max_distance:.4g}"
+            notes.append(f"{count} of {int(np.count_nonzero(layout.inside))} texels: no "
+                         f"{'high-poly surface'} within the ray's reach ({reach}), filled "
+                         "by the margin")
+        if s.miss_mask:
+            _write(job.outputs[1], missed.reshape(h, w).astype(np.float32), 8)
+    img = acc.reshape(h, w, channels) if channels > 1 else acc.reshape(h, w)
+    if s.kind == "normal" and n > 1:
+        c = 2.0 * img - 1.0
+        ln = np.linalg.norm(c, axis=-1, keepdims=True)
+        img = (0.5 * (np.divide(c, ln, out=np.zeros_like(c), where=ln > 0) + 1)).astype(np.float32)
+    bits = s.bits or (16 if s.kind == "height" else 8)
+    if _is_png(job):
+        if s.kind == "normal":
+            img = encode_levels(img, bits, runtime=runtime)
+        elif s.kind == "albedo":
+            img = encode_levels(img, bits, srgb=True, runtime=runtime)
+        elif s.kind == "ao":
+            img = to_unorm(img, bits)
+        elif job.source == "noise":
+            img = to_unorm(value_encoding(img, s.noise.pattern), bits)
+        else:
+            r = float(np.abs(img).max()) or 1.0
+            notes.append(f"height PNG: d = (level / {2 ** bits - 1} - 0.5) x {2 * r:.6g} "
+                         "world units")
+            img = to_unorm(0.5 + img / (2 * r), bits)
+    _write(job.outputs[0], img, bits)
+    return notes
 
 
 def _bake_noise(job: Job, gb, runtime):

@@ -22,6 +22,7 @@ import numpy as np
 
 from . import checks
 from .bake_textures import ALBEDO_SOURCES
+from .bake_transfer import NORMAL_SPACES, swizzle_codes
 from .bump import DEFAULT_STRENGTH, GREENS, SCHEMES, WRAPS
 from .envmap import FACE_NAMES
 from .errors import InputError
@@ -33,16 +34,17 @@ from .schema import (check_key, confine, convert, error, load_toml, resolve_path
 __all__ = ["ALBEDO_SOURCES", "Batch", "ENVS", "ENV_LAYOUTS", "Job", "JobSpec", "KEYS",
            "KINDS", "MESH_SUFFIXES", "NORMAL_SOURCES", "SPACES", "load_batch"]
 
-KINDS = ("albedo", "height", "normal", "noise", "envmap")
-NORMAL_SOURCES = ("noise", "image")
+KINDS = ("albedo", "height", "normal", "ao", "noise", "envmap")
+NORMAL_SOURCES = ("noise", "image", "high")
 SPACES = ("position", "uv")
 ENVS = ("sky", "room", "scene")
 ENV_LAYOUTS = ("hcross", "vcross", "strip", "vstrip", "faces")
+MARGIN_TYPES = ("extend", "adjacent_faces")
 
 _EXTS = {"albedo": (".png", ".npy"), "height": (".tif", ".tiff", ".npy", ".png"),
-         "normal": (".png", ".npy"), "noise": (".png", ".tif", ".tiff", ".npy"),
+         "normal": (".png", ".npy"), "ao": (".png", ".tif", ".tiff", ".npy"), "noise": (".png", ".tif", ".tiff", ".npy"),
          "envmap": (".png", ".npy")}
-_DEFAULT_SIZE = {"albedo": 1024, "height": 1024, "normal": 1024, "noise": 512, "envmap": 256}
+_DEFAULT_SIZE = {"albedo": 1024, "height": 1024, "normal": 1024, "ao": 1024, "noise": 512, "envmap": 256}
 
 
 @dataclass(frozen=True)
@@ -59,6 +61,17 @@ class JobSpec:
     rotate: Vec3 = (0.0, 0.0, 0.0)
     scale: typing.Union[float, Vec3] = 1.0
     margin: int = 16
+    margin_type: str = "extend"
+    supersample: int = 1
+    high: str = ""
+    cage: str = ""
+    extrusion: typing.Optional[float] = None
+    max_ray_distance: typing.Optional[float] = None
+    miss_mask: str = ""
+    normal_space: str = "tangent"
+    swizzle: typing.Tuple[str, str, str] = ("+x", "+y", "+z")
+    rays: int = 64
+    ao_distance: float = 0.0
     source: str = ""
     color: Vec3 = (0.8, 0.8, 0.8)
     colors: typing.Tuple[Vec3, Vec3] = ((0.2, 0.2, 0.2), (0.9, 0.9, 0.9))
@@ -78,12 +91,17 @@ class JobSpec:
 
 
 _COMMON = {"kind", "output", "size", "bits", "resources"}
-_MESH = {"mesh", "uv_projection", "translate", "rotate", "scale", "margin"}
+_MESH = {"mesh", "uv_projection", "translate", "rotate", "scale", "margin", "margin_type",
+         "supersample"}
+_HIGH = {"high", "cage", "extrusion", "max_ray_distance", "miss_mask"}  # high-to-low bakes
 KEYS = {  # the keys each kind reads; a job that sets another one is an error
-    "albedo": _COMMON | _MESH | {"source", "color", "colors", "noise", "space", "image"},
-    "height": _COMMON | _MESH | {"noise", "space"},
-    "normal": _COMMON | _MESH | {"source", "noise", "space", "image", "strength", "green",
-                                 "scheme", "wrap"},
+    "albedo": _COMMON | _MESH | _HIGH | {"source", "color", "colors", "noise", "space",
+                                         "image"},
+    "height": _COMMON | _MESH | _HIGH | {"noise", "space"},
+    "normal": _COMMON | _MESH | _HIGH | {"source", "noise", "space", "image", "strength",
+                                         "green", "scheme", "wrap", "normal_space",
+                                         "swizzle"},
+    "ao": _COMMON | _MESH | _HIGH | {"rays", "ao_distance"},
     "noise": _COMMON | {"noise", "extent"},
     "envmap": _COMMON | {"env", "scene", "center", "layout"},
 }
@@ -101,7 +119,9 @@ class Job:
     width, height : int        texels (0 for a normal map at its height image's size;
                                for an envmap both are the cube face size)
     outputs : tuple[Path]      the files it writes (six for an envmap "{face}" template)
-    source  : str              albedo / normal: the resolved source ("" for other kinds)
+    source  : str              albedo / normal: the resolved source; height with ``high``:
+                               "high" (the displacement) or "noise" (at the ray's hit);
+                               "" otherwise
     """
 
     index: int
@@ -118,20 +138,23 @@ class Job:
     @property
     def uses_mesh(self) -> bool:
         """Whether the job bakes over a mesh's uv G-buffer."""
-        return self.spec.kind in ("albedo", "height") or (
-            self.spec.kind == "normal" and self.source == "noise")
+        return self.spec.kind in ("albedo", "height", "ao") or (
+            self.spec.kind == "normal" and self.source != "image")
 
     def describe(self) -> str:
         """One line: ``jobs[i] <what> <size> -> <output>``."""
         s = self.spec
         what = {"albedo": f"albedo ({self.source}) of {_stem(s.mesh)}",
                 "height": f"height of {_stem(s.mesh)}",
-                "normal": (f"normal map of {_stem(s.mesh)}" if self.source == "noise"
-                           else f"normal map of {_stem(s.image)}"),
+                "normal": (f"normal map of {_stem(s.image)}" if self.source == "image"
+                           else f"normal map of {_stem(s.mesh)}"),
+                "ao": f"ambient occlusion of {_stem(s.mesh)} ({s.rays} rays)",
                 "noise": f"noise ({s.noise.pattern})",
                 "envmap": f"envmap ({s.env}, {s.layout})"}[s.kind]
         size = (f"{self.width}x{self.height}" if self.width else "image size") \
             if s.kind != "envmap" else f"{self.width} per face"
+        if s.kind != "envmap" and s.high:
+            what += f" from {_stem(s.high)}"
         return f"{self.name} {what} {size} -> {s.output}"
 
 
@@ -297,10 +320,15 @@ def _check_job(site: _Site) -> Job:
     w, h = _size_of(site.src, site.where("size"), size)
     _check_common(site, spec)
     source = ""
-    if kind in ("albedo", "height", "normal"):
+    if kind in ("albedo", "height", "normal", "ao"):
         spec = _check_mesh(site, spec)
     if kind in ("albedo", "normal"):
         spec, source = _check_source(site, spec, kind, "noise" in merged)
+    if kind == "height" and spec.high:
+        source = "noise" if "noise" in merged else "high"
+    if kind == "albedo" and spec.high and source != "noise":
+        raise site.error("high", "an albedo from a high-poly mesh is its noise at the ray's "
+                                 f"hit (source \"noise\"), got source {source!r}")
     spec = _check_kind(site, spec, kind, size, w)
     if not w:
         w = h = 0 if kind == "normal" and source == "image" else _DEFAULT_SIZE[kind]
@@ -336,7 +364,38 @@ def _check_mesh(site: _Site, spec: JobSpec) -> JobSpec:
         spec = replace(spec, mesh=site.path(spec.mesh))
     if np.any(np.asarray(spec.scale, np.float64) == 0):
         raise site.error("scale", f"expected non-zero scale factors, got {spec.scale!r}")
-    return spec
+    site.choice("margin_type", spec.margin_type, MARGIN_TYPES)
+    if not 1 <= spec.supersample <= 8:
+        raise site.error("supersample", f"expected 1..8 (k x k samples per texel), "
+                                        f"got {spec.supersample}")
+    return _check_high(site, spec)
+
+
+def _check_high(site: _Site, spec: JobSpec) -> JobSpec:
+    """The keys of a high-to-low bake (``high`` set); errors for them without it."""
+    if not spec.high:
+        for key in ("cage", "extrusion", "max_ray_distance", "miss_mask"):
+            if key in site.given:
+                raise site.error(key, "used by a high-to-low bake only (set high)")
+        return replace(spec, cage="", extrusion=None, max_ray_distance=None, miss_mask="")
+    for key in ("high", "cage"):
+        value = getattr(spec, key)
+        if value and not (key == "high" and value in PRIMITIVES) \
+                and not value.lower().endswith(MESH_SUFFIXES):
+            raise site.error(key, f"expected a mesh file ({', '.join(MESH_SUFFIXES)})"
+                             + (f" or a primitive ({', '.join(PRIMITIVES)})"
+                                if key == "high" else "") + f", got {value!r}")
+    for key in ("extrusion", "max_ray_distance"):
+        v = getattr(spec, key)
+        if v is not None and not (0 <= v < math.inf):
+            raise site.error(key, f"expected a distance >= 0 in world units, got {v}")
+    if spec.miss_mask and Path(spec.miss_mask).suffix.lower() != ".png":
+        raise site.error("miss_mask", f"expected a .png file, got {spec.miss_mask!r}")
+    fix = lambda p: p if p in PRIMITIVES or not p else site.path(p)  # noqa: E731
+    if "uv_projection" not in site.given and "uv_projection" not in site.defaults:
+        spec = replace(spec, uv_projection="none")   # a target's uvs are the bake's layout
+    return replace(spec, high=fix(spec.high), cage=fix(spec.cage),
+                   miss_mask=site.path(spec.miss_mask))
 
 
 def _check_source(site: _Site, spec: JobSpec, kind: str, has_noise: bool):
@@ -344,10 +403,18 @@ def _check_source(site: _Site, spec: JobSpec, kind: str, has_noise: bool):
     set, else noise if a noise table is (always for a normal map), else constant."""
     allowed = ALBEDO_SOURCES if kind == "albedo" else NORMAL_SOURCES
     source = spec.source or ("image" if spec.image else
+                             "high" if kind == "normal" and spec.high else
                              "noise" if has_noise or kind == "normal" else "constant")
     site.choice("source", source, allowed)
     if source == "image" and not spec.image:
         raise site.error("image", "source \"image\" needs an image file")
+    if source == "high" and not spec.high:
+        raise site.error("high", "source \"high\" needs a high-poly mesh to bake from")
+    if source == "image" and spec.high:
+        raise site.error("high", "a normal map from an image does not read a high-poly mesh")
+    if kind == "normal" and spec.normal_space != "tangent" and source != "high":
+        raise site.error("normal_space", "an object-space map is baked from a high-poly "
+                                         "mesh (set high)")
     return replace(spec, image=site.path(spec.image)), source
 
 
@@ -365,6 +432,18 @@ def _check_kind(site: _Site, spec: JobSpec, kind: str, size, w: int) -> JobSpec:
         site.choice("wrap", spec.wrap, WRAPS)
         if not math.isfinite(spec.strength):
             raise site.error("strength", f"expected a finite number, got {spec.strength}")
+    if kind == "normal":
+        site.choice("normal_space", spec.normal_space, NORMAL_SPACES)
+        try:
+            swizzle_codes(spec.swizzle, spec.green)
+        except InputError as exc:
+            raise site.error("swizzle", str(exc).split(": ", 1)[-1]) from None
+    if kind == "ao":
+        if not 1 <= spec.rays <= 4096:
+            raise site.error("rays", f"expected 1..4096 rays per texel, got {spec.rays}")
+        if not 0 <= spec.ao_distance < math.inf:
+            raise site.error("ao_distance", f"expected a distance >= 0 (0: unlimited), "
+                                            f"got {spec.ao_distance}")
     if kind == "noise" and not spec.extent > 0:
         raise site.error("extent", f"expected a positive size, got {spec.extent}")
     if kind == "envmap":
@@ -393,11 +472,15 @@ def _outputs(site: _Site, spec: JobSpec, kind: str, source: str, w: int, h: int)
     out = site.path(out)
     outputs = tuple(Path(out.replace("{face}", f)) for f in FACE_NAMES) if "{face}" in out \
         else (Path(out),)
+    if kind != "envmap" and spec.miss_mask:
+        outputs += (Path(spec.miss_mask),)
     return replace(spec, output=out), outputs
 
 
 def _default_output(spec: JobSpec, kind: str, source: str, w: int, h: int) -> str:
     ext = ".tif" if kind == "height" else ".png"
+    if spec.high and kind != "noise" and kind != "envmap":
+        kind = f"{kind}_from_{_stem(spec.high)}"
     if kind == "noise":
         return f"noise_{spec.noise.pattern}_{w}x{h}{ext}"
     if kind == "envmap":

@@ -340,13 +340,14 @@ def load_mesh(path, uv_projection: str = "spherical") -> Mesh:
 
     Scenes are flattened with their node transforms. The file's uvs and normals are kept
     (trimesh may split vertices at uv seams); if any part lacks uvs the whole mesh gets
-    ``project_uv(.., uv_projection)``; without normals it gets smooth normals, after
+    ``project_uv(.., uv_projection)`` ("none": it is an error instead, naming the file;
+    "keep": the mesh stays without uvs); without normals it gets smooth normals, after
     merging vertices at identical positions (an STL stores every triangle separately).
     Errors (missing file, not a mesh, no triangles, NaN or out-of-range data) raise
     ``InputError`` naming the file.
     """
     path = os.fspath(path)
-    if uv_projection not in UV_PROJECTIONS:
+    if uv_projection not in UV_PROJECTIONS + ("none", "keep"):
         raise InputError(f"uv projection: expected one of {', '.join(UV_PROJECTIONS)}, "
                          f"got {uv_projection!r}")
     if not os.path.isfile(path):
@@ -405,7 +406,12 @@ def load_mesh(path, uv_projection: str = "spherical") -> Mesh:
     if uv is None and n is None:
         v, f = _merge_positions(v, f)
     mesh = Mesh(v, f, uv, n, path)
-    return with_uv(mesh, uv_projection) if uv is None else mesh
+    if uv is not None or uv_projection == "keep":
+        return mesh
+    if uv_projection == "none":
+        raise InputError(f"{path}: no texture coordinates (uvs): the bake's target needs "
+                         "its own uv layout (or set uv_projection to generate one)")
+    return with_uv(mesh, uv_projection)
 
 
 def _merge_positions(v, f):
