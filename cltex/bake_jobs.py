@@ -25,7 +25,9 @@ from .errors import CltexError, InputError
 from .imageio import commit_check
 from .noise import noise_image
 
-__all__ = ["BAKE_BYTES_PER_TEXEL", "Shared", "Stopped", "bake_job", "checkpoint", "jitter", "job_keys", "one_line", "stop_check"]
+__all__ = ["BAKE_BYTES_PER_TEXEL", "Shared", "Stopped", "bake_job", "caster_key", "checkpoint",
+           "high_key", "is_png", "jitter", "job_keys", "one_line", "reading", "sample_layouts",
+           "stop_check", "write_texture"]
 
 
 class Stopped(Exception):
@@ -113,12 +115,12 @@ def _gbuffer_key(job: Job):
     return ("uv", _mesh_key(job), job.width, job.height, job.spec.margin)
 
 
-def _high_key(job: Job):
+def high_key(job: Job):
     s = job.spec
     return ("mesh", s.high, s.uv_projection, s.translate, s.rotate, s.scale)
 
 
-def _caster_key(job: Job):
+def caster_key(job: Job):
     """The ray caster a job casts against: its transfer (high, cage, reach), or for an
     ``ao`` job without ``high`` the target mesh itself."""
     s = job.spec
@@ -131,13 +133,13 @@ def job_keys(job: Job):
         return ()
     keys = (_mesh_key(job), _gbuffer_key(job))
     if job.spec.high:
-        keys += (_high_key(job),)
+        keys += (high_key(job),)
     if job.spec.high or job.spec.kind == "ao":
-        keys += (_caster_key(job),)
+        keys += (caster_key(job),)
     return keys
 
 
-def _write(path: Path, values, bits: int):
+def write_texture(path: Path, values, bits: int):
     from .imageio import write_image
 
     checkpoint()                          # an interrupted batch does not encode the file
@@ -156,7 +158,7 @@ def _make_folder(path: Path) -> None:
                          f"({exc.strerror or exc})") from None
 
 
-def _reading(key: str, read):
+def reading(key: str, read):
     """``read()``, its input errors prefixed with the job key that named the file."""
     try:
         return read()
@@ -172,13 +174,14 @@ def bake_job(job: Job, *, runtime=None, shared: Shared | None = None) -> tuple:
     shared = shared or Shared(Counter(job_keys(job)))
     layout, notes = None, []
     if job.uses_mesh:
-        mesh = shared.get(_mesh_key(job), lambda: _reading("mesh", lambda: job_mesh(s)))
+        mesh = shared.get(_mesh_key(job), lambda: reading("mesh", lambda: job_mesh(s)))
         layout = shared.get(_gbuffer_key(job), lambda: _layout(mesh, job, runtime))
         if layout.overlap_texels:
             notes.append(f"{layout.overlap_texels} texels covered by overlapping uv islands")
         checkpoint()
     if layout is not None and (s.high or s.kind == "ao"):
-        notes += _bake_transfer(job, mesh, layout, runtime, shared)
+        from .bake_transfer_jobs import bake_transfer_job
+        notes += bake_transfer_job(job, mesh, layout, runtime, shared)
     else:
         _BAKERS[s.kind](job, layout, runtime)
     return tuple(notes)
@@ -221,7 +224,7 @@ def jitter(k: int, seed: int = 0) -> np.ndarray:
     return (cells + rng.random(cells.shape)) / k - 0.5
 
 
-def _layouts(job: Job, layout, runtime):
+def sample_layouts(job: Job, layout, runtime):
     """The layouts of the job's samples: ``layout`` itself for one sample per texel, else
     one per ``jitter`` offset (made one at a time: a layout is about 9 bytes a texel)."""
     k = job.spec.supersample
@@ -244,13 +247,14 @@ def _unshifted(gb, shift, w, h):
 
 
 def _banded(layout, runtime, channels: int, dtype, texture, *, halo: int = 0,
-            png: bool = False):
+            png: bool = False, faces: bool = False):
     """The (H, W[, channels]) ``dtype`` texture of ``layout``, band by band: ``texture(gb)``
     of each band's G-buffer (``UVLayout.band``, ``halo`` more rows each side for texture
     functions that read neighbours: the bump kernel's fallback reads +-1 rows) cropped
     to the band's rows. ``png``: the bands are PNG levels, encoded as they come on a
-    thread of their own (``imageio.PngStream``, returned in place of the array). Checks
-    for a stop between bands."""
+    thread of their own (``imageio.PngStream``, returned in place of the array). ``faces``:
+    ``texture(gb, faces, bary)`` also gets each texel's face and barycentrics. Checks for a
+    stop between bands."""
     from .imageio import PngStream
     from .raster_uv import band_rows
 
@@ -264,7 +268,9 @@ def _banded(layout, runtime, channels: int, dtype, texture, *, halo: int = 0,
         checkpoint()
         r1 = min(h, r0 + step)
         lo, hi = max(0, r0 - halo), min(h, r1 + halo)
-        tex = texture(layout.band(lo, hi, runtime=runtime)[0])[r0 - lo:r1 - lo]
+        gb, ch = layout.band(lo, hi, footprint=faces, runtime=runtime)
+        tex = (texture(gb, layout.faces(lo, hi), ch["bary"]) if faces
+               else texture(gb))[r0 - lo:r1 - lo]
         if png:
             out.add(np.ascontiguousarray(tex))
         else:
@@ -273,20 +279,21 @@ def _banded(layout, runtime, channels: int, dtype, texture, *, halo: int = 0,
 
 
 def _sampled(job: Job, layout, runtime, channels: int, value, encode, bits: int, *,
-             halo: int = 0, unit: bool = False):
+             halo: int = 0, unit: bool = False, faces: bool = False):
     """A mesh bake's texture: ``value(gb)`` (float32 per band G-buffer) encoded by
     ``encode`` (or None: kept as float32), band by band. With ``supersample`` k > 1 the
     mean of the k x k jittered samples (``jitter``), decoded normals (``unit``: values
     (c + 1) / 2 of unit vectors) renormalised before encoding."""
     png = encode is not None
     if job.spec.supersample <= 1:
-        tex = (lambda gb: encode(value(gb))) if png else value
+        tex = (lambda *a: encode(value(*a))) if png else value
         return _banded(layout, runtime, channels, _png_dtype(bits) if png else np.float32,
-                       tex, halo=halo, png=png)
+                       tex, halo=halo, png=png, faces=faces)
     acc = None
-    for lay, shift in _layouts(job, layout, runtime):
+    for lay, shift in sample_layouts(job, layout, runtime):
         v = _banded(lay, runtime, channels, np.float32,
-                    lambda gb: value(_unshifted(gb, shift, lay.width, lay.height)), halo=halo)
+                    lambda gb, *a: value(_unshifted(gb, shift, lay.width, lay.height), *a),
+                    halo=halo, faces=faces)
         acc = v if acc is None else acc + v
     acc /= job.spec.supersample ** 2
     if unit:
@@ -297,7 +304,7 @@ def _sampled(job: Job, layout, runtime, channels: int, value, encode, bits: int,
     return encode(acc) if png else acc
 
 
-def _is_png(job: Job) -> bool:
+def is_png(job: Job) -> bool:
     return job.outputs[0].suffix.lower() == ".png"
 
 
@@ -307,7 +314,7 @@ def _png_dtype(bits: int):
 
 def _bake_albedo(job: Job, layout, runtime):
     s = job.spec
-    image = _reading("image", lambda: _read_image(s.image)) if job.source == "image" else None
+    image = reading("image", lambda: _read_image(s.image)) if job.source == "image" else None
     bits = s.bits or 8
 
     def value(gb):
@@ -315,8 +322,8 @@ def _bake_albedo(job: Job, layout, runtime):
                               noise=s.noise, space=s.space, image=image, runtime=runtime)
 
     encode = (lambda v: encode_levels(v, bits, srgb=True, runtime=runtime)) \
-        if _is_png(job) else None
-    _write(job.outputs[0], _sampled(job, layout, runtime, 3, value, encode, bits), bits)
+        if is_png(job) else None
+    write_texture(job.outputs[0], _sampled(job, layout, runtime, 3, value, encode, bits), bits)
 
 
 def _bake_height(job: Job, layout, runtime):
@@ -329,174 +336,25 @@ def _bake_height(job: Job, layout, runtime):
         return height_texture(gb, s.noise, space=s.space, runtime=runtime)
 
     encode = (lambda v: to_unorm(value_encoding(v, s.noise.pattern), bits)) \
-        if _is_png(job) else None
-    _write(job.outputs[0], _sampled(job, layout, runtime, 1, value, encode, bits), bits)
+        if is_png(job) else None
+    write_texture(job.outputs[0], _sampled(job, layout, runtime, 1, value, encode, bits), bits)
 
 
 def _bake_normal(job: Job, layout, runtime):
     s = job.spec
     bits = s.bits or 8
     if job.source == "noise":
-        def value(gb):
+        mesh = layout.mesh                  # the frames: the mesh's own uvs (unshifted)
+
+        def value(gb, faces, bary):
             return normal_texture(gb, s.noise, strength=s.strength, space=s.space,
-                                  green=s.green, runtime=runtime)
+                                  green=s.green, mikk=(mesh, faces, bary), runtime=runtime)
 
-        encode = (lambda v: encode_levels(v, bits, runtime=runtime)) if _is_png(job) else None
-        _write(job.outputs[0], _sampled(job, layout, runtime, 3, value, encode, bits,
-                                        halo=1, unit=True), bits)
+        encode = (lambda v: encode_levels(v, bits, runtime=runtime)) if is_png(job) else None
+        write_texture(job.outputs[0], _sampled(job, layout, runtime, 3, value, encode, bits,
+                                               halo=1, unit=True, faces=True), bits)
     else:
-        _write(job.outputs[0], _normal_from_image(job, runtime), bits)
-
-
-def _caster(job: Job, mesh, shared: Shared):
-    """(the job's ``bake_transfer.Transfer``, or None for an ``ao`` job without ``high``;
-    the ``raycast.RayCaster`` its rays meet), shared by the jobs with the same meshes."""
-    from dataclasses import replace
-
-    from .bake_transfer import transfer
-    from .raycast import RayCaster
-
-    s = job.spec
-
-    def make():
-        if not s.high:
-            return None, RayCaster(mesh.vertices, mesh.faces)
-        high = shared.get(_high_key(job), lambda: _reading(
-            "high", lambda: job_mesh(replace(s, mesh=s.high, uv_projection="keep"))))
-        cage = _reading("cage", lambda: job_mesh(replace(s, mesh=s.cage, uv_projection="keep"))) \
-            if s.cage else None
-        tr = transfer(high, mesh, extrusion=s.extrusion, max_ray_distance=s.max_ray_distance,
-                      cage=cage)
-        return tr, tr.caster
-
-    return shared.get(_caster_key(job), make)
-
-
-def _transfer_values(job: Job, tr, caster, runtime):
-    """(channels, background, values(hits, ch, sel) -> (n, C) float32) of a transfer job:
-    what each texel's ray hit bakes into (module ``cltex.bake_transfer``)."""
-    from . import bake_transfer as bt
-    from .noise import noise_at
-    from .raycast import ambient_occlusion
-    from .render import material_albedo, noise_settings, transform_matrix
-    from .runtime import resolve
-    from .scene import MaterialSpec, ObjectSpec
-
-    s, rt = job.spec, resolve(runtime)
-    if s.kind == "normal":
-        m = transform_matrix(ObjectSpec(translate=s.translate, rotate=s.rotate, scale=s.scale))
-        flat = (0.5, 0.5, 1.0) if s.normal_space == "tangent" else (0.0, 0.0, 0.0)
-        return 3, flat, lambda hits, ch, sel: bt.normal_rgb(
-            tr, hits, space=s.normal_space, swizzle=s.swizzle, green=s.green,
-            object_matrix=m, runtime=rt)
-    if s.kind == "ao":
-        def ao(hits, ch, sel):
-            if tr is None:
-                p, n = ch["position"][sel], ch["normal"][sel]
-            else:
-                p, n = bt.high_points(tr, hits), bt.high_normals(tr, hits)
-            return ambient_occlusion(caster, p, n, s.rays, distance=s.ao_distance or None)[:, None]
-        return 1, (1.0,), ao
-    if s.kind == "height" and job.source == "high":
-        return 1, (0.0,), lambda hits, ch, sel: hits.distance[:, None]
-    if s.kind == "height":
-        cfg = noise_settings(s.noise)
-        return 1, (0.0,), lambda hits, ch, sel: noise_at(
-            bt.high_points(tr, hits), cfg, runtime=rt)[:, None]
-    mat = MaterialSpec(albedo_noise=s.noise, albedo_colors=tuple(tuple(c) for c in s.colors))
-    return 3, (0.0, 0.0, 0.0), lambda hits, ch, sel: material_albedo(
-        mat, bt.high_points(tr, hits).astype(np.float32), rt)
-
-
-def _transfer_pass(job: Job, lay, tr, runtime, channels, background, values):
-    """One sample per texel of a transfer bake over layout ``lay``: ((H W, C) float32
-    values, (H W,) bool island texels whose ray missed). Rays are cast from the island
-    texels (``extend``: the margin is then filled from them) or from every texel of the
-    islands and their margin (``adjacent_faces``: a margin texel has a point of its own
-    across the seam); misses are filled as the margin is (``bake_transfer.fill``)."""
-    from .bake_transfer import cast, fill
-    from .raster_uv import band_rows
-
-    w, h = lay.width, lay.height
-    keep = lay.src >= 0
-    cast_on = lay.inside if job.spec.margin_type == "extend" else keep
-    out = np.empty((h * w, channels), np.float32)
-    out[:] = background
-    valid = np.zeros(h * w, bool)
-    missed = np.zeros(h * w, bool)
-    step = band_rows(w)
-    for r0 in range(0, h, step):
-        checkpoint()
-        r1 = min(h, r0 + step)
-        sel = np.flatnonzero(cast_on[r0 * w:r1 * w])
-        if not sel.size:
-            continue
-        ch = lay.band(r0, r1, footprint=True, runtime=runtime)[1]
-        faces = lay.faces(r0, r1)[sel]
-        if tr is None:
-            ok, hits = np.ones(sel.size, bool), None
-        else:
-            hits = cast(tr, ch["position"][sel], ch["normal"][sel], faces, ch["bary"][sel])
-            ok = hits.hit
-        idx = r0 * w + sel
-        with device_lock(runtime):
-            out[idx] = values(hits, ch, sel)
-        valid[idx] = ok
-        missed[idx] = ~ok & lay.inside[idx]
-    fill(out.reshape(h, w, channels), valid.reshape(h, w), job.spec.margin, keep.reshape(h, w))
-    out[~keep] = background
-    return out, missed
-
-
-def _bake_transfer(job: Job, mesh, layout, runtime, shared: Shared) -> list:
-    """A bake that casts rays: from the target's texels onto ``high`` (normal, height,
-    albedo, ao), or an ``ao`` job's hemisphere rays against the target itself. Returns
-    its notes (the texels whose ray missed, a PNG height's scale)."""
-    from .imageio import to_unorm
-
-    s = job.spec
-    tr, caster = _caster(job, mesh, shared)
-    channels, background, values = _transfer_values(job, tr, caster, runtime)
-    acc, missed, n = None, None, 0
-    for lay, shift in _layouts(job, layout, runtime):
-        v, m = _transfer_pass(job, lay, tr, runtime, channels, background, values)
-        acc = v if acc is None else acc + v
-        missed = m if missed is None else missed | m
-        n += 1
-    acc /= n
-    w, h = layout.width, layout.height
-    notes = []
-    if tr is not None:
-        count = int(np.count_nonzero(missed))
-        if count:
-            reach = "unlimited" if not np.isfinite(tr.max_distance) else f"{tr.max_distance:.4g}"
-            notes.append(f"{count} of {int(np.count_nonzero(layout.inside))} texels: no "
-                         f"{'high-poly surface'} within the ray's reach ({reach}), filled "
-                         "by the margin")
-        if s.miss_mask:
-            _write(job.outputs[1], missed.reshape(h, w).astype(np.float32), 8)
-    img = acc.reshape(h, w, channels) if channels > 1 else acc.reshape(h, w)
-    if s.kind == "normal" and n > 1:
-        c = 2.0 * img - 1.0
-        ln = np.linalg.norm(c, axis=-1, keepdims=True)
-        img = (0.5 * (np.divide(c, ln, out=np.zeros_like(c), where=ln > 0) + 1)).astype(np.float32)
-    bits = s.bits or (16 if s.kind == "height" else 8)
-    if _is_png(job):
-        if s.kind == "normal":
-            img = encode_levels(img, bits, runtime=runtime)
-        elif s.kind == "albedo":
-            img = encode_levels(img, bits, srgb=True, runtime=runtime)
-        elif s.kind == "ao":
-            img = to_unorm(img, bits)
-        elif job.source == "noise":
-            img = to_unorm(value_encoding(img, s.noise.pattern), bits)
-        else:
-            r = float(np.abs(img).max()) or 1.0
-            notes.append(f"height PNG: d = (level / {2 ** bits - 1} - 0.5) x {2 * r:.6g} "
-                         "world units")
-            img = to_unorm(0.5 + img / (2 * r), bits)
-    _write(job.outputs[0], img, bits)
-    return notes
+        write_texture(job.outputs[0], _normal_from_image(job, runtime), bits)
 
 
 def _bake_noise(job: Job, gb, runtime):
@@ -506,7 +364,7 @@ def _bake_noise(job: Job, gb, runtime):
     with device_lock(runtime):
         v = noise_image(noise_settings(s.noise), job.width, job.height, extent=s.extent,
                         runtime=runtime)
-    _write(job.outputs[0], value_encoding(v, s.noise.pattern) if _is_png(job) else v,
+    write_texture(job.outputs[0], value_encoding(v, s.noise.pattern) if is_png(job) else v,
            s.bits or 16)
 
 
@@ -520,7 +378,7 @@ def _normal_from_image(job: Job, runtime) -> np.ndarray:
     from .bump import load_height, normal_map, sample
 
     s = job.spec
-    height = _reading("image", lambda: load_height(s.image))
+    height = reading("image", lambda: load_height(s.image))
     if job.width and (job.width, job.height) != (height.shape[1], height.shape[0]):
         u = (np.arange(job.width) + 0.5) / job.width
         v = 1 - (np.arange(job.height) + 0.5) / job.height
@@ -540,7 +398,7 @@ def _bake_envmap(job: Job, gb, runtime):
         from .render import capture_cube, prepare
         from .scene import default_scene, load_scene
 
-        scene = _reading("scene", lambda: load_scene(s.scene)) if s.scene else default_scene()
+        scene = reading("scene", lambda: load_scene(s.scene)) if s.scene else default_scene()
         prep = prepare(scene)
         with device_lock(runtime):
             env = capture_cube(prep, s.center, job.width, runtime=runtime)

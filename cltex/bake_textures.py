@@ -171,12 +171,18 @@ def from_tangent_space(gbuffer, tangent, *, green: str = "opengl") -> np.ndarray
 
 
 def normal_texture(gbuffer, noise=None, *, strength: float = 0.01, space="position",
-                   green: str = "opengl", runtime=None) -> np.ndarray:
+                   green: str = "opengl", mikk=None, runtime=None) -> np.ndarray:
     """Tangent-space normal map of a noise height over a uv G-buffer: (H, W, 3) float32 RGB
     in [0, 1], (0.5, 0.5, 1) off the mask. n' = ``bump.perturb_normals`` with
     ``NoiseHeight(noise, space)`` (analytic derivatives, strength in world units per unit of
-    height), RGB = (``tangent_space``(n') + 1) / 2, computed on the device in float32
-    (kernels/bake.cl ``bake_tangent_rgb``; ``tangent_space`` is its float64 reference)."""
+    height), computed on the device in float32, written in
+
+    * the texel's MikkTSpace frame where ``mikk`` = (mesh, faces (H W,), bary (H W, 3))
+      gives the mesh the G-buffer was made of and each texel's face and barycentrics
+      (what ``cltex bake`` writes, and glTF, Blender and cltex's renderer read:
+      kernels/bake.cl ``bake_mikk_rgb``; reference ``mikktspace.from_world``);
+    * else the G-buffer's own frame, RGB = (``tangent_space``(n') + 1) / 2 (a G-buffer
+      without its mesh: ``bake_tangent_rgb``; ``tangent_space`` is its reference)."""
     from . import device
     from .bump import NoiseHeight, perturb_normals
     from .gbuffer_device import device_gbuffer
@@ -196,10 +202,21 @@ def normal_texture(gbuffer, noise=None, *, strength: float = 0.01, space="positi
         planes = np.ascontiguousarray(np.moveaxis(n, -1, 0))   # its (3, H, W) storage: no copy
         dg = device_gbuffer(rt, gbuffer)                        # the one it uploaded
         nb, ob = device.host_buffer(rt, planes), device.host_buffer(rt, out, write=True)
-        kern = rt.kernel(KERNEL_FILE, "bake_tangent_rgb")
         npix = out.shape[0] * out.shape[1]
-        device.enqueue(rt, kern, (dg.buf, np.int32(dg.pad), np.int32(npix), nb,
-                                  np.float32(-1.0 if green == "directx" else 1.0), ob), npix, 64)
+        s = np.float32(-1.0 if green == "directx" else 1.0)
+        if mikk is None:
+            kern = rt.kernel(KERNEL_FILE, "bake_tangent_rgb")
+            args = (dg.buf, np.int32(dg.pad), np.int32(npix), nb, s, ob)
+        else:
+            from .mikktspace import frames_buffer
+
+            mesh, faces, bary = mikk
+            fb = rt.to_device(np.ascontiguousarray(faces, np.int32).reshape(npix))
+            bb = rt.to_device(np.ascontiguousarray(bary, np.float32).reshape(npix * 3))
+            kern = rt.kernel(KERNEL_FILE, "bake_mikk_rgb")
+            args = (dg.buf, np.int32(dg.pad), np.int32(npix), nb, fb, bb,
+                    frames_buffer(rt, mesh), np.int32(len(mesh.faces)), s, ob)
+        device.enqueue(rt, kern, args, npix, 64)
         device.read_back(rt, ob, out)
     return out
 

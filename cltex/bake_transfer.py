@@ -199,11 +199,8 @@ def _tables(rt, tr: Transfer):
     def high():
         return rt.to_device(np.ascontiguousarray(tr.high.normals[tr.high.faces], np.float32))
 
-    def low():
-        return rt.to_device(np.ascontiguousarray(mikktspace.corner_frames(tr.low), np.float32))
-
     return (device.cached(rt, tr.high, "transfer.normals", high),
-            device.cached(rt, tr.low, "transfer.frames", low))
+            mikktspace.frames_buffer(rt, tr.low))
 
 
 def normal_rgb(tr: Transfer, hits: SourceHits, *, space: str = "tangent",

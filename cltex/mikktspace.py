@@ -41,6 +41,7 @@ import numpy as np
 from . import checks
 
 __all__ = ["corner_tangents", "mesh_corner_tangents", "corner_frames", "frames_at",
+           "frames_buffer",
            "to_world", "from_world", "FRAME_WIDTH"]
 
 FRAME_WIDTH = 7      # floats per corner of ``corner_frames``: vN xyz, T xyz, sign
@@ -160,6 +161,15 @@ def corner_frames(mesh) -> np.ndarray:
     ``frames_at`` and kernels/mikktspace.h interpolate."""
     tan = mesh_corner_tangents(mesh)
     return np.concatenate([mesh.normals[mesh.faces], tan], -1)
+
+
+def frames_buffer(rt, mesh):
+    """``corner_frames(mesh)`` as a float32 device buffer (the table kernels/mikktspace.h
+    reads), uploaded once per mesh and runtime (``device.cached``)."""
+    from . import device
+
+    return device.cached(rt, mesh, "mikktspace.frames", lambda: rt.to_device(
+        np.ascontiguousarray(corner_frames(mesh), np.float32)))
 
 
 def frames_at(table, faces, bary) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

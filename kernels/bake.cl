@@ -2,12 +2,14 @@
  * float32, so a bake's host work is gathers and copies only.
  *
  *   bake_tangent_rgb  world-space normals -> tangent-space RGB on the texel's frame
+ *   bake_mikk_rgb     the same on the texel's MikkTSpace frame (what bakes write)
  *   bake_levels8      [0, 1] values (optionally linear, sRGB-encoded first) -> 8-bit levels
  *
  * The device G-buffer g is gbuffer_device.cl's planar layout (pad values, then planes
  * 0-2 position, 3-5 normal, 6-8 p_u, 9-11 p_v, 12-14 view_dir, 15 mask, 16-17 uv).
  */
 #include "color.h"
+#include "mikktspace.h"
 
 /* Texel i: T = normalize(p_u - (p_u . N) N) (where that is ~0: the unit vector along
  * x, or y where |N.x| >= 0.9, made perpendicular to N), B = sigma N x T with
@@ -66,4 +68,27 @@ __kernel void bake_levels8(__global const float *v, int count, int srgb, __globa
     c = srgb ? cltex_linear_to_srgb(c) : c;
     float q = rint(255.0f * c);
     out[i] = (uchar)(q >= 0.0f ? (q <= 255.0f ? q : 255.0f) : 0.0f);
+}
+
+/* bake_mikk_rgb: as bake_tangent_rgb, on the texel's MikkTSpace frame instead
+ * (mikktspace.h: c = cltex_mikk_from_world(n, frame at face[i], bary[3 i ..]), the exact
+ * inverse of how glTF, Blender and cltex's renderer read a map), c.y times s (green);
+ * (0.5, 0.5, 1) where mask <= 0.5 or the face is out of 0..faces-1. */
+__kernel void bake_mikk_rgb(__global const float *g, int pad, int npix,
+                            __global const float *n, __global const int *face,
+                            __global const float *bary, __global const float *tab, int faces,
+                            float s, __global float *out)
+{
+    int i = get_global_id(0);
+    if (i >= npix)
+        return;
+    g += pad;
+    float3 c = (float3)(0.0f, 0.0f, 1.0f);
+    int f = face[i];
+    if (g[15 * npix + i] > 0.5f && f >= 0 && f < faces) {
+        float3 nn = (float3)(n[i], n[npix + i], n[2 * npix + i]);
+        c = cltex_mikk_from_world(nn, cltex_mikk_frame_at(tab, f, vload3(i, bary)));
+        c.y *= s;
+    }
+    vstore3(0.5f * (c + 1.0f), i, out);
 }

@@ -8,7 +8,7 @@ import types
 import numpy as np
 import pytest
 
-from cltex import bake, raster
+from cltex import bake, mikktspace, raster
 from cltex.bump import NoiseHeight, angle_deg, load_height, normal_map, perturb_normals, sample
 from cltex.errors import InputError
 from cltex.gbuffer import Camera
@@ -31,14 +31,28 @@ def batch(tmp_path, text, name="batch.toml"):
 
 
 @pytest.fixture(scope="module")
-def sphere_view():
+def sphere_view(sphere_view_hits):
+    return sphere_view_hits[:2]
+
+
+@pytest.fixture(scope="module")
+def sphere_view_hits():
+    """(G-buffer, inner mask, mesh, raster.MeshHits) of the comparison view."""
     mesh = object_mesh(ObjectSpec(mesh="sphere"))
-    gb, _ = raster.rasterize(mesh, VIEW, 320, 320)
+    gb, hits = raster.rasterize(mesh, VIEW, 320, 320)
     hit = gb.mask > 0.5
     u, z = gb.uv[..., 0], gb.position[..., 2]
     # away from the u = 0/1 seam (two texels of 1024) and the poles (|z| < 0.9)
     inner = hit & (np.abs(z) < 0.9) & (np.minimum(u, 1 - u) > 2 / 1024)
-    return gb, inner
+    return gb, inner, mesh, hits
+
+
+def mikk_decode(mesh, hits, c):
+    """Tangent-space values c (H, W, 3) at the view's pixels read on the MikkTSpace frame
+    of the face and barycentrics each pixel shows (as glTF, Blender and the renderer read)."""
+    f = np.maximum(hits.triangle.reshape(-1), 0)
+    T, s, N = mikktspace.frames_at(mikktspace.corner_frames(mesh), f, hits.bary.reshape(-1, 3))
+    return mikktspace.to_world(c.reshape(-1, 3), T, s, N).reshape(c.shape)
 
 
 def _sample_rgb(tex, gb):
@@ -77,8 +91,8 @@ def test_baked_albedo_rendered_matches_direct_render(tmp_path, sphere_view, runt
     assert np.abs(shifted - reference)[inner].mean() > 2 * 0.002
 
 
-def test_baked_normal_map_decodes_to_the_direct_bump(tmp_path, sphere_view, runtime):
-    """Bound: decoded at the view's uv on its tangent frame, the map is within 0.5 degrees
+def test_baked_normal_map_decodes_to_the_direct_bump(tmp_path, sphere_view_hits, runtime):
+    """Bound: decoded at the view's uv on its MikkTSpace frame, the map is within 0.5 degrees
     (mean) and 1.5 degrees (99th percentile) of the directly bumped normals (measured 0.17
     and 0.41; the bump itself tilts them ~9.5 degrees; OpenGL green read as DirectX: ~12)."""
     path = batch(tmp_path, """
@@ -92,16 +106,39 @@ def test_baked_normal_map_decodes_to_the_direct_bump(tmp_path, sphere_view, runt
     report = bake.run_batch(path, progress=False, runtime=runtime)
     assert report.exit_code == 0, report.format()
     rgb = read_image(tmp_path / "normal.png")
-    gb, inner = sphere_view
+    gb, inner, mesh, hits = sphere_view_hits
     c = 2 * _sample_rgb(rgb, gb) - 1
-    decoded = bake.from_tangent_space(gb, c)
+    decoded = mikk_decode(mesh, hits, c)
     height = NoiseHeight(noise_settings(NoiseSpec(octaves=3, frequency=4.0)))
     direct = perturb_normals(gb, height, strength=0.05, scheme="analytic", runtime=runtime)
     err = angle_deg(decoded, direct)[inner]
     assert angle_deg(gb.normal, direct)[inner].mean() > 5, "the bump must be visible"
     assert err.mean() < 0.5 and np.percentile(err, 99) < 1.5, (err.mean(), np.percentile(err, 99))
-    wrong = bake.from_tangent_space(gb, c, green="directx")
+    wrong = mikk_decode(mesh, hits, c * np.array([1.0, -1.0, 1.0]))
     assert angle_deg(wrong, direct)[inner].mean() > 5
+
+
+def test_mikktspace_normal_texture_matches_the_float64_frame(runtime):
+    """normal_texture with the mesh's faces and barycentrics (what ``cltex bake`` writes):
+    the kernel's RGB within 1e-6 of mikktspace.from_world of the same bumped normals (float64)
+    on a torus's uv layout; texels off the islands flat."""
+    from cltex.raster_uv import uv_layout
+
+    mesh = object_mesh(ObjectSpec(mesh="torus"))
+    lay = uv_layout(mesh, 128, 64, margin=2)
+    gb, ch = lay.band(0, 64, footprint=True)
+    faces = lay.faces(0, 64)
+    noise = NoiseSpec(octaves=3, frequency=4.0)
+    rgb = bake.normal_texture(gb, noise, strength=0.05, mikk=(mesh, faces, ch["bary"]),
+                              runtime=runtime).reshape(-1, 3)
+    n = perturb_normals(gb, NoiseHeight(noise_settings(noise)), strength=0.05,
+                        scheme="analytic", runtime=runtime)
+    hit = (gb.mask > 0.5).reshape(-1)
+    T, s, N = mikktspace.frames_at(mikktspace.corner_frames(mesh), np.maximum(faces, 0),
+                                   ch["bary"])
+    ref = 0.5 * (mikktspace.from_world(np.asarray(n, np.float64).reshape(-1, 3), T, s, N) + 1)
+    assert np.abs(rgb[hit] - ref[hit]).max() < 1e-6
+    assert np.all(rgb[~hit] == [0.5, 0.5, 1.0])
 
 
 def test_tangent_space_round_trip_and_plane_frame():
