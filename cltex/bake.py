@@ -7,7 +7,7 @@ job's). Relative paths (outputs, mesh files, images, scenes) are taken relative 
 batch file's folder; output folders are created. ``jobs[0]`` is the first ``[[jobs]]``.
 A job that sets a key its kind does not read is an error (in ``[defaults]`` it is not).
 
-    kind          "albedo" | "height" | "normal" | "noise" | "envmap"
+    kind          "albedo" | "height" | "normal" | "ao" | "noise" | "envmap"
     output        file to write ("" -> "<mesh>_<kind>_<W>x<H>.<ext>"; envmap layout
                   "faces" takes a template with "{face}": posx, negx, ... negz)
     size          N (N x N) or [W, H]; 0: the kind's default (1024 for mesh bakes, 512 for
@@ -18,6 +18,24 @@ A job that sets a key its kind does not read is an error (in ``[defaults]`` it i
                   scene object is placed, so world-space noise matches the scene's render
     uv_projection uvs for a mesh file without them: spherical | box | cylindrical
     margin        texels of dilation past the uv islands (Blender's default 16)
+    margin_type   "extend" (the nearest island texel's value, Blender's EXTEND) |
+                  "adjacent_faces" (the surface across the seam, Blender's ADJACENT_FACES)
+    supersample   k: k x k jittered samples per texel (one per cell of a k x k grid),
+                  averaged (normal maps: the decoded vectors, renormalised); 1..8
+    high          a high-poly mesh (file or primitive) to bake from onto ``mesh``'s uvs
+                  ("selected to active"), placed as ``mesh`` is: see below
+    cage          high: a mesh file with ``mesh``'s triangles moved outward; rays go from
+                  its points towards the target's (Blender's cage)
+    extrusion     high: no cage: rays start this far out along the target's normal
+                  (world units; default 2% of the target's bounding-box diagonal)
+    max_ray_distance  high: how far a ray looks from its start (default 2 x extrusion;
+                  0: unlimited, as Blender's 0)
+    miss_mask     high: a PNG marking the island texels whose ray found nothing
+    normal_space  normal: "tangent" (the target's MikkTSpace frame) | "object" (high)
+    swizzle       normal: Blender's normal_r/g/b, three of "+x" "+y" "+z" "-x" "-y" "-z"
+                  (default ["+x", "+y", "+z"]; ``green = "directx"`` negates G after it)
+    rays          ao: hemisphere rays per texel (1..4096, default 64)
+    ao_distance   ao: rays longer than this do not occlude (0: unlimited)
     source        albedo: constant | noise | image; normal: noise | image;
                   "" picks image if ``image`` is set, else noise if ``noise`` is (albedo:
                   else constant; normal: noise)
@@ -49,12 +67,30 @@ normal (0.5, 0.5, 1)):
            PNG: sRGB-encoded; .npy: linear float32 (H, W, 3).
 * height   h = N(p) as it is (.tif/.npy float32); PNG stores t as for albedo (16-bit).
 * normal   n' = Blinn's perturbed normal of the analytic noise height on the uv G-buffer
-           (``bump.perturb_normals``, scheme "analytic"), expressed in the texel's tangent
-           frame (``tangent_space``): c = (n'.T, n'.B, n'.N), RGB = (c + 1) / 2, OpenGL
-           green; or ``bump.normal_map`` of a height image (resampled bicubic if ``size``).
+           (``bump.perturb_normals``, scheme "analytic"), expressed in the texel's
+           MikkTSpace frame (``cltex.mikktspace``: c = normalize(M^-1 n'), M = [vT vB vN],
+           the frame glTF, Blender, Unity and Unreal read with), RGB = (c + 1) / 2,
+           OpenGL green; or from ``high`` (below); or ``bump.normal_map`` of a height
+           image (resampled bicubic if ``size``).
+* ao       ambient occlusion: the fraction of ``rays`` cosine-weighted hemisphere rays
+           about the surface normal that escape (within ``ao_distance``), against the
+           target itself, or at the high-poly surface against ``high`` (``cltex.raycast``).
+           PNG: linear 8-bit levels; .tif/.npy float32.
 * noise    ``noise.noise_image`` of the pattern (no mesh), stored as height is.
 * envmap   ``envmap.procedural`` sky or room, or ``render.capture_cube`` of a scene at
            ``center``, saved by ``envmap.save`` (PNG sRGB, .npy linear).
+
+High-to-low (``high`` set; ``cltex.bake_transfer``): every texel of the target's uv
+layout casts a ray inward from its cage point (extrusion along the normal, or the cage)
+and takes the nearest high-poly hit within ``max_ray_distance``. ``normal``: the high
+mesh's interpolated normal there, in the target's MikkTSpace frame (tangent, the exact
+inverse of how glTF / Blender / cltex's renderer read it) or object space; ``height``:
+the signed distance from the target to the hit along the ray (> 0 outside; PNG 16-bit
+scaled to the largest, the scale in the job's note), or with a ``noise`` table the noise
+at the hit; ``albedo`` (source noise): the noise colours at the hit; ``ao``: occlusion at
+the hit by the high mesh. A texel whose ray finds nothing is counted in the job's note,
+marked in ``miss_mask`` and filled by the margin. A target file without uvs is an
+error here (unless ``uv_projection`` is set).
 
 Execution (``run_batch``): jobs run in a thread pool (``DEFAULT_WORKERS``: two workers
 measured faster than one on the 2-core PoCL machine). Host work (meshes,

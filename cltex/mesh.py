@@ -102,7 +102,7 @@ class Mesh:
                 raise InputError(f"{name}: normals: expected shape {v.shape}, got {n.shape}")
             if not np.all(np.isfinite(n)):
                 raise InputError(f"{name}: normals: expected finite values, found NaN or infinity")
-            n = _normalize_or(n, smooth_normals(v, f))
+            n = _normalize_or(n, lambda: smooth_normals(v, f))
         for key, arr in (("vertices", v), ("faces", f), ("uv", uv), ("normals", n)):
             if arr is not None:
                 arr = np.ascontiguousarray(arr)
@@ -163,10 +163,14 @@ class Mesh:
 
 
 def _normalize_or(a, fallback):
+    """``a`` normalised row by row; zero rows from ``fallback`` (an array, or a function
+    that makes one: called only when some row is zero)."""
     norm = np.linalg.norm(a, axis=-1, keepdims=True)
     ok = norm > 1e-300
     out = np.divide(a, norm, out=np.zeros_like(a), where=ok)
-    return np.where(ok, out, fallback)
+    if ok.all():
+        return out
+    return np.where(ok, out, fallback() if callable(fallback) else fallback)
 
 
 def smooth_normals(vertices, faces) -> np.ndarray:
