@@ -370,3 +370,33 @@ def test_target_without_uvs_and_no_overlap_write_nothing(tmp_path, meshes, capsy
     assert "far.obj: does not overlap" in err
     assert "Traceback" not in err
     assert not (tmp_path / "a.png").exists() and not (tmp_path / "b.png").exists()
+
+
+def test_ao_without_high_is_the_target_against_itself(tmp_path, runtime):
+    """An ``ao`` job without ``high`` casts against the target: a convex mesh (the sphere
+    primitive) occludes almost none of its own hemisphere rays: all but a ray about the
+    smooth normal that points below its facet's plane re-enters the polyhedron, so >= 99%
+    of texels are exactly 1 and none below 0.9; the torus's inner ring is darker than
+    its outer one (it faces the ring across the hole)."""
+    path = batch(tmp_path, """
+        [[jobs]]
+        kind = "ao"
+        mesh = "sphere"
+        rays = 16
+        size = [64, 32]
+        output = "s.npy"
+        [[jobs]]
+        kind = "ao"
+        mesh = "torus"
+        rays = 64
+        size = [64, 32]
+        output = "t.npy"
+    """)
+    report = bake.run_batch(path, progress=False, runtime=runtime)
+    assert report.exit_code == 0, report.format()
+    s = np.load(tmp_path / "s.npy")
+    assert (s == 1.0).mean() >= 0.99 and s.min() >= 0.9
+    t = np.load(tmp_path / "t.npy")
+    # the torus's v runs around the tube: v = 0.5 is the inner equator, 0 / 1 the outer
+    inner, outer = t[14:18].mean(), np.concatenate([t[:2], t[-2:]]).mean()
+    assert inner < outer - 0.1, (inner, outer)
