@@ -22,14 +22,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import raster_attributes
+from . import checks, raster_attributes
+from .raster_margin import MARGIN_TYPES, adjacent_faces
 from .raster_attributes import Frame, face_ids, stack, to_gbuffer
 from .raster_scan import CHUNK, lambda_coeffs, origins, scan
 from .raster_visibility import UV, View
 
 BAND_TEXELS = 1 << 20        # texels per band of a banded bake (about 4 MB per channel)
 
-__all__ = ["BAND_TEXELS", "UVLayout", "band_rows", "dilate", "uv_layout"]
+__all__ = ["BAND_TEXELS", "MARGIN_TYPES", "UVLayout", "band_rows", "dilate", "uv_layout"]
 
 
 def band_rows(width: int, texels: int | None = None) -> int:
@@ -45,7 +46,8 @@ class UVLayout:
 
     frame   : the attribute phase's ``Frame`` (winner: (H W,) int32 face or -1)
     src     : (H W,) int32 the texel whose attributes each texel takes (itself inside an
-              island, the nearest island texel in the margin), -1 off the islands+margin
+              island and where the margin lands across a seam, else the nearest island
+              texel in the margin), -1 off the islands+margin
     overlap : (H W,) bool texel centre covered by two or more triangles
     overlap_texels : their number
     """
@@ -58,11 +60,14 @@ class UVLayout:
     src: np.ndarray
     overlap: np.ndarray
     overlap_texels: int
+    margin_type: str = "extend"
 
     @property
     def inside(self) -> np.ndarray:
-        """(H W,) bool texel centre inside a uv triangle (the margin is not)."""
-        return self.frame.winner >= 0
+        """(H W,) bool texel centre inside a uv triangle (the margin is not: its
+        "adjacent_faces" texels name raster triangles past the mesh's faces)."""
+        win = self.frame.winner
+        return (win >= 0) & (win < len(self.mesh.faces))
 
     def faces(self, r0: int, r1: int) -> np.ndarray:
         """(n,) int32 the face each texel of rows r0..r1 takes its attributes from, or -1."""
@@ -98,11 +103,15 @@ def _band_scan(sx, sy, w, r0, r1, chunk):
     return win, cover
 
 
-def uv_layout(mesh, width: int, height: int, *, margin: int = 16, chunk: int = CHUNK,
+def uv_layout(mesh, width: int, height: int, *, margin: int = 16,
+              margin_type: str = "extend", chunk: int = CHUNK,
               band_texels: int | None = None) -> UVLayout:
-    """The ``UVLayout`` of ``mesh`` (with uvs; arguments checked by the caller) in a
+    """The ``UVLayout`` of ``mesh`` (with uvs; size and margin checked by the caller) in a
     (height, width) texture: visibility in bands of about ``band_texels`` texels, then
-    the margin (``dilate``)."""
+    the margin: "extend" (``dilate``: the nearest island texel's attributes) or
+    "adjacent_faces" (``raster_margin.adjacent_faces``: the surface across the seam where
+    the texel's edge has a twin, "extend" elsewhere)."""
+    margin_type = checks.choice("margin_type", margin_type, MARGIN_TYPES)
     w, h = int(width), int(height)
     uvc = mesh.uv[mesh.faces]
     sx = uvc[..., 0] * w
@@ -115,14 +124,24 @@ def uv_layout(mesh, width: int, height: int, *, margin: int = 16, chunk: int = C
         win, cover = _band_scan(sx, sy, w, r0, r1, chunk)
         winner[r0 * w:r1 * w] = win
         overlap[r0 * w:r1 * w] = cover >= 2
+    src = np.where(winner >= 0, np.arange(w * h, dtype=np.int32), np.int32(-1))
+    src = dilate(src, w, h, margin)
+    Q = lambda_coeffs(sx, sy)
     ox, oy = origins(sx, sy, w, h)
-    view = View(winner, np.arange(len(mesh.faces)), lambda_coeffs(sx, sy), ox, oy, w, h, UV,
-                np.zeros(3), np.zeros(3))
+    faces = np.arange(len(mesh.faces))
+    if margin_type == "adjacent_faces":
+        # the texels that land across a seam name a raster triangle of their own (their
+        # chain's composed map) and copy themselves
+        rm = adjacent_faces(mesh, sx, sy, Q, winner, src, w)
+        winner[rm.texels] = len(faces) + rm.group
+        src[rm.texels] = rm.texels
+        faces, Q = np.concatenate([faces, rm.face]), np.concatenate([Q, rm.Q])
+        ox, oy = np.concatenate([ox, rm.ox]), np.concatenate([oy, rm.oy])
+    view = View(winner, faces, Q, ox, oy, w, h, UV, np.zeros(3), np.zeros(3))
     frame = stack([view])
     del view, winner
-    src = np.where(frame.winner >= 0, np.arange(w * h, dtype=np.int32), np.int32(-1))
-    src = dilate(src, w, h, margin)
-    return UVLayout(mesh, w, h, int(margin), frame, src, overlap, int(np.count_nonzero(overlap)))
+    return UVLayout(mesh, w, h, int(margin), frame, src, overlap,
+                    int(np.count_nonzero(overlap)), margin_type)
 
 
 # the 3 x 3 neighbours in the order a texel looks at them: edges, then corners
