@@ -56,6 +56,8 @@ class EdgeMaps:
             degenerate edge on either side)
     M, off : (3F, 2, 2), (3F, 2) the affine map p' = M p + off into the twin's uv pixels
     seamless : (3F,) bool the twin has the same corner pixels (an edge inside an island)
+    geo, affine : (3F, 6) the same packed for one gather per edge: a, ab / |ab|^2, n; and
+             M00, M01, M10, M11, off
     """
 
     a: np.ndarray
@@ -66,6 +68,8 @@ class EdgeMaps:
     M: np.ndarray
     off: np.ndarray
     seamless: np.ndarray
+    geo: np.ndarray
+    affine: np.ndarray
 
 
 def _outward(a, b, c):
@@ -125,45 +129,52 @@ def edge_maps(mesh, sx, sy) -> EdgeMaps:
     offall[e] = off
     seamless = np.zeros(3 * F, bool)
     seamless[e] = ok & (pa == a[e]).all(1) & (pb == b[e]).all(1)
-    return EdgeMaps(a, ab, inv, n, twin, Mall, offall, seamless)
+    geo = np.concatenate([a, ab * inv[:, None], n], 1)
+    affine = np.concatenate([Mall.reshape(-1, 4), offall], 1)
+    return EdgeMaps(a, ab, inv, n, twin, Mall, offall, seamless, geo, affine)
 
 
 def _crossing(em: EdgeMaps, face, p):
     """(edge id or -1, its distance d or inf) per point p (n, 2) outside ``face`` (n,): the
     nearest edge of the face that p lies outside of (d > 0) and projects onto
-    (0 <= t <= 1)."""
+    (0 <= t <= 1). A degenerate edge's normal is 0: never d > 0."""
     best = np.full(len(face), -1, np.int64)
     dist = np.full(len(face), np.inf)
+    px, py = p[:, 0], p[:, 1]
     for k in range(3):
         e = 3 * face + k
-        rel = p - em.a[e]
-        t = np.einsum("ni,ni->n", rel, em.ab[e]) * em.inv_len2[e]
-        d = np.einsum("ni,ni->n", rel, em.n[e])
-        take = (em.inv_len2[e] > 0) & (t >= 0) & (t <= 1) & (d > 0) & (d < dist)
+        g = em.geo[e]
+        rx, ry = px - g[:, 0], py - g[:, 1]
+        t = rx * g[:, 2] + ry * g[:, 3]
+        d = rx * g[:, 4] + ry * g[:, 5]
+        take = (t >= 0) & (t <= 1) & (d > 0) & (d < dist)
         best[take], dist[take] = e[take], d[take]
     return best, dist
 
 
 def _start(em: EdgeMaps, face, p):
-    """The face each walk starts from: ``face``, or where p projects onto none of its
-    outer edges, the neighbour inside the same island (across a seamless edge) with the
-    nearest such edge (Blender's ``lookup_pixel_polygon_neighbourhood``: the nearest
-    island texel's face need not be the one whose edge the texel is beside)."""
+    """(face, its crossing edge or -1) each walk starts from: ``face``, or where p
+    projects onto none of its outer edges, the neighbour inside the same island (across a
+    seamless edge) with the nearest such edge (Blender's
+    ``lookup_pixel_polygon_neighbourhood``: the nearest island texel's face need not be
+    the one whose edge the texel is beside)."""
     e, _ = _crossing(em, face, p)
     miss = np.flatnonzero(e < 0)
     if miss.size == 0:
-        return face
-    out = face.copy()
+        return face, e
+    face = face.copy()
     dist = np.full(miss.size, np.inf)
+    start = face[miss]
     for k in range(3):
-        edge = 3 * face[miss] + k
+        edge = 3 * start + k
         nb = np.where(em.seamless[edge], em.twin[edge], -1)
         has = np.flatnonzero(nb >= 0)
         got, d = _crossing(em, nb[has], p[miss[has]])
         take = (got >= 0) & (d < dist[has])
-        out[miss[has[take]]] = nb[has[take]]
+        face[miss[has[take]]] = nb[has[take]]
+        e[miss[has[take]]] = got[take]
         dist[has[take]] = d[take]
-    return out
+    return face, e
 
 
 def _inside(Q, face, p):
@@ -189,21 +200,42 @@ def _walk(em: EdgeMaps, Q, face, p):
     chains = np.full((n, MAX_STEPS), -1, np.int64)
     landed = np.zeros(n, bool)
     live = np.arange(n)
-    face, p = _start(em, face, p), p.copy()
+    face, e = _start(em, face, p)
     for step in range(MAX_STEPS):
-        e, _ = _crossing(em, face, p)
+        if step:
+            e, _ = _crossing(em, face, p)
         go = e >= 0
         go[go] = em.twin[e[go]] >= 0
         live, e, p = live[go], e[go], p[go]
         if live.size == 0:
             break
         chains[live, step] = e
-        p = np.einsum("nij,nj->ni", em.M[e], p) + em.off[e]
+        m = em.affine[e]
+        p = np.stack([m[:, 0] * p[:, 0] + m[:, 1] * p[:, 1] + m[:, 4],
+                      m[:, 2] * p[:, 0] + m[:, 3] * p[:, 1] + m[:, 5]], -1)
         face = em.twin[e]
         got = _inside(Q, face, p)
         landed[live[got]] = True
         live, face, p = live[~got], face[~got], p[~got]
     return landed, chains
+
+
+def _unique_rows(chains, base):
+    """(unique rows, inverse) of (n, MAX_STEPS) edge chains (-1 padded, entries < base - 1):
+    one int64 key per row where base ** MAX_STEPS fits (sorting rows as void records costs
+    several times more), rows otherwise."""
+    if base ** MAX_STEPS < 2 ** 62:
+        key = np.zeros(len(chains), np.int64)
+        for step in range(MAX_STEPS):
+            key = key * base + (chains[:, step] + 1)
+        ukey, inv = np.unique(key, return_inverse=True)
+        uniq = np.empty((len(ukey), MAX_STEPS), np.int64)
+        for step in range(MAX_STEPS - 1, -1, -1):
+            ukey, digit = np.divmod(ukey, base)
+            uniq[:, step] = digit - 1
+        return uniq, inv.reshape(-1)
+    uniq, inv = np.unique(chains, axis=0, return_inverse=True)
+    return uniq, inv.reshape(-1)
 
 
 @dataclass(frozen=True, eq=False)
@@ -213,8 +245,8 @@ class Remap:
     texels : (n,) int64 flat texel indices;  group : (n,) int64 their chain (0..G-1)
     face   : (G,) int64 the face each chain ends in
     Q      : (G, 3, 3) that face's barycentric coefficients in the texel's own pixels
-    ox, oy : (G,) int64 origin pixel of each chain (the smallest column and row of its
-             texels), as ``raster_scan.origins``
+    ox, oy : (G,) int64 origin pixel of each chain (its first edge's start, clamped into
+             the image), as ``raster_scan.origins``
     chains : (G, MAX_STEPS) int64 the edges crossed (-1 padded)
     """
 
@@ -227,7 +259,7 @@ class Remap:
     chains: np.ndarray
 
 
-def adjacent_faces(mesh, sx, sy, Q, winner, src, width: int) -> Remap:
+def adjacent_faces(mesh, sx, sy, Q, winner, src, width: int, height: int) -> Remap:
     """The ``Remap`` of the margin texels (``src`` >= 0 where ``winner`` < 0) of a uv
     layout: ``winner`` (H W,) face or -1 per texel, ``src`` the "extend" copy map, (sx, sy)
     the faces' corner pixels, Q their ``raster_scan.lambda_coeffs``."""
@@ -244,8 +276,7 @@ def adjacent_faces(mesh, sx, sy, Q, winner, src, width: int) -> Remap:
         chains.append(ch[landed])
     texels = np.concatenate(texels) if texels else np.zeros(0, np.int64)
     chains = np.concatenate(chains) if chains else np.zeros((0, MAX_STEPS), np.int64)
-    uniq, group = np.unique(chains, axis=0, return_inverse=True)
-    group = group.reshape(-1)
+    uniq, group = _unique_rows(chains, 3 * len(mesh.faces) + 1)
     G = len(uniq)
     M = np.broadcast_to(np.eye(2), (G, 2, 2)).copy()
     off = np.zeros((G, 2))
@@ -257,10 +288,9 @@ def adjacent_faces(mesh, sx, sy, Q, winner, src, width: int) -> Remap:
         off[on] = np.einsum("nij,nj->ni", Me, off[on]) + oe
         M[on] = Me @ M[on]
         face[on] = em.twin[e[on]]
-    i, j = np.divmod(texels, width)
-    ox = np.full(G, np.iinfo(np.int64).max, np.int64)
-    oy = ox.copy()
-    np.minimum.at(ox, group, j)
-    np.minimum.at(oy, group, i)
+    # origin: the first edge's start pixel (its texels are within the margin of it)
+    start = em.a[uniq[:, 0]] if G else np.zeros((0, 2))
+    ox = np.floor(np.clip(start[:, 0], 0, width - 1)).astype(np.int64)
+    oy = np.floor(np.clip(start[:, 1], 0, height - 1)).astype(np.int64)
     Qg = _compose(Q[face], M, off) if G else np.zeros((0, 3, 3))
     return Remap(texels, group, face, Qg, ox, oy, uniq)

@@ -132,7 +132,7 @@ def uv_layout(mesh, width: int, height: int, *, margin: int = 16,
     if margin_type == "adjacent_faces":
         # the texels that land across a seam name a raster triangle of their own (their
         # chain's composed map) and copy themselves
-        rm = adjacent_faces(mesh, sx, sy, Q, winner, src, w)
+        rm = adjacent_faces(mesh, sx, sy, Q, winner, src, w, h)
         winner[rm.texels] = len(faces) + rm.group
         src[rm.texels] = rm.texels
         faces, Q = np.concatenate([faces, rm.face]), np.concatenate([Q, rm.Q])
