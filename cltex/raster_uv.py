@@ -8,8 +8,12 @@ map of winning faces, then the margin: each texel within ``margin`` texels (Cheb
 an island takes the index of the texel it copies, found by the same repeated 3 x 3
 dilation as before (edge neighbours before diagonal ones) but run only over the texels
 that can still change (``dilate``: the empty texels, then the empty neighbours of the
-texels filled by the previous step). ``UVLayout.band(r0, r1)`` resolves the attributes
-(kernels/gbuffer.cl) of rows r0..r1 only, from the rows that band's margin texels copy.
+texels filled by the previous step): the "extend" margin. ``margin_type=
+"adjacent_faces"`` then sends the margin texels past an edge with a twin across the seam
+(``raster_margin``): each names a raster triangle of its own (the face across, its
+barycentrics composed with the map over the seam) and copies itself. ``UVLayout.band(r0,
+r1)`` resolves the attributes (kernels/gbuffer.cl) of rows r0..r1 only, from the rows
+that band's margin texels copy.
 
 Whole-image state: the winner map, the copy map and the overlap map, 9 bytes a texel; a
 band of ``band_rows(W)`` rows (about ``BAND_TEXELS`` texels) costs the attribute

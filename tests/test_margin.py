@@ -203,6 +203,32 @@ def test_baked_margin_equals_the_other_island_at_the_corresponding_point(runtime
     assert np.mean(errs["extend"].max(1) > 1.0) > 0.5      # the check can fail
 
 
+def test_box_margin_matches_blender_adjacent_faces():
+    """Blender 5.0's ADJACENT_FACES bake of the world position on the same box
+    (tests/data/margin_blender.npz, bench/peers/blender_margin.py): Blender takes the value
+    bilinear from its baked image at its mapped point, so it departs from the exact
+    continuation where that sample reaches past the other island's edge (up to 0.9 texel
+    for texels within 1.5 texels of the seam, 0.19 beyond); cltex resolves the exact point.
+    Side-band texels: within 1 texel of Blender, within 0.25 beyond 1.5 texels from the
+    seam, most within 0.01 texel; extend is more than a texel off for most of them."""
+    from pathlib import Path
+
+    bl = np.load(Path(__file__).parent / "data" / "margin_blender.npz")["adjacent"]
+    bl = bl.reshape(-1, 3).astype(np.float64)
+    mesh = shrunk_box()
+    tex, group, d, want = box_side_bands(mesh, W, H, MARGIN)
+    wpp = 1.0 / (SHRINK * (1 - 2 * 0.02) / 3 * W)           # world units per texel
+    lays = layouts(mesh)
+    err = {t: np.linalg.norm(positions(lay)[tex] - bl[tex], axis=1) / wpp
+           for t, lay in lays.items()}
+    e = err["adjacent_faces"]
+    assert e.max() < 1.0 and e[d > 1.5].max() < 0.25, (e.max(), e[d > 1.5].max())
+    assert np.mean(e < 0.01) > 0.75
+    assert np.mean(err["extend"] > 1.0) > 0.75
+    inside = lays["adjacent_faces"].inside
+    assert np.abs(positions(lays["adjacent_faces"])[inside] - bl[inside]).max() < 1e-3
+
+
 def test_open_borders_fall_back_to_extend():
     """A plane (every island edge open) is extend bit for bit; a box without its +z face:
     the margins across the hole's edges are extend, the others land as on the closed box."""
