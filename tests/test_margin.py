@@ -165,7 +165,7 @@ def test_baked_margin_equals_the_other_island_at_the_corresponding_point(runtime
     """A world-position noise albedo baked on the adjacent_faces layout: each side-band
     margin texel's 8-bit levels equal the bake inside the other island, bilinear at the
     point the margin texel's position has there (uv from the face's float64 barycentrics),
-    within 1 level plus the bilinear error bound of the texels around that point."""
+    within 1.5 levels (rounding and the bilinear error of a smooth noise)."""
     mesh = shrunk_box()
     noise = NoiseSpec(pattern="fbm", octaves=2, frequency=3.0)
     tex, group, d, want = box_side_bands(mesh, W, H, MARGIN)
@@ -197,10 +197,12 @@ def test_baked_margin_equals_the_other_island_at_the_corresponding_point(runtime
         ax, ay = ax[cell], ay[cell]
         bil = (c[0] * (1 - ax) * (1 - ay) + c[1] * ax * (1 - ay) + c[2] * (1 - ax) * ay
                + c[3] * ax * ay)
-        spread = np.max(c, 0) - np.min(c, 0)       # bilinear error bound of the cell
-        errs[t] = np.abs(lv[tex][cell] - bil) - spread
-    assert errs["adjacent_faces"].max() <= 1.0, errs["adjacent_faces"].max()
-    assert np.mean(errs["extend"].max(1) > 1.0) > 0.5      # the check can fail
+        errs[t] = np.abs(lv[tex][cell] - bil)
+    # 1 level of rounding plus the bilinear error of this smooth noise (a cell spans about
+    # 4 levels: half a level of curvature at most); extend is off by the noise's variation
+    e = errs["adjacent_faces"]
+    assert e.max() <= 1.5 and np.median(e) <= 0.5, (e.max(), np.median(e))
+    assert np.median(errs["extend"]) > 4.0                  # the check can fail
 
 
 def test_box_margin_matches_blender_adjacent_faces():
@@ -245,7 +247,8 @@ def test_open_borders_fall_back_to_extend():
 def check_fallback(full, cut, crosses, renum, dropped=()):
     """Margin texels of ``full``'s adjacent layout that landed from face ``src`` into face
     ``to`` with ``crosses(src, to)`` are extend in ``cut``'s (bit for bit); the others
-    (whose source face's group is not ``dropped``) land there in the same face at the same position."""
+    (whose source face's group is not ``dropped``) land there in the same face at the
+    same position."""
     fa = full["adjacent_faces"]
     to = fa.faces(0, H)
     src = full["extend"].faces(0, H)
@@ -275,7 +278,9 @@ def test_non_manifold_edges_fall_back_to_extend():
     faces = np.concatenate([b.faces, [[n, n + 1, n + 2]]])
     fin = meshes.Mesh(v, faces, uv, np.concatenate([b.normals, [[0.7, 0.7, 0]] * 3]), "fin")
     full, cut = layouts(b), layouts(fin)
-    crosses = lambda s, t: ((s // 2 == 0) & (t // 2 == 1)) | ((s // 2 == 1) & (t // 2 == 0))  # noqa: E731
+    def crosses(src, to):
+        return np.isin(src // 2, (0, 1)) & np.isin(to // 2, (0, 1)) & (src // 2 != to // 2)
+
     check_fallback(full, cut, crosses, lambda f: f)
 
 
