@@ -240,43 +240,56 @@ def _unique_rows(chains, base):
 
 @dataclass(frozen=True, eq=False)
 class Remap:
-    """The margin texels that land across a seam, and the raster triangles they name.
+    """The chains of edges that margin texels landed through, one raster triangle each.
 
-    texels : (n,) int64 flat texel indices;  group : (n,) int64 their chain (0..G-1)
     face   : (G,) int64 the face each chain ends in
     Q      : (G, 3, 3) that face's barycentric coefficients in the texel's own pixels
     ox, oy : (G,) int64 origin pixel of each chain (its first edge's start, clamped into
              the image), as ``raster_scan.origins``
     chains : (G, MAX_STEPS) int64 the edges crossed (-1 padded)
+    texels : the number of texels that landed
     """
 
-    texels: np.ndarray
-    group: np.ndarray
     face: np.ndarray
     Q: np.ndarray
     ox: np.ndarray
     oy: np.ndarray
     chains: np.ndarray
+    texels: int
 
 
 def adjacent_faces(mesh, sx, sy, Q, winner, src, width: int, height: int) -> Remap:
-    """The ``Remap`` of the margin texels (``src`` >= 0 where ``winner`` < 0) of a uv
-    layout: ``winner`` (H W,) face or -1 per texel, ``src`` the "extend" copy map, (sx, sy)
-    the faces' corner pixels, Q their ``raster_scan.lambda_coeffs``."""
+    """Send the margin texels (``src`` >= 0 where ``winner`` < 0) of a uv layout across
+    their seams, in place: a texel that lands through chain g gets ``winner`` = F + g (F
+    the mesh's faces: the chain's raster triangle after the faces') and ``src`` = itself.
+    ``winner`` (H W,) int32 face or -1 per texel, ``src`` (H W,) int32 the "extend" copy
+    map, (sx, sy) the faces' corner pixels, Q their ``raster_scan.lambda_coeffs``. Work
+    per ``CHUNK_TEXELS`` texels; chains are numbered as first met (dict of chain keys),
+    so nothing per margin texel outlives its chunk. Returns the chains' ``Remap``."""
+    F = len(mesh.faces)
     em = edge_maps(mesh, sx, sy)
     margin = np.flatnonzero((winner < 0) & (src >= 0))
-    texels, chains = [], []
+    ids, rows, landed_total = {}, [], 0
     for c0 in range(0, margin.size, CHUNK_TEXELS):
         m = margin[c0:c0 + CHUNK_TEXELS]
         face = winner[src[m]].astype(np.int64)
         i, j = np.divmod(m, width)
         p = np.stack([j + 0.5, i + 0.5], -1)
         landed, ch = _walk(em, Q, face, p)
-        texels.append(m[landed])
-        chains.append(ch[landed])
-    texels = np.concatenate(texels) if texels else np.zeros(0, np.int64)
-    chains = np.concatenate(chains) if chains else np.zeros((0, MAX_STEPS), np.int64)
-    uniq, group = _unique_rows(chains, 3 * len(mesh.faces) + 1)
+        m, ch = m[landed], ch[landed]
+        if m.size == 0:
+            continue
+        uniq, inv = _unique_rows(ch, 3 * F + 1)
+        gid = np.empty(len(uniq), np.int64)
+        for k, row in enumerate(map(tuple, uniq.tolist())):
+            if row not in ids:
+                ids[row] = len(ids)
+                rows.append(row)
+            gid[k] = ids[row]
+        winner[m] = F + gid[inv]
+        src[m] = m
+        landed_total += m.size
+    uniq = np.array(rows, np.int64).reshape(-1, MAX_STEPS)
     G = len(uniq)
     M = np.broadcast_to(np.eye(2), (G, 2, 2)).copy()
     off = np.zeros((G, 2))
@@ -289,8 +302,8 @@ def adjacent_faces(mesh, sx, sy, Q, winner, src, width: int, height: int) -> Rem
         M[on] = Me @ M[on]
         face[on] = em.twin[e[on]]
     # origin: the first edge's start pixel (its texels are within the margin of it)
-    start = em.a[uniq[:, 0]] if G else np.zeros((0, 2))
+    start = em.a[uniq[:, 0]]
     ox = np.floor(np.clip(start[:, 0], 0, width - 1)).astype(np.int64)
     oy = np.floor(np.clip(start[:, 1], 0, height - 1)).astype(np.int64)
-    Qg = _compose(Q[face], M, off) if G else np.zeros((0, 3, 3))
-    return Remap(texels, group, face, Qg, ox, oy, uniq)
+    Qg = _compose(Q[face], M, off)
+    return Remap(face, Qg, ox, oy, uniq, int(landed_total))

@@ -135,10 +135,8 @@ def uv_layout(mesh, width: int, height: int, *, margin: int = 16,
     faces = np.arange(len(mesh.faces))
     if margin_type == "adjacent_faces":
         # the texels that land across a seam name a raster triangle of their own (their
-        # chain's composed map) and copy themselves
+        # chain's composed map) and copy themselves (written into winner and src)
         rm = adjacent_faces(mesh, sx, sy, Q, winner, src, w, h)
-        winner[rm.texels] = len(faces) + rm.group
-        src[rm.texels] = rm.texels
         faces, Q = np.concatenate([faces, rm.face]), np.concatenate([Q, rm.Q])
         ox, oy = np.concatenate([ox, rm.ox]), np.concatenate([oy, rm.oy])
     view = View(winner, faces, Q, ox, oy, w, h, UV, np.zeros(3), np.zeros(3))
