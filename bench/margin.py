@@ -2,7 +2,8 @@
 (the layout's maps; no G-buffer resolve: that launch is the same size either way).
 
     python bench/margin.py              # repeated: both types alternating in one process
-    python bench/margin.py --one-off T  # one-off: the first call after import, type T
+    python bench/margin.py --one-off T --mesh M  # one-off: the first call after import
+    python bench/margin.py --resolve    # the same, plus the layout's whole G-buffer
     python bench/margin.py --blender-input IN.npz   # the mesh of bench/peers/blender_margin.py
     python bench/margin.py --image docs/margin_adjacent.png
 
@@ -22,15 +23,17 @@ N, MARGIN = 2048, 16
 MESHES = {"sphere": meshes.uv_sphere, "box": meshes.box}
 
 
-def one(name, margin_type):
+def one(name, margin_type, resolve=False):
     m = MESHES[name]()                            # new inputs each call
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     lay = uv_layout(m, N, N, margin=MARGIN, margin_type=margin_type)
-    t = time.perf_counter() - t
+    if resolve:
+        lay.band(0, N)                            # the whole G-buffer (host arrays)
+    t, c = time.perf_counter() - t, time.process_time() - c
     idx = np.arange(N * N)
     margin = (lay.src >= 0) & ~lay.inside
     landed = int(np.count_nonzero((lay.src == idx) & margin))
-    return t, int(np.count_nonzero(margin)), landed
+    return (t, c), int(np.count_nonzero(margin)), landed
 
 
 def image(path):
@@ -92,6 +95,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--one-off", choices=MARGIN_TYPES)
     ap.add_argument("--reps", type=int, default=7)
+    ap.add_argument("--mesh", choices=sorted(MESHES), help="only this mesh")
+    ap.add_argument("--resolve", action="store_true", help="also resolve the G-buffer")
     ap.add_argument("--blender-input")
     ap.add_argument("--image", help="write the comparison PNG (docs/margin_adjacent.png)")
     a = ap.parse_args()
@@ -101,33 +106,41 @@ def main():
     if a.blender_input:
         import sys
         sys.path.insert(0, "tests")
-        from test_margin import H, MARGIN, W, shrunk_box
-        m = shrunk_box()
-        np.savez(a.blender_input, vertices=m.vertices, faces=m.faces, uv=m.uv, width=W,
-                 height=H, margin=MARGIN)
+        import test_margin as tm
+        m = tm.shrunk_box()
+        np.savez(a.blender_input, vertices=m.vertices, faces=m.faces, uv=m.uv, width=tm.W,
+                 height=tm.H, margin=tm.MARGIN)
         return
+    names = [a.mesh] if a.mesh else list(MESHES)
     if a.one_off:
-        for name in MESHES:
-            t, n, landed = one(name, a.one_off)
-            print(f"one-off {name} {a.one_off}: {t * 1e3:.0f} ms ({n} margin texels, "
+        for name in names:
+            t, n, landed = one(name, a.one_off, a.resolve)
+            print(f"one-off {name} {a.one_off}: {t[0] * 1e3:.0f} ms, CPU {t[1] * 1e3:.0f} ms "
+                  f"({n} margin texels, "
                   f"{landed} across seams)")
         return
-    for name in MESHES:
+    what = "uv_layout + band(0, N)" if a.resolve else "uv_layout"
+    print(f"{what}, {N}^2, margin {MARGIN}")
+    for name in names:
         times = {t: [] for t in MARGIN_TYPES}
+        cpu = {t: [] for t in MARGIN_TYPES}
         for r in range(a.reps):
             for mt in (MARGIN_TYPES if r % 2 == 0 else MARGIN_TYPES[::-1]):
-                t, n, landed = one(name, mt)
+                (t, c), n, landed = one(name, mt, a.resolve)
                 times[mt].append(t)
+                cpu[mt].append(c)
         med = {mt: float(np.median(v)) for mt, v in times.items()}
+        mc = {mt: float(np.median(v)) for mt, v in cpu.items()}
         for mt in MARGIN_TYPES:
             print(f"repeated {name} {mt}: median {med[mt] * 1e3:.0f} ms of {a.reps} "
-                  f"(min {min(times[mt]) * 1e3:.0f})")
+                  f"(min {min(times[mt]) * 1e3:.0f}), CPU median {mc[mt] * 1e3:.0f} ms "
+                  f"(min {min(cpu[mt]) * 1e3:.0f})")
+        extra = mc["adjacent_faces"] - mc["extend"]
         print(f"repeated {name}: adjacent_faces / extend = "
-              f"{med['adjacent_faces'] / med['extend']:.2f}, extra "
-              f"{(med['adjacent_faces'] - med['extend']) * 1e3:.0f} ms for {landed} texels "
-              f"across seams ({landed / max(med['adjacent_faces'] - med['extend'], 1e-9) / 1e6:.1f}"
-              f" M texels/s)")
-
+              f"{med['adjacent_faces'] / med['extend']:.2f} wall, "
+              f"{mc['adjacent_faces'] / mc['extend']:.2f} CPU; extra CPU {extra * 1e3:.0f} ms"
+              f" for {landed} texels across seams"
+              + (f" ({landed / extra / 1e6:.1f} M texels/s)" if extra > 0 else ""))
 
 if __name__ == "__main__":
     main()
