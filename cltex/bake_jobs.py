@@ -112,7 +112,7 @@ def _mesh_key(job: Job):
 
 
 def _gbuffer_key(job: Job):
-    return ("uv", _mesh_key(job), job.width, job.height, job.spec.margin)
+    return ("uv", _mesh_key(job), job.width, job.height, job.spec.margin, job.spec.margin_type)
 
 
 def high_key(job: Job):
@@ -208,8 +208,7 @@ def _layout(mesh, job: Job, runtime, shift=(0.0, 0.0)):
                         BAKE_BYTES_PER_TEXEL * w * h, 0)
     if shift != (0.0, 0.0):
         mesh = replace(mesh, uv=mesh.uv + np.array([-shift[0] / w, shift[1] / h]))
-    kw = {} if job.spec.margin_type == "extend" else {"margin_type": job.spec.margin_type}
-    return uv_layout(mesh, w, h, margin=job.spec.margin, **kw)
+    return uv_layout(mesh, w, h, margin=job.spec.margin, margin_type=job.spec.margin_type)
 
 
 def jitter(k: int, seed: int = 0) -> np.ndarray:

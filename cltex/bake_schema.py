@@ -27,6 +27,7 @@ from .bump import DEFAULT_STRENGTH, GREENS, SCHEMES, WRAPS
 from .envmap import FACE_NAMES
 from .errors import InputError
 from .noise import noise_image
+from .raster_uv import MARGIN_TYPES
 from .scene import MESH_SUFFIXES, PRIMITIVES, NoiseSpec, Vec3
 from .schema import (check_key, confine, convert, error, load_toml, resolve_path, table,
                      write_roots)
@@ -39,7 +40,6 @@ NORMAL_SOURCES = ("noise", "image", "high")
 SPACES = ("position", "uv")
 ENVS = ("sky", "room", "scene")
 ENV_LAYOUTS = ("hcross", "vcross", "strip", "vstrip", "faces")
-MARGIN_TYPES = ("extend", "adjacent_faces")
 
 _EXTS = {"albedo": (".png", ".npy"), "height": (".tif", ".tiff", ".npy", ".png"),
          "normal": (".png", ".npy"), "ao": (".png", ".tif", ".tiff", ".npy"), "noise": (".png", ".tif", ".tiff", ".npy"),

@@ -78,16 +78,18 @@ def _transfer_values(job: Job, tr, caster, runtime):
 
 def _transfer_pass(job: Job, lay, tr, runtime, channels, background, values):
     """One sample per texel of a transfer bake over layout ``lay``: ((H W, C) float32
-    values, (H W,) bool island texels whose ray missed). Rays are cast from the island
-    texels (``extend``: the margin is then filled from them) or from every texel of the
-    islands and their margin (``adjacent_faces``: a margin texel has a point of its own
-    across the seam); misses are filled as the margin is (``bake_transfer.fill``)."""
+    values, (H W,) bool island texels whose ray missed). Rays are cast from the texels
+    that have a surface point of their own: the islands', and with ``adjacent_faces`` the
+    margin texels that resolve the surface across a seam; every other margin texel and
+    every miss is filled as the margin is (``bake_transfer.fill``)."""
     from .bake_transfer import cast, fill
     from .raster_uv import band_rows
 
     w, h = lay.width, lay.height
     keep = lay.src >= 0
-    cast_on = lay.inside if job.spec.margin_type == "extend" else keep
+    # texels with a point of their own: the islands', and the margin texels that landed
+    # across a seam (adjacent_faces); the others copy one of those and are filled below
+    cast_on = lay.src == np.arange(w * h, dtype=np.int32)
     out = np.empty((h * w, channels), np.float32)
     out[:] = background
     valid = np.zeros(h * w, bool)

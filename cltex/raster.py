@@ -233,7 +233,8 @@ def downsample(image, factor: int) -> np.ndarray:
 # ---------------------------------------------------------------------------- uv space
 
 def uv_gbuffer(mesh: Mesh, width: int = 1024, height: int | None = None, *,
-               margin: int = 16, chunk: int = CHUNK, runtime=None) -> tuple[GBuffer, UVHits]:
+               margin: int = 16, margin_type: str = "extend", chunk: int = CHUNK,
+               runtime=None) -> tuple[GBuffer, UVHits]:
     """The G-buffer of ``mesh`` laid out in its uvs, for baking a (H, W) texture.
 
     Texel (i, j) is the uv point ((j + 1/2) / W, 1 - (i + 1/2) / H): row 0 is v = 1.
@@ -241,8 +242,9 @@ def uv_gbuffer(mesh: Mesh, width: int = 1024, height: int | None = None, *,
     Both uv windings are filled (mirrored islands); uvs outside [0, 1] are not wrapped.
     ``margin`` texels past the island edges (Chebyshev distance, Blender's default 16)
     copy the attributes of the nearest texel inside, found by repeated 3 x 3 dilation
-    (edge neighbours before diagonal ones), so mipmaps do not bleed background at seams;
-    ``mask`` is 1 on islands and margin, ``UVHits.inside`` only on islands. Texels covered
+    (edge neighbours before diagonal ones), so mipmaps do not bleed background at seams
+    (``margin_type`` "extend"; "adjacent_faces": the surface across the seam where there
+    is one, ``cltex.raster_margin``); ``mask`` is 1 on islands and margin, ``UVHits.inside`` only on islands. Texels covered
     by two or more triangles (overlapping islands) are counted in ``overlap_texels``;
     the lowest face index wins there.
     """
@@ -253,7 +255,7 @@ def uv_gbuffer(mesh: Mesh, width: int = 1024, height: int | None = None, *,
                         UV_BYTES_PER_PIXEL * w * h, 12 * w * h)
     if mesh.uv is None:
         raise InputError(f"{mesh.name}: uv_gbuffer needs uvs (use mesh.with_uv first)")
-    layout = uv_layout(mesh, w, h, margin=margin, chunk=chunk)
+    layout = uv_layout(mesh, w, h, margin=margin, margin_type=margin_type, chunk=chunk)
     gb, ch = layout.band(0, h, footprint=True, runtime=runtime)
     tri = layout.faces(0, h)
     over = layout.overlap.reshape(h, w)

@@ -400,3 +400,34 @@ def test_ao_without_high_is_the_target_against_itself(tmp_path, runtime):
     # the torus's v runs around the tube: v = 0.5 is the inner equator, 0 / 1 the outer
     inner, outer = t[14:18].mean(), np.concatenate([t[:2], t[-2:]]).mean()
     assert inner < outer - 0.1, (inner, outer)
+
+
+def test_adjacent_faces_margin_casts_across_the_seam(tmp_path, runtime):
+    """With ``margin_type = "adjacent_faces"`` a margin texel that lands across a seam
+    casts a ray of its own: on a box baked from the same box, such texels hold the
+    adjacent face's axis-aligned object normal where extend repeats their own island's
+    (some texels differ; every margin texel's normal is still one of the six axes)."""
+    path = batch(tmp_path, """
+        [defaults]
+        kind = "normal"
+        mesh = "box"
+        high = "box"
+        normal_space = "object"
+        extrusion = 0.05
+        size = [96, 64]
+        margin = 4
+        [[jobs]]
+        output = "e.npy"
+        [[jobs]]
+        margin_type = "adjacent_faces"
+        output = "a.npy"
+    """)
+    report = bake.run_batch(path, progress=False, runtime=runtime)
+    assert report.exit_code == 0, report.format()
+    e, a = (2 * np.load(tmp_path / f) - 1 for f in ("e.npy", "a.npy"))
+    lay = uv_layout(bake.job_mesh(bake.load_batch(path).jobs[0].spec), 96, 64, margin=4)
+    margin = ((lay.src >= 0) & ~lay.inside).reshape(64, 96)
+    diff = np.abs(e - a).max(-1) > 0.5
+    assert diff[margin].sum() > 20 and not diff[~margin].any()
+    m = a[margin]
+    assert np.all(np.abs(np.abs(m).max(-1) - 1) < 1e-3)
