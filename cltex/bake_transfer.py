@@ -133,27 +133,29 @@ def _unit(v):
 def cast(tr: Transfer, position, normal, low_face, low_bary) -> SourceHits:
     """Cast the rays of n target points: ``position`` and unit ``normal`` (n, 3) (a uv
     G-buffer's, flattened), their target faces (n,) and barycentrics (n, 3)."""
-    p = np.asarray(position, np.float64)
-    nrm = _unit(np.asarray(normal, np.float64))
+    # float32 throughout: the rays are float32 for Embree anyway (positions to ~1e-7 x
+    # the scene's size), and a 2048^2 bake's 3M texels stay 36 MB an array
+    p = np.asarray(position, np.float32)
+    nrm = _unit(np.asarray(normal, np.float32))
     f = np.asarray(low_face, np.int32)
     b = np.asarray(low_bary, np.float32)
     if tr.cage is None:
-        o = p + tr.extrusion * nrm
         d = -nrm
-        back = np.full(len(p), tr.extrusion)
+        o = p - np.float32(tr.extrusion) * d
+        back = np.float32(tr.extrusion)
     else:
-        c = np.einsum("nk,nkj->nj", b.astype(np.float64), tr.cage.vertices[tr.cage.faces[f]])
-        v = p - c
+        corners = tr.cage.vertices[tr.cage.faces[f]].astype(np.float32)
+        o = np.einsum("nk,nkj->nj", b, corners)
+        v = p - o
         back = np.linalg.norm(v, axis=-1)
-        d = np.where(back[:, None] > 1e-12, v / np.maximum(back, 1e-300)[:, None], -nrm)
-        o = c
+        d = np.where(back[:, None] > 1e-12, v / np.maximum(back, 1e-30)[:, None], -nrm)
     tmax = np.float32(tr.max_distance) if math.isfinite(tr.max_distance) else None
-    o32, d32 = o.astype(np.float32), d.astype(np.float32)
-    h = tr.caster.first_hit(o32, d32, tmax)
+    h = tr.caster.first_hit(o, d, tmax)
     hit = h.face >= 0
-    dist = np.where(hit, back - h.t, 0.0).astype(np.float32)
-    return SourceHits(f, b, h.face.astype(np.int32), h.bary.astype(np.float32),
-                      h.t.astype(np.float32), dist, o32, d32)
+    dist = np.where(hit, back - h.t, np.float32(0)).astype(np.float32)
+    return SourceHits(f, b, h.face.astype(np.int32, copy=False),
+                      h.bary.astype(np.float32, copy=False),
+                      h.t.astype(np.float32, copy=False), dist, o, d.astype(np.float32))
 
 
 def high_points(tr: Transfer, hits: SourceHits) -> np.ndarray:
