@@ -70,3 +70,24 @@ def test_bad_input():
     from dataclasses import replace
     with pytest.raises(InputError, match="uv"):
         mikktspace.mesh_corner_tangents(replace(m, uv=None))
+
+
+def test_welding_by_vertex_index_is_the_same():
+    """corner_tangents(vertex=) (the weld over mesh vertices) equals the weld over
+    corners, bit for bit, on a torus and on a mesh with duplicated vertices (two copies of
+    each vertex: the exact-equality weld must still join them)."""
+    from cltex.mesh import Mesh, torus
+
+    for m in (torus(1.0, 0.4, 24, 12), None):
+        if m is None:
+            s = uv_sphere(1.0, 16, 8)
+            v = np.concatenate([s.vertices, s.vertices])
+            f = s.faces.copy()
+            f[::2] += len(s.vertices)                  # every other face on the copies
+            m = Mesh(v, f, uv=np.concatenate([s.uv, s.uv]),
+                     normals=np.concatenate([s.normals, s.normals]))
+        c = m.faces.reshape(-1)
+        a = mikktspace.corner_tangents(m.vertices[c], m.normals[c], m.uv[c])
+        b = mikktspace.corner_tangents(m.vertices[c], m.normals[c], m.uv[c], vertex=c)
+        np.testing.assert_array_equal(a[0], b[0])
+        np.testing.assert_array_equal(a[1], b[1])
