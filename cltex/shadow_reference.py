@@ -47,7 +47,8 @@ import numpy as np
 from .checks import array, fail, integer, number
 
 __all__ = ["ray_visibility", "area_visibility", "penumbra_band", "disagreement", "light_rays",
-           "scene_scale", "LEAF", "BRANCH", "CHUNK", "DEFAULT_OFFSET"]
+           "scene_scale", "Hierarchy", "Scene", "moller_trumbore", "onb", "concentric",
+           "LEAF", "BRANCH", "CHUNK", "DEFAULT_OFFSET"]
 
 LEAF = 2           # triangles per leaf (2, 4, 8, 16: 98k, 90k, 61k, 38k points/s on the default scene)
 BRANCH = 4          # children per inner node
@@ -95,11 +96,12 @@ def _morton(q):
     return out
 
 
-class _Hierarchy:
+class Hierarchy:
     """Triangles in Morton order, padded to whole leaves (the last one repeated: a
     duplicate changes no any-hit answer), and per level the boxes of groups of BRANCH
     nodes, levels[0] the leaves' boxes, levels[-1] the single root. Each level is padded
-    to a whole number of parents with empty boxes past ``counts[level]``, never entered."""
+    to a whole number of parents with empty boxes past ``counts[level]``, never entered.
+    ``order[k]``: the row of ``tri`` that slot k holds (cltex.raycast's nearest hit)."""
 
     def __init__(self, tri, scale):
         cent = tri.mean(1)
@@ -108,6 +110,7 @@ class _Hierarchy:
         order = np.argsort(_morton(q), kind="stable")
         nleaf = -(-len(tri) // LEAF)
         order = np.concatenate([order, np.full(nleaf * LEAF - len(order), order[-1])])
+        self.order = order
         t = tri[order]
         self.p0 = t[:, 0]
         self.e1 = t[:, 1] - t[:, 0]
@@ -174,6 +177,17 @@ class _Hierarchy:
         return out
 
     def _occluded(self, O, D, tmax, tau):
+        ray, node = self.candidates(O, D, tmax)
+        hit = _moller_trumbore(O[ray], D[ray], self.p0[node], self.e1[node], self.e2[node],
+                               self.area2[node], tmax[ray], tau)
+        out = np.zeros(len(O), bool)
+        out[ray[hit]] = True
+        return out
+
+    def candidates(self, O, D, tmax):
+        """(ray, slot) index pairs: the triangles in the leaves whose boxes the ray
+        O[ray] + t D[ray] enters at a t in [0, tmax[ray]] (one chunk of rays: callers
+        bound len(O), as ``occluded`` does with CHUNK)."""
         n = len(O)
         with np.errstate(divide="ignore"):
             inv = 1.0 / np.where(D == 0.0, 1e-300, D)
@@ -192,11 +206,7 @@ class _Hierarchy:
             k = BRANCH if level > 0 else LEAF
             ray = np.repeat(ray, k)
             node = (node[:, None] * k + np.arange(k)).ravel()
-        hit = _moller_trumbore(O[ray], D[ray], self.p0[node], self.e1[node], self.e2[node],
-                               self.area2[node], tmax[ray], tau)
-        out = np.zeros(n, bool)
-        out[ray[hit]] = True
-        return out
+        return ray, node
 
 
 def _cone_meets_sphere(p, w, sin_a, cos_a, reach, c, rho):
@@ -215,9 +225,10 @@ def _cone_meets_sphere(p, w, sin_a, cos_a, reach, c, rho):
     return inside | ((cos_v >= cos_ab - 1e-12) & (d - rho <= reach))
 
 
-def _moller_trumbore(o, d, p0, e1, e2, area2, tmax, tau):
-    """(m,) bool: ray o + t d crosses triangle (p0, p0 + e1, p0 + e2) at a t in (0, tmax)
-    with perpendicular distance t |det| / area2 > tau (float64, edges inclusive)."""
+def moller_trumbore(o, d, p0, e1, e2):
+    """(ok, u, v, t, det), each (m,): ray o + t d against the plane of triangle (p0,
+    p0 + e1, p0 + e2) (float64); ``ok`` where the ray is not parallel to it, and there
+    o + t d = (1 - u - v) p0' + u p1' + v p2' (the corners p0, p0 + e1, p0 + e2)."""
     pvec = np.cross(d, e2)
     det = np.einsum("ij,ij->i", e1, pvec)
     ok = np.abs(det) > 1e-300
@@ -227,21 +238,31 @@ def _moller_trumbore(o, d, p0, e1, e2, area2, tmax, tau):
     qvec = np.cross(s, e1)
     v = np.einsum("ij,ij->i", d, qvec) * inv
     t = np.einsum("ij,ij->i", e2, qvec) * inv
+    return ok, u, v, t, det
+
+
+def _moller_trumbore(o, d, p0, e1, e2, area2, tmax, tau):
+    """(m,) bool: ray o + t d crosses triangle (p0, p0 + e1, p0 + e2) at a t in (0, tmax)
+    with perpendicular distance t |det| / area2 > tau (float64, edges inclusive)."""
+    ok, u, v, t, det = moller_trumbore(o, d, p0, e1, e2)
     return (ok & (u >= 0.0) & (v >= 0.0) & (u + v <= 1.0) & (t > 0.0) & (t < tmax)
             & (t * np.abs(det) > tau * area2))
 
 
-class _Scene:
+class Scene:
     """The triangles as two hierarchies: the big ones (box diagonal over 1/32 of the
     scene: a floor of two triangles) and the rest. A big triangle in a leaf with small
     ones makes that leaf's box, and its ancestors', as big as the floor, so every ray
-    would walk down to it; apart, the small triangles' boxes stay tight."""
+    would walk down to it; apart, the small triangles' boxes stay tight. ``faces[i]``:
+    the rows of ``f`` that ``parts[i]`` holds (its ``order`` indexes these)."""
 
     def __init__(self, v, f):
         self.scale = scene_scale(v[np.unique(f)])
         tri = v[f]
         big = np.linalg.norm(tri.max(1) - tri.min(1), axis=1) > self.scale / 32
-        self.parts = [_Hierarchy(tri[sel], self.scale) for sel in (big, ~big) if sel.any()]
+        sels = [sel for sel in (big, ~big) if sel.any()]
+        self.parts = [Hierarchy(tri[sel], self.scale) for sel in sels]
+        self.faces = [np.flatnonzero(sel) for sel in sels]
 
     def occluded(self, O, D, tmax, tau):
         out = self.parts[0].occluded(O, D, tmax, tau)
@@ -252,7 +273,7 @@ class _Scene:
 
 
 def _hierarchy(v, f):
-    s = _Scene(v, f)
+    s = Scene(v, f)
     return s, s.scale
 
 
@@ -284,7 +305,7 @@ def ray_visibility(vertices, faces, points, light, *, offset: float = DEFAULT_OF
     return ~bvh.occluded(pts, D, tmax, off * scale)
 
 
-def _onb(w):
+def onb(w):
     """Two unit vectors completing each unit row of ``w`` to a right-handed basis
     (Duff et al. 2017, "Building an orthonormal basis, revisited")."""
     sign = np.where(w[:, 2] >= 0, 1.0, -1.0)
@@ -295,7 +316,7 @@ def _onb(w):
     return t, s
 
 
-def _concentric(u1, u2):
+def concentric(u1, u2):
     """Shirley and Chiu's concentric map of the unit square onto the unit disc: (r, phi)."""
     a, b = 2 * u1 - 1, 2 * u2 - 1
     first = np.abs(a) > np.abs(b)
@@ -344,10 +365,10 @@ def area_visibility(vertices, faces, points, light, size, samples: int = 64, see
             sin_a = np.minimum(size / np.where(dist > 0, dist, 1.0), 1.0)
         cos_a = np.sqrt(1 - sin_a * sin_a)
         jit = rng.random((k, n_s, 2))
-        r, phi = _concentric((cell[None, :, 0] + jit[..., 0]) / m, (cell[None, :, 1] + jit[..., 1]) / m)
+        r, phi = concentric((cell[None, :, 0] + jit[..., 0]) / m, (cell[None, :, 1] + jit[..., 1]) / m)
         cos_t = 1 - r * r * (1 - cos_a)[:, None]
         sin_t = np.sqrt(np.maximum(1 - cos_t * cos_t, 0))
-        t, s = _onb(w)
+        t, s = onb(w)
         D = (cos_t[..., None] * w[:, None] + (sin_t * np.cos(phi))[..., None] * t[:, None]
              + (sin_t * np.sin(phi))[..., None] * s[:, None])
         if kind == "directional":
