@@ -70,6 +70,7 @@ DEFAULT_OFFSET = 1e-5
 RAY_BLOCK = 1 << 18          # rays cast together (about 12 MB of float32 origins + directions)
 THREADS = max(1, min(2, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
                      else (os.cpu_count() or 1)))
+REACH = (1 / 64, 1 / 8, 1)    # the numpy backend's passes, x scale (``RayCaster._reaches``)
 UNIT_TOL = 1e-3              # |1 - |D|| accepted as a unit direction
 
 
@@ -225,8 +226,7 @@ class RayCaster:
                                       dists=tmax[sel].astype(np.float32), query="OCCLUDED")
                 out[sel] = ids >= 0
             else:
-                out[sel] = self._scene.occluded(o[sel].astype(np.float64),
-                                                d[sel].astype(np.float64), tmax[sel], 0.0)
+                out[sel] = self._numpy_occluded(o[sel], d[sel], tmax[sel])
 
         self._blocks(n, work)
         return out
@@ -236,31 +236,55 @@ class RayCaster:
                             dists=tmax.astype(np.float32), output=1)
         return r["primID"], r["u"], r["v"], r["tfar"]
 
-    def _numpy_first(self, o, d, tmax):
-        """float64 nearest hit over the scene's hierarchies, CHUNK rays at a time; a later
-        part is searched only nearer than the best hit so far."""
+    def _reaches(self):
+        """The numpy backend's passes: a breadth-first walk cannot stop at a ray's first
+        hit, so it walks each ray out to REACH[0] x scale first, then farther only for
+        the rays still without an answer (the far side of a mesh costs only those)."""
+        return [r * self.scale for r in REACH] + [np.inf]
+
+    def _numpy_occluded(self, o, d, tmax):
         o, d = o.astype(np.float64), d.astype(np.float64)
-        n = len(o)
+        out = np.zeros(len(o), bool)
+        todo = np.arange(len(o))
+        for reach in self._reaches():
+            hit = self._scene.occluded(o[todo], d[todo], np.minimum(tmax[todo], reach), 0.0)
+            out[todo[hit]] = True
+            todo = todo[~hit & (tmax[todo] > reach)]
+            if not len(todo):
+                break
+        return out
+
+    def _numpy_first(self, o, d, tmax):
+        """float64 nearest hit over the scene's hierarchies (``_reaches`` passes, CHUNK
+        rays at a time); a later part is searched only nearer than the best hit so far."""
+        o, d = o.astype(np.float64), d.astype(np.float64)
         best = tmax.astype(np.float64).copy()
-        face = np.full(n, -1, np.int32)
-        uu, vv = np.zeros(n), np.zeros(n)
-        for a in range(0, n, CHUNK):
-            b = min(a + CHUNK, n)
-            for part, faces in zip(self._scene.parts, self._scene.faces):
-                oc, dc, tm = o[a:b], d[a:b], best[a:b]
-                ray, node = part.candidates(oc, dc, tm)
-                ok, u, v, t, _ = moller_trumbore(oc[ray], dc[ray], part.p0[node],
-                                                 part.e1[node], part.e2[node])
-                good = (ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0) & (t < tm[ray]))
-                ray, u, v, t = ray[good], u[good], v[good], t[good]
-                f = faces[part.order[node[good]]]
-                if not len(ray):
-                    continue
-                first = np.lexsort((f, t, ray))        # per ray: least t, then least face
-                rs = ray[first]
-                first = first[np.r_[True, rs[1:] != rs[:-1]]]
-                r = a + ray[first]
-                best[r], face[r], uu[r], vv[r] = t[first], f[first], u[first], v[first]
+        face = np.full(len(o), -1, np.int32)
+        uu, vv = np.zeros(len(o)), np.zeros(len(o))
+        todo = np.arange(len(o))
+        for reach in self._reaches():
+            for a in range(0, len(todo), CHUNK):
+                idx = todo[a:a + CHUNK]
+                bound = np.minimum(tmax[idx], reach)
+                for part, faces in zip(self._scene.parts, self._scene.faces):
+                    oc, dc = o[idx], d[idx]
+                    ray, node = part.candidates(oc, dc, bound)
+                    ok, u, v, t, _ = moller_trumbore(oc[ray], dc[ray], part.p0[node],
+                                                     part.e1[node], part.e2[node])
+                    good = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0) & (t < bound[ray])
+                    ray, u, v, t = ray[good], u[good], v[good], t[good]
+                    if not len(ray):
+                        continue
+                    f = faces[part.order[node[good]]]
+                    first = np.lexsort((f, t, ray))        # per ray: least t, then least face
+                    rs = ray[first]
+                    first = first[np.r_[True, rs[1:] != rs[:-1]]]
+                    r = idx[ray[first]]
+                    bound[ray[first]] = t[first]
+                    best[r], face[r], uu[r], vv[r] = t[first], f[first], u[first], v[first]
+            todo = todo[(face[todo] < 0) & (tmax[todo] > reach)]
+            if not len(todo):
+                break
         return face, uu, vv, best
 
 

@@ -199,8 +199,10 @@ class Hierarchy:
             with np.errstate(invalid="ignore"):   # an empty box: inf - inf
                 t1 = (lo[node] - o) * iv
                 t2 = (hi[node] - o) * iv
-            near = np.minimum(t1, t2).max(1)
-            far = np.maximum(t1, t2).min(1)
+            lo_t, hi_t = np.minimum(t1, t2), np.maximum(t1, t2)
+            # per column, not .max(1): NumPy's reductions over a 3-long axis cost 2x
+            near = np.maximum(np.maximum(lo_t[:, 0], lo_t[:, 1]), lo_t[:, 2])
+            far = np.minimum(np.minimum(hi_t[:, 0], hi_t[:, 1]), hi_t[:, 2])
             keep = (near <= far) & (far >= 0.0) & (near <= tmax[ray]) & (node < self.counts[level])
             ray, node = ray[keep], node[keep]
             k = BRANCH if level > 0 else LEAF

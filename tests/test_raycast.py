@@ -54,7 +54,7 @@ def _blob(subdivisions=3, seed=3):
     return np.concatenate([v, b.vertices]), np.concatenate([s.faces, b.faces + len(v)])
 
 
-def _bowl(radius=1.0, segments=64, rings=24):
+def bowl_mesh(radius=1.0, segments=64, rings=24):
     """The lower half of a sphere of ``radius`` centred at (0, 0, R): the bottom at the
     origin, the rim (a circle of radius R at height R) open."""
     th = np.linspace(0, np.pi / 2, rings + 1)[1:]
@@ -70,12 +70,17 @@ def _bowl(radius=1.0, segments=64, rings=24):
     return v, np.concatenate([fan] + quads)
 
 
-def _wall(d, H, L=100.0):
+def wall_mesh(d, H, L=100.0):
     """A floor (z = 0, x in [-L, d]) and a wall (x = d, z in [0, H]), both 2L long in y."""
     v = np.array([[-L, -L, 0], [d, -L, 0], [d, L, 0], [-L, L, 0],
                   [d, -L, 0], [d, L, 0], [d, L, H], [d, -L, H]], np.float64)
     f = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
     return v, f
+
+
+def wall_visible(d, H):
+    """The closed form (b): the visible fraction of a floor point at d from the wall."""
+    return 1 - 0.5 * (1 - d / math.sqrt(d * d + H * H))
 
 
 # --- the reference -----------------------------------------------------------------
@@ -258,7 +263,7 @@ def _replicas(backend, v, f, p, n, rays, m, seed=0, **kw):
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_ao_bowl_bottom_sees_half(backend):
-    v, f = _bowl(segments=64, rings=24)
+    v, f = bowl_mesh(segments=64, rings=24)
     lo, hi = math.sin(math.atan(math.cos(math.pi / 64))) ** 2, 0.5
     rms = {}
     for rays, m in ((16, 256), (1024, 64)):
@@ -273,8 +278,8 @@ def test_ao_bowl_bottom_sees_half(backend):
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("d,H", [(1.0, 1.5), (0.4, 2.0), (3.0, 0.5)])
 def test_ao_floor_beside_a_wall(backend, d, H):
-    v, f = _wall(d, H)
-    p = 1 - 0.5 * (1 - d / math.sqrt(d * d + H * H))
+    v, f = wall_mesh(d, H)
+    p = wall_visible(d, H)
     ao = _replicas(backend, v, f, [0, 0, 0], [0, 0, 1], 256, 64)
     assert abs(ao.mean() - p) <= 4 * math.sqrt(p * (1 - p) / (256 * 64)) + 1e-6, (ao.mean(), p)
 
@@ -282,7 +287,7 @@ def test_ao_floor_beside_a_wall(backend, d, H):
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_ao_distance_limit(backend):
     d, H = 1.0, 1.5
-    v, f = _wall(d, H)
+    v, f = wall_mesh(d, H)
     c = RayCaster(v, f, backend=backend)
     P, N = np.zeros((50, 3)), np.tile([0.0, 0, 1], (50, 1))
     assert (ambient_occlusion(c, P, N, 64, distance=0.95 * d) == 1).all()   # the wall is beyond
@@ -307,7 +312,7 @@ def test_ao_convex_is_one_and_deterministic(backend):
     assert (ambient_occlusion(c, pts, nn, 16) == 1).all()
     # inside the sphere, facing inwards: everything is occluded
     assert (ambient_occlusion(c, tri.mean(1), -n, 16, offset=1e-4) == 0).all()
-    v, f = _wall(1.0, 1.5)
+    v, f = wall_mesh(1.0, 1.5)
     cw = RayCaster(v, f, backend=backend)
     P, N = np.zeros((40, 3)), np.tile([0.0, 0, 1], (40, 1))
     a = ambient_occlusion(cw, P, N, 64, seed=4)
