@@ -70,6 +70,7 @@ def _time(fn, repeat):
 
 
 def speed(args, rows):
+    threads_default = raycast.THREADS
     v, f = displaced_sphere(args.subdivisions)
     print(f"mesh: {len(f)} triangles")
     configs = [("numpy", 1, args.numpy_rays)]
@@ -84,22 +85,40 @@ def speed(args, rows):
         hits = c.first_hit(o, d)
         row = {"backend": backend, "threads": threads, "triangles": len(f), "rays": n,
                "build_s": build, "hit_frac": float(hits.hit.mean())}
-        # one-off: a fresh caster's first call (the build above excluded: reported apart)
-        for name, call in (("first_hit", lambda: c.first_hit(o, d)),
-                           ("occluded", lambda: c.occluded(o, d)),
-                           ("occluded_0.05", lambda: c.occluded(o, d, 0.05))):
-            c2 = RayCaster(v.copy(), f.copy(), backend=backend)
-            call2 = {"first_hit": lambda: c2.first_hit(o, d), "occluded": lambda: c2.occluded(o, d),
-                     "occluded_0.05": lambda: c2.occluded(o, d, 0.05)}[name]
-            t0 = time.perf_counter()
-            call2()
-            one = time.perf_counter() - t0
-            _, rep = _time(call, args.repeat)
+        calls = {"first_hit": lambda c: c.first_hit(o, d), "occluded": lambda c: c.occluded(o, d),
+                 "occluded_0.05": lambda c: c.occluded(o, d, 0.05)}
+        for name, call in calls.items():
+            # one-off: the first call on a fresh caster (its build reported apart, above)
+            fresh = RayCaster(v.copy(), f.copy(), backend=backend)
+            one, rep = _time(lambda: call(fresh), args.repeat)
             row[name + "_oneoff_rays_s"] = n / one
             row[name + "_repeated_rays_s"] = n / rep
         rows.append(row)
         print(json.dumps(row))
-    raycast.THREADS = max(1, min(2, len(__import__("os").sched_getaffinity(0))))
+    raycast.THREADS = threads_default
+
+
+def threads_ab(args, rows):
+    """Embree with 1 and 2 threads, alternated on one caster (a shared machine's load
+    drifts; side by side it hits both alike): first_hit and occluded, median of 5."""
+    v, f = displaced_sphere(args.subdivisions)
+    c = RayCaster(v, f, backend="embree")
+    o, d = cage_rays(args.rays, seed=1)
+    keep = raycast.THREADS
+    times = {(th, q): [] for th in (1, 2) for q in ("first_hit", "occluded")}
+    for _ in range(5):
+        for th in (1, 2):
+            raycast.THREADS = th
+            for q, call in (("first_hit", c.first_hit), ("occluded", c.occluded)):
+                t0 = time.perf_counter()
+                call(o, d)
+                times[th, q].append(time.perf_counter() - t0)
+    raycast.THREADS = keep
+    for (th, q), ts in times.items():
+        row = {"case": "threads", "threads": th, "query": q, "rays": args.rays,
+               "triangles": len(f), "rays_s": args.rays / statistics.median(ts)}
+        rows.append(row)
+        print(json.dumps(row))
 
 
 def ao_error(args, rows):
@@ -130,7 +149,7 @@ def ao_error(args, rows):
     for n in ns:
         k = max(64, min(args.ao_points, args.ao_points * 64 // n))
         first, rep = _time(lambda: ambient_occlusion(c, pts[:k], nn[:k], n), 1)
-        row = {"case": "sphere time", "rays": n, "points": k, "backend": backend,
+        row = {"case": "sphere time", "rays": n, "points": k, "backend": backend, "triangles": len(f),
                "threads": raycast.THREADS, "points_s": k / rep, "rays_s": k * n / rep,
                "mean_ao": float(ambient_occlusion(c, pts[:64], nn[:64], n).mean())}
         rows.append(row)
@@ -151,7 +170,7 @@ def chart(rows, path: Path):
                   label=f"{case}: binomial sqrt(p(1-p)/N)")
     a1.set_xlabel("rays per point N")
     a1.set_ylabel("RMS error of the visible fraction")
-    a1.set_title("AO against the closed form")
+    a1.set_title("AO error against the closed forms", fontsize=10)
     a1.legend(fontsize=7)
     a1.grid(True, which="both", alpha=0.3)
     r = [x for x in rows if x.get("case") == "sphere time"]
@@ -159,14 +178,11 @@ def chart(rows, path: Path):
         a2.loglog([x["rays"] for x in r], [x["points_s"] for x in r], "o-")
         a2.set_xlabel("rays per point N")
         a2.set_ylabel("points/s")
-        a2.set_title(f"ambient_occlusion, {r[0]['backend']}, {r[0]['threads']} threads,"
-                     f" {len(_sphere_f)} triangles" if _sphere_f else "ambient_occlusion")
+        a2.set_title(f"time: {r[0]['triangles']} triangles, {r[0]['backend']}, {r[0]['threads']} threads",
+                     fontsize=10)
         a2.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
     fig.savefig(path)
-
-
-_sphere_f: list = []
 
 
 def main(argv=None) -> int:
@@ -187,9 +203,10 @@ def main(argv=None) -> int:
                               ("replicas", 256, 64), ("ao_points", 20000, 2000)):
         if getattr(args, name) is None:
             setattr(args, name, quick if q else full)
-    _sphere_f.append(20 * 4 ** args.subdivisions)
     rows: list = []
     speed(args, rows)
+    if raycast.embree_available():
+        threads_ab(args, rows)
     ao_error(args, rows)
     args.out.mkdir(parents=True, exist_ok=True)
     chart(rows, args.out / "study_ao.png")
