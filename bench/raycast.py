@@ -7,7 +7,9 @@
    arrays, nothing pre-built) separately from the casts, then ``first_hit`` and
    ``occluded`` (tmax = inf, and tmax = 0.05: AO-like short rays) as one-off (first call
    on a fresh caster) and repeated (median of ``--repeat``), in rays/s, host NumPy arrays
-   in and out. Embree with THREADS = 1 and 2 side by side (its ``run`` releases the GIL).
+   in and out. Embree with THREADS = 1 and 2, alternated on one caster (its ``run``
+   releases the GIL). And the first call after import: a fresh process that imports
+   cltex.raycast, builds the caster and casts once (the arrays read from an .npz).
 2. AO against the closed forms (tests/test_raycast.py derives them): the bottom of an
    open hemispherical bowl (1/2) and a floor point at d = 1 from a wall of height 1.5
    (1 - (1 - d / sqrt(d^2 + H^2)) / 2), N = 4 .. 1024 rays: the RMS error over
@@ -96,6 +98,46 @@ def speed(args, rows):
         rows.append(row)
         print(json.dumps(row))
     raycast.THREADS = threads_default
+
+
+_FRESH = """
+import sys, time, json
+t0 = time.perf_counter()
+import numpy as np
+from cltex.raycast import RayCaster
+t1 = time.perf_counter()
+z = np.load(sys.argv[1])
+v, f, o, d = z["v"], z["f"], z["o"], z["d"]
+t2 = time.perf_counter()
+c = RayCaster(v, f, backend=sys.argv[2])
+t3 = time.perf_counter()
+c.first_hit(o, d)
+t4 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "build_s": t3 - t2, "first_hit_s": t4 - t3}))
+"""
+
+
+def first_after_import(args, rows):
+    """One-off in a fresh process: import cltex.raycast (and cltex, numpy), build the
+    caster (Embree's import in it), the first first_hit; arrays from an .npz."""
+    import subprocess
+    import tempfile
+
+    v, f = displaced_sphere(args.subdivisions)
+    with tempfile.TemporaryDirectory() as tmp:
+        for backend, n in (("numpy", args.numpy_rays), ("embree", args.rays)):
+            if backend == "embree" and not raycast.embree_available():
+                continue
+            o, d = cage_rays(n, seed=2)
+            path = Path(tmp) / f"{backend}.npz"
+            np.savez(path, v=v, f=f, o=o, d=d)
+            out = subprocess.run([sys.executable, "-c", _FRESH, str(path), backend],
+                                 capture_output=True, text=True, check=True).stdout
+            row = {"case": "fresh process", "backend": backend, "rays": n,
+                   "triangles": len(f), **json.loads(out)}
+            row["first_hit_rays_s"] = n / row["first_hit_s"]
+            rows.append(row)
+            print(json.dumps(row))
 
 
 def threads_ab(args, rows):
@@ -204,6 +246,7 @@ def main(argv=None) -> int:
         if getattr(args, name) is None:
             setattr(args, name, quick if q else full)
     rows: list = []
+    first_after_import(args, rows)
     speed(args, rows)
     if raycast.embree_available():
         threads_ab(args, rows)
