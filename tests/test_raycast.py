@@ -322,6 +322,29 @@ def test_ao_convex_is_one_and_deterministic(backend):
     assert (ambient_occlusion(cw, P[:7], N[:7], 64, seed=4) == a[:7]).all()
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_blocks_change_nothing(monkeypatch, backend):
+    """Rays cast in blocks of RAY_BLOCK, AO points RAY_BLOCK // N at a time: small blocks
+    give the same answers (the jitter is drawn in point order, whatever the blocks)."""
+    v, f = wall_mesh(1.0, 1.5)
+    c = RayCaster(v, f, backend=backend)
+    P, N = np.zeros((40, 3)), np.tile([0.0, 0, 1], (40, 1))
+    o, d = _random_rays(3000, seed=4)
+    whole, ao = c.first_hit(o, d), ambient_occlusion(c, P, N, 64, seed=2)
+    monkeypatch.setattr(raycast, "RAY_BLOCK", 3 * 64 + 5)
+    part = c.first_hit(o, d)
+    assert (part.face == whole.face).all() and (part.t == whole.t).all()
+    assert (ambient_occlusion(c, P, N, 64, seed=2) == ao).all()
+
+
+def test_auto_without_embree(monkeypatch):
+    monkeypatch.setattr(raycast, "embree_available", lambda: False)
+    v, f = wall_mesh(1.0, 1.5)
+    assert RayCaster(v, f).backend == "numpy"
+    with pytest.raises(InputError, match="^backend: expected"):
+        RayCaster(v, f, backend="embree")
+
+
 def test_grid_is_n_strata():
     for n in (1, 2, 7, 8, 16, 60, 64, 97, 1024):
         a, b = raycast._grid(n)
