@@ -146,7 +146,6 @@ class RayCaster:
                        'embreex, or cltex[bake])', repr(backend))
         self.backend = "numpy" if backend == "numpy" or not embree_available() else "embree"
         self.scale = scene_scale(v[np.unique(f)])
-        self.n_faces = len(f)
         if self.backend == "embree":
             from embreex.mesh_construction import TriangleMesh
             from embreex.rtcore_scene import EmbreeScene
