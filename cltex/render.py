@@ -8,14 +8,16 @@ Pipeline for one view (``shade_view``):
      pixels, ordered object by object, so each object's G-buffer is a slice of the result;
   3. per object (``render_material`` says what its material means per pixel): normals,
      bumped by ``bump.perturb_normals`` where the material has a bump image or noise (on
-     the bounding box of the object's pixels); albedo from its image at uv, its noise at
+     the bounding box of the object's pixels), or read from its tangent-space normal map
+     on the object's MikkTSpace frame (``normalmap.perturb``, at each pixel's face and
+     barycentrics); albedo from its image at uv, its noise at
      the world position, or its constant; Lambert + Blinn-Phong (``shade.shade``, linear
      light), then (1 - reflectivity) of that plus the environment from
      ``reflect.reflect_shade``: along r = 2 (n . v) n - v (mirror), or refracted and
      reflected with Schlick's Fresnel for glass (``ior`` > 0);
      The material keys of a scene file ([materials.NAME]: albedo, albedo_noise,
-     albedo_colors, albedo_image, bump_noise, bump_image, bump_strength, ...) mean what
-     ``cltex.render_material``'s docstring says;
+     albedo_colors, albedo_image, bump_noise, bump_image, bump_strength, normal_image,
+     ...) mean what ``cltex.render_material``'s docstring says;
   4. the environment along the camera ray where nothing was hit (skybox), misses only;
   5. resolve supersampling, encode sRGB (IEC 61966-2-1).
 
@@ -173,6 +175,21 @@ def _bumped_normals(prep, mat, mesh, canvas: _Canvas, i, pix, runtime):
     return n[p0 - r0:p1 - r0][keep]
 
 
+def _mapped_normals(prep, mat, mesh, canvas: _Canvas, i, pix, uv, runtime):
+    """Normal-mapped normals (N, 3) of object ``i`` at its canvas pixels ``pix``: the
+    face from the frame's winners, the perspective-correct barycentrics from the attribute
+    kernel (its footprint channels, these pixels only), on the object's own mesh and
+    MikkTSpace frame (``normalmap.perturb``; ``uv`` None where the scene mesh has none)."""
+    from .normalmap import perturb
+
+    frame, sm = canvas.frame, scene_mesh(prep)
+    bary = raster.attributes(mesh, frame, pix, footprint=True, runtime=runtime)["bary"]
+    faces = frame.face[frame.winner[pix]] - np.searchsorted(sm.face_object, i)
+    image = _image(prep, render_material.load_normal_image, mat.normal_image)
+    return perturb(prep.meshes[i], faces, bary, uv if mesh.uv is not None else None, image,
+                   strength=mat.normal_strength, green=mat.normal_green, runtime=runtime)
+
+
 def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=None,
                   timings=None):
     """(shading normals (N, 3), linear RGB (N, 3), visibility (N, L) or None) of object
@@ -185,6 +202,8 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=
     sub = raster.to_gbuffer(ch, (1, b - a), slice(a, b))  # shading is per pixel: any order
     if render_material.has_bump(mat):
         normals = _bumped_normals(prep, mat, mesh, canvas, i, pix, runtime)
+    elif render_material.has_normal_map(mat):
+        normals = _mapped_normals(prep, mat, mesh, canvas, i, pix, sub.uv[0], runtime)
     else:
         normals = sub.normal[0]
     fp, image = None, None

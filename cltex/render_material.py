@@ -23,6 +23,13 @@ by ``bump_strength`` world units per unit of height (``bump.perturb_normals``):
   (``bump.NoiseHeight``).
 
 No bump when ``bump_strength`` is 0.
+
+Normal map (``has_normal_map``): ``normal_image``, a tangent-space normal map
+(``normalmap.load_normal_image``: RGB = (c + 1) / 2, non-colour, 8/16-bit PNG or .npy in
+[0, 1]) sampled at uv as the albedo image is, read on the mesh's MikkTSpace frame with
+``normal_green`` ("opengl": +G is +v; "directx") and ``normal_strength`` (c.x, c.y
+scaled, as glTF's ``normalTexture.scale``): ``normalmap.perturb``. A material takes a
+normal map or a bump, not both (``scene.check_normal_map``).
 """
 
 from __future__ import annotations
@@ -40,7 +47,7 @@ IMAGE_FILTER, IMAGE_WRAP = "bilinear", "repeat"   # how both image keys are samp
 BUMP_IMAGE_SCHEME = "central"                     # derivatives of a bump image
 
 __all__ = ["noise_settings", "material_albedo", "image_albedo", "load_albedo_image",
-           "load_bump_image", "has_bump", "bump_source", "file_key", "IMAGE_FILTER",
+           "load_bump_image", "load_normal_image", "has_bump", "has_normal_map", "bump_source", "file_key", "IMAGE_FILTER",
            "IMAGE_WRAP", "BUMP_IMAGE_SCHEME"]
 
 
@@ -84,6 +91,14 @@ def load_bump_image(path) -> np.ndarray:
     return _frozen(np.array(load_height(path), np.float32))
 
 
+def load_normal_image(path) -> np.ndarray:
+    """A ``normal_image`` file as an (h, w, 3) float32 array in [0, 1], read-only
+    (``normalmap.load_normal_image``)."""
+    from .normalmap import load_normal_image as load
+
+    return load(path)
+
+
 def image_albedo(image, uv) -> np.ndarray:
     """(N, 3) float32 linear albedo of an sRGB ``image`` (h, w, 3) at texture coordinates
     ``uv`` (N, 2): each channel sampled bilinearly with repeat wrapping in sRGB, then
@@ -123,6 +138,11 @@ def material_albedo(mat: MaterialSpec, positions: np.ndarray, runtime, footprint
 def has_bump(mat: MaterialSpec) -> bool:
     """True when the material bumps its normals (a bump image or noise, strength > 0)."""
     return bool(mat.bump_image or mat.bump_noise is not None) and mat.bump_strength > 0
+
+
+def has_normal_map(mat: MaterialSpec) -> bool:
+    """True when the material reads its normals from a tangent-space normal map."""
+    return bool(mat.normal_image)
 
 
 def bump_source(mat: MaterialSpec, image=None):

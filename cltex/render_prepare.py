@@ -19,7 +19,7 @@ import numpy as np
 
 from . import envmap, mesh as meshes
 from .errors import InputError
-from .scene import PRIMITIVES, MaterialSpec, ObjectSpec, Scene, at_input_key
+from .scene import IMAGE_KEYS, PRIMITIVES, MaterialSpec, ObjectSpec, Scene, at_input_key
 
 DEFAULT_MATERIAL = MaterialSpec()
 MIRROR_THRESHOLD = 0.5     # reflectivity from which an object gets its own captured cube map
@@ -147,12 +147,13 @@ def prepare(scene: Scene) -> Prepared:
 
 def prepare_meshes(scene: Scene) -> Prepared:
     """``prepare`` without the environment (``env`` None until it is set). The image files
-    the objects' materials name must exist (they are read when first rendered)."""
+    the objects' materials name must exist (they are read when first rendered); a
+    normal-mapped object's mesh must have uvs (its MikkTSpace frame is built on them)."""
     if not scene.objects:
         raise InputError(f"{scene.source}: objects: the scene has no objects")
     mats = [scene.materials.get(o.material, DEFAULT_MATERIAL) for o in scene.objects]
     for o, mat in zip(scene.objects, mats):
-        for key in ("albedo_image", "bump_image"):
+        for key in IMAGE_KEYS:
             path = getattr(mat, key)
             if path and not os.path.isfile(path):
                 raise InputError(f"{scene.source}: materials.{o.material}.{key}: "
@@ -161,6 +162,11 @@ def prepare_meshes(scene: Scene) -> Prepared:
         meshes = [object_mesh(o) for o in scene.objects]
     except InputError as exc:
         raise at_input_key(scene, exc) from None
+    for i, (o, mat, m) in enumerate(zip(scene.objects, mats, meshes)):
+        if mat.normal_image and m.uv is None:
+            raise InputError(f"{scene.source}: materials.{o.material}.normal_image: expected "
+                             f"a mesh with uvs (a tangent-space normal map), objects[{i}].mesh "
+                             f"{o.mesh} has none")
     return Prepared(scene, list(scene.objects), meshes, mats, None, scene_lights(scene))
 
 
@@ -214,7 +220,7 @@ def programs(prep: Prepared, runtime, env=None) -> list:
     not exist yet): only its projection and channel count are read; None leaves the
     environment's lookups out. tests/test_render.py checks the list against what a
     render builds."""
-    from . import (bump_height, envmap_device, gbuffer_device, raster_attributes,
+    from . import (bump_height, envmap_device, gbuffer_device, normalmap, raster_attributes,
                    render_light, shadow)
     from .noise import build_options as noise_options
     from .render_material import (BUMP_IMAGE_SCHEME, IMAGE_FILTER, IMAGE_WRAP, has_bump,
@@ -236,6 +242,8 @@ def programs(prep: Prepared, runtime, env=None) -> list:
             out.append((gbuffer_device.KERNEL_FILE, ()))
             # bump.perturb_normals(face_viewer=True), as render._bumped_normals calls it
             out.append(("bump.cl", bump_height.build_options(real=f32) + ("-DCLTEX_FACE_VIEWER=1",)))
+        if mat.normal_image:   # render._mapped_normals: barycentrics, then the map
+            out += [(gb, raster_attributes.FOOTPRINT_OPTIONS), (normalmap.KERNEL_FILE, ())]
         if mat in noisy:   # band-limited to the pixel footprint (render._shade_object)
             out.append(("noise.cl", noise_options(noise_settings(mat.albedo_noise), 3,
                                                   band_limit=True, runtime=runtime)))

@@ -12,7 +12,9 @@ the file, the key's path and what was expected, e.g.
                         shadow = { filter, size, kernel, bias, slope_bias, normal_offset,
                                    light_size }   (``ShadowSpec``)
     [materials.NAME]    albedo, albedo_noise, albedo_colors, albedo_image, bump_noise,
-                        bump_image, bump_strength, specular, shininess, reflectivity, ior
+                        bump_image, bump_strength, normal_image, normal_green =
+                        "opengl" | "directx", normal_strength, specular, shininess,
+                        reflectivity, ior
     [[objects]]         mesh (primitive name or file), material, translate, rotate, scale
     [output]            path, supersample
 
@@ -40,6 +42,7 @@ from .schema import confine, error, load_toml, resolve_path, table, write_roots
 
 Vec3 = typing.Tuple[float, float, float]
 PRIMITIVES = ("sphere", "icosphere", "torus", "plane", "box", "cylinder")
+IMAGE_KEYS = ("albedo_image", "bump_image", "normal_image")    # a material's image files
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")   # mesh files by name
 
 
@@ -117,6 +120,9 @@ class MaterialSpec:
     bump_noise: typing.Optional[NoiseSpec] = None
     bump_image: str = ""                     # a height image sampled at uv
     bump_strength: float = 0.02              # world units per unit of height
+    normal_image: str = ""                   # a tangent-space normal map (MikkTSpace) at uv
+    normal_green: str = "opengl"             # +G is +v (bitangent); "directx": +G is -v
+    normal_strength: float = 1.0             # the map's x, y scaled (glTF's normalTexture.scale)
     specular: float = 0.25
     shininess: float = 60.0
     reflectivity: float = 0.0                # 1 = mirror (environment along the reflected ray)
@@ -218,6 +224,7 @@ def check_scene(scene: Scene) -> Scene:
                 raise error(src, f"materials.{name}.{key}", f"expected >= 0, got {getattr(mat, key)}")
         if not 0 <= mat.reflectivity <= 1:
             raise error(src, f"materials.{name}.reflectivity", f"expected 0..1, got {mat.reflectivity}")
+        check_normal_map(src, name, mat)
     for i, obj in enumerate(scene.objects):
         if obj.material != "default" and obj.material not in scene.materials:
             raise error(src, f"objects[{i}].material",
@@ -228,6 +235,26 @@ def check_scene(scene: Scene) -> Scene:
     if not 1 <= scene.output.supersample <= 8:
         raise error(src, "output.supersample", f"expected 1..8, got {scene.output.supersample}")
     return scene
+
+
+NORMAL_GREENS = ("opengl", "directx")
+NORMAL_STRENGTH_MAX = 100.0
+
+
+def check_normal_map(src: str, name: str, mat: MaterialSpec) -> MaterialSpec:
+    """``mat`` if its normal-map keys are in range, else an ``InputError`` at the key. A
+    material takes a normal map or a bump, not both (one rule for its shading normal)."""
+    key = f"materials.{name}"
+    if mat.normal_green not in NORMAL_GREENS:
+        raise error(src, f"{key}.normal_green", f"expected opengl or directx, got {mat.normal_green!r}")
+    if not 0 <= mat.normal_strength <= NORMAL_STRENGTH_MAX:
+        raise error(src, f"{key}.normal_strength",
+                    f"expected 0..{NORMAL_STRENGTH_MAX:g}, got {mat.normal_strength}")
+    if mat.normal_image and (mat.bump_image or mat.bump_noise is not None):
+        other = "bump_image" if mat.bump_image else "bump_noise"
+        raise error(src, f"{key}.normal_image",
+                    f"expected a normal map or a bump ({other}), not both")
+    return mat
 
 
 def check_shadow(src: str, key: str, spec: ShadowSpec) -> ShadowSpec:
@@ -292,7 +319,8 @@ def _resolve_paths(scene: Scene, folder: Path) -> Scene:
 
     env = replace(scene.environment, file=fix(scene.environment.file))
     out = replace(scene.output, path=fix(scene.output.path))
-    mats = {k: replace(m, albedo_image=fix(m.albedo_image), bump_image=fix(m.bump_image))
+    mats = {k: replace(m, albedo_image=fix(m.albedo_image), bump_image=fix(m.bump_image),
+                       normal_image=fix(m.normal_image))
             for k, m in scene.materials.items()}
     objs = tuple(o if o.mesh in PRIMITIVES else replace(o, mesh=fix(o.mesh)) for o in scene.objects)
     return replace(scene, environment=env, materials=mats, objects=objs, output=out)
@@ -300,11 +328,12 @@ def _resolve_paths(scene: Scene, folder: Path) -> Scene:
 
 def input_files(scene: Scene) -> tuple:
     """(key path, file) for every file ``scene`` reads: ``environment.file``,
-    ``materials.<name>.albedo_image`` and ``bump_image``, ``objects[i].mesh``."""
+    ``materials.<name>.albedo_image``, ``bump_image`` and ``normal_image``,
+    ``objects[i].mesh``."""
     files = [("environment.file", scene.environment.file)] if scene.environment.kind == "file" else []
     for name, mat in scene.materials.items():
         files += [(f"materials.{name}.{key}", getattr(mat, key))
-                  for key in ("albedo_image", "bump_image") if getattr(mat, key)]
+                  for key in IMAGE_KEYS if getattr(mat, key)]
     files += [(f"objects[{i}].mesh", o.mesh) for i, o in enumerate(scene.objects)
               if o.mesh not in PRIMITIVES]
     return tuple(files)

@@ -1,0 +1,155 @@
+"""Reading tangent-space normal maps on MikkTSpace frames (kernels/normalmap.cl).
+
+A tangent-space normal map stores c, a direction in the frame (T, B, N) of the surface
+point, as RGB = (c + 1) / 2: non-colour data (no sRGB decoding), 8- or 16-bit PNG (or any
+integer image ``imageio.read_image`` scales by its bit depth), or a .npy float array
+(h, w, 3) in [0, 1]. At a point of face f with perspective-correct barycentrics b and
+texture coordinates uv (``perturb``):
+
+1. the map is sampled bilinearly with repeat wrapping at uv, each channel as an albedo
+   image is (``render_material.IMAGE_FILTER``, ``IMAGE_WRAP``; texel (r, c) at
+   u = (c + 1/2) / w, v = 1 - (r + 1/2) / h);
+2. c = (s (2 R - 1), g s (2 G - 1), 2 B - 1), s the ``strength`` (glTF's
+   ``normalTexture.scale``: 0 gives the interpolated normal, 1 the map as stored) and
+   g = +1 for an OpenGL map (+G is +v, the bitangent: glTF, Blender), -1 for a DirectX
+   one (+G is -v: Unreal, 3ds Max; ``bump_height.channel_signs``);
+3. n = normalize(c.x vT + c.y vB + c.z vN) on the unnormalised interpolated MikkTSpace
+   frame of the mesh (``mikktspace.frames_at``, ``to_world``; kernels/mikktspace.h), the
+   frame a baker that writes ``mikktspace.from_world`` inverts exactly.
+
+A flat map (0.5, 0.5, 1) gives normalize(vN): the G-buffer's interpolated normal.
+``perturb_reference`` is the same in float64 NumPy, the kernel's reference. The mesh's
+frame table (``mikktspace.corner_frames``, float32) is computed and uploaded once per mesh
+and runtime, and a read-only map once per array (``device.cached``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import checks, device, mikktspace
+from .bump_height import channel_signs
+from .errors import InputError
+from .render_material import IMAGE_FILTER, IMAGE_WRAP
+from .runtime import resolve
+
+KERNEL_FILE = "normalmap.cl"
+GROUP = 16                  # work-group size of the launch
+# how the map is sampled: the albedo image's rule (kernels/normalmap.cl: bilinear, repeat)
+FILTER, WRAP = IMAGE_FILTER, IMAGE_WRAP
+
+__all__ = ["KERNEL_FILE", "GROUP", "load_normal_image", "check_normal_image", "frame_table",
+           "perturb", "perturb_reference"]
+
+
+def check_normal_image(image, name: str = "image") -> np.ndarray:
+    """``image`` as an (h, w, 3) float32 array of values in [0, 1] ((c + 1) / 2)."""
+    arr = checks.array(name, image, ndim=3, last=3, kinds="fiu", min_size=3)
+    arr = np.asarray(arr, np.float32)
+    lo, hi = float(arr.min()), float(arr.max())
+    if lo < 0 or hi > 1:
+        raise checks.fail(name, "values in [0, 1] (a normal map's (c + 1) / 2)",
+                          f"values in [{lo:g}, {hi:g}]")
+    return arr
+
+
+def load_normal_image(path) -> np.ndarray:
+    """A normal-map file as an (h, w, 3) float32 array in [0, 1], read-only: integer images
+    scaled by their bit depth and not colour-decoded, .npy as stored (must lie in [0, 1]);
+    an alpha channel is dropped; a gray or two-channel image is refused."""
+    from .imageio import read_image
+
+    img = read_image(path)
+    if img.ndim != 3 or img.shape[2] < 3:
+        got = "a gray image" if img.ndim == 2 else f"{img.shape[2]} channels"
+        raise InputError(f"{path}: expected an RGB normal map (3 channels), got {got}")
+    arr = np.ascontiguousarray(check_normal_image(img[..., :3], str(path)))
+    arr.setflags(write=False)
+    return arr
+
+
+def frame_table(mesh) -> np.ndarray:
+    """(F, 21) float32: the mesh's ``mikktspace.corner_frames`` as the kernel reads them."""
+    return np.ascontiguousarray(mikktspace.corner_frames(mesh).reshape(len(mesh.faces), 21),
+                                np.float32)
+
+
+def _inputs(mesh, faces, bary, uv):
+    if mesh.uv is None:
+        raise checks.fail(f"{mesh.name}: uv", "texture coordinates (a normal map needs uvs)",
+                          "none")
+    faces = checks.array("faces", faces, ndim=1, kinds="iu")
+    n = len(faces)
+    if n and (faces.min() < 0 or faces.max() >= len(mesh.faces)):
+        raise checks.fail("faces", f"face indices in [0, {len(mesh.faces)})",
+                          f"[{faces.min()}, {faces.max()}]")
+    bary = checks.array("bary", bary, ndim=2, last=3)
+    if len(bary) != n:
+        raise checks.fail("bary", f"{n} rows (one per face index)", f"{len(bary)}")
+    if uv is not None:
+        uv = checks.array("uv", uv, ndim=2, last=2)
+        if len(uv) != n:
+            raise checks.fail("uv", f"{n} rows (one per face index)", f"{len(uv)}")
+    return faces, bary, uv
+
+
+def _uv_at(mesh, faces, bary) -> np.ndarray:
+    """(n, 2) float64 texture coordinates at barycentrics ``bary`` of ``faces``."""
+    return np.einsum("nk,nkc->nc", np.asarray(bary, np.float64), mesh.uv[mesh.faces[faces]])
+
+
+def perturb(mesh, faces, bary, uv, image, *, strength: float = 1.0, green: str = "opengl",
+            runtime=None) -> np.ndarray:
+    """(n, 3) float32 unit normals read from normal map ``image`` ((h, w, 3) in [0, 1],
+    e.g. ``load_normal_image``) at points of ``mesh`` (a ``cltex.mesh.Mesh`` with uvs):
+    ``faces`` (n,) its face indices, ``bary`` (n, 3) perspective-correct barycentrics,
+    ``uv`` (n, 2) the points' texture coordinates (None: interpolated from the mesh's).
+    ``strength`` >= 0 scales the map's x and y, ``green`` is "opengl" or "directx" (the
+    module docstring has the rule). On ``runtime``'s device (kernels/normalmap.cl)."""
+    faces, bary, uv = _inputs(mesh, faces, bary, uv)
+    strength = checks.number("strength", strength, 0)
+    sx, sy = channel_signs(green, False, False)
+    n = len(faces)
+    if n == 0:
+        return np.zeros((0, 3), np.float32)
+    if uv is None:
+        uv = _uv_at(mesh, faces, bary)
+    ro = device.read_only(image) if isinstance(image, np.ndarray) else False
+    img = check_normal_image(image) if not ro or image.dtype != np.float32 else image
+    h, w = img.shape[:2]
+    rt = resolve(runtime)
+    planar = lambda: rt.to_device(np.ascontiguousarray(img.transpose(2, 0, 1)))  # noqa: E731
+    tex = device.cached(rt, image, "normalmap.image", planar) if ro else planar()
+    tab = device.cached(rt, mesh, "normalmap.frames", lambda: rt.to_device(frame_table(mesh)))
+    out = np.empty((n, 3), np.float32)
+    buf = device.host_buffer(rt, out, write=True)
+    ins = [rt.to_device(np.ascontiguousarray(a, t))
+           for a, t in ((faces, np.int32), (bary, np.float32), (uv, np.float32))]
+    kern = rt.kernel(KERNEL_FILE, "normalmap_perturb")
+    f32 = np.float32
+    device.enqueue(rt, kern, (*ins, tab, np.int32(len(mesh.faces)), tex, np.int32(w),
+                              np.int32(h), f32(sx * strength), f32(sy * strength), buf),
+                   n, group=GROUP)
+    device.read_back(rt, buf, out)
+    return out
+
+
+def perturb_reference(mesh, faces, bary, uv, image, *, strength: float = 1.0,
+                      green: str = "opengl") -> np.ndarray:
+    """``perturb`` in float64 NumPy: ``bump.sample`` of each channel (the albedo image's
+    sampler), then ``mikktspace.to_world`` on ``mikktspace.frames_at`` of the float64
+    ``corner_frames``: the kernel's reference."""
+    from .bump_reference import sample
+
+    faces, bary, uv = _inputs(mesh, faces, bary, uv)
+    strength = checks.number("strength", strength, 0)
+    sx, sy = channel_signs(green, False, False)
+    uv = _uv_at(mesh, faces, bary) if uv is None else np.asarray(uv, np.float64)
+    img = check_normal_image(image).astype(np.float64)
+    t = np.stack([sample(img[..., k], uv[:, 0], uv[:, 1], filter=FILTER, wrap=WRAP)
+                  for k in range(3)], -1)
+    c = 2.0 * t - 1.0
+    c[:, 0] *= sx * strength
+    c[:, 1] *= sy * strength
+    T, s, N = mikktspace.frames_at(mikktspace.corner_frames(mesh), faces, bary)
+    return mikktspace.to_world(c, T, s, N)
