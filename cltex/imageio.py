@@ -378,13 +378,31 @@ def _pil_array(path: Path) -> tuple[np.ndarray, str]:
             img.load()
             mode = img.mode
             arr = np.asarray(img)
+            deep = img.format == "PNG" and mode in ("RGB", "RGBA") and _png_depth(path) == 16
     except (UnidentifiedImageError, OSError) as exc:
         raise InputError(f"{path}: not a readable image ({exc})") from None
+    if deep:    # Pillow reads 16-bit colour PNGs as 8-bit: their levels through OpenCV
+        try:
+            import cv2
+        except ImportError:
+            raise InputError(f"{path}: 16-bit colour PNGs need OpenCV: {HDR_EXTRA}") from None
+        with _native_output_dropped():
+            bgr = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if bgr is None or bgr.dtype != np.uint16 or bgr.ndim != 3:
+            raise InputError(f"{path}: not a readable 16-bit PNG")
+        return np.ascontiguousarray(bgr[..., [2, 1, 0, 3][:bgr.shape[2]]]), "I;16"
     if mode not in ("L", "LA", "RGB", "RGBA", "F", "I", "I;16", "I;16B", "I;16L"):
         mode = "RGBA" if "A" in mode else "RGB"
         with Image.open(path) as img:
             arr = np.asarray(img.convert(mode))
     return arr, mode
+
+
+def _png_depth(path: Path) -> int:
+    """The bit depth in a PNG's IHDR (byte 24 of the file)."""
+    with open(path, "rb") as f:
+        head = f.read(25)
+    return head[24] if len(head) == 25 else 0
 
 
 _LEVEL_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff")

@@ -251,6 +251,7 @@ def programs(prep: Prepared, runtime, env=None) -> list:
     if shadowed:          # shadow maps (render_light.shadow_maps) and their lookups
         for l, s in shadowed:
             out.append((shadow.KERNEL_FILE, shadow.kernel_options(s, l.kind == "point")))
+    out.append((gbuffer_device.KERNEL_FILE, ()))    # shade.shade's device G-buffer
     out.append(("shade.cl", shade_build_options(prep)))
     if env is not None:
         if env.projection == "cube":   # its upload (envmap_device.device_cube)
