@@ -43,8 +43,11 @@ __all__ = ["KERNEL_FILE", "GROUP", "load_normal_image", "check_normal_image", "f
 
 
 def check_normal_image(image, name: str = "image") -> np.ndarray:
-    """``image`` as an (h, w, 3) float32 array of values in [0, 1] ((c + 1) / 2)."""
+    """``image`` as an (h, w, 3) float32 array of values in [0, 1] ((c + 1) / 2), at most
+    ``checks.MAX_SIDE`` texels a side."""
     arr = checks.array(name, image, ndim=3, last=3, kinds="fiu", min_size=3)
+    if max(arr.shape[:2]) > checks.MAX_SIDE:     # and int32 texel offsets in the kernel
+        raise checks.fail(name, f"at most {checks.MAX_SIDE} texels a side", f"shape {arr.shape}")
     arr = np.asarray(arr, np.float32)
     lo, hi = float(arr.min()), float(arr.max())
     if lo < 0 or hi > 1:
@@ -98,6 +101,12 @@ def _uv_at(mesh, faces, bary) -> np.ndarray:
     return np.einsum("nk,nkc->nc", np.asarray(bary, np.float64), mesh.uv[mesh.faces[faces]])
 
 
+def _upload(rt, image):
+    """(device buffer of the checked map as three planes R, G, B, (h, w))."""
+    img = check_normal_image(image)
+    return rt.to_device(np.ascontiguousarray(img.transpose(2, 0, 1))), img.shape[:2]
+
+
 def perturb(mesh, faces, bary, uv, image, *, strength: float = 1.0, green: str = "opengl",
             runtime=None) -> np.ndarray:
     """(n, 3) float32 unit normals read from normal map ``image`` ((h, w, 3) in [0, 1],
@@ -114,12 +123,11 @@ def perturb(mesh, faces, bary, uv, image, *, strength: float = 1.0, green: str =
         return np.zeros((0, 3), np.float32)
     if uv is None:
         uv = _uv_at(mesh, faces, bary)
-    ro = device.read_only(image) if isinstance(image, np.ndarray) else False
-    img = check_normal_image(image) if not ro or image.dtype != np.float32 else image
-    h, w = img.shape[:2]
     rt = resolve(runtime)
-    planar = lambda: rt.to_device(np.ascontiguousarray(img.transpose(2, 0, 1)))  # noqa: E731
-    tex = device.cached(rt, image, "normalmap.image", planar) if ro else planar()
+    if isinstance(image, np.ndarray) and device.read_only(image):   # checked, uploaded once
+        tex, (h, w) = device.cached(rt, image, "normalmap.image", lambda: _upload(rt, image))
+    else:
+        tex, (h, w) = _upload(rt, image)
     tab = device.cached(rt, mesh, "normalmap.frames", lambda: rt.to_device(frame_table(mesh)))
     out = np.empty((n, 3), np.float32)
     buf = device.host_buffer(rt, out, write=True)

@@ -272,6 +272,13 @@ def test_api_input_checks_and_no_fetch_outside_buffers(runtime):
         normalmap.perturb(m, [0, 1], b[:1], None, img, runtime=runtime)
     with pytest.raises(InputError, match="image: expected values in"):
         normalmap.perturb(m, [0, 1], b, None, img - 1, runtime=runtime)
+    frozen = np.full((4, 4, 3), 0.5, np.float32)
+    frozen[0, 0, 0] = np.nan
+    frozen.setflags(write=False)               # read-only: uploaded once, still checked
+    with pytest.raises(InputError, match="image: expected finite values"):
+        normalmap.perturb(m, [0, 1], b, None, frozen, runtime=runtime)
+    with pytest.raises(InputError, match="image: expected at most 16384 texels a side"):
+        normalmap.perturb(m, [0, 1], b, None, np.zeros((1, 16385, 3), np.float32), runtime=runtime)
     with pytest.raises(InputError, match="strength: expected a number >= 0"):
         normalmap.perturb(m, [0, 1], b, None, img, strength=-1, runtime=runtime)
     with pytest.raises(InputError, match="green: expected one of opengl, directx"):
