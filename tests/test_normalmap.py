@@ -318,3 +318,13 @@ def test_sixteen_bit_png_is_read_as_non_colour_data(tmp_path):
     np.testing.assert_allclose(got, levels / 65535, atol=1e-7)
     assert np.abs(got - vals).max() < 1e-5         # not 8 bits (Pillow's own read: 2e-3 off)
     assert not got.flags.writeable
+
+
+def test_bands_give_the_whole_frame_image(runtime, tmp_path):
+    """Normal-mapped normals are per pixel: a render in bands of 5 rows (two at a time on
+    threads) is bit-identical to one band of the whole frame."""
+    _random_map(tmp_path / "n.npy")
+    scene = _scene({"m": MaterialSpec(normal_image=str(tmp_path / "n.npy"))}, 48)
+    whole = render_scene(scene, runtime=runtime, band_pixels=48 * 48)
+    banded = render_scene(scene, runtime=runtime, band_pixels=5 * 48)
+    np.testing.assert_array_equal(banded, whole)
