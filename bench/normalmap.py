@@ -7,6 +7,12 @@ as a user has it; warm kernel caches), interleaved rounds (``whole_process.paire
 median wall and user + system CPU. Then one ``--timings`` line per scene.
 
     python bench/normalmap.py [--runs N] [--out DIR] [--cltex PATH]
+    python bench/normalmap.py --api      # normalmap.perturb, host arrays in and out
+
+--api: ``normalmap.perturb`` at the 143k pixels a 1024^2 view of the 96 x 48 uv sphere
+shows (faces, barycentrics, uv from ``raster.rasterize``), the 1024 x 512 map: the
+one-off call (first after import: the mesh's MikkTSpace table, the program's load from
+the binary cache, the uploads) and repeated calls (median of 9), in points/s.
 
 The map: a 1024 x 512 PNG, 8-bit (map8) and 16-bit (map16: read through OpenCV, whose
 import is part of its cost), of raised tiles with a dimple each (24 x 12 over the uv
@@ -49,7 +55,42 @@ def tiles_map(path: Path, bits: int, w: int = 1024, h: int = 512) -> None:
     imageio.write_image(path, bump.normal_map(height.astype(np.float32), strength=0.003), bits=bits)
 
 
+def api() -> int:
+    import time
+
+    from cltex import normalmap, raster
+    from cltex.camera import Camera
+    from cltex.render_prepare import object_mesh
+    from cltex.scene import CameraSpec, ObjectSpec
+
+    t0 = time.perf_counter()
+    h = (np.arange(512)[:, None] % 37 + np.arange(1024)[None, :] % 23) / 60.0
+    from cltex import bump
+    img = bump.normal_map(h.astype(np.float32), strength=0.01)
+    m = object_mesh(ObjectSpec(mesh="sphere", translate=(-1.05, 0, 0.75), scale=0.75))
+    c = CameraSpec()
+    gb, hits = raster.rasterize(m, Camera(c.eye, c.target, c.up, c.fov), 1024, footprint=True)
+    tri = hits.triangle.ravel()
+    pix = np.flatnonzero(tri >= 0)
+    f, b, uv = tri[pix], hits.bary.reshape(-1, 3)[pix], gb.uv.reshape(-1, 2)[pix]
+    print(f"setup (not timed) {time.perf_counter() - t0:.3f} s, {len(pix)} points")
+    t = time.perf_counter()
+    normalmap.perturb(m, f, b, uv, img)
+    one = time.perf_counter() - t
+    reps = []
+    for _ in range(9):
+        t = time.perf_counter()
+        normalmap.perturb(m, f, b, uv, img)
+        reps.append(time.perf_counter() - t)
+    rep = sorted(reps)[4]
+    print(f"one-off {one * 1e3:.1f} ms ({len(pix) / one / 1e6:.2f} M points/s), "
+          f"repeated {rep * 1e3:.1f} ms ({len(pix) / rep / 1e6:.1f} M points/s)")
+    return 0
+
+
 def main() -> int:
+    if "--api" in sys.argv:
+        return api()
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=8)
     ap.add_argument("--out", default="/tmp/cltex-normalmap-bench")

@@ -66,7 +66,9 @@ def load_normal_image(path) -> np.ndarray:
     if img.ndim != 3 or img.shape[2] < 3:
         got = "a gray image" if img.ndim == 2 else f"{img.shape[2]} channels"
         raise InputError(f"{path}: expected an RGB normal map (3 channels), got {got}")
-    arr = np.ascontiguousarray(check_normal_image(img[..., :3], str(path)))
+    # a copy of its own (a view keeps the decoder's writable array as its base, and only
+    # an array nothing can write is cached by identity: checked and uploaded once)
+    arr = np.array(check_normal_image(img[..., :3], str(path)), np.float32, order="C")
     arr.setflags(write=False)
     return arr
 

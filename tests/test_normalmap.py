@@ -318,6 +318,8 @@ def test_sixteen_bit_png_is_read_as_non_colour_data(tmp_path):
     np.testing.assert_allclose(got, levels / 65535, atol=1e-7)
     assert np.abs(got - vals).max() < 1e-5         # not 8 bits (Pillow's own read: 2e-3 off)
     assert not got.flags.writeable
+    from cltex import device
+    assert device.read_only(got)         # cached by identity: checked and uploaded once
 
 
 def test_bands_give_the_whole_frame_image(runtime, tmp_path):
