@@ -19,8 +19,8 @@ texture coordinates uv (``perturb``):
 
 A flat map (0.5, 0.5, 1) gives normalize(vN): the G-buffer's interpolated normal.
 ``perturb_reference`` is the same in float64 NumPy, the kernel's reference. The mesh's
-frame table (``mikktspace.corner_frames``, float32) is computed and uploaded once per mesh
-and runtime, and a read-only map once per array (``device.cached``).
+frame table (``mikktspace.frames_buffer``) is computed and uploaded once per mesh and
+runtime, and a read-only map once per array (``device.cached``).
 """
 
 from __future__ import annotations
@@ -38,8 +38,8 @@ GROUP = 16                  # work-group size of the launch
 # how the map is sampled: the albedo image's rule (kernels/normalmap.cl: bilinear, repeat)
 FILTER, WRAP = IMAGE_FILTER, IMAGE_WRAP
 
-__all__ = ["KERNEL_FILE", "GROUP", "load_normal_image", "check_normal_image", "frame_table",
-           "perturb", "perturb_reference"]
+__all__ = ["KERNEL_FILE", "GROUP", "load_normal_image", "check_normal_image", "perturb",
+           "perturb_reference"]
 
 
 def check_normal_image(image, name: str = "image") -> np.ndarray:
@@ -71,12 +71,6 @@ def load_normal_image(path) -> np.ndarray:
     arr = np.array(check_normal_image(img[..., :3], str(path)), np.float32, order="C")
     arr.setflags(write=False)
     return arr
-
-
-def frame_table(mesh) -> np.ndarray:
-    """(F, 21) float32: the mesh's ``mikktspace.corner_frames`` as the kernel reads them."""
-    return np.ascontiguousarray(mikktspace.corner_frames(mesh).reshape(len(mesh.faces), 21),
-                                np.float32)
 
 
 def _inputs(mesh, faces, bary, uv):
@@ -130,7 +124,7 @@ def perturb(mesh, faces, bary, uv, image, *, strength: float = 1.0, green: str =
         tex, (h, w) = device.cached(rt, image, "normalmap.image", lambda: _upload(rt, image))
     else:
         tex, (h, w) = _upload(rt, image)
-    tab = device.cached(rt, mesh, "normalmap.frames", lambda: rt.to_device(frame_table(mesh)))
+    tab = mikktspace.frames_buffer(rt, mesh)           # shared with the bakes' frames
     out = np.empty((n, 3), np.float32)
     buf = device.host_buffer(rt, out, write=True)
     ins = [rt.to_device(np.ascontiguousarray(a, t))
