@@ -17,7 +17,10 @@ texture coordinates uv (``perturb``):
    frame of the mesh (``mikktspace.frames_at``, ``to_world``; kernels/mikktspace.h), the
    frame a baker that writes ``mikktspace.from_world`` inverts exactly.
 
-A flat map (0.5, 0.5, 1) gives normalize(vN): the G-buffer's interpolated normal.
+With ``view`` (the unit directions to the eye) a normal n with n . V < 0 is bent to
+normalize(n + (0.01 - n . V) V), the bump pass's ``face_viewer`` rule (kernels/bump.cl), as
+the renderer does. A flat map (0.5, 0.5, 1) gives normalize(vN): the G-buffer's
+interpolated normal.
 ``perturb_reference`` is the same in float64 NumPy, the kernel's reference. The mesh's
 frame table (``mikktspace.frames_buffer``) is computed and uploaded once per mesh and
 runtime, and a read-only map once per array (``device.cached``).
@@ -38,7 +41,7 @@ GROUP = 16                  # work-group size of the launch
 # how the map is sampled: the albedo image's rule (kernels/normalmap.cl: bilinear, repeat)
 FILTER, WRAP = IMAGE_FILTER, IMAGE_WRAP
 
-__all__ = ["KERNEL_FILE", "GROUP", "load_normal_image", "check_normal_image", "perturb",
+__all__ = ["KERNEL_FILE", "GROUP", "FACE_VIEWER_BEND", "load_normal_image", "check_normal_image", "perturb",
            "perturb_reference"]
 
 
@@ -73,7 +76,10 @@ def load_normal_image(path) -> np.ndarray:
     return arr
 
 
-def _inputs(mesh, faces, bary, uv):
+FACE_VIEWER_BEND = 0.01     # n . V after the bend, where n faced away (kernels/bump.cl)
+
+
+def _inputs(mesh, faces, bary, uv, view=None):
     if mesh.uv is None:
         raise checks.fail(f"{mesh.name}: uv", "texture coordinates (a normal map needs uvs)",
                           "none")
@@ -89,7 +95,11 @@ def _inputs(mesh, faces, bary, uv):
         uv = checks.array("uv", uv, ndim=2, last=2)
         if len(uv) != n:
             raise checks.fail("uv", f"{n} rows (one per face index)", f"{len(uv)}")
-    return faces, bary, uv
+    if view is not None:
+        view = checks.array("view", view, ndim=2, last=3)
+        if len(view) != n:
+            raise checks.fail("view", f"{n} rows (one per face index)", f"{len(view)}")
+    return faces, bary, uv, view
 
 
 def _uv_at(mesh, faces, bary) -> np.ndarray:
@@ -104,14 +114,15 @@ def _upload(rt, image):
 
 
 def perturb(mesh, faces, bary, uv, image, *, strength: float = 1.0, green: str = "opengl",
-            runtime=None) -> np.ndarray:
+            view=None, runtime=None) -> np.ndarray:
     """(n, 3) float32 unit normals read from normal map ``image`` ((h, w, 3) in [0, 1],
     e.g. ``load_normal_image``) at points of ``mesh`` (a ``cltex.mesh.Mesh`` with uvs):
     ``faces`` (n,) its face indices, ``bary`` (n, 3) perspective-correct barycentrics,
     ``uv`` (n, 2) the points' texture coordinates (None: interpolated from the mesh's).
-    ``strength`` >= 0 scales the map's x and y, ``green`` is "opengl" or "directx" (the
-    module docstring has the rule). On ``runtime``'s device (kernels/normalmap.cl)."""
-    faces, bary, uv = _inputs(mesh, faces, bary, uv)
+    ``strength`` >= 0 scales the map's x and y, ``green`` is "opengl" or "directx";
+    ``view`` (n, 3) unit directions to the eye: normals facing away are bent towards it
+    (the module docstring has the rules). On ``runtime``'s device (kernels/normalmap.cl)."""
+    faces, bary, uv, view = _inputs(mesh, faces, bary, uv, view)
     strength = checks.number("strength", strength, 0)
     sx, sy = channel_signs(green, False, False)
     n = len(faces)
@@ -128,24 +139,25 @@ def perturb(mesh, faces, bary, uv, image, *, strength: float = 1.0, green: str =
     out = np.empty((n, 3), np.float32)
     buf = device.host_buffer(rt, out, write=True)
     ins = [rt.to_device(np.ascontiguousarray(a, t))
-           for a, t in ((faces, np.int32), (bary, np.float32), (uv, np.float32))]
+           for a, t in ((faces, np.int32), (bary, np.float32), (uv, np.float32),
+                        (np.zeros((1, 3)) if view is None else view, np.float32))]
     kern = rt.kernel(KERNEL_FILE, "normalmap_perturb")
     f32 = np.float32
-    device.enqueue(rt, kern, (*ins, tab, np.int32(len(mesh.faces)), tex, np.int32(w),
-                              np.int32(h), f32(sx * strength), f32(sy * strength), buf),
-                   n, group=GROUP)
+    device.enqueue(rt, kern, (*ins[:3], tab, np.int32(len(mesh.faces)), tex, np.int32(w),
+                              np.int32(h), f32(sx * strength), f32(sy * strength), ins[3],
+                              np.int32(view is not None), buf), n, group=GROUP)
     device.read_back(rt, buf, out)
     return out
 
 
 def perturb_reference(mesh, faces, bary, uv, image, *, strength: float = 1.0,
-                      green: str = "opengl") -> np.ndarray:
+                      green: str = "opengl", view=None) -> np.ndarray:
     """``perturb`` in float64 NumPy: ``bump.sample`` of each channel (the albedo image's
     sampler), then ``mikktspace.to_world`` on ``mikktspace.frames_at`` of the float64
     ``corner_frames``: the kernel's reference."""
     from .bump_reference import sample
 
-    faces, bary, uv = _inputs(mesh, faces, bary, uv)
+    faces, bary, uv, view = _inputs(mesh, faces, bary, uv, view)
     strength = checks.number("strength", strength, 0)
     sx, sy = channel_signs(green, False, False)
     uv = _uv_at(mesh, faces, bary) if uv is None else np.asarray(uv, np.float64)
@@ -156,4 +168,10 @@ def perturb_reference(mesh, faces, bary, uv, image, *, strength: float = 1.0,
     c[:, 0] *= sx * strength
     c[:, 1] *= sy * strength
     T, s, N = mikktspace.frames_at(mikktspace.corner_frames(mesh), faces, bary)
-    return mikktspace.to_world(c, T, s, N)
+    n = mikktspace.to_world(c, T, s, N)
+    if view is None:
+        return n
+    V = np.asarray(view, np.float64)
+    nv = np.sum(n * V, 1, keepdims=True)
+    bent = n + np.where(nv < 0, FACE_VIEWER_BEND - nv, 0.0) * V
+    return bent / np.linalg.norm(bent, axis=1, keepdims=True)

@@ -175,19 +175,21 @@ def _bumped_normals(prep, mat, mesh, canvas: _Canvas, i, pix, runtime):
     return n[p0 - r0:p1 - r0][keep]
 
 
-def _mapped_normals(prep, mat, mesh, canvas: _Canvas, i, pix, uv, runtime):
-    """Normal-mapped normals (N, 3) of object ``i`` at its canvas pixels ``pix``: the
-    face from the frame's winners, the perspective-correct barycentrics from the attribute
-    kernel (its footprint channels, these pixels only), on the object's own mesh and
-    MikkTSpace frame (``normalmap.perturb``; ``uv`` None where the scene mesh has none)."""
+def _mapped_normals(prep, mat, mesh, canvas: _Canvas, i, pix, sub, runtime):
+    """Normal-mapped normals (N, 3) of object ``i`` at its canvas pixels ``pix`` (``sub``
+    their G-buffer): the face from the frame's winners, the perspective-correct
+    barycentrics from the attribute kernel (its footprint channels, these pixels only), on
+    the object's own mesh and MikkTSpace frame, bent towards the viewer as the bump pass
+    bends (``normalmap.perturb``; uv from the mesh where the scene mesh has none)."""
     from .normalmap import perturb
 
     frame, sm = canvas.frame, scene_mesh(prep)
     bary = raster.attributes(mesh, frame, pix, footprint=True, runtime=runtime)["bary"]
     faces = frame.face[frame.winner[pix]] - np.searchsorted(sm.face_object, i)
     image = _image(prep, render_material.load_normal_image, mat.normal_image)
-    return perturb(prep.meshes[i], faces, bary, uv if mesh.uv is not None else None, image,
-                   strength=mat.normal_strength, green=mat.normal_green, runtime=runtime)
+    return perturb(prep.meshes[i], faces, bary, sub.uv[0] if mesh.uv is not None else None,
+                   image, strength=mat.normal_strength, green=mat.normal_green,
+                   view=sub.view_dir[0], runtime=runtime)
 
 
 def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=None,
@@ -203,7 +205,7 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=
     if render_material.has_bump(mat):
         normals = _bumped_normals(prep, mat, mesh, canvas, i, pix, runtime)
     elif render_material.has_normal_map(mat):
-        normals = _mapped_normals(prep, mat, mesh, canvas, i, pix, sub.uv[0], runtime)
+        normals = _mapped_normals(prep, mat, mesh, canvas, i, pix, sub, runtime)
     else:
         normals = sub.normal[0]
     fp, image = None, None

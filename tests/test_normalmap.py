@@ -1,7 +1,8 @@
 """Tangent-space normal maps in the scene renderer (cltex/normalmap.py, kernels/normalmap.cl):
 the kernel against its float64 reference at the renderer's own faces and barycentrics, a
-flat map against no map, a map baked with mikktspace.from_world read back as baked, the
-DirectX green, and bad input."""
+flat map against no map, a map baked with mikktspace.from_world read back as baked, a
+``cltex bake`` noise normal map rendered as the bump it was baked from, the DirectX green,
+and bad input."""
 
 from dataclasses import replace
 
@@ -15,7 +16,7 @@ from cltex.errors import InputError
 from cltex.render import prepare, render_scene, scene_mesh, shade_view
 from cltex.render_prepare import object_mesh
 from cltex.scene import (NORMAL_GREENS, CameraSpec, EnvironmentSpec, LightSpec, MaterialSpec,
-                         ObjectSpec, Scene, load_scene)
+                         NoiseSpec, ObjectSpec, Scene, load_scene)
 from cltex.bump_height import GREENS
 
 # float32 kernel vs float64 reference: the same inputs (faces, barycentrics, uv), so only
@@ -77,13 +78,21 @@ def test_kernel_matches_float64_reference_at_the_renderers_pixels(runtime, tmp_p
         pix = pix[sm.face_object[tri[pix]] == 1]
         assert len(pix) > 500
         first = np.searchsorted(sm.face_object, 1)
+        view = gb.view_dir.reshape(-1, 3)[pix]
         want = normalmap.perturb_reference(prep.meshes[1], tri[pix] - first,
                                            hits.bary.reshape(-1, 3)[pix],
                                            gb.uv.reshape(-1, 2)[pix], img,
-                                           strength=strength, green=green)
+                                           strength=strength, green=green, view=view)
         got = aux["normals"].reshape(-1, 3)[pix]
         err = np.abs(got - want).max()
         assert err < KERNEL_TOL, f"{green}: {err}"
+        # some faced away from the viewer and were bent (the bump pass's face_viewer rule)
+        unbent = normalmap.perturb_reference(prep.meshes[1], tri[pix] - first,
+                                             hits.bary.reshape(-1, 3)[pix],
+                                             gb.uv.reshape(-1, 2)[pix], img,
+                                             strength=strength, green=green)
+        away = np.sum(unbent * view, 1) < 0
+        assert away.sum() > 5 and np.all(np.sum(want * view, 1) > 0)
         # and the map did something: far from the interpolated normal
         assert np.abs(got - gb.normal.reshape(-1, 3)[pix]).max() > 0.3
 
@@ -132,8 +141,8 @@ def test_map_baked_with_from_world_reads_back_as_baked(runtime, tmp_path):
     mikktspace.from_world at each texel's face and barycentrics (raster.uv_gbuffer), then
     rendered: the shading normals reproduce n at the pixels' positions within 0.1 degrees
     (bilinear filtering of a smooth field; measured 0.031 worst, 0.006 mean), away from
-    the uv seam (2 texels) and the poles (v within 0.04 of 0 or 1, where the uv frame
-    degenerates)."""
+    the uv seam (2 texels), the poles (v within 0.04 of 0 or 1, where the uv frame
+    degenerates) and where n . V < 0.05 (bent towards the viewer there, as a bump is)."""
     obj = ObjectSpec(mesh="sphere", material="m", translate=(0.35, 0, 0.1), scale=0.8)
     centre, radius = np.array(obj.translate), 0.8
 
@@ -158,6 +167,9 @@ def test_map_baked_with_from_world_reads_back_as_baked(runtime, tmp_path):
     uv = aux["gbuffer"].uv.reshape(-1, 2)
     sel = ((aux["object"].ravel() == 1) & (uv[:, 0] > 2 / W) & (uv[:, 0] < 1 - 2 / W)
            & (uv[:, 1] > 0.04) & (uv[:, 1] < 0.96))
+    field_v = np.sum(field(aux["gbuffer"].position.reshape(-1, 3).astype(np.float64))
+                     * aux["gbuffer"].view_dir.reshape(-1, 3), 1)
+    sel &= field_v > 0.05
     assert sel.sum() > 5000
     want = field(aux["gbuffer"].position.reshape(-1, 3)[sel].astype(np.float64))
     got = aux["normals"].reshape(-1, 3)[sel].astype(np.float64)
@@ -330,3 +342,32 @@ def test_bands_give_the_whole_frame_image(runtime, tmp_path):
     whole = render_scene(scene, runtime=runtime, band_pixels=48 * 48)
     banded = render_scene(scene, runtime=runtime, band_pixels=5 * 48)
     np.testing.assert_array_equal(banded, whole)
+
+
+def test_a_baked_noise_normal_map_renders_as_the_bump_it_was_baked_from(runtime, tmp_path, capsys):
+    """The baker and the renderer on one MikkTSpace rule: ``cltex bake`` of a noise bump's
+    tangent-space normal map (kind "normal", 1024 x 512 .npy) on the unit uv sphere, read
+    by the renderer as ``normal_image``, gives the normals the renderer's own bump pass
+    gives for the same noise and strength (bump_noise): within 0.6 degrees everywhere,
+    0.12 median (measured 0.34 / 0.07; 0.11 / 0.02 with a 2048 x 1024 map: texel
+    filtering, O(texel^2)), away from the poles (v within 0.07 of 0 or 1, where the bump
+    pass falls back to screen-space differences). The bump tilts the normals by 5.5
+    degrees median, 18 at most."""
+    (tmp_path / "bake.toml").write_text(
+        '[[jobs]]\nkind = "normal"\nmesh = "sphere"\nsize = [1024, 512]\nmargin = 8\n'
+        'noise = { octaves = 3, frequency = 4.0 }\nstrength = 0.03\noutput = "n.npy"\n')
+    assert cli.main(["bake", str(tmp_path / "bake.toml")]) == 0, capsys.readouterr().err
+    noise = NoiseSpec(octaves=3, frequency=4.0)
+    views = {}
+    for key, mat in (("bump", MaterialSpec(bump_noise=noise, bump_strength=0.03)),
+                     ("map", MaterialSpec(normal_image=str(tmp_path / "n.npy"))),
+                     ("none", MaterialSpec())):
+        scene = _scene({"m": mat}, 160, (ObjectSpec(mesh="sphere", material="m"),))
+        views[key] = _view(scene, runtime)[1]
+    uv = views["bump"]["gbuffer"].uv.reshape(-1, 2)
+    sel = (views["bump"]["object"].ravel() == 0) & (uv[:, 1] > 0.07) & (uv[:, 1] < 0.93)
+    n = {k: v["normals"].reshape(-1, 3)[sel].astype(np.float64) for k, v in views.items()}
+    err = _angle_deg(n["map"], n["bump"])
+    assert err.max() < 0.6 and np.median(err) < 0.12, (err.max(), np.median(err))
+    tilt = _angle_deg(n["none"], n["bump"])
+    assert np.median(tilt) > 4 and tilt.max() > 15
