@@ -371,3 +371,49 @@ def test_a_baked_noise_normal_map_renders_as_the_bump_it_was_baked_from(runtime,
     assert err.max() < 0.6 and np.median(err) < 0.12, (err.max(), np.median(err))
     tilt = _angle_deg(n["none"], n["bump"])
     assert np.median(tilt) > 4 and tilt.max() > 15
+
+
+_OCLGRIND_SCRIPT = '''
+import numpy as np
+from cltex import mesh, normalmap
+m = mesh.uv_sphere(segments=6, rings=3)
+F = len(m.faces)
+rng = np.random.default_rng(0)
+faces = np.array([0, F - 1, 1, F - 2, 0, 3, 2, 1, 0, F - 1, 5, 4, 3, 2, 1, 0, 7], np.int32)
+n = len(faces)
+bary = rng.dirichlet((1, 1, 1), n)
+uv = np.concatenate([[[1e30, -1e30], [-3e9, 4e9], [0, 0], [1, 1], [-0.5, 1.5]],
+                     rng.normal(0, 100, (n - 5, 2))])
+view = rng.normal(size=(n, 3))
+view /= np.linalg.norm(view, axis=1, keepdims=True)
+for img in (np.full((1, 1, 3), 0.5, np.float32), rng.random((3, 5, 3)).astype(np.float32)):
+    for v in (None, view):
+        out = normalmap.perturb(m, faces, bary, uv, img, view=v, strength=2.0, green="directx")
+        assert np.all(np.isfinite(out)), out
+print("passed")
+'''
+
+
+@pytest.mark.slow
+def test_kernel_stays_inside_its_buffers_under_oclgrind(tmp_path):
+    """kernels/normalmap.cl on the Oclgrind simulator, whose memory checker reports every
+    out-of-bounds access: uvs far outside [0, 1] (past int range as texel coordinates),
+    the first and last faces, a 1 x 1 map, with and without the viewer bend. (Without the
+    taps' clamp the checker reports invalid reads here: checked by hand.)"""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    if shutil.which("oclgrind") is None:
+        pytest.skip("oclgrind is not installed (Debian package oclgrind)")
+    script, log = tmp_path / "run.py", tmp_path / "oclgrind.log"
+    script.write_text(_OCLGRIND_SCRIPT)
+    env = dict(os.environ, CLTEX_DEVICE="Oclgrind",
+               CLTEX_CACHE_DIR=str(tmp_path / "cache"))
+    run = subprocess.run(["oclgrind", "--log", str(log), "--max-errors", "20", sys.executable,
+                          str(script)], env=env, cwd=tmp_path, capture_output=True, text=True,
+                         timeout=900)
+    assert run.returncode == 0 and "passed" in run.stdout, (run.stdout + run.stderr)[-3000:]
+    text = log.read_text() if log.exists() else ""
+    assert "Invalid" not in text and "out-of-bounds" not in text.lower(), text[:3000]
