@@ -4,8 +4,6 @@ flat map against no map, a map baked with mikktspace.from_world read back as bak
 ``cltex bake`` noise normal map rendered as the bump it was baked from, the DirectX green,
 and bad input."""
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 
