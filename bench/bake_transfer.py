@@ -33,6 +33,10 @@ line per k).
 
     python bench/bake_transfer.py [--width 512] [--sizes 256 512 1024 2048] [--ks 1 2 4]
         [--blender docs/highpoly_blender_tangent.png --blender-seconds 4.1] [--json F]
+    python bench/bake_transfer.py --montage    # docs/highpoly.png from examples/ outputs
+
+--montage: the README's figure: examples/highpoly_render.png (``cltex render
+examples/highpoly_scene.toml``) above the maps of ``cltex bake examples/highpoly.toml``.
 """
 
 from __future__ import annotations
@@ -173,8 +177,43 @@ def bake_map(folder: Path, meshes: Path, w: int, k: int):
     return read_image(folder / f"n_{w}_{k}.png"), sec
 
 
+def montage(out: Path):
+    """The README figure: the render above the baked maps, labelled."""
+    from PIL import Image, ImageDraw
+
+    ex = ROOT / "examples"
+    render = Image.open(ex / "highpoly_render.png").convert("RGB")
+    W = render.width
+    maps = [("tangent-space normal (MikkTSpace)", "highpoly_normal.png"),
+            ("object-space normal", "highpoly_normal_object.png"),
+            ("displacement (signed distance, scaled)", "highpoly_displacement.tif"),
+            ("ambient occlusion, 64 rays (0.86-1: a gentle relief)", "highpoly_ao.png")]
+    tiles = []
+    for label, name in maps:
+        a = np.atleast_3d(read_image(ex / "textures" / name)).astype(np.float64)
+        if name.endswith(".tif"):
+            a = 0.5 + a / (2 * max(np.abs(a).max(), 1e-12))
+        a = np.clip(np.repeat(a, 3, 2) if a.shape[2] == 1 else a[..., :3], 0, 1)
+        img = Image.fromarray((a * 255 + 0.5).astype(np.uint8)).resize((W // 4, W // 8))
+        d = ImageDraw.Draw(img)
+        d.rectangle((0, 0, 7 * len(label) + 10, 16), fill=(0, 0, 0))
+        d.text((6, 3), label, fill=(255, 255, 255))
+        tiles.append(img)
+    sheet = Image.new("RGB", (W, render.height + W // 8), (0, 0, 0))
+    sheet.paste(render, (0, 0))
+    for i, t in enumerate(tiles):
+        sheet.paste(t, (i * (W // 4), render.height))
+    d = ImageDraw.Draw(sheet)
+    for x, label in ((0.18, "target, 2.2k triangles"), (0.43, "target + baked map"),
+                     (0.68, "sculpt, 204k triangles")):
+        d.text((int(x * W), 12), label, fill=(0, 0, 0))
+    sheet.save(out)
+    print("wrote", out)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--montage", action="store_true")
     ap.add_argument("--width", type=int, default=512)
     ap.add_argument("--sizes", type=int, nargs="+", default=[256, 512, 1024, 2048])
     ap.add_argument("--ks", type=int, nargs="+", default=[1, 2, 4])
@@ -184,6 +223,8 @@ def main(argv=None):
     ap.add_argument("--out", default=str(ROOT / "docs"))
     ap.add_argument("--json", default="")
     a = ap.parse_args(argv)
+    if a.montage:
+        return montage(Path(a.out) / "highpoly.png")
     meshes = ROOT / "examples" / "meshes"
     if not (meshes / "sphere_high.ply").exists():
         mh.main(["--out", str(meshes)])
