@@ -11,7 +11,7 @@ ray meets it (float64: marched in steps of 0.004 from the bounding sphere, then 
   bilinearly at the pixel's uv and read on the target's MikkTSpace frame at the pixel's
   face and barycentrics (``cltex.mikktspace.to_world``: how glTF, Blender and cltex's
   renderer read a map), for bakes of W x W/2 texels (``--sizes``) and k x k jittered
-  samples per texel (``--ks``), each timed as the whole ``cltex.bake.run_batch`` call
+  samples per texel (``--ks``), and as 16-bit PNGs (k = 1), each timed as the whole ``cltex.bake.run_batch`` call
   (meshes from files, one job, warm kernels: the in-process figure).
 * Blender (peer): a map Blender 5.0 baked from the same meshes (``--blender PNG``, e.g.
   docs/highpoly_blender_tangent.png from bench/peers/blender_highpoly.py), read the same
@@ -156,7 +156,7 @@ def read_map(low, hits, gb, rgb):
     return mikktspace.to_world(c, T, s, N).reshape(gb.normal.shape)
 
 
-def bake_map(folder: Path, meshes: Path, w: int, k: int):
+def bake_map(folder: Path, meshes: Path, w: int, k: int, bits: int = 8):
     text = textwrap.dedent(f"""
         [[jobs]]
         kind = "normal"
@@ -164,17 +164,18 @@ def bake_map(folder: Path, meshes: Path, w: int, k: int):
         high = "{meshes / 'sphere_high.ply'}"
         size = [{w}, {w // 2}]
         supersample = {k}
+        bits = {bits}
         extrusion = 0.06
         max_ray_distance = 0.12
-        output = "n_{w}_{k}.png"
+        output = "n_{w}_{k}_{bits}.png"
     """)
-    path = folder / f"b_{w}_{k}.toml"
+    path = folder / f"b_{w}_{k}_{bits}.toml"
     path.write_text(text)
     t = time.perf_counter()
     report = bake.run_batch(path, progress=False)
     sec = time.perf_counter() - t
     assert report.exit_code == 0, report.format()
-    return read_image(folder / f"n_{w}_{k}.png"), sec
+    return read_image(folder / f"n_{w}_{k}_{bits}.png"), sec
 
 
 def montage(out: Path):
@@ -256,6 +257,10 @@ def main(argv=None):
                 rgb, sec = bake_map(tmp, meshes, w, k)
                 row("cltex", read_map(low, hlo, glo, rgb), size=w, k=k, seconds=sec)
                 print(rows[-1], flush=True)
+        for w in a.sizes:       # 16-bit PNGs: the 8-bit levels' share of the floor
+            rgb, sec = bake_map(tmp, meshes, w, 1, bits=16)
+            row("cltex 16-bit", read_map(low, hlo, glo, rgb), size=w, k=1, seconds=sec)
+            print(rows[-1], flush=True)
     if a.blender:
         rgb = read_image(a.blender)[..., :3]
         row("Blender", read_map(low, hlo, glo, rgb), size=rgb.shape[1], k=1,
@@ -274,10 +279,15 @@ def chart(path: Path, rows, npix):
     axes = fig.subplots(1, 2)
     for ax, key, title in ((axes[0], "bake_mean", "against the bake's truth (what the map should hold)"),
                            (axes[1], "mean", "against the view's truth (with normal mapping's parallax)")):
-        for k in sorted({r["k"] for r in rows if r["what"] == "cltex"}):
-            rs = [r for r in rows if r["what"] == "cltex" and r["k"] == k]
-            ax.plot([r["seconds"] for r in rs], [r[key] for r in rs], "o-", label=f"cltex, k = {k}")
-            for r in rs:
+        series = [("cltex", k, f"cltex, k = {k}", "o-") for k in
+                  sorted({r["k"] for r in rows if r["what"] == "cltex"})]
+        series.append(("cltex 16-bit", 1, "cltex, k = 1, 16-bit PNG", "s--"))
+        for what, k, label, style in series:
+            rs = [r for r in rows if r["what"] == what and r["k"] == k]
+            if not rs:
+                continue
+            ax.plot([r["seconds"] for r in rs], [r[key] for r in rs], style, label=label)
+            for r in rs if key == "bake_mean" else ():   # sizes: the left panel only
                 ax.annotate(f"{r['size']}", (r["seconds"], r[key]), textcoords="offset points",
                             xytext=(4, 4), fontsize=7)
         for r in rows:
