@@ -24,8 +24,9 @@ vT = sum b_k T_k, vN = sum b_k N_k (the mesh's vertex normals), s = the sign of
 sum b_k s_k, vB = s (vN x vT); a tangent-space value c reads as
 n = normalize(c.x vT + c.y vB + c.z vN) (``to_world``). A baker must write the exact
 inverse, c = normalize(M^-1 n) with M = [vT vB vN] (``from_world``), so that an engine
-that reads the map this way gets back the baked normal exactly (Blender's baker writes
-M^T n instead, the same where the frame is orthonormal).
+that reads the map this way gets back the baked normal exactly. Blender 5.0's baker
+writes the same: its float tangent bake matches normalize(M^-1 n) of its object bake to
+0.0034 degrees mean and M^T n only to 0.058 (bench/RESULTS_highpoly.md).
 
 Sign convention (glTF's tangent.w, Blender's ``bitangent_sign``): bitangent =
 sign x (normal x tangent), sign +1 for orientation-preserving triangles, -1 for mirrored
