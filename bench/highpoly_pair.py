@@ -1,20 +1,22 @@
 """High-to-low baking, cltex against Blender: whole processes paired, and the maps compared.
 
     python bench/highpoly_pair.py pair BATCH [--runs 3] [--warmup 1] [--cltex PATH]
-        [--bpy-python PATH] [--threads 2] [--blender-args "..."] [--json FILE]
-    python bench/highpoly_pair.py compare A.png B.png [--space tangent|object]
+        [--bpy-python PATH] [--threads 2] [--blender-args "..."] [--only cltex|blender]
+        [--keep DIR] [--json FILE]
+    python bench/highpoly_pair.py compare A.png B.png
     python bench/highpoly_pair.py mikk OBJECT_MAP TANGENT_MAP [--low LOW.obj]
     python bench/highpoly_pair.py truth OBJECT_MAP [--low LOW.obj] [--extrusion 0.06]
 
 pair     runs, alternately (the order flipping each round, so load drift hits both
          sides alike), N times each after --warmup rounds: (a) ``cltex bake BATCH -q``,
          (b) Blender (bench/peers/blender_highpoly.py) baking the same jobs, one process
-         per group of jobs sharing meshes, size and ray settings, saving its PNGs to a
-         temporary folder. Whole process: ``time.perf_counter`` around ``subprocess.run``
-         with PYTHONDONTWRITEBYTECODE unset (the bytecode cache allowed, as a user has
-         it), warm kernel caches after the warm-up. Prints both medians, cltex / Blender,
+         per group of jobs sharing meshes, size, margin and ray settings, saving its PNGs
+         to a temporary folder (--keep DIR: to DIR). Whole process: ``time.perf_counter``
+         around ``subprocess.run`` with PYTHONDONTWRITEBYTECODE unset (the bytecode cache
+         allowed, as a user has it), warm kernel caches after the warm-up. Prints both medians, cltex / Blender,
          and Blender's in-process figures (its JSON: import bpy, setup with the OBJ
          imports, each bake call and PNG save, medians over the runs).
+         --only runs one side alone (no ratio): Blender's before cltex has the jobs.
          Job keys read (the batch's [defaults] apply): kind ("normal" with normal_space
          "tangent" | "object", "ao" with rays), high (the source mesh; a job without it is
          not a high-to-low job), mesh (the low target), extrusion, max_ray_distance,
@@ -42,6 +44,7 @@ import argparse
 import json
 import os
 import shlex
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -88,7 +91,7 @@ def blender_commands(batch: Path, bpy_python: str, out: Path, threads: int, extr
                 plain.append((kind, _size(job.get("size"))))
             else:
                 print(f"jobs[{i}]: {kind} on {job.get('mesh', 'sphere')} has no Blender "
-                      "counterpart here; Blender's side leaves it out", file=sys.stderr)
+                      "counterpart here; Blender's side leaves it out", file=sys.stderr, flush=True)
             continue
         if kind == "normal":
             bake, samples = job.get("normal_space", "tangent"), None
@@ -98,14 +101,22 @@ def blender_commands(batch: Path, bpy_python: str, out: Path, threads: int, extr
             bake, samples = "ao", int(job.get("rays", 16))
         else:
             print(f"jobs[{i}]: kind {kind!r} from a high mesh has no Blender bake here "
-                  "(Blender bakes no signed height); left out", file=sys.stderr)
+                  "(Blender bakes no signed height); left out", file=sys.stderr, flush=True)
             continue
-        key = (str(folder / job["high"]), str(folder / job.get("mesh", "")), _size(job.get("size")),
-               float(job.get("extrusion", 0.06)), float(job.get("max_ray_distance", 0.12)),
-               int(job.get("margin", 16)), samples)
-        groups.setdefault(key, []).append(bake)
+        base = (str(folder / job["high"]), str(folder / job.get("mesh", "")), _size(job.get("size")),
+                float(job.get("extrusion", 0.06)), float(job.get("max_ray_distance", 0.12)),
+                int(job.get("margin", 16)))
+        # one process per (meshes, size, rays settings); an AO job whose rays differ from
+        # that process's AO samples gets a process of its own
+        key = base
+        if samples is not None and groups.get(base, ([], None))[1] not in (None, samples):
+            key = base + (samples,)
+        bakes, have = groups.setdefault(key, ([], None))
+        bakes.append(bake)
+        groups[key] = (bakes, samples if samples is not None else have)
     cmds = []
-    for n, ((high, low, size, ext, mrd, margin, samples), bakes) in enumerate(groups.items()):
+    for n, (key, (bakes, samples)) in enumerate(groups.items()):
+        high, low, size, ext, mrd, margin = key[:6]
         cmd = [bpy_python, str(PEER), "--high", high, "--low", low, "--bakes", ",".join(bakes),
                "--size", f"{size[0]}x{size[1]}", "--extrusion", repr(ext),
                "--max-ray-distance", repr(mrd), "--margin", str(margin),
@@ -134,11 +145,21 @@ def pair(a) -> dict:
     batch = Path(a.batch)
     env = dict(os.environ)
     env.pop("PYTHONDONTWRITEBYTECODE", None)
-    out = Path(tempfile.mkdtemp(prefix="cltex-hp-"))
+    out = Path(a.keep) if a.keep else Path(tempfile.mkdtemp(prefix="cltex-hp-"))
+    try:
+        return _pair(a, batch, env, out)
+    finally:
+        if not a.keep:
+            shutil.rmtree(out, ignore_errors=True)
+
+
+def _pair(a, batch, env, out) -> dict:
     sides = {"cltex": [[a.cltex, "bake", str(batch), "-q"]],
              "blender": blender_commands(batch, a.bpy_python, out, a.threads, a.blender_args)}
     if not sides["blender"]:
         raise SystemExit(f"{batch}: no job that Blender can bake")
+    if a.only:
+        sides = {a.only: sides[a.only]}
     for k, cmds in sides.items():
         for c in cmds:
             print(f"{k}: {shlex.join(c)}")
@@ -158,9 +179,12 @@ def pair(a) -> dict:
     res = {"batch": str(batch), "runs": a.runs, "warmup": a.warmup, "threads": a.threads,
            "load": os.getloadavg(), "wall": wall,
            "median": {k: median(v) for k, v in wall.items()}}
-    res["ratio"] = res["median"]["cltex"] / res["median"]["blender"]
-    print(f"whole process, median of {a.runs}: cltex {res['median']['cltex']:.3f} s, "
-          f"Blender {res['median']['blender']:.3f} s, cltex / Blender {res['ratio']:.3f}")
+    print(f"whole process, median of {a.runs}: " + ", ".join(
+        f"{k} {v:.3f} s" for k, v in res["median"].items()), end="")
+    if len(sides) == 2:
+        res["ratio"] = res["median"]["cltex"] / res["median"]["blender"]
+        print(f", cltex / Blender {res['ratio']:.3f}", end="")
+    print(f" (load average {res['load'][0]:.2f} at the end)")
     figures: dict = {}
     for tag, b in inproc:
         f = figures.setdefault(tag, {"t_import": [], "t_setup": [], "t_total": [],
@@ -353,6 +377,9 @@ def main(argv=None) -> int:
     p.add_argument("--bpy-python", default="/work/bpy-venv/bin/python")
     p.add_argument("--threads", type=int, default=2, help="Blender's render threads")
     p.add_argument("--blender-args", default="", help="extra arguments for each Blender run")
+    p.add_argument("--only", choices=("cltex", "blender"), default="")
+    p.add_argument("--keep", default="", metavar="DIR",
+                   help="Blender's maps go to DIR and stay (default: a temporary folder)")
     p.add_argument("--json", default="", help="append the result as one JSON line")
     p = sub.add_parser("compare")
     p.add_argument("a")
