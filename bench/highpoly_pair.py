@@ -13,9 +13,10 @@ pair     runs, alternately (the order flipping each round, so load drift hits bo
          per group of jobs sharing meshes, size, margin and ray settings, saving its PNGs
          to a temporary folder (--keep DIR: to DIR). Whole process: ``time.perf_counter``
          around ``subprocess.run`` with PYTHONDONTWRITEBYTECODE unset (the bytecode cache
-         allowed, as a user has it), warm kernel caches after the warm-up. Prints both medians, cltex / Blender,
-         and Blender's in-process figures (its JSON: import bpy, setup with the OBJ
-         imports, each bake call and PNG save, medians over the runs).
+         allowed, as a user has it), warm kernel caches after the warm-up. Prints both
+         medians, cltex / Blender, and Blender's in-process figures (its JSON: import
+         bpy, setup with the OBJ imports, each bake call and PNG save, medians over the
+         runs).
          --only runs one side alone (no ratio): Blender's before cltex has the jobs.
          Job keys read (the batch's [defaults] apply): kind ("normal" with normal_space
          "tangent" | "object", "ao" with rays), high (the source mesh; a job without it is
@@ -96,16 +97,17 @@ def blender_commands(batch: Path, bpy_python: str, out: Path, threads: int, extr
         if kind == "normal":
             bake, samples = job.get("normal_space", "tangent"), None
             if bake not in ("tangent", "object"):
-                raise SystemExit(f"{batch}: jobs[{i}].normal_space: expected tangent or object, got {bake!r}")
+                raise SystemExit(f"{batch}: jobs[{i}].normal_space: expected tangent or "
+                                 f"object, got {bake!r}")
         elif kind == "ao":
             bake, samples = "ao", int(job.get("rays", 16))
         else:
             print(f"jobs[{i}]: kind {kind!r} from a high mesh has no Blender bake here "
                   "(Blender bakes no signed height); left out", file=sys.stderr, flush=True)
             continue
-        base = (str(folder / job["high"]), str(folder / job.get("mesh", "")), _size(job.get("size")),
-                float(job.get("extrusion", 0.06)), float(job.get("max_ray_distance", 0.12)),
-                int(job.get("margin", 16)))
+        base = (str(folder / job["high"]), str(folder / job.get("mesh", "")),
+                _size(job.get("size")), float(job.get("extrusion", 0.06)),
+                float(job.get("max_ray_distance", 0.12)), int(job.get("margin", 16)))
         # one process per (meshes, size, rays settings); an AO job whose rays differ from
         # that process's AO samples gets a process of its own
         key = base
@@ -256,8 +258,8 @@ def compare_maps(path_a, path_b) -> dict:
     a, ca = read_map(path_a)
     b, cb = read_map(path_b)
     if a.shape != b.shape:
-        raise SystemExit(f"{path_b}: size {b.shape[1]}x{b.shape[0]}, expected {a.shape[1]}x{a.shape[0]} "
-                         f"as {path_a}")
+        raise SystemExit(f"{path_b}: size {b.shape[1]}x{b.shape[0]}, expected "
+                         f"{a.shape[1]}x{a.shape[0]} as {path_a}")
     empty_a = _flat(ca, a) | (np.linalg.norm(a, axis=-1) < 0.5)
     empty_b = _flat(cb, b) | (np.linalg.norm(b, axis=-1) < 0.5)
     keep = ~(empty_a | empty_b)

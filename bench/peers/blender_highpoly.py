@@ -204,7 +204,8 @@ def main():
            "t_import": t_import, "t_setup": t_setup, "t_obj": t_obj,
            "bake": {b: [] for b in args.bakes}, "save": {}}
     if args.check:
-        res["normals"] = {"high": check_normals(high, args.high), "low": check_normals(low, args.low)}
+        res["normals"] = {"high": check_normals(high, args.high),
+                          "low": check_normals(low, args.low)}
     for _ in range(args.repeat):
         for b in args.bakes:
             mat, img = made[b]
