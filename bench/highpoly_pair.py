@@ -13,10 +13,10 @@ pair     runs, alternately (the order flipping each round, so load drift hits bo
          per group of jobs sharing meshes, size, margin and ray settings, saving its PNGs
          to a temporary folder (--keep DIR: to DIR). Whole process: ``time.perf_counter``
          around ``subprocess.run`` with PYTHONDONTWRITEBYTECODE unset (the bytecode cache
-         allowed, as a user has it), warm kernel caches after the warm-up. Prints both
-         medians, cltex / Blender, and Blender's in-process figures (its JSON: import
-         bpy, setup with the OBJ imports, each bake call and PNG save, medians over the
-         runs).
+         allowed, as a user has it), warm kernel caches after the warm-up; beside it the
+         child's user + system CPU seconds (getrusage). Prints both medians, cltex /
+         Blender, and Blender's in-process figures (its JSON: import bpy, setup with the
+         OBJ imports, each bake call and PNG save, medians over the runs).
          --only runs one side alone (no ratio): Blender's before cltex has the jobs.
          Job keys read (the batch's [defaults] apply): kind ("normal" with normal_space
          "tangent" | "object", "ao" with rays), high (the source mesh; a job without it is
@@ -44,6 +44,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shlex
 import shutil
 import subprocess
@@ -133,14 +134,22 @@ def blender_commands(batch: Path, bpy_python: str, out: Path, threads: int, extr
     return cmds
 
 
+def _cpu():
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def _run(argv, env, cwd):
+    """(wall s, the child's user + system CPU s, its BENCH JSON objects)."""
+    c = _cpu()
     t = time.perf_counter()
     p = subprocess.run(argv, env=env, cwd=cwd, capture_output=True, text=True)
     dt = time.perf_counter() - t
+    cpu = _cpu() - c
     if p.returncode != 0:
         raise SystemExit(f"`{shlex.join(argv)}` failed ({p.returncode}): {p.stderr[-600:]}")
     bench = [json.loads(line[6:]) for line in p.stdout.splitlines() if line.startswith("BENCH ")]
-    return dt, bench
+    return dt, cpu, bench
 
 
 def pair(a) -> dict:
@@ -166,27 +175,34 @@ def _pair(a, batch, env, out) -> dict:
         for c in cmds:
             print(f"{k}: {shlex.join(c)}")
     wall = {k: [] for k in sides}
+    cpu = {k: [] for k in sides}
     inproc = []
+    load0 = os.getloadavg()
     for r in range(a.warmup + a.runs):
         for k in (list(sides) if r % 2 == 0 else list(sides)[::-1]):
-            total = 0.0
+            total = used = 0.0
             for c in sides[k]:
-                dt, bench = _run(c, env, ROOT)
+                dt, dc, bench = _run(c, env, ROOT)
                 total += dt
+                used += dc
                 if k == "blender" and r >= a.warmup:
                     inproc.extend((c[c.index("--tag") + 1], b) for b in bench)
             if r >= a.warmup:
                 wall[k].append(total)
-                print(f"  round {r - a.warmup + 1}: {k} {total:.3f} s", flush=True)
+                cpu[k].append(used)
+                print(f"  round {r - a.warmup + 1}: {k} {total:.3f} s (CPU {used:.2f} s)",
+                      flush=True)
     res = {"batch": str(batch), "runs": a.runs, "warmup": a.warmup, "threads": a.threads,
-           "load": os.getloadavg(), "wall": wall,
-           "median": {k: median(v) for k, v in wall.items()}}
+           "load_before": load0, "load": os.getloadavg(), "wall": wall, "cpu": cpu,
+           "median": {k: median(v) for k, v in wall.items()},
+           "median_cpu": {k: median(v) for k, v in cpu.items()}}
     print(f"whole process, median of {a.runs}: " + ", ".join(
-        f"{k} {v:.3f} s" for k, v in res["median"].items()), end="")
+        f"{k} {v:.3f} s (CPU {res['median_cpu'][k]:.2f} s)" for k, v in res["median"].items()),
+        end="")
     if len(sides) == 2:
         res["ratio"] = res["median"]["cltex"] / res["median"]["blender"]
         print(f", cltex / Blender {res['ratio']:.3f}", end="")
-    print(f" (load average {res['load'][0]:.2f} at the end)")
+    print(f" (1-min load average {load0[0]:.2f} before, {res['load'][0]:.2f} after)")
     figures: dict = {}
     for tag, b in inproc:
         f = figures.setdefault(tag, {"t_import": [], "t_setup": [], "t_total": [],
