@@ -6,6 +6,7 @@
     python bench/highpoly_pair.py compare A.png B.png
     python bench/highpoly_pair.py mikk OBJECT_MAP TANGENT_MAP [--low LOW.obj]
     python bench/highpoly_pair.py truth OBJECT_MAP [--low LOW.obj] [--extrusion 0.06]
+    python bench/highpoly_pair.py ao-truth AO_MAP [--texels 400] [--rays 1024] [--seed 0]
 
 pair     runs, alternately (the order flipping each round, so load drift hits both
          sides alike), N times each after --warmup rounds: (a) ``cltex bake BATCH -q``,
@@ -38,6 +39,11 @@ truth    OBJECT_MAP against the high mesh's exact normals (examples/make_highpol
          point p + e n, e = --extrusion, along -n, n the interpolated normal normalised)
          intersected with the analytic surface |q| = 1 + h(q / |q|) (first crossing,
          bisected), and the angle between the map's normal and normal(hit).
+ao-truth an 8-bit AO map (grey = the unoccluded fraction) at --texels random island texels
+         against Monte Carlo AO of the analytic surface at the same hit: --rays stratified
+         directions about the exact normal, occluded where the ray re-enters the surface
+         |q| < 1 + h(q/|q|) (marched every 0.002) before it passes radius 1 + A; for
+         cosine-weighted and for uniform hemisphere directions. Mean and RMS of map - truth.
 """
 from __future__ import annotations
 
@@ -363,6 +369,24 @@ def hit_exact(p, d, tmax):
     return res
 
 
+def texel_hits(low_path, width, height, extrusion, max_ray_distance, pick=None):
+    """(texel index (n,), hit point (n, 3), NaN where the ray misses) of the island texels
+    (or ``pick`` of them: a function of their count returning positions to keep): the ray
+    Blender casts from the texel's low surface point p + e n along -n, met with the
+    analytic high surface."""
+    idx, face, bary, mesh = island_texels(low_path, width, height)
+    if pick is not None:
+        keep = pick(len(idx))
+        idx, face, bary = idx[keep], face[keep], bary[keep]
+    corners = mesh.faces[face]
+    p = np.einsum("nk,nkj->nj", bary, mesh.vertices[corners])
+    nrm = unit(np.einsum("nk,nkj->nj", bary, mesh.normals[corners]))
+    origin = p + extrusion * nrm
+    reach = max_ray_distance if max_ray_distance > 0 else 2.0 * extrusion + 0.2
+    t = hit_exact(origin, -nrm, reach)
+    return idx, origin - t[:, None] * nrm
+
+
 def truth_check(object_map, low_path, extrusion, max_ray_distance) -> dict:
     """OBJECT_MAP against the exact normal at the analytic surface point Blender's ray
     from the low texel reaches."""
@@ -370,18 +394,75 @@ def truth_check(object_map, low_path, extrusion, max_ray_distance) -> dict:
     from make_highpoly import normal
     n_obj, _ = read_map(object_map)
     h, w = n_obj.shape[:2]
-    idx, face, bary, mesh = island_texels(low_path, w, h)
-    corners = mesh.faces[face]
-    p = np.einsum("nk,nkj->nj", bary, mesh.vertices[corners])
-    nrm = unit(np.einsum("nk,nkj->nj", bary, mesh.normals[corners]))
-    origin = p + extrusion * nrm
-    reach = max_ray_distance if max_ray_distance > 0 else 2.0 * extrusion + 0.2
-    t = hit_exact(origin, -nrm, reach)
-    ok = ~np.isnan(t)
-    q = origin[ok] + t[ok, None] * -nrm[ok]
-    exact = normal(q / np.linalg.norm(q, axis=1, keepdims=True))
+    idx, q = texel_hits(low_path, w, h, extrusion, max_ray_distance)
+    ok = ~np.isnan(q[:, 0])
+    exact = normal(q[ok] / np.linalg.norm(q[ok], axis=1, keepdims=True))
     got = n_obj.reshape(-1, 3)[idx[ok]]
     return summary(angles(got, exact), {"island_texels": int(idx.size), "no_hit": int((~ok).sum())})
+
+
+def occluded(x, w, step=0.002):
+    """(n,) bool: the ray x + t w (t > 0) enters the analytic high surface before it is
+    beyond its largest radius 1 + A (points marched every ``step``, from t = step/4)."""
+    sys.path.insert(0, str(ROOT / "examples"))
+    from make_highpoly import AMPLITUDE, height
+    top = 1.0 + AMPLITUDE
+    b = np.sum(x * w, 1)
+    c = np.sum(x * x, 1) - top * top
+    t_out = -b + np.sqrt(np.maximum(b * b - c, 0.0))        # where |x + t w| = 1 + A
+    hit = np.zeros(len(x), bool)
+    t = np.full(len(x), 0.25 * step)
+    live = t < t_out
+    while live.any():
+        i = np.flatnonzero(live)
+        q = x[i] + t[i, None] * w[i]
+        r = np.linalg.norm(q, axis=1)
+        inside = r < 1.0 + height(q / r[:, None])
+        hit[i[inside]] = True
+        t[i] += step
+        live[i] = ~inside & (t[i] < t_out[i])
+    return hit
+
+
+def ao_truth(ao_map, low_path, extrusion, max_ray_distance, texels, rays, seed) -> dict:
+    """Blender's AO map at ``texels`` random island texels against Monte Carlo AO of the
+    analytic surface (``rays`` stratified directions per texel about the exact normal at
+    the hit), for cosine-weighted and for uniform hemisphere directions."""
+    sys.path.insert(0, str(ROOT / "examples"))
+    from make_highpoly import normal
+    from PIL import Image
+    ao = np.asarray(Image.open(ao_map).convert("L"), np.float64) / 255.0
+    h, w = ao.shape
+    rng = np.random.default_rng(seed)
+    idx, q = texel_hits(low_path, w, h, extrusion, max_ray_distance,
+                        pick=lambda n: rng.choice(n, size=min(texels, n), replace=False))
+    ok = ~np.isnan(q[:, 0])
+    idx, q = idx[ok], q[ok]
+    n = normal(q / np.linalg.norm(q, axis=1, keepdims=True))
+    # an orthonormal frame about n
+    a = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    t1 = unit(np.cross(n, a))
+    t2 = np.cross(n, t1)
+    k = int(np.sqrt(rays))
+    u = (np.arange(k)[:, None] + rng.random((len(idx), k, k))) / k   # stratified
+    v = (np.arange(k)[None, :] + rng.random((len(idx), k, k))) / k
+    u, v = u.reshape(len(idx), -1), v.reshape(len(idx), -1)
+    out = {}
+    for name, cos_t in (("cosine", np.sqrt(1.0 - u)), ("uniform", 1.0 - u)):
+        sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t ** 2))
+        phi = 2 * np.pi * v
+        d = (cos_t[..., None] * n[:, None] + (sin_t * np.cos(phi))[..., None] * t1[:, None]
+             + (sin_t * np.sin(phi))[..., None] * t2[:, None])
+        x = np.repeat(q, d.shape[1], 0)
+        vis = 1.0 - occluded(x, d.reshape(-1, 3)).reshape(len(idx), -1).mean(1)
+        diff = ao.reshape(-1)[idx] - vis
+        out[name] = {"mean_truth": float(vis.mean()), "mean_diff": float(diff.mean()),
+                     "rms_diff": float(np.sqrt(np.mean(diff ** 2))),
+                     "occluded_texels": int((vis < 1).sum())}
+    out["mean_blender"] = float(ao.reshape(-1)[idx].mean())
+    out["texels"] = int(len(idx))
+    out["rays"] = int(k * k)
+    return out
 
 
 def main(argv=None) -> int:
@@ -411,6 +492,14 @@ def main(argv=None) -> int:
     p.add_argument("--low", default=str(DEFAULT_LOW))
     p.add_argument("--extrusion", type=float, default=0.06)
     p.add_argument("--max-ray-distance", type=float, default=0.12)
+    p = sub.add_parser("ao-truth")
+    p.add_argument("ao_map")
+    p.add_argument("--low", default=str(DEFAULT_LOW))
+    p.add_argument("--extrusion", type=float, default=0.06)
+    p.add_argument("--max-ray-distance", type=float, default=0.12)
+    p.add_argument("--texels", type=int, default=400)
+    p.add_argument("--rays", type=int, default=1024, help="per texel (a square is used)")
+    p.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
     if a.cmd == "pair":
         pair(a)
@@ -419,8 +508,11 @@ def main(argv=None) -> int:
         res = compare_maps(a.a, a.b)
     elif a.cmd == "mikk":
         res = mikk_check(a.object_map, a.tangent_map, a.low)
-    else:
+    elif a.cmd == "truth":
         res = truth_check(a.object_map, a.low, a.extrusion, a.max_ray_distance)
+    else:
+        res = ao_truth(a.ao_map, a.low, a.extrusion, a.max_ray_distance, a.texels, a.rays,
+                       a.seed)
     print(json.dumps(res, indent=1))
     return 0
 
