@@ -25,7 +25,9 @@ from .errors import CltexError, InputError
 from .imageio import commit_check
 from .noise import noise_image
 
-__all__ = ["Shared", "Stopped", "bake_job", "checkpoint", "job_keys", "one_line", "stop_check"]
+__all__ = ["BAKE_BYTES_PER_TEXEL", "Shared", "Stopped", "bake_job", "caster_key", "checkpoint",
+           "high_key", "is_png", "jitter", "job_keys", "one_line", "reading", "sample_layouts",
+           "stop_check", "write_texture"]
 
 
 class Stopped(Exception):
@@ -110,20 +112,40 @@ def _mesh_key(job: Job):
 
 
 def _gbuffer_key(job: Job):
-    return ("uv", _mesh_key(job), job.width, job.height, job.spec.margin)
+    return ("uv", _mesh_key(job), job.width, job.height, job.spec.margin, job.spec.margin_type)
+
+
+def high_key(job: Job):
+    s = job.spec
+    return ("mesh", s.high, s.uv_projection, s.translate, s.rotate, s.scale)
+
+
+def caster_key(job: Job):
+    """The ray caster a job casts against: its transfer (high, cage, reach), or for an
+    ``ao`` job without ``high`` the target mesh itself."""
+    s = job.spec
+    return ("caster", _mesh_key(job), s.high, s.cage, s.extrusion, s.max_ray_distance)
 
 
 def job_keys(job: Job):
-    """The keys of the shared values (mesh, uv G-buffer) a job uses."""
-    return (_mesh_key(job), _gbuffer_key(job)) if job.uses_mesh else ()
+    """The keys of the shared values (meshes, uv G-buffer, ray caster) a job uses."""
+    if not job.uses_mesh:
+        return ()
+    keys = (_mesh_key(job), _gbuffer_key(job))
+    if job.spec.high:
+        keys += (high_key(job),)
+    if job.spec.high or job.spec.kind == "ao":
+        keys += (caster_key(job),)
+    return keys
 
 
-def _write(path: Path, values, bits: int):
+def write_texture(path: Path, values, bits: int):
     from .imageio import write_image
 
     checkpoint()                          # an interrupted batch does not encode the file
     _make_folder(path)
-    return write_image(path, values, bits=bits)
+    levels = isinstance(values, np.ndarray) and values.dtype.kind in "ui"  # PNG levels
+    return write_image(path, values, bits=bits, levels=levels)
 
 
 def _make_folder(path: Path) -> None:
@@ -136,7 +158,7 @@ def _make_folder(path: Path) -> None:
                          f"({exc.strerror or exc})") from None
 
 
-def _reading(key: str, read):
+def reading(key: str, read):
     """``read()``, its input errors prefixed with the job key that named the file."""
     try:
         return read()
@@ -152,12 +174,16 @@ def bake_job(job: Job, *, runtime=None, shared: Shared | None = None) -> tuple:
     shared = shared or Shared(Counter(job_keys(job)))
     layout, notes = None, []
     if job.uses_mesh:
-        mesh = shared.get(_mesh_key(job), lambda: _reading("mesh", lambda: job_mesh(s)))
+        mesh = shared.get(_mesh_key(job), lambda: reading("mesh", lambda: job_mesh(s)))
         layout = shared.get(_gbuffer_key(job), lambda: _layout(mesh, job, runtime))
         if layout.overlap_texels:
             notes.append(f"{layout.overlap_texels} texels covered by overlapping uv islands")
         checkpoint()
-    _BAKERS[s.kind](job, layout, runtime)
+    if layout is not None and (s.high or s.kind == "ao"):
+        from .bake_transfer_jobs import bake_transfer_job
+        notes += bake_transfer_job(job, mesh, layout, runtime, shared)
+    else:
+        _BAKERS[s.kind](job, layout, runtime)
     return tuple(notes)
 
 
@@ -166,7 +192,11 @@ def bake_job(job: Job, *, runtime=None, shared: Shared | None = None) -> tuple:
 BAKE_BYTES_PER_TEXEL = 64
 
 
-def _layout(mesh, job: Job, runtime):
+def _layout(mesh, job: Job, runtime, shift=(0.0, 0.0)):
+    """The job's ``UVLayout``; ``shift`` (texels, x right, y down) samples every texel at
+    its centre + shift: the mesh's uvs moved by (-shift_x / W, +shift_y / H)."""
+    from dataclasses import replace
+
     from . import device
     from .raster_uv import uv_layout
     from .runtime import resolve
@@ -176,17 +206,54 @@ def _layout(mesh, job: Job, runtime):
         raise InputError(f"{mesh.name}: uv_gbuffer needs uvs (use mesh.with_uv first)")
     device.check_memory(resolve(runtime), "size", f"a {w} x {h} bake",
                         BAKE_BYTES_PER_TEXEL * w * h, 0)
-    return uv_layout(mesh, w, h, margin=job.spec.margin)
+    if shift != (0.0, 0.0):
+        mesh = replace(mesh, uv=mesh.uv + np.array([-shift[0] / w, shift[1] / h]))
+    return uv_layout(mesh, w, h, margin=job.spec.margin, margin_type=job.spec.margin_type)
+
+
+def jitter(k: int, seed: int = 0) -> np.ndarray:
+    """(k k, 2) sample offsets in texels from the texel centre, x right and y down: one
+    uniformly random point in each cell of a k x k grid over the texel (stratified
+    jitter, deterministic per ``seed``); k = 1: the centre."""
+    if k <= 1:
+        return np.zeros((1, 2))
+    rng = np.random.default_rng(seed)
+    a, b = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
+    cells = np.stack([a.reshape(-1), b.reshape(-1)], -1)
+    return (cells + rng.random(cells.shape)) / k - 0.5
+
+
+def sample_layouts(job: Job, layout, runtime):
+    """The layouts of the job's samples: ``layout`` itself for one sample per texel, else
+    one per ``jitter`` offset (made one at a time: a layout is about 9 bytes a texel)."""
+    k = job.spec.supersample
+    if k <= 1:
+        yield layout, (0.0, 0.0)
+        return
+    for dx, dy in jitter(k):
+        checkpoint()
+        yield _layout(layout.mesh, job, runtime, (float(dx), float(dy))), (dx, dy)
+
+
+def _unshifted(gb, shift, w, h):
+    """A band G-buffer of a shifted layout with its uvs moved back to the mesh's own."""
+    from dataclasses import replace
+
+    if shift == (0.0, 0.0):
+        return gb
+    uv = gb.uv + np.array([shift[0] / w, -shift[1] / h], np.float32)
+    return replace(gb, uv=uv)
 
 
 def _banded(layout, runtime, channels: int, dtype, texture, *, halo: int = 0,
-            png: bool = False):
+            png: bool = False, faces: bool = False):
     """The (H, W[, channels]) ``dtype`` texture of ``layout``, band by band: ``texture(gb)``
     of each band's G-buffer (``UVLayout.band``, ``halo`` more rows each side for texture
     functions that read neighbours: the bump kernel's fallback reads +-1 rows) cropped
     to the band's rows. ``png``: the bands are PNG levels, encoded as they come on a
-    thread of their own (``imageio.PngStream``, returned in place of the array). Checks
-    for a stop between bands."""
+    thread of their own (``imageio.PngStream``, returned in place of the array). ``faces``:
+    ``texture(gb, faces, bary)`` also gets each texel's face and barycentrics. Checks for a
+    stop between bands."""
     from .imageio import PngStream
     from .raster_uv import band_rows
 
@@ -200,7 +267,9 @@ def _banded(layout, runtime, channels: int, dtype, texture, *, halo: int = 0,
         checkpoint()
         r1 = min(h, r0 + step)
         lo, hi = max(0, r0 - halo), min(h, r1 + halo)
-        tex = texture(layout.band(lo, hi, runtime=runtime)[0])[r0 - lo:r1 - lo]
+        gb, ch = layout.band(lo, hi, footprint=faces, runtime=runtime)
+        tex = (texture(gb, layout.faces(lo, hi), ch["bary"]) if faces
+               else texture(gb))[r0 - lo:r1 - lo]
         if png:
             out.add(np.ascontiguousarray(tex))
         else:
@@ -208,7 +277,33 @@ def _banded(layout, runtime, channels: int, dtype, texture, *, halo: int = 0,
     return out
 
 
-def _is_png(job: Job) -> bool:
+def _sampled(job: Job, layout, runtime, channels: int, value, encode, bits: int, *,
+             halo: int = 0, unit: bool = False, faces: bool = False):
+    """A mesh bake's texture: ``value(gb)`` (float32 per band G-buffer) encoded by
+    ``encode`` (or None: kept as float32), band by band. With ``supersample`` k > 1 the
+    mean of the k x k jittered samples (``jitter``), decoded normals (``unit``: values
+    (c + 1) / 2 of unit vectors) renormalised before encoding."""
+    png = encode is not None
+    if job.spec.supersample <= 1:
+        tex = (lambda *a: encode(value(*a))) if png else value
+        return _banded(layout, runtime, channels, _png_dtype(bits) if png else np.float32,
+                       tex, halo=halo, png=png, faces=faces)
+    acc = None
+    for lay, shift in sample_layouts(job, layout, runtime):
+        v = _banded(lay, runtime, channels, np.float32,
+                    lambda gb, *a: value(_unshifted(gb, shift, lay.width, lay.height), *a),
+                    halo=halo, faces=faces)
+        acc = v if acc is None else acc + v
+    acc /= job.spec.supersample ** 2
+    if unit:
+        c = 2.0 * acc - 1.0
+        ln = np.linalg.norm(c, axis=-1, keepdims=True)
+        acc = (0.5 * (np.divide(c, ln, out=np.zeros_like(c), where=ln > 0) + 1.0)) \
+            .astype(np.float32)
+    return encode(acc) if png else acc
+
+
+def is_png(job: Job) -> bool:
     return job.outputs[0].suffix.lower() == ".png"
 
 
@@ -218,48 +313,47 @@ def _png_dtype(bits: int):
 
 def _bake_albedo(job: Job, layout, runtime):
     s = job.spec
-    image = _reading("image", lambda: _read_image(s.image)) if job.source == "image" else None
-    png, bits = _is_png(job), s.bits or 8
+    image = reading("image", lambda: _read_image(s.image)) if job.source == "image" else None
+    bits = s.bits or 8
 
-    def texture(gb):
-        lin = albedo_texture(gb, source=job.source, color=s.color, colors=s.colors,
-                             noise=s.noise, space=s.space, image=image, runtime=runtime)
-        return encode_levels(lin, bits, srgb=True, runtime=runtime) if png else lin
+    def value(gb):
+        return albedo_texture(gb, source=job.source, color=s.color, colors=s.colors,
+                              noise=s.noise, space=s.space, image=image, runtime=runtime)
 
-    tex = _banded(layout, runtime, 3, _png_dtype(bits) if png else np.float32, texture,
-                  png=png)
-    _write(job.outputs[0], tex, bits if png else 8)
+    encode = (lambda v: encode_levels(v, bits, srgb=True, runtime=runtime)) \
+        if is_png(job) else None
+    write_texture(job.outputs[0], _sampled(job, layout, runtime, 3, value, encode, bits), bits)
 
 
 def _bake_height(job: Job, layout, runtime):
     from .imageio import to_unorm
 
     s = job.spec
-    png, bits = _is_png(job), s.bits or 16
+    bits = s.bits or 16
 
-    def texture(gb):
-        h = height_texture(gb, s.noise, space=s.space, runtime=runtime)
-        return to_unorm(value_encoding(h, s.noise.pattern), bits) if png else h
+    def value(gb):
+        return height_texture(gb, s.noise, space=s.space, runtime=runtime)
 
-    tex = _banded(layout, runtime, 1, _png_dtype(bits) if png else np.float32, texture,
-                  png=png)
-    _write(job.outputs[0], tex, bits)
+    encode = (lambda v: to_unorm(value_encoding(v, s.noise.pattern), bits)) \
+        if is_png(job) else None
+    write_texture(job.outputs[0], _sampled(job, layout, runtime, 1, value, encode, bits), bits)
 
 
 def _bake_normal(job: Job, layout, runtime):
     s = job.spec
-    png, bits = _is_png(job), s.bits or 8
+    bits = s.bits or 8
     if job.source == "noise":
-        def texture(gb):
-            rgb = normal_texture(gb, s.noise, strength=s.strength, space=s.space,
-                                 green=s.green, runtime=runtime)
-            return encode_levels(rgb, bits, runtime=runtime) if png else rgb
+        mesh = layout.mesh                  # the frames: the mesh's own uvs (unshifted)
 
-        rgb = _banded(layout, runtime, 3, _png_dtype(bits) if png else np.float32,
-                      texture, halo=1, png=png)
-        _write(job.outputs[0], rgb, bits)
+        def value(gb, faces, bary):
+            return normal_texture(gb, s.noise, strength=s.strength, space=s.space,
+                                  green=s.green, mikk=(mesh, faces, bary), runtime=runtime)
+
+        encode = (lambda v: encode_levels(v, bits, runtime=runtime)) if is_png(job) else None
+        write_texture(job.outputs[0], _sampled(job, layout, runtime, 3, value, encode, bits,
+                                               halo=1, unit=True, faces=True), bits)
     else:
-        _write(job.outputs[0], _normal_from_image(job, runtime), bits)
+        write_texture(job.outputs[0], _normal_from_image(job, runtime), bits)
 
 
 def _bake_noise(job: Job, gb, runtime):
@@ -269,7 +363,7 @@ def _bake_noise(job: Job, gb, runtime):
     with device_lock(runtime):
         v = noise_image(noise_settings(s.noise), job.width, job.height, extent=s.extent,
                         runtime=runtime)
-    _write(job.outputs[0], value_encoding(v, s.noise.pattern) if _is_png(job) else v,
+    write_texture(job.outputs[0], value_encoding(v, s.noise.pattern) if is_png(job) else v,
            s.bits or 16)
 
 
@@ -283,7 +377,7 @@ def _normal_from_image(job: Job, runtime) -> np.ndarray:
     from .bump import load_height, normal_map, sample
 
     s = job.spec
-    height = _reading("image", lambda: load_height(s.image))
+    height = reading("image", lambda: load_height(s.image))
     if job.width and (job.width, job.height) != (height.shape[1], height.shape[0]):
         u = (np.arange(job.width) + 0.5) / job.width
         v = 1 - (np.arange(job.height) + 0.5) / job.height
@@ -303,7 +397,7 @@ def _bake_envmap(job: Job, gb, runtime):
         from .render import capture_cube, prepare
         from .scene import default_scene, load_scene
 
-        scene = _reading("scene", lambda: load_scene(s.scene)) if s.scene else default_scene()
+        scene = reading("scene", lambda: load_scene(s.scene)) if s.scene else default_scene()
         prep = prepare(scene)
         with device_lock(runtime):
             env = capture_cube(prep, s.center, job.width, runtime=runtime)

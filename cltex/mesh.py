@@ -102,7 +102,7 @@ class Mesh:
                 raise InputError(f"{name}: normals: expected shape {v.shape}, got {n.shape}")
             if not np.all(np.isfinite(n)):
                 raise InputError(f"{name}: normals: expected finite values, found NaN or infinity")
-            n = _normalize_or(n, smooth_normals(v, f))
+            n = _normalize_or(n, lambda: smooth_normals(v, f))
         for key, arr in (("vertices", v), ("faces", f), ("uv", uv), ("normals", n)):
             if arr is not None:
                 arr = np.ascontiguousarray(arr)
@@ -163,10 +163,14 @@ class Mesh:
 
 
 def _normalize_or(a, fallback):
+    """``a`` normalised row by row; zero rows from ``fallback`` (an array, or a function
+    that makes one: called only when some row is zero)."""
     norm = np.linalg.norm(a, axis=-1, keepdims=True)
     ok = norm > 1e-300
     out = np.divide(a, norm, out=np.zeros_like(a), where=ok)
-    return np.where(ok, out, fallback)
+    if ok.all():
+        return out
+    return np.where(ok, out, fallback() if callable(fallback) else fallback)
 
 
 def smooth_normals(vertices, faces) -> np.ndarray:
@@ -340,13 +344,14 @@ def load_mesh(path, uv_projection: str = "spherical") -> Mesh:
 
     Scenes are flattened with their node transforms. The file's uvs and normals are kept
     (trimesh may split vertices at uv seams); if any part lacks uvs the whole mesh gets
-    ``project_uv(.., uv_projection)``; without normals it gets smooth normals, after
+    ``project_uv(.., uv_projection)`` ("none": it is an error instead, naming the file;
+    "keep": the mesh stays without uvs); without normals it gets smooth normals, after
     merging vertices at identical positions (an STL stores every triangle separately).
     Errors (missing file, not a mesh, no triangles, NaN or out-of-range data) raise
     ``InputError`` naming the file.
     """
     path = os.fspath(path)
-    if uv_projection not in UV_PROJECTIONS:
+    if uv_projection not in UV_PROJECTIONS + ("none", "keep"):
         raise InputError(f"uv projection: expected one of {', '.join(UV_PROJECTIONS)}, "
                          f"got {uv_projection!r}")
     if not os.path.isfile(path):
@@ -405,7 +410,12 @@ def load_mesh(path, uv_projection: str = "spherical") -> Mesh:
     if uv is None and n is None:
         v, f = _merge_positions(v, f)
     mesh = Mesh(v, f, uv, n, path)
-    return with_uv(mesh, uv_projection) if uv is None else mesh
+    if uv is not None or uv_projection == "keep":
+        return mesh
+    if uv_projection == "none":
+        raise InputError(f"{path}: no texture coordinates (uvs): the bake's target needs "
+                         "its own uv layout (or set uv_projection to generate one)")
+    return with_uv(mesh, uv_projection)
 
 
 def _merge_positions(v, f):
