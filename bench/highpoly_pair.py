@@ -20,9 +20,12 @@ pair     runs, alternately (the order flipping each round, so load drift hits bo
          OBJ imports, each bake call and PNG save, medians over the runs).
          --only runs one side alone (no ratio): Blender's before cltex has the jobs.
          Job keys read (the batch's [defaults] apply): kind ("normal" with normal_space
-         "tangent" | "object", "ao" with rays), high (the source mesh; a job without it is
-         not a high-to-low job), mesh (the low target), extrusion, max_ray_distance,
-         margin, size; paths relative to the batch's folder. A batch with no high-to-low
+         "tangent" | "object", "ao" with rays and ao_distance, 0 = unlimited), high (the
+         source mesh; a job without it is not a high-to-low job), mesh (the low target),
+         extrusion and max_ray_distance (cltex's defaults when absent: 2% of the target's
+         bounding-box diagonal, twice that), margin, margin_type, size; paths relative to
+         the batch's folder. Blender bakes no height (left out); supersample, swizzle,
+         green and cage are not passed on (a warning says so). A batch with no high-to-low
          job (to test this script before cltex has them) pairs each albedo/normal job on
          the built-in sphere with /work/shared/peers/blender/blender_bake.py instead.
 compare  the angle (degrees) between two 8-bit normal maps' decoded normals (2 c / 255 - 1,
@@ -84,6 +87,14 @@ def _size(v, default=1024):
     return (int(v[0]), int(v[1]))
 
 
+def _diagonal(path) -> float:
+    """The bounding-box diagonal of a mesh file's vertices."""
+    sys.path.insert(0, str(ROOT))
+    from cltex.mesh import load_mesh
+    v = load_mesh(path).vertices
+    return float(np.linalg.norm(v.max(0) - v.min(0)))
+
+
 def blender_commands(batch: Path, bpy_python: str, out: Path, threads: int, extra: str = ""):
     """The Blender processes that bake ``batch``'s jobs: a list of argv lists."""
     doc = tomllib.loads(batch.read_text())
@@ -107,16 +118,27 @@ def blender_commands(batch: Path, bpy_python: str, out: Path, threads: int, extr
                 raise SystemExit(f"{batch}: jobs[{i}].normal_space: expected tangent or "
                                  f"object, got {bake!r}")
         elif kind == "ao":
-            bake, samples = "ao", int(job.get("rays", 16))
+            bake, samples = "ao", int(job.get("rays", 64))
         else:
             print(f"jobs[{i}]: kind {kind!r} from a high mesh has no Blender bake here "
                   "(Blender bakes no signed height); left out", file=sys.stderr, flush=True)
             continue
-        base = (str(folder / job["high"]), str(folder / job.get("mesh", "")),
-                _size(job.get("size")), float(job.get("extrusion", 0.06)),
-                float(job.get("max_ray_distance", 0.12)), int(job.get("margin", 16)))
-        # one process per (meshes, size, rays settings); an AO job whose rays differ from
-        # that process's AO samples gets a process of its own
+        for key, fine in (("supersample", 1), ("swizzle", ["+x", "+y", "+z"]),
+                          ("green", "opengl"), ("cage", "")):
+            if job.get(key, fine) != fine:
+                print(f"jobs[{i}].{key} = {job[key]!r}: Blender's side bakes without it",
+                      file=sys.stderr, flush=True)
+        low = str(folder / job.get("mesh", ""))
+        ext = job.get("extrusion")
+        if ext is None:                     # cltex's default: 2% of the target's diagonal
+            ext = 0.02 * _diagonal(low)
+        mrd = job.get("max_ray_distance")
+        mrd = 2.0 * ext if mrd is None else mrd
+        dist = float(job.get("ao_distance", 0.0)) if kind == "ao" else None
+        base = (str(folder / job["high"]), low, _size(job.get("size")), float(ext), float(mrd),
+                int(job.get("margin", 16)), str(job.get("margin_type", "extend")).upper(), dist)
+        # one process per (meshes, size, ray and margin settings; AO apart from the normal
+        # maps, by its distance); an AO job whose rays differ gets a process of its own
         key = base
         if samples is not None and groups.get(base, ([], None))[1] not in (None, samples):
             key = base + (samples,)
@@ -125,13 +147,16 @@ def blender_commands(batch: Path, bpy_python: str, out: Path, threads: int, extr
         groups[key] = (bakes, samples if samples is not None else have)
     cmds = []
     for n, (key, (bakes, samples)) in enumerate(groups.items()):
-        high, low, size, ext, mrd, margin = key[:6]
+        high, low, size, ext, mrd, margin, margin_type, dist = key[:8]
         cmd = [bpy_python, str(PEER), "--high", high, "--low", low, "--bakes", ",".join(bakes),
                "--size", f"{size[0]}x{size[1]}", "--extrusion", repr(ext),
                "--max-ray-distance", repr(mrd), "--margin", str(margin),
-               "--threads", str(threads), "--out", str(out), "--tag", f"_{n}"]
+               "--margin-type", margin_type, "--threads", str(threads), "--out", str(out),
+               "--tag", f"_{n}"]
         if samples is not None:
             cmd += ["--ao-samples", str(samples)]
+        if dist is not None:                # cltex's 0 = unlimited: far past this scene
+            cmd += ["--ao-distance", repr(dist if dist > 0 else 1e6)]
         cmds.append(cmd + shlex.split(extra))
     for n, (kind, size) in enumerate(plain):
         cmds.append([bpy_python, str(SPHERE_PEER), "--jobs", kind, "--size", f"{size[0]}x{size[1]}",

@@ -3,7 +3,7 @@ onto a low-poly mesh's uv layout ("Selected to Active"), Cycles on the CPU, as c
 ``high = ...`` bake jobs do (examples/highpoly.toml).
 
     /work/bpy-venv/bin/python bench/peers/blender_highpoly.py
-        [--high examples/meshes/sphere_high.obj] [--low examples/meshes/sphere_low.obj]
+        [--high examples/meshes/sphere_high.ply] [--low examples/meshes/sphere_low.obj]
         [--bakes tangent,object,ao] [--size 2048x2048] [--extrusion 0.06]
         [--max-ray-distance 0.12] [--ao-samples 16] [--ao-distance 10] [--samples 1]
         [--threads 2] [--margin 16] [--margin-type EXTEND|ADJACENT_FACES] [--repeat N]
@@ -12,13 +12,15 @@ onto a low-poly mesh's uv layout ("Selected to Active"), Cycles on the CPU, as c
 The meshes come from ``python examples/make_highpoly.py`` (a 204 160-triangle displaced
 sphere with exact vertex normals, a 2 208-triangle uv sphere with uvs and smooth normals).
 
-Import: ``bpy.ops.wm.obj_import`` with forward_axis=Y, up_axis=Z, so Blender's coordinates
-are the file's (object matrix = identity; object space = world space = file space). The
-importer's default (forward -Z, up Y) leaves the vertex data as in the file too but puts a
-90-degree rotation about X on the object, so *world* space would differ from the file's.
-The importer keeps the files' normals (``vn``) as custom split normals, every face smooth
-(``--check`` measures the largest angle between Blender's corner normals and the file's),
-and the low mesh's ``vt`` as the uv layer "UVMap". Imported materials are replaced: the
+Import: ``bpy.ops.wm.obj_import`` (.obj) or ``bpy.ops.wm.ply_import`` (.ply, unmerged)
+with forward_axis=Y, up_axis=Z, so Blender's coordinates are the file's (object matrix =
+identity; object space = world space = file space). The OBJ importer's default (forward
+-Z, up Y) leaves the vertex data as in the file too but puts a 90-degree rotation about X
+on the object, so *world* space would differ from the file's; the PLY importer's default
+is already Y/Z. Both keep the files' normals (OBJ ``vn``, PLY ``nx ny nz``) as custom
+split normals, every face smooth (``--check`` measures the largest angle between
+Blender's corner normals and the file's), and the low mesh's ``vt`` as the uv layer
+"UVMap". Imported materials are replaced: the
 high mesh gets none, the low mesh one per bake holding the target image (active node).
 
 Bakes (``bpy.ops.object.bake`` with use_selected_to_active, the high mesh selected, the low
@@ -62,7 +64,7 @@ BAKES = {"tangent": ("NORMAL", "TANGENT"), "object": ("NORMAL", "OBJECT"), "ao":
 
 def parse():
     p = argparse.ArgumentParser()
-    p.add_argument("--high", default=os.path.join(ROOT, "examples", "meshes", "sphere_high.obj"))
+    p.add_argument("--high", default=os.path.join(ROOT, "examples", "meshes", "sphere_high.ply"))
     p.add_argument("--low", default=os.path.join(ROOT, "examples", "meshes", "sphere_low.obj"))
     p.add_argument("--bakes", default="tangent", help="comma list of tangent, object, ao")
     p.add_argument("--size", default="2048x2048", help="WxH of the baked images")
@@ -96,7 +98,10 @@ def import_obj(path):
     if not os.path.isfile(path):
         raise SystemExit(f"{path}: no such file (python examples/make_highpoly.py writes it)")
     before = set(bpy.data.objects)
-    bpy.ops.wm.obj_import(filepath=path, forward_axis="Y", up_axis="Z")
+    if path.lower().endswith(".ply"):
+        bpy.ops.wm.ply_import(filepath=path, forward_axis="Y", up_axis="Z", merge_verts=False)
+    else:
+        bpy.ops.wm.obj_import(filepath=path, forward_axis="Y", up_axis="Z")
     new = [o for o in bpy.data.objects if o not in before]
     if len(new) != 1 or new[0].type != "MESH":
         raise SystemExit(f"{path}: expected one mesh object, got {[o.name for o in new]}")
@@ -125,9 +130,36 @@ def bake_material(name, size, float_buffer=False):
     return mat, img
 
 
-def file_normals(path):
-    """Per face corner, the file's vn (OBJ faces v/vt/vn or v//vn, triangles)."""
+def ply_normals(path):
+    """Per vertex, a binary little-endian PLY's nx ny nz (float vertex properties only)."""
     import numpy as np
+    with open(path, "rb") as f:
+        head = []
+        while not head or head[-1] != "end_header":
+            head.append(f.readline().decode("ascii").strip())
+        count, props, seen = 0, [], False
+        for line in head:
+            w = line.split()
+            if w[:2] == ["element", "vertex"]:
+                count, seen = int(w[2]), True
+            elif w[:1] == ["element"]:
+                seen = False
+            elif seen and w[:1] == ["property"]:
+                if w[1] != "float" or "binary_little_endian" not in " ".join(head):
+                    raise SystemExit(f"{path}: --check reads float32 little-endian vertices only")
+                props.append(w[2])
+        v = np.frombuffer(f.read(4 * count * len(props)), "<f4").reshape(count, len(props))
+    return v[:, [props.index("nx"), props.index("ny"), props.index("nz")]].astype(np.float64)
+
+
+def file_normals(path, obj):
+    """Per face corner of ``obj``, the file's normal: OBJ's vn of each corner (v/vt/vn or
+    v//vn), or a PLY's vertex normal of the corner's vertex (imported unmerged)."""
+    import numpy as np
+    if path.lower().endswith(".ply"):
+        vidx = np.empty(len(obj.data.loops), np.int32)
+        obj.data.loops.foreach_get("vertex_index", vidx)
+        return ply_normals(path)[vidx]
     vn, idx = [], []
     with open(path) as f:
         for line in f:
@@ -145,7 +177,7 @@ def check_normals(obj, path):
     got = np.empty(len(me.loops) * 3, np.float32)
     me.corner_normals.foreach_get("vector", got)
     got = got.reshape(-1, 3).astype(np.float64)
-    want = file_normals(path)
+    want = file_normals(path, obj)
     want /= np.linalg.norm(want, axis=1, keepdims=True)
     if len(want) != len(got):
         return {"corners": len(got), "file_corners": len(want)}
