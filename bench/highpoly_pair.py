@@ -30,7 +30,8 @@ pair     runs, alternately (the order flipping each round, so load drift hits bo
          the built-in sphere with /work/shared/peers/blender/blender_bake.py instead.
 compare  the angle (degrees) between two 8-bit normal maps' decoded normals (2 c / 255 - 1,
          normalised) over the texels where both are non-flat: neither the flat value
-         (128, 128, 255) +-1 of a tangent map's background nor black (no normal); mean,
+         (128, 128, 255) +-1 of a tangent map's background nor black (0, 0, 0: nothing
+         written, as the pole notches Blender's margin leaves); mean,
          p95, max and the texel counts. A .npy map (H, W, >=3 floats in 0..1, row 0 on
          top) is read as such.
 mikk     is Blender's tangent map the MikkTSpace frame of the low mesh's imported normals?
@@ -300,6 +301,12 @@ def _flat(codes, values):
     return np.all(np.abs(codes - np.array([128, 128, 255])) <= 1, -1)
 
 
+def _black(values):
+    """Texels stored as 0 in every channel (decoded -1, -1, -1): no normal written there
+    (Blender's cleared background, e.g. the pole notches its margin leaves)."""
+    return np.all(values <= -1.0 + 0.5 / 255, -1)
+
+
 def compare_maps(path_a, path_b) -> dict:
     """Angle error between two normal maps over the texels where both are non-flat."""
     a, ca = read_map(path_a)
@@ -307,8 +314,8 @@ def compare_maps(path_a, path_b) -> dict:
     if a.shape != b.shape:
         raise SystemExit(f"{path_b}: size {b.shape[1]}x{b.shape[0]}, expected "
                          f"{a.shape[1]}x{a.shape[0]} as {path_a}")
-    empty_a = _flat(ca, a) | (np.linalg.norm(a, axis=-1) < 0.5)
-    empty_b = _flat(cb, b) | (np.linalg.norm(b, axis=-1) < 0.5)
+    empty_a = _flat(ca, a) | _black(a)
+    empty_b = _flat(cb, b) | _black(b)
     keep = ~(empty_a | empty_b)
     return summary(angles(a[keep], b[keep]),
                    {"flat_or_empty_a": int(empty_a.sum()), "flat_or_empty_b": int(empty_b.sum()),
