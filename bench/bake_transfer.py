@@ -7,10 +7,10 @@ view (``VIEW``, ``--width``), the truth is the analytic surface's normal where t
 ray meets it (float64: marched in steps of 0.004 from the bounding sphere, then bisected).
 
 * high-poly direct: the 204k-triangle sculpt rasterised (its interpolated vertex normals);
-* low-poly + map: the 2.2k-triangle target rasterised, the baked 8-bit tangent map sampled
-  bilinearly at the pixel's uv and read on the target's MikkTSpace frame at the pixel's
-  face and barycentrics (``cltex.mikktspace.to_world``: how glTF, Blender and cltex's
-  renderer read a map), for bakes of W x W/2 texels (``--sizes``) and k x k jittered
+* low-poly + map: the 2.2k-triangle target rasterised and its normals read from the baked
+  8-bit tangent map by the renderer's own normal-map pass (``cltex.normalmap.perturb``,
+  kernels/normalmap.cl: bilinear at the pixel's uv, the target's MikkTSpace frame at the
+  pixel's face and barycentrics, as glTF and Blender read a map), for bakes of W x W/2 texels (``--sizes``) and k x k jittered
   samples per texel (``--ks``), and as 16-bit PNGs (k = 1), each timed as the whole ``cltex.bake.run_batch`` call
   (meshes from files, one job, warm kernels: the in-process figure).
 * Blender (peer): a map Blender 5.0 baked from the same meshes (``--blender PNG``, e.g.
@@ -55,8 +55,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cltex import bake, mikktspace, raster  # noqa: E402
-from cltex.bump import sample  # noqa: E402
+from cltex import bake, raster  # noqa: E402
 from cltex.gbuffer import Camera  # noqa: E402
 from cltex.imageio import read_image  # noqa: E402
 from cltex.mesh import load_mesh  # noqa: E402
@@ -148,12 +147,19 @@ def erode(mask, px):
 
 
 def read_map(low, hits, gb, rgb):
-    """The low-poly's normals with map ``rgb`` (H, W, 3) in [0, 1] read at the view."""
-    c = np.stack([sample(rgb[..., k], gb.uv[..., 0], gb.uv[..., 1]) for k in range(3)], -1)
-    c = 2.0 * c.reshape(-1, 3).astype(np.float64) - 1.0
-    f = np.maximum(hits.triangle.reshape(-1), 0)
-    T, s, N = mikktspace.frames_at(mikktspace.corner_frames(low), f, hits.bary.reshape(-1, 3))
-    return mikktspace.to_world(c, T, s, N).reshape(gb.normal.shape)
+    """The low-poly's normals with map ``rgb`` (H, W, 3) in [0, 1] at the view's pixels,
+    as the renderer reads them: ``cltex.normalmap.perturb`` (kernels/normalmap.cl, the
+    pass ``normal_image`` runs) at each pixel's face, barycentrics and uv, normals facing
+    away bent towards the eye as the renderer does."""
+    from cltex import normalmap
+
+    f = hits.triangle.reshape(-1)
+    ok = f >= 0
+    out = np.zeros((f.size, 3))
+    out[ok] = normalmap.perturb(low, f[ok], hits.bary.reshape(-1, 3)[ok],
+                                gb.uv.reshape(-1, 2)[ok], np.ascontiguousarray(rgb, np.float32),
+                                view=gb.view_dir.reshape(-1, 3)[ok])
+    return out.reshape(gb.normal.shape)
 
 
 def bake_map(folder: Path, meshes: Path, w: int, k: int, bits: int = 8):
