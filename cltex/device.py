@@ -48,6 +48,8 @@ SCRATCH_BYTES = 2 << 30          # device bytes kept pooled per runtime by ``scr
 HOST_POOL_BYTES = 1 << 30        # host bytes of dead results kept for reuse
 HOST_POOL_PER_SIZE = 2           # dead arrays kept per size (a call's input and output)
 MAPPED_MIN_BYTES = 1 << 20       # smaller host arrays come from np.empty (an mmap costs ~9 us)
+HUGE = 1 << 21                   # a transparent huge page (x86-64, arm64 with 4 kB pages)
+HUGE_MIN_BYTES = 4 << 20         # host arrays from this size on huge pages (``_huge_mapping``)
 CACHE_ENTRIES = 16               # identity-cache entries per runtime ...
 CACHE_FRACTION = 0.25            # ... and at most this share of the device's memory
 
@@ -160,13 +162,37 @@ def host_array(nbytes: int) -> np.ndarray:
         mm = lst.pop() if lst else None
     if mm is None:
         try:
-            flags = mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | getattr(mmap, "MAP_POPULATE", 0)
-            mm = mmap.mmap(-1, nbytes, flags=flags)
+            mm = _huge_mapping(nbytes) if nbytes >= HUGE_MIN_BYTES else None
+            if mm is None:
+                flags = mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | getattr(mmap, "MAP_POPULATE", 0)
+                mm = mmap.mmap(-1, nbytes, flags=flags)
         except (AttributeError, OSError, ValueError):
             return _aligned_small(nbytes)
-    arr = np.frombuffer(mm, np.uint8, nbytes)
+    raw = np.frombuffer(mm, np.uint8)
+    off = (-raw.ctypes.data) % HUGE if len(mm) > nbytes else 0
+    arr = raw[off:off + nbytes]
     weakref.finalize(arr, _recycle, mm, nbytes).atexit = False
     return arr
+
+
+def _huge_mapping(nbytes: int):
+    """Anonymous memory for ``nbytes`` starting on a 2 MB boundary, asked to be backed by
+    transparent huge pages (MADV_HUGEPAGE) and populated at once (MADV_POPULATE_WRITE,
+    Linux 5.14+): a 25 MB array in 1.3 ms against 3.3-4.6 ms for MAP_POPULATE's 4 kB pages
+    here, and 13 TLB entries instead of 6400 for the kernels that read it. None where the
+    system does not offer both (the caller maps 4 kB pages as before)."""
+    advise = getattr(mmap.mmap, "madvise", None)
+    huge = getattr(mmap, "MADV_HUGEPAGE", None)
+    if advise is None or huge is None:
+        return None
+    mm = mmap.mmap(-1, nbytes + HUGE, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
+    try:
+        mm.madvise(huge)
+        mm.madvise(getattr(mmap, "MADV_POPULATE_WRITE", 23))
+    except OSError:
+        mm.close()
+        return None
+    return mm
 
 
 def _aligned_small(nbytes: int) -> np.ndarray:

@@ -61,3 +61,24 @@ def test_budget_text_is_checked(monkeypatch, runtime):
         device.memory_budget(runtime)
     monkeypatch.setenv("CLTEX_MEMORY_BUDGET", "1.5G")
     assert device.memory_budget(runtime) == int(1.5 * 2 ** 30)
+
+
+def test_large_host_arrays_are_zeroed_aligned_and_recycled():
+    """host_array of >= HUGE_MIN_BYTES: zero-filled, writable, page-aligned (2 MB aligned
+    where the system gives transparent huge pages), and the memory of a dead array is
+    handed out again for the same size; small arrays stay page-aligned."""
+    import gc
+
+    n = device.HUGE_MIN_BYTES + 12345
+    a = device.host_array(n)
+    assert a.size == n and not a.any() and a.ctypes.data % device.PAGE == 0
+    a[:] = 7
+    if device._huge_mapping(device.HUGE) is not None:      # noqa: SLF001 (the probe itself)
+        assert a.ctypes.data % device.HUGE == 0
+    addr = a.ctypes.data
+    del a
+    gc.collect()
+    b = device.host_array(n)
+    assert b.ctypes.data == addr and b.size == n
+    s = device.host_array(4096 * 3 + 5)
+    assert s.ctypes.data % device.PAGE == 0
