@@ -42,7 +42,9 @@ def transfer_of(job: Job, mesh, shared: Shared):
 
 def _transfer_values(job: Job, tr, caster, runtime):
     """(channels, background, values(hits, ch, sel) -> (n, C) float32) of a transfer job:
-    what each texel's ray hit bakes into (module ``cltex.bake_transfer``)."""
+    what each texel's ray hit bakes into (module ``cltex.bake_transfer``). Device calls
+    hold the runtime's lock (``device_lock``); the rays (AO's too) run outside it, so a
+    batch's other jobs use the device meanwhile."""
     from . import bake_transfer as bt
     from .noise import noise_at
     from .raycast import ambient_occlusion
@@ -69,11 +71,17 @@ def _transfer_values(job: Job, tr, caster, runtime):
         return 1, (0.0,), lambda hits, ch, sel: hits.distance[:, None]
     if s.kind == "height":
         cfg = noise_settings(s.noise)
-        return 1, (0.0,), lambda hits, ch, sel: noise_at(
-            bt.high_points(tr, hits), cfg, runtime=rt)[:, None]
+
+        def height(hits, ch, sel):
+            with device_lock(rt):
+                return noise_at(bt.high_points(tr, hits), cfg, runtime=rt)[:, None]
+        return 1, (0.0,), height
     mat = MaterialSpec(albedo_noise=s.noise, albedo_colors=tuple(tuple(c) for c in s.colors))
-    return 3, (0.0, 0.0, 0.0), lambda hits, ch, sel: material_albedo(
-        mat, bt.high_points(tr, hits).astype(np.float32), rt)
+
+    def albedo(hits, ch, sel):
+        with device_lock(rt):
+            return material_albedo(mat, bt.high_points(tr, hits).astype(np.float32), rt)
+    return 3, (0.0, 0.0, 0.0), albedo
 
 
 def _transfer_pass(job: Job, lay, tr, runtime, channels, background, values):
@@ -109,8 +117,7 @@ def _transfer_pass(job: Job, lay, tr, runtime, channels, background, values):
             hits = cast(tr, ch["position"][sel], ch["normal"][sel], faces, ch["bary"][sel])
             ok = hits.hit
         idx = r0 * w + sel
-        with device_lock(runtime):
-            out[idx] = values(hits, ch, sel)
+        out[idx] = values(hits, ch, sel)     # device work takes the runtime's lock itself
         valid[idx] = ok
         missed[idx] = ~ok & lay.inside[idx]
     fill(out.reshape(h, w, channels), valid.reshape(h, w), job.spec.margin, keep.reshape(h, w))
