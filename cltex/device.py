@@ -168,9 +168,10 @@ def host_array(nbytes: int) -> np.ndarray:
                 mm = mmap.mmap(-1, nbytes, flags=flags)
         except (AttributeError, OSError, ValueError):
             return _aligned_small(nbytes)
-    raw = np.frombuffer(mm, np.uint8)
-    off = (-raw.ctypes.data) % HUGE if len(mm) > nbytes else 0
-    arr = raw[off:off + nbytes]
+    off = (-np.frombuffer(mm, np.uint8, 1).ctypes.data) % HUGE if len(mm) > nbytes else 0
+    # made by frombuffer itself (not sliced from a larger view): every view of it keeps
+    # this array alive, so the memory is recycled only when the last one dies
+    arr = np.frombuffer(mm, np.uint8, nbytes, offset=off)
     weakref.finalize(arr, _recycle, mm, nbytes).atexit = False
     return arr
 

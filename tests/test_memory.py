@@ -82,3 +82,11 @@ def test_large_host_arrays_are_zeroed_aligned_and_recycled():
     assert b.ctypes.data == addr and b.size == n
     s = device.host_array(4096 * 3 + 5)
     assert s.ctypes.data % device.PAGE == 0
+    # a typed view (what aligned_empty returns) holds the memory: no other array gets it
+    v = device.aligned_empty((n // 4,), np.float32)
+    v[:] = 1.0
+    gc.collect()
+    w = device.aligned_empty((n // 4,), np.float32)
+    assert w.ctypes.data != v.ctypes.data
+    w[:] = 2.0
+    assert np.all(v == 1.0)
