@@ -42,12 +42,14 @@ from .errors import InputError
 
 __all__ = ["NORMAL_SPACES", "SWIZZLE_AXES", "Transfer", "SourceHits", "transfer", "cast",
            "high_points", "high_normals", "normal_rgb", "normal_rgb_reference", "fill",
-           "swizzle_codes", "DEFAULT_EXTRUSION", "KERNEL_FILE"]
+           "swizzle_codes", "DEFAULT_EXTRUSION", "MAX_REACH", "KERNEL_FILE"]
 
 KERNEL_FILE = "bake_transfer.cl"
 NORMAL_SPACES = ("tangent", "object")
 SWIZZLE_AXES = ("+x", "+y", "+z", "-x", "-y", "-z")
 DEFAULT_EXTRUSION = 0.02          # x the target's bounding-box diagonal, when not given
+MAX_REACH = 1e3                   # extrusion, max_ray_distance: at most this x the meshes'
+                                  # size (float32 rays keep their precision)
 
 
 def _diagonal(mesh) -> float:
@@ -84,6 +86,11 @@ def transfer(high, low, *, extrusion=None, max_ray_distance=None, cage=None,
         reach = 2.0 * e if e > 0 else math.inf
     else:
         reach = checks.number("max_ray_distance", max_ray_distance, lo=0.0) or math.inf
+    size = max(_diagonal(low), _diagonal(high), 1e-30)
+    for key, v in (("extrusion", e), ("max_ray_distance", reach)):
+        if math.isfinite(v) and v > MAX_REACH * size:
+            raise InputError(f"{key}: expected at most {MAX_REACH:g} x the meshes' size "
+                             f"({MAX_REACH * size:.6g} world units; 0 is unlimited), got {v:g}")
     if cage is not None and len(cage.faces) != len(low.faces):
         raise InputError(f"cage: {cage.name}: expected as many triangles as the target "
                          f"({len(low.faces)}), got {len(cage.faces)}")

@@ -160,6 +160,14 @@ def test_no_overlap_is_an_error(high160):
         bt.transfer(far, LOW)
 
 
+@pytest.mark.parametrize("kw", [{"extrusion": 1e30}, {"max_ray_distance": 1e12}])
+def test_reach_beyond_float32_is_an_error(high160, kw):
+    """An extrusion or ray length past 1000 x the meshes' size would put float32 ray
+    origins at infinity: refused with the key named."""
+    with pytest.raises(InputError, match=f"{next(iter(kw))}: expected at most 1000 x"):
+        bt.transfer(high160, LOW, **kw)
+
+
 def batch(tmp_path, text):
     path = tmp_path / "b.toml"
     path.write_text(textwrap.dedent(text))
