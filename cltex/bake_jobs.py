@@ -26,8 +26,8 @@ from .imageio import commit_check
 from .noise import noise_image
 
 __all__ = ["BAKE_BYTES_PER_TEXEL", "Shared", "Stopped", "bake_job", "caster_key", "checkpoint",
-           "high_key", "is_png", "jitter", "job_keys", "one_line", "reading", "sample_layouts",
-           "stop_check", "write_texture"]
+           "high_key", "is_png", "jitter", "job_keys", "one_line", "reading", "renormalized_rgb",
+           "sample_layouts", "stop_check", "write_texture"]
 
 
 class Stopped(Exception):
@@ -296,11 +296,16 @@ def _sampled(job: Job, layout, runtime, channels: int, value, encode, bits: int,
         acc = v if acc is None else acc + v
     acc /= job.spec.supersample ** 2
     if unit:
-        c = 2.0 * acc - 1.0
-        ln = np.linalg.norm(c, axis=-1, keepdims=True)
-        acc = (0.5 * (np.divide(c, ln, out=np.zeros_like(c), where=ln > 0) + 1.0)) \
-            .astype(np.float32)
+        acc = renormalized_rgb(acc)
     return encode(acc) if png else acc
+
+
+def renormalized_rgb(rgb) -> np.ndarray:
+    """A mean of normal-map texels (c + 1) / 2 back to unit vectors c, as (c + 1) / 2
+    float32: how k x k samples of a normal map combine (zero means stay (0.5, 0.5, 0.5))."""
+    from .mikktspace import unit
+
+    return (0.5 * (unit(2.0 * np.asarray(rgb, np.float64) - 1.0) + 1.0)).astype(np.float32)
 
 
 def is_png(job: Job) -> bool:

@@ -132,18 +132,13 @@ class SourceHits:
         return len(self.face)
 
 
-def _unit(v):
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return np.divide(v, n, out=np.zeros_like(v), where=n > 0)
-
-
 def cast(tr: Transfer, position, normal, low_face, low_bary) -> SourceHits:
     """Cast the rays of n target points: ``position`` and unit ``normal`` (n, 3) (a uv
     G-buffer's, flattened), their target faces (n,) and barycentrics (n, 3)."""
     # float32 throughout: the rays are float32 for Embree anyway (positions to ~1e-7 x
     # the scene's size), and a 2048^2 bake's 3M texels stay 36 MB an array
     p = np.asarray(position, np.float32)
-    nrm = _unit(np.asarray(normal, np.float32))
+    nrm = mikktspace.unit(np.asarray(normal, np.float32))
     f = np.asarray(low_face, np.int32)
     b = np.asarray(low_bary, np.float32)
     if tr.cage is None:
@@ -176,7 +171,7 @@ def high_normals(tr: Transfer, hits: SourceHits) -> np.ndarray:
     target's ray direction reversed on a miss)."""
     f = np.maximum(hits.face, 0)
     n = np.einsum("nk,nkj->nj", hits.bary.astype(np.float64), tr.high.normals[tr.high.faces[f]])
-    return np.where(hits.hit[:, None], _unit(n), -hits.direction.astype(np.float64))
+    return np.where(hits.hit[:, None], mikktspace.unit(n), -hits.direction.astype(np.float64))
 
 
 def swizzle_codes(swizzle=("+x", "+y", "+z"), green: str = "opengl") -> tuple:
@@ -257,7 +252,7 @@ def normal_rgb_reference(tr: Transfer, hits: SourceHits, *, space: str = "tangen
         miss = np.array([0.0, 0.0, 1.0])
     else:
         W = _world_to_object(np.eye(4) if object_matrix is None else object_matrix)
-        c = _unit(nh @ W.T)
+        c = mikktspace.unit(nh @ W.T)
         miss = np.array([-1.0, -1.0, -1.0])
     c = np.where(hits.hit[:, None], c, miss)
     sw = np.stack([signs[k] * c[:, axes[k]] for k in range(3)], -1)

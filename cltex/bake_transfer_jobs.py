@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .bake_jobs import (Shared, caster_key, checkpoint, high_key, is_png, reading,
-                        sample_layouts, write_texture)
+                        renormalized_rgb, sample_layouts, write_texture)
 from .bake_schema import Job
 from .bake_textures import device_lock, encode_levels, job_mesh, value_encoding
 
@@ -154,9 +154,7 @@ def bake_transfer_job(job: Job, mesh, layout, runtime, shared: Shared) -> list:
             write_texture(job.outputs[1], missed.reshape(h, w).astype(np.float32), 8)
     img = acc.reshape(h, w, channels) if channels > 1 else acc.reshape(h, w)
     if s.kind == "normal" and n > 1:
-        c = 2.0 * img - 1.0
-        ln = np.linalg.norm(c, axis=-1, keepdims=True)
-        img = (0.5 * (np.divide(c, ln, out=np.zeros_like(c), where=ln > 0) + 1)).astype(np.float32)
+        img = renormalized_rgb(img)
     bits = s.bits or (16 if s.kind == "height" else 8)
     if is_png(job):
         if s.kind == "normal":

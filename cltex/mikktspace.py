@@ -42,13 +42,14 @@ import numpy as np
 from . import checks
 
 __all__ = ["corner_tangents", "mesh_corner_tangents", "corner_frames", "frames_at",
-           "frames_buffer",
+           "frames_buffer", "unit",
            "to_world", "from_world", "FRAME_WIDTH"]
 
 FRAME_WIDTH = 7      # floats per corner of ``corner_frames``: vN xyz, T xyz, sign
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
+def unit(v: np.ndarray) -> np.ndarray:
+    """``v`` (..., 3) normalised along its last axis; zero vectors stay zero."""
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     return np.divide(v, n, out=np.zeros_like(v), where=n > 0)
 
@@ -108,7 +109,7 @@ def corner_tangents(positions, normals, uvs, *, vertex=None) -> tuple[np.ndarray
     scale = np.maximum(np.abs(s1).max(1), np.abs(s2).max(1)) ** 2
     anyorient = np.abs(area) <= 1e-12 * np.maximum(scale, 1e-300)   # zero uv area
     orient = area > 0
-    tang = _unit(s2[:, 1, None] * d1 - s1[:, 1, None] * d2) * np.where(orient, 1.0, -1.0)[:, None]
+    tang = unit(s2[:, 1, None] * d1 - s1[:, 1, None] * d2) * np.where(orient, 1.0, -1.0)[:, None]
     degen = ((np.abs(d1).max(1) == 0) | (np.abs(d2).max(1) == 0)
              | (np.abs(p[:, 2] - p[:, 1]).max(1) == 0))
     # directed edges k -> k+1 by welded index; an edge (i, j) meets its twin (j, i)
@@ -134,16 +135,16 @@ def corner_tangents(positions, normals, uvs, *, vertex=None) -> tuple[np.ndarray
     root = _components(3 * T, np.concatenate([e, nxt[e]]), np.concatenate([nxt[f], f]))
     n = N
     t = np.repeat(tang, 3, axis=0)
-    t = _unit(t - np.sum(t * n, 1, keepdims=True) * n)
+    t = unit(t - np.sum(t * n, 1, keepdims=True) * n)
     pc = P
     pp = np.roll(p, 1, axis=1).reshape(-1, 3)
     pn = np.roll(p, -1, axis=1).reshape(-1, 3)
-    proj = lambda v: _unit(v - np.sum(v * n, 1, keepdims=True) * n)   # noqa: E731
+    proj = lambda v: unit(v - np.sum(v * n, 1, keepdims=True) * n)   # noqa: E731
     ang = np.arccos(np.clip(np.sum(proj(pp - pc) * proj(pn - pc), 1), -1.0, 1.0))
     ang[np.repeat(degen, 3)] = 0.0
     acc = np.zeros((3 * T, 3))
     np.add.at(acc, root, ang[:, None] * t)
-    out = _unit(acc[root])
+    out = unit(acc[root])
     out[~np.any(out, axis=1)] = (1.0, 0.0, 0.0)     # no tangent to be had: the reference's default
     sign = np.where(np.repeat(ot, 3), 1.0, -1.0)
     dc = np.flatnonzero(np.repeat(degen, 3))
@@ -203,7 +204,7 @@ def to_world(c, T, s, N) -> np.ndarray:
     """Tangent-space values ``c`` (n, 3) as unit world-space normals: normalize(c.x vT +
     c.y vB + c.z vN), vB = s (vN x vT) (how glTF, Blender and cltex's renderer read a map)."""
     n = np.einsum("nij,nj->ni", _basis(T, s, N), np.asarray(c, np.float64))
-    return _unit(n)
+    return unit(n)
 
 
 def from_world(n, T, s, N) -> np.ndarray:
@@ -217,4 +218,4 @@ def from_world(n, T, s, N) -> np.ndarray:
     c[:, 2] = 1.0
     if ok.any():
         c[ok] = np.linalg.solve(M[ok], np.asarray(n, np.float64)[ok][..., None])[..., 0]
-    return _unit(c)
+    return unit(c)
