@@ -529,6 +529,16 @@ def main(argv=None) -> int:
     finally:
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
+        _drain_queues()
+
+
+def _drain_queues() -> None:
+    """Before the process exits: no kernel may still be writing into host arrays the
+    interpreter is about to free (an interrupt or error between a launch and its read-back;
+    ``cltex.runtime.finish_all``). Only where cltex's runtime was loaded at all."""
+    rt = sys.modules.get("cltex.runtime")
+    if rt is not None:
+        rt.finish_all()
 
 
 if __name__ == "__main__":

@@ -480,6 +480,20 @@ def _runtime_for_spec(spec: str) -> Runtime:
         return rt
 
 
+def finish_all() -> None:
+    """Wait for every queue this process made (the default runtime's and each device
+    spec's) to drain. For a program that stops on an exception or an interrupt between a
+    launch and its read-back: a kernel still running would write into host memory that the
+    interpreter frees as it exits. Creates no runtime; a queue that fails is skipped."""
+    with _default_lock:
+        runtimes = ([_default] if _default is not None else []) + list(_by_spec.values())
+    for rt in runtimes:
+        try:
+            rt.queue.finish()
+        except Exception:      # noqa: BLE001 - a lost device: nothing left to wait for
+            pass
+
+
 def cache_dir() -> str | None:
     """The folder of cached program binaries: ``CLTEX_CACHE_DIR`` ("0" or "off": none),
     else ``$XDG_CACHE_HOME/cltex`` or ``~/.cache/cltex``."""

@@ -312,3 +312,33 @@ def test_default_device_puts_mesa_last(monkeypatch):
     assert runtime._pick_device(None).name == "pthread-cpu"
     monkeypatch.setattr(runtime, "_platforms", lambda: [mesa])
     assert runtime._pick_device(None).name == "llvmpipe", "Mesa alone is still chosen"
+
+
+def test_finish_all_drains_the_queues_it_knows_and_makes_none(monkeypatch):
+    """runtime.finish_all waits on every runtime this process made (the CLI calls it on the
+    way out, so no kernel outlives the host arrays it writes) and creates none itself."""
+    from cltex import runtime as R
+
+    calls = []
+
+    class Q:
+        def finish(self):
+            calls.append(1)
+
+    class Fake:
+        queue = Q()
+
+    class Broken:
+        class queue:                    # noqa: N801 - a lost device
+            @staticmethod
+            def finish():
+                raise RuntimeError("lost")
+
+    monkeypatch.setattr(R, "_default", None)
+    monkeypatch.setattr(R, "_by_spec", {})
+    R.finish_all()
+    assert R._default is None and calls == []
+    monkeypatch.setattr(R, "_default", Fake())
+    monkeypatch.setattr(R, "_by_spec", {"x": Broken(), "y": Fake()})
+    R.finish_all()
+    assert len(calls) == 2
