@@ -207,4 +207,13 @@ CLTEX_INLINE realv cltex_rsqrt(realv x)
 #endif
 }
 
+/* CLTEX_AFTER(a) is 0 * a (not foldable without fast-math): added to an input, it makes a
+ * computation depend on a, so that LLVM's SLP pass cannot pair two isomorphic chains
+ * (the x and y index chains of a fetch, one colour plane's fetch and the next) into
+ * <2 x float> / <2 x i32> code, which PoCL's work-item loop vectoriser then refuses to
+ * widen ("instruction return type cannot be vectorized"). As CLTEX_CHAIN in noise.cl.
+ * Use few: each link serialises two chains that the core would otherwise overlap
+ * (linking every x/y/z and r/g/b chain of shade made it 40% slower, measured). */
+#define CLTEX_AFTER(a) (REAL_C(0.0) * (a))
+
 #endif /* CLTEX_COMMON_H */

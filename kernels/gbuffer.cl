@@ -124,9 +124,13 @@ __kernel void gbuffer_resolve(
 #endif
 #ifdef GB_WIDTH
     {
+        /* the dy chain after the dx one (CLTEX_AFTER): SLP would pair the two isomorphic
+         * chains into <2 x float> code the work-item vectoriser cannot widen */
         float ax = GB_MIX(x0, x1, x2, 0), ay = GB_MIX(x0, x1, x2, 1), az = GB_MIX(x0, x1, x2, 2);
-        float bx = GB_MIX(y0, y1, y2, 0), by = GB_MIX(y0, y1, y2, 1), bz = GB_MIX(y0, y1, y2, 2);
-        float la = ax * ax + ay * ay + az * az, lb = bx * bx + by * by + bz * bz;
+        float la = ax * ax + ay * ay + az * az;
+        float bx = GB_MIX(y0, y1, y2, 0) + CLTEX_AFTER(la), by = GB_MIX(y0, y1, y2, 1);
+        float bz = GB_MIX(y0, y1, y2, 2);
+        float lb = bx * bx + by * by + bz * bz;
         float m2 = la > lb ? la : lb;
         int some = hit & (m2 > 0.0f);
         o_width[k] = some ? m2 * gb_rsqrt(some ? m2 : 1.0f) : z;

@@ -23,9 +23,11 @@ CLTEX_INLINE void cltex_sh9_irradiance(__constant const float *c, float nx, floa
     float q1 = nx * ny, q2 = ny * nz, q3 = nx * nz, q4 = nx * nx - ny * ny, q5 = nz * nz;
     float er = c[0] + c[3] * nx + c[6] * ny + c[9] * nz + c[12] * q1 + c[15] * q2
              + c[18] * q3 + c[21] * q4 + c[24] * q5;
-    float eg = c[1] + c[4] * nx + c[7] * ny + c[10] * nz + c[13] * q1 + c[16] * q2
+    /* each channel after the previous (CLTEX_AFTER, color.h): SLP would pair the three
+     * isomorphic sums into <3 x float> code the work-item vectoriser cannot widen */
+    float eg = c[1] + CLTEX_AFTER(er) + c[4] * nx + c[7] * ny + c[10] * nz + c[13] * q1 + c[16] * q2
              + c[19] * q3 + c[22] * q4 + c[25] * q5;
-    float eb = c[2] + c[5] * nx + c[8] * ny + c[11] * nz + c[14] * q1 + c[17] * q2
+    float eb = c[2] + CLTEX_AFTER(eg) + c[5] * nx + c[8] * ny + c[11] * nz + c[14] * q1 + c[17] * q2
              + c[20] * q3 + c[23] * q4 + c[26] * q5;
     *r = er > 0.0f ? er : 0.0f;
     *g = eg > 0.0f ? eg : 0.0f;

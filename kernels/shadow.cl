@@ -20,6 +20,9 @@
  * is first moved by t normal_offset sin(acos c) along n (normal offset). Every fetch is
  * clamped into the map: no host input reads outside it; taps that fall off an
  * orthographic map count as lit (nothing is drawn there).
+ * The hard and PCF paths call no builtin (cltex_floor, cltex_abs, cltex_rsqrt, ternaries
+ * for clamp and fmin): PoCL keeps floor, clamp, mix and fmin out of line, and one call stops
+ * its work-item loop vectoriser (POCL_VECTORIZER_REMARKS=1 prints "vectorized loop").
  */
 #include "common.h"
 
@@ -46,8 +49,8 @@ CLTEX_INLINE float cltex_shadow_test(__global const float *depth, int w, int h, 
     if (x < 0 || y < 0 || x >= w || y >= h)
         return 1.0f;
 #endif
-    x = clamp(x, 0, w - 1);
-    y = clamp(y, 0, h - 1);
+    x = x < 0 ? 0 : (x > w - 1 ? w - 1 : x);
+    y = y < 0 ? 0 : (y > h - 1 ? h - 1 : y);
     return depth[(row0 + y) * w + x] >= z ? 1.0f : 0.0f;
 }
 
@@ -58,8 +61,8 @@ CLTEX_INLINE float cltex_shadow_depth_at(__global const float *depth, int w, int
     if (x < 0 || y < 0 || x >= w || y >= h)
         return CLTEX_SHADOW_FAR;
 #endif
-    x = clamp(x, 0, w - 1);
-    y = clamp(y, 0, h - 1);
+    x = x < 0 ? 0 : (x > w - 1 ? w - 1 : x);
+    y = y < 0 ? 0 : (y > h - 1 ? h - 1 : y);
     return depth[(row0 + y) * w + x];
 }
 
@@ -68,14 +71,15 @@ CLTEX_INLINE float cltex_shadow_depth_at(__global const float *depth, int w, int
 CLTEX_INLINE float cltex_shadow_bilinear(__global const float *depth, int w, int h, int row0,
                                          float x, float y, float z)
 {
-    float fx0 = floor(x - 0.5f), fy0 = floor(y - 0.5f);
+    float fx0 = cltex_floor(x - 0.5f), fy0 = cltex_floor(y - 0.5f);
     float fx = x - 0.5f - fx0, fy = y - 0.5f - fy0;
     int x0 = (int)fx0, y0 = (int)fy0;
     float a = cltex_shadow_test(depth, w, h, row0, x0, y0, z);
     float b = cltex_shadow_test(depth, w, h, row0, x0 + 1, y0, z);
     float c = cltex_shadow_test(depth, w, h, row0, x0, y0 + 1, z);
     float d = cltex_shadow_test(depth, w, h, row0, x0 + 1, y0 + 1, z);
-    return mix(mix(a, b, fx), mix(c, d, fx), fy);
+    float top = a + (b - a) * fx, bot = c + (d - c) * fx;
+    return top + (bot - top) * fy;
 }
 
 /* PCF: taps x taps bilinear compares spread `spacing` texels apart around (x, y). */
@@ -97,13 +101,15 @@ CLTEX_INLINE float cltex_shadow_pcf1(__global const float *depth, int w, int h, 
                                      float x, float y, float z)
 {
     float mid = 0.5f * (float)(CLTEX_SHADOW_TAPS - 1);
-    float fx0 = floor(x - mid - 0.5f), fy0 = floor(y - mid - 0.5f);
+    float fx0 = cltex_floor(x - mid - 0.5f), fy0 = cltex_floor(y - mid - 0.5f);
     float fx = x - mid - 0.5f - fx0, fy = y - mid - 0.5f - fy0;
     int x0 = (int)fx0, y0 = (int)fy0;
     float sum = 0.0f;
+#pragma unroll                /* no loop inside the work-item loop: it can be vectorised */
     for (int j = 0; j <= CLTEX_SHADOW_TAPS; ++j) {
         float wy = j == 0 ? 1.0f - fy : (j == CLTEX_SHADOW_TAPS ? fy : 1.0f);
         float row = 0.0f;
+#pragma unroll
         for (int i = 0; i <= CLTEX_SHADOW_TAPS; ++i) {
             float wx = i == 0 ? 1.0f - fx : (i == CLTEX_SHADOW_TAPS ? fx : 1.0f);
             row += wx * cltex_shadow_test(depth, w, h, row0, x0 + i, y0 + j, z);
@@ -133,11 +139,11 @@ __kernel void shadow_lookup(__global const float *pos, __global const float *nrm
 #if CLTEX_SHADOW_CUBE
     {
         float vx = px - ex, vy = py - ey, vz = pz - ez;
-        float ax = fabs(vx), ay = fabs(vy), az = fabs(vz);
+        float ax = cltex_abs(vx), ay = cltex_abs(vy), az = cltex_abs(vz);
         face = (ax >= ay && ax >= az) ? (vx >= 0.0f ? 0 : 1)
              : (ay >= az ? (vy >= 0.0f ? 2 : 3) : (vz >= 0.0f ? 4 : 5));
-        float len = sqrt(vx * vx + vy * vy + vz * vz);
-        float inv = len > 1e-30f ? 1.0f / len : 0.0f;
+        float d2 = vx * vx + vy * vy + vz * vz;
+        float inv = d2 > 1e-30f ? cltex_rsqrt(d2) : 0.0f;
         lx = -vx * inv; ly = -vy * inv; lz = -vz * inv;
         row0 = face * (h + 1);
     }
@@ -153,9 +159,11 @@ __kernel void shadow_lookup(__global const float *pos, __global const float *nrm
         }
         c = -c; nx = -nx; ny = -ny; nz = -nz;   /* an open one is two-sided */
     }
-    c = clamp(c, 0.05f, 1.0f);                  /* float32 n . L can exceed 1 */
-    float s = sqrt(1.0f - c * c);
-    float tan_t = fmin(s / c, 10.0f);
+    c = c > 0.05f ? c : 0.05f;                  /* as clamp(c, 0.05, 1), NaN -> 0.05 */
+    c = c < 1.0f ? c : 1.0f;                    /* float32 n . L can exceed 1 */
+    float s2 = 1.0f - c * c > 1e-30f ? 1.0f - c * c : 1e-30f;
+    float s = s2 * cltex_rsqrt(s2);             /* sin: sqrt is a call in PoCL */
+    float tan_t = s / c < 10.0f ? s / c : 10.0f;
     /* the texel's world size at the point, before the offset */
     float dx0 = px - ex, dy0 = py - ey, dz0 = pz - ez;
     float z0 = dx0 * B[6] + dy0 * B[7] + dz0 * B[8];
@@ -188,7 +196,7 @@ __kernel void shadow_lookup(__global const float *pos, __global const float *nrm
     }
 #endif
 #if CLTEX_SHADOW_FILTER == 0
-    v = cltex_shadow_test(depth, w, h, row0, (int)floor(x), (int)floor(y), z);
+    v = cltex_shadow_test(depth, w, h, row0, (int)cltex_floor(x), (int)cltex_floor(y), z);
 #elif CLTEX_SHADOW_FILTER == 1
     v = cltex_shadow_pcf1(depth, w, h, row0, x, y, z);
 #else
