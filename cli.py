@@ -20,10 +20,19 @@ errors print one line, ``cltex: error: ...``; the exit statuses are ``EXIT_STATU
 
 from __future__ import annotations
 
+import os
+import sys
+
+if "numpy" not in sys.modules:
+    # a process that starts here (the console script): NumPy's OpenBLAS would start one
+    # thread per core that spins between the few small products cltex asks of it, beside
+    # PoCL's own threads (~0.1 s of CPU a render on 2 cores); a user's setting stays
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import argparse
+import gc
 import inspect
 import signal
-import sys
 import time
 
 import numpy as np
@@ -532,6 +541,58 @@ def main(argv=None) -> int:
         _drain_queues()
 
 
+def run() -> None:
+    """The console script ``cltex``: ``main`` in a process tuned for one job (``_tune_malloc``),
+    which exits without the interpreter's teardown (``_exit``)."""
+    _tune_malloc()
+    gc.freeze()                       # what the imports made is never garbage: not scanned
+    _exit(main())
+
+
+def _tune_malloc() -> None:
+    """glibc's malloc gives back and re-maps every freed block of >= 128 kB to 32 MB, so
+    each pass's NumPy arrays and OpenCL buffers fault fresh zeroed pages (~90k page
+    faults, ~0.25 s of system CPU a 1024^2 render); a one-job process keeps them for
+    reuse: blocks below 32 MB from the heap, freed memory kept, one arena for all threads.
+    Peak memory is what the job needs at once, as before. Elsewhere (not glibc): nothing."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return
+    M_TRIM_THRESHOLD, M_MMAP_THRESHOLD, M_ARENA_MAX = -1, -3, -8
+    for option, value in ((M_MMAP_THRESHOLD, 32 << 20), (M_TRIM_THRESHOLD, 1 << 30),
+                          (M_ARENA_MAX, 1)):
+        mallopt(option, value)
+
+
+def _exit(status: int) -> None:
+    """Exit with ``status`` as ``sys.exit`` would, but where no other thread would be
+    joined, without tearing the interpreter down (freeing every module's objects and
+    the OpenCL context: ~40 ms a command): the queues are drained (``main``), the exit
+    handlers run and the standard streams flushed first."""
+    import threading
+
+    others = [t for t in threading.enumerate()
+              if t is not threading.main_thread() and not t.daemon]
+    if others:
+        sys.exit(status)
+    import atexit
+
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):            # a closed pipe: nothing more to say
+            if status == 0:
+                status = 1
+    os._exit(status)
+
+
 def _drain_queues() -> None:
     """Before the process exits: no kernel may still be writing into host arrays the
     interpreter is about to free (an interrupt or error between a launch and its read-back;
@@ -542,4 +603,4 @@ def _drain_queues() -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

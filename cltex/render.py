@@ -39,6 +39,7 @@ from __future__ import annotations
 import gc
 import math
 import time
+from concurrent.futures import Future
 from dataclasses import dataclass
 
 import numpy as np
@@ -196,7 +197,8 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=
                   timings=None):
     """(shading normals (N, 3), linear RGB (N, 3), visibility (N, L) or None) of object
     ``i`` at its canvas pixels ``pix``, items a..b - 1 of the resolved channels ``ch``;
-    ``shadows`` the lights' maps (``render_light.shadow_maps``)."""
+    ``shadows`` the lights' maps (``render_light.shadow_maps``), or a Future of them,
+    awaited after the normals and albedo."""
     from .reflect import reflect_shade
     from .shade import shade
 
@@ -215,6 +217,8 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=
         fp = ch["footprint"][a:b]           # max(|dp_dx|, |dp_dy|), from the kernel
     albedo = render_material.material_albedo(mat, sub.position[0], runtime, footprint=fp,
                                              uv=sub.uv[0], image=image)
+    if isinstance(shadows, Future):     # fitted beside this band's first passes
+        shadows = shadows.result()
     vis = render_light.visibility(shadows, sub.position[0], sub.normal[0], runtime=runtime,
                                   closed=bool(scene_mesh(prep).closed[i]))
     color = shade(sub, normals[None], lights=prep.lights, albedo=albedo[None],
@@ -516,6 +520,5 @@ def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows, 
             size = capture_size(prep.meshes[i], camera, h, scene.environment.size)
             cubes[i] = capture_cube(prep, obj.translate, size, exclude=(i,), runtime=rt,
                                     timings=timings)
-    maps = maps.result()
     _shade(prep, main.result(), cubes=cubes, runtime=rt, timings=timings, aux=aux,
            rows_per_band=rows, sink=sink, shadows=maps)
