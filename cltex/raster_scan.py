@@ -204,19 +204,58 @@ def _edges(sx, sy, width, height, depth, row0=0):
                   np.ascontiguousarray(tie.T), K)
 
 
+TID_BITS = 24               # a packed z-test key: the depth's top 64 - TID_BITS bits, then t
+_TID_MASK = np.int64((1 << TID_BITS) - 1)
+
+
+def _packed_keys(key: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """int64 keys ordered as (key, t): the float64 key's bits made order-preserving as a
+    signed integer (negative floats: all bits but the sign flipped), its low TID_BITS
+    bits replaced by t (int64, < 2^TID_BITS). Truncation keeps the order (a < b gives packed a <= packed b):
+    keys equal in their top 40 bits (a relative 4e-9) tie, and the lower t wins, as an
+    exact tie does."""
+    b = np.ascontiguousarray(key, np.float64).view(np.int64)
+    flip = b >> 63                                 # arithmetic: all ones where negative
+    flip &= np.int64(0x7FFFFFFFFFFFFFFF)
+    b = np.bitwise_xor(b, flip, out=flip)          # signed order of the floats' order
+    b &= ~np.int64((1 << TID_BITS) - 1)
+    b |= t
+    return b
+
+
 class _ZBuffer:
     """The z-test over batches of about ``chunk`` candidates (triangle index into
-    ``tid``, pixel, key); state carried in zbuf / tbuf, so batches may come in any order."""
+    ``tid``, pixel, key); state carried in the buffers, so batches may come in any order.
+
+    With fewer than 2^TID_BITS triangles (every mesh this side of 16M) one packed key per
+    candidate (``_packed_keys``): a single ``minimum.at`` finds the nearest and, among
+    ties, the lowest triangle; otherwise the depth, then the lowest index among the
+    nearest, in separate passes."""
 
     def __init__(self, tid, HW, chunk, count):
         self.tid, self.HW, self.chunk = tid, HW, chunk
-        self.winner = np.full(HW, -1, np.int64)
         self.cover = np.zeros(HW, np.int64) if count else None
-        self.zbuf = np.full(HW, np.inf)
-        self.big = np.iinfo(np.int64).max
-        self.tbuf = np.full(HW, self.big, np.int64)
+        self.packed = len(tid) <= (1 << TID_BITS)
+        self.none = np.iinfo(np.int64).max
+        if self.packed:
+            self.zkey = np.full(HW, self.none, np.int64)
+        else:
+            self._winner = np.full(HW, -1, np.int64)
+            self.zbuf = np.full(HW, np.inf)
+            self.big = np.iinfo(np.int64).max
+            self.tbuf = np.full(HW, self.big, np.int64)
         self.pending = []
         self.first = True
+
+    @property
+    def winner(self) -> np.ndarray:
+        """(HW,) int64: the winning triangle per pixel, -1 where none covers it."""
+        if not self.packed:
+            return self._winner
+        hit = self.zkey != self.none
+        out = np.full(self.HW, -1, np.int64)
+        out[hit] = self.tid[self.zkey[hit] & _TID_MASK]
+        return out
 
     def add(self, t=None, pix=None, key=None, flush=False):
         pending = self.pending
@@ -226,9 +265,12 @@ class _ZBuffer:
             return
         t, pix, key = (np.concatenate([p[k] for p in pending]) for k in range(3))
         pending.clear()
-        tid, zbuf, tbuf, winner = self.tid, self.zbuf, self.tbuf, self.winner
         if self.cover is not None:
             self.cover[:] += np.bincount(pix, minlength=self.HW)
+        if self.packed:
+            np.minimum.at(self.zkey, pix, _packed_keys(key, t.astype(np.int64, copy=False)))
+            return
+        tid, zbuf, tbuf, winner = self.tid, self.zbuf, self.tbuf, self._winner
         if self.first:  # empty z-buffer: no earlier winner to beat or reset
             self.first = False
             np.minimum.at(zbuf, pix, key)
