@@ -150,3 +150,29 @@ def enqueue_sample(rt: Runtime, env: EnvMap, filter: str, real, storage: str, di
     args = (*source_args(rt, env, real, storage), dirs, np.int32(m), out)
     device.enqueue(rt, kern, args, (m,), SAMPLE_GROUP)
 
+
+
+# Procedural maps on the device ---------------------------------------------------------------
+SKY_FILE = "envmap_sky.cl"
+
+
+def sky_cube(size: int, runtime: Runtime | str | None = None) -> EnvMap:
+    """``envmap_maps.procedural("sky", size)`` evaluated on the device (kernels/envmap_sky.cl,
+    float32): the cube a render's sky environment is, in ~3 ms where the float64 NumPy
+    reference takes ~40 (256^2 faces). Within 2e-6 of the reference, relative, off the sun's
+    disc edge; on it within 1e-3 of the sun's radiance (tests/test_envmap.py)."""
+    from .envmap_maps import (SKY_GROUND, SKY_HORIZON, SKY_ZENITH, SUN_COLOR, SUN_DIRECTION,
+                              SUN_INTENSITY, SUN_RADIUS_DEG)
+
+    n = checks.integer("size", size, 1, 1 << 14)
+    rt = resolve(runtime)
+    s = np.asarray(SUN_DIRECTION, np.float64)
+    s /= np.linalg.norm(s)
+    edge = SUN_RADIUS_DEG + 0.5
+    disc = SUN_INTENSITY * np.asarray(SUN_COLOR)
+    arr, buf, finish = device.host_result(rt, (3, 6, n, n), np.float32)
+    f = np.float32
+    args = (buf, np.int32(n), *map(f, s), *map(f, SKY_ZENITH), *map(f, SKY_HORIZON),
+            *map(f, SKY_GROUND), f(np.cos(np.radians(edge))), f(edge), *map(f, disc))
+    device.enqueue(rt, rt.kernel(SKY_FILE, "envmap_sky"), args, (n, 6 * n), 16)
+    return EnvMap.unchecked("cube", finish())

@@ -323,7 +323,11 @@ SUN_INTENSITY = 450.0
 SKY_ZENITH, SKY_HORIZON, SKY_GROUND = (0.03, 0.11, 0.42), (0.28, 0.40, 0.62), (0.10, 0.075, 0.05)
 
 
-def sky_radiance(directions, sun=SUN_DIRECTION, sun_radius_deg: float = 3.0,
+SUN_RADIUS_DEG = 3.0                 # the disc's radius (then a one-degree soft edge)
+SUN_COLOR = (1.0, 0.95, 0.85)        # the disc's tint, times SUN_INTENSITY
+
+
+def sky_radiance(directions, sun=SUN_DIRECTION, sun_radius_deg: float = SUN_RADIUS_DEG,
                  sun_intensity: float = SUN_INTENSITY) -> np.ndarray:
     """(M, 3) linear RGB of a sky: a zenith-to-horizon blue gradient above, a brown ground
     below (+Y up), and a sun disc with a smooth one-degree edge of ``sun_intensity``.
@@ -351,7 +355,7 @@ def sky_radiance(directions, sun=SUN_DIRECTION, sun_radius_deg: float = 3.0,
     # of those few texels alone, the rest get exactly 0
     near = np.flatnonzero(cos_ang > np.cos(np.radians(sun_radius_deg + 0.5)))
     disc = np.clip(sun_radius_deg + 0.5 - np.degrees(np.arccos(np.clip(cos_ang[near], -1, 1))), 0, 1)
-    rgb[near] += disc[:, None] * sun_intensity * np.array([1.0, 0.95, 0.85])
+    rgb[near] += disc[:, None] * sun_intensity * np.array(SUN_COLOR)
     return rgb
 
 

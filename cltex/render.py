@@ -508,7 +508,7 @@ def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows, 
     if main is None:
         main = pool.submit(_visibility, prep, [camera], w, h)
     if prep.env is None:
-        prep.env = environment(scene)
+        prep.env = environment(scene, runtime=rt)
     render_light.environment_lighting(prep, timings, rt)   # its sun (a light), irradiance
     # the lights' shadow maps, fitted to what the main view sees: on the worker after the
     # main view's visibility, beside the mirrors' captures here

@@ -96,11 +96,16 @@ def env_vectors(a: np.ndarray) -> np.ndarray:
     return out
 
 
-def environment(scene: Scene) -> envmap.EnvMap:
-    """The scene's environment map: the file it names, or the procedural sky or room."""
+def environment(scene: Scene, runtime=None) -> envmap.EnvMap:
+    """The scene's environment map: the file it names, or the procedural sky (made on
+    ``runtime``'s device: ``envmap_device.sky_cube``) or room."""
+    from .envmap_device import sky_cube
+
     spec = scene.environment
     if spec.kind == "file":
         return envmap.load(spec.file, spec.layout or None)
+    if spec.kind == "sky":
+        return sky_cube(spec.size, runtime=runtime)
     return envmap.procedural(spec.kind, spec.size)
 
 
@@ -230,7 +235,8 @@ def programs(prep: Prepared, runtime, env=None) -> list:
     gb = raster_attributes.KERNEL_FILE
     mats = list(dict.fromkeys(prep.materials))
     noisy = [m for m in mats if m.albedo_noise is not None and not m.albedo_image]
-    out = [(gb, ())] + [(gb, raster_attributes.WIDTH_OPTIONS)] * bool(noisy)
+    out = [(envmap_device.SKY_FILE, ())] * (prep.env is None and prep.scene.environment.kind == "sky")
+    out += [(gb, ())] + [(gb, raster_attributes.WIDTH_OPTIONS)] * bool(noisy)
     for mat in mats:
         if has_bump(mat):
             if mat.bump_image:

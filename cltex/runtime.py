@@ -290,16 +290,24 @@ class Runtime:
             todo = [p for p in dict.fromkeys(programs) if p not in self._programs]
         if not todo:
             return Prebuild([])
-        cold = [p for p in todo if not self._has_binary(*p)]
-        if cold:
-            _announce_compile(self, cold[0][0], len(cold))
         from concurrent.futures import ThreadPoolExecutor
 
         pool = ThreadPoolExecutor(max(1, min(len(todo), workers)),
                                   thread_name_prefix="cltex-prebuild")
-        futures = [pool.submit(self._prebuild_one, f, o) for f, o in todo]
+        # the count of cold programs (each needs its expanded source hashed: ~1 ms a
+        # program) is found on the pool's thread, before the first build, not the caller's
+        futures = [pool.submit(self._announce_cold, todo)]
+        futures += [pool.submit(self._prebuild_one, f, o) for f, o in todo]
         pool.shutdown(wait=False)
         return Prebuild(futures)
+
+    def _announce_cold(self, todo) -> None:
+        try:
+            cold = [p for p in todo if not self._has_binary(*p)]
+        except Exception:
+            return
+        if cold:
+            _announce_compile(self, cold[0][0], len(cold))
 
     def _prebuild_one(self, filename, options) -> None:
         try:

@@ -694,3 +694,23 @@ def test_mirror_ball_photograph_is_read_as_the_reflected_environment(tmp_path):
     out = tmp_path / "ball2.npy"
     E.convert_file(path, out, "mirrorball", 64, layout="mirrorball")
     assert np.load(out).shape == (64, 64, 3)
+
+
+@pytest.mark.parametrize("n", [7, 100, 256])
+def test_sky_cube_on_the_device_matches_the_float64_sky(runtime, n):
+    """envmap_device.sky_cube (the render's sky, float32 on the device) against the float64
+    reference envmap_maps.procedural("sky"): 1e-5 relative off the sun's disc, 1e-5 of the
+    sun's radiance on it (where the angle to the sun sets the soft edge)."""
+    from cltex import envmap_device, envmap_maps
+
+    got = envmap_device.sky_cube(n, runtime=runtime)
+    ref = envmap_maps.procedural("sky", n)
+    assert got.projection == "cube" and got.data.shape == ref.data.shape == (3, 6, n, n)
+    d = envmap_maps.texel_directions("cube", n).reshape(-1, 3)
+    s = np.asarray(envmap_maps.SUN_DIRECTION) / np.linalg.norm(envmap_maps.SUN_DIRECTION)
+    near = (d @ s > np.cos(np.radians(envmap_maps.SUN_RADIUS_DEG + 0.6))).reshape(6, n, n)
+    err = np.abs(got.data.astype(np.float64) - ref.data)
+    assert np.all(err[:, ~near] <= 1e-5 * np.abs(ref.data[:, ~near]))
+    assert np.all(err[:, near] <= 1e-5 * envmap_maps.SUN_INTENSITY)
+    if n >= 100:
+        assert near.any() and ref.data[:, near].max() > 100    # the disc is there
