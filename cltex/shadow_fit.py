@@ -80,12 +80,15 @@ def receiver_samples(mesh, frame, obj, camera, height: int, *, runtime=None,
     points: no kernel launch): b_j = q_j / sum_i q_i, depth = 1 / sum_i q_i in
     perspective (``raster_attributes``' formulas)."""
     W, H = frame.width, int(height)
-    hit = np.flatnonzero(obj >= 0)
-    stride = max(1, int(math.sqrt(len(hit) / max(samples, 1))))
-    rows, cols = np.divmod(hit, W)
-    pick = hit[(rows % stride == 0) & (cols % stride == 0)]
+    hits = obj >= 0
+    stride = max(1, int(math.sqrt(np.count_nonzero(hits) / max(samples, 1))))
+    # the hit pixels of the grid of every stride-th row and column, in canvas order (the
+    # grid's few thousand pixels tested, not a division of every hit pixel's index)
+    grid = (np.arange(0, len(obj) // W, stride)[:, None] * W
+            + np.arange(0, W, stride)[None, :]).ravel()
+    pick = grid[hits[grid]]
     if not len(pick):
-        pick = hit[:1]
+        pick = np.flatnonzero(hits)[:1]
     t = frame.winner[pick].astype(np.int64)
     r, c = np.divmod(pick, W)
     dx = (c - frame.tri_i[0, t]).astype(np.float64)
