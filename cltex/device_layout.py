@@ -19,7 +19,7 @@ import numpy as np
 
 from . import device
 
-__all__ = ["pixel_result"]
+__all__ = ["pixel_result", "planes_on_device"]
 
 _FILE = "layout.cl"
 
@@ -59,3 +59,22 @@ def pixel_result(rt, channels: int, shape, dtype=np.float32, planar: bool = Fals
             pool.give(planes)
 
     return planes, finish
+
+
+def planes_on_device(rt, values: np.ndarray):
+    """(buffer, release): the (..., C) array ``values`` as C float32 planes of its pixels
+    in a pooled device buffer (``device.scratch``), written straight into the mapped
+    buffer (one strided copy, no host temporary); ``release()`` gives the buffer back
+    once the kernels that read it are done."""
+    v = np.asarray(values)
+    c = v.shape[-1]
+    n = int(np.prod(v.shape[:-1]))
+    pool = device.scratch(rt)
+    buf = pool.take(max(c * n, 1) * 4)
+    if n:
+        arr, release = device.map_for_write(rt, buf, c * n, np.float32)
+        try:
+            np.copyto(arr.reshape(c, n), v.reshape(n, c).T, casting="unsafe")
+        finally:
+            release()
+    return buf, lambda: pool.give(buf)

@@ -186,6 +186,35 @@ def reflect_shade(gbuffer: GBuffer, normals, env: E.EnvMap, *, reflectivity: flo
     return finish()
 
 
+def add_on_device(rt: Runtime, dg, nrm, env: E.EnvMap, out, *, weight: float,
+                  keep: float = 1.0, table=None) -> None:
+    """The renderer's environment terms, in place on device colour planes: each of the 3
+    planes of ``out`` (the pixels of the device G-buffer ``dg``, ``gbuffer_device``)
+    becomes out keep + w env(r) (kernels/reflect.cl ``reflect_add``), r the mirror
+    direction of the G-buffer's view about the unit world normals ``nrm`` (3 planes on
+    the device), both turned into the environment's frame (ENV_FROM_WORLD of
+    cltex.render); w = ``weight`` (a mirror's reflectivity), or times ``table`` (33
+    values at n.v = 0, 1/32, ..., 1: a glossy lobe's energy, render_light.glossy).
+    Seamless single-level lookups; the queue drained. For the render's opaque mirrors
+    and glossy terms: ``reflect_shade`` is the general (and checked) call."""
+    n = dg.npix
+    if n == 0:
+        return
+    opts = kernel_options(env, "seamless", np.float32) + ("-DREFLECT_ADD",)
+    tab = dummy_buffer(rt)
+    if table is not None:
+        opts += ("-DREFLECT_TABLE",)
+        t = np.ascontiguousarray(table, np.float32)
+        if t.shape != (33,):
+            raise ValueError(f"add_on_device: table of 33 values, got shape {t.shape}")
+        tab = rt.to_device(t)
+    kern = rt.kernel(_FILE, "reflect_add", opts)
+    args = (*source_args(rt, env, np.float32), dg.buf, np.int32(dg.pad), nrm, np.int32(n),
+            np.float32(keep), np.float32(weight), tab, out)
+    device.enqueue(rt, kern, args, n, 64)
+    rt.queue.finish()
+
+
 def skybox(env: E.EnvMap, directions, *, width: int | None = None, height: int | None = None,
            filter: str = "seamless", runtime: Runtime | str | None = None) -> np.ndarray:
     """The environment along camera rays: ``directions`` an (H, W, 3) array, or a Camera

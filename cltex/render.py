@@ -221,11 +221,15 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=
         shadows = shadows.result()
     vis = render_light.visibility(shadows, sub.position[0], sub.normal[0], runtime=runtime,
                                   closed=bool(scene_mesh(prep).closed[i]))
+    glossy = prep.lighting_env is not None and mat.specular > 0
+    env = (cubes or {}).get(i, prep.env) if mat.reflectivity > 0 else None
+    if (glossy or env is not None) and mat.ior == 0 and (env is None or env.channels != 2):
+        return normals, _lit_on_device(prep, mat, sub, normals, albedo, vis, env, glossy,
+                                       runtime, timings), vis
     color = shade(sub, normals[None], lights=prep.lights, albedo=albedo[None],
                   ks=mat.specular, shininess=mat.shininess, srgb=False, runtime=runtime,
                   planar=True, visibility=None if vis is None else vis[None],
                   irradiance=prep.irradiance)[0]
-    glossy = prep.lighting_env is not None and mat.specular > 0
     if mat.reflectivity > 0 or glossy:
         # the lookups read the mask, view_dir and the given normals (position only for a
         # box projection, not used here): only those two are rotated into the frame
@@ -244,6 +248,41 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=
                                runtime=runtime, planar=True)
         color = (1 - mat.reflectivity) * color + mirror[0, :, :3]
     return normals, color, vis
+
+
+def _lit_on_device(prep, mat, sub, normals, albedo, vis, env, glossy, runtime, timings):
+    """(N, 3) linear RGB of an opaque material's pixels (``sub``, a (1, N) G-buffer):
+    shading, then the glossy specular of the environment's light and a mirror term from
+    ``env`` (None: none), added on the device to the same colour planes
+    (``reflect.add_on_device``): one read-back, where ``reflect_shade`` per term would
+    rotate, upload and read back every plane again. Same formulas as _shade_object's
+    general path (which glass takes)."""
+    from .device_layout import planes_on_device
+    from .gbuffer_device import device_gbuffer
+    from .reflect import add_on_device
+    from .runtime import resolve
+    from .shade import AMBIENT, shade_on_device
+
+    rt = resolve(runtime)
+    n = sub.shape[1]
+    dg = device_gbuffer(rt, sub)
+    nrm, give = planes_on_device(rt, normals)
+    try:
+        planes, buf, finish = device.host_result(rt, (3, n), np.float32)
+        shade_on_device(rt, sub, dg, nrm, lights=prep.lights, albedo=albedo[None],
+                        ambient=AMBIENT, ks=mat.specular, shininess=mat.shininess,
+                        background=(0.0, 0.0, 0.0), srgb=False, out=buf,
+                        visibility=None if vis is None else vis[None],
+                        irradiance=prep.irradiance)
+        if glossy:      # the environment's specular light: its Phong-lobe mean along r
+            level, table = render_light.glossy(prep, mat.shininess, runtime=rt, timings=timings)
+            add_on_device(rt, dg, nrm, level, buf, weight=mat.specular, table=table)
+        if env is not None:
+            add_on_device(rt, dg, nrm, env, buf, weight=mat.reflectivity,
+                          keep=1.0 - mat.reflectivity)
+        return finish().T
+    finally:
+        give()
 
 
 def _skybox(prep: Prepared, canvas: _Canvas, out, runtime, r0: int = 0, r1=None) -> None:

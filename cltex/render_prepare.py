@@ -263,17 +263,26 @@ def programs(prep: Prepared, runtime, env=None) -> list:
         if env.projection == "cube":   # its upload (envmap_device.device_cube)
             out.append(("envmap_pack.cl", (f"-DCLTEX_CHANNELS={env.channels}", "-DCLTEX_STORAGE=0")))
         look = envmap_device.kernel_options(env, "seamless", f32)
-        # mirrors and glass (reflect.reflect_shade); captured cubes are 3-channel cubes
+        ibl = prep.scene.environment.lighting == "ibl"
+        # mirrors and glass; captured cubes are 3-channel cubes. Opaque materials add
+        # their environment terms in place (render._lit_on_device: reflect_add), glass
+        # and a 2-channel map go through reflect.reflect_shade
+        add = ("-DREFLECT_ADD",)
         for mat in mats:
             if mat.reflectivity > 0:
                 cube = mat.reflectivity >= MIRROR_THRESHOLD and len(prep.objects) > 1
                 src = _CUBE_STANDIN if cube else env
+                general = mat.ior > 0 or src.channels == 2
                 out.append(("reflect.cl", envmap_device.kernel_options(src, "seamless", f32)
-                            + ("-DREFLECT_GLASS",) * (mat.ior > 0)))
-        if prep.scene.environment.lighting == "ibl" and any(m.specular > 0 for m in mats):
+                            + (("-DREFLECT_GLASS",) * (mat.ior > 0) if general else add)))
+        if ibl and any(m.specular > 0 for m in mats):
             # glossy specular (render_light.glossy): lookups in its levels
             glossy = envmap.EnvMap.unchecked("cube", np.zeros((env.channels, 6, 1, 1), np.float32))
-            out.append(("reflect.cl", envmap_device.kernel_options(glossy, "seamless", f32)))
+            look_g = envmap_device.kernel_options(glossy, "seamless", f32)
+            if any(m.specular > 0 and m.ior == 0 for m in mats):
+                out.append(("reflect.cl", look_g + add + ("-DREFLECT_TABLE",)))
+            if any(m.specular > 0 and m.ior > 0 for m in mats):
+                out.append(("reflect.cl", look_g))
         if prep.scene.environment.background:
             out.append(("envmap.cl", look))         # the skybox (render._skybox)
     return list(dict.fromkeys(out))

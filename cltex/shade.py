@@ -26,12 +26,14 @@ import numpy as np
 from . import device, ibl
 from .bump import DEFAULT_STRENGTH, NoiseHeight, check_bump_options, run_bump_pass
 from .checks import choice, fail, number
-from .device_layout import pixel_result
+from .device_layout import pixel_result, planes_on_device
 from .color import linear_to_srgb, noise_to_unit, srgb_to_linear
 from .gbuffer import Camera, GBuffer, sphere_gbuffer
 from .gbuffer_device import GROUP, device_gbuffer
 from .noise import Noise, noise_at
 from .runtime import Runtime, resolve
+
+AMBIENT = (0.03, 0.03, 0.03)     # the default ambient light (linear RGB) of every shading call
 
 __all__ = ["Light", "NoiseAlbedo", "srgb_encode", "srgb_decode", "shade", "shade_options",
            "shade_reference",
@@ -220,7 +222,7 @@ def bump_shade_on_device(rt, gbuffer: GBuffer, dg, height, *, strength, scheme, 
 
 
 def shade(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8),
-          ambient=(0.03, 0.03, 0.03), ks: float = 0.3, shininess: float = 40.0,
+          ambient=AMBIENT, ks: float = 0.3, shininess: float = 40.0,
           background=(0.0, 0.0, 0.0), srgb: bool = True,
           runtime: Runtime | str | None = None, planar: bool = False,
           visibility=None, irradiance=None) -> np.ndarray:
@@ -240,25 +242,19 @@ def shade(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8
     rt = resolve(runtime)
     H, W = gbuffer.shape
     dg = device_gbuffer(rt, gbuffer)
-    pool = device.scratch(rt)
-    nrm = pool.take(3 * H * W * 4)
+    nrm, give = planes_on_device(rt, n)
     try:
-        arr, release = device.map_for_write(rt, nrm, 3 * H * W, np.float32)
-        try:                                    # planes written straight into the buffer
-            np.copyto(arr.reshape(3, H, W), np.moveaxis(n, -1, 0), casting="unsafe")
-        finally:
-            release()
         out, finish = pixel_result(rt, 3, (H, W), np.float32, planar=planar)
         shade_on_device(rt, gbuffer, dg, nrm, lights=lights, albedo=albedo, ambient=ambient,
                         ks=ks, shininess=shininess, background=background, srgb=srgb, out=out,
                         visibility=visibility, irradiance=irradiance)
         return finish()
     finally:
-        pool.give(nrm)
+        give()
 
 
 def shade_reference(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8, 0.8, 0.8),
-                    ambient=(0.03, 0.03, 0.03), ks: float = 0.3, shininess: float = 40.0,
+                    ambient=AMBIENT, ks: float = 0.3, shininess: float = 40.0,
                     background=(0.0, 0.0, 0.0), srgb: bool = True, dtype=np.float64,
                     visibility=None, irradiance=None):
     """The same shading in vectorised NumPy (constant or per-pixel albedo)."""
@@ -300,7 +296,7 @@ def shade_reference(gbuffer: GBuffer, normals, *, lights=(Light(),), albedo=(0.8
 
 def render(gbuffer: GBuffer, height, *, strength: float = DEFAULT_STRENGTH, scheme: str = "central",
            filter: str = "bilinear", wrap: str = "repeat", face_viewer: bool = True,
-           lights=(Light(),), albedo=(0.8, 0.8, 0.8), ambient=(0.03, 0.03, 0.03),
+           lights=(Light(),), albedo=(0.8, 0.8, 0.8), ambient=AMBIENT,
            ks: float = 0.3, shininess: float = 40.0, background=(0.0, 0.0, 0.0),
            srgb: bool = True, runtime: Runtime | str | None = None) -> np.ndarray:
     """Bump-map and shade ``gbuffer`` in one go, buffers staying on the device:

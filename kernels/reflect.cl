@@ -203,3 +203,56 @@ __kernel void reflect_shade(__global const envmap_texel *src, int n0, int n1, EN
     for (int c = 0; c < ENV_C; ++c)
         out[c * count + k] = (float)acc[c];
 }
+
+#ifdef REFLECT_ADD
+/* reflect_add (the renderer's mirror and glossy terms, REFLECT_ADD builds only): in place
+ * on colour planes `out` (3 x count) of the pixels of a device G-buffer `g` (planar,
+ * cltex/gbuffer_device.py: view 12-14, mask 15, after `pad` values) with world normals
+ * `nrm` (3 planes, unit), each channel becomes
+ *     out * keep + w env(r),   r = 2 (n.v) n - v in the environment's frame,
+ * the world vectors turned by ENV_FROM_WORLD, (x, y, z) -> (x, z, -y) (cltex.render);
+ * w = weight (a mirror's reflectivity), or with REFLECT_TABLE weight times the table
+ * (33 values at n.v = 0, 1/32, ..., 1, linear between, clamped) at n.v: a glossy lobe's
+ * energy (cltex.render_light.glossy). Misses (mask 0) keep out * keep. A 1-channel
+ * environment adds its value to all three. Single-level lookups, no glass, no box. */
+__kernel void reflect_add(__global const envmap_texel *src, int n0, int n1, ENVMAP_M_ARGS,
+                          __global const float *g, int pad, __global const float *nrm,
+                          int count, real keep, real weight, __constant const float *table,
+                          __global float *out)
+{
+    int k = get_global_id(0);
+    __global const float *gb = g + pad;
+    int hit = gb[15 * count + k] > 0.5f;
+    real vx = gb[12 * count + k], vy = gb[14 * count + k], vz = -gb[13 * count + k];
+    real nx = nrm[k], ny = nrm[2 * count + k], nz = -nrm[count + k];
+    nz = (nx == REAL_C(0.0) && ny == REAL_C(0.0) && nz == REAL_C(0.0)) ? REAL_C(1.0) : nz;
+    reflect_normalize(&nx, &ny, &nz);
+    real c = nx * vx + ny * vy + nz * vz;
+    real rx = REAL_C(2.0) * c * nx - vx;
+    real ry = REAL_C(2.0) * c * ny - vy + REAL_C(0.0) * rx;
+    real rz = REAL_C(2.0) * c * nz - vz + REAL_C(0.0) * ry;
+    reflect_normalize(&rx, &ry, &rz);
+    real w = weight;
+#ifdef REFLECT_TABLE
+    {
+        real x = c > REAL_C(0.0) ? (c < REAL_C(1.0) ? c : REAL_C(1.0)) : REAL_C(0.0);
+        x *= REAL_C(32.0);
+        int i = (int)x;
+        i = i < 31 ? i : 31;
+        real f = x - (real)i;
+        w *= (real)table[i] + f * ((real)table[i + 1] - (real)table[i]);
+    }
+#endif
+    w = hit ? w : REAL_C(0.0);
+    real acc[ENV_C];
+#pragma unroll
+    for (int ch = 0; ch < ENV_C; ++ch)
+        acc[ch] = REAL_C(0.0);
+    envmap_lookup(src, n0, n1, ENVMAP_M, rx, ry, rz, w, acc);
+#pragma unroll
+    for (int ch = 0; ch < 3; ++ch) {
+        real a = acc[ENV_C >= 3 ? ch : 0];
+        out[ch * count + k] = (float)((real)out[ch * count + k] * keep + a);
+    }
+}
+#endif
