@@ -219,13 +219,15 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=
                                              uv=sub.uv[0], image=image)
     if isinstance(shadows, Future):     # fitted beside this band's first passes
         shadows = shadows.result()
-    vis = render_light.visibility(shadows, sub.position[0], sub.normal[0], runtime=runtime,
-                                  closed=bool(scene_mesh(prep).closed[i]))
+    closed = bool(scene_mesh(prep).closed[i])
     glossy = prep.lighting_env is not None and mat.specular > 0
     env = (cubes or {}).get(i, prep.env) if mat.reflectivity > 0 else None
-    if (glossy or env is not None) and mat.ior == 0 and (env is None or env.channels != 2):
-        return normals, _lit_on_device(prep, mat, sub, normals, albedo, vis, env, glossy,
-                                       runtime, timings), vis
+    if mat.ior == 0 and (env is None or env.channels != 2):
+        color, vis = _lit_on_device(prep, mat, sub, normals, albedo, shadows, closed, env,
+                                    glossy, runtime, timings)
+        return normals, color, vis
+    vis = render_light.visibility(shadows, sub.position[0], sub.normal[0], runtime=runtime,
+                                  closed=closed)
     color = shade(sub, normals[None], lights=prep.lights, albedo=albedo[None],
                   ks=mat.specular, shininess=mat.shininess, srgb=False, runtime=runtime,
                   planar=True, visibility=None if vis is None else vis[None],
@@ -250,13 +252,14 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=
     return normals, color, vis
 
 
-def _lit_on_device(prep, mat, sub, normals, albedo, vis, env, glossy, runtime, timings):
-    """(N, 3) linear RGB of an opaque material's pixels (``sub``, a (1, N) G-buffer):
-    shading, then the glossy specular of the environment's light and a mirror term from
-    ``env`` (None: none), added on the device to the same colour planes
-    (``reflect.add_on_device``): one read-back, where ``reflect_shade`` per term would
-    rotate, upload and read back every plane again. Same formulas as _shade_object's
-    general path (which glass takes)."""
+def _lit_on_device(prep, mat, sub, normals, albedo, shadows, closed, env, glossy, runtime,
+                   timings):
+    """((N, 3) linear RGB, (N, L) visibility or None) of an opaque material's pixels
+    (``sub``, a (1, N) G-buffer): the lights' shadow lookups, shading, then the glossy
+    specular of the environment's light and a mirror term from ``env`` (None: none) added
+    to the same colour planes (``reflect.add_on_device``), all on the device, read back
+    once, where per pass the planes were rotated, uploaded and read back again. Same
+    formulas as _shade_object's general path (which glass takes)."""
     from .device_layout import planes_on_device
     from .gbuffer_device import device_gbuffer
     from .reflect import add_on_device
@@ -266,13 +269,14 @@ def _lit_on_device(prep, mat, sub, normals, albedo, vis, env, glossy, runtime, t
     rt = resolve(runtime)
     n = sub.shape[1]
     dg = device_gbuffer(rt, sub)
+    vis = render_light.visibility_on_device(shadows, dg, closed=closed, runtime=rt)
     nrm, give = planes_on_device(rt, normals)
     try:
         planes, buf, finish = device.host_result(rt, (3, n), np.float32)
         shade_on_device(rt, sub, dg, nrm, lights=prep.lights, albedo=albedo[None],
                         ambient=AMBIENT, ks=mat.specular, shininess=mat.shininess,
                         background=(0.0, 0.0, 0.0), srgb=False, out=buf,
-                        visibility=None if vis is None else vis[None],
+                        visibility_buffer=None if vis is None else vis[1],
                         irradiance=prep.irradiance)
         if glossy:      # the environment's specular light: its Phong-lobe mean along r
             level, table = render_light.glossy(prep, mat.shininess, runtime=rt, timings=timings)
@@ -280,7 +284,7 @@ def _lit_on_device(prep, mat, sub, normals, albedo, vis, env, glossy, runtime, t
         if env is not None:
             add_on_device(rt, dg, nrm, env, buf, weight=mat.reflectivity,
                           keep=1.0 - mat.reflectivity)
-        return finish().T
+        return finish().T, (None if vis is None else vis[2]()[:, :n].T)
     finally:
         give()
 

@@ -23,7 +23,7 @@ import numpy as np
 from . import raster, shadow, shadow_fit
 from .scene import ShadowSpec
 
-__all__ = ["specs", "shadow_maps", "visibility", "environment_lighting", "glossy",
+__all__ = ["specs", "shadow_maps", "visibility", "visibility_on_device", "environment_lighting", "glossy",
            "specular_factor", "SPECULAR_MU", "GLOSSY_MAX", "LIGHTING_SIZE"]
 
 
@@ -108,6 +108,28 @@ def visibility(maps, positions, normals, *, closed: bool = False, runtime=None):
         if m is not None:
             out[:, l] = shadow.lookup(m, positions, normals, closed=closed, runtime=runtime)
     return out
+
+
+def visibility_on_device(maps, dg, *, closed: bool = False, runtime=None):
+    """``visibility`` of the pixels of the device G-buffer ``dg`` as (L, N) planes on the
+    device: (host view of the planes, valid once the queue has drained; the buffer, for
+    ``shade.shade_on_device(visibility_buffer=)``), or None for ``maps`` ()."""
+    if not maps:
+        return None
+    import pyopencl as cl
+
+    from . import device
+    from .runtime import resolve
+
+    rt = resolve(runtime)
+    n = dg.npix
+    planes, buf, finish = device.host_result(rt, (len(maps), max(n, 1)), np.float32)
+    for l, m in enumerate(maps):
+        if m is None:                        # no caster in view: lit
+            cl.enqueue_fill_buffer(rt.queue, buf, np.float32(1), 4 * l * n, 4 * n)
+        else:
+            shadow.lookup_on_device(rt, m, dg, buf, l, closed=closed)
+    return planes[:, :n], buf, finish
 
 
 # Image-based lighting ------------------------------------------------------------------

@@ -254,9 +254,14 @@ def programs(prep: Prepared, runtime, env=None) -> list:
             out.append(("noise.cl", noise_options(noise_settings(mat.albedo_noise), 3,
                                                   band_limit=True, runtime=runtime)))
     shadowed = [(l, s) for l, s in expected_lights(prep) if s.filter != "off"]
-    if shadowed:          # shadow maps (render_light.shadow_maps) and their lookups
+    if shadowed:          # shadow maps (render_light.shadow_maps) and their lookups: in
+        # the device G-buffer for opaque materials (render._lit_on_device), else of arrays
+        glass = any(m.ior > 0 for m in mats)
         for l, s in shadowed:
-            out.append((shadow.KERNEL_FILE, shadow.kernel_options(s, l.kind == "point")))
+            opts = shadow.kernel_options(s, l.kind == "point")
+            out.append((shadow.KERNEL_FILE, opts + ("-DCLTEX_SHADOW_GBUFFER",)))
+            if glass:
+                out.append((shadow.KERNEL_FILE, opts))
     out.append((gbuffer_device.KERNEL_FILE, ()))    # shade.shade's device G-buffer
     out.append(("shade.cl", shade_build_options(prep)))
     if env is not None:

@@ -166,12 +166,19 @@ def _visibility_planes(visibility, shape, count):
 
 
 def _shade_setup(rt, gbuffer: GBuffer, *, lights, albedo, ambient, ks, shininess, background,
-                 srgb, visibility=None, irradiance=None):
+                 srgb, visibility=None, irradiance=None, visibility_buffer=None):
     """Validated shading arguments: (build options, [albedo buffer, tw, th, light buffer,
     visibility buffer, float32 scalars...] for CLTEX_SHADE_PARAMS, host arrays to hold
-    until the queue drains)."""
+    until the queue drains). ``visibility_buffer``: the (L, H, W) visibility planes
+    already on the device (``render_light.visibility_on_device``), instead of
+    ``visibility``."""
     lights = _lights(lights)
     shadowed, vis = _visibility_planes(visibility, gbuffer.shape, len(lights))
+    if visibility_buffer is not None:
+        if visibility is not None or visibility_buffer.size < 4 * len(lights) * gbuffer.mask.size:
+            raise fail("visibility_buffer", f"a device buffer of {len(lights)} planes "
+                       "(and no visibility array)", f"{visibility_buffer.size} bytes")
+        shadowed = (1 << len(lights)) - 1
     ambient = _rgb("ambient", ambient)
     background = _rgb("background", background)
     ks = number("ks", ks, 0.0)
@@ -184,7 +191,8 @@ def _shade_setup(rt, gbuffer: GBuffer, *, lights, albedo, ambient, ks, shininess
     packed = np.asarray([v for l in lights for v in l.packed()], np.float32).reshape(-1)
     lb = rt.to_device(np.concatenate([packed] + ([sh] if sh is not None else [])
                                      + [np.zeros(8, np.float32)] * (not lights and sh is None)))
-    vb = rt.to_device(vis if vis is not None else np.ones(1, np.float32))
+    vb = visibility_buffer if visibility_buffer is not None else \
+        rt.to_device(vis if vis is not None else np.ones(1, np.float32))
     f = np.float32
     args = [alb, np.int32(tw), np.int32(th), lb, vb, *map(f, const), *map(f, ambient), f(ks),
             f(shininess), *map(f, background)]
@@ -192,13 +200,15 @@ def _shade_setup(rt, gbuffer: GBuffer, *, lights, albedo, ambient, ks, shininess
 
 
 def shade_on_device(rt, gbuffer: GBuffer, dg, nrm, *, lights, albedo, ambient, ks, shininess,
-                    background, srgb, out=None, visibility=None, irradiance=None):
+                    background, srgb, out=None, visibility=None, irradiance=None,
+                    visibility_buffer=None):
     """Run the shading kernel on device buffers (``dg`` the ``device_gbuffer``, ``nrm`` the
     (3, H, W) normals); writes the (3, H, W) float32 colours into ``out`` (a new buffer if
     None) and returns it, the queue drained. Validates its own arguments."""
     opts, args, host = _shade_setup(rt, gbuffer, lights=lights, albedo=albedo, ambient=ambient,
                                     ks=ks, shininess=shininess, background=background, srgb=srgb,
-                                    visibility=visibility, irradiance=irradiance)
+                                    visibility=visibility, irradiance=irradiance,
+                                    visibility_buffer=visibility_buffer)
     H, W = gbuffer.shape
     if out is None:
         out = rt.empty(3 * H * W * 4)

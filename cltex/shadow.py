@@ -195,6 +195,21 @@ def lookup(smap: ShadowMap, positions, normals, *, closed: bool = False,
     return finish()
 
 
+def lookup_on_device(rt, smap: ShadowMap, dg, vis, plane: int, *, closed: bool = False) -> None:
+    """``lookup`` of the pixels of the device G-buffer ``dg`` (``gbuffer_device``: its
+    positions and normals read in place) into plane ``plane`` of the device buffer ``vis``
+    (dg.npix values a plane: the shade kernel's visibility planes). Enqueued, not waited."""
+    _check_map(smap)
+    n = dg.npix
+    if n == 0:
+        return
+    opts = kernel_options(smap.spec, smap.cube) + ("-DCLTEX_SHADOW_GBUFFER",)
+    kern = rt.kernel(KERNEL_FILE, "shadow_lookup_gbuffer", opts)
+    device.enqueue(rt, kern, (dg.buf, np.int32(dg.pad), np.int32(n), np.int32(bool(closed)),
+                              smap.depth, np.int32(smap.width), np.int32(smap.height),
+                              _params_buffer(rt, smap), np.int32(plane), vis), n)
+
+
 def _check_map(smap: ShadowMap) -> None:
     """``smap`` if its buffers hold what the kernel reads: the depth buffer at least
     width x height texels (a cube: six faces one row apart), PARAMS parameters (a

@@ -124,15 +124,11 @@ CLTEX_INLINE float cltex_shadow_pcf1(__global const float *depth, int w, int h, 
  *    height (ortho, world units), 60 bias, 61 slope_bias, 62 normal_offset, 63 light size
  *    (ortho: tan of half the angular diameter; cube: the light's radius), 64 nearest
  *    caster depth (PCSS's search bound), 65 max filter radius in texels. */
-__kernel void shadow_lookup(__global const float *pos, __global const float *nrm, int n,
-                            int closed, __global const float *depth, int w, int h,
-                            __constant const float *P, __global float *vis)
+/* The visibility of the point p with surface normal n (see the file's header). */
+CLTEX_INLINE float cltex_shadow_visibility(float px, float py, float pz, float nx, float ny,
+                                           float nz, int closed, __global const float *depth,
+                                           int w, int h, __constant const float *P)
 {
-    int i = get_global_id(0);
-    if (i >= n)
-        return;
-    float px = pos[3 * i], py = pos[3 * i + 1], pz = pos[3 * i + 2];
-    float nx = nrm[3 * i], ny = nrm[3 * i + 1], nz = nrm[3 * i + 2];
     float ex = P[0], ey = P[1], ez = P[2];
     int face = 0, row0 = 0;
     float lx, ly, lz;                                   /* towards the light, unit */
@@ -154,8 +150,7 @@ __kernel void shadow_lookup(__global const float *pos, __global const float *nrm
     float c = nx * lx + ny * ly + nz * lz;
     if (c < 0.0f) {
         if (closed) {               /* a closed surface's far side: its own body is between */
-            vis[i] = 0.0f;
-            return;
+            return 0.0f;
         }
         c = -c; nx = -nx; ny = -ny; nz = -nz;   /* an open one is two-sided */
     }
@@ -191,8 +186,7 @@ __kernel void shadow_lookup(__global const float *pos, __global const float *nrm
 #if CLTEX_SHADOW_CUBE == 0
     if (x < -P[65] - 2.0f || y < -P[65] - 2.0f || x > (float)w + P[65] + 2.0f
         || y > (float)h + P[65] + 2.0f) {          /* off the map with every tap: lit */
-        vis[i] = 1.0f;
-        return;
+        return 1.0f;
     }
 #endif
 #if CLTEX_SHADOW_FILTER == 0
@@ -233,5 +227,34 @@ __kernel void shadow_lookup(__global const float *pos, __global const float *nrm
         }
     }
 #endif
-    vis[i] = v;
+    return v;
 }
+
+__kernel void shadow_lookup(__global const float *pos, __global const float *nrm, int n,
+                            int closed, __global const float *depth, int w, int h,
+                            __constant const float *P, __global float *vis)
+{
+    int i = get_global_id(0);
+    if (i >= n)
+        return;
+    vis[i] = cltex_shadow_visibility(pos[3 * i], pos[3 * i + 1], pos[3 * i + 2], nrm[3 * i],
+                                     nrm[3 * i + 1], nrm[3 * i + 2], closed, depth, w, h, P);
+}
+
+#ifdef CLTEX_SHADOW_GBUFFER
+/* The same for the n pixels of a device G-buffer g (planar, cltex/gbuffer_device.py:
+ * position planes 0-2, normal 3-5 after `pad` values), into plane `plane` of vis (the
+ * shade kernel's visibility planes, n values each). */
+__kernel void shadow_lookup_gbuffer(__global const float *g, int pad, int n, int closed,
+                                    __global const float *depth, int w, int h,
+                                    __constant const float *P, int plane, __global float *vis)
+{
+    int i = get_global_id(0);
+    if (i >= n)
+        return;
+    __global const float *b = g + pad;
+    vis[plane * n + i] = cltex_shadow_visibility(b[i], b[n + i], b[2 * n + i], b[3 * n + i],
+                                                 b[4 * n + i], b[5 * n + i], closed, depth,
+                                                 w, h, P);
+}
+#endif

@@ -297,3 +297,44 @@ def test_mip_shading_matches_the_float64_reference():
     mip = RF.reflect_shade(g, None, env, background=cam, mip=True)
     rough = lambda a: np.abs(np.diff(a, axis=1))[hit[:, 1:] & hit[:, :-1]].mean()
     assert rough(mip) < rough(plain)
+
+
+@pytest.mark.parametrize("glossy", [False, True])
+def test_add_on_device_against_the_float64_reflection(runtime, glossy):
+    """reflect.add_on_device (the renderer's in-place mirror and glossy terms, world
+    vectors turned by ENV_FROM_WORLD in the kernel) against reflect_shade_reference of the
+    turned vectors: out = base keep + w env(r), w the weight, or times the table
+    interpolated at n . v; misses keep base keep. 2e-5 relative to the environment."""
+    from cltex import device
+    from cltex.device_layout import planes_on_device
+    from cltex.gbuffer_device import device_gbuffer
+    from cltex.render_prepare import ENV_FROM_WORLD
+
+    rng = np.random.default_rng(7)
+    m = 4000
+    n = rng.normal(size=(m, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    v = n + rng.normal(size=(m, 3)) * 0.8
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    mask = (rng.random((1, m)) > 0.1).astype(float)
+    env = smooth_cube(32)
+    gb = gbuffer_of(n, v, mask=mask)
+    base = rng.random((3, m)).astype(np.float32)
+    keep, weight = 0.3, 0.7
+    table = np.linspace(1.0, 0.2, 33) ** 2 if glossy else None
+    dg = device_gbuffer(runtime, gb)
+    nrm, give = planes_on_device(runtime, n.astype(np.float32))
+    arr, buf, finish = device.host_result(runtime, (3, m), np.float32)
+    arr[:] = base
+    try:
+        RF.add_on_device(runtime, dg, nrm, env, buf, weight=weight, keep=keep, table=table)
+        got = finish()
+    finally:
+        give()
+    ne, ve = n @ ENV_FROM_WORLD.T, v @ ENV_FROM_WORLD.T
+    ref = RF.reflect_shade_reference(gbuffer_of(ne, ve, mask=mask), ne[None], env)[0]   # (m, 3)
+    w = np.full(m, weight)
+    if glossy:
+        w *= np.interp(np.clip(np.sum(ne * ve, axis=1), 0, 1), np.linspace(0, 1, 33), table)
+    want = base.T.astype(np.float64) * keep + w[:, None] * ref * mask[0][:, None]
+    np.testing.assert_allclose(got.T, want, rtol=0, atol=2e-5)

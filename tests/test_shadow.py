@@ -296,3 +296,33 @@ def test_point_light_inside_a_closed_caster(runtime):
     floor = (aux["object"] == 1) & (np.hypot(pos[..., 0] + 1.05, pos[..., 1]) > 0.3)
     assert floor.sum() > 500
     assert aux["shadow"][..., 0][floor].max() < 0.05
+
+
+@pytest.mark.parametrize("filt", ["hard", "pcf"])
+def test_lookup_in_the_device_gbuffer_equals_the_array_lookup(filt, runtime):
+    """render_light.visibility_on_device (the render's lookups, reading positions and
+    normals from the device G-buffer's planes) gives bit for bit what shadow.lookup gives
+    for the same points as arrays, into its own plane; a light without a map is lit."""
+    from cltex.gbuffer import GBuffer
+    from cltex.gbuffer_device import device_gbuffer
+
+    smap = _square_map(ShadowSpec(filter=filt), runtime=runtime)
+    pts, up = _floor_points(61)
+    n = len(pts)
+    tilt = up + np.float32([0.3, -0.2, 0.0])
+    tilt /= np.linalg.norm(tilt, axis=1, keepdims=True)
+    z3 = np.zeros((1, n, 3), np.float32)
+    gb = GBuffer.from_kernel(position=pts[None], normal=tilt[None], p_u=z3, p_v=z3,
+                             uv=np.zeros((1, n, 2), np.float32), depth=np.zeros((1, n), np.float32),
+                             view_dir=np.broadcast_to(np.float32([0, 0, 1]), (1, n, 3)).copy(),
+                             mask=np.ones((1, n), np.float32))
+    dg = device_gbuffer(runtime, gb)
+    for closed in (False, True):
+        want = shadow.lookup(smap, pts, tilt, closed=closed, runtime=runtime)
+        planes, _, finish = render_light.visibility_on_device((None, smap), dg, closed=closed,
+                                                              runtime=runtime)
+        got = finish()
+        assert got.shape[0] == 2
+        assert np.all(got[0, :n] == 1.0)
+        np.testing.assert_array_equal(got[1, :n], want)
+        assert 0 < want.mean() < 1

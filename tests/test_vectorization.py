@@ -32,6 +32,8 @@ CASES = {
     "shade": ("shade.cl", shade.shade_options((shade.Light(),), 1, srgb=False, shadowed=1, sh=True)),
     "shadow_lookup pcf": ("shadow.cl", shadow.kernel_options(ShadowSpec(), cube=False)),
     "shadow_lookup hard": ("shadow.cl", shadow.kernel_options(ShadowSpec(filter="hard"), cube=False)),
+    "shadow_lookup_gbuffer pcf": ("shadow.cl", shadow.kernel_options(ShadowSpec(), cube=False)
+                                  + ("-DCLTEX_SHADOW_GBUFFER",)),
     "gbuffer_resolve": ("gbuffer.cl", raster_attributes._options(False)),
     "gbuffer_resolve width": ("gbuffer.cl", raster_attributes._options("width")),
     "gbuffer_resolve footprint": ("gbuffer.cl", raster_attributes._options(True)),
