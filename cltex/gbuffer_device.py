@@ -114,13 +114,43 @@ def _upload_gbuffer(rt: Runtime, gbuffer: GBuffer, real) -> DeviceGBuffer:
         if len(held) > 2:                      # bound the wrapped sources in flight
             rt.queue.finish()
             held.clear()
+    fix, nfix = _fix_list(rt, buf, pad, npix, real)
+    del held
+    return DeviceGBuffer(buf, pad, W, H, real, fix, nfix)
+
+
+def _fix_list(rt: Runtime, buf, pad: int, npix: int, real):
+    """(device int32 indices or None, count) of the hit pixels of the device G-buffer
+    ``buf`` whose uv frame is degenerate (``DeviceGBuffer.fix``)."""
     flags = rt.empty(npix)
     kern = rt.kernel(KERNEL_FILE, "bump_fallback_flags", _real_option(real))
     device.enqueue(rt, kern, (buf, np.int32(pad), np.int32(npix), flags), (npix, 1), 4 * GROUP)
     idx = np.flatnonzero(rt.from_device(flags, (npix,), np.int8)).astype(np.int32)
-    del held
-    fix = rt.to_device(idx) if idx.size else None
-    return DeviceGBuffer(buf, pad, W, H, real, fix, int(idx.size))
+    return (rt.to_device(idx) if idx.size else None), int(idx.size)
+
+
+def new_planes(rt: Runtime, shape):
+    """(buffer, pad): a float32 device G-buffer of ``shape`` (H, W) for a kernel to fill in
+    place (the attribute kernel's GB_DEVICE build), its leading ``pad`` values zeroed;
+    ``adopt`` then makes it a GBuffer's device copy."""
+    import pyopencl as cl
+
+    H, W = (int(v) for v in shape)
+    pad, npix = _pad(W), H * W
+    if pad + GPLANES * npix >= 2 ** 31:
+        raise fail("gbuffer", "fewer pixels than int32 plane offsets reach", f"{H} x {W} pixels")
+    buf = cl.Buffer(rt.context, cl.mem_flags.READ_WRITE, size=(pad + GPLANES * npix) * 4)
+    cl.enqueue_fill_buffer(rt.queue, buf, np.float32(0), 0, pad * 4)
+    return buf, pad
+
+
+def adopt(rt: Runtime, gbuffer: GBuffer, buf, pad: int) -> DeviceGBuffer:
+    """``buf`` (``new_planes``, filled with ``gbuffer``'s own values by a kernel) as the
+    float32 device copy that ``device_gbuffer(rt, gbuffer)`` returns: no upload."""
+    H, W = gbuffer.shape
+    fix, nfix = _fix_list(rt, buf, pad, H * W, np.float32)
+    dg = DeviceGBuffer(buf, pad, W, H, np.float32, fix, nfix)
+    return device.cached(rt, gbuffer, "gbuffer_device.float32", lambda: dg)
 
 
 def device_gbuffer(rt: Runtime, gbuffer: GBuffer, dtype=np.float32) -> DeviceGBuffer:

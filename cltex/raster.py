@@ -48,7 +48,8 @@ UV_BYTES_PER_PIXEL = 250   # and of ``uv_gbuffer`` per texel (177 and 218 at 204
 
 __all__ = ["MeshHits", "UVHits", "OrthoCamera", "pixel_rays", "Frame", "CHUNK", "SPAN_WIDTH",
            "MAX_SUPERSAMPLE", "MAX_PIXELS", "rasterize", "uv_gbuffer", "downsample",
-           "near_distance", "visibility", "attributes", "to_gbuffer", "build_kernels"]
+           "near_distance", "visibility", "attributes", "attributes_on_device", "to_gbuffer",
+           "build_kernels"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -171,6 +172,26 @@ def attributes(mesh: Mesh, frame: Frame, pixels=None, *, footprint: bool | str =
     """
     return raster_attributes.resolve(mesh, frame, frame.items() if pixels is None else pixels,
                                      footprint=footprint, runtime=runtime)
+
+
+def attributes_on_device(mesh: Mesh, frame: Frame, pixels, shape, *,
+                         footprint: bool | str = False, runtime=None):
+    """``attributes`` of ``pixels`` as a GBuffer of ``shape`` (H, W = len(pixels)) that
+    already has its device copy (the kernel writes the device G-buffer's planes in the
+    same launch: ``gbuffer_device.device_gbuffer`` of it uploads nothing), and the
+    channels (footprint "width" included, if asked for). Not with ``footprint=True``."""
+    from .gbuffer_device import adopt, new_planes
+
+    rt = resolve(runtime)
+    if len(pixels) == 0 or frame.tri_q.shape[1] == 0:      # nothing to resolve: no planes
+        ch = raster_attributes.resolve(mesh, frame, pixels, footprint=footprint, runtime=rt)
+        return to_gbuffer(ch, shape), ch
+    planes = new_planes(rt, shape)
+    ch = raster_attributes.resolve(mesh, frame, pixels, footprint=footprint, runtime=rt,
+                                   planes=planes)
+    gb = to_gbuffer(ch, shape)
+    adopt(rt, gb, *planes)
+    return gb, ch
 
 
 # ------------------------------------------------------------------------- camera view

@@ -189,13 +189,15 @@ def build_kernels(runtime=None) -> None:
     resolve_runtime(runtime).program(KERNEL_FILE, ())
 
 
-def resolve(mesh, frame: Frame, pix, *, footprint=False, runtime=None) -> dict:
+def resolve(mesh, frame: Frame, pix, *, footprint=False, runtime=None, planes=None) -> dict:
     """The attribute phase (kernels/gbuffer.cl) at items ``pix``: (N,) canvas pixel
     indices of ``frame`` (made from ``mesh``), -1 for a miss (every channel 0).
 
     Returns name -> (N, C) float32 (N for depth and mask): the channels of
     ``GBUFFER_CHANNELS``, and ``FOOTPRINT_CHANNELS`` if ``footprint`` is true, or only
-    ``WIDTH_CHANNELS`` if it is "width"."""
+    ``WIDTH_CHANNELS`` if it is "width". ``planes``: (buffer, pad) of
+    ``gbuffer_device.new_planes`` for N pixels, also filled, in the same launch, with the
+    device G-buffer's planes (not with ``footprint=True``)."""
     pix = np.ascontiguousarray(pix, np.int32)
     n = len(pix)
     T = frame.tri_q.shape[1]
@@ -203,7 +205,10 @@ def resolve(mesh, frame: Frame, pix, *, footprint=False, runtime=None) -> dict:
         return _empty_channels(n, footprint)
     rt = resolve_runtime(runtime)
     view = frame.views[0]
-    kern = rt.kernel(KERNEL_FILE, "gbuffer_resolve", _options(footprint))
+    if planes is not None and footprint is True:
+        raise ValueError("resolve: planes= with the footprint channels is not built")
+    dev = ("-DGB_DEVICE",) if planes is not None else ()
+    kern = rt.kernel(KERNEL_FILE, "gbuffer_resolve", _options(footprint) + dev)
     # outputs in NumPy's own memory, written in place (CL_MEM_USE_HOST_PTR): they become
     # the caller's G-buffer; page-aligned pooled arrays (device.host_result) were measured
     # 60 ms slower per 1024^2 rasterize here (140 MB prefaulted on one thread)
@@ -215,6 +220,8 @@ def resolve(mesh, frame: Frame, pix, *, footprint=False, runtime=None) -> dict:
     args = (ins[0], ins[1], np.int32(frame.width), ins[2], ins[3], np.int32(T),
             _corner_buffer(rt, mesh), np.int32(len(mesh.faces)), np.int32(view.mode),
             *map(f32, view.eye), *map(f32, view.fwd), *bufs)
+    if planes is not None:
+        args += (planes[0], np.int32(planes[1]), np.int32(n))
     device.enqueue(rt, kern, args, n, group=GROUP)
     for buf, a in zip(bufs, out.values()):  # sync the host copies (no copy on a CPU device)
         device.read_back(rt, buf, a)

@@ -166,8 +166,8 @@ def _bumped_normals(prep, mat, mesh, canvas: _Canvas, i, pix, runtime):
     c0, c1 = int(cols.min()), int(cols.max()) + 1
     box = (np.arange(r0, r1)[:, None] * W + np.arange(c0, c1)[None, :]).ravel()
     items = np.where(canvas.obj[box] == i, box, -1).astype(np.int32)
-    ch = raster.attributes(mesh, canvas.frame, items, runtime=runtime)
-    gb = raster.to_gbuffer(ch, (r1 - r0, c1 - c0))
+    gb, _ = raster.attributes_on_device(mesh, canvas.frame, items, (r1 - r0, c1 - c0),
+                                        runtime=runtime)
     image = _image(prep, render_material.load_bump_image, mat.bump_image) if mat.bump_image else None
     height, scheme = render_material.bump_source(mat, image)
     n = perturb_normals(gb, height, scheme=scheme, strength=mat.bump_strength,
@@ -193,17 +193,17 @@ def _mapped_normals(prep, mat, mesh, canvas: _Canvas, i, pix, sub, runtime):
                    view=sub.view_dir[0], runtime=runtime)
 
 
-def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=None,
+def _shade_object(prep, canvas, i, pix, sub, ch, mesh, cubes, runtime, shadows=None,
                   timings=None):
     """(shading normals (N, 3), linear RGB (N, 3), visibility (N, L) or None) of object
-    ``i`` at its canvas pixels ``pix``, items a..b - 1 of the resolved channels ``ch``;
-    ``shadows`` the lights' maps (``render_light.shadow_maps``), or a Future of them,
-    awaited after the normals and albedo."""
+    ``i`` at its canvas pixels ``pix``: ``sub`` their (1, N) G-buffer (with its device copy:
+    ``raster.attributes_on_device``), ``ch`` its channels; ``shadows`` the lights' maps
+    (``render_light.shadow_maps``), or a Future of them, awaited after the normals and
+    albedo. Shading is per pixel: any order."""
     from .reflect import reflect_shade
     from .shade import shade
 
     mat = prep.materials[i]
-    sub = raster.to_gbuffer(ch, (1, b - a), slice(a, b))  # shading is per pixel: any order
     if render_material.has_bump(mat):
         normals = _bumped_normals(prep, mat, mesh, canvas, i, pix, runtime)
     elif render_material.has_normal_map(mat):
@@ -214,7 +214,7 @@ def _shade_object(prep, canvas, i, pix, ch, a, b, mesh, cubes, runtime, shadows=
     if mat.albedo_image:
         image = _image(prep, render_material.load_albedo_image, mat.albedo_image)
     elif mat.albedo_noise is not None and "footprint" in ch:
-        fp = ch["footprint"][a:b]           # max(|dp_dx|, |dp_dy|), from the kernel
+        fp = ch["footprint"]                # max(|dp_dx|, |dp_dy|), from the kernel
     albedo = render_material.material_albedo(mat, sub.position[0], runtime, footprint=fp,
                                              uv=sub.uv[0], image=image)
     if isinstance(shadows, Future):     # fitted beside this band's first passes
@@ -356,19 +356,17 @@ def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings
         t0 = clock()
         band = [(i, p[np.searchsorted(p, lo):np.searchsorted(p, hi)]) for i, p in lists]
         band = [(i, p) for i, p in band if len(p)]
-        if band:
-            items = np.concatenate([p for _, p in band])
-            ch = raster.attributes(mesh, frame, items, footprint="width" if want_fp else False,
-                                   runtime=runtime)
+        # each object's G-buffer resolved with its device copy (one launch per object)
+        subs = [raster.attributes_on_device(mesh, frame, pix, (1, len(pix)),
+                                            footprint="width" if want_fp else False,
+                                            runtime=runtime) for _, pix in band]
         out = np.zeros(((r1 - r0) * W, 3), np.float32) if whole is None else whole[lo:hi]
         t1 = clock()
-        a, normals_of = 0, {}
-        for i, pix in band:
-            b = a + len(pix)
-            n_i, out[pix - lo], v_i = _shade_object(prep, canvas, i, pix, ch, a, b, mesh,
+        normals_of = {}
+        for (i, pix), (sub, ch) in zip(band, subs):
+            n_i, out[pix - lo], v_i = _shade_object(prep, canvas, i, pix, sub, ch, mesh,
                                                     cubes, runtime, shadows, timings)
             normals_of[i] = (n_i, v_i)
-            a = b
         if prep.scene.environment.background:
             _skybox(prep, canvas, out, runtime, r0, r1)
         if sink is not None:

@@ -236,7 +236,12 @@ def programs(prep: Prepared, runtime, env=None) -> list:
     mats = list(dict.fromkeys(prep.materials))
     noisy = [m for m in mats if m.albedo_noise is not None and not m.albedo_image]
     out = [(envmap_device.SKY_FILE, ())] * (prep.env is None and prep.scene.environment.kind == "sky")
-    out += [(gb, ())] + [(gb, raster_attributes.WIDTH_OPTIONS)] * bool(noisy)
+    # each object's G-buffer with its device planes (raster.attributes_on_device): with
+    # the footprint width when a noise albedo is shaded, plain for the bump pass's boxes
+    dev = ("-DGB_DEVICE",)
+    out += [(gb, raster_attributes.WIDTH_OPTIONS + dev) if noisy else (gb, dev)]
+    if noisy and any(has_bump(m) for m in mats):
+        out.append((gb, dev))
     for mat in mats:
         if has_bump(mat):
             if mat.bump_image:

@@ -19,7 +19,9 @@
  *
  * Build options: GB_FOOTPRINT also writes bary, face_normal, duv_dx, duv_dy, dp_dx, dp_dy;
  * GB_WIDTH (without GB_FOOTPRINT) only the pixel's world-space width
- * max(|dp_dx|, |dp_dy|) (a noise albedo's band limit: cltex/render.py).
+ * max(|dp_dx|, |dp_dy|) (a noise albedo's band limit: cltex/render.py); GB_DEVICE also
+ * the planes of the device G-buffer (cltex/gbuffer_device.py) of the n items, so the
+ * shading kernels read them without an upload (cltex.raster_attributes.resolve_device).
  * Vectorisation (PoCL's work-item loop, see common.h): no bounds checks (the host launches
  * exactly n items: a multiple of 16 plus a tail at an offset), no builtin calls
  * (gb_rsqrt), scalar code; loads from planes F apart, so SLP finds nothing to pair.
@@ -57,6 +59,9 @@ __kernel void gbuffer_resolve(
 #endif
 #ifdef GB_WIDTH
     , __global float *o_width
+#endif
+#ifdef GB_DEVICE
+    , __global float *o_dev, int pad, int n
 #endif
     )
 {
@@ -116,6 +121,18 @@ __kernel void gbuffer_resolve(
     o_depth[k] = hit ? depth : z;
     GB_PUT3(o_view, hit ? vwx : z, hit ? vwy : z, hit ? vwz : z)
     o_mask[k] = hit ? 1.0f : z;
+#ifdef GB_DEVICE
+    {   /* also the device G-buffer's planes (cltex/gbuffer_device.py): after `pad` values,
+         * 0-2 position, 3-5 normal, 6-8 p_u, 9-11 p_v, 12-14 view, 15 mask, 16-17 u, v */
+        __global float *d = o_dev + pad + k;
+        d[0] = hit ? px : z;        d[n] = hit ? py : z;        d[2 * n] = hit ? pz : z;
+        d[3 * n] = hit ? nx : z;    d[4 * n] = hit ? ny : z;    d[5 * n] = hit ? nz : z;
+        d[6 * n] = hit ? ux : z;    d[7 * n] = hit ? uy : z;    d[8 * n] = hit ? uz : z;
+        d[9 * n] = hit ? vx : z;    d[10 * n] = hit ? vy : z;   d[11 * n] = hit ? vz : z;
+        d[12 * n] = hit ? vwx : z;  d[13 * n] = hit ? vwy : z;  d[14 * n] = hit ? vwz : z;
+        d[15 * n] = hit ? 1.0f : z; d[16 * n] = hit ? u : z;    d[17 * n] = hit ? v : z;
+    }
+#endif
 
 #if defined(GB_FOOTPRINT) || defined(GB_WIDTH)
     float sa = a0 + a1 + a2, sb = b0 + b1 + b2;

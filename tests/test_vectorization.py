@@ -37,6 +37,7 @@ CASES = {
     "gbuffer_resolve": ("gbuffer.cl", raster_attributes._options(False)),
     "gbuffer_resolve width": ("gbuffer.cl", raster_attributes._options("width")),
     "gbuffer_resolve footprint": ("gbuffer.cl", raster_attributes._options(True)),
+    "gbuffer_resolve width device": ("gbuffer.cl", raster_attributes._options("width") + ("-DGB_DEVICE",)),
 }
 
 
