@@ -573,3 +573,35 @@ def test_footprint_channels_only_when_asked():
     np.testing.assert_array_equal(h0.triangle, h1.triangle)
     for name in ("position", "normal", "p_u", "p_v", "uv", "depth", "mask", "view_dir"):
         np.testing.assert_array_equal(getattr(g0, name), getattr(g1, name))
+
+
+@pytest.mark.parametrize("footprint", [False, "width"])
+def test_attributes_on_device_planes_equal_the_upload(runtime, footprint):
+    """raster.attributes_on_device: the device G-buffer the attribute kernel writes in the
+    same launch (GB_DEVICE) holds exactly what uploading its GBuffer gives (the planes of
+    gbuffer_device, pad and degenerate-frame list included), and device_gbuffer returns it."""
+    import pyopencl as cl
+
+    from cltex import raster
+
+    from cltex import gbuffer_device as gd
+    from cltex.camera import Camera
+    from cltex.mesh_primitives import uv_sphere
+
+    mesh = uv_sphere(32, 16)
+    frame = raster.visibility(mesh, [Camera(eye=(0.0, -3.0, 0.4), target=(0.0, 0.0, 0.0),
+                                            up=(0.0, 0.0, 1.0), fov=40.0)], 64, 48)
+    pix = np.flatnonzero(frame.winner >= 0).astype(np.int32)
+    pix[::7] = -1                                          # misses among the items
+    gb, ch = raster.attributes_on_device(mesh, frame, pix, (1, len(pix)), footprint=footprint,
+                                         runtime=runtime)
+    assert ("footprint" in ch) == (footprint == "width")
+    dg = gd.device_gbuffer(runtime, gb)
+    ref = gd._upload_gbuffer(runtime, gb, np.float32)
+    count = dg.pad + gd.GPLANES * dg.npix
+    got, want = np.empty(count, np.float32), np.empty(count, np.float32)
+    cl.enqueue_copy(runtime.queue, got, dg.buf)
+    cl.enqueue_copy(runtime.queue, want, ref.buf)
+    assert (dg.pad, dg.npix, dg.nfix) == (ref.pad, ref.npix, ref.nfix)
+    np.testing.assert_array_equal(got, want)
+    assert gb.mask.sum() == len(pix) - len(pix[::7])
