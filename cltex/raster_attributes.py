@@ -157,8 +157,18 @@ def _corner_buffer(rt, mesh):
     """The kernel's (45, F) float32 corner table of ``mesh`` on ``rt``'s device (planes
     14 j + c: channel c of corner j, then the face normal), uploaded once per mesh."""
     def make():
-        table = np.empty((45, len(mesh.faces)), np.float32)
-        table[:42] = _corner_attributes(mesh).reshape(42, -1)
+        # _corner_attributes' values, gathered row block by row block straight into
+        # float32 (no (3, 14, F) float64 temporary and transpose: ~3 ms, not ~11)
+        f = mesh.faces
+        table = np.empty((45, len(f)), np.float32)
+        tg = mesh.tangents
+        for j in range(3):
+            fj, r = f[:, j], 14 * j
+            table[r:r + 3] = mesh.vertices[fj].T
+            table[r + 3:r + 6] = mesh.normals[fj].T
+            table[r + 6:r + 8] = mesh.uv[fj].T if mesh.uv is not None else 0.0
+            table[r + 8:r + 11] = tg.p_u[:, j].T
+            table[r + 11:r + 14] = tg.p_v[:, j].T
         table[42:] = mesh.face_normals.T
         return rt.to_device(table)
 
