@@ -543,7 +543,11 @@ def main(argv=None) -> int:
 
 def run() -> None:
     """The console script ``cltex``: ``main`` in a process tuned for one job (``_tune_malloc``),
-    which exits without the interpreter's teardown (``_exit``)."""
+    which exits without the interpreter's teardown (``_exit``). A Dask worker (``cltex
+    worker``), which runs job after job for as long as it lives, keeps malloc's defaults
+    (freed memory goes back to the system) and exits the usual way."""
+    if _command_word(sys.argv[1:]) == "worker":
+        sys.exit(main())
     _tune_malloc()
     gc.freeze()                       # what the imports made is never garbage: not scanned
     _exit(main())
