@@ -20,7 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-CHUNK = 1 << 21  # candidate (triangle, pixel) pairs per pass: ~0.4 GB of temporaries
+CHUNK = 1 << 16  # candidate (triangle, pixel) pairs per pass: ~12 MB of temporaries, which
+                 # stay in cache and are not fresh pages (1 << 21: 0.4 GB of them; the
+                 # 1024^2 render 0.96x its whole-process time with 1 << 16, 20 rounds)
 SPAN_WIDTH = 8   # triangles whose bounding box is this many pixels wide are scanned by spans
 
 __all__ = ["CHUNK", "SPAN_WIDTH", "scan", "lambda_coeffs", "origins"]
