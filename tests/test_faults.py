@@ -299,3 +299,36 @@ def test_outputs_get_the_mode_the_umask_gives(tmp_path, umask):
     files = [p for p in tmp_path.rglob("*") if p.is_file() and p.name != "b.toml"]
     assert len(files) == 8
     assert {oct(p.stat().st_mode & 0o777) for p in files} == {oct(0o666 & ~umask)}
+
+
+# --- the console script's exit ----------------------------------------------------------
+
+def test_console_exit_flushes_runs_exit_handlers_and_keeps_the_status(tmp_path):
+    """cli.run exits without the interpreter's teardown (os._exit), after the exit
+    handlers and the flush of both streams: a piped stdout gets every line, an atexit
+    handler registered before still runs, and the status is main's (0, then 1 with one
+    error line)."""
+    from cltex.imageio import read_image
+
+    marker = tmp_path / "atexit.txt"
+    code = textwrap.dedent(f"""
+        import atexit, sys
+        atexit.register(lambda: open({str(marker)!r}, "w").write("ran"))
+        sys.argv = ["cltex"] + sys.argv[1:]
+        sys.path.insert(0, {str(ROOT)!r})
+        import cli
+        cli.run()
+    """)
+    out = tmp_path / "r.png"
+    r = subprocess.run([sys.executable, "-c", code, "render", "--size", "24", "-o", str(out)],
+                       env=env(), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith(f"wrote {out}") and r.stdout.endswith("\n")
+    assert marker.read_text() == "ran"
+    assert read_image(out).shape[:2] == (24, 24)
+    marker.unlink()
+    r = subprocess.run([sys.executable, "-c", code, "render", str(tmp_path / "missing.toml")],
+                       env=env(), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1 and r.stdout == ""
+    one_error_line(r.stderr)
+    assert marker.read_text() == "ran"
