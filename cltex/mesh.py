@@ -45,12 +45,15 @@ class Tangents:
                                     plane of that vertex's normal; not normalised
     degenerate : (F,) bool          the face's uv triangle has (numerically) zero area
     mirrored   : (F,) bool          the face's uv triangle is flipped: (dp/du x dp/dv) . n < 0
+    fallback   : (F, 3) bool or None  corners given the orthonormal frame around the normal
+                                    (their vertex has no non-degenerate face)
     """
 
     p_u: np.ndarray
     p_v: np.ndarray
     degenerate: np.ndarray
     mirrored: np.ndarray
+    fallback: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,7 +134,22 @@ class Mesh:
 
     @cached_property
     def tangents(self) -> Tangents:
-        """The per-corner tangent frame (computed once, see ``tangents``)."""
+        """The per-corner tangent frame (computed once, see ``tangents``). A mesh made by
+        ``transformed`` under a positive uniform scale and a translation from a mesh whose
+        frame was computed, or by ``concatenate``, derives it from theirs: the same frame
+        (to rounding), without the per-vertex accumulation again."""
+        src = self.__dict__.get("_tangent_source")
+        if src is not None and src[0] == "scaled":
+            t, k = src[1], src[2]
+            keep = t.fallback[..., None]            # the unit fallback frames stay unit
+            return Tangents(np.where(keep, t.p_u, k * t.p_u), np.where(keep, t.p_v, k * t.p_v),
+                            t.degenerate, t.mirrored, t.fallback)
+        if src is not None and src[0] == "parts":   # disjoint vertices: frame by frame
+            ts = [m.tangents for m in src[1]]
+            fb = None if any(t.fallback is None for t in ts) else np.concatenate(
+                [t.fallback for t in ts])
+            return Tangents(*(np.concatenate([getattr(t, k) for t in ts])
+                              for k in ("p_u", "p_v", "degenerate", "mirrored")), fallback=fb)
         return tangents(self)
 
     @property
@@ -159,7 +177,13 @@ class Mesh:
         v = self.vertices @ lin.T + m[:3, 3]
         n = self.normals @ np.linalg.inv(lin)
         f = self.faces[:, ::-1] if det < 0 else self.faces
-        return Mesh(v, f, self.uv, n, self.name)
+        out = Mesh(v, f, self.uv, n, self.name)
+        k = float(lin[0, 0])
+        done = self.__dict__.get("tangents")
+        if done is not None and done.fallback is not None and k > 0 and np.array_equal(lin, k * np.eye(3)):
+            # dp/du scales with the mesh, the area weights' ratios and the normals stay
+            out.__dict__["_tangent_source"] = ("scaled", done, k)
+        return out
 
 
 def _normalize_or(a, fallback):
@@ -252,7 +276,7 @@ def tangents(mesh: Mesh) -> Tangents:
     fv = _cross(nc, fu)
     pu = np.where(ok[..., None], pu, fu)
     pv = np.where(ok[..., None], pv, fv)
-    return Tangents(pu, pv, degenerate, mirrored)
+    return Tangents(pu, pv, degenerate, mirrored, ~ok)
 
 
 # ---------------------------------------------------------------------------------- uvs
@@ -432,9 +456,12 @@ def concatenate(meshes, name: str = "scene") -> Mesh:
     uv = None
     if all(m.uv is not None for m in meshes):
         uv = np.concatenate([m.uv for m in meshes])
-    return Mesh(np.concatenate([m.vertices for m in meshes]),
-                np.concatenate([m.faces + o for m, o in zip(meshes, off)]),
-                uv, np.concatenate([m.normals for m in meshes]), name)
+    out = Mesh(np.concatenate([m.vertices for m in meshes]),
+               np.concatenate([m.faces + o for m, o in zip(meshes, off)]),
+               uv, np.concatenate([m.normals for m in meshes]), name)
+    if uv is not None or all(m.uv is None for m in meshes):   # each part's frame holds
+        out.__dict__["_tangent_source"] = ("parts", tuple(meshes))
+    return out
 
 
 # the primitives live in mesh_primitives (imported last: they build on Mesh and with_uv)

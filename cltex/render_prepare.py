@@ -48,7 +48,11 @@ def transform_matrix(obj: ObjectSpec) -> np.ndarray:
 
 def object_mesh(obj: ObjectSpec) -> meshes.Mesh:
     """The object's mesh in world space (a primitive of unit size, or a mesh file)."""
-    base = _primitive(obj.mesh) if obj.mesh in PRIMITIVES else meshes.load_mesh(obj.mesh)
+    if obj.mesh in PRIMITIVES:
+        base = _primitive(obj.mesh)
+        base.tangents        # once per process: objects placed by a uniform scale share it
+    else:
+        base = meshes.load_mesh(obj.mesh)
     return base.transformed(transform_matrix(obj))
 
 

@@ -231,3 +231,46 @@ def test_load_errors_name_the_file(tmp_path):
         assert msg.startswith(str(path)) and "\n" not in msg, msg
     with pytest.raises(InputError, match="projection"):
         M.load_mesh(tmp_path / "text.obj", uv_projection="planar")
+
+
+def test_tangents_carried_through_a_uniform_scale_and_a_concatenation():
+    """A mesh placed by a positive uniform scale and a translation from one whose frame was
+    computed, and a concatenation, derive their tangent frames (Mesh.tangents) instead of
+    accumulating again: the frame computed from scratch to 1e-12 relative, the same
+    degenerate, mirrored and fallback flags, fallback corners' frames still unit. A rotation
+    or a non-uniform scale computes it afresh."""
+    base = M.uv_sphere(24, 12)
+    base.tangents
+    m = np.eye(4)
+    m[:3, :3] *= 0.6
+    m[:3, 3] = (1.0, -2.0, 0.5)
+    placed = base.transformed(m)
+    assert placed.__dict__.get("_tangent_source", (None,))[0] == "scaled"
+    stretched = base.transformed(np.diag([1.0, 2.0, 1.0, 1.0]))
+    assert "_tangent_source" not in stretched.__dict__
+    floor = M.plane()
+    both = M.concatenate([placed, stretched, floor])
+    fresh = M.tangents(M.Mesh(both.vertices, both.faces, both.uv, both.normals))
+    got = both.tangents
+    for key in ("p_u", "p_v"):
+        a, b = getattr(got, key), getattr(fresh, key)
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max()
+    for key in ("degenerate", "mirrored", "fallback"):
+        assert np.array_equal(getattr(got, key), getattr(fresh, key))
+    fb = got.fallback
+    if fb.any():
+        assert np.allclose(np.linalg.norm(got.p_u[fb], axis=-1), 1.0)
+
+
+def test_fallback_frames_stay_unit_when_carried():
+    """Without uvs every corner has the fallback frame: carried through a uniform scale it
+    stays the unit frame around the normal, as a fresh computation gives it."""
+    plain = M.Mesh(M.uv_sphere(16, 8).vertices, M.uv_sphere(16, 8).faces)
+    t = plain.tangents
+    assert t.fallback.all()
+    m = np.eye(4)
+    m[:3, :3] *= 3.0
+    placed = plain.transformed(m)
+    fresh = M.tangents(M.Mesh(placed.vertices, placed.faces, None, placed.normals))
+    np.testing.assert_allclose(placed.tangents.p_u, fresh.p_u, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(placed.tangents.p_v, axis=-1), 1.0)
