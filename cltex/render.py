@@ -4,17 +4,19 @@ Pipeline for one view (``shade_view``):
   1. visibility (``_visibility``, NumPy, ``raster.visibility``): every object rasterised
      into one canvas, the triangle and object per pixel; back faces of closed primitives
      are culled when the eye is outside them (they never win the z-test);
-  2. attributes (``raster.attributes``, kernels/gbuffer.cl): one launch for the hit
-     pixels, ordered object by object, so each object's G-buffer is a slice of the result;
-  3. per object (``render_material`` says what its material means per pixel): normals,
+  2. attributes (``raster.attributes_on_device``, kernels/gbuffer.cl): per object and band,
+     one launch that writes its G-buffer and the device planes the shading kernels read;
+  3. per object (``render_object.shade_object``; ``render_material`` says what its
+     material means per pixel): normals,
      bumped by ``bump.perturb_normals`` where the material has a bump image or noise (on
      the bounding box of the object's pixels), or read from its tangent-space normal map
      on the object's MikkTSpace frame (``normalmap.perturb``, at each pixel's face and
      barycentrics); albedo from its image at uv, its noise at
-     the world position, or its constant; Lambert + Blinn-Phong (``shade.shade``, linear
-     light), then (1 - reflectivity) of that plus the environment from
-     ``reflect.reflect_shade``: along r = 2 (n . v) n - v (mirror), or refracted and
-     reflected with Schlick's Fresnel for glass (``ior`` > 0);
+     the world position, or its constant; the lights' shadow lookups, Lambert +
+     Blinn-Phong in linear light, the environment's glossy light, then (1 - reflectivity)
+     of that plus the environment along r = 2 (n . v) n - v (mirror), all on the device
+     G-buffer for opaque materials; refracted and reflected with Schlick's Fresnel for
+     glass (``ior`` > 0, ``reflect.reflect_shade``);
      The material keys of a scene file ([materials.NAME]: albedo, albedo_noise,
      albedo_colors, albedo_image, bump_noise, bump_image, bump_strength, normal_image,
      ...) mean what ``cltex.render_material``'s docstring says;
@@ -24,9 +26,9 @@ Pipeline for one view (``shade_view``):
 Mirror-like objects (reflectivity >= 0.5) are shaded with the lecture's two-pass method:
 the rest of the scene is first rendered from the object's centre into a cube map with six
 90-degree cameras (``capture_cube``: the six views share one canvas, one attribute launch
-and one launch per shading pass), so the other objects appear in its reflection; the
-distant environment is used for everything else. No shadows, no inter-reflection beyond
-that one bounce: the method's known limits (see README). What renders of one prepared
+per object and one launch per shading pass, and shadow maps fitted to them), so the other
+objects appear in its reflection; the distant environment is used for everything else. No
+inter-reflection beyond that one bounce: the method's known limits (see README). What renders of one prepared
 scene share (the concatenated scene mesh with its tangents and device tables, the
 captured cube maps, the materials' images) is kept in ``Prepared.cache``.
 
@@ -39,19 +41,18 @@ from __future__ import annotations
 import gc
 import math
 import time
-from concurrent.futures import Future
 from dataclasses import dataclass
 
 import numpy as np
 
-from . import checks, device, envmap, raster, render_light, render_material
+from . import checks, device, envmap, raster, render_light
 from .camera import Camera, OrthoCamera, ray_directions
 from .errors import InputError
-from .gbuffer import GBuffer
 from .render_material import material_albedo, noise_settings
+from .render_object import shade_object
 from .render_output import BandOutput, gbuffer_images
 from .render_prepare import (CLOSED_PRIMITIVES, DEFAULT_MATERIAL, ENV_FROM_WORLD, MIRROR_THRESHOLD,
-                             Prepared, env_vectors,
+                             Prepared,
                              SceneMesh, environment, environment_standin, object_mesh, prepare,
                              prepare_meshes, programs, scene_mesh, shade_build_options,
                              transform_matrix)
@@ -138,157 +139,6 @@ def _visibility(prep: Prepared, cameras, width: int, height: int, exclude=()) ->
                    [(i, p) for i, p in lists if len(p)], frame.rows, time.perf_counter() - t0)
 
 
-def _image(prep: Prepared, load, path):
-    """An image file of a material, read once per prepared scene (``load`` reads it)."""
-    key = ("image", load.__name__) + render_material.file_key(path)
-    got = prep.cache.get(key)
-    if got is None:
-        got = prep.cache[key] = load(path)
-    return got
-
-
-def _bumped_normals(prep, mat, mesh, canvas: _Canvas, i, pix, runtime):
-    """Bump-mapped normals (N, 3) of object ``i`` at its canvas pixels ``pix`` (sorted).
-
-    The bump kernel falls back to screen-space differences with hit neighbours where the
-    uv frame degenerates (the sphere's poles), so it needs the object's pixels in their
-    image layout: the G-buffer of the bounding box of ``pix`` in the canvas grown by one
-    row above and below (the kernel's stencil: the neighbours one pixel away), mask 1 on
-    the object only. Pixels outside the box are not neighbours of ``pix`` or not the
-    object's, so the result equals that of the whole frame with the object's mask: a
-    band of the frame (``_shade``) gets the normals the whole frame would."""
-    from .bump import perturb_normals
-
-    W = canvas.frame.width
-    rows, cols = np.divmod(pix, W)
-    p0, p1 = int(rows[0]), int(rows[-1]) + 1
-    r0, r1 = max(p0 - 1, 0), min(p1 + 1, canvas.frame.height)
-    c0, c1 = int(cols.min()), int(cols.max()) + 1
-    box = (np.arange(r0, r1)[:, None] * W + np.arange(c0, c1)[None, :]).ravel()
-    items = np.where(canvas.obj[box] == i, box, -1).astype(np.int32)
-    gb, _ = raster.attributes_on_device(mesh, canvas.frame, items, (r1 - r0, c1 - c0),
-                                        runtime=runtime)
-    image = _image(prep, render_material.load_bump_image, mat.bump_image) if mat.bump_image else None
-    height, scheme = render_material.bump_source(mat, image)
-    n = perturb_normals(gb, height, scheme=scheme, strength=mat.bump_strength,
-                        face_viewer=True, runtime=runtime, planar=True)
-    keep = items.reshape(r1 - r0, c1 - c0)[p0 - r0:p1 - r0] >= 0   # exactly ``pix``
-    return n[p0 - r0:p1 - r0][keep]
-
-
-def _mapped_normals(prep, mat, mesh, canvas: _Canvas, i, pix, sub, runtime):
-    """Normal-mapped normals (N, 3) of object ``i`` at its canvas pixels ``pix`` (``sub``
-    their G-buffer): the face from the frame's winners, the perspective-correct
-    barycentrics from the attribute kernel (its footprint channels, these pixels only), on
-    the object's own mesh and MikkTSpace frame, bent towards the viewer as the bump pass
-    bends (``normalmap.perturb``; uv from the mesh where the scene mesh has none)."""
-    from .normalmap import perturb
-
-    frame, sm = canvas.frame, scene_mesh(prep)
-    bary = raster.attributes(mesh, frame, pix, footprint=True, runtime=runtime)["bary"]
-    faces = frame.face[frame.winner[pix]] - np.searchsorted(sm.face_object, i)
-    image = _image(prep, render_material.load_normal_image, mat.normal_image)
-    return perturb(prep.meshes[i], faces, bary, sub.uv[0] if mesh.uv is not None else None,
-                   image, strength=mat.normal_strength, green=mat.normal_green,
-                   view=sub.view_dir[0], runtime=runtime)
-
-
-def _shade_object(prep, canvas, i, pix, sub, ch, mesh, cubes, runtime, shadows=None,
-                  timings=None):
-    """(shading normals (N, 3), linear RGB (N, 3), visibility (N, L) or None) of object
-    ``i`` at its canvas pixels ``pix``: ``sub`` their (1, N) G-buffer (with its device copy:
-    ``raster.attributes_on_device``), ``ch`` its channels; ``shadows`` the lights' maps
-    (``render_light.shadow_maps``), or a Future of them, awaited after the normals and
-    albedo. Shading is per pixel: any order."""
-    from .reflect import reflect_shade
-    from .shade import shade
-
-    mat = prep.materials[i]
-    if render_material.has_bump(mat):
-        normals = _bumped_normals(prep, mat, mesh, canvas, i, pix, runtime)
-    elif render_material.has_normal_map(mat):
-        normals = _mapped_normals(prep, mat, mesh, canvas, i, pix, sub, runtime)
-    else:
-        normals = sub.normal[0]
-    fp, image = None, None
-    if mat.albedo_image:
-        image = _image(prep, render_material.load_albedo_image, mat.albedo_image)
-    elif mat.albedo_noise is not None and "footprint" in ch:
-        fp = ch["footprint"]                # max(|dp_dx|, |dp_dy|), from the kernel
-    albedo = render_material.material_albedo(mat, sub.position[0], runtime, footprint=fp,
-                                             uv=sub.uv[0], image=image)
-    if isinstance(shadows, Future):     # fitted beside this band's first passes
-        shadows = shadows.result()
-    closed = bool(scene_mesh(prep).closed[i])
-    glossy = prep.lighting_env is not None and mat.specular > 0
-    env = (cubes or {}).get(i, prep.env) if mat.reflectivity > 0 else None
-    if mat.ior == 0 and (env is None or env.channels != 2):
-        color, vis = _lit_on_device(prep, mat, sub, normals, albedo, shadows, closed, env,
-                                    glossy, runtime, timings)
-        return normals, color, vis
-    vis = render_light.visibility(shadows, sub.position[0], sub.normal[0], runtime=runtime,
-                                  closed=closed)
-    color = shade(sub, normals[None], lights=prep.lights, albedo=albedo[None],
-                  ks=mat.specular, shininess=mat.shininess, srgb=False, runtime=runtime,
-                  planar=True, visibility=None if vis is None else vis[None],
-                  irradiance=prep.irradiance)[0]
-    if mat.reflectivity > 0 or glossy:
-        # the lookups read the mask, view_dir and the given normals (position only for a
-        # box projection, not used here): only those two are rotated into the frame
-        env_sub = GBuffer.from_kernel(**{**vars(sub), "view_dir": env_vectors(sub.view_dir)})
-        env_n = env_vectors(normals)[None]
-    if glossy:     # the environment's specular light: its Phong-lobe mean along r
-        level, table = render_light.glossy(prep, mat.shininess, runtime=runtime,
-                                           timings=timings)
-        spec = reflect_shade(env_sub, env_n, level, reflectivity=1.0, runtime=runtime, planar=True)
-        mu = np.einsum("ij,ij->i", normals, sub.view_dir[0])
-        k = mat.specular * np.interp(mu, render_light.SPECULAR_MU, table).astype(np.float32)
-        color += k[:, None] * spec[0, :, :3]
-    if mat.reflectivity > 0:
-        env = (cubes or {}).get(i, prep.env)
-        mirror = reflect_shade(env_sub, env_n, env, reflectivity=mat.reflectivity, ior=mat.ior,
-                               runtime=runtime, planar=True)
-        color = (1 - mat.reflectivity) * color + mirror[0, :, :3]
-    return normals, color, vis
-
-
-def _lit_on_device(prep, mat, sub, normals, albedo, shadows, closed, env, glossy, runtime,
-                   timings):
-    """((N, 3) linear RGB, (N, L) visibility or None) of an opaque material's pixels
-    (``sub``, a (1, N) G-buffer): the lights' shadow lookups, shading, then the glossy
-    specular of the environment's light and a mirror term from ``env`` (None: none) added
-    to the same colour planes (``reflect.add_on_device``), all on the device, read back
-    once, where per pass the planes were rotated, uploaded and read back again. Same
-    formulas as _shade_object's general path (which glass takes)."""
-    from .device_layout import planes_on_device
-    from .gbuffer_device import device_gbuffer
-    from .reflect import add_on_device
-    from .runtime import resolve
-    from .shade import AMBIENT, shade_on_device
-
-    rt = resolve(runtime)
-    n = sub.shape[1]
-    dg = device_gbuffer(rt, sub)
-    vis = render_light.visibility_on_device(shadows, dg, closed=closed, runtime=rt)
-    nrm, give = planes_on_device(rt, normals)
-    try:
-        planes, buf, finish = device.host_result(rt, (3, n), np.float32)
-        shade_on_device(rt, sub, dg, nrm, lights=prep.lights, albedo=albedo[None],
-                        ambient=AMBIENT, ks=mat.specular, shininess=mat.shininess,
-                        background=(0.0, 0.0, 0.0), srgb=False, out=buf,
-                        visibility_buffer=None if vis is None else vis[1],
-                        irradiance=prep.irradiance)
-        if glossy:      # the environment's specular light: its Phong-lobe mean along r
-            level, table = render_light.glossy(prep, mat.shininess, runtime=rt, timings=timings)
-            add_on_device(rt, dg, nrm, level, buf, weight=mat.specular, table=table)
-        if env is not None:
-            add_on_device(rt, dg, nrm, env, buf, weight=mat.reflectivity,
-                          keep=1.0 - mat.reflectivity)
-        return finish().T, (None if vis is None else vis[2]()[:, :n].T)
-    finally:
-        give()
-
-
 def _skybox(prep: Prepared, canvas: _Canvas, out, runtime, r0: int = 0, r1=None) -> None:
     """The environment along the camera rays of the canvas pixels nothing hit in canvas
     rows [r0, r1) (default all), into ``out`` ((r1 - r0) W, 3)."""
@@ -364,8 +214,8 @@ def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings
         t1 = clock()
         normals_of = {}
         for (i, pix), (sub, ch) in zip(band, subs):
-            n_i, out[pix - lo], v_i = _shade_object(prep, canvas, i, pix, sub, ch, mesh,
-                                                    cubes, runtime, shadows, timings)
+            n_i, out[pix - lo], v_i = shade_object(prep, canvas, i, pix, sub, ch, mesh,
+                                                   cubes, runtime, shadows, timings)
             normals_of[i] = (n_i, v_i)
         if prep.scene.environment.background:
             _skybox(prep, canvas, out, runtime, r0, r1)

@@ -255,16 +255,16 @@ def programs(prep: Prepared, runtime, env=None) -> list:
                 out.append(("noise.cl", noise_options(noise_settings(mat.bump_noise), 3,
                                                       gradient=True, runtime=runtime)))
             out.append((gbuffer_device.KERNEL_FILE, ()))
-            # bump.perturb_normals(face_viewer=True), as render._bumped_normals calls it
+            # bump.perturb_normals(face_viewer=True), as render_object._bumped_normals calls it
             out.append(("bump.cl", bump_height.build_options(real=f32) + ("-DCLTEX_FACE_VIEWER=1",)))
-        if mat.normal_image:   # render._mapped_normals: barycentrics, then the map
+        if mat.normal_image:   # render_object._mapped_normals: barycentrics, then the map
             out += [(gb, raster_attributes.FOOTPRINT_OPTIONS), (normalmap.KERNEL_FILE, ())]
-        if mat in noisy:   # band-limited to the pixel footprint (render._shade_object)
+        if mat in noisy:   # band-limited to the pixel footprint (render_object.shade_object)
             out.append(("noise.cl", noise_options(noise_settings(mat.albedo_noise), 3,
                                                   band_limit=True, runtime=runtime)))
     shadowed = [(l, s) for l, s in expected_lights(prep) if s.filter != "off"]
     if shadowed:          # shadow maps (render_light.shadow_maps) and their lookups: in
-        # the device G-buffer for opaque materials (render._lit_on_device), else of arrays
+        # the device G-buffer for opaque materials (render_object._lit_on_device), else of arrays
         glass = any(m.ior > 0 for m in mats)
         for l, s in shadowed:
             opts = shadow.kernel_options(s, l.kind == "point")
@@ -279,7 +279,7 @@ def programs(prep: Prepared, runtime, env=None) -> list:
         look = envmap_device.kernel_options(env, "seamless", f32)
         ibl = prep.scene.environment.lighting == "ibl"
         # mirrors and glass; captured cubes are 3-channel cubes. Opaque materials add
-        # their environment terms in place (render._lit_on_device: reflect_add), glass
+        # their environment terms in place (render_object._lit_on_device: reflect_add), glass
         # and a 2-channel map go through reflect.reflect_shade
         add = ("-DREFLECT_ADD",)
         for mat in mats:

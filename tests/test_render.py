@@ -157,7 +157,8 @@ def test_bump_on_the_object_box_equals_the_whole_frame(runtime):
     on the whole frame with the object's mask (the screen-space fallback at the poles
     reads neighbours, which outside the box are never the object's)."""
     from cltex.bump import NoiseHeight, perturb_normals
-    from cltex.render import _bumped_normals, _visibility, noise_settings
+    from cltex.render import _visibility, noise_settings
+    from cltex.render_object import _bumped_normals
     scene = default_scene()
     prep = prepare(scene)
     orange = next(i for i, o in enumerate(scene.objects) if o.material == "orange")
