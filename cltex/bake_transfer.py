@@ -39,6 +39,7 @@ import numpy as np
 
 from . import checks, device, mikktspace
 from .errors import InputError
+from .raycast import Hits
 
 __all__ = ["NORMAL_SPACES", "SWIZZLE_AXES", "Transfer", "SourceHits", "transfer", "cast",
            "high_points", "high_normals", "normal_rgb", "normal_rgb_reference", "fill",
@@ -105,11 +106,11 @@ def transfer(high, low, *, extrusion=None, max_ray_distance=None, cage=None,
 
 
 @dataclass(frozen=True, eq=False)
-class SourceHits:
-    """The source G-buffer of n texels (``cast``), flat arrays:
+class SourceHits(Hits):
+    """The source G-buffer of n texels (``cast``), flat arrays: the rays' ``raycast.Hits``
+    on the high mesh (face (n,) int32, -1 a miss; bary (n, 3) float32; t (n,) float32) and
 
     low_face (n,) int32, low_bary (n, 3) float32   where each texel lies on the target
-    face (n,) int32 the high face hit (-1: a miss), bary (n, 3) float32, t (n,) float32
     distance (n,) float32 signed distance of the hit from the target along the ray (> 0:
               outside), 0 on a miss
     origin, direction (n, 3) float32: the rays
@@ -117,16 +118,9 @@ class SourceHits:
 
     low_face: np.ndarray
     low_bary: np.ndarray
-    face: np.ndarray
-    bary: np.ndarray
-    t: np.ndarray
     distance: np.ndarray
     origin: np.ndarray
     direction: np.ndarray
-
-    @property
-    def hit(self) -> np.ndarray:
-        return self.face >= 0
 
     def __len__(self) -> int:
         return len(self.face)
@@ -155,9 +149,10 @@ def cast(tr: Transfer, position, normal, low_face, low_bary) -> SourceHits:
     h = tr.caster.first_hit(o, d, tmax)
     hit = h.face >= 0
     dist = np.where(hit, back - h.t, np.float32(0)).astype(np.float32)
-    return SourceHits(f, b, h.face.astype(np.int32, copy=False),
-                      h.bary.astype(np.float32, copy=False),
-                      h.t.astype(np.float32, copy=False), dist, o, d.astype(np.float32))
+    return SourceHits(face=h.face.astype(np.int32, copy=False),
+                      bary=h.bary.astype(np.float32, copy=False),
+                      t=h.t.astype(np.float32, copy=False), low_face=f, low_bary=b,
+                      distance=dist, origin=o, direction=d.astype(np.float32))
 
 
 def high_points(tr: Transfer, hits: SourceHits) -> np.ndarray:

@@ -84,7 +84,7 @@ def embree_available() -> bool:
     return True
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Hits:
     """Nearest hits of n rays: ``face`` (n,) int32, -1 on a miss; ``bary`` (n, 3) float32,
     the weights of the face's corners (sum 1; zeros on a miss); ``t`` (n,) float32, the

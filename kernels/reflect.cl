@@ -66,6 +66,20 @@ CLTEX_INLINE void reflect_box(real px, real py, real pz, real *dx, real *dy, rea
                          real cx, real cy, real cz
 #define REFLECT_BOX_PASS lx, ly, lz, hx, hy, hz, cx, cy, cz
 
+/* The unit normal (a zero normal reads as +z), c = n . v and the mirror direction
+ * r = 2 c n - v (not normalised) of normal (nx, ny, nz) and view v, in place. */
+CLTEX_INLINE real reflect_mirror(real *nx, real *ny, real *nz, real vx, real vy, real vz,
+                                 real *rx, real *ry, real *rz)
+{
+    *nz = (*nx == REAL_C(0.0) && *ny == REAL_C(0.0) && *nz == REAL_C(0.0)) ? REAL_C(1.0) : *nz;
+    reflect_normalize(nx, ny, nz);
+    real c = *nx * vx + *ny * vy + *nz * vz;
+    *rx = REAL_C(2.0) * c * *nx - vx;
+    *ry = REAL_C(2.0) * c * *ny - vy + REAL_C(0.0) * *rx;
+    *rz = REAL_C(2.0) * c * *nz - vz + REAL_C(0.0) * *ry;
+    return c;
+}
+
 /* The lookup directions of pixel k (planar inputs of plane size count). */
 CLTEX_INLINE void reflect_pixel(real *o, int k, int count, __global const float *nrm,
                                         __global const float *view, __global const float *pos,
@@ -75,12 +89,8 @@ CLTEX_INLINE void reflect_pixel(real *o, int k, int count, __global const float 
     int hit = mask[k] > 0.5f;
     real nx = nrm[k], ny = nrm[count + k], nz = nrm[2 * count + k];
     real vx = view[k], vy = view[count + k], vz = view[2 * count + k];
-    nz = (nx == REAL_C(0.0) && ny == REAL_C(0.0) && nz == REAL_C(0.0)) ? REAL_C(1.0) : nz;
-    reflect_normalize(&nx, &ny, &nz);
-    real c = nx * vx + ny * vy + nz * vz;
-    real rx = REAL_C(2.0) * c * nx - vx;
-    real ry = REAL_C(2.0) * c * ny - vy + REAL_C(0.0) * rx;
-    real rz = REAL_C(2.0) * c * nz - vz + REAL_C(0.0) * ry;
+    real rx, ry, rz;
+    real c = reflect_mirror(&nx, &ny, &nz, vx, vy, vz, &rx, &ry, &rz);
 #ifdef REFLECT_GLASS
     int inside = c < REAL_C(0.0);
     real eta = inside ? ior : REAL_C(1.0) / ior;
@@ -225,12 +235,8 @@ __kernel void reflect_add(__global const envmap_texel *src, int n0, int n1, ENVM
     int hit = gb[15 * count + k] > 0.5f;
     real vx = gb[12 * count + k], vy = gb[14 * count + k], vz = -gb[13 * count + k];
     real nx = nrm[k], ny = nrm[2 * count + k], nz = -nrm[count + k];
-    nz = (nx == REAL_C(0.0) && ny == REAL_C(0.0) && nz == REAL_C(0.0)) ? REAL_C(1.0) : nz;
-    reflect_normalize(&nx, &ny, &nz);
-    real c = nx * vx + ny * vy + nz * vz;
-    real rx = REAL_C(2.0) * c * nx - vx;
-    real ry = REAL_C(2.0) * c * ny - vy + REAL_C(0.0) * rx;
-    real rz = REAL_C(2.0) * c * nz - vz + REAL_C(0.0) * ry;
+    real rx, ry, rz;
+    real c = reflect_mirror(&nx, &ny, &nz, vx, vy, vz, &rx, &ry, &rz);
     reflect_normalize(&rx, &ry, &rz);
     real w = weight;
 #ifdef REFLECT_TABLE

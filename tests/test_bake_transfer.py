@@ -76,8 +76,9 @@ def test_kernel_matches_the_float64_reference(high160, runtime):
         got = bt.normal_rgb(tr, hits, runtime=runtime, **kw)
         ref = bt.normal_rgb_reference(tr, hits, **kw)
         assert np.abs(got - ref).max() < 2e-6, kw
-    bad = bt.SourceHits(hits.low_face.copy(), hits.low_bary, hits.face.copy(), hits.bary,
-                        hits.t, hits.distance, hits.origin, hits.direction)
+    bad = bt.SourceHits(face=hits.face.copy(), bary=hits.bary, t=hits.t,
+                        low_face=hits.low_face.copy(), low_bary=hits.low_bary,
+                        distance=hits.distance, origin=hits.origin, direction=hits.direction)
     bad.face[:3] = [len(high160.faces), 10 ** 9, -5]
     bad.low_face[3] = len(LOW.faces)
     got = bt.normal_rgb(tr, bad, runtime=runtime)
