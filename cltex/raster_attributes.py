@@ -107,10 +107,15 @@ def stack(views, gap: int = 1) -> Frame:
     H = int(rows[-1] + heights[-1])
     counts = np.array([len(v.face) for v in views])
     base = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-    winner = np.full(H * w, -1, np.int32)
-    for v, r, b in zip(views, rows, base):
+    winner = np.empty(H * w, np.int32)
+    for k, (v, r, b) in enumerate(zip(views, rows, base)):
         seg = winner[r * w:(r + v.height) * w]
-        np.add(v.winner, b, out=seg, where=v.winner >= 0, casting="unsafe")
+        if b == 0:                      # the first view: its table as it is (-1 kept)
+            np.copyto(seg, v.winner, casting="unsafe")
+        else:
+            np.add(v.winner, b, out=seg, casting="unsafe")
+            seg[v.winner < 0] = -1
+        winner[(r + v.height) * w:(rows[k + 1] if k + 1 < len(rows) else H) * w] = -1   # the gap
     Q = np.concatenate([v.Q for v in views])
     ox = np.concatenate([v.ox for v in views])
     oy = np.concatenate([v.oy for v in views])

@@ -237,7 +237,7 @@ class _ZBuffer:
     def __init__(self, tid, HW, chunk, count):
         self.tid, self.HW, self.chunk = tid, HW, chunk
         self.cover = np.zeros(HW, np.int64) if count else None
-        self.packed = len(tid) <= (1 << TID_BITS)
+        self.packed = len(tid) < (1 << TID_BITS)     # index 2^TID_BITS - 1: no winner
         self.none = np.iinfo(np.int64).max
         if self.packed:
             self.zkey = np.full(HW, self.none, np.int64)
@@ -249,15 +249,17 @@ class _ZBuffer:
         self.pending = []
         self.first = True
 
-    @property
     def winner(self) -> np.ndarray:
-        """(HW,) int64: the winning triangle per pixel, -1 where none covers it."""
+        """(HW,) int64: the winning triangle per pixel, -1 where none covers it. The last
+        call: the packed keys' memory becomes the result's."""
         if not self.packed:
             return self._winner
-        hit = self.zkey != self.none
-        out = np.full(self.HW, -1, np.int64)
-        out[hit] = self.tid[self.zkey[hit] & _TID_MASK]
-        return out
+        # the packed index of an untouched pixel is all ones (2^TID_BITS - 1 >= len(tid)):
+        # clipped to len(tid), it reads the table's appended -1 (three passes, no masks)
+        idx = np.bitwise_and(self.zkey, _TID_MASK, out=self.zkey)
+        self.zkey = None
+        np.minimum(idx, len(self.tid), out=idx)
+        return np.append(self.tid, -1).take(idx, out=idx, mode="clip")   # unbuffered
 
     def add(self, t=None, pix=None, key=None, flush=False):
         pending = self.pending
@@ -265,7 +267,10 @@ class _ZBuffer:
             pending.append((t, pix, key))
         if not pending or (sum(len(p[0]) for p in pending) < self.chunk and not flush):
             return
-        t, pix, key = (np.concatenate([p[k] for p in pending]) for k in range(3))
+        if len(pending) == 1:
+            t, pix, key = pending[0]
+        else:
+            t, pix, key = (np.concatenate([p[k] for p in pending]) for k in range(3))
         pending.clear()
         if self.cover is not None:
             self.cover[:] += np.bincount(pix, minlength=self.HW)
@@ -354,16 +359,23 @@ def _scan_wide(e: _Edges, wide, width, zb: _ZBuffer, chunk, tick, row0=0):
         i, BC, K0, KB = e.row_setup(tt, r)
         L, R = _spans(e.EA[:, tt], BC, e.tie[:, tt], e.x0[tt], e.x1[tt])
         c1 = clock()
+        # each row's values repeated over its span (no gathers): column j = L + k for the
+        # k-th pixel of a row, the same key arithmetic as per pixel, K0 (j + 1/2) + KB
         m = np.maximum(R - L + 1, 0)
-        rows = np.repeat(np.arange(len(m)), m)
-        j = L[rows] + np.arange(int(m.sum())) - np.repeat(np.cumsum(m) - m, m)
-        key = K0[rows] * (j + 0.5) + KB[rows]
+        n = int(m.sum())
+        j = np.repeat(L - (np.cumsum(m) - m), m)
+        j += np.arange(n)
+        key = j + 0.5
+        key *= np.repeat(K0, m)
+        key += np.repeat(KB, m)
+        pix = np.repeat((i - row0) * width, m)
+        pix += j
         c2 = clock()
-        zb.add(tt[rows], (i[rows] - row0) * width + j, key)
+        zb.add(np.repeat(tt, m), pix, key)
         tick["edge_test_s"] += c1 - c0
         tick["candidates_s"] += c2 - c1
         tick["z_resolve_s"] += clock() - c2
-        ncand += len(j)
+        ncand += n
     return ncand
 
 
@@ -400,4 +412,4 @@ def scan(sx, sy, width, height, *, depth=None, chunk=CHUNK, count=False, stats=N
         stats["candidates"] = stats.get("candidates", 0) + ncand
         for k, val in tick.items():
             stats[k] = stats.get(k, 0.0) + val
-    return zb.winner, zb.cover
+    return zb.winner(), zb.cover

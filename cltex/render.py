@@ -131,9 +131,9 @@ def _visibility(prep: Prepared, cameras, width: int, height: int, exclude=()) ->
         eye = np.asarray(cameras[0].eye, np.float64)
         cull = _cull_faces(sm, eye, raster.near_distance(sm.mesh))
     frame = raster.visibility(sm.mesh, cameras, width, height, faces=faces, cull_backfaces=cull)
-    hit = frame.winner >= 0
-    obj = np.full(frame.winner.shape, -1, np.int32)
-    obj[hit] = sm.face_object[frame.face[frame.winner[hit]]]
+    # object per raster triangle, -1 appended: a miss (winner -1) reads it
+    tri_obj = np.append(sm.face_object[frame.face].astype(np.int32), np.int32(-1))
+    obj = tri_obj.take(frame.winner)
     lists = [(i, np.flatnonzero(obj == i).astype(np.int32)) for i in keep]
     return _Canvas(tuple(cameras), width, height, frame, obj,
                    [(i, p) for i, p in lists if len(p)], frame.rows, time.perf_counter() - t0)
