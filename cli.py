@@ -542,14 +542,18 @@ def main(argv=None) -> int:
 
 
 def run() -> None:
-    """The console script ``cltex``: ``main`` in a process tuned for one job (``_tune_malloc``),
-    which exits without the interpreter's teardown (``_exit``). A Dask worker (``cltex
+    """The console script ``cltex``: ``main`` in a process tuned for one job (``_tune_malloc``,
+    a 2 ms GIL switch interval), which exits without the interpreter's teardown (``_exit``). A Dask worker (``cltex
     worker``), which runs job after job for as long as it lives, keeps malloc's defaults
     (freed memory goes back to the system) and exits the usual way."""
     if _command_word(sys.argv[1:]) == "worker":
         sys.exit(main())
     _tune_malloc()
     gc.freeze()                       # what the imports made is never garbage: not scanned
+    # a job's threads hand the GIL on every 2 ms, not 5: a NumPy thread waiting behind the
+    # main thread's Python (imports, launches) gets it back sooner (render 0.967x, 20
+    # paired rounds)
+    sys.setswitchinterval(0.002)
     _exit(main())
 
 

@@ -148,8 +148,15 @@ def _block_mean(cube, size: int):
     k = max(n // size, 1)
     if k == 1:
         return cube
-    d = cube.data.reshape(c, 6, n // k, k, n // k, k)
-    return EnvMap("cube", np.ascontiguousarray(d.mean(axis=(3, 5)), np.float32))
+    # the k^2 strided sub-grids added (a mean over two strided axes of a 6-d view is
+    # several times slower in NumPy), float32 as the mean was
+    d = np.asarray(cube.data, np.float32)
+    acc = np.zeros((c, 6, n // k, n // k), np.float32)
+    for a in range(k):
+        for b in range(k):
+            acc += d[:, :, a::k, b::k]
+    acc *= np.float32(1.0 / (k * k))
+    return EnvMap("cube", acc)
 
 
 def _lighting_sources(env, extract: bool, runtime=None):
