@@ -84,6 +84,19 @@ _FACE_AXES = (
 
 
 
+@dataclass(frozen=True, eq=False)
+class _Captures:
+    """The mirrors' captured cube maps while another thread makes them (``_render_main``):
+    ``get(i, default)`` as a dict's, waiting for the captures when ``i`` is one of
+    ``keys`` (a band shades its other objects first: ``_shade``)."""
+
+    keys: frozenset
+    future: object
+
+    def get(self, i, default=None):
+        return self.future.result().get(i, default) if i in self.keys else default
+
+
 def _cull_faces(sm: SceneMesh, eye, near: float):
     """(F,) bool: the faces whose back faces may be culled seen from ``eye``, those of
     closed objects whose bounding box (grown by ``near``) the eye is outside of (False
@@ -206,6 +219,9 @@ def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings
         t0 = clock()
         band = [(i, p[np.searchsorted(p, lo):np.searchsorted(p, hi)]) for i, p in lists]
         band = [(i, p) for i, p in band if len(p)]
+        if isinstance(cubes, _Captures) and not cubes.future.done():
+            # the objects whose captured cube is still being made go last
+            band.sort(key=lambda ip: ip[0] in cubes.keys)
         # each object's G-buffer resolved with its device copy (one launch per object)
         subs = [raster.attributes_on_device(mesh, frame, pix, (1, len(pix)),
                                             footprint="width" if want_fp else False,
@@ -345,8 +361,8 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
     Pipelined: the programs the render runs start compiling at once, one thread per core
     (``Runtime.prebuild``: a first run only; later runs load cached binaries), and one
     worker thread runs the main view's NumPy visibility phase; builds and NumPy release
-    the GIL for most of their time, so they overlap the environment's creation and the
-    cube capture on the main thread."""
+    the GIL for most of their time, so they overlap the environment's creation on the
+    main thread; the mirrors' cube captures then run beside the main view's bands."""
     from concurrent.futures import ThreadPoolExecutor
 
     from .runtime import resolve
@@ -395,7 +411,8 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
 def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows, main=None):
     """render_scene's main view into ``sink`` band by band (``rows`` canvas rows each):
     its visibility on ``pool``'s worker (``main``, if already submitted), the environment
-    and the mirrors' cube captures here, then the main view."""
+    here, then the mirrors' cube captures on a thread of their own beside the main view's
+    bands (a mirror's pixels wait for its cube)."""
     if main is None:
         main = pool.submit(_visibility, prep, [camera], w, h)
     if prep.env is None:
@@ -405,11 +422,27 @@ def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows, 
     # main view's visibility, beside the mirrors' captures here
     maps = pool.submit(lambda: render_light.shadow_maps(prep, scene_mesh(prep), main.result(),
                                                         runtime=rt, timings=timings))
-    cubes = {}
-    for i, (obj, mat) in enumerate(zip(prep.objects, prep.materials)):
-        if mat.reflectivity >= MIRROR_THRESHOLD and len(prep.objects) > 1:
+    mirrors = [i for i, mat in enumerate(prep.materials)
+               if mat.reflectivity >= MIRROR_THRESHOLD and len(prep.objects) > 1]
+
+    def captures():
+        cubes = {}
+        for i in mirrors:
             size = capture_size(prep.meshes[i], camera, h, scene.environment.size)
-            cubes[i] = capture_cube(prep, obj.translate, size, exclude=(i,), runtime=rt,
-                                    timings=timings)
-    _shade(prep, main.result(), cubes=cubes, runtime=rt, timings=timings, aux=aux,
-           rows_per_band=rows, sink=sink, shadows=maps)
+            cubes[i] = capture_cube(prep, prep.objects[i].translate, size, exclude=(i,),
+                                    runtime=rt, timings=timings)
+        return cubes
+
+    if not mirrors:
+        _shade(prep, main.result(), runtime=rt, timings=timings, aux=aux, rows_per_band=rows,
+               sink=sink, shadows=maps)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    # the captures on a thread of their own, beside the main view's bands, which shade
+    # the objects that need no capture first (render 0.95-0.98x, paired rounds)
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="cltex-capture") as side:
+        cubes = _Captures(frozenset(mirrors), side.submit(captures))
+        _shade(prep, main.result(), cubes=cubes, runtime=rt, timings=timings, aux=aux,
+               rows_per_band=rows, sink=sink, shadows=maps)
+        cubes.future.result()          # its error, had no band asked for a cube

@@ -374,6 +374,36 @@ def test_bands_give_the_whole_frame_image(runtime, supersample):
 
 
 
+def test_capture_beside_the_bands_gives_the_capture_first_image(runtime):
+    """render_scene makes the mirror's cube capture on a thread of its own while the main
+    view's bands shade the other objects (the mirror's pixels wait for the cube): the
+    image is bit-identical to a render whose capture was made before it (kept in the
+    prepared scene's cache, so the bands never wait), bands of 5 rows on two threads."""
+    from cltex.render_prepare import prepare_meshes
+
+    scene = small(default_scene(), 64)
+    concurrent = render_scene(scene, runtime=runtime, band_pixels=64 * 5)
+    prep = prepare_meshes(scene)
+    first = render_scene(scene, runtime=runtime, prepared=prep, band_pixels=64 * 64)
+    assert any(k[0] == "cube" for k in prep.cache)            # the capture was kept
+    again = render_scene(scene, runtime=runtime, prepared=prep, band_pixels=64 * 5)
+    np.testing.assert_array_equal(concurrent, first)
+    np.testing.assert_array_equal(again, first)
+
+
+def test_a_failing_capture_fails_the_render(runtime, monkeypatch):
+    """An error in the capture thread reaches render_scene's caller (the bands that wait
+    for the cube re-raise it), not a half-shaded image."""
+    import cltex.render as render_mod
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("capture failed")
+
+    monkeypatch.setattr(render_mod, "capture_cube", broken)
+    with pytest.raises(RuntimeError, match="capture failed"):
+        render_scene(small(default_scene(), 32), runtime=runtime)
+
+
 def test_rows_callback_gets_every_output_row_once_in_order(runtime):
     """render_scene's ``rows`` (cltex render encodes its PNG there) receives runs of
     finished output rows top to bottom, together the whole image, each run's values as
