@@ -187,7 +187,7 @@ def reflect_shade(gbuffer: GBuffer, normals, env: E.EnvMap, *, reflectivity: flo
 
 
 def add_on_device(rt: Runtime, dg, nrm, env: E.EnvMap, out, *, weight: float,
-                  keep: float = 1.0, table=None) -> None:
+                  keep: float = 1.0, table=None, hold: list | None = None) -> None:
     """The renderer's environment terms, in place on device colour planes: each of the 3
     planes of ``out`` (the pixels of the device G-buffer ``dg``, ``gbuffer_device``)
     becomes out keep + w env(r) (kernels/reflect.cl ``reflect_add``), r the mirror
@@ -195,8 +195,11 @@ def add_on_device(rt: Runtime, dg, nrm, env: E.EnvMap, out, *, weight: float,
     the device), both turned into the environment's frame (ENV_FROM_WORLD of
     cltex.render); w = ``weight`` (a mirror's reflectivity), or times ``table`` (33
     values at n.v = 0, 1/32, ..., 1: a glossy lobe's energy, render_light.glossy).
-    Seamless single-level lookups; the queue drained. For the render's opaque mirrors
-    and glossy terms: ``reflect_shade`` is the general (and checked) call."""
+    Seamless single-level lookups; the queue drained, or with a list ``hold`` not: the
+    buffers made here are appended to it, which the caller keeps until its read-back of
+    ``out`` (which waits for this kernel). For
+    the render's opaque mirrors and glossy terms: ``reflect_shade`` is the general (and
+    checked) call."""
     n = dg.npix
     if n == 0:
         return
@@ -212,6 +215,9 @@ def add_on_device(rt: Runtime, dg, nrm, env: E.EnvMap, out, *, weight: float,
     args = (*source_args(rt, env, np.float32), dg.buf, np.int32(dg.pad), nrm, np.int32(n),
             np.float32(keep), np.float32(weight), tab, out)
     device.enqueue(rt, kern, args, n, 64)
+    if hold is not None:
+        hold.append(tab)
+        return
     rt.queue.finish()
 
 

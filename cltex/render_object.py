@@ -158,19 +158,21 @@ def _lit_on_device(prep, mat, sub, normals, albedo, shadows, closed, env, glossy
     dg = device_gbuffer(rt, sub)
     vis = render_light.visibility_on_device(shadows, dg, closed=closed, runtime=rt)
     nrm, give = planes_on_device(rt, normals)
+    hold = []           # the host memory the kernels read, kept until the read-back
     try:
         planes, buf, finish = device.host_result(rt, (3, n), np.float32)
         shade_on_device(rt, sub, dg, nrm, lights=prep.lights, albedo=albedo[None],
                         ambient=AMBIENT, ks=mat.specular, shininess=mat.shininess,
                         background=(0.0, 0.0, 0.0), srgb=False, out=buf,
                         visibility_buffer=None if vis is None else vis[1],
-                        irradiance=prep.irradiance)
+                        irradiance=prep.irradiance, hold=hold)
         if glossy:      # the environment's specular light: its Phong-lobe mean along r
             level, table = render_light.glossy(prep, mat.shininess, runtime=rt, timings=timings)
-            add_on_device(rt, dg, nrm, level, buf, weight=mat.specular, table=table)
+            add_on_device(rt, dg, nrm, level, buf, weight=mat.specular, table=table,
+                          hold=hold)
         if env is not None:
             add_on_device(rt, dg, nrm, env, buf, weight=mat.reflectivity,
-                          keep=1.0 - mat.reflectivity)
+                          keep=1.0 - mat.reflectivity, hold=hold)
         return finish().T, (None if vis is None else vis[2]()[:, :n].T)
     finally:
         give()

@@ -201,10 +201,12 @@ def _shade_setup(rt, gbuffer: GBuffer, *, lights, albedo, ambient, ks, shininess
 
 def shade_on_device(rt, gbuffer: GBuffer, dg, nrm, *, lights, albedo, ambient, ks, shininess,
                     background, srgb, out=None, visibility=None, irradiance=None,
-                    visibility_buffer=None):
+                    visibility_buffer=None, hold: list | None = None):
     """Run the shading kernel on device buffers (``dg`` the ``device_gbuffer``, ``nrm`` the
     (3, H, W) normals); writes the (3, H, W) float32 colours into ``out`` (a new buffer if
-    None) and returns it, the queue drained. Validates its own arguments."""
+    None) and returns it, the queue drained; or, with a list ``hold``, not drained: the
+    host memory the kernel reads is appended to ``hold``, which the caller keeps until it
+    has read ``out`` back. Validates its own arguments."""
     opts, args, host = _shade_setup(rt, gbuffer, lights=lights, albedo=albedo, ambient=ambient,
                                     ks=ks, shininess=shininess, background=background, srgb=srgb,
                                     visibility=visibility, irradiance=irradiance,
@@ -215,6 +217,9 @@ def shade_on_device(rt, gbuffer: GBuffer, dg, nrm, *, lights, albedo, ambient, k
     device.enqueue(rt, rt.kernel(_FILE, "shade", opts),
                    (dg.buf, np.int32(dg.pad), nrm, np.int32(W), np.int32(H), *args, out),
                    (W, H), GROUP)
+    if hold is not None:
+        hold.append(host)
+        return out
     rt.queue.finish()                      # host (the albedo planes) held until here
     return out
 
