@@ -227,19 +227,32 @@ def read_back(rt: Runtime, buf, array: np.ndarray) -> np.ndarray:
     """Make ``array`` (the host memory of ``host_buffer(rt, array, write=True)``) current
     after the kernels that write ``buf``: a map and unmap (no copy on a CPU device), the
     queue drained. Returns ``array``."""
+    read_back_all(rt, [(buf, array)])
+    return array
+
+
+def read_back_all(rt: Runtime, pairs) -> None:
+    """``read_back`` of several (buffer, array) pairs with one wait: every map enqueued,
+    the queue drained once, the arrays made current (no copy on a CPU device), the maps
+    released and the queue drained again (a resolve's 8 channels: 2 waits, not 16)."""
     import pyopencl as cl
 
-    if array.size:
-        flat = array.reshape(-1)
-        view, _ = cl.enqueue_map_buffer(rt.queue, buf, cl.map_flags.READ, 0, flat.shape,
-                                        array.dtype, is_blocking=True)
-        try:
-            if view.ctypes.data != array.ctypes.data:      # a device with its own memory
+    maps = []
+    try:
+        for buf, array in pairs:
+            if array.size:
+                flat = array.reshape(-1)
+                view, _ = cl.enqueue_map_buffer(rt.queue, buf, cl.map_flags.READ, 0,
+                                                flat.shape, array.dtype, is_blocking=False)
+                maps.append((view, flat))
+        rt.queue.finish()
+        for view, flat in maps:
+            if view.ctypes.data != flat.ctypes.data:      # a device with its own memory
                 flat[:] = view
-        finally:
+    finally:
+        for view, _ in maps:
             view.base.release(rt.queue)
-    rt.queue.finish()
-    return array
+        rt.queue.finish()
 
 
 def host_result(rt: Runtime, shape, dtype):

@@ -158,8 +158,7 @@ def enqueue_remap(rt: Runtime, env: EnvMap, to: str, size: int, storage: str,
         bufs[1].release()
         device.cache(rt).put(rt, kind, (bufs[0], wu, wv))
         return
-    for buf, a in zip(bufs, (idx, sidx)):
-        device.read_back(rt, buf, a)
+    device.read_back_all(rt, list(zip(bufs, (idx, sidx))))
     bufs[0].release()
     sbuf, edges, n_edges = _edge_table(rt, env.size, idx, sidx)
     device.cache(rt).put(rt, kind, (sbuf, wu, wv, edges, n_edges))

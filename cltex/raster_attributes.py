@@ -238,8 +238,8 @@ def resolve(mesh, frame: Frame, pix, *, footprint=False, runtime=None, planes=No
     if planes is not None:
         args += (planes[0], np.int32(planes[1]), np.int32(n))
     device.enqueue(rt, kern, args, n, group=GROUP)
-    for buf, a in zip(bufs, out.values()):  # sync the host copies (no copy on a CPU device)
-        device.read_back(rt, buf, a)
+    # sync the host copies (no copy on a CPU device), one wait for them all
+    device.read_back_all(rt, list(zip(bufs, out.values())))
     return out
 
 

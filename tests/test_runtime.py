@@ -342,3 +342,22 @@ def test_finish_all_drains_the_queues_it_knows_and_makes_none(monkeypatch):
     monkeypatch.setattr(R, "_by_spec", {"x": Broken(), "y": Fake()})
     R.finish_all()
     assert len(calls) == 2
+
+
+def test_read_back_all_makes_every_written_host_array_current(runtime):
+    """device.read_back_all (one wait for a resolve's channels): after kernels (here fills)
+    that write buffers over host arrays, every array holds what was written, an empty
+    array among them is skipped, and the queue is drained."""
+    import pyopencl as cl
+
+    from cltex import device
+
+    arrays = [device.aligned_empty(n, np.float32) for n in (1000, 0, 37)]
+    for a in arrays:
+        a[...] = -1
+    bufs = [device.host_buffer(runtime, a, write=True) for a in arrays]
+    for k, (b, a) in enumerate(zip(bufs, arrays)):
+        if a.size:
+            cl.enqueue_fill_buffer(runtime.queue, b, np.float32(k + 0.5), 0, a.nbytes)
+    device.read_back_all(runtime, list(zip(bufs, arrays)))
+    assert np.all(arrays[0] == 0.5) and np.all(arrays[2] == 2.5) and arrays[1].size == 0
