@@ -21,7 +21,8 @@ passes) work-items along axis 0.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import weakref
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -72,19 +73,37 @@ class DeviceGBuffer:
     of height x width (the module docstring gives the plane order). ``fix`` lists the hit
     pixels whose uv frame is degenerate or nearly so: the main kernels skip the
     screen-space fallback (16 neighbour loads and ~50 operations a pixel) and *_fix
-    kernels redo these pixels only (a sphere's poles: a few dozen)."""
+    kernels redo these pixels only (a sphere's poles: a few dozen). The list is found on
+    first use (a kernel and a read-back on ``runtime``'s queue): only the bump passes read it,
+    and the renderer's other G-buffers never wait for it."""
 
     buf: object
     pad: int
     width: int
     height: int
     dtype: type
-    fix: object = None       # int32 indices of the pixels the *_fix kernels redo, or None
-    nfix: int = 0
+    runtime: object = None   # weakref.ref of the runtime that finds ``fix``
+    _found: list = field(default_factory=list, repr=False, compare=False)
 
     @property
     def npix(self) -> int:
         return self.width * self.height
+
+    @property
+    def fix(self):
+        """int32 device indices of the pixels the *_fix kernels redo, or None."""
+        return self._fixes()[0]
+
+    @property
+    def nfix(self) -> int:
+        return self._fixes()[1]
+
+    def _fixes(self) -> tuple:
+        if not self._found:       # two threads may both find it: the same list
+            got = _fix_list(self.runtime(), self.buf, self.pad, self.npix, self.dtype)
+            if not self._found:
+                self._found.append(got)
+        return self._found[0]
 
 
 def _upload_gbuffer(rt: Runtime, gbuffer: GBuffer, real) -> DeviceGBuffer:
@@ -114,9 +133,9 @@ def _upload_gbuffer(rt: Runtime, gbuffer: GBuffer, real) -> DeviceGBuffer:
         if len(held) > 2:                      # bound the wrapped sources in flight
             rt.queue.finish()
             held.clear()
-    fix, nfix = _fix_list(rt, buf, pad, npix, real)
+    rt.queue.finish()                          # the wrapped sources read: let them go
     del held
-    return DeviceGBuffer(buf, pad, W, H, real, fix, nfix)
+    return DeviceGBuffer(buf, pad, W, H, real, weakref.ref(rt))
 
 
 def _fix_list(rt: Runtime, buf, pad: int, npix: int, real):
@@ -148,8 +167,7 @@ def adopt(rt: Runtime, gbuffer: GBuffer, buf, pad: int) -> DeviceGBuffer:
     """``buf`` (``new_planes``, filled with ``gbuffer``'s own values by a kernel) as the
     float32 device copy that ``device_gbuffer(rt, gbuffer)`` returns: no upload."""
     H, W = gbuffer.shape
-    fix, nfix = _fix_list(rt, buf, pad, H * W, np.float32)
-    dg = DeviceGBuffer(buf, pad, W, H, np.float32, fix, nfix)
+    dg = DeviceGBuffer(buf, pad, W, H, np.float32, weakref.ref(rt))
     return device.cached(rt, gbuffer, "gbuffer_device.float32", lambda: dg)
 
 

@@ -271,7 +271,10 @@ def programs(prep: Prepared, runtime, env=None) -> list:
             out.append((shadow.KERNEL_FILE, opts + ("-DCLTEX_SHADOW_GBUFFER",)))
             if glass:
                 out.append((shadow.KERNEL_FILE, opts))
-    out.append((gbuffer_device.KERNEL_FILE, ()))    # shade.shade's device G-buffer
+    # G-buffers uploaded rather than written by the attribute kernel (gbuffer_device's
+    # deinterleave): glass and a 2-channel environment shade through the general path
+    if any(m.ior > 0 for m in mats) or (env is not None and env.channels == 2):
+        out.append((gbuffer_device.KERNEL_FILE, ()))
     out.append(("shade.cl", shade_build_options(prep)))
     if env is not None:
         if env.projection == "cube":   # its upload (envmap_device.device_cube)
