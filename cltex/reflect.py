@@ -216,7 +216,7 @@ def add_on_device(rt: Runtime, dg, nrm, env: E.EnvMap, out, *, weight: float,
             np.float32(keep), np.float32(weight), tab, out)
     device.enqueue(rt, kern, args, n, 64)
     if hold is not None:
-        hold.append(tab)
+        hold.append(args)
         return
     rt.queue.finish()
 

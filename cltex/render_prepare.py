@@ -28,8 +28,8 @@ MIRROR_THRESHOLD = 0.5     # reflectivity from which an object gets its own capt
 CLOSED_PRIMITIVES = ("sphere", "icosphere", "torus", "box", "cylinder")
 
 __all__ = ["DEFAULT_MATERIAL", "MIRROR_THRESHOLD", "CLOSED_PRIMITIVES", "Prepared", "SceneMesh", "transform_matrix",
-           "object_mesh", "environment", "prepare", "prepare_meshes", "scene_mesh", "programs",
-           "environment_standin"]
+           "object_mesh", "environment", "prepare", "prepare_meshes", "scene_mesh",
+           "adopt_scene_mesh", "programs", "environment_standin"]
 
 
 def transform_matrix(obj: ObjectSpec) -> np.ndarray:
@@ -207,6 +207,15 @@ def scene_mesh(prep: Prepared) -> SceneMesh:
     key = ("mesh", tuple(id(m) for m in prep.meshes), tuple(o.mesh for o in prep.objects))
     with _SCENE_MESH_LOCK:  # made once even when two views ask at the same time
         return prep.cache.get(key) or _make_scene_mesh(prep, key)
+
+
+def adopt_scene_mesh(prep: Prepared, sm: SceneMesh) -> SceneMesh:
+    """Keep ``sm``, made elsewhere from ``prep``'s own meshes (a forked child's, in
+    cltex.render), as ``prep``'s scene mesh unless it already has one; returns the one kept
+    (the same faces in the same order either way)."""
+    key = ("mesh", tuple(id(m) for m in prep.meshes), tuple(o.mesh for o in prep.objects))
+    with _SCENE_MESH_LOCK:
+        return prep.cache.setdefault(key, sm)
 
 
 def _make_scene_mesh(prep: Prepared, key) -> SceneMesh:

@@ -217,8 +217,8 @@ def shade_on_device(rt, gbuffer: GBuffer, dg, nrm, *, lights, albedo, ambient, k
     device.enqueue(rt, rt.kernel(_FILE, "shade", opts),
                    (dg.buf, np.int32(dg.pad), nrm, np.int32(W), np.int32(H), *args, out),
                    (W, H), GROUP)
-    if hold is not None:
-        hold.append(host)
+    if hold is not None:          # the host planes and every buffer the kernel reads
+        hold.append((host, args))
         return out
     rt.queue.finish()                      # host (the albedo planes) held until here
     return out
