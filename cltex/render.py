@@ -252,7 +252,9 @@ def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings
         r1 = min(r0 + step, total)
         lo, hi = r0 * W, r1 * W
         t0 = clock()
-        band = [(i, p[np.searchsorted(p, lo):np.searchsorted(p, hi)]) for i, p in lists]
+        # int32 bounds: a Python int would make NumPy cast each int32 list to int64
+        a, b = np.int32(lo), np.int32(min(hi, 2 ** 31 - 1))     # (the lists are int32)
+        band = [(i, p[np.searchsorted(p, a):np.searchsorted(p, b)]) for i, p in lists]
         band = [(i, p) for i, p in band if len(p)]
         if isinstance(cubes, _Captures) and not cubes.future.done():
             # the objects whose captured cube is still being made go last
