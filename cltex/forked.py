@@ -6,13 +6,16 @@ took 2-3x its own time there. A child forked before any other thread exists has 
 interpreter and lock, and the parent's memory as it was (copy on write, nothing to send).
 
     job = forked.submit(fn, *args)      # None where this process cannot fork safely
-    value = job.result()                # fn(*args), as the child computed it
+    first = job.part(0)                 # what fn posted first (forked.post), if it posts
+    job.send(more)                      # fn's forked.receive() returns it
+    value = job.result()                # what fn returned
 
-The result comes back pickled (protocol 5): its arrays' bytes through an anonymous shared
+Values come back pickled (protocol 5): their arrays' bytes through an anonymous shared
 mapping, each at a page boundary (the parent's arrays are views of it, zero-copy for an
 OpenCL CPU device, read-only where the child's were), the rest through a pipe. An
-exception in the child is raised by ``result``; a child that dies without a result (a
-signal, a value that does not pickle) makes ``result`` run ``fn`` itself, here.
+exception in the child is raised by ``result`` (and by a ``part`` it was never posted);
+a child that dies without answering (a signal, a value that does not pickle) raises
+``ChildDied``, and the caller computes the value itself.
 
 Forking is safe only with one thread (a lock another thread held would stay held in
 the child): ``submit`` forks on Linux when /proc/self/task lists this thread alone (the
@@ -30,7 +33,7 @@ import struct
 import sys
 import threading
 
-__all__ = ["submit", "can_fork", "Job"]
+__all__ = ["submit", "can_fork", "post", "receive", "Job", "ChildDied"]
 
 PAGE = mmap.PAGESIZE
 _HEADER = struct.Struct("<q")
@@ -49,89 +52,149 @@ def can_fork() -> bool:
         return False
 
 
+class ChildDied(RuntimeError):
+    """The forked child ended without the value asked for."""
+
+
 def submit(fn, *args, shared_bytes: int = 64 << 20):
     """``fn(*args)`` started in a forked child: a ``Job``, or None where ``can_fork`` is
-    false. ``shared_bytes``: the shared mapping for the result's arrays (address space
-    only until written; a result whose arrays need more comes through the pipe)."""
+    false. ``shared_bytes``: the shared mapping for the arrays of the values it posts and
+    returns (address space only until written; beyond it they come through the pipe)."""
     if not can_fork():
         return None
     shm = mmap.mmap(-1, max(int(shared_bytes), PAGE), flags=mmap.MAP_SHARED)
-    r, w = os.pipe()
+    up_r, up_w = os.pipe()          # child -> parent: posted values, then the result
+    down_r, down_w = os.pipe()      # parent -> child: what job.send() sends
     try:
         pid = os.fork()
     except OSError:
-        os.close(r)
-        os.close(w)
+        for fd in (up_r, up_w, down_r, down_w):
+            os.close(fd)
         shm.close()
         return None
     if pid == 0:                                    # the child: never returns
-        os.close(r)
-        _child(fn, args, shm, w)
-    os.close(w)
-    return Job(fn, args, pid, r, shm)
+        os.close(up_r)
+        os.close(down_w)
+        _child(fn, args, _Link(shm, up_w, down_r))
+    os.close(up_w)
+    os.close(down_r)
+    return Job(pid, up_r, down_w, shm)
 
 
-def _child(fn, args, shm, fd) -> None:
+class _Link:
+    """The child's end: messages up (their arrays placed in the shared mapping after the
+    previous message's), messages down."""
+
+    def __init__(self, shm, up: int, down: int):
+        self.shm, self.up, self.down, self.used = shm, up, down, 0
+
+    def send(self, kind: str, value) -> None:
+        bufs = []
+        data = pickle.dumps((kind, value), protocol=5, buffer_callback=bufs.append)
+        raws = [b.raw() for b in bufs]
+        need = sum(-(-r.nbytes // PAGE) * PAGE for r in raws)
+        if self.used + need > len(self.shm):            # no room: in the pickle itself
+            msg = pickle.dumps((pickle.dumps((kind, value), protocol=5), None), protocol=5)
+        else:
+            places = []
+            for raw in raws:
+                self.shm[self.used:self.used + raw.nbytes] = raw
+                places.append((self.used, raw.nbytes, raw.readonly))
+                self.used += -(-raw.nbytes // PAGE) * PAGE
+            msg = pickle.dumps((data, places), protocol=5)
+        _write_all(self.up, _HEADER.pack(len(msg)) + msg)
+
+    def receive(self):
+        head = _read_exact(self.down, _HEADER.size)
+        if not head:
+            return None
+        msg = _read_exact(self.down, _HEADER.unpack(head)[0])
+        return pickle.loads(msg) if msg else None
+
+
+_LINK: _Link | None = None          # set in a forked child
+
+
+def post(value) -> None:
+    """In ``fn`` run by ``submit``: hand ``value`` to the parent now (``Job.part``); it
+    must not change afterwards. Outside a forked child: nothing."""
+    if _LINK is not None:
+        _LINK.send("part", value)
+
+
+def receive():
+    """In ``fn`` run by ``submit``: the next value the parent sends (``Job.send``), or None
+    once the parent sends no more. Outside a forked child: None."""
+    return _LINK.receive() if _LINK is not None else None
+
+
+def _child(fn, args, link: _Link) -> None:
+    global _LINK
     code = 0
     try:
+        _LINK = link
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, signal.SIG_DFL)
         try:
-            msg = _pack(("ok", fn(*args)), shm)
+            value = fn(*args)
         except BaseException as exc:                # the caller raises it
-            msg = _pack(("error", exc), shm)
-        view = memoryview(_HEADER.pack(len(msg)) + msg)
-        while len(view):
-            view = view[os.write(fd, view):]
+            link.send("error", exc)
+        else:
+            link.send("ok", value)
     except BaseException:
-        code = 1                                    # no result: the parent runs fn itself
+        code = 1                                    # no answer: the parent sees ChildDied
     finally:
         os._exit(code)
 
 
-def _pack(value, shm) -> bytes:
-    """Pickle ``value``: its out-of-band buffers copied into ``shm`` at page boundaries
-    (their (offset, length, read-only) after the pickle), in-band if they do not fit."""
-    bufs = []
-    data = pickle.dumps(value, protocol=5, buffer_callback=bufs.append)
-    places, off = [], 0
-    raws = [b.raw() for b in bufs]
-    if sum(-(-r.nbytes // PAGE) * PAGE for r in raws) > len(shm):
-        return pickle.dumps((pickle.dumps(value, protocol=5), None), protocol=5)
-    for raw in raws:
-        shm[off:off + raw.nbytes] = raw
-        places.append((off, raw.nbytes, raw.readonly))
-        off += -(-raw.nbytes // PAGE) * PAGE
-    return pickle.dumps((data, places), protocol=5)
-
-
 class Job:
-    """A forked ``fn(*args)``: ``result()`` (any thread, once or many times) waits for it;
+    """A forked ``fn(*args)``: ``part(k)``, ``result()`` (any thread, as often as
+    wanted) wait for its k-th posted value and for its result; ``send`` hands it a value;
     ``close()`` ends a child whose result is not wanted (the caller's error path)."""
 
-    def __init__(self, fn, args, pid: int, fd: int, shm):
-        self._fn, self._args, self._pid, self._fd, self._shm = fn, args, pid, fd, shm
+    def __init__(self, pid: int, up: int, down: int, shm):
+        self._pid, self._up, self._down, self._shm = pid, up, down, shm
         self._lock = threading.Lock()
-        self._done = None                           # (ok, value) once read
+        self._parts = []                            # posted values, in order
+        self._end = None                            # ("ok" | "error" | "died", value)
+
+    def part(self, k: int):
+        with self._lock:
+            while len(self._parts) <= k and self._end is None:
+                self._read_one()
+            if len(self._parts) > k:
+                return self._parts[k]
+        kind, value = self._end
+        if kind == "error":
+            raise value
+        raise ChildDied(f"the forked child posted {len(self._parts)} values, not {k + 1}")
 
     def result(self):
         with self._lock:
-            if self._done is None:
-                self._done = self._read()
-        ok, value = self._done
-        if not ok:
+            while self._end is None:
+                self._read_one()
+        kind, value = self._end
+        if kind == "ok":
+            return value
+        if kind == "error":
             raise value
-        return value
+        raise ChildDied("the forked child ended without its result")
 
-    def _read(self):
+    def send(self, value) -> bool:
+        """Hand ``value`` to the child's ``receive()``; False if it is gone."""
+        msg = pickle.dumps(value, protocol=5)
         try:
-            head = _read_exact(self._fd, _HEADER.size)
-            msg = _read_exact(self._fd, _HEADER.unpack(head)[0]) if head else b""
-        finally:
-            os.close(self._fd)
-            self._reap()
-        if not msg:                                 # the child died: compute it here
-            return True, self._fn(*self._args)
+            _write_all(self._down, _HEADER.pack(len(msg)) + msg)
+        except OSError:
+            return False
+        return True
+
+    def _read_one(self) -> None:
+        head = _read_exact(self._up, _HEADER.size)
+        msg = _read_exact(self._up, _HEADER.unpack(head)[0]) if head else b""
+        if not msg:
+            self._finish(("died", None))
+            return
         data, places = pickle.loads(msg)
         if places is None:
             kind, value = pickle.loads(data)
@@ -140,9 +203,18 @@ class Job:
             bufs = [whole[o:o + n].toreadonly() if ro else whole[o:o + n]
                     for o, n, ro in places]
             kind, value = pickle.loads(data, buffers=bufs)
-        return kind == "ok", value
+        if kind == "part":
+            self._parts.append(value)
+        else:
+            self._finish((kind, value))
 
-    def _reap(self) -> None:
+    def _finish(self, end) -> None:
+        self._end = end
+        for fd in (self._up, self._down):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
         if self._pid:
             try:
                 os.waitpid(self._pid, 0)
@@ -151,17 +223,21 @@ class Job:
             self._pid = 0
 
     def close(self) -> None:
-        """End the child now if its result was not read (it is killed and reaped)."""
+        """End the child now if it has not answered (it is killed and reaped)."""
         with self._lock:
-            if self._done is not None or not self._pid:
+            if self._end is not None:
                 return
             try:
                 os.kill(self._pid, signal.SIGKILL)
             except ProcessLookupError:
                 pass
-            os.close(self._fd)
-            self._reap()
-            self._done = (False, RuntimeError("forked job closed before its result was read"))
+            self._finish(("died", None))
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while len(view):
+        view = view[os.write(fd, view):]
 
 
 def _read_exact(fd: int, n: int) -> bytes:

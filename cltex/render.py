@@ -45,17 +45,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import checks, device, envmap, forked, raster, render_light
+from . import checks, device, envmap, raster, render_light
 from .camera import Camera, OrthoCamera, ray_directions
 from .errors import InputError
 from .render_material import material_albedo, noise_settings
 from .render_object import shade_object
+from .render_early import ForkedView, start_main_view
 from .render_output import BandOutput, gbuffer_images
 from .render_prepare import (CLOSED_PRIMITIVES, DEFAULT_MATERIAL, ENV_FROM_WORLD, MIRROR_THRESHOLD,
                              Prepared,
-                             SceneMesh, adopt_scene_mesh, environment, environment_standin,
-                             object_mesh, prepare, prepare_meshes, programs, scene_mesh,
-                             shade_build_options, transform_matrix)
+                             SceneMesh, environment, environment_standin, object_mesh, prepare,
+                             prepare_meshes, programs, scene_mesh, shade_build_options,
+                             transform_matrix)
 from .scene import Scene
 
 __all__ = ["ENV_FROM_WORLD", "MIRROR_THRESHOLD", "DEFAULT_MATERIAL", "CLOSED_PRIMITIVES",
@@ -150,41 +151,6 @@ def _visibility(prep: Prepared, cameras, width: int, height: int, exclude=()) ->
     lists = [(i, np.flatnonzero(obj == i).astype(np.int32)) for i in keep]
     return _Canvas(tuple(cameras), width, height, frame, obj,
                    [(i, p) for i, p in lists if len(p)], frame.rows, time.perf_counter() - t0)
-
-
-def _visibility_and_mesh(prep: Prepared, camera, width: int, height: int):
-    """(``_visibility`` of one camera, the scene mesh it was drawn from): what a forked
-    child (``_ForkedView``) hands back."""
-    return _visibility(prep, [camera], width, height), scene_mesh(prep)
-
-
-class _ForkedView:
-    """The main view's visibility computed by a forked child (``cltex.forked``: its own
-    interpreter, beside this one's imports and launches): ``result()`` as a Future's,
-    the child's scene mesh kept as the prepared scene's if it has none yet."""
-
-    def __init__(self, prep: Prepared, job):
-        self.prep, self.job = prep, job
-
-    def result(self) -> _Canvas:
-        canvas, sm = self.job.result()
-        adopt_scene_mesh(self.prep, sm)
-        return canvas
-
-    def close(self) -> None:
-        self.job.close()
-
-
-def _start_main_view(prep: Prepared, camera, w: int, h: int, pool):
-    """The main view's visibility started at once: in a forked child where this process
-    can fork (``forked.can_fork``: the ``cltex`` command, before its OpenCL runtime starts
-    threads; render 0.92x whole process, paired rounds), else on ``pool``'s thread."""
-    faces = sum(len(m.faces) for m in prep.meshes)    # the scene mesh comes back too
-    job = forked.submit(_visibility_and_mesh, prep, camera, w, h,
-                        shared_bytes=48 * w * h + 1024 * faces + (4 << 20))
-    if job is not None:
-        return _ForkedView(prep, job)
-    return pool.submit(_visibility, prep, [camera], w, h)
 
 
 def _skybox(prep: Prepared, canvas: _Canvas, out, runtime, r0: int = 0, r1=None) -> None:
@@ -419,7 +385,8 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
             # a frame of up to EARLY_PIXELS starts its visibility (NumPy only, ~20 bytes a
             # pixel) before the runtime exists, beside pyopencl's import and the context;
             # a larger one after the memory check below
-            main = _start_main_view(prep, camera, w, h, pool) if w * h <= EARLY_PIXELS else None
+            main = (start_main_view(prep, camera, w, h, pool, _visibility)
+                    if w * h <= EARLY_PIXELS else None)
             rt = resolve(runtime)
             device.check_memory(rt, "camera.width", f"a {w} x {h} render (supersampled)",
                                 BYTES_PER_PIXEL * w * h, 16 * w * h)
@@ -438,8 +405,8 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
                                         scene.camera.exposure), band, main)
             finally:
                 builds.cancel()        # the ones not started (an error, or a wrong guess)
-                if isinstance(main, _ForkedView):
-                    main.close()       # a child whose result an error left unread
+                if isinstance(main, ForkedView):
+                    main.close()       # a child whose answers an error left unread
     finally:
         if collect:
             gc.enable()
@@ -460,8 +427,10 @@ def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows, 
     # main view's visibility, beside the mirrors' captures here
     def fitted_maps():
         canvas = main.result()              # first: a forked child's scene mesh is kept
+        # a forked child draws the maps' depths (given the lights the environment made)
+        host = main.shadow_depths() if isinstance(main, ForkedView) else None
         return render_light.shadow_maps(prep, scene_mesh(prep), canvas, runtime=rt,
-                                        timings=timings)
+                                        timings=timings, host=host)
 
     maps = pool.submit(fitted_maps)
     mirrors = [i for i, mat in enumerate(prep.materials)

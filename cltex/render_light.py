@@ -23,7 +23,7 @@ import numpy as np
 from . import raster, shadow, shadow_fit
 from .scene import ShadowSpec
 
-__all__ = ["specs", "shadow_maps", "visibility", "visibility_on_device", "environment_lighting", "glossy",
+__all__ = ["specs", "shadow_maps", "shadow_depths", "CHILD_TEXELS", "visibility", "visibility_on_device", "environment_lighting", "glossy",
            "specular_factor", "SPECULAR_MU", "GLOSSY_MAX", "LIGHTING_SIZE"]
 
 
@@ -44,12 +44,43 @@ def specs(prep) -> tuple:
     return tuple(out)
 
 
-def shadow_maps(prep, sm, canvas, *, runtime=None, timings: dict | None = None) -> tuple:
+CHILD_TEXELS = 1 << 23     # maps up to this size may be drawn by cltex.render's forked child
+
+
+def _plans(prep, sm, canvas, want) -> list:
+    samples = shadow_fit.receiver_samples(sm.mesh, canvas.frame, canvas.obj, canvas.cameras[0],
+                                          canvas.height)
+    return [shadow_fit.plan(prep, sm.face_object, light, spec, samples)
+            for light, spec in zip(prep.lights, want)]
+
+
+def shadow_depths(prep, sm, canvas):
+    """The host half of ``shadow_maps`` (NumPy only, no runtime: cltex.render's forked
+    child, given ``prep.lights`` and ``prep.sun``): per light (``shadow_fit.Plan`` or None,
+    its map's depth texels, or None for a map over ``CHILD_TEXELS`` that ``shadow_maps``
+    then draws), for ``shadow_maps(host=)``; None when no light casts shadows or nothing
+    is in view."""
+    want = specs(prep)
+    if not any(s.filter != "off" for s in want) or canvas.frame is None:
+        return None
+    out = []
+    for p, light in zip(_plans(prep, sm, canvas, want), prep.lights):
+        texels = 0 if p is None else p.width * p.height * len(p.cameras)
+        out.append((p, None if p is None or texels > CHILD_TEXELS else shadow.depth_map(
+            sm.mesh, p.cameras, p.width, p.height, faces=p.faces,
+            cull=_cullable(sm, light)[sm.face_object])))
+    return tuple(out)
+
+
+def shadow_maps(prep, sm, canvas, *, runtime=None, timings: dict | None = None,
+                host=None) -> tuple:
     """(ShadowMap or None,) per light of ``prep`` (() when no light casts shadows: the
     shading then reads no visibility) for the views of ``canvas`` (a
     ``render._Canvas``: its cameras, frame and object per pixel; the main view, or a
     mirror's six capture views) of the scene mesh ``sm`` (``render_prepare.SceneMesh``:
-    closed objects' faces turned from the light are culled)."""
+    closed objects' faces turned from the light are culled). ``host``: ``shadow_depths``
+    of the same canvas and lights, made elsewhere (the plans and depths are used as
+    they are)."""
     mesh, face_object = sm.mesh, sm.face_object
     t0 = time.perf_counter()
     if prep.env is not None:
@@ -66,14 +97,14 @@ def shadow_maps(prep, sm, canvas, *, runtime=None, timings: dict | None = None) 
         if len(canvas.cameras) == 1:        # a new view: the last view's maps go
             for k in [k for k in list(prep.cache) if k[0] == "shadows" and len(k[1]) == 1]:
                 prep.cache.pop(k, None)
-        samples = shadow_fit.receiver_samples(mesh, canvas.frame, canvas.obj, canvas.cameras[0],
-                                              canvas.height, runtime=runtime)
+        if host is None or len(host) != len(prep.lights):
+            host = [(p, None) for p in _plans(prep, sm, canvas, want)]
         maps = []
-        for light, spec in zip(prep.lights, want):
-            p = shadow_fit.plan(prep, face_object, light, spec, samples)
+        for (p, depth), light, spec in zip(host, prep.lights, want):
             maps.append(None if p is None else shadow.build(
                 mesh, p.cameras, p.width, p.height, spec, faces=p.faces,
-                cull=_cullable(sm, light)[face_object], light_size=p.light_size, zmin=p.zmin, casters=p.casters, runtime=runtime))
+                cull=_cullable(sm, light)[face_object], light_size=p.light_size, zmin=p.zmin,
+                casters=p.casters, runtime=runtime, depth=depth))
         got = prep.cache[key] = tuple(maps)
     _add_time(timings, "shadows", time.perf_counter() - t0)
     return got

@@ -36,7 +36,7 @@ from .camera import Camera, OrthoCamera
 from .runtime import resolve
 from .scene import SHADOW_FILTERS, ShadowSpec
 
-__all__ = ["SHADOW_FILTERS", "ShadowSpec", "ShadowMap", "build", "lookup", "kernel_options",
+__all__ = ["depth_map", "SHADOW_FILTERS", "ShadowSpec", "ShadowMap", "build", "lookup", "kernel_options",
            "KERNEL_FILE", "FAR", "PARAMS", "cube_cameras", "depth_texels"]
 
 KERNEL_FILE = "shadow.cl"
@@ -119,16 +119,25 @@ def _params(cameras, width: int, height: int, spec: ShadowSpec, light_size: floa
     return p.astype(np.float32)
 
 
+def depth_map(mesh, cameras, width: int, height: int, *, faces=None, cull=False) -> np.ndarray:
+    """The host half of ``build`` (NumPy only, no runtime): the (texels,) float32 depth of
+    ``mesh`` seen by ``cameras`` (checked by the caller), as ``build`` uploads it."""
+    cube = len(cameras) == 6
+    frame = raster.visibility(mesh, cameras, width, height, faces=faces, cull_backfaces=cull)
+    return depth_texels(frame, _depth_planes(mesh, frame, cameras, cube), cube)
+
+
 def build(mesh, cameras, width: int, height: int, spec: ShadowSpec, *, faces=None,
           cull=False, light_size: float = 0.0, zmin: float = 1e-3, casters=(),
-          runtime=None) -> ShadowMap:
+          runtime=None, depth=None) -> ShadowMap:
     """The depth map of ``mesh`` (its ``faces``, default all) seen by ``cameras``: one
     ``OrthoCamera`` (a directional light) or six ``cube_cameras`` (a point light), each
     view ``width`` x ``height`` texels. ``light_size``: for PCSS, tan of half the sun's
     angular diameter (directional) or the light's radius (point); ``zmin`` the nearest
     caster's depth (PCSS's search bound); ``cull`` as ``raster.visibility``'s
     ``cull_backfaces`` (a closed caster's faces turned from the light are hidden behind
-    its lit ones: culled, the map is drawn from half the triangles)."""
+    its lit ones: culled, the map is drawn from half the triangles). ``depth``: that map's
+    texels already made (``depth_map``, by cltex.render's forked child), uploaded as they are."""
     t0 = time.perf_counter()
     cameras = list(cameras)
     cube = len(cameras) == 6
@@ -140,9 +149,10 @@ def build(mesh, cameras, width: int, height: int, spec: ShadowSpec, *, faces=Non
     # the rasteriser's tables and the depth: ~24 bytes a texel on the host, 4 on the device
     device.check_memory(rt, "shadow.size", f"a {w} x {h}{' cube' if cube else ''} shadow map",
                         BYTES_PER_TEXEL * texels, 4 * texels)
-    frame = raster.visibility(mesh, cameras, w, h, faces=faces, cull_backfaces=cull)
-    depth = rt.to_device(depth_texels(frame, _depth_planes(mesh, frame, cameras, cube), cube))
-    return ShadowMap(cube, w, h, depth, _params(cameras, w, h, spec, light_size, zmin), spec,
+    if depth is None or np.shape(depth) != (texels,):
+        depth = depth_map(mesh, cameras, w, h, faces=faces, cull=cull)
+    return ShadowMap(cube, w, h, rt.to_device(np.asarray(depth, np.float32)),
+                     _params(cameras, w, h, spec, light_size, zmin), spec,
                      tuple(casters), time.perf_counter() - t0)
 
 

@@ -71,26 +71,58 @@ def test_arrays_come_back_equal_aligned_and_read_only_where_they_were():
                    "writeable": [True, False], "dtype": "int32"}
 
 
-def test_child_errors_are_raised_and_a_dead_child_is_computed_here():
+def test_child_errors_are_raised_and_a_dead_child_says_so():
     got = run("""
         import os, signal
         from cltex import forked
         def fail():
             raise ValueError("from the child")
-        def die(pid):
-            if os.getpid() != pid:         # in the child: killed before it answers
-                os.kill(os.getpid(), signal.SIGKILL)
-            return "computed in the parent"
+        def die():
+            os.kill(os.getpid(), signal.SIGKILL)
         try:
             forked.submit(fail).result()
             err = None
         except ValueError as exc:
             err = str(exc)
-        dead = forked.submit(die, os.getpid()).result()
+        try:
+            forked.submit(die).result()
+            died = False
+        except forked.ChildDied:
+            died = True
         big = forked.submit(lambda: bytes(3 << 20), shared_bytes=4096).result()   # through the pipe
-        print(json.dumps({"err": err, "dead": dead, "big": len(big)}))
+        print(json.dumps({"err": err, "died": died, "big": len(big)}))
     """)
-    assert got == {"err": "from the child", "dead": "computed in the parent", "big": 3 << 20}
+    assert got == {"err": "from the child", "died": True, "big": 3 << 20}
+
+
+def test_posted_parts_then_what_the_parent_sends():
+    """A child posts values (forked.post) and waits for the parent's (forked.receive):
+    the parent reads part 0, sends, then gets the result computed from what it sent;
+    a part never posted raises ChildDied; outside a child post and receive do nothing."""
+    got = run("""
+        import numpy as np
+        from cltex import forked
+        def work(n):
+            a = np.arange(n, dtype=np.float64)
+            forked.post(a)
+            k = forked.receive()
+            return a * k, forked.receive()
+        job = forked.submit(work, 5000)
+        first = job.part(0)
+        ok = job.send(3.0) and job.send(None)
+        times, end = job.result()
+        try:
+            job.part(1)
+            missing = False
+        except forked.ChildDied:
+            missing = True
+        forked.post("nothing")
+        print(json.dumps({"first": float(first.sum()), "times": float(times.sum()), "ok": ok,
+                          "end": end, "missing": missing, "here": forked.receive()}))
+    """)
+    s = 4999 * 5000 / 2
+    assert got == {"first": s, "times": 3 * s, "ok": True, "end": None, "missing": True,
+                   "here": None}
 
 
 def test_close_ends_an_unread_child_and_cltex_fork_0_declines():
@@ -125,8 +157,8 @@ def test_close_ends_an_unread_child_and_cltex_fork_0_declines():
 
 def test_cltex_render_forks_its_main_view_and_gets_the_threaded_image(tmp_path):
     """``cltex render`` (one thread when its main view starts) computes that view's
-    visibility in a forked child; the image is bit-identical to the threaded path's
-    (CLTEX_FORK=0)."""
+    visibility and its lights' shadow depths in a forked child; the image is
+    bit-identical to the threaded path's (CLTEX_FORK=0)."""
     from PIL import Image
 
     out = {}
@@ -135,11 +167,19 @@ def test_cltex_render_forks_its_main_view_and_gets_the_threaded_image(tmp_path):
         got = run("""
             import cli
             from cltex import forked
+            from cltex import render_light
             jobs, submit = [], forked.submit
             forked.submit = lambda *a, **k: jobs.append(submit(*a, **k)) or jobs[-1]
+            hosts, maps = [], render_light.shadow_maps
+            def spy(*a, host=None, **k):
+                hosts.append(host is not None and all(d is not None for _, d in host))
+                return maps(*a, host=host, **k)
+            render_light.shadow_maps = spy
             rc = cli.main(['render', '--size', '96', '-o', %r])
-            print(json.dumps({"rc": rc, "forked": [j is not None for j in jobs]}))
+            print(json.dumps({"rc": rc, "forked": [j is not None for j in jobs],
+                              "child_depths": any(hosts)}))
         """ % str(path), env={"CLTEX_FORK": fork})
-        assert got == {"rc": 0, "forked": [fork == "1"]}
+        # the main view's maps from the child's depths when it forked (the capture's not)
+        assert got == {"rc": 0, "forked": [fork == "1"], "child_depths": fork == "1"}
         out[fork] = np.asarray(Image.open(path))
     np.testing.assert_array_equal(out["1"], out["0"])

@@ -1,0 +1,85 @@
+"""The main view's visibility started before the runtime exists (``cltex.render``'s
+``render_scene``): in a forked child where this process can fork (``cltex.forked``: its
+own interpreter and GIL, beside this one's imports, environment and launches), else on
+the render's worker thread.
+
+The child draws the main view's visibility and hands it back with the scene mesh it was
+drawn from (``ForkedView.result``); then, once this process has made the environment and
+knows its lights, the host half of their shadow maps (``render_light.shadow_depths``:
+the fit and the depth map, NumPy only), which ``render_light.shadow_maps`` uploads
+(``ForkedView.shadow_depths``). A child that dies is replaced by the same work here.
+"""
+
+from __future__ import annotations
+
+import threading
+
+from . import forked, render_light
+from .render_prepare import adopt_scene_mesh, scene_mesh
+
+__all__ = ["ForkedView", "start_main_view"]
+
+
+def _child_work(prep, camera, width: int, height: int, visibility):
+    """In the forked child: the main view's canvas and the scene mesh (posted), then the
+    shadow depths for the lights the parent sends (None: no maps wanted)."""
+    canvas = visibility(prep, [camera], width, height)
+    sm = scene_mesh(prep)
+    forked.post((canvas, sm))
+    lights = forked.receive()
+    if lights is None:
+        return None
+    prep.lights, prep.sun = lights
+    return render_light.shadow_depths(prep, sm, canvas)
+
+
+class ForkedView:
+    """The main view's visibility, and its lights' shadow depths, from a forked child:
+    ``result()`` as a Future's (the child's scene mesh kept as the prepared scene's if it
+    has none yet), ``shadow_depths()`` for ``render_light.shadow_maps(host=)``."""
+
+    def __init__(self, prep, job, camera, width: int, height: int, visibility):
+        self.prep, self.job = prep, job
+        self._args = (camera, width, height, visibility)
+        self._lock = threading.Lock()
+        self._canvas = None
+
+    def result(self):
+        with self._lock:
+            if self._canvas is None:
+                try:
+                    canvas, sm = self.job.part(0)
+                    adopt_scene_mesh(self.prep, sm)
+                except forked.ChildDied:            # drawn here instead
+                    camera, w, h, visibility = self._args
+                    canvas = visibility(self.prep, [camera], w, h)
+                self._canvas = canvas
+            return self._canvas
+
+    def shadow_depths(self):
+        """The child's ``render_light.shadow_depths`` for the prepared scene's lights as
+        they are now (its environment made), or None (then shadow_maps draws them)."""
+        self.result()
+        if not self.job.send((self.prep.lights, self.prep.sun)):
+            return None
+        try:
+            return self.job.result()
+        except forked.ChildDied:
+            return None
+
+    def close(self) -> None:
+        self.job.close()
+
+
+def start_main_view(prep, camera, w: int, h: int, pool, visibility):
+    """``visibility(prep, [camera], w, h)`` (``render._visibility``) started at once: a
+    ``ForkedView`` where this process can fork (``forked.can_fork``: the ``cltex``
+    command, before its OpenCL runtime starts threads), else a Future on ``pool``'s
+    thread."""
+    faces = sum(len(m.faces) for m in prep.meshes)    # the scene mesh comes back too
+    maps = 4 * render_light.CHILD_TEXELS * (len(prep.scene.lights) + 1)   # + the sun's
+    job = forked.submit(_child_work, prep, camera, w, h, visibility,   # (address space)
+                        shared_bytes=64 * w * h + 1024 * faces + maps + (4 << 20))
+    if job is not None:
+        return ForkedView(prep, job, camera, w, h, visibility)
+    return pool.submit(visibility, prep, [camera], w, h)
