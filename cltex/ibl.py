@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import checks, device
+from . import checks, device, stats
 from . import envmap_reference as ref
 from .envmap_maps import EnvMap, require_env
 from .ibl_reference import (CHUNK, MAX_ORDER, check_coefs, check_frame, check_normals, check_order,
@@ -189,13 +189,20 @@ def _neighbours(env: EnvMap, idx: np.ndarray) -> np.ndarray:
     return np.stack([row * w + (col + 1) % w, row * w + (col - 1) % w, up, down])
 
 
+def _distinct(idx: np.ndarray, count: int) -> np.ndarray:
+    """np.unique of texel indices in [0, count), without its numpy.ma import."""
+    seen = np.zeros(count, bool)
+    seen[np.ravel(idx)] = True
+    return np.flatnonzero(seen)
+
+
 def _grow(env: EnvMap, seed: np.ndarray, allowed: np.ndarray) -> np.ndarray:
     """Bool mask of the texels in ``allowed`` connected to ``seed`` (4-neighbours)."""
     mask = np.zeros(allowed.shape, bool)
     mask[seed] = True
     front = np.asarray(seed)
     while len(front):
-        nb = np.unique(_neighbours(env, front))
+        nb = _distinct(_neighbours(env, front), allowed.size)
         nb = nb[allowed[nb] & ~mask[nb]]
         mask[nb] = True
         front = nb
@@ -216,7 +223,7 @@ def _descend(env: EnvMap, core: np.ndarray, y: np.ndarray, floor: float, steps: 
     for _ in range(steps):
         nb = _neighbours(env, front)                          # (4, K)
         ok = (y[nb] <= y[front][None]) & (y[nb] >= floor) & ~mask[nb]
-        front = np.unique(nb[ok])
+        front = _distinct(nb[ok], y.size)
         if not len(front):
             break
         mask[front] = True
@@ -256,7 +263,7 @@ def extract_sun(env: EnvMap, frame=None, *, fraction: float = 0.02, contrast: fl
     dirs, omega, values = texel_nodes(env)
     y = luminance(values)
     peak = int(np.argmax(y))
-    median = float(np.median(y))
+    median = stats.median(y)
     ratio = float(y[peak] / median) if median > 0 else math.inf
     if not y[peak] > 0 or ratio < min_peak_ratio:
         return None, env0

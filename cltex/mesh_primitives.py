@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from . import checks
-from .mesh import MAX_SEGMENTS, Mesh, with_uv
+from .mesh import MAX_SEGMENTS, Mesh, used_vertices, with_uv
 
 __all__ = ["uv_sphere", "ico_sphere", "torus", "plane", "box", "cylinder"]
 
@@ -56,8 +56,7 @@ def uv_sphere(radius: float = 1.0, segments: int = 64, rings: int = 32) -> Mesh:
 
 
 def _compact(v, f, uv, n, name):
-    # the used vertices, sorted (np.unique's result without its import of numpy.ma)
-    used = np.flatnonzero(np.bincount(np.ravel(f), minlength=len(v)))
+    used = used_vertices(f, len(v))
     remap = np.full(len(v), -1, np.int64)
     remap[used] = np.arange(len(used))
     return Mesh(v[used], remap[f], None if uv is None else uv[used],

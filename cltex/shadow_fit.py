@@ -32,6 +32,7 @@ import numpy as np
 from .camera import OrthoCamera
 from .scene import ShadowSpec
 from .shadow import PCSS_MAX_RADIUS, cube_cameras
+from .stats import median
 
 __all__ = ["Plan", "receiver_samples", "plan", "MAX_AUTO", "MAX_AUTO_CUBE", "SAMPLES",
            "CONVEX_PRIMITIVES", "DEFAULT_SUN_DEGREES", "DEFAULT_POINT_RADIUS"]
@@ -156,7 +157,7 @@ def _extent(spec, taps_pad, du, dv, pixel):
     if spec.size:
         t = max(du, dv) / max(spec.size - 2 * taps_pad, 1)
     else:
-        t = float(np.median(pixel))
+        t = median(pixel)
         t = max(t, max(du, dv) / (MAX_AUTO - 2 * taps_pad))
     t = max(t, 1e-9)
     return t, int(math.ceil(du / t)) + 2 * taps_pad, int(math.ceil(dv / t)) + 2 * taps_pad
@@ -236,7 +237,7 @@ def _plan_point(objs, face_object, light, spec, s):
         N = int(spec.size)
     else:
         major = np.abs(rel[recv]).max(axis=1)
-        N = int(min(max(np.median(2 * major / s.pixel[recv]), 16), MAX_AUTO_CUBE))
+        N = int(min(max(median(2 * major / s.pixel[recv]), 16), MAX_AUTO_CUBE))
         N = -(-N // 8) * 8
     radius = DEFAULT_POINT_RADIUS if spec.light_size < 0 else spec.light_size
     faces = np.flatnonzero(np.isin(face_object, casters))

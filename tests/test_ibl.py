@@ -350,3 +350,18 @@ def test_bad_input(call, field):
         call(env)
     msg = str(exc.value)
     assert msg.startswith(f"{field}:") and "\n" not in msg
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 10, 1001])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.int64])
+def test_stats_median_is_numpys(n, dtype):
+    """cltex.stats.median (no numpy.ma import on a first call) equals np.median exactly,
+    NaN propagating as in np.median."""
+    from cltex.stats import median
+
+    rng = np.random.default_rng(n)
+    a = (rng.normal(size=(n,)) * 100).astype(dtype)
+    assert median(a) == float(np.median(a))
+    if dtype != np.int64:
+        a[n // 3] = np.nan
+        assert np.isnan(median(a))
