@@ -325,12 +325,14 @@ def capture_size(mesh, camera: Camera, height: int, limit: int) -> int:
 
 
 def capture_cube(prep: Prepared, center, size: int, *, exclude=(), runtime=None,
-                 timings=None) -> envmap.EnvMap:
+                 timings=None, drawn=(None, None)) -> envmap.EnvMap:
     """The first pass of the two-pass method: the scene (minus ``exclude``) and its
     environment rendered from ``center`` into an OpenGL cube map with six 90-degree views
     (``_cube_cameras``), shaded together as one canvas. Kept in ``prep.cache``: a static
     scene is captured once however many views are rendered of it. Shadows: the lights'
-    maps fitted to the six views (``render_light.shadow_maps``)."""
+    maps fitted to the six views (``render_light.shadow_maps``). ``drawn``: (canvas,
+    shadow depths) of these views made elsewhere (``render_early.ForkedView.capture``),
+    either None where not."""
     center = np.asarray(center, np.float64)
     key = ("cube", tuple(center.tolist()), int(size), tuple(sorted(set(exclude))),
            tuple(prep.objects), tuple(prep.materials), tuple(id(m) for m in prep.meshes),
@@ -338,13 +340,25 @@ def capture_cube(prep: Prepared, center, size: int, *, exclude=(), runtime=None,
            tuple(l.shadow for l in prep.scene.lights))
     cube = prep.cache.get(key)
     if cube is None:
-        canvas = _visibility(prep, _cube_cameras(center), size, size, exclude)
+        canvas, host = drawn
+        if canvas is None:
+            canvas, host = _visibility(prep, _cube_cameras(center), size, size, exclude), None
         maps = render_light.shadow_maps(prep, scene_mesh(prep), canvas, runtime=runtime,
-                                        timings=timings)
+                                        timings=timings, host=host)
         faces = _shade(prep, canvas, runtime=runtime, timings=timings, shadows=maps)
         cube = envmap.from_faces(np.stack([img[::-1] for img in faces]))
         prep.cache[key] = cube
     return cube
+
+
+def _mirror_captures(prep: Prepared, scene: Scene, camera, h: int) -> list:
+    """(object, its capture's six cameras, face size, exclude) per mirror of the scene
+    (reflectivity >= MIRROR_THRESHOLD, with other objects to reflect)."""
+    if len(prep.objects) < 2:
+        return []
+    return [(i, tuple(_cube_cameras(np.asarray(prep.objects[i].translate, np.float64))),
+             capture_size(prep.meshes[i], camera, h, scene.environment.size), (i,))
+            for i, mat in enumerate(prep.materials) if mat.reflectivity >= MIRROR_THRESHOLD]
 
 
 def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
@@ -385,7 +399,8 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
             # a frame of up to EARLY_PIXELS starts its visibility (NumPy only, ~20 bytes a
             # pixel) before the runtime exists, beside pyopencl's import and the context;
             # a larger one after the memory check below
-            main = (start_main_view(prep, camera, w, h, pool, _visibility)
+            main = (start_main_view(prep, camera, w, h, pool, _visibility,
+                                    _mirror_captures(prep, scene, camera, h))
                     if w * h <= EARLY_PIXELS else None)
             rt = resolve(runtime)
             device.check_memory(rt, "camera.width", f"a {w} x {h} render (supersampled)",
@@ -433,15 +448,15 @@ def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows, 
                                         timings=timings, host=host)
 
     maps = pool.submit(fitted_maps)
-    mirrors = [i for i, mat in enumerate(prep.materials)
-               if mat.reflectivity >= MIRROR_THRESHOLD and len(prep.objects) > 1]
+    plans = _mirror_captures(prep, scene, camera, h)
+    mirrors = [i for i, _, _, _ in plans]
 
     def captures():
         cubes = {}
-        for i in mirrors:
-            size = capture_size(prep.meshes[i], camera, h, scene.environment.size)
-            cubes[i] = capture_cube(prep, prep.objects[i].translate, size, exclude=(i,),
-                                    runtime=rt, timings=timings)
+        for i, _, size, exclude in plans:
+            drawn = main.capture(i) if isinstance(main, ForkedView) else (None, None)
+            cubes[i] = capture_cube(prep, prep.objects[i].translate, size, exclude=exclude,
+                                    runtime=rt, timings=timings, drawn=drawn)
         return cubes
 
     if not mirrors:

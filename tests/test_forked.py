@@ -157,8 +157,8 @@ def test_close_ends_an_unread_child_and_cltex_fork_0_declines():
 
 def test_cltex_render_forks_its_main_view_and_gets_the_threaded_image(tmp_path):
     """``cltex render`` (one thread when its main view starts) computes that view's
-    visibility and its lights' shadow depths in a forked child; the image is
-    bit-identical to the threaded path's (CLTEX_FORK=0)."""
+    visibility, the mirror's capture canvas and their lights' shadow depths in a forked
+    child; the image is bit-identical to the threaded path's (CLTEX_FORK=0)."""
     from PIL import Image
 
     out = {}
@@ -177,9 +177,9 @@ def test_cltex_render_forks_its_main_view_and_gets_the_threaded_image(tmp_path):
             render_light.shadow_maps = spy
             rc = cli.main(['render', '--size', '96', '-o', %r])
             print(json.dumps({"rc": rc, "forked": [j is not None for j in jobs],
-                              "child_depths": any(hosts)}))
+                              "child_depths": sum(hosts)}))
         """ % str(path), env={"CLTEX_FORK": fork})
-        # the main view's maps from the child's depths when it forked (the capture's not)
-        assert got == {"rc": 0, "forked": [fork == "1"], "child_depths": fork == "1"}
+        # the main view's and the mirror's capture's maps from the child's depths
+        assert got == {"rc": 0, "forked": [fork == "1"], "child_depths": 2 * (fork == "1")}
         out[fork] = np.asarray(Image.open(path))
     np.testing.assert_array_equal(out["1"], out["0"])
