@@ -178,10 +178,12 @@ def host_array(nbytes: int) -> np.ndarray:
 
 def _huge_mapping(nbytes: int):
     """Anonymous memory for ``nbytes`` starting on a 2 MB boundary, asked to be backed by
-    transparent huge pages (MADV_HUGEPAGE) and populated at once (MADV_POPULATE_WRITE,
-    Linux 5.14+): a 25 MB array in 1.3 ms against 3.3-4.6 ms for MAP_POPULATE's 4 kB pages
-    here, and 13 TLB entries instead of 6400 for the kernels that read it. None where the
-    system does not offer both (the caller maps 4 kB pages as before)."""
+    transparent huge pages (MADV_HUGEPAGE): a 25 MB array faults 13 pages when first
+    written, not 6400 (1.3-1.7 ms here against 3.3-4.6 ms for MAP_POPULATE's 4 kB pages),
+    and the kernels that read it need 13 TLB entries. Not populated ahead
+    (MADV_POPULATE_WRITE): in a process that has forked (``cltex render``'s child) its
+    first call took 35 ms here, the same pages touched 1.7 ms. None where the system does
+    not offer it (the caller maps 4 kB pages as before)."""
     advise = getattr(mmap.mmap, "madvise", None)
     huge = getattr(mmap, "MADV_HUGEPAGE", None)
     if advise is None or huge is None:
@@ -189,7 +191,6 @@ def _huge_mapping(nbytes: int):
     mm = mmap.mmap(-1, nbytes + HUGE, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
     try:
         mm.madvise(huge)
-        mm.madvise(getattr(mmap, "MADV_POPULATE_WRITE", 23))
     except OSError:
         mm.close()
         return None
