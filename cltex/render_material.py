@@ -113,7 +113,9 @@ def image_albedo(image, uv) -> np.ndarray:
 
 def material_albedo(mat: MaterialSpec, positions: np.ndarray, runtime, footprint=None, *,
                     uv=None, image=None) -> np.ndarray:
-    """(N, 3) float32 linear albedo of material ``mat`` (module docstring for the rule).
+    """(N, 3) float32 linear albedo of material ``mat`` (module docstring for the rule): for
+    a constant or noise albedo the transposed view of (3, N) planes (what the shading
+    kernels read), ``np.ascontiguousarray`` of it for interleaved rows.
 
     positions : (N, 3) world positions (the noise albedo's domain)
     runtime   : the OpenCL runtime of the noise kernel
@@ -126,13 +128,19 @@ def material_albedo(mat: MaterialSpec, positions: np.ndarray, runtime, footprint
         if uv is None:
             raise InputError(f"albedo_image: {mat.albedo_image} needs the pixels' uv")
         return image_albedo(load_albedo_image(mat.albedo_image) if image is None else image, uv)
+    # made as (3, N) planes, returned as their (N, 3) view: the shading kernels read
+    # planes (no transpose pass), and NumPy's (N, 1) x (3,) broadcast runs 10x slower
     if mat.albedo_noise is None:
-        return np.broadcast_to(np.asarray(mat.albedo, np.float32), positions.shape).copy()
+        planes = np.empty((3, len(positions)), np.float32)
+        planes[...] = np.asarray(mat.albedo, np.float32)[:, None]
+        return planes.T
     noise = noise_settings(mat.albedo_noise)
     t = noise_at(np.asarray(positions, np.float32), noise, footprint=footprint, runtime=runtime)
-    t = noise_to_unit(np.asarray(t, np.float32), noise.pattern)[:, None]
+    t = noise_to_unit(np.asarray(t, np.float32), noise.pattern)
     a, b = (np.asarray(c, np.float32) for c in mat.albedo_colors)
-    return a + t * (b - a)
+    planes = (b - a)[:, None] * t[None, :]            # a + t (b - a), as before, per channel
+    planes += a[:, None]
+    return planes.T
 
 
 def has_bump(mat: MaterialSpec) -> bool:
