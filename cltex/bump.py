@@ -104,7 +104,8 @@ def height_planes(rt: Runtime, dg: DeviceGBuffer, gbuffer: GBuffer, height, sche
         if not hasattr(height, "evaluate"):
             raise fail("scheme", "an analytic height (NoiseHeight or UVHeight) for 'analytic'",
                        "an array; pick a difference scheme for arrays")
-        planes = [np.ascontiguousarray(a, real) for a in height.evaluate(gbuffer, runtime=rt)]
+        own = {"dtype": real} if isinstance(height, NoiseHeight) else {}   # planes made as real
+        planes = [np.ascontiguousarray(a, real) for a in height.evaluate(gbuffer, runtime=rt, **own)]
         if not all(np.all(np.isfinite(a)) for a in planes):
             raise fail("height", "finite values from the analytic source", "NaN or infinity")
         out = pool.take((dg.pad + 3 * npix) * isz)

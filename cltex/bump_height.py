@@ -155,10 +155,13 @@ class NoiseHeight:
         choice("space", self.space, ("position", "uv"))
         number("scale", self.scale)
 
-    def evaluate(self, gbuffer: GBuffer, runtime=None):
+    def evaluate(self, gbuffer: GBuffer, runtime=None, dtype=np.float64):
+        """(height, d/du, d/dv) per pixel, 0 at misses, as ``dtype`` arrays (the device
+        pass asks for its own real type: float32 planes made at once, the same values as
+        float64 ones cast)."""
         hit = gbuffer.mask > 0.5
         shape = gbuffer.shape
-        d, du, dv = (np.zeros(shape) for _ in range(3))
+        d, du, dv = (np.zeros(shape, dtype) for _ in range(3))
         if not hit.any():
             return d, du, dv
         if self.space == "position":
