@@ -35,8 +35,8 @@ def _child_work(prep, camera, width: int, height: int, visibility, captures):
     if lights is None:
         return None
     prep.lights, prep.sun = lights
-    return (render_light.shadow_depths(prep, sm, canvas),
-            {i: render_light.shadow_depths(prep, sm, c) for i, c in cubes.items()})
+    forked.post(render_light.shadow_depths(prep, sm, canvas))   # the main view's first
+    return {i: render_light.shadow_depths(prep, sm, c) for i, c in cubes.items()}
 
 
 class ForkedView:
@@ -64,23 +64,24 @@ class ForkedView:
                 self._canvas = canvas
             return self._canvas
 
-    def _depths(self):
-        """The child's (main view's depths, {mirror: its capture's depths}) for the
-        prepared scene's lights as they are now (its environment made), or None."""
+    def _send_lights(self) -> bool:
+        """Hand the child the prepared scene's lights as they are now (its environment
+        made), once."""
         self.result()
         with self._lock:
             if self._sent is None:
                 self._sent = self.job.send((self.prep.lights, self.prep.sun))
-        if not self._sent:
-            return None
-        try:
-            return self.job.result()
-        except forked.ChildDied:
-            return None
+            return self._sent
 
     def shadow_depths(self):
-        got = self._depths()
-        return None if got is None else got[0]
+        """The child's ``render_light.shadow_depths`` of the main view, or None (then
+        ``shadow_maps`` draws them)."""
+        if not self._send_lights():
+            return None
+        try:
+            return self.job.part(2)
+        except forked.ChildDied:
+            return None
 
     def capture(self, i: int):
         """(capture canvas, its shadow depths) of mirror ``i`` as the child drew them, or
@@ -90,8 +91,12 @@ class ForkedView:
             canvas = self.job.part(1).get(i)
         except forked.ChildDied:
             return None, None
-        got = self._depths() if canvas is not None else None
-        return canvas, (None if got is None else got[1].get(i))
+        if canvas is None or not self._send_lights():
+            return canvas, None
+        try:
+            return canvas, self.job.result().get(i)
+        except forked.ChildDied:
+            return canvas, None
 
     def close(self) -> None:
         self.job.close()
