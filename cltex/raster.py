@@ -48,8 +48,8 @@ UV_BYTES_PER_PIXEL = 250   # and of ``uv_gbuffer`` per texel (177 and 218 at 204
 
 __all__ = ["MeshHits", "UVHits", "OrthoCamera", "pixel_rays", "Frame", "CHUNK", "SPAN_WIDTH",
            "MAX_SUPERSAMPLE", "MAX_PIXELS", "rasterize", "uv_gbuffer", "downsample",
-           "near_distance", "visibility", "attributes", "attributes_on_device", "to_gbuffer",
-           "build_kernels"]
+           "near_distance", "visibility", "attributes", "attributes_on_device",
+           "attributes_on_device_all", "to_gbuffer", "build_kernels"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -180,18 +180,35 @@ def attributes_on_device(mesh: Mesh, frame: Frame, pixels, shape, *,
     already has its device copy (the kernel writes the device G-buffer's planes in the
     same launch: ``gbuffer_device.device_gbuffer`` of it uploads nothing), and the
     channels (footprint "width" included, if asked for). Not with ``footprint=True``."""
+    return attributes_on_device_all(mesh, frame, [(pixels, shape)], footprint=footprint,
+                                    runtime=runtime)[0]
+
+
+def attributes_on_device_all(mesh: Mesh, frame: Frame, items, *,
+                             footprint: bool | str = False, runtime=None) -> list:
+    """``attributes_on_device`` of each (pixels, shape) of ``items``: every launch queued,
+    then one wait for all their channels (a band's objects: one sync, not one each)."""
     from .gbuffer_device import adopt, new_planes
 
     rt = resolve(runtime)
-    if len(pixels) == 0 or frame.tri_q.shape[1] == 0:      # nothing to resolve: no planes
-        ch = raster_attributes.resolve(mesh, frame, pixels, footprint=footprint, runtime=rt)
-        return to_gbuffer(ch, shape), ch
-    planes = new_planes(rt, shape)
-    ch = raster_attributes.resolve(mesh, frame, pixels, footprint=footprint, runtime=rt,
-                                   planes=planes)
-    gb = to_gbuffer(ch, shape)
-    adopt(rt, gb, *planes)
-    return gb, ch
+    pending, made = [], []
+    for pixels, shape in items:
+        if len(pixels) == 0 or frame.tri_q.shape[1] == 0:   # nothing to resolve: no planes
+            ch = raster_attributes.resolve(mesh, frame, pixels, footprint=footprint, runtime=rt)
+            made.append((ch, shape, None))
+            continue
+        planes = new_planes(rt, shape)
+        ch = raster_attributes.resolve(mesh, frame, pixels, footprint=footprint, runtime=rt,
+                                       planes=planes, pending=pending)
+        made.append((ch, shape, planes))
+    device.read_back_all(rt, pending)
+    out = []
+    for ch, shape, planes in made:
+        gb = to_gbuffer(ch, shape)
+        if planes is not None:
+            adopt(rt, gb, *planes)
+        out.append((gb, ch))
+    return out
 
 
 # ------------------------------------------------------------------------- camera view

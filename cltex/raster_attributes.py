@@ -204,7 +204,8 @@ def build_kernels(runtime=None) -> None:
     resolve_runtime(runtime).program(KERNEL_FILE, ())
 
 
-def resolve(mesh, frame: Frame, pix, *, footprint=False, runtime=None, planes=None) -> dict:
+def resolve(mesh, frame: Frame, pix, *, footprint=False, runtime=None, planes=None,
+            pending: list | None = None) -> dict:
     """The attribute phase (kernels/gbuffer.cl) at items ``pix``: (N,) canvas pixel
     indices of ``frame`` (made from ``mesh``), -1 for a miss (every channel 0).
 
@@ -212,7 +213,10 @@ def resolve(mesh, frame: Frame, pix, *, footprint=False, runtime=None, planes=No
     ``GBUFFER_CHANNELS``, and ``FOOTPRINT_CHANNELS`` if ``footprint`` is true, or only
     ``WIDTH_CHANNELS`` if it is "width". ``planes``: (buffer, pad) of
     ``gbuffer_device.new_planes`` for N pixels, also filled, in the same launch, with the
-    device G-buffer's planes (not with ``footprint=True``)."""
+    device G-buffer's planes (not with ``footprint=True``). ``pending``: a list the
+    (buffer, array) pairs to read back are appended to, the arrays not yet current: the
+    caller's ``device.read_back_all(rt, pending)`` makes several launches' channels
+    current with one wait."""
     pix = np.ascontiguousarray(pix, np.int32)
     n = len(pix)
     T = frame.tri_q.shape[1]
@@ -239,7 +243,11 @@ def resolve(mesh, frame: Frame, pix, *, footprint=False, runtime=None, planes=No
         args += (planes[0], np.int32(planes[1]), np.int32(n))
     device.enqueue(rt, kern, args, n, group=GROUP)
     # sync the host copies (no copy on a CPU device), one wait for them all
-    device.read_back_all(rt, list(zip(bufs, out.values())))
+    pairs = list(zip(bufs, out.values()))
+    if pending is not None:
+        pending.extend(pairs)      # (ins: a copied upload and the frame's cached buffers)
+        return out
+    device.read_back_all(rt, pairs)
     return out
 
 

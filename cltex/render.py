@@ -225,10 +225,11 @@ def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings
         if isinstance(cubes, _Captures) and not cubes.future.done():
             # the objects whose captured cube is still being made go last
             band.sort(key=lambda ip: ip[0] in cubes.keys)
-        # each object's G-buffer resolved with its device copy (one launch per object)
-        subs = [raster.attributes_on_device(mesh, frame, pix, (1, len(pix)),
-                                            footprint="width" if want_fp else False,
-                                            runtime=runtime) for _, pix in band]
+        # each object's G-buffer resolved with its device copy (one launch per object,
+        # one wait for them all)
+        subs = raster.attributes_on_device_all(
+            mesh, frame, [(pix, (1, len(pix))) for _, pix in band],
+            footprint="width" if want_fp else False, runtime=runtime)
         out = np.zeros(((r1 - r0) * W, 3), np.float32) if whole is None else whole[lo:hi]
         t1 = clock()
         normals_of = {}
