@@ -147,16 +147,21 @@ def enqueue_remap(rt: Runtime, env: EnvMap, to: str, size: int, storage: str,
         args = (src, np.int32(env.size), *table, np.int32(count), out)
         device.enqueue(rt, kern, args, (count,), ROW_GROUP)
         return
-    idx, sidx = device.aligned_empty(count, np.int32), device.aligned_empty(count, np.int32)
-    bufs = [device.host_buffer(rt, a, write=True) for a in (idx, sidx)]
+    idx = device.aligned_empty(count, np.int32)
+    float32 = storage == "float32"          # its edge list needs both tap tables on the host
+    sidx = device.aligned_empty(count, np.int32) if float32 else None
+    # the other storages drop the unpadded taps at once: a device buffer, not host memory
+    # that would be freed while the kernel still writes it (it crashed a test worker)
+    bufs = [device.host_buffer(rt, idx, write=True),
+            device.host_buffer(rt, sidx, write=True) if float32 else rt.empty(count * 4)]
     wu, wv = rt.empty(count * 4), rt.empty(count * 4)
     opts, grid_args = _destination(rt, env, "seamless", to, size, 1, storage, latlong_axes)
     kern = rt.kernel(KERNEL_FILE, "envmap_remap_build", opts)
     args = (src, np.int32(env.size), *grid_args, bufs[0], wu, wv, bufs[1], out)
     device.enqueue(rt, kern, args, (w, h, planes), ROW_GROUP)
-    if storage != "float32":
-        bufs[1].release()
-        device.cache(rt).put(rt, kind, (bufs[0], wu, wv))
+    if not float32:
+        bufs[1].release()           # device memory: kept by the driver until the kernel ran
+        device.cache(rt).put(rt, kind, (bufs[0], wu, wv))   # bufs[0] holds idx's memory
         return
     device.read_back_all(rt, list(zip(bufs, (idx, sidx))))
     bufs[0].release()
