@@ -28,6 +28,7 @@ from __future__ import annotations
 import mmap
 import os
 import pickle
+import platform
 import signal
 import struct
 import sys
@@ -36,6 +37,11 @@ import threading
 __all__ = ["submit", "can_fork", "post", "receive", "Job", "ChildDied"]
 
 PAGE = mmap.PAGESIZE
+MAX_SHARED_BYTES = 8 << 30        # the shared mapping's address space at most (more: the pipe)
+# Linux's MAP_NORESERVE (address space, no commit charge), which Python's mmap lacks; its
+# value differs by architecture, so only where it is known
+_NORESERVE = getattr(mmap, "MAP_NORESERVE", 0x4000 if sys.platform.startswith("linux")
+                     and platform.machine() in ("x86_64", "aarch64", "i686") else 0)
 _HEADER = struct.Struct("<q")
 
 
@@ -62,7 +68,11 @@ def submit(fn, *args, shared_bytes: int = 64 << 20):
     returns (address space only until written; beyond it they come through the pipe)."""
     if not can_fork():
         return None
-    shm = mmap.mmap(-1, max(int(shared_bytes), PAGE), flags=mmap.MAP_SHARED)
+    size = max(min(int(shared_bytes), MAX_SHARED_BYTES), PAGE)
+    try:
+        shm = mmap.mmap(-1, size, flags=mmap.MAP_SHARED | _NORESERVE)
+    except (OSError, ValueError, OverflowError):     # no such mapping here: no fork
+        return None
     up_r, up_w = os.pipe()          # child -> parent: posted values, then the result
     down_r, down_w = os.pipe()      # parent -> child: what job.send() sends
     try:

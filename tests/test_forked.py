@@ -183,3 +183,14 @@ def test_cltex_render_forks_its_main_view_and_gets_the_threaded_image(tmp_path):
         assert got == {"rc": 0, "forked": [fork == "1"], "child_depths": 2 * (fork == "1")}
         out[fork] = np.asarray(Image.open(path))
     np.testing.assert_array_equal(out["1"], out["0"])
+
+
+def test_an_impossible_shared_mapping_declines_instead_of_failing():
+    """A shared mapping the system refuses (here: more address space than a 64-bit
+    process has) makes ``submit`` return None (the caller works on a thread), not raise."""
+    got = run("""
+        from cltex import forked
+        forked.MAX_SHARED_BYTES = 1 << 62
+        print(json.dumps({"declined": forked.submit(len, [1], shared_bytes=1 << 62) is None}))
+    """)
+    assert got == {"declined": True}
