@@ -189,20 +189,13 @@ def _neighbours(env: EnvMap, idx: np.ndarray) -> np.ndarray:
     return np.stack([row * w + (col + 1) % w, row * w + (col - 1) % w, up, down])
 
 
-def _distinct(idx: np.ndarray, count: int) -> np.ndarray:
-    """np.unique of texel indices in [0, count), without its numpy.ma import."""
-    seen = np.zeros(count, bool)
-    seen[np.ravel(idx)] = True
-    return np.flatnonzero(seen)
-
-
 def _grow(env: EnvMap, seed: np.ndarray, allowed: np.ndarray) -> np.ndarray:
     """Bool mask of the texels in ``allowed`` connected to ``seed`` (4-neighbours)."""
     mask = np.zeros(allowed.shape, bool)
     mask[seed] = True
     front = np.asarray(seed)
     while len(front):
-        nb = _distinct(_neighbours(env, front), allowed.size)
+        nb = stats.distinct(_neighbours(env, front), allowed.size)
         nb = nb[allowed[nb] & ~mask[nb]]
         mask[nb] = True
         front = nb
@@ -223,7 +216,7 @@ def _descend(env: EnvMap, core: np.ndarray, y: np.ndarray, floor: float, steps: 
     for _ in range(steps):
         nb = _neighbours(env, front)                          # (4, K)
         ok = (y[nb] <= y[front][None]) & (y[nb] >= floor) & ~mask[nb]
-        front = _distinct(nb[ok], y.size)
+        front = stats.distinct(nb[ok], y.size)
         if not len(front):
             break
         mask[front] = True

@@ -28,20 +28,15 @@ from functools import cached_property
 import numpy as np
 
 from .errors import InputError
+from .stats import distinct
 
-__all__ = ["Mesh", "used_vertices", "Tangents", "UV_PROJECTIONS", "MAX_SEGMENTS", "smooth_normals", "tangents",
+__all__ = ["Mesh", "Tangents", "UV_PROJECTIONS", "MAX_SEGMENTS", "smooth_normals", "tangents",
            "project_uv", "with_uv", "load_mesh", "concatenate", "uv_sphere", "ico_sphere",
            "torus", "plane", "box", "cylinder"]
 
 UV_PROJECTIONS = ("spherical", "box", "cylindrical")
 MAX_SEGMENTS = 1 << 14   # the most segments, rings or subdivided quads along one axis
 
-
-
-def used_vertices(faces, count: int) -> np.ndarray:
-    """The sorted indices of the vertices ``faces`` use (of ``count``): np.unique's result,
-    without its import of numpy.ma on a process's first call (~15 ms of a render)."""
-    return np.flatnonzero(np.bincount(np.ravel(faces), minlength=int(count)))
 
 @dataclass(frozen=True, eq=False)
 class Tangents:
@@ -161,7 +156,7 @@ class Mesh:
     @property
     def bounds(self) -> np.ndarray:
         """(2, 3) axis-aligned bounding box (min, max) of the vertices used by faces."""
-        used = self.vertices[used_vertices(self.faces, len(self.vertices))]
+        used = self.vertices[distinct(self.faces, len(self.vertices))]   # np.unique without numpy.ma
         return np.stack([used.min(0), used.max(0)])
 
     @cached_property
@@ -305,7 +300,7 @@ def project_uv(vertices, faces, projection: str = "spherical"):
     if projection not in UV_PROJECTIONS:
         raise InputError(f"uv projection: expected one of {', '.join(UV_PROJECTIONS)}, "
                          f"got {projection!r}")
-    used = v[used_vertices(f, len(v))]
+    used = v[distinct(f, len(v))]
     lo, hi = used.min(0), used.max(0)
     c = 0.5 * (lo + hi)
     d = v - c

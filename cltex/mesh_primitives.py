@@ -12,7 +12,8 @@ import math
 import numpy as np
 
 from . import checks
-from .mesh import MAX_SEGMENTS, Mesh, used_vertices, with_uv
+from .mesh import MAX_SEGMENTS, Mesh, with_uv
+from .stats import distinct
 
 __all__ = ["uv_sphere", "ico_sphere", "torus", "plane", "box", "cylinder"]
 
@@ -56,7 +57,7 @@ def uv_sphere(radius: float = 1.0, segments: int = 64, rings: int = 32) -> Mesh:
 
 
 def _compact(v, f, uv, n, name):
-    used = used_vertices(f, len(v))
+    used = distinct(f, len(v))          # the used vertices, sorted
     remap = np.full(len(v), -1, np.int64)
     remap[used] = np.arange(len(used))
     return Mesh(v[used], remap[f], None if uv is None else uv[used],

@@ -400,8 +400,8 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
             # a frame of up to EARLY_PIXELS starts its visibility (NumPy only, ~20 bytes a
             # pixel) before the runtime exists, beside pyopencl's import and the context;
             # a larger one after the memory check below
-            main = (start_main_view(prep, camera, w, h, pool, _visibility,
-                                    _mirror_captures(prep, scene, camera, h))
+            plans = _mirror_captures(prep, scene, camera, h)
+            main = (start_main_view(prep, camera, w, h, pool, _visibility, plans)
                     if w * h <= EARLY_PIXELS else None)
             rt = resolve(runtime)
             device.check_memory(rt, "camera.width", f"a {w} x {h} render (supersampled)",
@@ -418,7 +418,7 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
             try:
                 _render_main(prep, scene, camera, w, h, pool, rt, timings, aux,
                              BandOutput(out, w, k, rt, shade_build_options(prep), rows,
-                                        scene.camera.exposure), band, main)
+                                        scene.camera.exposure), band, main, plans)
             finally:
                 builds.cancel()        # the ones not started (an error, or a wrong guess)
                 if isinstance(main, ForkedView):
@@ -429,18 +429,19 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
     return out
 
 
-def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows, main=None):
+def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows, main, plans):
     """render_scene's main view into ``sink`` band by band (``rows`` canvas rows each):
-    its visibility on ``pool``'s worker (``main``, if already submitted), the environment
-    here, then the mirrors' cube captures on a thread of their own beside the main view's
-    bands (a mirror's pixels wait for its cube)."""
+    its visibility on ``pool``'s worker (``main``, if already submitted: a Future or a
+    ``ForkedView``), the environment here, then the mirrors' cube captures (``plans``,
+    ``_mirror_captures``) on a thread of their own beside the main view's bands (a
+    mirror's pixels wait for its cube)."""
     if main is None:
         main = pool.submit(_visibility, prep, [camera], w, h)
     if prep.env is None:
         prep.env = environment(scene, runtime=rt)
     render_light.environment_lighting(prep, timings, rt)   # its sun (a light), irradiance
     # the lights' shadow maps, fitted to what the main view sees: on the worker after the
-    # main view's visibility, beside the mirrors' captures here
+    # main view's visibility, beside the mirrors' captures and the bands
     def fitted_maps():
         canvas = main.result()              # first: a forked child's scene mesh is kept
         # a forked child draws the maps' depths (given the lights the environment made)
@@ -449,7 +450,6 @@ def _render_main(prep, scene, camera, w, h, pool, rt, timings, aux, sink, rows, 
                                         timings=timings, host=host)
 
     maps = pool.submit(fitted_maps)
-    plans = _mirror_captures(prep, scene, camera, h)
     mirrors = [i for i, _, _, _ in plans]
 
     def captures():

@@ -23,8 +23,9 @@ import numpy as np
 from . import raster, shadow, shadow_fit
 from .scene import ShadowSpec
 
-__all__ = ["specs", "shadow_maps", "shadow_depths", "CHILD_TEXELS", "visibility", "visibility_on_device", "environment_lighting", "glossy",
-           "specular_factor", "SPECULAR_MU", "GLOSSY_MAX", "LIGHTING_SIZE"]
+__all__ = ["specs", "shadow_maps", "shadow_depths", "CHILD_TEXELS", "visibility",
+           "visibility_on_device", "environment_lighting", "glossy", "specular_factor",
+           "SPECULAR_MU", "GLOSSY_MAX", "LIGHTING_SIZE"]
 
 
 def specs(prep) -> tuple:

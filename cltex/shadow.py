@@ -36,8 +36,8 @@ from .camera import Camera, OrthoCamera
 from .runtime import resolve
 from .scene import SHADOW_FILTERS, ShadowSpec
 
-__all__ = ["depth_map", "SHADOW_FILTERS", "ShadowSpec", "ShadowMap", "build", "lookup", "kernel_options",
-           "KERNEL_FILE", "FAR", "PARAMS", "cube_cameras", "depth_texels"]
+__all__ = ["SHADOW_FILTERS", "ShadowSpec", "ShadowMap", "build", "depth_map", "lookup",
+           "kernel_options", "KERNEL_FILE", "FAR", "PARAMS", "cube_cameras", "depth_texels"]
 
 KERNEL_FILE = "shadow.cl"
 FAR = 3.0e38            # a texel nothing covers (kernels/shadow.cl CLTEX_SHADOW_FAR)

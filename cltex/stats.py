@@ -1,12 +1,12 @@
-"""Order statistics without ``np.median``'s NaN check, whose ``np.ma`` use imports
+"""``np.median`` and ``np.unique`` of indices without their ``np.ma`` checks, which import
 numpy.ma on a process's first call (~15 ms of a ``cltex render``, on its critical path:
-the environment's sun extraction and the shadow fit)."""
+the meshes' bounds, the environment's sun extraction, the shadow fit)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["median"]
+__all__ = ["median", "distinct"]
 
 
 def median(values) -> float:
@@ -24,3 +24,11 @@ def median(values) -> float:
         return float(np.partition(a, k)[k])
     part = np.partition(a, [k - 1, k])
     return float(np.mean(part[k - 1:k + 1]))
+
+
+def distinct(idx, count: int) -> np.ndarray:
+    """``np.unique`` of integer indices in [0, ``count``) (any shape, flattened): sorted, each
+    once."""
+    seen = np.zeros(int(count), bool)
+    seen[np.ravel(idx)] = True
+    return np.flatnonzero(seen)

@@ -365,3 +365,14 @@ def test_stats_median_is_numpys(n, dtype):
     if dtype != np.int64:
         a[n // 3] = np.nan
         assert np.isnan(median(a))
+
+
+def test_stats_distinct_is_numpys_unique():
+    """cltex.stats.distinct (the meshes' used vertices, the sun's region growth) equals
+    np.unique of indices in [0, count), with repeats, any shape, and empty input."""
+    from cltex.stats import distinct
+
+    rng = np.random.default_rng(3)
+    for shape, count in (((40, 3), 500), ((4, 7), 9), ((0,), 5)):
+        a = rng.integers(0, count, shape) if shape != (0,) else np.zeros(0, np.int64)
+        np.testing.assert_array_equal(distinct(a, count), np.unique(a))
