@@ -321,15 +321,17 @@ def cmd_render(args) -> int:
     timings, aux = {}, ({} if args.gbuffer else None)
     # a PNG is encoded as the bands finish (its rows' levels compressed on a thread of
     # their own, beside the shading of the bands below), not after the whole frame
+    # (8-bit levels from the kernel: no rounding pass on the host)
     stream, rows = None, None
     if out.suffix.lower() == ".png":
-        from cltex.imageio import PngStream, to_unorm
+        from cltex.imageio import PngStream
 
         cam = scene.camera
         stream = PngStream(cam.width, cam.height or cam.width, 3)
-        rows = lambda r0, r1, img: stream.add(to_unorm(img, 8))   # noqa: E731
+        rows = lambda r0, r1, img: stream.add(img)   # noqa: E731
     try:
-        rgb = render_scene(scene, runtime=args.device, timings=timings, aux=aux, rows=rows)
+        rgb = render_scene(scene, runtime=args.device, timings=timings, aux=aux, rows=rows,
+                           levels=stream is not None)
     except InputError as exc:                     # a file the scene reads: name its key
         raise at_input_key(scene, exc) from None
     t_encode = time.perf_counter()

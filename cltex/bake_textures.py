@@ -224,8 +224,8 @@ def normal_texture(gbuffer, noise=None, *, strength: float = 0.01, space="positi
 def encode_levels(values, bits: int = 8, *, srgb: bool = False, runtime=None) -> np.ndarray:
     """[0, 1] ``values`` (linear where ``srgb``: sRGB-encoded first, ``color.linear_to_srgb``)
     as PNG levels, ``imageio.to_unorm``: uint8 for 8 bits, on the device in float32
-    (kernels/bake.cl ``bake_levels8``; a level can differ by 1 from the float64 rule where
-    255 f(v) is within float32 rounding of a half), uint16 for 16 bits in NumPy."""
+    (kernels/bake.cl ``bake_levels8``: f in float32, rounded exactly as ``to_unorm``
+    rounds it), uint16 for 16 bits in NumPy."""
     from . import device
     from .color import linear_to_srgb
     from .imageio import to_unorm

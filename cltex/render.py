@@ -364,11 +364,13 @@ def _mirror_captures(prep: Prepared, scene: Scene, camera, h: int) -> list:
 
 def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
                  prepared: Prepared | None = None, aux: dict | None = None,
-                 band_pixels: int | None = None, rows=None) -> np.ndarray:
-    """The scene's camera view: (H, W, 3) float32 sRGB in [0, 1]. ``aux``: see shade_view
-    (at the supersampled resolution). ``rows``: if given, ``rows(r0, r1, image[r0:r1])``
-    receives each run of finished output rows, top to bottom, while the rest is still
-    being rendered (``render_output.BandOutput``; ``cltex render`` encodes its PNG there).
+                 band_pixels: int | None = None, rows=None, levels: bool = False) -> np.ndarray:
+    """The scene's camera view: (H, W, 3) float32 sRGB in [0, 1], or with ``levels`` its
+    8-bit PNG levels, (H, W, 3) uint8 (``imageio.to_unorm(image, 8)``, made on the device).
+    ``aux``: see shade_view (at the supersampled resolution). ``rows``: if given,
+    ``rows(r0, r1, image[r0:r1])`` receives each run of finished output rows, top to
+    bottom, while the rest is still being rendered (``render_output.BandOutput``;
+    ``cltex render`` encodes its PNG there, from levels).
 
     The main view is shaded in horizontal bands of about ``band_pixels`` supersampled
     pixels (default ``BAND_PIXELS``, or 1 / ``MAX_BANDS`` of the frame if that is more;
@@ -410,7 +412,8 @@ def render_scene(scene: Scene, *, runtime=None, timings: dict | None = None,
             # a first run (a file environment's lookups are compiled where used: not known
             # until read)
             builds = rt.prebuild(programs(prep, rt, prep.env or environment_standin(scene)))
-            out = device.aligned_empty((h // k, w // k, 3), np.float32)   # written in place
+            out = device.aligned_empty((h // k, w // k, 3),               # written in place
+                                       np.uint8 if levels else np.float32)
             # bands of BAND_PIXELS, or larger where a frame would need more than MAX_BANDS
             # of them (fixed costs per band: 8192^2 in 256 bands took 104 s, in 64 46 s)
             band = band_rows(w, k, band_pixels if band_pixels is not None

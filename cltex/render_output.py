@@ -21,7 +21,9 @@ class BandOutput:
     sRGB-encodes it (times 2^``exposure``) into its output rows of ``out`` by
     kernels/shade.cl's ``srgb_encode``
     (color.h's curve in float32: within 2e-7 of ``color.linear_to_srgb``), built with the
-    options of the per-pixel shading program the render already loads.
+    options of the per-pixel shading program the render already loads. A uint8 ``out``
+    gets 8-bit PNG levels instead (``srgb_encode_unorm8``: ``imageio.to_unorm(x, 8)`` of
+    those floats, exactly), so a PNG's rows need no pass on the host.
 
     ``rows``: if given, ``rows(o0, o1, out[o0:o1])`` is called for each run of finished
     output rows, in order from the top (bands may finish out of order on two threads: a
@@ -48,7 +50,8 @@ class BandOutput:
         rt = self.rt
         src = device.host_buffer(rt, lin)
         buf = device.host_buffer(rt, dst, write=True)
-        device.enqueue(rt, rt.kernel("shade.cl", "srgb_encode", self.options), (src, buf, self.gain),
+        name = "srgb_encode_unorm8" if dst.dtype == np.uint8 else "srgb_encode"
+        device.enqueue(rt, rt.kernel("shade.cl", name, self.options), (src, buf, self.gain),
                        lin.size, group=64)
         device.read_back(rt, buf, dst)
         if self.rows is not None:

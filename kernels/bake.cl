@@ -56,8 +56,7 @@ __kernel void bake_tangent_rgb(__global const float *g, int pad, int npix,
 
 /* Values v[i] (i < count) to 8-bit levels: rint(255 clip(f(v), 0, 1)), f the sRGB encode
  * (IEC 61966-2-1, color.h) where srgb != 0, else the identity: imageio.to_unorm of
- * color.linear_to_srgb, in float32 (a level differs only where 255 f(v) lies within
- * float32 rounding of a half). */
+ * color.linear_to_srgb, f in float32, the rounding exact (color.h cltex_unorm8). */
 __kernel void bake_levels8(__global const float *v, int count, int srgb, __global uchar *out)
 {
     int i = get_global_id(0);
@@ -65,9 +64,7 @@ __kernel void bake_levels8(__global const float *v, int count, int srgb, __globa
         return;
     float c = v[i];
     c = c < 0.0f ? 0.0f : (c > 1.0f ? 1.0f : c);    /* NaN stays NaN: -> 0 below */
-    c = srgb ? cltex_linear_to_srgb(c) : c;
-    float q = rint(255.0f * c);
-    out[i] = (uchar)(q >= 0.0f ? (q <= 255.0f ? q : 255.0f) : 0.0f);
+    out[i] = cltex_unorm8(srgb ? cltex_linear_to_srgb(c) : c);
 }
 
 /* bake_mikk_rgb: as bake_tangent_rgb, on the texel's MikkTSpace frame instead

@@ -195,4 +195,19 @@ CLTEX_INLINE float cltex_srgb_to_linear(float c)
     return c <= 0.04045f ? c / 12.92f : cltex_powf((c + 0.055f) / 1.055f, 2.4f);
 }
 
+/* An 8-bit level of c in [0, 1] as cltex.imageio.to_unorm(c, 8) rounds the float32 c:
+ * clipped (NaN -> 0), then the exact product P = 255 c to the nearest integer, ties to
+ * even. With k the integer part of the rounded product and m = k + 1/2, P - m has the
+ * sign of (256 c - m) - c, where 256 c is exact and so is its difference with m wherever
+ * that decides (Sterbenz): one comparison, no fma or floor (out-of-line calls in PoCL). */
+CLTEX_INLINE uchar cltex_unorm8(float c)
+{
+    c = c >= 0.0f ? (c < 1.0f ? c : 1.0f) : 0.0f;
+    int k = (int)(c * 255.0f);
+    float m = (float)k + 0.5f;
+    float t = c * 256.0f - m;
+    k += t > c ? 1 : (t < c ? 0 : (k & 1));
+    return (uchar)(k < 255 ? k : 255);
+}
+
 #endif /* CLTEX_COLOR_H */

@@ -168,3 +168,11 @@ __kernel void srgb_encode(__global const float *src, __global float *dst, float 
     int i = get_global_id(0);
     dst[i] = cltex_linear_to_srgb(src[i] * gain);
 }
+
+/* The same encode into 8-bit PNG levels (color.h cltex_unorm8: imageio.to_unorm's
+ * rounding, exactly): cltex render's PNG rows come from the kernel as they are stored. */
+__kernel void srgb_encode_unorm8(__global const float *src, __global uchar *dst, float gain)
+{
+    int i = get_global_id(0);
+    dst[i] = cltex_unorm8(cltex_linear_to_srgb(src[i] * gain));
+}

@@ -168,10 +168,17 @@ def test_levels_match_the_float64_rule():
     rng = np.random.default_rng(3)
     x = (rng.random((300, 200, 3)) * 1.2 - 0.1).astype(np.float32)
     x[0, :4, 0] = [0.0, 1.0, 0.0031308, 0.5]
-    for srgb in (False, True):
-        want = to_unorm(linear_to_srgb(x) if srgb else x, 8)
-        got = encode_levels(x, srgb=srgb)
-        assert got.dtype == np.uint8 and got.shape == x.shape
-        d = np.abs(got.astype(int) - want)
-        assert d.max() <= 1 and np.count_nonzero(d) <= 1e-4 * d.size, (d.max(), np.count_nonzero(d))
+    # the rounding is exact (to_unorm's of the float32 value): ties and their neighbours
+    halves = ((np.arange(255) + 0.5) / 255).astype(np.float32)
+    near = np.concatenate([halves, np.nextafter(halves, 0), np.nextafter(halves, 1),
+                           np.float32([0.5, np.nan, -0.0, 1e-45])])
+    assert np.array_equal(encode_levels(near), np.nan_to_num(to_unorm(np.nan_to_num(near), 8)))
+    assert np.array_equal(encode_levels(x), to_unorm(x, 8))
+    # sRGB-encoded: the curve in float32 against float64 (a level off only where 255 f(x)
+    # lies within float32 rounding of a half)
+    want = to_unorm(linear_to_srgb(x), 8)
+    got = encode_levels(x, srgb=True)
+    assert got.dtype == np.uint8 and got.shape == x.shape
+    d = np.abs(got.astype(int) - want)
+    assert d.max() <= 1 and np.count_nonzero(d) <= 1e-4 * d.size, (d.max(), np.count_nonzero(d))
     assert np.array_equal(encode_levels(x, 16, srgb=True), to_unorm(linear_to_srgb(x), 16))

@@ -419,6 +419,21 @@ def test_rows_callback_gets_every_output_row_once_in_order(runtime):
         np.testing.assert_array_equal(a, img[r0:r1])
 
 
+def test_levels_are_the_png_levels_of_the_image(runtime):
+    """render_scene(levels=True) (cltex render's PNG path: levels from the kernel, no host
+    pass) gives exactly imageio.to_unorm(image, 8) of the float image, rows included."""
+    from cltex.imageio import to_unorm
+
+    scene = small(default_scene(), 48)
+    img = render_scene(scene, runtime=runtime)
+    got = []
+    lv = render_scene(scene, runtime=runtime, levels=True, band_pixels=48 * 8,
+                      rows=lambda r0, r1, a: got.append(np.array(a)))
+    assert lv.dtype == np.uint8 and lv.shape == img.shape
+    np.testing.assert_array_equal(lv, to_unorm(img, 8))
+    np.testing.assert_array_equal(np.concatenate(got), lv)
+
+
 def test_kernel_gbuffer_checks_shapes_not_values():
     """GBuffer.from_kernel (the renderer's G-buffers from the attribute kernel) keeps the
     constructor's shape and layout checks; only the NaN scan is left to the constructor."""
