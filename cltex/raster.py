@@ -37,7 +37,6 @@ from .mesh import Mesh
 from . import raster_attributes
 from .raster_attributes import FOOTPRINT_CHANNELS, Frame, build_kernels, stack, to_gbuffer
 from .raster_scan import CHUNK, SPAN_WIDTH
-from .raster_uv import uv_layout
 from .raster_visibility import camera_view
 from .runtime import resolve
 
@@ -293,6 +292,8 @@ def uv_gbuffer(mesh: Mesh, width: int = 1024, height: int | None = None, *,
                         UV_BYTES_PER_PIXEL * w * h, 12 * w * h)
     if mesh.uv is None:
         raise InputError(f"{mesh.name}: uv_gbuffer needs uvs (use mesh.with_uv first)")
+    from .raster_uv import uv_layout          # (the uv rasteriser: bakes, not views)
+
     layout = uv_layout(mesh, w, h, margin=margin, margin_type=margin_type, chunk=chunk)
     gb, ch = layout.band(0, h, footprint=True, runtime=runtime)
     tri = layout.faces(0, h)

@@ -232,11 +232,13 @@ def _shade(prep: Prepared, canvas: _Canvas, *, cubes=None, runtime=None, timings
             footprint="width" if want_fp else False, runtime=runtime)
         out = np.zeros(((r1 - r0) * W, 3), np.float32) if whole is None else whole[lo:hi]
         t1 = clock()
-        normals_of = {}
+        normals_of = {}            # kept for aux only: a band's arrays go when it ends
         for (i, pix), (sub, ch) in zip(band, subs):
             n_i, out[pix - lo], v_i = shade_object(prep, canvas, i, pix, sub, ch, mesh,
                                                    cubes, runtime, shadows, timings)
-            normals_of[i] = (n_i, v_i)
+            if aux is not None:
+                normals_of[i] = (n_i, v_i)
+        del subs
         if prep.scene.environment.background:
             _skybox(prep, canvas, out, runtime, r0, r1)
         if sink is not None:

@@ -23,10 +23,15 @@ import typing
 from dataclasses import fields
 from pathlib import Path
 
-try:
-    import tomllib
-except ModuleNotFoundError:                  # Python 3.10: the same parser, packaged
-    import tomli as tomllib
+
+def _tomllib():
+    """The TOML parser, imported when a file is read (the built-in default scene reads
+    none): the standard library's, or on Python 3.10 the same parser packaged (tomli)."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:
+        import tomli as tomllib
+    return tomllib
 
 from . import checks
 from .errors import InputError
@@ -59,6 +64,7 @@ def load_toml(path, what: str) -> dict:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: {what} file not found")
+    tomllib = _tomllib()
     try:
         return tomllib.loads(path.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:

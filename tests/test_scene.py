@@ -67,8 +67,8 @@ def test_missing_file(tmp_path):
 
 def test_tomli_is_the_parser_where_tomllib_is_missing(tmp_path, monkeypatch):
     """Python 3.10 has no tomllib: the schema reader falls back to the tomli package (here
-    a stand-in that records its calls), and scene files read the same."""
-    import importlib
+    a stand-in that records its calls), and scene files read the same. The parser is
+    imported when a file is read (the built-in default scene reads none)."""
     import sys
     import types
 
@@ -77,7 +77,7 @@ def test_tomli_is_the_parser_where_tomllib_is_missing(tmp_path, monkeypatch):
     try:
         import tomllib
     except ModuleNotFoundError:          # Python 3.10: the real tomli is the parser
-        assert schema.tomllib.__name__ == "tomli"
+        assert schema._tomllib().__name__ == "tomli"
         assert load_scene(write(tmp_path, '[camera]\nwidth = 200\n')).camera.width == 200
         return
     calls = []
@@ -85,18 +85,14 @@ def test_tomli_is_the_parser_where_tomllib_is_missing(tmp_path, monkeypatch):
     tomli.TOMLDecodeError = tomllib.TOMLDecodeError
     tomli.loads = lambda text: calls.append(text) or tomllib.loads(text)
     path = write(tmp_path, '[camera]\nwidth = 200\n')
-    monkeypatch.setitem(sys.modules, "tomllib", None)      # import tomllib -> ModuleNotFoundError
-    monkeypatch.setitem(sys.modules, "tomli", tomli)
-    try:
-        importlib.reload(schema)
-        assert schema.tomllib is tomli
+    with monkeypatch.context() as m:
+        m.setitem(sys.modules, "tomllib", None)      # import tomllib -> ModuleNotFoundError
+        m.setitem(sys.modules, "tomli", tomli)
+        assert schema._tomllib() is tomli
         assert load_scene(path).camera.width == 200 and len(calls) == 1
         with pytest.raises(InputError, match="not valid TOML"):
             load_scene(write(tmp_path, '[camera\n', "bad.toml"))
-    finally:
-        monkeypatch.undo()
-        importlib.reload(schema)
-    assert schema.tomllib is tomllib
+    assert schema._tomllib() is tomllib
 
 
 def test_override_scales_the_camera_and_checks_the_scene():
@@ -112,3 +108,15 @@ def test_override_scales_the_camera_and_checks_the_scene():
     assert override(base) == base
     with pytest.raises(InputError, match="output.supersample"):
         override(base, supersample=9)
+
+
+def test_the_default_scene_imports_no_toml_parser():
+    """The built-in default scene reads no file, so ``cltex render`` without a scene file
+    does not import the TOML parser (start-up time)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, cltex.scene, cltex.render; cltex.scene.default_scene(); "
+            "print('tomllib' in sys.modules or 'tomli' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
