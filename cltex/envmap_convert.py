@@ -23,7 +23,7 @@ from .envmap_maps import LATLONG_AXES, PROJECTIONS, STORAGES, EnvMap, require_en
 from .envmap_pack import PACK_FILE, ROW_GROUP, planar_cube, srgb8_tables
 from .envmap_tables import destination_grid, dummy_buffer, ring_entries, ring_sources, trig_tables
 from .errors import InputError
-from .runtime import Runtime, resolve
+from .runtime import Runtime, entry_options, resolve
 
 MAX_SUPERSAMPLE = 16
 REMAP_MAX_TEXELS = 1 << 23      # a 96 MiB table: 4096 x 2048 lat-longs and 1024^2 cubes fit
@@ -129,7 +129,7 @@ def enqueue_remap(rt: Runtime, env: EnvMap, to: str, size: int, storage: str,
             seen.add(kind)        # the direct kernel, without the table's 12 B per texel
             enqueue_resample(rt, env, to, size, 1, "seamless", storage, latlong_axes, out)
             return
-    opts = kernel_options(env, "seamless", np.float32, storage=storage)
+    opts = kernel_options(env, "seamless", np.float32, storage=storage) + entry_options("remap")
     if table is not None and storage == "float32":
         sidx, wu, wv, edges, n_edges = table
         src = planar_cube(rt, env)
@@ -203,7 +203,7 @@ def _destination(rt, env: EnvMap, filter: str, to: str, size: int, k: int, stora
     """(build options, kernel arguments) of a destination grid, shared by envmap_resample
     and envmap_remap_build: w, h, world_from_map (9 floats; "y_up" lat-longs build with
     CLTEX_DST_IDENTITY instead) and the lat-long trig tables (dummies otherwise)."""
-    opts = kernel_options(env, filter, np.float32, to, k, storage)
+    opts = kernel_options(env, filter, np.float32, to, k, storage) + entry_options("convert")
     if to == "latlong" and latlong_axes == "y_up":
         opts += ("-DCLTEX_DST_IDENTITY",)
     w, h, _ = destination_grid(to, size)

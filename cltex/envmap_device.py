@@ -26,7 +26,7 @@ from .envmap_directions import SAMPLE_GROUP, direction_rows, directions_on_devic
 from .envmap_maps import FILTERS, PROJECTIONS, STORAGES, EnvMap, require_env
 from .envmap_pack import CUBE_KIND, DATA_KIND, device_cube
 from .errors import InputError
-from .runtime import Runtime, resolve
+from .runtime import Runtime, entry_options, resolve
 
 KERNEL_FILE = "envmap.cl"
 
@@ -146,7 +146,8 @@ def enqueue_sample(rt: Runtime, env: EnvMap, filter: str, real, storage: str, di
     """Enqueue ``envmap_sample`` of ``m`` planar (3, M) directions of ``real`` (device
     buffer ``dirs``) into the interleaved (M, C) device buffer ``out``; no wait. The kernel
     ``sample`` runs (and the benchmark times)."""
-    kern = rt.kernel(KERNEL_FILE, "envmap_sample", kernel_options(env, filter, real, storage=storage))
+    kern = rt.kernel(KERNEL_FILE, "envmap_sample",
+                     kernel_options(env, filter, real, storage=storage) + entry_options("sample"))
     args = (*source_args(rt, env, real, storage), dirs, np.int32(m), out)
     device.enqueue(rt, kern, args, (m,), SAMPLE_GROUP)
 

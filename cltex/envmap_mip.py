@@ -19,7 +19,7 @@ from .envmap_directions import planar_directions
 from .envmap_maps import FILTERS, EnvMap, require_cube
 from .envmap_tables import pad_cube
 from .errors import InputError
-from .runtime import Runtime, resolve
+from .runtime import Runtime, entry_options, resolve
 
 
 def mip_pyramid(env: EnvMap) -> list[EnvMap]:
@@ -119,7 +119,8 @@ def sample_lod(env: EnvMap, directions, footprint, *, filter: str = "seamless",
     if m == 0:
         out = np.zeros(shape + (cube.channels,), np.float32)
         return (out, np.zeros(shape, np.float32)) if return_lod else out
-    kern = rt.kernel(KERNEL_FILE, "envmap_sample_lod", kernel_options(cube, filter, np.float32))
+    kern = rt.kernel(KERNEL_FILE, "envmap_sample_lod",
+                     kernel_options(cube, filter, np.float32) + entry_options("sample"))
     res = rt.empty(m * cube.channels * 4)
     lam = rt.empty(m * 4)
     dbuf, fbuf = rt.to_device(planar), rt.to_device(foot)

@@ -30,13 +30,14 @@ from . import device
 from .bump_height import check_height_span, check_slope
 from .checks import fail
 from .gbuffer import GBuffer
-from .runtime import Runtime
+from .runtime import Runtime, entry_options
 
 PLANES = ("position", "normal", "p_u", "p_v", "view_dir", "mask")   # then uv on the device
 GPLANES = 18                 # device G-buffer planes: the 16 of pack_gbuffer, then u, v
 GROUP = 64    # local size along axis 0 of the bump and shade kernels (64 or more: measured
               # 10-15% faster than 16 at 2048^2, fewer work-groups for PoCL to schedule)
-KERNEL_FILE = "gbuffer_device.cl"   # the upload and the degenerate-frame list
+KERNEL_FILE = "gbuffer_device.cl"   # the upload and the degenerate-frame list, in a program each:
+FLAGS, DEINTERLEAVE = entry_options("flags"), entry_options("deinterleave")
 
 
 def _real_option(real) -> tuple:
@@ -125,7 +126,7 @@ def _upload_gbuffer(rt: Runtime, gbuffer: GBuffer, real) -> DeviceGBuffer:
         arr = np.ascontiguousarray(getattr(gbuffer, name), np.float32)
         ch = 1 if arr.ndim == 2 else arr.shape[-1]
         src = device.host_buffer(rt, arr)
-        kern = rt.kernel(KERNEL_FILE, f"deinterleave{ch}", _real_option(real))
+        kern = rt.kernel(KERNEL_FILE, f"deinterleave{ch}", _real_option(real) + DEINTERLEAVE)
         device.enqueue(rt, kern, (src, np.int32(npix), np.int32(pad + k * npix), buf),
                        (npix, 1), 4 * GROUP)
         held.append((src, arr))
@@ -142,7 +143,7 @@ def _fix_list(rt: Runtime, buf, pad: int, npix: int, real):
     """(device int32 indices or None, count) of the hit pixels of the device G-buffer
     ``buf`` whose uv frame is degenerate (``DeviceGBuffer.fix``)."""
     flags = rt.empty(npix)
-    kern = rt.kernel(KERNEL_FILE, "bump_fallback_flags", _real_option(real))
+    kern = rt.kernel(KERNEL_FILE, "bump_fallback_flags", _real_option(real) + FLAGS)
     device.enqueue(rt, kern, (buf, np.int32(pad), np.int32(npix), flags), (npix, 1), 4 * GROUP)
     idx = np.flatnonzero(rt.from_device(flags, (npix,), np.int8)).astype(np.int32)
     return (rt.to_device(idx) if idx.size else None), int(idx.size)

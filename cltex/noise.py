@@ -24,7 +24,7 @@ import numpy as np
 from . import device
 from .checks import MAX_SIDE, array, choice, fail, image_size, number, real_dtype
 from .permutation import permutation
-from .runtime import Runtime, is_mesa, resolve
+from .runtime import Runtime, entry_options, is_mesa, resolve
 
 FRACTALS = ("fbm", "turbulence", "ridged")
 LATTICES = ("perlin", "hash")
@@ -210,14 +210,20 @@ def _norm(noise: Noise) -> float:
     return 1.0 / total if 0 < total < math.inf else 1.0
 
 
+# the program of one kernel of kernels/noise.cl: a first run compiles only that one
+ENTRIES = {"noise_points": entry_options("points"), "noise_points_split": entry_options("split"),
+           "noise_grid": entry_options("grid")}
+
+
 def build_options(noise: Noise, dim: int, *, gradient: bool = False, dtype=np.float32,
                   band_limit: bool = False, count: int | None = None,
-                  runtime: Runtime | str | None = None) -> tuple:
+                  runtime: Runtime | str | None = None, entry: str | None = None) -> tuple:
     """The build options of kernels/noise.cl that evaluate ``noise`` in ``dim`` (2 or 3)
     dimensions: ``count`` octaves computed (default all, ceil(octaves)), d value / d x if
     ``gradient``, per-point octave limits if ``band_limit``, a float32 or float64
     ``dtype`` (wood in float32 takes its ring phase in float64 where the ``runtime``'s
-    device has cl_khr_fp64)."""
+    device has cl_khr_fp64). ``entry``: the one kernel of ``ENTRIES`` the program holds
+    (``points_entry``: the one ``noise_at`` runs for float32 points); None: all three."""
     octaves = int(math.ceil(noise.octaves))
     count = octaves if count is None else min(count, octaves)
     fractal = noise.pattern if noise.pattern in FRACTALS else "turbulence"
@@ -243,7 +249,13 @@ def build_options(noise: Noise, dim: int, *, gradient: bool = False, dtype=np.fl
         opts.append("-DCLTEX_FP64")
     elif noise.pattern == "wood" and resolve(runtime).fp64:
         opts.append("-DCLTEX_WOOD_FP64")
-    return tuple(opts)
+    return tuple(opts) + (ENTRIES[entry] if entry is not None else ())
+
+
+def points_entry(noise: Noise, runtime: Runtime | str | None = None) -> str:
+    """The kernel ``noise_at`` runs for float32 points: noise_points where the points go to
+    the device as they are (``noise_lanes`` > 1), else noise_points_split (split on the host)."""
+    return "noise_points" if noise_lanes(noise, np.float32, runtime) > 1 else "noise_points_split"
 
 
 def noise_lanes(noise: Noise, dtype=np.float32, runtime: Runtime | str | None = None) -> int:
@@ -307,7 +319,7 @@ class _Program:
         return [self.perm, self.seed, self.itab, self.otab, *self.tail, band, out, grad]
 
     def kernel(self, name):
-        return self.rt.kernel(_KERNEL_FILE, name, self.options)
+        return self.rt.kernel(_KERNEL_FILE, name, self.options + ENTRIES[name])
 
     def run(self, name, global_size, args, count, band=None):
         """Run kernel ``name`` over ``global_size``; return (values (count,), gradients

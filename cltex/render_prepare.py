@@ -240,7 +240,11 @@ def programs(prep: Prepared, runtime, env=None) -> list:
     render builds."""
     from . import (bump_height, envmap_device, gbuffer_device, normalmap, raster_attributes,
                    render_light, shadow)
-    from .noise import build_options as noise_options
+    from .noise import build_options, points_entry
+    from .runtime import entry_options
+
+    def noise_options(noise, dim, **kw):     # the one kernel noise_at runs (float32 points)
+        return build_options(noise, dim, entry=points_entry(noise, runtime), runtime=runtime, **kw)
     from .render_material import (BUMP_IMAGE_SCHEME, IMAGE_FILTER, IMAGE_WRAP, has_bump,
                                   noise_settings)
 
@@ -259,18 +263,19 @@ def programs(prep: Prepared, runtime, env=None) -> list:
         if has_bump(mat):
             if mat.bump_image:
                 out.append(("bump.cl", bump_height.build_options(
-                    BUMP_IMAGE_SCHEME, IMAGE_FILTER, IMAGE_WRAP, f32)))
+                    BUMP_IMAGE_SCHEME, IMAGE_FILTER, IMAGE_WRAP, f32) + entry_options("derivs")))
             else:
                 out.append(("noise.cl", noise_options(noise_settings(mat.bump_noise), 3,
-                                                      gradient=True, runtime=runtime)))
-            out.append((gbuffer_device.KERNEL_FILE, ()))
+                                                      gradient=True)))
+            out.append((gbuffer_device.KERNEL_FILE, gbuffer_device.FLAGS))
             # bump.perturb_normals(face_viewer=True), as render_object._bumped_normals calls it
-            out.append(("bump.cl", bump_height.build_options(real=f32) + ("-DCLTEX_FACE_VIEWER=1",)))
+            out.append(("bump.cl", bump_height.build_options(real=f32) + ("-DCLTEX_FACE_VIEWER=1",)
+                        + entry_options("normals")))
         if mat.normal_image:   # render_object._mapped_normals: barycentrics, then the map
             out += [(gb, raster_attributes.FOOTPRINT_OPTIONS), (normalmap.KERNEL_FILE, ())]
         if mat in noisy:   # band-limited to the pixel footprint (render_object.shade_object)
             out.append(("noise.cl", noise_options(noise_settings(mat.albedo_noise), 3,
-                                                  band_limit=True, runtime=runtime)))
+                                                  band_limit=True)))
     shadowed = [(l, s) for l, s in expected_lights(prep) if s.filter != "off"]
     if shadowed:          # shadow maps (render_light.shadow_maps) and their lookups: in
         # the device G-buffer for opaque materials (render_object._lit_on_device), else of arrays
@@ -283,12 +288,12 @@ def programs(prep: Prepared, runtime, env=None) -> list:
     # G-buffers uploaded rather than written by the attribute kernel (gbuffer_device's
     # deinterleave): glass and a 2-channel environment shade through the general path
     if any(m.ior > 0 for m in mats) or (env is not None and env.channels == 2):
-        out.append((gbuffer_device.KERNEL_FILE, ()))
+        out.append((gbuffer_device.KERNEL_FILE, gbuffer_device.DEINTERLEAVE))
     out.append(("shade.cl", shade_build_options(prep)))
     if env is not None:
         if env.projection == "cube":   # its upload (envmap_device.device_cube)
             out.append(("envmap_pack.cl", (f"-DCLTEX_CHANNELS={env.channels}", "-DCLTEX_STORAGE=0")))
-        look = envmap_device.kernel_options(env, "seamless", f32)
+        look = envmap_device.kernel_options(env, "seamless", f32) + entry_options("sample")
         ibl = prep.scene.environment.lighting == "ibl"
         # mirrors and glass; captured cubes are 3-channel cubes. Opaque materials add
         # their environment terms in place (render_object._lit_on_device: reflect_add), glass

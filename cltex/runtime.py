@@ -22,6 +22,11 @@ offset). The generic function is compiled anyway, for the program binary that
 ``cltex render`` of the default scene 27.3 s -> 12.5 s; steady-state CPU time of renders,
 noise, bump, envmap and conversion calls within -2% .. +5% of the specialised ones,
 renders bit-identical (``_pocl_generic_workgroups``).
+
+Making a program's binary compiles every kernel in it to machine code (PoCL: ~0.1-0.3 s a
+kernel on a first run), so a file whose kernels serve different callers guards them by
+group (``#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_<GROUP>)``) and its callers
+build with ``entry_options(group)``: only the kernels they launch (without it, all).
 """
 
 from __future__ import annotations
@@ -48,6 +53,13 @@ INSTALL_POCL_HINT = (
 )
 
 _INCLUDE = re.compile(r'^\s*#\s*include\s+"([A-Za-z0-9_.]+)"\s*$', re.MULTILINE)
+
+
+def entry_options(*groups: str) -> tuple[str, ...]:
+    """Build options that keep only the kernels of ``groups`` in a program of a
+    kernels/*.cl file that guards its kernels by group (the module docstring): e.g.
+    ``entry_options("sample")`` -> ("-DCLTEX_ENTRY", "-DCLTEX_ENTRY_SAMPLE")."""
+    return ("-DCLTEX_ENTRY",) + tuple(f"-DCLTEX_ENTRY_{g.upper()}" for g in groups)
 
 
 def kernel_dir() -> Path:

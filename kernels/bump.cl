@@ -50,6 +50,7 @@
  * (+a right, +b down: v + hv is b = -1) is written S(a, b). */
 #define CLTEX_T(r, c) ((real)tex[(r) + (c)])   /* r: row offset (row * tw), c: column */
 
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_DERIVS)
 __kernel void bump_derivs(__global const float *tex, int tw, int th,
                           __global const real *g, int pad, int npix, __global real *hd)
 {
@@ -172,6 +173,7 @@ __kernel void bump_derivs(__global const float *tex, int tw, int th,
     hd[npix + i] = du;
     hd[2 * npix + i] = dv;
 }
+#endif
 
 /* The perturbed unit normal of pixel (col, row), i = row w + col, into *ox, *oy, *oz
  * (0 on a miss), from the device G-buffer g and height planes hd (both already offset by
@@ -264,6 +266,7 @@ CLTEX_INLINE void cltex_bump_normal(__global const real *g, __global const real 
 
 /* Pass 2: the perturbed normal per pixel, 3 planes of out (0 on a miss), regular frames
  * only; then bump_normals_fix over the listed pixels (idx) whose frame may degenerate. */
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_NORMALS)
 __kernel void bump_normals(__global const real *g, __global const real *hd, int pad, int w,
                            int h, real strength, int face_viewer, __global real *out)
 {
@@ -277,7 +280,9 @@ __kernel void bump_normals(__global const real *g, __global const real *hd, int 
     out[npix + i] = y;
     out[2 * npix + i] = z;
 }
+#endif
 
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_NORMALS)
 __kernel void bump_normals_fix(__global const real *g, __global const real *hd, int pad, int w,
                                int h, real strength, int face_viewer, __global const int *idx,
                                __global real *out)
@@ -291,6 +296,7 @@ __kernel void bump_normals_fix(__global const real *g, __global const real *hd, 
     out[npix + i] = y;
     out[2 * npix + i] = z;
 }
+#endif
 
 /* Normal-map baking from an (h, w) height image, tangent space with +X right (u), +Y up
  * (v, towards row 0), +Z out: n = normalize(-sx su dh/du, -sy sv dh/dv, 1), RGB = (n + 1)/2,
@@ -316,6 +322,7 @@ __kernel void bump_normals_fix(__global const real *g, __global const real *hd, 
 #define CLTEX_UNIT1(v, T) ((v) > 1.0f ? (T)(1.0f) : (v))
 
 #if CLTEX_PIX == 1
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_MAP)
 __kernel void normal_map(__global const float *hgt, int w, int h, float su, float sv,
                          int col0, __global float *rgb)
 {
@@ -352,6 +359,7 @@ __kernel void normal_map(__global const float *hgt, int w, int h, float su, floa
     rgb[o + 1] = CLTEX_UNIT(cg, float);
     rgb[o + 2] = CLTEX_UNIT1(cb, float);
 }
+#endif
 
 #else
 #if CLTEX_PIX < 16
@@ -456,6 +464,7 @@ CLTEX_INLINE void cltex_row3(__global const float *p, int c, int w, cltex_fv *l,
  * of its pixels, i = r (w / CLTEX_PIX) + j, the greatest plus 0 x every height (NaN if any
  * height is NaN or infinite): the host checks the heights from these (one pass over them,
  * not two more). */
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_MAP)
 __kernel void normal_map(__global const float *hgt, int w, int h, float su, float sv,
                          int col0, __global float *rgb, __global float *span)
 {
@@ -557,10 +566,13 @@ __kernel void normal_map(__global const float *hgt, int w, int h, float su, floa
     span[2 * i + 1] = hi1 + (z2.s0 + z2.s1);
 }
 #endif
+#endif
 
 /* A plain copy, timed by bench/bump.py as this machine's attainable bandwidth. */
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_COPY)
 __kernel void copy_f32(__global const float *src, __global float *dst)
 {
     int i = get_global_id(0);
     dst[i] = src[i];
 }
+#endif

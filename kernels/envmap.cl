@@ -33,6 +33,7 @@
 
 /* out[k * C + c] = source(dirs[k], dirs[count + k], dirs[2 count + k]): directions planar,
  * results interleaved, the (M, C) array the caller gets (C-contiguous). */
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_SAMPLE)
 __kernel void envmap_sample(__global const envmap_texel *src, int n0, int n1, ENVMAP_M_ARGS,
                             __global const real *dirs, int count, __global real *out)
 {
@@ -47,10 +48,12 @@ __kernel void envmap_sample(__global const envmap_texel *src, int n0, int n1, EN
     for (int c = 0; c < ENV_C; ++c)
         out[k * ENV_C + c] = acc[c];
 }
+#endif
 
 /* Trilinear lookups in a padded mip pyramid (see envmap_cube_trilinear):
  * out[k * C + c] = cube(dir k, lambda k) (interleaved), lambda from the footprint foot[k] (radians)
  * by envmap_cube_lambda; lam[k] = lambda (for the tests and for callers that want it). */
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_SAMPLE)
 __kernel void envmap_sample_lod(__global const envmap_texel *src, __global const int *lv, int n,
                                 int levels, real bias, __global const real *dirs,
                                 __global const real *foot, int count, __global real *out,
@@ -69,6 +72,7 @@ __kernel void envmap_sample_lod(__global const envmap_texel *src, __global const
         out[k * ENV_C + c] = acc[c];
     lam[k] = l;
 }
+#endif
 
 /* Direction (x, y, z) and solid-angle weight (the return value) of subsample (p, q) of
  * texel (ix, iy) on plane ``plane`` of a w x h destination grid (see envmap_resample). */
@@ -145,6 +149,7 @@ CLTEX_INLINE real envmap_dst_direction(int ix, int iy, int plane, int p, int q, 
  *   other destinations ignore them)
  *   angular sin(pi rho)/rho. Texels of a disc map outside the disc get 0.
  * d: world_from_map of the destination (lat-long axes; transpose of map_from_world). */
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_CONVERT)
 __kernel void envmap_resample(__global const envmap_texel *src, int n0, int n1, ENVMAP_M_ARGS,
                               int w, int h,
                               real d0, real d1, real d2, real d3, real d4, real d5,
@@ -179,6 +184,7 @@ __kernel void envmap_resample(__global const envmap_texel *src, int n0, int n1, 
     for (int c = 0; c < ENV_C; ++c)
         out[c * count + o] = (float)(acc[c] * inv);
 }
+#endif
 
 /* Cached-geometry conversion from a cube (the remap of py360convert and cv2.remap): the
  * seamless bilinear footprint of every destination texel depends on the grid only, so
@@ -205,6 +211,7 @@ CLTEX_INLINE void envmap_remap_texel(__global const envmap_texel *src, int n, in
         out[c * count + o] = (float)acc[c];
 }
 
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_CONVERT)
 __kernel void envmap_remap_build(__global const envmap_texel *src, int n, int w, int h,
                                  real d0, real d1, real d2, real d3, real d4, real d5,
                                  real d6, real d7, real d8, __global const real *lon,
@@ -229,7 +236,9 @@ __kernel void envmap_remap_build(__global const envmap_texel *src, int n, int w,
     sidx[o] = inside ? (f * n + j0) * n + i0 : -1;
     envmap_remap_texel(src, n, a, fu, fv, o, count, out);
 }
+#endif
 
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_REMAP)
 __kernel void envmap_remap(__global const envmap_texel *src, int n, __global const int *idx,
                            __global const float *wu, __global const float *wv, int count,
                            __global float *out)
@@ -237,12 +246,14 @@ __kernel void envmap_remap(__global const envmap_texel *src, int n, __global con
     int o = get_global_id(0);
     envmap_remap_texel(src, n, idx[o], wu[o], wv[o], o, count, out);
 }
+#endif
 
 /* The footprint table read from the unpadded planar (C, 6, N, N) float32 cube (the
  * EnvMap's own data; no padded copy to build): sidx holds the top-left tap of every
  * footprint inside its face (edge footprints hold 0 there, and envmap_remap_edges
  * overwrites their texels afterwards). The same fetch code and values as envmap_remap:
  * the same bits. Float32 storage only. */
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_REMAP)
 __kernel void envmap_remap_planar(__global const envmap_texel *src, int n,
                                   __global const int *sidx, __global const float *wu,
                                   __global const float *wv, int count, __global float *out)
@@ -258,12 +269,14 @@ __kernel void envmap_remap_planar(__global const envmap_texel *src, int n,
     for (int c = 0; c < ENV_C; ++c)
         out[c * count + o] = (float)acc[c];
 }
+#endif
 
 /* The texels whose footprint touches the seamless ring, after envmap_remap_planar: ent
  * holds 14 ints per texel, o, then the three source texels (flat in (6, N, N)) of each
  * tap, top-left, right, below, below right, and flags (bit t: tap t is a ring corner, the
  * mean of its three; else its first). The ring's values exactly as envmap_pack_ring
  * writes them, then the fetch of envmap_cube_fetch: the bits of envmap_remap. */
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_REMAP)
 __kernel void envmap_remap_edges(__global const float *src, int n, __global const int *ent,
                                  __global const float *wu, __global const float *wv, int count,
                                  __global float *out)
@@ -287,10 +300,13 @@ __kernel void envmap_remap_edges(__global const float *src, int n, __global cons
         out[c * count + o] = (float)acc;
     }
 }
+#endif
 
 /* Bandwidth baseline for the benchmark: out[k] = in[k]. */
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_COPY)
 __kernel void envmap_copy(__global const float *in, __global float *out)
 {
     int k = get_global_id(0);
     out[k] = in[k];
 }
+#endif

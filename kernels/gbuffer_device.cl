@@ -9,6 +9,7 @@
 /* The pixels bump_normals_fix must redo: hits whose frame is degenerate or within 1% of
  * the threshold (|det| <= 1.01e-3 scale, a superset of the kernels' own test, which the
  * fix kernels then make exactly). flag: one char per pixel. */
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_FLAGS)
 __kernel void bump_fallback_flags(__global const real *g, int pad, int npix, __global char *flag)
 {
     int i = get_global_id(0);
@@ -21,6 +22,7 @@ __kernel void bump_fallback_flags(__global const real *g, int pad, int npix, __g
     real scale = ux * ux + uy * uy + uz * uz + vx * vx + vy * vy + vz * vz;
     flag[i] = (g[15 * npix + i] > REAL_C(0.5)) & !(cltex_abs(det) > REAL_C(1.01e-3) * scale);
 }
+#endif
 
 /* Interleaved (npix, C) float32 to C planes of npix reals at dst + offset, one kernel per
  * channel count (deinterleave1, 2, 3: one program for all): the device G-buffer is packed
@@ -36,6 +38,8 @@ __kernel void deinterleave##C(__global const float *src, int npix, int offset,  
     for (int c = 0; c < C; ++c)                                                           \
         dst[c * npix + i] = (real)src[C * i + c];                                         \
 }
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_DEINTERLEAVE)
 CLTEX_DEINTERLEAVE(1)
 CLTEX_DEINTERLEAVE(2)
 CLTEX_DEINTERLEAVE(3)
+#endif

@@ -18,7 +18,9 @@
  *   CLTEX_GRADIENT (also write d value / d x), CLTEX_FP64 (double precision),
  *   CLTEX_BAND_LIMIT (per-point octave limit from band[], see noise_at's footprint),
  *   CLTEX_HASH (the hash lattice of perlin.h instead of Perlin's table),
- *   CLTEX_LANES=1|4|8|16 (points per work-item, see common.h; float32 only).
+ *   CLTEX_LANES=1|4|8|16 (points per work-item, see common.h; float32 only),
+ *   CLTEX_ENTRY with CLTEX_ENTRY_POINTS, _SPLIT or _GRID: that kernel only (runtime.py's
+ *   entry_options: a first run compiles no kernel it does not launch).
  * With CLTEX_LANES > 1 the octave count is a kernel argument (one program for every count);
  * with one lane PoCL's work-item loop vectoriser needs it built in (CLTEX_OCTAVE_COUNT).
  *
@@ -507,6 +509,7 @@ CLTEX_INLINE realv cltex_affine_split(realv x, real f_hi, real f_lo, int o_cell,
  * check, for free (the host then finds the culprit itself). Table lookups are masked and
  * the hash reads no memory, so such a point is harmless here.
  * No bounds check with one lane: the host launches exactly n work items (ceil(n / lanes)). */
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_POINTS)
 __kernel void noise_points(__global const real *points, int n, real f_hi, real f_lo,
                            int ocx, int ocy, int ocz, real ofx, real ofy, real ofz,
                            real reach, __global int *bad, CLTEX_NOISE_PARAMS)
@@ -554,8 +557,10 @@ __kernel void noise_points(__global const real *points, int n, real f_hi, real f
     }
     cltex_emit(base, n, 0, cx, cy, cz, rx, ry, rz, CLTEX_NOISE_ARGS);
 }
+#endif
 
 /* Points already split on the host (float64 input): q = cells[i] + fracs[i]. */
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_SPLIT)
 __kernel void noise_points_split(__global const int *cells, __global const real *fracs, int n,
                                  CLTEX_NOISE_PARAMS)
 {
@@ -593,12 +598,14 @@ __kernel void noise_points_split(__global const int *cells, __global const real 
 #endif
     cltex_emit(base, n, 0, cx, cy, cz, rx, ry, rz, CLTEX_NOISE_ARGS);
 }
+#endif
 
 /* Image of width x height pixels, row 0 on top: pixel (i, j) samples
  * q = origin + j s_x + i s_y, origin = oc + of (pixel (0, 0)'s centre). Scalar arguments,
  * not float4, for the same reason as CLTEX_CHAIN. Work-item (w, i) computes pixels
  * j = CLTEX_LANES w + lane of row i.
  * No bounds check with one lane: the host launches exactly width x height work items. */
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_GRID)
 __kernel void noise_grid(int width, int height, int ocx, int ocy, int ocz,
                          real ofx, real ofy, real ofz, real sxx, real sxy, real sxz,
                          real syx, real syy, real syz, CLTEX_NOISE_PARAMS)
@@ -617,3 +624,4 @@ __kernel void noise_grid(int width, int height, int ocx, int ocy, int ocz,
     cltex_emit(j0, width, i * width, cx + ocx, cy + ocy, cz + ocz, rx, ry, rz,
                CLTEX_NOISE_ARGS);
 }
+#endif

@@ -161,6 +161,7 @@ CLTEX_INLINE void reflect_widen(const real *o, const real *q, real *dr, real *dt
 }
 #endif
 
+#ifndef REFLECT_ADD   /* reflect_add's program holds it alone */
 __kernel void reflect_shade(__global const envmap_texel *src, int n0, int n1, ENVMAP_M_ARGS,
                             __global const int *lv, int levels, real bias,
                             __global const float *nrm, __global const float *view,
@@ -213,6 +214,7 @@ __kernel void reflect_shade(__global const envmap_texel *src, int n0, int n1, EN
     for (int c = 0; c < ENV_C; ++c)
         out[c * count + k] = (float)acc[c];
 }
+#endif
 
 #ifdef REFLECT_ADD
 /* reflect_add (the renderer's mirror and glossy terms, REFLECT_ADD builds only): in place

@@ -230,6 +230,7 @@ CLTEX_INLINE float cltex_shadow_visibility(float px, float py, float pz, float n
     return v;
 }
 
+#ifndef CLTEX_SHADOW_GBUFFER   /* the G-buffer lookup's program holds it alone */
 __kernel void shadow_lookup(__global const float *pos, __global const float *nrm, int n,
                             int closed, __global const float *depth, int w, int h,
                             __constant const float *P, __global float *vis)
@@ -240,6 +241,7 @@ __kernel void shadow_lookup(__global const float *pos, __global const float *nrm
     vis[i] = cltex_shadow_visibility(pos[3 * i], pos[3 * i + 1], pos[3 * i + 2], nrm[3 * i],
                                      nrm[3 * i + 1], nrm[3 * i + 2], closed, depth, w, h, P);
 }
+#endif
 
 #ifdef CLTEX_SHADOW_GBUFFER
 /* The same for the n pixels of a device G-buffer g (planar, cltex/gbuffer_device.py:

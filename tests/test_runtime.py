@@ -83,10 +83,11 @@ def test_bad_spec_names_the_spec(clean_env, spec):
 # Programs and kernels --------------------------------------------------------------------
 
 def _options():
-    """The build options noise_at uses for 1-octave 2D fBm, read from the library."""
+    """The build options noise_at uses for 1-octave 2D fBm (its program of noise_points
+    alone), read from the library."""
     from cltex.noise import Noise, build_options
 
-    return build_options(Noise(octaves=1), 2)
+    return build_options(Noise(octaves=1), 2, entry="noise_points")
 
 
 OPTIONS = _options()
@@ -361,3 +362,29 @@ def test_read_back_all_makes_every_written_host_array_current(runtime):
             cl.enqueue_fill_buffer(runtime.queue, b, np.float32(k + 0.5), 0, a.nbytes)
     device.read_back_all(runtime, list(zip(bufs, arrays)))
     assert np.all(arrays[0] == 0.5) and np.all(arrays[2] == 2.5) and arrays[1].size == 0
+
+
+def test_entry_options_keep_only_their_kernels(runtime):
+    """A program built with ``entry_options(group)`` holds that group's kernels only (a
+    first run then compiles no kernel it does not launch); without, the file's every kernel."""
+    from cltex.envmap import EnvMap
+    from cltex.envmap_device import kernel_options
+    from cltex.noise import ENTRIES, Noise, build_options
+    from cltex.runtime import entry_options
+
+    assert entry_options("sample", "remap") == ("-DCLTEX_ENTRY", "-DCLTEX_ENTRY_SAMPLE",
+                                                "-DCLTEX_ENTRY_REMAP")
+
+    def names(filename, options):
+        return sorted(k.function_name for k in runtime.program(filename, options).all_kernels())
+
+    base = build_options(Noise(octaves=2, lattice="hash"), 3)
+    assert names("noise.cl", base) == sorted(ENTRIES)
+    for name in ENTRIES:
+        assert names("noise.cl", build_options(Noise(octaves=2, lattice="hash"), 3, entry=name)) == [name]
+    cube = EnvMap.unchecked("cube", np.zeros((3, 6, 1, 1), np.float32))
+    look = kernel_options(cube, "seamless", np.float32)
+    assert names("envmap.cl", look + entry_options("sample")) == ["envmap_sample", "envmap_sample_lod"]
+    assert names("envmap.cl", look + entry_options("remap")) == [
+        "envmap_remap", "envmap_remap_edges", "envmap_remap_planar"]
+    assert len(names("envmap.cl", look)) == 8

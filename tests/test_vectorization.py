@@ -34,9 +34,10 @@ CASES = {
     "shadow_lookup hard": ("shadow.cl", shadow.kernel_options(ShadowSpec(filter="hard"), cube=False)),
     "shadow_lookup_gbuffer pcf": ("shadow.cl", shadow.kernel_options(ShadowSpec(), cube=False)
                                   + ("-DCLTEX_SHADOW_GBUFFER",)),
-    # the render's glossy and mirror terms (reflect_add) and reflect_shade in one program
+    # the render's glossy and mirror terms (reflect_add), and reflect_shade (glass, the API)
     "reflect_add": ("reflect.cl", ("-DCLTEX_SRC=0", "-DCLTEX_FILTER=2", "-DCLTEX_CHANNELS=3",
                                    "-DREFLECT_ADD", "-DREFLECT_TABLE")),
+    "reflect_shade": ("reflect.cl", ("-DCLTEX_SRC=0", "-DCLTEX_FILTER=2", "-DCLTEX_CHANNELS=3")),
     "gbuffer_resolve": ("gbuffer.cl", raster_attributes._options(False)),
     "gbuffer_resolve width": ("gbuffer.cl", raster_attributes._options("width")),
     "gbuffer_resolve footprint": ("gbuffer.cl", raster_attributes._options(True)),
