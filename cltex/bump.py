@@ -50,6 +50,7 @@ from .gbuffer import GBuffer
 from .gbuffer_device import (GPLANES, GROUP, PLANES, DeviceGBuffer, device_gbuffer,
                              pack_gbuffer, run_fix, texture_buffer)
 from .imageio import write_image
+from .noise import height_on_device
 from .runtime import Runtime, entry_options, resolve
 
 __all__ = [
@@ -104,6 +105,12 @@ def height_planes(rt: Runtime, dg: DeviceGBuffer, gbuffer: GBuffer, height, sche
         if not hasattr(height, "evaluate"):
             raise fail("scheme", "an analytic height (NoiseHeight or UVHeight) for 'analytic'",
                        "an array; pick a difference scheme for arrays")
+        if (isinstance(height, NoiseHeight) and height.space == "position"
+                and real is np.float32):   # solid noise: made on the device G-buffer itself
+            out = pool.take((dg.pad + 3 * npix) * isz)
+            if height_on_device(rt, height.noise, dg.buf, dg.pad, npix, height.scale, out):
+                return out
+            pool.give(out)                 # out of reach or not finite: the host names it
         own = {"dtype": real} if isinstance(height, NoiseHeight) else {}   # planes made as real
         planes = [np.ascontiguousarray(a, real) for a in height.evaluate(gbuffer, runtime=rt, **own)]
         if not all(np.all(np.isfinite(a)) for a in planes):

@@ -50,7 +50,10 @@ HOST_POOL_PER_SIZE = 2           # dead arrays kept per size (a call's input and
 MAPPED_MIN_BYTES = 1 << 20       # smaller host arrays come from np.empty (an mmap costs ~9 us)
 HUGE = 1 << 21                   # a transparent huge page (x86-64, arm64 with 4 kB pages)
 HUGE_MIN_BYTES = 4 << 20         # host arrays from this size on huge pages (``_huge_mapping``)
-CACHE_ENTRIES = 16               # identity-cache entries per runtime ...
+CACHE_ENTRIES = 64               # identity-cache entries per runtime (a render keeps ~12
+                                 # for its whole run and makes ~30 more on 3 threads: at 16
+                                 # a band's G-buffer could go before its shading, uploaded
+                                 # again by deinterleave) ...
 CACHE_FRACTION = 0.25            # ... and at most this share of the device's memory
 
 _LOCK = threading.RLock()        # guards the module's pools and caches (not the queue)
@@ -334,6 +337,30 @@ class IdentityCache:
         self.entries, self.limit = int(entries), int(limit)
         self._map: "OrderedDict[tuple, _Entry]" = OrderedDict()
         self._lock = threading.RLock()
+        self._making: dict = {}          # key -> [lock, waiters] while a value is made
+
+    def get_or_make(self, obj, kind: str, make, nbytes: int | None = None):
+        """``get``, else ``put`` of ``make()``: made once however many threads ask at once
+        (the others wait for it; a render's bands and capture all want the scene's corner
+        table at their start, and each made it: ~5 ms of CPU apiece)."""
+        value = self.get(obj, kind)
+        if value is not None:
+            return value
+        key = (kind, id(obj))
+        with self._lock:
+            slot = self._making.setdefault(key, [threading.Lock(), 0])
+            slot[1] += 1
+        try:
+            with slot[0]:
+                value = self.get(obj, kind)
+                if value is None:
+                    value = self.put(obj, kind, make(), nbytes)
+        finally:
+            with self._lock:
+                slot[1] -= 1
+                if not slot[1]:
+                    self._making.pop(key, None)
+        return value
 
     def get(self, obj, kind: str):
         with self._lock:
@@ -413,11 +440,7 @@ def cache(rt: Runtime) -> IdentityCache:
 def cached(rt: Runtime, obj, kind: str, make, nbytes: int | None = None):
     """``make()``'s value for (``obj``, ``kind``) on ``rt``, made once while ``obj`` lives
     and stays among the recently used (``IdentityCache``)."""
-    c = cache(rt)
-    value = c.get(obj, kind)
-    if value is None:
-        value = c.put(obj, kind, make(), nbytes)
-    return value
+    return cache(rt).get_or_make(obj, kind, make, nbytes)
 
 
 def release(obj) -> None:

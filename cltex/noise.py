@@ -212,7 +212,7 @@ def _norm(noise: Noise) -> float:
 
 # the program of one kernel of kernels/noise.cl: a first run compiles only that one
 ENTRIES = {"noise_points": entry_options("points"), "noise_points_split": entry_options("split"),
-           "noise_grid": entry_options("grid")}
+           "noise_grid": entry_options("grid"), "noise_height": entry_options("height")}
 
 
 def build_options(noise: Noise, dim: int, *, gradient: bool = False, dtype=np.float32,
@@ -223,7 +223,8 @@ def build_options(noise: Noise, dim: int, *, gradient: bool = False, dtype=np.fl
     ``gradient``, per-point octave limits if ``band_limit``, a float32 or float64
     ``dtype`` (wood in float32 takes its ring phase in float64 where the ``runtime``'s
     device has cl_khr_fp64). ``entry``: the one kernel of ``ENTRIES`` the program holds
-    (``points_entry``: the one ``noise_at`` runs for float32 points); None: all three."""
+    (``noise_at`` runs noise_points for float32 points, noise_points_split for float64 ones
+    evaluated in float32; ``height_on_device`` noise_height); None: all of them."""
     octaves = int(math.ceil(noise.octaves))
     count = octaves if count is None else min(count, octaves)
     fractal = noise.pattern if noise.pattern in FRACTALS else "turbulence"
@@ -250,12 +251,6 @@ def build_options(noise: Noise, dim: int, *, gradient: bool = False, dtype=np.fl
     elif noise.pattern == "wood" and resolve(runtime).fp64:
         opts.append("-DCLTEX_WOOD_FP64")
     return tuple(opts) + (ENTRIES[entry] if entry is not None else ())
-
-
-def points_entry(noise: Noise, runtime: Runtime | str | None = None) -> str:
-    """The kernel ``noise_at`` runs for float32 points: noise_points where the points go to
-    the device as they are (``noise_lanes`` > 1), else noise_points_split (split on the host)."""
-    return "noise_points" if noise_lanes(noise, np.float32, runtime) > 1 else "noise_points_split"
 
 
 def noise_lanes(noise: Noise, dtype=np.float32, runtime: Runtime | str | None = None) -> int:
@@ -489,6 +484,35 @@ def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np
         amps = _octave_table(noise, np.float64).reshape(-1, 4)[count:math.ceil(noise.octaves), 2]
         vals += real(_octave_mean(noise, dim) * amps.sum())
     return (vals, grads) if gradient else vals
+
+
+def height_on_device(rt: Runtime, noise: Noise, g, pad: int, npix: int, scale: float,
+                     out) -> bool:
+    """A solid noise height and its derivatives along p_u and p_v at the hit pixels of a
+    float32 device G-buffer (``g``: its buffer, ``pad``, ``npix``: cltex.gbuffer_device's
+    layout), what ``bump_height.NoiseHeight(noise, "position", scale).evaluate`` computes,
+    written on the device into ``out`` as ``pad`` values then the planes h, d_u, d_v
+    (``bump.height_planes``' layout): kernels/noise.cl ``noise_height``, no host pass.
+    False, ``out`` not to be used, where this device takes float32 points one at a time
+    (``noise_lanes`` 1: the host path then) or a hit point is out of float32 reach or a
+    value is not finite (the host path names it). The queue is drained on return."""
+    if noise_lanes(noise, np.float32, rt) == 1:
+        return False
+    if npix == 0:
+        return True
+    prog = _Program(rt, noise, 3, True, np.float32)
+    offset = np.asarray(noise.offset[:3], np.float64)
+    o_cell, o_frac = _split64(offset)
+    f_hi, f_lo = _two_float(noise.frequency, np.float32)
+    groups = -(-npix // prog.lanes)
+    bad, bad_buf, bad_done = device.host_result(rt, (groups,), np.int32)
+    none = rt.empty(4)
+    args = [g, np.int32(pad), np.int32(npix), np.float32(scale), f_hi, f_lo,
+            *_scalars(o_cell, np.int32, 3), *_scalars(o_frac, np.float32, 3),
+            np.float32(_device_reach(noise, offset)), bad_buf,
+            *prog.params(out, none, none)]
+    device.enqueue(rt, prog.kernel("noise_height"), args, groups, 4)
+    return not bad_done().any()
 
 
 def _octave_mean(noise: Noise, dim: int) -> float:

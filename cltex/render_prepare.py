@@ -240,11 +240,11 @@ def programs(prep: Prepared, runtime, env=None) -> list:
     render builds."""
     from . import (bump_height, envmap_device, gbuffer_device, normalmap, raster_attributes,
                    render_light, shadow)
-    from .noise import build_options, points_entry
+    from .noise import build_options, noise_lanes
     from .runtime import entry_options
 
     def noise_options(noise, dim, **kw):     # the one kernel noise_at runs (float32 points)
-        return build_options(noise, dim, entry=points_entry(noise, runtime), runtime=runtime, **kw)
+        return build_options(noise, dim, entry="noise_points", runtime=runtime, **kw)
     from .render_material import (BUMP_IMAGE_SCHEME, IMAGE_FILTER, IMAGE_WRAP, has_bump,
                                   noise_settings)
 
@@ -265,8 +265,13 @@ def programs(prep: Prepared, runtime, env=None) -> list:
                 out.append(("bump.cl", bump_height.build_options(
                     BUMP_IMAGE_SCHEME, IMAGE_FILTER, IMAGE_WRAP, f32) + entry_options("derivs")))
             else:
-                out.append(("noise.cl", noise_options(noise_settings(mat.bump_noise), 3,
-                                                      gradient=True)))
+                # the height on the device G-buffer (bump.height_planes), noise_at where
+                # this device takes points one at a time
+                bump_noise = noise_settings(mat.bump_noise)
+                on_device = noise_lanes(bump_noise, np.float32, runtime) > 1
+                out.append(("noise.cl", noise_options(bump_noise, 3, gradient=True) if not on_device
+                            else build_options(bump_noise, 3, gradient=True, runtime=runtime,
+                                               entry="noise_height")))
             out.append((gbuffer_device.KERNEL_FILE, gbuffer_device.FLAGS))
             # bump.perturb_normals(face_viewer=True), as render_object._bumped_normals calls it
             out.append(("bump.cl", bump_height.build_options(real=f32) + ("-DCLTEX_FACE_VIEWER=1",)
@@ -285,10 +290,6 @@ def programs(prep: Prepared, runtime, env=None) -> list:
             out.append((shadow.KERNEL_FILE, opts + ("-DCLTEX_SHADOW_GBUFFER",)))
             if glass:
                 out.append((shadow.KERNEL_FILE, opts))
-    # G-buffers uploaded rather than written by the attribute kernel (gbuffer_device's
-    # deinterleave): glass and a 2-channel environment shade through the general path
-    if any(m.ior > 0 for m in mats) or (env is not None and env.channels == 2):
-        out.append((gbuffer_device.KERNEL_FILE, gbuffer_device.DEINTERLEAVE))
     out.append(("shade.cl", shade_build_options(prep)))
     if env is not None:
         if env.projection == "cube":   # its upload (envmap_device.device_cube)

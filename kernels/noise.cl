@@ -19,8 +19,8 @@
  *   CLTEX_BAND_LIMIT (per-point octave limit from band[], see noise_at's footprint),
  *   CLTEX_HASH (the hash lattice of perlin.h instead of Perlin's table),
  *   CLTEX_LANES=1|4|8|16 (points per work-item, see common.h; float32 only),
- *   CLTEX_ENTRY with CLTEX_ENTRY_POINTS, _SPLIT or _GRID: that kernel only (runtime.py's
- *   entry_options: a first run compiles no kernel it does not launch).
+ *   CLTEX_ENTRY with CLTEX_ENTRY_POINTS, _SPLIT, _GRID or _HEIGHT: that kernel only
+ *   (runtime.py's entry_options: a first run compiles no kernel it does not launch).
  * With CLTEX_LANES > 1 the octave count is a kernel argument (one program for every count);
  * with one lane PoCL's work-item loop vectoriser needs it built in (CLTEX_OCTAVE_COUNT).
  *
@@ -560,6 +560,69 @@ __kernel void noise_points(__global const real *points, int n, real f_hi, real f
 #endif
 
 /* Points already split on the host (float64 input): q = cells[i] + fracs[i]. */
+#if defined(CLTEX_GRADIENT) && CLTEX_DIM == 3 && CLTEX_LANES > 1
+#if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_HEIGHT)
+/* A solid noise height on a device G-buffer g (gbuffer_device.cl's planes after `pad`:
+ * 0-2 position, 6-8 p_u, 9-11 p_v, 15 mask) of npix pixels, what the bump kernels read
+ * (bump.height_planes): at hit pixels (mask > 1/2) h = pattern(frequency (scale p) +
+ * offset), d_u = scale grad . p_u, d_v = scale grad . p_v (grad including the frequency:
+ * bump_height.NoiseHeight.evaluate's values, the products in real), 0 elsewhere; three
+ * planes of npix after `pad` in out. The points are split as noise_points splits them
+ * (scale p is the float32 product the host forms). bad[w] = 1 where work-item w has a hit
+ * point out of reach or a result that is not finite (the host then takes evaluate's
+ * path, which names it). No bounds check: ceil(npix / CLTEX_LANES) work-items. */
+__kernel void noise_height(__global const real *g, int pad, int npix, real scale,
+                           real f_hi, real f_lo, int ocx, int ocy, int ocz,
+                           real ofx, real ofy, real ofz, real reach, __global int *bad,
+                           CLTEX_NOISE_PARAMS)
+{
+    int base = CLTEX_LANES * get_global_id(0);
+    g += pad;
+    realv px = cltex_load(g, 1, 0, base, npix) * scale;
+    realv py = cltex_load(g + npix, 1, 0, base, npix) * scale;
+    realv pz = cltex_load(g + 2 * npix, 1, 0, base, npix) * scale;
+    intv hit = cltex_load(g + 15 * npix, 1, 0, base, npix) > REAL_C(0.5);
+    intv cx, cy, cz;
+    realv rx = cltex_affine_split(px, f_hi, f_lo, ocx, ofx, &cx);
+    realv ry = cltex_affine_split(py, f_hi, f_lo, ocy, ofy + CLTEX_CHAIN(rx), &cy);
+    realv rz = cltex_affine_split(pz, f_hi, f_lo, ocz, ofz + CLTEX_CHAIN(ry), &cz);
+    realv dx, dy, dz;
+    realv value = cltex_pattern(perm, seed, itab, otab, cx, cy, cz, rx, ry, rz, count, ilac,
+                                lac, ridge_offset, CLTEX_RV(REAL_C(64.0)), octave_mean,
+                                pattern_hi, pattern_lo, distortion, &dx, &dy, &dz);
+    realv s = CLTEX_RV(grad_scale * scale);
+    dx *= s;
+    dy *= s;
+    dz *= s;
+    realv du = dx * cltex_load(g + 6 * npix, 1, 0, base, npix)
+             + dy * cltex_load(g + 7 * npix, 1, 0, base, npix)
+             + dz * cltex_load(g + 8 * npix, 1, 0, base, npix);
+    realv dv = dx * cltex_load(g + 9 * npix, 1, 0, base, npix)
+             + dy * cltex_load(g + 10 * npix, 1, 0, base, npix)
+             + dz * cltex_load(g + 11 * npix, 1, 0, base, npix);
+    realv zero = CLTEX_RV(REAL_C(0.0));
+    value = hit ? value : zero;
+    du = hit ? du : zero;
+    dv = hit ? dv : zero;
+    {
+        intv ok = (cltex_abs(px) < reach && cltex_abs(py) < reach && cltex_abs(pz) < reach) || !hit;
+        ok = ok && value - value == zero && du - du == zero && dv - dv == zero;
+        union { intv v; int s[CLTEX_LANES]; } u;
+        u.v = ok;
+        int all = -1;
+#pragma unroll
+        for (int i = 0; i < CLTEX_LANES; ++i)
+            all &= u.s[i];
+        bad[get_global_id(0)] = all == 0;
+    }
+    out += pad;
+    cltex_store(out, 1, 0, base, npix, value);
+    cltex_store(out + npix, 1, 0, base, npix, du);
+    cltex_store(out + 2 * npix, 1, 0, base, npix, dv);
+}
+#endif
+#endif
+
 #if !defined(CLTEX_ENTRY) || defined(CLTEX_ENTRY_SPLIT)
 __kernel void noise_points_split(__global const int *cells, __global const real *fracs, int n,
                                  CLTEX_NOISE_PARAMS)

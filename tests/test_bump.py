@@ -565,6 +565,57 @@ def test_uv_height_is_float64_of_the_gbuffer_uv():
     np.testing.assert_array_equal(dv, gb.uv[..., 1].astype(np.float64))
 
 
+@pytest.mark.parametrize("lattice, pattern", [("hash", "fbm"), ("perlin", "turbulence"),
+                                              ("hash", "marble")])
+def test_noise_height_on_the_device_is_evaluate(runtime, lattice, pattern):
+    """bump.height_planes' device path (kernels/noise.cl noise_height on the device G-buffer,
+    for a solid NoiseHeight in float32) against NoiseHeight.evaluate on the host: the same
+    height values bit for bit (the same float32 points and split), the derivatives within
+    float32 products, 0 at misses; a NaN position or a point past float32 reach takes the
+    host path, which names it."""
+    from cltex import bump_height as H
+    from cltex.bump import height_planes
+    from cltex.device import scratch
+    from cltex.gbuffer_device import device_gbuffer
+    from cltex.noise import Noise, noise_lanes
+
+    nz = Noise(octaves=4, frequency=22.0, lattice=lattice, pattern=pattern)
+    if noise_lanes(nz, np.float32, runtime) == 1:
+        pytest.skip("this device takes float32 points one at a time: the host path")
+    gb = G.sphere_gbuffer(61, 47)               # an odd size: a partial last block of lanes
+    hit = gb.mask > 0.5
+    height = H.NoiseHeight(nz, "position", 1.3)
+    want = height.evaluate(gb, runtime=runtime, dtype=np.float32)
+    dg = device_gbuffer(runtime, gb)
+    buf = height_planes(runtime, dg, gb, height, "analytic", "bilinear", "repeat")
+    try:
+        got = runtime.from_device(buf, (dg.pad + 3 * dg.npix,), np.float32)[dg.pad:]
+    finally:
+        scratch(runtime).give(buf)
+    d, du, dv = got.reshape(3, *gb.shape)
+    np.testing.assert_array_equal(d, want[0])
+    for g, w in ((du, want[1]), (dv, want[2])):
+        assert np.abs(g - w).max() <= 2e-6 * np.abs(w).max()
+        assert not g[~hit].any() and np.abs(g[hit]).max() > 0.1
+    # the host path's checks still speak
+    bad = G.GBuffer(**{k: np.array(getattr(gb, k)) for k in
+                       ("position", "normal", "p_u", "p_v", "uv", "depth", "mask", "view_dir")})
+    far = bad.position.copy()
+    far[hit] *= np.float32(1e9)
+    far_gb = G.GBuffer(**{**{k: getattr(bad, k) for k in ("normal", "p_u", "p_v", "uv", "depth",
+                                                           "mask", "view_dir")}, "position": far})
+    with pytest.raises(InputError, match="points"):
+        height_planes(runtime, device_gbuffer(runtime, far_gb), far_gb, height, "analytic",
+                      "bilinear", "repeat")
+    nan = bad.position.copy()
+    nan[np.argwhere(hit)[0][0], np.argwhere(hit)[0][1]] = np.nan
+    nan_gb = G.GBuffer.from_kernel(**{**{k: getattr(bad, k) for k in (
+        "normal", "p_u", "p_v", "uv", "depth", "mask", "view_dir")}, "position": nan})
+    with pytest.raises(InputError):
+        height_planes(runtime, device_gbuffer(runtime, nan_gb), nan_gb, height, "analytic",
+                      "bilinear", "repeat")
+
+
 @pytest.mark.parametrize("space, scale", [("position", 1.7), ("uv", 3.0)])
 def test_noise_height_is_the_noise_and_its_gradient(space, scale):
     """NoiseHeight.evaluate against noise_at itself: "position" d = N(s p), d_u = s grad .

@@ -369,7 +369,7 @@ def test_entry_options_keep_only_their_kernels(runtime):
     first run then compiles no kernel it does not launch); without, the file's every kernel."""
     from cltex.envmap import EnvMap
     from cltex.envmap_device import kernel_options
-    from cltex.noise import ENTRIES, Noise, build_options
+    from cltex.noise import ENTRIES, Noise, build_options, noise_lanes
     from cltex.runtime import entry_options
 
     assert entry_options("sample", "remap") == ("-DCLTEX_ENTRY", "-DCLTEX_ENTRY_SAMPLE",
@@ -378,10 +378,15 @@ def test_entry_options_keep_only_their_kernels(runtime):
     def names(filename, options):
         return sorted(k.function_name for k in runtime.program(filename, options).all_kernels())
 
-    base = build_options(Noise(octaves=2, lattice="hash"), 3)
-    assert names("noise.cl", base) == sorted(ENTRIES)
-    for name in ENTRIES:
-        assert names("noise.cl", build_options(Noise(octaves=2, lattice="hash"), 3, entry=name)) == [name]
+    hashed = Noise(octaves=2, lattice="hash")
+    # noise_height: gradient builds of 16-lane devices only (else the host path)
+    every = [k for k in sorted(ENTRIES)
+             if k != "noise_height" or noise_lanes(hashed, np.float32, runtime) > 1]
+    assert names("noise.cl", build_options(hashed, 3, gradient=True, runtime=runtime)) == every
+    assert "noise_height" not in names("noise.cl", build_options(hashed, 3, runtime=runtime))
+    for name in every:
+        assert names("noise.cl", build_options(hashed, 3, gradient=True, runtime=runtime,
+                                               entry=name)) == [name]
     cube = EnvMap.unchecked("cube", np.zeros((3, 6, 1, 1), np.float32))
     look = kernel_options(cube, "seamless", np.float32)
     assert names("envmap.cl", look + entry_options("sample")) == ["envmap_sample", "envmap_sample_lod"]

@@ -65,3 +65,39 @@ def test_calls_from_8_threads_match_serial_bit_for_bit():
         for g, w in zip(got, want):
             assert g.shape == w.shape and g.dtype == w.dtype, name
             assert np.array_equal(g, w, equal_nan=False), f"{name}: differs from the serial result"
+
+
+def test_identity_cache_makes_a_value_once_for_threads_asking_at_once():
+    """``device.cached`` from several threads at once (a render's bands and capture all ask
+    for the scene's corner table as they start): ``make`` runs once, every thread gets
+    that one value; another key is made on its own, beside it."""
+    import threading
+    import time
+
+    from cltex.device import IdentityCache
+
+    cache = IdentityCache(16, 1 << 30)
+    key_obj, other = np.zeros(3), np.zeros(3)
+    calls = []
+
+    def make(tag):
+        calls.append(tag)
+        time.sleep(0.05)                 # long enough for every thread to arrive
+        return np.full(2, len(calls))
+
+    got = [None] * 6
+    start = threading.Barrier(6)
+
+    def ask(i):
+        start.wait()
+        obj, tag = (key_obj, "a") if i < 5 else (other, "b")
+        got[i] = cache.get_or_make(obj, "k", lambda: make(tag))
+
+    threads = [threading.Thread(target=ask, args=(i,)) for i in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(calls) == ["a", "b"]
+    assert all(g is got[0] for g in got[:5]) and got[5] is not got[0]
+    assert not cache._making                       # no key left behind
