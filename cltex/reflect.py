@@ -187,12 +187,14 @@ def reflect_shade(gbuffer: GBuffer, normals, env: E.EnvMap, *, reflectivity: flo
 
 
 def add_on_device(rt: Runtime, dg, nrm, env: E.EnvMap, out, *, weight: float,
-                  keep: float = 1.0, table=None, hold: list | None = None) -> None:
+                  keep: float = 1.0, table=None, hold: list | None = None,
+                  nrm_offset: int = 0) -> None:
     """The renderer's environment terms, in place on device colour planes: each of the 3
     planes of ``out`` (the pixels of the device G-buffer ``dg``, ``gbuffer_device``)
     becomes out keep + w env(r) (kernels/reflect.cl ``reflect_add``), r the mirror
     direction of the G-buffer's view about the unit world normals ``nrm`` (3 planes on
-    the device), both turned into the environment's frame (ENV_FROM_WORLD of
+    the device, from value ``nrm_offset`` on: ``dg.buf`` and ``dg.pad + 3 n`` are the
+    G-buffer's own), both turned into the environment's frame (ENV_FROM_WORLD of
     cltex.render); w = ``weight`` (a mirror's reflectivity), or times ``table`` (33
     values at n.v = 0, 1/32, ..., 1: a glossy lobe's energy, render_light.glossy).
     Seamless single-level lookups; the queue drained, or with a list ``hold`` not: the
@@ -212,8 +214,8 @@ def add_on_device(rt: Runtime, dg, nrm, env: E.EnvMap, out, *, weight: float,
             raise ValueError(f"add_on_device: table of 33 values, got shape {t.shape}")
         tab = rt.to_device(t)
     kern = rt.kernel(_FILE, "reflect_add", opts)
-    args = (*source_args(rt, env, np.float32), dg.buf, np.int32(dg.pad), nrm, np.int32(n),
-            np.float32(keep), np.float32(weight), tab, out)
+    args = (*source_args(rt, env, np.float32), dg.buf, np.int32(dg.pad), nrm,
+            np.int32(nrm_offset), np.int32(n), np.float32(keep), np.float32(weight), tab, out)
     device.enqueue(rt, kern, args, n, 64)
     if hold is not None:
         hold.append(args)

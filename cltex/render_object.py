@@ -97,6 +97,7 @@ def shade_object(prep, canvas, i, pix, sub, ch, mesh, cubes, runtime, shadows=No
         normals = _mapped_normals(prep, mat, mesh, canvas, i, pix, sub, runtime)
     else:
         normals = sub.normal[0]
+    own = not (render_material.has_bump(mat) or render_material.has_normal_map(mat))
     fp, image = None, None
     if mat.albedo_image:
         image = _image(prep, render_material.load_albedo_image, mat.albedo_image)
@@ -111,7 +112,7 @@ def shade_object(prep, canvas, i, pix, sub, ch, mesh, cubes, runtime, shadows=No
     env = (cubes or {}).get(i, prep.env) if mat.reflectivity > 0 else None
     if mat.ior == 0 and (env is None or env.channels != 2):
         color, vis = _lit_on_device(prep, mat, sub, normals, albedo, shadows, closed, env,
-                                    glossy, runtime, timings)
+                                    glossy, runtime, timings, own=own)
         return normals, color, vis
     vis = render_light.visibility(shadows, sub.position[0], sub.normal[0], runtime=runtime,
                                   closed=closed)
@@ -140,13 +141,14 @@ def shade_object(prep, canvas, i, pix, sub, ch, mesh, cubes, runtime, shadows=No
 
 
 def _lit_on_device(prep, mat, sub, normals, albedo, shadows, closed, env, glossy, runtime,
-                   timings):
+                   timings, own=False):
     """((N, 3) linear RGB, (N, L) visibility or None) of an opaque material's pixels
     (``sub``, a (1, N) G-buffer): the lights' shadow lookups, shading, then the glossy
     specular of the environment's light and a mirror term from ``env`` (None: none) added
     to the same colour planes (``reflect.add_on_device``), all on the device, read back
     once, where per pass the planes were rotated, uploaded and read back again. Same
-    formulas as shade_object's general path (which glass takes)."""
+    formulas as shade_object's general path (which glass takes). ``own``: ``normals`` are
+    the G-buffer's own (no bump, no normal map): the kernels read its device planes."""
     from .device_layout import planes_on_device
     from .gbuffer_device import device_gbuffer
     from .reflect import add_on_device
@@ -157,7 +159,10 @@ def _lit_on_device(prep, mat, sub, normals, albedo, shadows, closed, env, glossy
     n = sub.shape[1]
     dg = device_gbuffer(rt, sub)
     vis = render_light.visibility_on_device(shadows, dg, closed=closed, runtime=rt)
-    nrm, give = planes_on_device(rt, normals)
+    if own:          # the G-buffer's own normals: its device planes 3-5, no copy
+        nrm, noff, give = dg.buf, dg.pad + 3 * dg.npix, lambda: None
+    else:
+        (nrm, give), noff = planes_on_device(rt, normals), 0
     hold = []           # the host memory the kernels read, kept until the read-back
     try:
         planes, buf, finish = device.host_result(rt, (3, n), np.float32)
@@ -165,14 +170,14 @@ def _lit_on_device(prep, mat, sub, normals, albedo, shadows, closed, env, glossy
                         ambient=AMBIENT, ks=mat.specular, shininess=mat.shininess,
                         background=(0.0, 0.0, 0.0), srgb=False, out=buf,
                         visibility_buffer=None if vis is None else vis[1],
-                        irradiance=prep.irradiance, hold=hold)
+                        irradiance=prep.irradiance, hold=hold, nrm_offset=noff)
         if glossy:      # the environment's specular light: its Phong-lobe mean along r
             level, table = render_light.glossy(prep, mat.shininess, runtime=rt, timings=timings)
             add_on_device(rt, dg, nrm, level, buf, weight=mat.specular, table=table,
-                          hold=hold)
+                          hold=hold, nrm_offset=noff)
         if env is not None:
             add_on_device(rt, dg, nrm, env, buf, weight=mat.reflectivity,
-                          keep=1.0 - mat.reflectivity, hold=hold)
+                          keep=1.0 - mat.reflectivity, hold=hold, nrm_offset=noff)
         return finish().T, (None if vis is None else vis[2]()[:, :n].T)
     finally:
         give()

@@ -201,9 +201,10 @@ def _shade_setup(rt, gbuffer: GBuffer, *, lights, albedo, ambient, ks, shininess
 
 def shade_on_device(rt, gbuffer: GBuffer, dg, nrm, *, lights, albedo, ambient, ks, shininess,
                     background, srgb, out=None, visibility=None, irradiance=None,
-                    visibility_buffer=None, hold: list | None = None):
+                    visibility_buffer=None, hold: list | None = None, nrm_offset: int = 0):
     """Run the shading kernel on device buffers (``dg`` the ``device_gbuffer``, ``nrm`` the
-    (3, H, W) normals); writes the (3, H, W) float32 colours into ``out`` (a new buffer if
+    (3, H, W) normals from value ``nrm_offset`` on: ``dg.buf`` and ``dg.pad + 3 H W`` are
+    the G-buffer's own); writes the (3, H, W) float32 colours into ``out`` (a new buffer if
     None) and returns it, the queue drained; or, with a list ``hold``, not drained: the
     host memory the kernel reads is appended to ``hold``, which the caller keeps until it
     has read ``out`` back. Validates its own arguments."""
@@ -215,7 +216,8 @@ def shade_on_device(rt, gbuffer: GBuffer, dg, nrm, *, lights, albedo, ambient, k
     if out is None:
         out = rt.empty(3 * H * W * 4)
     device.enqueue(rt, rt.kernel(_FILE, "shade", opts),
-                   (dg.buf, np.int32(dg.pad), nrm, np.int32(W), np.int32(H), *args, out),
+                   (dg.buf, np.int32(dg.pad), nrm, np.int32(nrm_offset), np.int32(W), np.int32(H),
+                    *args, out),
                    (W, H), GROUP)
     if hold is not None:          # the host planes and every buffer the kernel reads
         hold.append((host, args))

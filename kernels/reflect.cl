@@ -220,7 +220,8 @@ __kernel void reflect_shade(__global const envmap_texel *src, int n0, int n1, EN
 /* reflect_add (the renderer's mirror and glossy terms, REFLECT_ADD builds only): in place
  * on colour planes `out` (3 x count) of the pixels of a device G-buffer `g` (planar,
  * cltex/gbuffer_device.py: view 12-14, mask 15, after `pad` values) with world normals
- * `nrm` (3 planes, unit), each channel becomes
+ * from `nrm` + `noff` (3 planes, unit; the G-buffer's own: nrm = g, noff = pad + 3 count),
+ * each channel becomes
  *     out * keep + w env(r),   r = 2 (n.v) n - v in the environment's frame,
  * the world vectors turned by ENV_FROM_WORLD, (x, y, z) -> (x, z, -y) (cltex.render);
  * w = weight (a mirror's reflectivity), or with REFLECT_TABLE weight times the table
@@ -229,10 +230,11 @@ __kernel void reflect_shade(__global const envmap_texel *src, int n0, int n1, EN
  * environment adds its value to all three. Single-level lookups, no glass, no box. */
 __kernel void reflect_add(__global const envmap_texel *src, int n0, int n1, ENVMAP_M_ARGS,
                           __global const float *g, int pad, __global const float *nrm,
-                          int count, real keep, real weight, __constant const float *table,
-                          __global float *out)
+                          int noff, int count, real keep, real weight,
+                          __constant const float *table, __global float *out)
 {
     int k = get_global_id(0);
+    nrm += noff;
     __global const float *gb = g + pad;
     int hit = gb[15 * count + k] > 0.5f;
     real vx = gb[12 * count + k], vy = gb[14 * count + k], vz = -gb[13 * count + k];

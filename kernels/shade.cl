@@ -123,13 +123,15 @@ CLTEX_INLINE void cltex_shade_pixel(__global const float *g, int npix, int i,
     out[2 * npix + i] = hit ? cb : bg_b;
 }
 
-/* Shading with given normals nrm (3 planes). */
-__kernel void shade(__global const float *g, int pad, __global const float *nrm, int w, int h,
-                    CLTEX_SHADE_PARAMS, __global float *out)
+/* Shading with given normals: 3 planes from nrm + noff (the G-buffer's own normals are
+ * planes 3-5 of g: nrm = g, noff = pad + 3 w h; no copy of them). */
+__kernel void shade(__global const float *g, int pad, __global const float *nrm, int noff,
+                    int w, int h, CLTEX_SHADE_PARAMS, __global float *out)
 {
     int col = get_global_id(0), row = get_global_id(1);
     int npix = w * h;
     int i = row * w + col;
+    nrm += noff;
     float nx = nrm[i], ny = nrm[npix + i], nz = nrm[2 * npix + i];
     cltex_shade_pixel(g + pad, npix, i, nx, ny, nz, CLTEX_SHADE_ARGS, out);
 }
