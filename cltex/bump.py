@@ -125,7 +125,8 @@ def height_planes(rt: Runtime, dg: DeviceGBuffer, gbuffer: GBuffer, height, sche
         raise fail("scheme", "'analytic' for an analytic height", repr(scheme))
     tex_b, tex = texture_buffer(rt, height, strength)
     out = pool.take((dg.pad + 3 * npix) * isz)
-    kern = rt.kernel(_FILE, "bump_derivs", build_options(scheme, filter, wrap, real) + entry_options("derivs"))
+    kern = rt.kernel(_FILE, "bump_derivs",
+                     build_options(scheme, filter, wrap, real) + entry_options("derivs"))
     device.enqueue(rt, kern, (tex_b, np.int32(tex.shape[1]), np.int32(tex.shape[0]), dg.buf,
                               np.int32(dg.pad), np.int32(npix), out), (npix, 1), 4 * GROUP)
     rt.queue.finish()                 # tex_b and tex are held until here
@@ -270,7 +271,8 @@ def run_normal_map(rt, src, out, W, H, scheme, wrap, su, sv, pix=16):
     head = (src, np.int32(W), np.int32(H), np.float32(su), np.float32(sv))
     span = None
     if main:
-        kern = rt.kernel(_FILE, "normal_map", build_options(scheme, wrap=wrap, pix=pix) + entry_options("map"))
+        kern = rt.kernel(_FILE, "normal_map",
+                         build_options(scheme, wrap=wrap, pix=pix) + entry_options("map"))
         parts, pbuf, pfinish = host_result(rt, (H * main, 2), np.float32)
         device.enqueue(rt, kern, (*head, np.int32(0), out, pbuf), (main, H), _group(main))
 
@@ -278,7 +280,8 @@ def run_normal_map(rt, src, out, W, H, scheme, wrap, su, sv, pix=16):
             pfinish()
             return parts[:, 0].min(), parts[:, 1].max()
     if W > main * pix:                 # the last W % pix columns: one pixel per item
-        tail = rt.kernel(_FILE, "normal_map", build_options(scheme, wrap=wrap, pix=1) + entry_options("map"))
+        tail = rt.kernel(_FILE, "normal_map",
+                         build_options(scheme, wrap=wrap, pix=1) + entry_options("map"))
         rest = W - main * pix
         device.enqueue(rt, tail, (*head, np.int32(main * pix), out), (rest, H), group=rest)
     return span

@@ -376,6 +376,17 @@ def _cell_limit(noise: Noise) -> tuple[float, str]:
     return 2.0 ** 31, "noise"
 
 
+def _split_args(noise: Noise, dim: int, real) -> list:
+    """The kernel arguments of the split of frequency x + offset that noise_points and
+    noise_height make on the device: f_hi, f_lo, the offset's cells (3 int32) and
+    fractions (3 real), the reach of float32 points."""
+    offset = np.asarray(noise.offset[:dim], np.float64)
+    o_cell, o_frac = _split64(offset)
+    f_hi, f_lo = _two_float(noise.frequency, real)
+    return [f_hi, f_lo, *_scalars(o_cell, np.int32, 3), *_scalars(o_frac, real, 3),
+            real(_device_reach(noise, offset))]
+
+
 def _check_reach(name: str, reach: float, noise: Noise) -> None:
     limit, what = _cell_limit(noise)
     if reach >= limit:
@@ -456,18 +467,14 @@ def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np
         _check_reach("points", largest * noise.frequency + float(np.abs(offset).max()), noise)
     if real is np.float64 or arr.dtype != np.float64:
         pts = np.ascontiguousarray(arr, dtype=real)
-        o_cell, o_frac = _split64(offset)
-        f_hi, f_lo = _two_float(noise.frequency, real)
         # the caller's own memory where it can be (no copy on a CPU device): the call
         # returns only once the kernel has finished with it
         src = device.host_buffer(rt, pts) if pts.flags.writeable else rt.to_device(pts)
         if on_device:
-            bad, bad_buf, bad_done = device.host_result(rt, (-(-n // lanes),), np.int32)
+            _, bad_buf, bad_done = device.host_result(rt, (-(-n // lanes),), np.int32)
         else:
             bad_buf = rt.empty(4)
-        args = [src, np.int32(n), f_hi, f_lo,
-                *_scalars(o_cell, np.int32, 3), *_scalars(o_frac, real, 3),
-                real(_device_reach(noise, offset)), bad_buf]
+        args = [src, np.int32(n), *_split_args(noise, dim, real), bad_buf]
         vals, grads = prog.run("noise_points", (n,), args, n, band)
         if on_device and bad_done().any():
             # a point the kernel flagged: the host check names it (or, at the last ulp of
@@ -486,6 +493,13 @@ def noise_at(points, noise: Noise = Noise(), *, gradient: bool = False, dtype=np
     return (vals, grads) if gradient else vals
 
 
+def height_entry(noise: Noise, runtime: Runtime | str | None = None) -> str:
+    """The kernel of ``ENTRIES`` a solid noise bump's height runs (``bump.height_planes``):
+    noise_height on the device G-buffer where this device takes float32 points in lanes,
+    else noise_points (``NoiseHeight.evaluate`` through ``noise_at``)."""
+    return "noise_height" if noise_lanes(noise, np.float32, runtime) > 1 else "noise_points"
+
+
 def height_on_device(rt: Runtime, noise: Noise, g, pad: int, npix: int, scale: float,
                      out) -> bool:
     """A solid noise height and its derivatives along p_u and p_v at the hit pixels of a
@@ -493,24 +507,19 @@ def height_on_device(rt: Runtime, noise: Noise, g, pad: int, npix: int, scale: f
     layout), what ``bump_height.NoiseHeight(noise, "position", scale).evaluate`` computes,
     written on the device into ``out`` as ``pad`` values then the planes h, d_u, d_v
     (``bump.height_planes``' layout): kernels/noise.cl ``noise_height``, no host pass.
-    False, ``out`` not to be used, where this device takes float32 points one at a time
-    (``noise_lanes`` 1: the host path then) or a hit point is out of float32 reach or a
-    value is not finite (the host path names it). The queue is drained on return."""
-    if noise_lanes(noise, np.float32, rt) == 1:
+    False, ``out`` not to be used, where ``height_entry`` is not noise_height (the host
+    path then) or a hit point is out of float32 reach or a value is not finite (the host
+    path names it). The queue is drained on return."""
+    if height_entry(noise, rt) != "noise_height":
         return False
     if npix == 0:
         return True
     prog = _Program(rt, noise, 3, True, np.float32)
-    offset = np.asarray(noise.offset[:3], np.float64)
-    o_cell, o_frac = _split64(offset)
-    f_hi, f_lo = _two_float(noise.frequency, np.float32)
     groups = -(-npix // prog.lanes)
-    bad, bad_buf, bad_done = device.host_result(rt, (groups,), np.int32)
+    _, bad_buf, bad_done = device.host_result(rt, (groups,), np.int32)
     none = rt.empty(4)
-    args = [g, np.int32(pad), np.int32(npix), np.float32(scale), f_hi, f_lo,
-            *_scalars(o_cell, np.int32, 3), *_scalars(o_frac, np.float32, 3),
-            np.float32(_device_reach(noise, offset)), bad_buf,
-            *prog.params(out, none, none)]
+    args = [g, np.int32(pad), np.int32(npix), np.float32(scale),
+            *_split_args(noise, 3, np.float32), bad_buf, *prog.params(out, none, none)]
     device.enqueue(rt, prog.kernel("noise_height"), args, groups, 4)
     return not bad_done().any()
 

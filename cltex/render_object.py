@@ -91,13 +91,13 @@ def shade_object(prep, canvas, i, pix, sub, ch, mesh, cubes, runtime, shadows=No
     from .shade import shade
 
     mat = prep.materials[i]
+    own = False                # the G-buffer's own normals (its device planes: _lit_on_device)
     if render_material.has_bump(mat):
         normals = _bumped_normals(prep, mat, mesh, canvas, i, pix, runtime)
     elif render_material.has_normal_map(mat):
         normals = _mapped_normals(prep, mat, mesh, canvas, i, pix, sub, runtime)
     else:
-        normals = sub.normal[0]
-    own = not (render_material.has_bump(mat) or render_material.has_normal_map(mat))
+        normals, own = sub.normal[0], True
     fp, image = None, None
     if mat.albedo_image:
         image = _image(prep, render_material.load_albedo_image, mat.albedo_image)

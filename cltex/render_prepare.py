@@ -240,13 +240,10 @@ def programs(prep: Prepared, runtime, env=None) -> list:
     render builds."""
     from . import (bump_height, envmap_device, gbuffer_device, normalmap, raster_attributes,
                    render_light, shadow)
-    from .noise import build_options, noise_lanes
-    from .runtime import entry_options
-
-    def noise_options(noise, dim, **kw):     # the one kernel noise_at runs (float32 points)
-        return build_options(noise, dim, entry="noise_points", runtime=runtime, **kw)
+    from .noise import build_options, height_entry
     from .render_material import (BUMP_IMAGE_SCHEME, IMAGE_FILTER, IMAGE_WRAP, has_bump,
                                   noise_settings)
+    from .runtime import entry_options
 
     f32 = np.float32
     gb = raster_attributes.KERNEL_FILE
@@ -265,13 +262,9 @@ def programs(prep: Prepared, runtime, env=None) -> list:
                 out.append(("bump.cl", bump_height.build_options(
                     BUMP_IMAGE_SCHEME, IMAGE_FILTER, IMAGE_WRAP, f32) + entry_options("derivs")))
             else:
-                # the height on the device G-buffer (bump.height_planes), noise_at where
-                # this device takes points one at a time
-                bump_noise = noise_settings(mat.bump_noise)
-                on_device = noise_lanes(bump_noise, np.float32, runtime) > 1
-                out.append(("noise.cl", noise_options(bump_noise, 3, gradient=True) if not on_device
-                            else build_options(bump_noise, 3, gradient=True, runtime=runtime,
-                                               entry="noise_height")))
+                bump_noise = noise_settings(mat.bump_noise)   # bump.height_planes
+                out.append(("noise.cl", build_options(bump_noise, 3, gradient=True, runtime=runtime,
+                                                      entry=height_entry(bump_noise, runtime))))
             out.append((gbuffer_device.KERNEL_FILE, gbuffer_device.FLAGS))
             # bump.perturb_normals(face_viewer=True), as render_object._bumped_normals calls it
             out.append(("bump.cl", bump_height.build_options(real=f32) + ("-DCLTEX_FACE_VIEWER=1",)
@@ -279,8 +272,9 @@ def programs(prep: Prepared, runtime, env=None) -> list:
         if mat.normal_image:   # render_object._mapped_normals: barycentrics, then the map
             out += [(gb, raster_attributes.FOOTPRINT_OPTIONS), (normalmap.KERNEL_FILE, ())]
         if mat in noisy:   # band-limited to the pixel footprint (render_object.shade_object)
-            out.append(("noise.cl", noise_options(noise_settings(mat.albedo_noise), 3,
-                                                  band_limit=True)))
+            out.append(("noise.cl", build_options(noise_settings(mat.albedo_noise), 3,
+                                                  band_limit=True, runtime=runtime,
+                                                  entry="noise_points")))
     shadowed = [(l, s) for l, s in expected_lights(prep) if s.filter != "off"]
     if shadowed:          # shadow maps (render_light.shadow_maps) and their lookups: in
         # the device G-buffer for opaque materials (render_object._lit_on_device), else of arrays

@@ -23,16 +23,6 @@ import typing
 from dataclasses import fields
 from pathlib import Path
 
-
-def _tomllib():
-    """The TOML parser, imported when a file is read (the built-in default scene reads
-    none): the standard library's, or on Python 3.10 the same parser packaged (tomli)."""
-    try:
-        import tomllib
-    except ModuleNotFoundError:
-        import tomli as tomllib
-    return tomllib
-
 from . import checks
 from .errors import InputError
 
@@ -56,6 +46,16 @@ def check_key(source: str, path: str, key: str, known) -> None:
     (``path`` is the key's own path, from ``key_path``)."""
     if key not in known:
         raise error(source, path, f"unknown key; expected one of {', '.join(sorted(known))}")
+
+
+def _tomllib():
+    """The TOML parser, imported when a file is read (the built-in default scene reads
+    none): the standard library's, or on Python 3.10 the same parser packaged (tomli)."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:
+        import tomli as tomllib
+    return tomllib
 
 
 def load_toml(path, what: str) -> dict:

@@ -502,6 +502,20 @@ CLTEX_INLINE realv cltex_affine_split(realv x, real f_hi, real f_lo, int o_cell,
     return r;
 }
 
+#if CLTEX_LANES > 1
+/* 1 where every lane of `ok` is true (-1), else 0: a work-item's input check (bad[]). */
+CLTEX_INLINE int cltex_all_lanes(intv ok)
+{
+    union { intv v; int s[CLTEX_LANES]; } u;
+    u.v = ok;
+    int all = -1;
+#pragma unroll
+    for (int i = 0; i < CLTEX_LANES; ++i)
+        all &= u.s[i];
+    return all != 0;
+}
+#endif
+
 /* out[i] = pattern(frequency * points[i] + offset); points is (n, CLTEX_DIM) in real,
  * offset = oc + of per axis.
  * With lanes, work-item w also writes bad[w] = 1 where a coordinate of its points is not
@@ -524,13 +538,7 @@ __kernel void noise_points(__global const real *points, int n, real f_hi, real f
 #if CLTEX_DIM == 3
         ok = ok && cltex_abs(pz) < reach;
 #endif
-        union { intv v; int s[CLTEX_LANES]; } u;
-        u.v = ok;
-        int all = -1;
-#pragma unroll
-        for (int i = 0; i < CLTEX_LANES; ++i)
-            all &= u.s[i];
-        bad[get_global_id(0)] = all == 0;
+        bad[get_global_id(0)] = !cltex_all_lanes(ok);
     }
 #endif
 #if CLTEX_LANES > 1
@@ -607,13 +615,7 @@ __kernel void noise_height(__global const real *g, int pad, int npix, real scale
     {
         intv ok = (cltex_abs(px) < reach && cltex_abs(py) < reach && cltex_abs(pz) < reach) || !hit;
         ok = ok && value - value == zero && du - du == zero && dv - dv == zero;
-        union { intv v; int s[CLTEX_LANES]; } u;
-        u.v = ok;
-        int all = -1;
-#pragma unroll
-        for (int i = 0; i < CLTEX_LANES; ++i)
-            all &= u.s[i];
-        bad[get_global_id(0)] = all == 0;
+        bad[get_global_id(0)] = !cltex_all_lanes(ok);
     }
     out += pad;
     cltex_store(out, 1, 0, base, npix, value);
